@@ -1,0 +1,149 @@
+"""A fixed-rate loop paced on a monotonic clock, with honest accounting of late and missed cycles.
+
+Deadlines are absolute (``start + k * period``), so the loop never drifts. Each cycle the loop
+sleeps until shortly before its deadline (``time.sleep`` overshoots by tens of microseconds on
+Linux) and spins the rest. A cycle that starts more than ``late_after_s`` past its deadline is
+*late*; when the loop falls a whole period or more behind, the slots it could not serve are
+*missed*: they are counted and the loop resumes on the next future slot of the same grid instead
+of bursting to catch up (a burst of setpoints would reach the robot all at once).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass
+class LoopStats:
+    """What a paced loop did so far.
+
+    Attributes
+    ----------
+    cycles : int
+        Cycles run (calls of the cycle function).
+    late_cycles : int
+        Cycles that started more than ``late_after_s`` after their deadline.
+    missed_cycles : int
+        Grid slots skipped because the loop was a whole period or more behind.
+    max_lateness_s : float
+        Largest start delay after a deadline, in seconds.
+    total_lateness_s : float
+        Sum of start delays, for the mean.
+    max_work_s : float
+        Longest time spent inside the cycle function.
+    total_work_s : float
+        Time spent inside the cycle function, summed.
+    """
+
+    cycles: int = 0
+    late_cycles: int = 0
+    missed_cycles: int = 0
+    max_lateness_s: float = 0.0
+    total_lateness_s: float = 0.0
+    max_work_s: float = 0.0
+    total_work_s: float = 0.0
+
+    @property
+    def mean_lateness_s(self) -> float:
+        return self.total_lateness_s / self.cycles if self.cycles else 0.0
+
+    @property
+    def mean_work_s(self) -> float:
+        return self.total_work_s / self.cycles if self.cycles else 0.0
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "cycles": self.cycles,
+            "late_cycles": self.late_cycles,
+            "missed_cycles": self.missed_cycles,
+            "max_lateness_ms": self.max_lateness_s * 1e3,
+            "mean_lateness_ms": self.mean_lateness_s * 1e3,
+            "max_work_ms": self.max_work_s * 1e3,
+            "mean_work_ms": self.mean_work_s * 1e3,
+        }
+
+
+CycleFunction = Callable[[int], bool]
+"""Called once per cycle with the cycle index; returns False to end the loop."""
+
+
+class PacedLoop:
+    """Run a function at a fixed rate on absolute monotonic deadlines.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Cycles per second.
+    spin_s : float
+        How long before a deadline to stop sleeping and spin on the clock.
+    late_after_s : float, optional
+        A cycle starting later than this after its deadline counts as late (default: half a
+        period).
+    clock, sleep : callable
+        The monotonic clock and the sleep function; replaceable so the accounting can be tested
+        without real time.
+    """
+
+    def __init__(
+        self,
+        rate_hz: float,
+        *,
+        spin_s: float = 0.0003,
+        late_after_s: float | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        if spin_s < 0:
+            raise ValueError(f"spin_s must be >= 0, got {spin_s}")
+        self.period_s = 1.0 / float(rate_hz)
+        self.spin_s = float(spin_s)
+        self.late_after_s = 0.5 * self.period_s if late_after_s is None else float(late_after_s)
+        self._clock = clock
+        self._sleep = sleep
+        self.stats = LoopStats()
+
+    def run(self, cycle: CycleFunction, *, max_cycles: int | None = None) -> LoopStats:
+        """Call ``cycle(k)`` once per period until it returns False (or ``max_cycles`` ran).
+
+        The first cycle runs immediately; its deadline is the loop's time origin. Returns the
+        statistics (also kept in ``self.stats``, updated live so another thread may read them).
+        """
+        clock, sleep, period, spin = self._clock, self._sleep, self.period_s, self.spin_s
+        stats = self.stats
+        deadline = clock()
+        index = 0
+        while max_cycles is None or index < max_cycles:
+            now = clock()
+            remaining = deadline - now
+            if remaining > spin:
+                sleep(remaining - spin)
+                now = clock()
+            while now < deadline:
+                now = clock()
+            lateness = now - deadline
+            if lateness > stats.max_lateness_s:
+                stats.max_lateness_s = lateness
+            stats.total_lateness_s += lateness
+            if lateness >= period:
+                # Whole slots passed while we were held up: count them, stay on the grid.
+                skipped = int(lateness // period)
+                stats.missed_cycles += skipped
+                deadline += skipped * period
+                stats.late_cycles += 1
+            elif lateness > self.late_after_s:
+                stats.late_cycles += 1
+            keep_going = cycle(index)
+            work = clock() - now
+            stats.cycles += 1
+            stats.total_work_s += work
+            if work > stats.max_work_s:
+                stats.max_work_s = work
+            index += 1
+            deadline += period
+            if not keep_going:
+                break
+        return stats
