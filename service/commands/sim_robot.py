@@ -1,0 +1,108 @@
+"""``skillcell sim-robot``: a robot-driver stand-in over Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import signal
+import sys
+import threading
+
+import numpy as np
+import zenoh
+
+from robot.limits import JointLimits
+from robot.model import RobotModel, RobotModelError
+from service import config as service_config
+from service.sim_robot import SimRobotCore, run_sim_robot
+from service.zenoh_config import client_config
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sim-robot",
+        help="a simulated robot driver: consumes setpoints, publishes joint states",
+        description=(
+            "Consume JointSetpoints on <prefix>/robot/setpoint, publish JointState on "
+            "<prefix>/robot/state at the control rate, flag every setpoint that violates the "
+            "robot's position, velocity, acceleration or jerk limits (by differencing), and hold "
+            "when the setpoint stream goes stale during motion. Runs until SIGINT/SIGTERM, then "
+            "prints what it saw."
+        ),
+    )
+    parser.add_argument("--config", help="service TOML config (robot, rate, endpoints)")
+    parser.add_argument("--robot", help="robot name (default: the config's, ur5)")
+    parser.add_argument("--connect", action="append", help="endpoint of the service")
+    parser.add_argument("--rate", type=float, help="state rate in Hz (default: control rate)")
+    parser.add_argument(
+        "--lag-ms",
+        type=float,
+        default=0.0,
+        help="first-order lag time constant of the joints (default 0)",
+    )
+    parser.add_argument(
+        "--stale-ms",
+        type=float,
+        default=100.0,
+        help="hold when no setpoint arrives for this long during motion",
+    )
+    parser.add_argument("--home", help="start configuration, comma-separated joint values (rad)")
+    parser.add_argument("--json", action="store_true", help="print the final report as JSON")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        config = service_config.load(args.config)
+        model = RobotModel.load(args.robot or config.robot.name)
+        home = (
+            model.home if args.home is None else np.array([float(v) for v in args.home.split(",")])
+        )
+        if home.shape != (model.n_joints,):
+            raise ValueError(f"--home needs {model.n_joints} values, got {home.shape[0]}")
+        if args.lag_ms < 0 or not args.stale_ms > 0:
+            raise ValueError("--lag-ms must be >= 0 and --stale-ms > 0")
+        rate = args.rate or config.robot.control_rate_hz
+        if not rate > 0:
+            raise ValueError("--rate must be positive")
+        limits = JointLimits.for_robot(model)
+        conf = client_config(config.zenoh, connect=args.connect)
+    except (ValueError, RobotModelError) as error:
+        print(f"skillcell sim-robot: {error}", file=sys.stderr)
+        return 2
+    core = SimRobotCore(
+        limits, home, 1.0 / rate, lag_s=args.lag_ms / 1e3, stale_setpoint_s=args.stale_ms / 1e3
+    )
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as error:
+        print(f"skillcell sim-robot: cannot connect: {error}", file=sys.stderr)
+        return 1
+    with session:
+        report = run_sim_robot(
+            session,
+            config.keys,
+            core,
+            model.joint_names,
+            rate,
+            stop,
+            ready=lambda: print(
+                f"sim-robot {model.name}: {model.n_joints} joints at {rate:g} Hz", file=sys.stderr
+            ),
+        )
+    summary = dataclasses.asdict(report)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"setpoints {report.setpoints}, limit violations {report.violations}, "
+            f"sequence gaps {report.sequence_gaps}, stale holds {report.stale_holds}, "
+            f"rejected {report.rejected_setpoints}"
+        )
+        for line in report.first_violations:
+            print(f"  {line}")
+    return 0
