@@ -45,9 +45,7 @@ class DeviceCertificate:
 
 
 def _openssl(*args: str | os.PathLike[str]) -> None:
-    result = subprocess.run(
-        [OPENSSL, *map(str, args)], capture_output=True, text=True, check=False
-    )
+    result = subprocess.run([OPENSSL, *map(str, args)], capture_output=True, text=True, check=False)
     if result.returncode != 0:
         raise RuntimeError(f"openssl {args[0]} failed: {result.stderr.strip()}")
 

@@ -3,8 +3,8 @@
 The probes are plain zenoh-python sessions in their own OS processes (this file is also their
 entry point), so a test sees exactly what a device with a given json5 config can do:
 
-    python tests/integration/_security_support.py listen CONFIG --sub 'demo/**' --queryable 'demo/q/**'
-    python tests/integration/_security_support.py talk CONFIG --put demo/x=hello --get demo/q/1
+    python tests/integration/_security_support.py listen CONFIG --sub 'demo/**' --queryable 'q/**'
+    python tests/integration/_security_support.py talk CONFIG --do put:demo/x=6869 --do get:q/1
 
 Each probe prints one JSON object per line (``ready``, ``sample``, ``query``, ``reply``,
 ``connected``, ``done``...), and every wait is bounded.
@@ -88,7 +88,9 @@ class Deployment:
 
     def write_dictionary(self, example: str = "usrpwd-dictionary.example") -> Path:
         """The service's user/password dictionary with this run's passwords."""
-        text = EXAMPLE_PASSWORD.sub(lambda m: self.password_for(m.group(0)), (CONFIGS / example).read_text())
+        text = EXAMPLE_PASSWORD.sub(
+            lambda m: self.password_for(m.group(0)), (CONFIGS / example).read_text()
+        )
         out = self.root / "secrets" / "usrpwd-dictionary.txt"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
@@ -137,7 +139,9 @@ class Probe:
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise TimeoutError(f"no {event!r} from {self.argv[2:4]} within {timeout} s: {self.output()}")
+                raise TimeoutError(
+                    f"no {event!r} from {self.argv[2:4]} within {timeout} s: {self.output()}"
+                )
             try:
                 got = self._queue.get(timeout=min(remaining, 0.2))
             except queue.Empty:
@@ -145,7 +149,8 @@ class Probe:
                     time.sleep(0.1)  # let the reader threads drain
                     if self._queue.empty():
                         raise TimeoutError(
-                            f"{self.argv[2:4]} exited ({self.process.returncode}) before {event!r}: "
+                            f"{self.argv[2:4]} exited ({self.process.returncode}) "
+                            f"before {event!r}: "
                             f"{self.output()}"
                         ) from None
                 continue
@@ -156,7 +161,7 @@ class Probe:
         return [e for e in self.events if e.get("event") == event]
 
     def output(self) -> str:
-        return "\n".join(self.lines[-30:] + ["-- stderr --"] + self.stderr_lines[-30:])
+        return "\n".join([*self.lines[-30:], "-- stderr --", *self.stderr_lines[-30:]])
 
     def wait_exit(self, timeout: float = 20.0) -> int:
         return self.process.wait(timeout=timeout)
@@ -184,7 +189,9 @@ def probes() -> Iterator[list[Probe]]:
             probe.close()
 
 
-def listener(config: Path, subs: list[str], queryables: list[str], seconds: float = 30.0) -> list[str]:
+def listener(
+    config: Path, subs: list[str], queryables: list[str], seconds: float = 30.0
+) -> list[str]:
     argv = [sys.executable, __file__, "listen", str(config), "--seconds", str(seconds)]
     for key in subs:
         argv += ["--sub", key]
@@ -195,7 +202,14 @@ def listener(config: Path, subs: list[str], queryables: list[str], seconds: floa
 
 def talker(config: Path, *actions: str, connect_timeout: float = 5.0) -> list[str]:
     """argv of a probe that connects, then runs actions like ``put:KEY=HEX``, ``get:SELECTOR``."""
-    argv = [sys.executable, __file__, "talk", str(config), "--connect-timeout", str(connect_timeout)]
+    argv = [
+        sys.executable,
+        __file__,
+        "talk",
+        str(config),
+        "--connect-timeout",
+        str(connect_timeout),
+    ]
     for action in actions:
         argv += ["--do", action]
     return argv
@@ -230,7 +244,9 @@ def _run_listen(args: argparse.Namespace) -> int:
     with zenoh.open(zenoh.Config.from_file(args.config)) as session:
         subs = [session.declare_subscriber(key, on_sample) for key in args.sub]
         queryables = [session.declare_queryable(key, on_query) for key in args.queryable]
-        _emit(event="ready", zid=str(session.info.zid()), subs=len(subs), queryables=len(queryables))
+        _emit(
+            event="ready", zid=str(session.info.zid()), subs=len(subs), queryables=len(queryables)
+        )
         deadline = time.monotonic() + args.seconds
         last: list[str] = []
         while time.monotonic() < deadline:
@@ -264,7 +280,9 @@ def _run_talk(args: argparse.Namespace) -> int:
                 time.sleep(float(rest))
             elif verb == "put":
                 key, _, payload = rest.partition("=")
-                session.put(key, bytes.fromhex(payload), congestion_control=zenoh.CongestionControl.BLOCK)
+                session.put(
+                    key, bytes.fromhex(payload), congestion_control=zenoh.CongestionControl.BLOCK
+                )
                 _emit(event="put", key=key)
             elif verb == "delete":
                 session.delete(rest)
@@ -282,6 +300,7 @@ def _run_talk(args: argparse.Namespace) -> int:
                         _emit(event="reply", ok=False, payload=reply.err.payload.to_bytes().hex())
                 _emit(event="get_done", selector=selector, replies=n)
             elif verb == "sub":
+
                 def on_sample(sample: zenoh.Sample) -> None:
                     received.append({"key": str(sample.key_expr)})
                     _emit(event="sample", key=str(sample.key_expr),
