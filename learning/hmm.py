@@ -1,0 +1,365 @@
+"""Discrete multidimensional HMM baseline (paper section 5, Yang et al. 1994).
+
+One emission matrix per observed feature, features independent given the state, and the
+CRF's left-right transitions: from state ``i`` only ``i .. i + max_jump``, start in state 0 and,
+with ``force_end=True`` (default, as the CRF), end in the last state. The recursions are the
+CRF's compiled kernels run on log-probabilities (``learning._kernels``).
+
+Baum–Welch here is MAP-EM with symmetric Dirichlet pseudo-counts (``emission_prior``,
+``transition_prior``): each iteration increases ``log P(O) + prior`` (recorded in
+``history_``); with both priors 0 it is plain maximum-likelihood Baum–Welch and the
+log-likelihood itself increases. The pseudo-counts keep symbols unseen in training from
+getting probability 0, which would make a held-out demonstration impossible.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from learning._chain import (
+    ChainData,
+    Topology,
+    check_labels,
+    feature_bounds,
+    prepare_chain_data,
+)
+from learning._kernels import chain_expectations, chain_viterbi
+
+__all__ = ["MultidimensionalHMM"]
+
+
+class MultidimensionalHMM:
+    """Left-right HMM with one categorical emission per feature.
+
+    Parameters
+    ----------
+    n_states : int
+    n_symbols : int or sequence of int
+        Symbols per feature (one int: the same for every feature of the data).
+    max_jump : int
+        Largest forward move per step.
+    force_end : bool
+        Sequences end in the last state.
+    n_iter : int
+        Baum–Welch iteration limit.
+    tol : float
+        Stop when an iteration raises the objective by less than this (absolute, nats).
+    emission_prior, transition_prior : float
+        Dirichlet pseudo-counts added to expected counts (also by ``init_from_labeled``).
+
+    Attributes
+    ----------
+    startprob_ : array, shape (n_states,)
+    transmat_ : array, shape (n_states, n_states)
+    emissionprob_ : list of array, shape (n_states, n_symbols[f])
+    history_ : list of float
+        Objective (log-likelihood plus log prior) before each Baum–Welch update.
+    log_likelihoods_ : list of float
+        Log-likelihood of the training sequences before each update.
+    n_iter_ : int
+    converged_ : bool
+    """
+
+    def __init__(
+        self,
+        n_states: int,
+        n_symbols: int | Sequence[int],
+        *,
+        max_jump: int = 2,
+        force_end: bool = True,
+        n_iter: int = 50,
+        tol: float = 1e-2,
+        emission_prior: float = 0.1,
+        transition_prior: float = 0.1,
+    ) -> None:
+        self.topology_ = Topology.create(n_states, "left-right", max_jump, force_end)
+        self.n_states = int(n_states)
+        self.n_symbols = n_symbols
+        self.max_jump = max_jump
+        self.force_end = force_end
+        self.n_iter = int(n_iter)
+        self.tol = float(tol)
+        for name, value in (
+            ("emission_prior", emission_prior),
+            ("transition_prior", transition_prior),
+        ):
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.emission_prior = float(emission_prior)
+        self.transition_prior = float(transition_prior)
+
+    # ------------------------------------------------------------------ parameters
+    def _prepare(self, symbols: Sequence[np.ndarray]) -> ChainData:
+        data = prepare_chain_data(
+            symbols, self.n_symbols, n_symbols_fitted=getattr(self, "n_symbols_", None)
+        )
+        self.topology_.check_lengths(data)
+        return data
+
+    def _set_from_counts(
+        self, n_symbols: tuple[int, ...], state_counts: np.ndarray, trans_counts: np.ndarray
+    ) -> None:
+        """M-step: normalized counts plus pseudo-counts. state_counts is (n_rows, n_states)."""
+        valid = self.topology_.valid_mask()
+        trans = np.where(valid, trans_counts + self.transition_prior, 0.0)
+        totals = trans.sum(axis=1, keepdims=True)
+        # A state never visited (and no prior) keeps the uniform admissible moves.
+        trans = np.where(
+            totals > 0,
+            trans / np.where(totals > 0, totals, 1.0),
+            valid / valid.sum(axis=1, keepdims=True),
+        )
+        emission = state_counts + self.emission_prior
+        for a, b in feature_bounds(n_symbols):
+            block = emission[a:b]
+            totals = block.sum(axis=0, keepdims=True)
+            emission[a:b] = np.where(
+                totals > 0, block / np.where(totals > 0, totals, 1.0), 1.0 / (b - a)
+            )
+        with np.errstate(divide="ignore"):
+            self._log_trans = np.where(valid, np.log(trans), -np.inf)
+            self._log_emission = np.log(emission)
+        self.n_symbols_ = n_symbols
+
+    def _log_prior(self) -> float:
+        valid = self.topology_.valid_mask()
+        value = 0.0
+        if self.transition_prior > 0:
+            value += self.transition_prior * self._log_trans[valid].sum()
+        if self.emission_prior > 0:
+            value += self.emission_prior * self._log_emission.sum()
+        return float(value)
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "_log_trans"):
+            raise ValueError(
+                "this MultidimensionalHMM has no parameters yet: call "
+                "init_from_labeled or fit first"
+            )
+
+    @property
+    def startprob_(self) -> np.ndarray:
+        start = np.zeros(self.n_states)
+        start[0] = 1.0
+        return start
+
+    @property
+    def transmat_(self) -> np.ndarray:
+        self._check_fitted()
+        return np.exp(self.topology_.to_square(self._log_trans))
+
+    @transmat_.setter
+    def transmat_(self, value: np.ndarray) -> None:
+        square = np.asarray(value, dtype=float)
+        s = self.n_states
+        if square.shape != (s, s) or not np.isfinite(square).all() or (square < 0).any():
+            raise ValueError(f"transmat_ must be a non-negative ({s}, {s}) array")
+        band = self.topology_.from_square(square)
+        valid = self.topology_.valid_mask()
+        outside = square.sum(axis=1) - np.where(valid, band, 0.0).sum(axis=1)
+        if (outside > 1e-12).any() or not np.allclose(square.sum(axis=1), 1.0):
+            raise ValueError("transmat_ rows must sum to one over the left-right moves only")
+        with np.errstate(divide="ignore"):
+            self._log_trans = np.where(valid, np.log(np.where(valid, band, 1.0)), -np.inf)
+
+    @property
+    def emissionprob_(self) -> list[np.ndarray]:
+        self._check_fitted()
+        return [np.exp(self._log_emission[a:b]).T for a, b in feature_bounds(self.n_symbols_)]
+
+    @emissionprob_.setter
+    def emissionprob_(self, value: Sequence[np.ndarray]) -> None:
+        blocks = [np.asarray(b, dtype=float) for b in value]
+        for f, b in enumerate(blocks):
+            if b.ndim != 2 or b.shape[0] != self.n_states or (b < 0).any():
+                raise ValueError(f"emissionprob_[{f}] must be non-negative, shape (n_states, R)")
+            if not np.allclose(b.sum(axis=1), 1.0):
+                raise ValueError(f"emissionprob_[{f}] rows must sum to one")
+        with np.errstate(divide="ignore"):
+            self._log_emission = np.log(np.concatenate([b.T for b in blocks]))
+        self.n_symbols_ = tuple(b.shape[1] for b in blocks)
+        if not hasattr(self, "_log_trans"):
+            self._set_default_transitions()
+
+    def _set_default_transitions(self) -> None:
+        valid = self.topology_.valid_mask()
+        self._log_trans = np.where(valid, -np.log(valid.sum(axis=1, keepdims=True)), -np.inf)
+
+    # ------------------------------------------------------------------ estimation
+    def _counts_from_labels(self, data: ChainData, labels: np.ndarray) -> tuple:
+        state = np.zeros((data.n_rows, self.n_states))
+        np.add.at(state, (data.symbols, labels[:, None]), 1.0)
+        trans = np.zeros((self.n_states, self.topology_.n_succ))
+        for lo, hi in zip(data.starts[:-1], data.starts[1:], strict=True):
+            prev, nxt = labels[lo : hi - 1], labels[lo + 1 : hi]
+            np.add.at(trans, (prev, nxt - prev), 1.0)
+        return state, trans
+
+    def init_from_labeled(
+        self, symbols: Sequence[np.ndarray], labels: Sequence[np.ndarray]
+    ) -> MultidimensionalHMM:
+        """Set the parameters from labeled sequences: counts plus the pseudo-counts.
+
+        Parameters
+        ----------
+        symbols : list of int array, shape (n_steps, n_features)
+        labels : list of int array, shape (n_steps,)
+        """
+        self.__dict__.pop("n_symbols_", None)
+        data = self._prepare(symbols)
+        y = check_labels(labels, data, self.topology_)
+        self._set_from_counts(data.n_symbols, *self._counts_from_labels(data, y))
+        return self
+
+    def _expectations(
+        self, data: ChainData, *, want_counts: bool, marginals: np.ndarray | None = None
+    ) -> tuple[float, np.ndarray, np.ndarray]:
+        topo = self.topology_
+        s, k = self.n_states, topo.n_succ
+        state_counts = np.zeros((data.n_rows, s))
+        trans_counts = np.zeros((s, k))
+        log_z = chain_expectations(
+            self._log_emission,
+            np.zeros((0, s)),
+            self._log_trans,
+            np.zeros((0, s, k)),
+            data.symbols,
+            data.continuous,
+            data.starts,
+            np.arange(data.n_sequences, dtype=np.int64),
+            topo.banded,
+            topo.force_start,
+            topo.force_end,
+            state_counts,
+            np.zeros((0, s)),
+            trans_counts,
+            np.zeros((0, s, k)),
+            np.zeros((0, s)) if marginals is None else marginals,
+            want_counts,
+        )
+        if not np.isfinite(log_z):
+            raise ValueError(
+                "a sequence has probability zero under the HMM (no admissible "
+                "state path; use emission_prior > 0)"
+            )
+        return float(log_z), state_counts, trans_counts
+
+    def fit(self, symbols: Sequence[np.ndarray]) -> MultidimensionalHMM:
+        """Baum–Welch on unlabeled sequences, starting from the current parameters.
+
+        Without prior parameters, starts from an even split of every sequence into the
+        states (the usual left-right initialization).
+
+        Parameters
+        ----------
+        symbols : list of int array, shape (n_steps, n_features)
+        """
+        data = self._prepare(symbols)
+        if not hasattr(self, "_log_trans") or not hasattr(self, "_log_emission"):
+            labels = np.concatenate(
+                [(np.arange(n) * self.n_states // n) for n in data.lengths]
+            ).astype(np.int64)
+            if self.force_end:
+                ends = data.starts[1:] - 1
+                labels[ends] = self.n_states - 1
+            self._set_from_counts(data.n_symbols, *self._counts_from_labels(data, labels))
+        self.history_: list[float] = []
+        self.log_likelihoods_: list[float] = []
+        self.converged_ = False
+        self.n_iter_ = 0
+        for _ in range(self.n_iter):
+            log_z, state_counts, trans_counts = self._expectations(data, want_counts=True)
+            objective = log_z + self._log_prior()
+            self.log_likelihoods_.append(log_z)
+            self.history_.append(objective)
+            if len(self.history_) > 1 and objective - self.history_[-2] < self.tol:
+                self.converged_ = True
+                break
+            self._set_from_counts(data.n_symbols, state_counts, trans_counts)
+            self.n_iter_ += 1
+        return self
+
+    # ------------------------------------------------------------------ inference
+    def predict(self, symbols: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Most probable state paths (Viterbi).
+
+        Returns
+        -------
+        list of int array, shape (n_steps,)
+        """
+        self._check_fitted()
+        data = self._prepare(symbols)
+        topo = self.topology_
+        no_obs = np.zeros((0, self.n_states, topo.n_succ))
+        out = []
+        for n, sym in enumerate(data.split(data.symbols)):
+            emission = self._log_emission[sym].sum(axis=1)
+            path, score = chain_viterbi(
+                emission,
+                self._log_trans,
+                no_obs,
+                sym,
+                topo.banded,
+                topo.force_start,
+                topo.force_end,
+            )
+            if not np.isfinite(score):
+                raise ValueError(f"symbols[{n}] has probability zero under the HMM")
+            out.append(path)
+        return out
+
+    def predict_marginals(self, symbols: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Posterior state probabilities, list of array shape (n_steps, n_states)."""
+        self._check_fitted()
+        data = self._prepare(symbols)
+        marginals = np.zeros((data.n_total, self.n_states))
+        self._expectations(data, want_counts=False, marginals=marginals)
+        return data.split(marginals)
+
+    def score(self, symbols: Sequence[np.ndarray]) -> float:
+        """Log-likelihood of the sequences (summed; includes the end constraint)."""
+        self._check_fitted()
+        return self._expectations(self._prepare(symbols), want_counts=False)[0]
+
+    def sample(
+        self, n_steps: int, random_state: int | np.random.Generator | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Draw one sequence of exactly ``n_steps`` steps (conditioned on the end state).
+
+        Returns
+        -------
+        symbols : int array, shape (n_steps, n_features)
+        states : int array, shape (n_steps,)
+        """
+        self._check_fitted()
+        topo = self.topology_
+        if n_steps < topo.min_length():
+            raise ValueError(f"n_steps must be >= {topo.min_length()} to reach the last state")
+        rng = np.random.default_rng(random_state)
+        trans = np.exp(self._log_trans)  # (S, K), 0 where forbidden
+        s, k = self.n_states, topo.n_succ
+        # reach[t, i] ∝ P(end constraint satisfied | s_t = i), normalized per step.
+        reach = np.zeros((n_steps, s))
+        reach[-1] = 1.0 if not self.force_end else np.eye(s)[-1]
+        padded = np.zeros(s + k)
+        for t in range(n_steps - 2, -1, -1):
+            padded[:s] = reach[t + 1]
+            nxt = np.stack([padded[j : j + s] for j in range(k)], axis=1)
+            reach[t] = (trans * nxt).sum(axis=1)
+            reach[t] /= reach[t].max()
+        states = np.zeros(n_steps, dtype=np.int64)
+        for t in range(1, n_steps):
+            i = states[t - 1]
+            ks = np.arange(k)
+            ok = i + ks < s
+            w = np.where(ok, trans[i] * reach[t, np.minimum(i + ks, s - 1)], 0.0)
+            states[t] = i + rng.choice(k, p=w / w.sum())
+        emission = self.emissionprob_
+        symbols = np.empty((n_steps, len(emission)), dtype=np.int64)
+        for f, b in enumerate(emission):
+            cdf = np.cumsum(b[states], axis=1)
+            u = rng.random(n_steps)[:, None]
+            symbols[:, f] = np.minimum((u > cdf).sum(axis=1), b.shape[1] - 1)
+        return symbols, states
