@@ -85,10 +85,6 @@ def chain_expectations(
     """
     n_rows, n_states = state_w.shape
     n_succ = trans_w.shape[1]
-    n_features = symbols.shape[1]
-    n_cont = cont_w.shape[0]
-    has_obs_trans = obs_trans_w.shape[0] > 0
-    want_marginals = marginals.shape[0] > 0
 
     # exp(W - rowmax) once per call: a step's emission potential is then a product over
     # features instead of n_states exponentials.
@@ -142,7 +138,113 @@ def chain_expectations(
                 if dest[i, k] >= 0:
                     exp_obs[r, i, k] = np.exp(obs_trans_w[r, i, k] - m)
 
+    n_obs = obs_trans_w.shape[0]
+    seq_state = np.zeros(state_counts.shape)
+    seq_cont = np.zeros(cont_counts.shape)
+    seq_trans = np.zeros(trans_counts.shape)
+    seq_obs = np.zeros(obs_trans_counts.shape)
     log_z_total = 0.0
+    for n in seq_ids:
+        t0 = starts[n]
+        n_steps = starts[n + 1] - t0
+        # Counts go to per-sequence buffers first, so a failed scaled pass leaves no trace.
+        if want_counts:
+            seq_state[:] = 0.0
+            seq_cont[:] = 0.0
+            seq_trans[:] = 0.0
+            seq_obs[:] = 0.0
+        log_z = _scaled_sequence(
+            t0,
+            n_steps,
+            exp_w,
+            row_shift,
+            state_w,
+            cont_w,
+            exp_trans,
+            trans_shift,
+            exp_obs,
+            obs_shift,
+            dest,
+            symbols,
+            continuous,
+            force_start,
+            force_end,
+            seq_state,
+            seq_cont,
+            seq_trans,
+            seq_obs,
+            marginals,
+            want_counts,
+        )
+        if np.isnan(log_z):
+            # Potentials beyond the double range within one step: redo it in log space.
+            if want_counts:
+                seq_state[:] = 0.0
+                seq_cont[:] = 0.0
+                seq_trans[:] = 0.0
+                seq_obs[:] = 0.0
+            log_z = _log_space_sequence(
+                t0,
+                n_steps,
+                state_w,
+                cont_w,
+                trans_w,
+                obs_trans_w,
+                dest,
+                symbols,
+                continuous,
+                force_start,
+                force_end,
+                seq_state,
+                seq_cont,
+                seq_trans,
+                seq_obs,
+                marginals,
+                want_counts,
+            )
+            if np.isnan(log_z):
+                return np.nan
+        log_z_total += log_z
+        if want_counts:
+            state_counts += seq_state
+            cont_counts += seq_cont
+            trans_counts += seq_trans
+            if n_obs > 0:
+                obs_trans_counts += seq_obs
+    return log_z_total
+
+
+@njit(cache=True, nogil=True, fastmath=False)
+def _scaled_sequence(
+    t0,
+    n_steps,
+    exp_w,
+    row_shift,
+    state_w,
+    cont_w,
+    exp_trans,
+    trans_shift,
+    exp_obs,
+    obs_shift,
+    dest,
+    symbols,
+    continuous,
+    force_start,
+    force_end,
+    state_counts,
+    cont_counts,
+    trans_counts,
+    obs_trans_counts,
+    marginals,
+    want_counts,
+):
+    """Forward–backward of one sequence with normalized messages; ``nan`` on underflow."""
+    n_states = exp_w.shape[1]
+    n_succ = exp_trans.shape[1]
+    n_features = symbols.shape[1]
+    n_cont = cont_w.shape[0]
+    has_obs_trans = exp_obs.shape[0] > 0
+    want_marginals = marginals.shape[0] > 0
     acc = np.empty(n_states)
     beta_next = np.empty(n_states)
     beta_cur = np.empty(n_states)
@@ -150,192 +252,324 @@ def chain_expectations(
     pair = np.zeros((n_states, n_succ))
     gamma = np.empty(n_states)
     logs = np.empty(n_states)
+    psi = np.empty((n_steps, n_states))
+    alpha = np.empty((n_steps, n_states))
+    scale = np.empty(n_steps)
+    log_z = 0.0
 
-    for n in seq_ids:
-        t0 = starts[n]
-        n_steps = starts[n + 1] - t0
-        psi = np.empty((n_steps, n_states))
-        alpha = np.empty((n_steps, n_states))
-        scale = np.empty(n_steps)
-        log_z = 0.0
-
-        # Emission potentials, with the per-step log shift folded into log Z.
-        for t in range(n_steps):
-            shift = 0.0
+    # Emission potentials, with the per-step log shift folded into log Z.
+    for t in range(n_steps):
+        shift = 0.0
+        for j in range(n_states):
+            psi[t, j] = 1.0
+        for f in range(n_features):
+            r = symbols[t0 + t, f]
+            shift += row_shift[r]
             for j in range(n_states):
-                psi[t, j] = 1.0
+                psi[t, j] *= exp_w[r, j]
+        peak = 0.0
+        for j in range(n_states):
+            if psi[t, j] > peak:
+                peak = psi[t, j]
+        if peak < _TINY:
+            # Features disagree too strongly for the product: redo this step in logs.
+            for j in range(n_states):
+                logs[j] = 0.0
             for f in range(n_features):
                 r = symbols[t0 + t, f]
-                shift += row_shift[r]
                 for j in range(n_states):
-                    psi[t, j] *= exp_w[r, j]
-            peak = 0.0
+                    logs[j] += state_w[r, j]
+            m = -np.inf
             for j in range(n_states):
-                if psi[t, j] > peak:
-                    peak = psi[t, j]
-            if peak < _TINY:
-                # Features disagree too strongly for the product: redo this step in logs.
-                for j in range(n_states):
-                    logs[j] = 0.0
-                for f in range(n_features):
-                    r = symbols[t0 + t, f]
-                    for j in range(n_states):
-                        logs[j] += state_w[r, j]
-                m = -np.inf
-                for j in range(n_states):
-                    if logs[j] > m:
-                        m = logs[j]
-                if not np.isfinite(m):
-                    return np.nan
-                shift = m
-                for j in range(n_states):
-                    psi[t, j] = np.exp(logs[j] - m)
-            if n_cont > 0:
-                m = -np.inf
-                for j in range(n_states):
-                    s = 0.0
-                    for u in range(n_cont):
-                        s += continuous[t0 + t, u] * cont_w[u, j]
-                    logs[j] = s
-                    if s > m:
-                        m = s
-                shift += m
-                for j in range(n_states):
-                    psi[t, j] *= np.exp(logs[j] - m)
-            log_z += shift
-        log_z += (n_steps - 1) * trans_shift
+                if logs[j] > m:
+                    m = logs[j]
+            if not np.isfinite(m):
+                return np.nan
+            shift = m
+            for j in range(n_states):
+                psi[t, j] = np.exp(logs[j] - m)
+        if n_cont > 0:
+            m = -np.inf
+            for j in range(n_states):
+                s = 0.0
+                for u in range(n_cont):
+                    s += continuous[t0 + t, u] * cont_w[u, j]
+                logs[j] = s
+                if s > m:
+                    m = s
+            shift += m
+            for j in range(n_states):
+                psi[t, j] *= np.exp(logs[j] - m)
+        log_z += shift
+    log_z += (n_steps - 1) * trans_shift
 
-        # Per-step transition potentials when transitions depend on the observation.
-        if has_obs_trans:
-            trans_t = np.empty((n_steps, n_states, n_succ))
-            for t in range(1, n_steps):
-                shift = 0.0
+    # Per-step transition potentials when transitions depend on the observation.
+    if has_obs_trans:
+        trans_t = np.empty((n_steps, n_states, n_succ))
+        for t in range(1, n_steps):
+            shift = 0.0
+            for i in range(n_states):
+                for k in range(n_succ):
+                    trans_t[t, i, k] = exp_trans[i, k]
+            for f in range(n_features):
+                r = symbols[t0 + t, f]
+                shift += obs_shift[r]
                 for i in range(n_states):
                     for k in range(n_succ):
-                        trans_t[t, i, k] = exp_trans[i, k]
-                for f in range(n_features):
-                    r = symbols[t0 + t, f]
-                    shift += obs_shift[r]
-                    for i in range(n_states):
-                        for k in range(n_succ):
-                            trans_t[t, i, k] *= exp_obs[r, i, k]
-                log_z += shift
-        else:
-            trans_t = np.empty((0, n_states, n_succ))
+                        trans_t[t, i, k] *= exp_obs[r, i, k]
+            log_z += shift
+    else:
+        trans_t = np.empty((0, n_states, n_succ))
 
-        # Forward pass, normalized at every step.
+    # Forward pass, normalized at every step.
+    total = 0.0
+    for j in range(n_states):
+        a = psi[0, j]
+        if force_start and j != 0:
+            a = 0.0
+        alpha[0, j] = a
+        total += a
+    if not total > 0.0:
+        return np.nan
+    scale[0] = total
+    for j in range(n_states):
+        alpha[0, j] /= total
+    log_z += np.log(total)
+    for t in range(1, n_steps):
+        for j in range(n_states):
+            acc[j] = 0.0
+        for i in range(n_states):
+            a = alpha[t - 1, i]
+            if a == 0.0:
+                continue
+            for k in range(n_succ):
+                j = dest[i, k]
+                if j >= 0:
+                    m_ik = trans_t[t, i, k] if has_obs_trans else exp_trans[i, k]
+                    acc[j] += a * m_ik
         total = 0.0
         for j in range(n_states):
-            a = psi[0, j]
-            if force_start and j != 0:
-                a = 0.0
-            alpha[0, j] = a
+            a = acc[j] * psi[t, j]
+            alpha[t, j] = a
             total += a
         if not total > 0.0:
             return np.nan
-        scale[0] = total
+        scale[t] = total
         for j in range(n_states):
-            alpha[0, j] /= total
+            alpha[t, j] /= total
         log_z += np.log(total)
-        for t in range(1, n_steps):
+    last = n_steps - 1
+    end_mass = alpha[last, n_states - 1] if force_end else 1.0
+    if not end_mass > 0.0:
+        return np.nan
+    log_z += np.log(end_mass)
+    if not (want_counts or want_marginals):
+        return log_z
+
+    # Backward pass fused with the expected counts; only two beta rows are kept. Betas
+    # get their own per-step normalization (max 1) instead of the forward scales: with
+    # sharp weights, forward-scaled betas of states the past rules out overflow.
+    for j in range(n_states):
+        beta_cur[j] = 1.0 if (j == n_states - 1 or not force_end) else 0.0
+    norm = 0.0
+    for j in range(n_states):
+        gamma[j] = alpha[last, j] * beta_cur[j]
+        norm += gamma[j]
+    for t in range(last, -1, -1):
+        row = t0 + t
+        for j in range(n_states):
+            gamma[j] /= norm
+        if want_marginals:
             for j in range(n_states):
-                acc[j] = 0.0
+                marginals[row, j] = gamma[j]
+        if want_counts:
+            for f in range(n_features):
+                r = symbols[row, f]
+                for j in range(n_states):
+                    state_counts[r, j] += gamma[j]
+            for u in range(n_cont):
+                x = continuous[row, u]
+                for j in range(n_states):
+                    cont_counts[u, j] += x * gamma[j]
+        if t == 0:
+            break
+        # beta_{t-1}(i) ∝ sum_k M_t(i, k) psi_t(j) beta_t(j); the pairwise marginal
+        # xi_t(i, k) ∝ alpha_{t-1}(i) * (that summand), both normalized by
+        # sum_i alpha_{t-1}(i) beta_{t-1}(i).
+        for j in range(n_states):
+            tmp[j] = psi[t, j] * beta_cur[j]
+        norm = 0.0
+        for i in range(n_states):
+            s = 0.0
+            for k in range(n_succ):
+                j = dest[i, k]
+                if j >= 0:
+                    m_ik = trans_t[t, i, k] if has_obs_trans else exp_trans[i, k]
+                    v = m_ik * tmp[j]
+                    pair[i, k] = v
+                    s += v
+            beta_next[i] = s
+            gamma[i] = alpha[t - 1, i] * s
+            norm += gamma[i]
+        if not norm > 0.0:
+            return np.nan
+        if want_counts:
             for i in range(n_states):
-                a = alpha[t - 1, i]
+                a = alpha[t - 1, i] / norm
                 if a == 0.0:
                     continue
                 for k in range(n_succ):
-                    j = dest[i, k]
-                    if j >= 0:
-                        m_ik = trans_t[t, i, k] if has_obs_trans else exp_trans[i, k]
-                        acc[j] += a * m_ik
-            total = 0.0
-            for j in range(n_states):
-                a = acc[j] * psi[t, j]
-                alpha[t, j] = a
-                total += a
-            if not total > 0.0:
-                return np.nan
-            scale[t] = total
-            for j in range(n_states):
-                alpha[t, j] /= total
-            log_z += np.log(total)
-        last = n_steps - 1
-        end_mass = alpha[last, n_states - 1] if force_end else 1.0
-        if not end_mass > 0.0:
-            return np.nan
-        log_z += np.log(end_mass)
-        log_z_total += log_z
+                    if dest[i, k] >= 0:
+                        xi = a * pair[i, k]
+                        trans_counts[i, k] += xi
+                        if has_obs_trans:
+                            for f in range(n_features):
+                                obs_trans_counts[symbols[row, f], i, k] += xi
+        peak = 0.0
+        for i in range(n_states):
+            if beta_next[i] > peak:
+                peak = beta_next[i]
+        for i in range(n_states):
+            beta_cur[i] = beta_next[i] / peak
+    return log_z
 
-        if not (want_counts or want_marginals):
-            continue
 
-        # Backward pass fused with the expected counts; only two beta rows are kept. Betas
-        # get their own per-step normalization (max 1) instead of the forward scales: with
-        # sharp weights, forward-scaled betas of states the past rules out overflow.
-        for j in range(n_states):
-            beta_cur[j] = 1.0 if (j == n_states - 1 or not force_end) else 0.0
-        norm = 0.0
-        for j in range(n_states):
-            gamma[j] = alpha[last, j] * beta_cur[j]
-            norm += gamma[j]
-        for t in range(last, -1, -1):
-            row = t0 + t
+@njit(cache=True, nogil=True, fastmath=False)
+def _log_space_sequence(
+    t0,
+    n_steps,
+    state_w,
+    cont_w,
+    trans_w,
+    obs_trans_w,
+    dest,
+    symbols,
+    continuous,
+    force_start,
+    force_end,
+    state_counts,
+    cont_counts,
+    trans_counts,
+    obs_trans_counts,
+    marginals,
+    want_counts,
+):
+    """Log-space forward–backward of one sequence (slow, any weight magnitude).
+
+    The fallback of :func:`_scaled_sequence`; ``nan`` only when no admissible path exists.
+    """
+    n_states = state_w.shape[1]
+    n_succ = trans_w.shape[1]
+    n_features = symbols.shape[1]
+    n_cont = cont_w.shape[0]
+    has_obs_trans = obs_trans_w.shape[0] > 0
+    want_marginals = marginals.shape[0] > 0
+    log_psi = np.zeros((n_steps, n_states))
+    for t in range(n_steps):
+        for f in range(n_features):
+            r = symbols[t0 + t, f]
             for j in range(n_states):
-                gamma[j] /= norm
+                log_psi[t, j] += state_w[r, j]
+        for u in range(n_cont):
+            x = continuous[t0 + t, u]
+            for j in range(n_states):
+                log_psi[t, j] += x * cont_w[u, j]
+    # Transition log-potentials of step t (into t), rebuilt per step: memory O(S·K).
+    log_m = np.empty((n_states, n_succ))
+
+    def fill_log_m(t):
+        for i in range(n_states):
+            for k in range(n_succ):
+                v = trans_w[i, k] if dest[i, k] >= 0 else -np.inf
+                if has_obs_trans and dest[i, k] >= 0:
+                    for f in range(n_features):
+                        v += obs_trans_w[symbols[t0 + t, f], i, k]
+                log_m[i, k] = v
+
+    log_alpha = np.full((n_steps, n_states), -np.inf)
+    log_beta = np.full((n_steps, n_states), -np.inf)
+    peak = np.empty(n_states)
+    total = np.empty(n_states)
+    for j in range(n_states):
+        if j == 0 or not force_start:
+            log_alpha[0, j] = log_psi[0, j]
+    for t in range(1, n_steps):
+        fill_log_m(t)
+        peak[:] = -np.inf
+        total[:] = 0.0
+        for i in range(n_states):
+            for k in range(n_succ):
+                j = dest[i, k]
+                if j >= 0 and log_alpha[t - 1, i] + log_m[i, k] > peak[j]:
+                    peak[j] = log_alpha[t - 1, i] + log_m[i, k]
+        for i in range(n_states):
+            for k in range(n_succ):
+                j = dest[i, k]
+                if j >= 0 and peak[j] > -np.inf:
+                    total[j] += np.exp(log_alpha[t - 1, i] + log_m[i, k] - peak[j])
+        for j in range(n_states):
+            if peak[j] > -np.inf:
+                log_alpha[t, j] = peak[j] + np.log(total[j]) + log_psi[t, j]
+    last = n_steps - 1
+    for j in range(n_states):
+        if j == n_states - 1 or not force_end:
+            log_beta[last, j] = 0.0
+    for t in range(last, 0, -1):
+        fill_log_m(t)
+        for i in range(n_states):
+            m = -np.inf
+            for k in range(n_succ):
+                j = dest[i, k]
+                if j >= 0:
+                    v = log_m[i, k] + log_psi[t, j] + log_beta[t, j]
+                    if v > m:
+                        m = v
+            if m == -np.inf:
+                continue
+            s = 0.0
+            for k in range(n_succ):
+                j = dest[i, k]
+                if j >= 0:
+                    s += np.exp(log_m[i, k] + log_psi[t, j] + log_beta[t, j] - m)
+            log_beta[t - 1, i] = m + np.log(s)
+    m = -np.inf
+    for j in range(n_states):
+        if log_alpha[last, j] + log_beta[last, j] > m:
+            m = log_alpha[last, j] + log_beta[last, j]
+    if not np.isfinite(m):
+        return np.nan
+    s = 0.0
+    for j in range(n_states):
+        s += np.exp(log_alpha[last, j] + log_beta[last, j] - m)
+    log_z = m + np.log(s)
+    if not (want_counts or want_marginals):
+        return log_z
+    for t in range(n_steps):
+        row = t0 + t
+        for j in range(n_states):
+            g = np.exp(log_alpha[t, j] + log_beta[t, j] - log_z)
             if want_marginals:
-                for j in range(n_states):
-                    marginals[row, j] = gamma[j]
+                marginals[row, j] = g
             if want_counts:
                 for f in range(n_features):
-                    r = symbols[row, f]
-                    for j in range(n_states):
-                        state_counts[r, j] += gamma[j]
+                    state_counts[symbols[row, f], j] += g
                 for u in range(n_cont):
-                    x = continuous[row, u]
-                    for j in range(n_states):
-                        cont_counts[u, j] += x * gamma[j]
-            if t == 0:
-                break
-            # beta_{t-1}(i) ∝ sum_k M_t(i, k) psi_t(j) beta_t(j); the pairwise marginal
-            # xi_t(i, k) ∝ alpha_{t-1}(i) * (that summand), both normalized by
-            # sum_i alpha_{t-1}(i) beta_{t-1}(i).
-            for j in range(n_states):
-                tmp[j] = psi[t, j] * beta_cur[j]
-            norm = 0.0
+                    cont_counts[u, j] += continuous[row, u] * g
+        if want_counts and t > 0:
+            fill_log_m(t)
             for i in range(n_states):
-                s = 0.0
                 for k in range(n_succ):
                     j = dest[i, k]
-                    if j >= 0:
-                        m_ik = trans_t[t, i, k] if has_obs_trans else exp_trans[i, k]
-                        v = m_ik * tmp[j]
-                        pair[i, k] = v
-                        s += v
-                beta_next[i] = s
-                gamma[i] = alpha[t - 1, i] * s
-                norm += gamma[i]
-            if not norm > 0.0:
-                return np.nan
-            if want_counts:
-                for i in range(n_states):
-                    a = alpha[t - 1, i] / norm
-                    if a == 0.0:
+                    if j < 0:
                         continue
-                    for k in range(n_succ):
-                        if dest[i, k] >= 0:
-                            xi = a * pair[i, k]
-                            trans_counts[i, k] += xi
-                            if has_obs_trans:
-                                for f in range(n_features):
-                                    obs_trans_counts[symbols[row, f], i, k] += xi
-            peak = 0.0
-            for i in range(n_states):
-                if beta_next[i] > peak:
-                    peak = beta_next[i]
-            for i in range(n_states):
-                beta_cur[i] = beta_next[i] / peak
-    return log_z_total
+                    xi = np.exp(
+                        log_alpha[t - 1, i] + log_m[i, k] + log_psi[t, j] + log_beta[t, j] - log_z
+                    )
+                    trans_counts[i, k] += xi
+                    if has_obs_trans:
+                        for f in range(n_features):
+                            obs_trans_counts[symbols[row, f], i, k] += xi
+    return log_z
 
 
 @njit(cache=True, nogil=True, fastmath=False)

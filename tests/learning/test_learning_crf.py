@@ -156,6 +156,26 @@ def test_fast_recursions_equal_reference(params):
     assert crf.log_likelihood(symbols, labels, continuous) == pytest.approx(total, rel=1e-10)
 
 
+@pytest.mark.parametrize("params", CONFIGS[::3])
+@pytest.mark.parametrize("gain", [30.0, 3000.0])
+def test_sharp_weights_match_reference(params, gain):
+    """Weights far beyond the double range per step take the log-space path, still exact."""
+    crf, symbols, labels, continuous, rng = small_problem(params, seed=6)
+    crf.fit(symbols, labels, continuous)
+    crf.coef_ = gain * rng.normal(0, 1.0, crf.coef_.shape)
+    marginals = crf.predict_marginals(symbols, continuous)
+    total = 0.0
+    for n, y in enumerate(labels):
+        cont = None if continuous is None else continuous[n]
+        pots = reference_potentials(crf, symbols[n], cont)
+        log_z, ref_marg = reference_forward_backward(*pots)
+        np.testing.assert_allclose(marginals[n], ref_marg, rtol=1e-7, atol=1e-9)
+        total += reference_path_score(*pots, y) - log_z
+    assert crf.log_likelihood(symbols, labels, continuous) == pytest.approx(total, rel=1e-9)
+    _, grad = crf.loss_and_gradient(crf.coef_, symbols, labels, continuous)
+    assert np.isfinite(grad).all()
+
+
 def test_viterbi_and_partition_match_brute_force():
     crf, symbols, labels, _, rng = small_problem(
         {"topology": "left-right"}, seed=5, n_states=3, lengths=(6,)
@@ -263,6 +283,13 @@ def test_long_sequence_many_states_stays_finite():
     marginals = crf.predict_marginals(symbols, continuous)[0]
     assert np.isfinite(marginals).all()
     np.testing.assert_allclose(marginals.sum(axis=1), 1.0, atol=1e-9)
+    # Large weights (a sharp model) must not overflow either.
+    crf.coef_ = crf.coef_ * 40.0
+    sharp = crf.predict_marginals(symbols, continuous)[0]
+    assert np.isfinite(sharp).all()
+    np.testing.assert_allclose(sharp.sum(axis=1), 1.0, atol=1e-9)
+    path = crf.predict(symbols, continuous, method="viterbi")[0]
+    assert path[0] == 0 and path[-1] == n_states - 1 and np.diff(path).max() <= 2
 
 
 # ---------------------------------------------------------------- bad input
