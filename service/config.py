@@ -1,0 +1,295 @@
+"""The service configuration: TOML file over defaults, one dataclass per section.
+
+``skillcell config --default`` prints :func:`default_toml`. Unknown keys in a known section are
+errors (typos must not pass silently); unknown top-level sections are kept in
+:attr:`Config.extra` for components that bring their own section.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from proto.keys import DEFAULT_CELL, ROOT, Keys, check_name
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class ConfigError(ValueError):
+    """A configuration file or value that cannot be used."""
+
+
+@dataclass
+class ServiceSection:
+    cell: str = DEFAULT_CELL
+    # Key prefix; empty means "skillcell/<cell>".
+    prefix: str = ""
+    # Folder for the SQLite store; relative paths are relative to the working directory.
+    data_dir: str = ".skillcell"
+
+
+@dataclass
+class ZenohSection:
+    mode: str = "peer"
+    listen: list[str] = field(default_factory=lambda: [DEFAULT_ENDPOINT])
+    connect: list[str] = field(default_factory=list)
+    multicast_scouting: bool = False
+    # A full Zenoh json5 config (TLS, access control...). listen/connect above still apply
+    # when set explicitly on the command line.
+    config_file: str = ""
+    # How long to wait for connect endpoints to come up before reporting it.
+    connect_timeout_s: float = 3.0
+
+
+@dataclass
+class RecorderSection:
+    # Tracker rate used to detect gaps (occlusions): dt > gap_factor / nominal_rate_hz.
+    nominal_rate_hz: float = 100.0
+    gap_factor: float = 3.0
+    # Samples with |position| at or above this (metres) are rejected as wrong units.
+    max_position_m: float = 100.0
+    # Samples reach SQLite at least this often, or every flush_samples samples.
+    flush_interval_s: float = 0.05
+    flush_samples: int = 100
+
+
+@dataclass
+class LearnerSection:
+    # LearnConfig preset used when a LearnRequest names no task.
+    task: str = "painting"
+    # Niceness added to the learning worker process (0 = same priority as the service).
+    nice: int = 10
+    timeout_s: float = 600.0
+    # Learning jobs that may run at once (each one a worker process).
+    max_jobs: int = 1
+    start_method: str = "spawn"
+
+
+@dataclass
+class RobotSection:
+    name: str = "ur5"
+    # Cell calibration file (robot base in the tracker frame); empty: identity placement.
+    calibration: str = ""
+    control_rate_hz: float = 500.0
+    stale_feedback_ms: float = 100.0
+    # Default speed scale of an execution (0 < s <= 1).
+    speed_scale: float = 0.5
+
+
+@dataclass
+class LimitsSection:
+    # Fractions of the model's joint limits used for setpoints (0 < f <= 1).
+    position_margin_rad: float = 0.01
+    velocity_scale: float = 0.5
+    acceleration_scale: float = 0.5
+    # Absolute limits (rad/s^2, rad/s^3) applied to every joint.
+    max_acceleration: float = 5.0
+    max_jerk: float = 50.0
+
+
+@dataclass
+class PreviewSection:
+    enabled: bool = True
+    host: str = "127.0.0.1"
+    port: int = 7000
+
+
+@dataclass
+class Config:
+    service: ServiceSection = field(default_factory=ServiceSection)
+    zenoh: ZenohSection = field(default_factory=ZenohSection)
+    recorder: RecorderSection = field(default_factory=RecorderSection)
+    learner: LearnerSection = field(default_factory=LearnerSection)
+    robot: RobotSection = field(default_factory=RobotSection)
+    limits: LimitsSection = field(default_factory=LimitsSection)
+    preview: PreviewSection = field(default_factory=PreviewSection)
+    # Sections this module does not know, as parsed.
+    extra: dict[str, Any] = field(default_factory=dict)
+    # Where the file came from (for messages); None for defaults.
+    source: str | None = None
+
+    @property
+    def prefix(self) -> str:
+        return self.service.prefix or f"{ROOT}/{self.service.cell}"
+
+    @property
+    def keys(self) -> Keys:
+        return Keys(self.prefix)
+
+    @property
+    def data_dir(self) -> Path:
+        return Path(self.service.data_dir).expanduser()
+
+    def section(self, name: str) -> dict[str, Any]:
+        """A section as a plain dict, known or extra (for components with their own section)."""
+        if name in _SECTION_TYPES:
+            return dataclasses.asdict(getattr(self, name))
+        return dict(self.extra.get(name, {}))
+
+
+_SECTION_TYPES: dict[str, type] = {
+    "service": ServiceSection,
+    "zenoh": ZenohSection,
+    "recorder": RecorderSection,
+    "learner": LearnerSection,
+    "robot": RobotSection,
+    "limits": LimitsSection,
+    "preview": PreviewSection,
+}
+
+
+def load(path: str | Path | None = None) -> Config:
+    """Defaults, overlaid with the TOML file at ``path`` when given."""
+    if path is None:
+        return validate(Config())
+    file = Path(path)
+    try:
+        with file.open("rb") as handle:
+            data = tomllib.load(handle)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"config file {file} not found") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {file} is not valid TOML: {exc}") from exc
+    config = from_dict(data)
+    config.source = str(file)
+    return config
+
+
+def from_dict(data: dict[str, Any]) -> Config:
+    """Build a validated Config from parsed TOML."""
+    config = Config()
+    for name, values in data.items():
+        section_type = _SECTION_TYPES.get(name)
+        if section_type is None:
+            config.extra[name] = values
+            continue
+        if not isinstance(values, dict):
+            raise ConfigError(f"[{name}] must be a table")
+        setattr(config, name, _build_section(name, section_type, values))
+    return validate(config)
+
+
+def _build_section(name: str, section_type: type, values: dict[str, Any]) -> Any:
+    defaults = section_type()
+    known = {f.name: f for f in dataclasses.fields(section_type)}
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        if key not in known:
+            raise ConfigError(
+                f"unknown key {key!r} in [{name}]; known: {', '.join(sorted(known))}"
+            )
+        expected = getattr(defaults, key)
+        kwargs[key] = _coerce(f"{name}.{key}", value, expected)
+    return dataclasses.replace(defaults, **kwargs)
+
+
+def _coerce(label: str, value: Any, expected: Any) -> Any:
+    if isinstance(expected, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{label} must be true or false, got {value!r}")
+        return value
+    if isinstance(expected, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{label} must be an integer, got {value!r}")
+        return value
+    if isinstance(expected, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{label} must be a number, got {value!r}")
+        return float(value)
+    if isinstance(expected, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{label} must be a string, got {value!r}")
+        return value
+    if isinstance(expected, list):
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"{label} must be a list of strings, got {value!r}")
+        return list(value)
+    raise ConfigError(f"{label}: unsupported value {value!r}")
+
+
+def validate(config: Config) -> Config:
+    """Check values that would otherwise fail late; return ``config``."""
+    try:
+        check_name("cell", config.service.cell)
+        Keys(config.prefix)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from exc
+    if config.zenoh.mode not in ("peer", "client", "router"):
+        raise ConfigError(f"zenoh.mode must be peer, client or router, got {config.zenoh.mode!r}")
+    positive = {
+        "zenoh.connect_timeout_s": config.zenoh.connect_timeout_s,
+        "recorder.nominal_rate_hz": config.recorder.nominal_rate_hz,
+        "recorder.gap_factor": config.recorder.gap_factor,
+        "recorder.max_position_m": config.recorder.max_position_m,
+        "recorder.flush_interval_s": config.recorder.flush_interval_s,
+        "recorder.flush_samples": config.recorder.flush_samples,
+        "learner.timeout_s": config.learner.timeout_s,
+        "learner.max_jobs": config.learner.max_jobs,
+        "robot.control_rate_hz": config.robot.control_rate_hz,
+        "robot.stale_feedback_ms": config.robot.stale_feedback_ms,
+        "limits.max_acceleration": config.limits.max_acceleration,
+        "limits.max_jerk": config.limits.max_jerk,
+    }
+    for label, value in positive.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{label} must be positive, got {value!r}")
+    fractions = {
+        "robot.speed_scale": config.robot.speed_scale,
+        "limits.velocity_scale": config.limits.velocity_scale,
+        "limits.acceleration_scale": config.limits.acceleration_scale,
+    }
+    for label, value in fractions.items():
+        if not 0 < value <= 1:
+            raise ConfigError(f"{label} must be in (0, 1], got {value!r}")
+    if config.learner.start_method not in ("spawn", "forkserver"):
+        raise ConfigError("learner.start_method must be spawn or forkserver")
+    if not 0 <= config.learner.nice <= 19:
+        raise ConfigError("learner.nice must be in 0..19")
+    if not 0 < config.preview.port < 65536:
+        raise ConfigError(f"preview.port must be a TCP port, got {config.preview.port}")
+    return config
+
+
+def default_toml() -> str:
+    """The default configuration as commented TOML (``skillcell config --default``)."""
+    return to_toml(Config())
+
+
+_COMMENTS = {
+    "service": "Cell identity and where data lives.",
+    "zenoh": "Zenoh session. config_file: a full json5 Zenoh config (TLS, access control).",
+    "recorder": "Tracker sample validation and batching to disk.",
+    "learner": "Learning worker processes.",
+    "robot": "Robot and execution (read by the executor).",
+    "limits": "Joint limits applied to setpoints (read by the executor).",
+    "preview": "meshcat preview; binds loopback unless host says otherwise.",
+}
+
+
+def to_toml(config: Config) -> str:
+    """Serialize ``config`` (known sections) as TOML that :func:`load` reads back."""
+    lines: list[str] = []
+    for name in _SECTION_TYPES:
+        lines.append(f"# {_COMMENTS[name]}")
+        lines.append(f"[{name}]")
+        for key, value in dataclasses.asdict(getattr(config, name)).items():
+            lines.append(f"{key} = {_toml_value(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{escaped}"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")

@@ -1,0 +1,202 @@
+"""The skill library's queryables, and store records as messages.
+
+Keys (see proto/keys.py and docs/service.md):
+
+- ``<prefix>/skills`` → SkillList (latest version per skill; ``?all=true`` every version)
+- ``<prefix>/skills/<name>`` → Skill (``?version=N``, ``?trajectory=true``);
+  ``?delete=<version>`` deletes that version and answers the deleted Skill summary
+- ``<prefix>/demos`` and ``<prefix>/demos/<skill>`` → DemoList (``?state=complete``...);
+  ``?delete=<demo id>`` deletes a finished demo and answers a DemoList with it
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from google.protobuf import json_format
+
+from proto import skillcell_pb2 as pb
+from proto.keys import PARAM_ALL_VERSIONS, PARAM_DELETE, PARAM_STATE, PARAM_TRAJECTORY
+from proto.keys import PARAM_VERSION as PARAM_VER
+from service.node import ServiceError, bad_request, not_found
+from service.store import DEMO_STATES, DemoRecord, NotFoundError, SkillRecord, Store
+
+if TYPE_CHECKING:
+    from learning.skill import GeneralizedTrajectory
+    from service.node import Request, ServiceContext
+
+_STATE_ENUM = {
+    "recording": pb.RECORDING,
+    "complete": pb.COMPLETE,
+    "incomplete": pb.INCOMPLETE,
+    "discarded": pb.DISCARDED,
+}
+
+
+def demo_message(record: DemoRecord) -> pb.Demo:
+    quality = pb.DemoQuality()
+    json_format.ParseDict(record.quality, quality, ignore_unknown_fields=True)
+    return pb.Demo(
+        id=record.id,
+        skill=record.skill,
+        tool=record.tool,
+        state=_STATE_ENUM[record.state],
+        started=record.started,
+        ended=record.ended,
+        n_samples=record.n_samples,
+        duration=record.duration,
+        quality=quality,
+        note=record.note,
+    )
+
+
+def summary_message(record: SkillRecord) -> pb.SkillSummary:
+    return pb.SkillSummary(
+        name=record.name,
+        version=record.version,
+        created=record.created,
+        demo_ids=list(record.demo_ids),
+        features=record.features,
+        crf_mean=record.crf_mean,
+        crf_std=record.crf_std,
+        n_versions=record.n_versions,
+        duration=record.duration,
+        n_keypoints=record.n_keypoints,
+    )
+
+
+def report_message(record: SkillRecord) -> pb.LearnReport:
+    report = record.report
+    message = pb.LearnReport(
+        skill=record.name,
+        version=record.version,
+        features=report.features,
+        n_demos=report.n_demos,
+        n_keypoints=report.n_keypoints,
+        n_states=report.n_states,
+        crf=pb.ClassificationRate(
+            per_demo=list(report.crf.per_demo), mean=report.crf.mean, std=report.crf.std
+        ),
+        reference_demo=report.reference_demo,
+        demo_ids=list(record.demo_ids),
+        warnings=list(report.warnings),
+        task=record.task,
+    )
+    if report.hmm is not None:
+        message.hmm.CopyFrom(
+            pb.ClassificationRate(
+                per_demo=list(report.hmm.per_demo), mean=report.hmm.mean, std=report.hmm.std
+            )
+        )
+    for demo_id, times in zip(record.demo_ids, report.keypoint_times, strict=False):
+        message.keypoints.add(demo_id=demo_id, times=list(times))
+    for step, seconds in report.seconds.items():
+        message.seconds[step] = float(seconds)
+    return message
+
+
+def trajectory_messages(trajectory: GeneralizedTrajectory) -> tuple[pb.Trajectory, pb.KeyPoints]:
+    path = pb.Trajectory(
+        times=trajectory.times.tolist(),
+        positions=trajectory.positions.ravel().tolist(),
+        orientations=[] if trajectory.orientations is None
+        else trajectory.orientations.ravel().tolist(),
+    )
+    keypoints = pb.KeyPoints(
+        times=trajectory.keypoint_times.tolist(),
+        positions=trajectory.keypoint_positions.ravel().tolist(),
+    )
+    return path, keypoints
+
+
+def skill_message(store: Store, record: SkillRecord, with_trajectory: bool) -> pb.Skill:
+    message = pb.Skill(summary=summary_message(record), report=report_message(record))
+    if with_trajectory:
+        path, keypoints = trajectory_messages(store.get_trajectory(record.name, record.version))
+        message.trajectory.CopyFrom(path)
+        message.keypoints.CopyFrom(keypoints)
+    return message
+
+
+class Library:
+    """Component: skill-library and demo-list queryables."""
+
+    name = "library"
+
+    def start(self, ctx: ServiceContext) -> None:
+        self._ctx = ctx
+        self._store = ctx.store
+        keys = ctx.keys
+        ctx.declare_queryable(keys.skills, self._on_skills, source=self.name)
+        ctx.declare_queryable(keys.skill_any, self._on_skill, source=self.name)
+        ctx.declare_queryable(keys.demos, self._on_demos, source=self.name)
+        ctx.declare_queryable(keys.demos_of_any, self._on_demos, source=self.name)
+
+    def close(self) -> None:
+        """Nothing to stop: the context undeclares the queryables."""
+
+    # --- skills -----------------------------------------------------------------------------
+    def _on_skills(self, request: Request) -> pb.SkillList:
+        records = self._store.list_skills(all_versions=request.flag(PARAM_ALL_VERSIONS))
+        return pb.SkillList(skills=[summary_message(r) for r in records])
+
+    def _on_skill(self, request: Request) -> pb.Skill | None:
+        name = self._ctx.keys.skill_of_key(request.key)
+        if name is None or "*" in name:
+            raise bad_request(f"{request.key}: ask for one skill by name, without wildcards")
+        delete = request.integer(PARAM_DELETE)
+        if PARAM_DELETE in request.parameters and delete is None:
+            raise bad_request("delete needs a version: ?delete=<version>")
+        try:
+            if delete is not None:
+                record = self._store.delete_skill(name, delete)
+                self._ctx.events.info(
+                    self.name, "skill.deleted", f"deleted skill {name} version {delete}",
+                    skill=name, version=delete,
+                )
+                return pb.Skill(summary=summary_message(record))
+            record = self._store.get_skill(name, request.integer(PARAM_VER))
+            return skill_message(self._store, record, request.flag(PARAM_TRAJECTORY))
+        except NotFoundError as exc:
+            raise not_found(str(exc), skill=name) from exc
+
+    # --- demos ------------------------------------------------------------------------------
+    def _on_demos(self, request: Request) -> pb.DemoList | None:
+        keys = self._ctx.keys
+        skill: str | None = None
+        if request.key != keys.demos:
+            skill = keys.skill_of_demos_key(request.key)
+            if skill is None:
+                # <prefix>/demos/record belongs to the recorder; a wildcard is not a skill.
+                request.ignore()
+                return None
+            if "*" in skill:
+                raise bad_request(f"{request.key}: name one skill, without wildcards")
+        delete = request.integer(PARAM_DELETE)
+        if PARAM_DELETE in request.parameters and delete is None:
+            raise bad_request("delete needs a demo id: ?delete=<id>")
+        if delete is not None:
+            return pb.DemoList(demos=[self._delete_demo(delete, skill)])
+        state = request.parameters.get(PARAM_STATE) or None
+        if state is not None and state not in DEMO_STATES:
+            raise bad_request(
+                f"unknown demo state {state!r}; expected one of {', '.join(DEMO_STATES)}"
+            )
+        records = self._store.list_demos(skill=skill, state=state)
+        return pb.DemoList(demos=[demo_message(r) for r in records])
+
+    def _delete_demo(self, demo_id: int, skill: str | None) -> pb.Demo:
+        try:
+            demo = self._store.get_demo(demo_id)
+            if skill is not None and demo.skill != skill:
+                raise not_found(f"demo {demo_id} belongs to skill {demo.skill}, not {skill}")
+            deleted = self._store.delete_demo(demo_id)
+        except NotFoundError as exc:
+            raise not_found(str(exc)) from exc
+        except ValueError as exc:
+            raise ServiceError(pb.ErrorReply.BUSY, str(exc)) from exc
+        self._ctx.events.info(
+            self.name, "demo.deleted", f"deleted demo {demo_id} of {deleted.skill}",
+            demo_id=demo_id, skill=deleted.skill,
+        )
+        return demo_message(deleted)

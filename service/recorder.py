@@ -1,0 +1,428 @@
+"""Records tracker streams into demonstrations.
+
+``<prefix>/demos/record`` (RecordRequest START / STOP / DISCARD for a skill and tool) opens and
+closes a recording; while one is open, the tool's samples from ``<prefix>/tracker/<tool>/pose``
+are validated and appended to the store. The Zenoh callbacks only hand work to one writer thread
+through a queue (they never touch SQLite); record commands travel the same queue, so a STOP is
+handled after every sample that arrived before it. Samples reach disk every
+``recorder.flush_interval_s`` or ``recorder.flush_samples`` samples, one transaction per batch.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import zenoh
+
+from proto import codec
+from proto import skillcell_pb2 as pb
+from proto.keys import InvalidNameError, check_name, check_skill_name
+from service.config import RecorderSection
+from service.events import RateLimiter
+from service.library import demo_message
+from service.node import ServiceError, bad_request
+from service.store import SampleBatch, SampleRow, Store
+
+if TYPE_CHECKING:
+    from service.node import Request, ServiceContext
+
+MAX_GAPS_LISTED = 50
+_STOP = object()
+
+
+@dataclass
+class SampleCheck:
+    """Validation of one tracker sample against the recording's history."""
+
+    row: SampleRow | None  # None when rejected
+    reason: str = ""       # rejection reason, or "" when valid
+    gap: float = 0.0       # seconds since the previous valid sample when it is a gap
+
+
+@dataclass
+class Recording:
+    """One open recording (writer-thread state)."""
+
+    demo_id: int
+    skill: str
+    tool: str
+    limits: RecorderSection
+    n_valid: int = 0
+    first_time: float = math.nan
+    last_time: float = math.nan
+    n_received: int = 0
+    n_missing_orientation: int = 0
+    reasons: Counter[str] = field(default_factory=Counter)
+    n_duplicate: int = 0
+    n_out_of_order: int = 0
+    n_invalid: int = 0
+    gaps: list[tuple[float, float]] = field(default_factory=list)
+    n_gaps: int = 0
+    max_gap: float = 0.0
+    pending: list[SampleRow] = field(default_factory=list)
+
+    @property
+    def n_rejected(self) -> int:
+        return self.n_invalid + self.n_duplicate + self.n_out_of_order
+
+    @property
+    def duration(self) -> float:
+        return 0.0 if self.n_valid == 0 else self.last_time - self.first_time
+
+    def check(self, sample: pb.TrackerSample) -> SampleCheck:
+        """Validate ``sample``; a valid one becomes the next row."""
+        t = sample.time
+        if not math.isfinite(t):
+            return SampleCheck(None, "non-finite time stamp")
+        if not sample.HasField("position"):
+            return SampleCheck(None, "missing position")
+        p = sample.position
+        x, y, z = p.x, p.y, p.z
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return SampleCheck(None, "non-finite position")
+        if math.sqrt(x * x + y * y + z * z) >= self.limits.max_position_m:
+            return SampleCheck(
+                None, f"position beyond {self.limits.max_position_m:g} m (wrong units?)"
+            )
+        quat: tuple[Any, Any, Any, Any] = (None, None, None, None)
+        if sample.HasField("orientation"):
+            q = sample.orientation
+            norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+            if not math.isfinite(norm):
+                return SampleCheck(None, "non-finite orientation")
+            if norm < 1e-3:
+                return SampleCheck(None, "zero quaternion")
+            quat = (q.x / norm, q.y / norm, q.z / norm, q.w / norm)
+        if self.n_valid:
+            dt = t - self.last_time
+            if dt == 0:
+                return SampleCheck(None, "duplicate time stamp")
+            if dt < 0:
+                return SampleCheck(None, "time stamp before the previous sample")
+        quality = sample.quality if sample.HasField("quality") else None
+        row = (self.n_valid, t, x, y, z, *quat, quality)
+        gap = 0.0
+        if self.n_valid:
+            dt = t - self.last_time
+            if dt > self.limits.gap_factor / self.limits.nominal_rate_hz:
+                gap = dt
+        return SampleCheck(row, "", gap)
+
+    def accept(self, sample: pb.TrackerSample) -> str:
+        """Count and keep ``sample`` if valid; return the rejection reason or ""."""
+        self.n_received += 1
+        result = self.check(sample)
+        if result.row is None:
+            self.reject(result.reason)
+            return result.reason
+        if result.gap:
+            self.n_gaps += 1
+            self.max_gap = max(self.max_gap, result.gap)
+            if len(self.gaps) < MAX_GAPS_LISTED:
+                self.gaps.append((self.last_time, result.gap))
+        if result.row[5] is None:
+            self.n_missing_orientation += 1
+        if self.n_valid == 0:
+            self.first_time = sample.time
+        self.last_time = sample.time
+        self.n_valid += 1
+        self.pending.append(result.row)
+        return ""
+
+    def reject(self, reason: str) -> None:
+        self.reasons[reason] += 1
+        if reason == "duplicate time stamp":
+            self.n_duplicate += 1
+        elif reason == "time stamp before the previous sample":
+            self.n_out_of_order += 1
+        else:
+            self.n_invalid += 1
+
+    def quality(self, note: str = "") -> dict[str, Any]:
+        """Fields of DemoQuality (proto JSON names)."""
+        return {
+            "n_received": self.n_received,
+            "n_invalid": self.n_invalid,
+            "n_duplicate": self.n_duplicate,
+            "n_out_of_order": self.n_out_of_order,
+            "n_gaps": self.n_gaps,
+            "max_gap": self.max_gap,
+            "gaps": [{"start": s, "duration": d} for s, d in self.gaps],
+            "reasons": dict(self.reasons),
+            "n_missing_orientation": self.n_missing_orientation,
+            "note": note,
+        }
+
+
+class Recorder:
+    """Component: the record queryable, the tracker subscriber and the writer thread."""
+
+    name = "recorder"
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        # Tools whose samples the callback forwards: read by Zenoh's thread, changed under GIL.
+        self._forward: set[str] = set()
+        self._recordings: dict[str, Recording] = {}  # writer thread owns it
+        self._thread: threading.Thread | None = None
+        self._rate = RateLimiter(1.0)
+        self.n_received = 0
+        self.n_ignored = 0
+        self.n_flushes = 0
+
+    # --- life cycle -------------------------------------------------------------------------
+    def start(self, ctx: ServiceContext) -> None:
+        self._ctx = ctx
+        self._store: Store = ctx.store
+        self._limits = ctx.config.recorder
+        head = f"{ctx.keys.prefix}/tracker/"
+        self._head_len = len(head)
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._thread.start()
+        ctx.declare_subscriber(ctx.keys.tracker_pose_all, self._on_sample)
+        ctx.declare_queryable(ctx.keys.record, self._on_record, source=self.name)
+
+    def close(self) -> None:
+        if self._thread is None:
+            return
+        self._queue.put(_STOP)
+        self._thread.join(timeout=1.5)
+        self._thread = None
+
+    def contribute_status(self, status: pb.ServiceStatus) -> None:
+        for recording in list(self._recordings.values()):
+            status.recordings.add(
+                tool=recording.tool,
+                skill=recording.skill,
+                demo_id=recording.demo_id,
+                n_samples=recording.n_valid,
+                n_rejected=recording.n_rejected,
+            )
+        component = status.components.add(name=self.name)
+        component.details["samples_received"] = str(self.n_received)
+        component.details["samples_ignored"] = str(self.n_ignored)
+        component.details["queue_depth"] = str(self._queue.qsize())
+        component.details["flushes"] = str(self.n_flushes)
+
+    # --- Zenoh callbacks (fast: no SQLite, no decoding) ------------------------------------
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        tool = key[self._head_len : -5]  # "<prefix>/tracker/<tool>/pose"
+        self.n_received += 1
+        if tool in self._forward:
+            self._queue.put((tool, sample.payload.to_bytes(), str(sample.encoding)))
+        else:
+            self.n_ignored += 1
+
+    def _on_record(self, request: Request) -> None:
+        if not request.is_concrete:
+            raise bad_request("record requests need the concrete key, no wildcards")
+        message = request.message(pb.RecordRequest)
+        try:
+            check_name("tool", message.tool)
+            if message.action == pb.RecordRequest.START:
+                check_skill_name(message.skill)
+        except InvalidNameError as exc:
+            raise bad_request(str(exc)) from exc
+        if message.action not in (
+            pb.RecordRequest.START, pb.RecordRequest.STOP, pb.RecordRequest.DISCARD
+        ):
+            raise bad_request("RecordRequest.action must be START, STOP or DISCARD")
+        if message.action == pb.RecordRequest.START:
+            self._forward.add(message.tool)  # samples from now on reach the writer
+        self._queue.put((None, request.defer(), message))
+
+    # --- writer thread ----------------------------------------------------------------------
+    def _run(self) -> None:
+        interval = self._limits.flush_interval_s
+        batch_size = self._limits.flush_samples
+        pending = 0
+        deadline = math.inf
+        while True:
+            timeout = max(0.0, deadline - time.monotonic()) if pending else None
+            try:
+                item = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                self._flush()
+                self._shutdown_recordings()
+                return
+            if item is not None:
+                tool, payload, extra = item
+                try:
+                    if tool is None:
+                        if self._flush():
+                            pending = 0
+                        self._command(payload, extra)
+                        continue
+                    if self._sample(tool, payload, extra):
+                        if pending == 0:
+                            deadline = time.monotonic() + interval
+                        pending += 1
+                except Exception as exc:  # keep the writer alive whatever happens
+                    self._ctx.events.error(
+                        self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
+                    )
+            due = pending >= batch_size or time.monotonic() >= deadline
+            if pending and due and self._flush():
+                pending = 0
+
+    def _sample(self, tool: str, payload: bytes, encoding: str) -> bool:
+        """Handle one sample; True when a row was added."""
+        recording = self._recordings.get(tool)
+        if recording is None:
+            self.n_ignored += 1
+            return False
+        try:
+            sample = codec.decode(payload, encoding, pb.TrackerSample)
+        except codec.CodecError as exc:
+            recording.n_received += 1
+            recording.reject("undecodable payload")
+            self._warn_rejected(recording, f"undecodable payload: {exc}")
+            return False
+        reason = recording.accept(sample)
+        if reason:
+            self._warn_rejected(recording, reason)
+            return False
+        return True
+
+    def _warn_rejected(self, recording: Recording, reason: str) -> None:
+        allowed, held = self._rate.allow(f"reject/{recording.tool}")
+        if allowed:
+            self._ctx.events.warning(
+                self.name,
+                "record.sample_rejected",
+                f"tool {recording.tool}: sample rejected: {reason}",
+                tool=recording.tool,
+                demo_id=recording.demo_id,
+                reason=reason,
+                n_rejected=recording.n_rejected,
+                held_back=held,
+            )
+
+    def _flush(self) -> bool:
+        """Write pending rows of every recording in one transaction; False if it failed."""
+        batch = SampleBatch()
+        for recording in self._recordings.values():
+            if recording.pending:
+                batch.rows[recording.demo_id] = recording.pending
+                batch.progress[recording.demo_id] = (
+                    recording.n_valid, recording.duration, recording.quality()
+                )
+        if not batch.rows:
+            return True
+        try:
+            self._store.write_batch(batch)
+        except Exception as exc:  # keep the rows: retried at the next flush
+            self._ctx.events.error(
+                self.name, "record.write_failed", f"samples not written yet: {exc}"
+            )
+            return False
+        for recording in self._recordings.values():
+            if recording.pending:
+                recording.pending = []
+        self.n_flushes += 1
+        return True
+
+    def _command(self, request: Request, message: pb.RecordRequest) -> None:
+        try:
+            if message.action == pb.RecordRequest.START:
+                reply = self._start_recording(message)
+            else:
+                reply = self._finish_recording(message)
+        except ServiceError as exc:
+            request.error(exc.code, exc.message, **exc.details)
+            return
+        except Exception as exc:
+            request.error(pb.ErrorReply.INTERNAL, f"{type(exc).__name__}: {exc}")
+            raise
+        request.reply(reply)
+
+    def _start_recording(self, message: pb.RecordRequest) -> pb.RecordReply:
+        current = self._recordings.get(message.tool)
+        if current is not None:
+            raise ServiceError(
+                pb.ErrorReply.BUSY,
+                f"tool {message.tool} is already recording demo {current.demo_id} for skill "
+                f"{current.skill}; stop or discard it first",
+                demo_id=current.demo_id,
+            )
+        demo_id = self._store.create_demo(message.skill, message.tool, message.note)
+        recording = Recording(demo_id, message.skill, message.tool, self._limits)
+        self._recordings[message.tool] = recording
+        self._forward.add(message.tool)
+        self._ctx.events.info(
+            self.name, "record.started",
+            f"recording demo {demo_id} of {message.skill} with tool {message.tool}",
+            demo_id=demo_id, skill=message.skill, tool=message.tool,
+        )
+        return pb.RecordReply(
+            accepted=True,
+            demo_id=demo_id,
+            state=pb.RECORDING,
+            demo=demo_message(self._store.get_demo(demo_id)),
+            message=f"recording demo {demo_id}",
+        )
+
+    def _finish_recording(self, message: pb.RecordRequest) -> pb.RecordReply:
+        recording = self._recordings.get(message.tool)
+        if recording is None:
+            raise ServiceError(
+                pb.ErrorReply.NOT_FOUND, f"tool {message.tool} is not recording"
+            )
+        if message.skill and message.skill != recording.skill:
+            raise ServiceError(
+                pb.ErrorReply.BAD_REQUEST,
+                f"tool {message.tool} records skill {recording.skill}, not {message.skill}",
+            )
+        discard = message.action == pb.RecordRequest.DISCARD
+        note = ""
+        if discard:
+            state = "discarded"
+        elif recording.n_valid < 2:
+            state = "incomplete"
+            note = f"too few valid samples ({recording.n_valid}); a demo needs at least 2"
+        else:
+            state = "complete"
+        self._end(recording, state, note)
+        demo = self._store.get_demo(recording.demo_id)
+        counts = (
+            f"{recording.n_valid} samples, {recording.n_rejected} rejected, "
+            f"{recording.n_gaps} gaps"
+        )
+        self._ctx.events.info(
+            self.name, f"record.{state}",
+            f"demo {recording.demo_id} of {recording.skill} {state}: {counts}",
+            demo_id=recording.demo_id, skill=recording.skill, tool=recording.tool,
+            n_samples=recording.n_valid, n_rejected=recording.n_rejected,
+            n_gaps=recording.n_gaps,
+        )
+        return pb.RecordReply(
+            accepted=True,
+            demo_id=recording.demo_id,
+            state=demo_message(demo).state,
+            demo=demo_message(demo),
+            message=f"demo {recording.demo_id} {state}: {counts}" + (f" ({note})" if note else ""),
+        )
+
+    def _end(self, recording: Recording, state: str, note: str) -> None:
+        self._forward.discard(recording.tool)
+        self._store.finish_demo(
+            recording.demo_id, state, recording.n_valid, recording.duration,
+            recording.quality(note),
+        )
+        del self._recordings[recording.tool]
+
+    def _shutdown_recordings(self) -> None:
+        for recording in list(self._recordings.values()):
+            try:
+                self._end(recording, "incomplete", "the service stopped while recording")
+            except Exception as exc:  # recovery at the next start marks it incomplete
+                self._ctx.events.error(self.name, "record.write_failed", str(exc))

@@ -1,0 +1,91 @@
+"""The one place that builds ``zenoh.Config`` for the service and for client commands."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from service.config import ConfigError, ZenohSection
+
+
+def _insert(conf: zenoh.Config, key: str, value: object) -> None:
+    conf.insert_json5(key, json.dumps(value))
+
+
+def _base(settings: ZenohSection) -> zenoh.Config:
+    if settings.config_file:
+        path = Path(settings.config_file).expanduser()
+        if not path.is_file():
+            raise ConfigError(f"zenoh.config_file {path} not found")
+        try:
+            return zenoh.Config.from_file(str(path))
+        except zenoh.ZError as exc:
+            raise ConfigError(f"zenoh.config_file {path} is not a Zenoh config: {exc}") from exc
+    conf = zenoh.Config()
+    _insert(conf, "scouting/multicast/enabled", settings.multicast_scouting)
+    return conf
+
+
+def service_config(
+    settings: ZenohSection,
+    *,
+    listen: Sequence[str] | None = None,
+    connect: Sequence[str] | None = None,
+) -> zenoh.Config:
+    """The service's session config: mode, listen and connect endpoints, scouting.
+
+    ``listen``/``connect`` (command line) override the section; with a ``config_file`` the
+    file's own endpoints stay unless overridden.
+    """
+    conf = _base(settings)
+    from_file = bool(settings.config_file)
+    if not from_file:
+        _insert(conf, "mode", settings.mode)
+    listen_eps = list(listen) if listen is not None else (None if from_file else settings.listen)
+    connect_eps = (
+        list(connect) if connect is not None else (None if from_file else settings.connect)
+    )
+    if listen_eps is not None:
+        _insert(conf, "listen/endpoints", listen_eps)
+    if connect_eps is not None:
+        _insert(conf, "connect/endpoints", connect_eps)
+    return conf
+
+
+def client_config(
+    settings: ZenohSection,
+    *,
+    connect: Sequence[str] | None = None,
+    timeout_s: float | None = None,
+) -> zenoh.Config:
+    """A client command's session: a peer that opens no listener and connects to the service.
+
+    By default it connects to the service's first listen endpoint. ``zenoh.open`` fails with a
+    clear error when no endpoint answers within ``timeout_s``.
+    """
+    conf = _base(settings)
+    if not settings.config_file:
+        _insert(conf, "mode", "peer")
+    endpoints = list(connect) if connect else (settings.connect or settings.listen)
+    if not endpoints:
+        raise ConfigError("no endpoint to connect to: pass --connect or set zenoh.listen")
+    _insert(conf, "listen/endpoints", [])
+    _insert(conf, "connect/endpoints", endpoints)
+    timeout = settings.connect_timeout_s if timeout_s is None else timeout_s
+    _insert(conf, "connect/timeout_ms", int(timeout * 1000))
+    _insert(conf, "connect/exit_on_failure", True)
+    return conf
+
+
+def endpoints_of(conf: zenoh.Config, what: str) -> list[str]:
+    """The listen or connect endpoints a config holds (``what`` is "listen" or "connect")."""
+    try:
+        value = json.loads(conf.get_json(f"{what}/endpoints"))
+    except (zenoh.ZError, ValueError):
+        return []
+    if isinstance(value, dict):  # per-mode form {"peer": [...], "router": [...]}
+        value = value.get("peer", []) + value.get("router", []) + value.get("client", [])
+    return [str(v) for v in value or []]
