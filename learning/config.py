@@ -1,0 +1,117 @@
+"""Settings of the learning pipeline, with the paper's presets per task."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from learning.features import parse_feature_groups
+
+
+@dataclass(frozen=True)
+class LearnConfig:
+    """Everything :func:`learning.pipeline.learn_skill` can be told.
+
+    Attributes
+    ----------
+    features : str
+        Observed feature groups, comma separated: ``"pos"``, ``"vel"``, ``"orient"`` (twist of
+        the tool about its own axis), e.g. ``"pos,vel"``; ``"all"`` = ``"pos,vel,orient"``.
+    n_symbols : int
+        LBG symbols per observed feature (paper: 32 painting, 16 peening).
+    n_keypoint_clusters : int
+        LBG clusters of [x, y, z, vx, vy, vz] for the initial key points (32 painting, 4 peening).
+    min_dwell_s : float
+        Cluster-label runs shorter than this are merged into the preceding run before the
+        transitions are read off (tracker noise makes labels flicker at cluster borders).
+    keypoint_time_band : float
+        Two demos' transition events may only be matched when their normalized times (t / T)
+        differ by at most this fraction.
+    velocity_window_s : float
+        Savitzky–Golay window for velocities from positions.
+    context : int
+        Neighbouring-sample symbol columns: symbols of o_{t-k} and o_{t+k} for k = 1..context
+        (0 = the paper's plain symbols).
+    context_step : int
+        Samples between neighbouring observations used as context (k × step).
+    continuous : bool
+        Add the normalized features as continuous CRF state features (Vail et al.).
+    observation_transitions : bool
+        Observation-dependent CRF transition features.
+    l2 : float or None
+        L2 strength of the CRF; None = the CRF's default.
+    crf_max_iter : int
+        L-BFGS iteration cap.
+    decode : {"marginal", "viterbi"}
+        Labeling by maximal marginals (paper) or Viterbi.
+    run_hmm : bool
+        Also run the HMM baseline (leave-one-out) for comparison.
+    n_jobs : int
+        Threads for the leave-one-out folds.
+    dtw_band : float or None
+        Sakoe–Chiba band as a fraction of the longer sequence; None = unconstrained.
+    points_per_segment : int
+        Extra points between consecutive key points pooled into the spline (0 = key points only,
+        as in the paper). They are taken at the same fraction of each demo's key-point segment, so
+        they correspond across demos, and are weighted by their own inverse variance.
+    """
+
+    features: str = "pos,vel"
+    n_symbols: int = 32
+    n_keypoint_clusters: int = 32
+    min_dwell_s: float = 0.1
+    keypoint_time_band: float = 0.15
+    velocity_window_s: float = 0.15
+    context: int = 0
+    context_step: int = 5
+    continuous: bool = False
+    observation_transitions: bool = False
+    l2: float | None = None
+    crf_max_iter: int = 200
+    decode: str = "marginal"
+    run_hmm: bool = True
+    n_jobs: int = 2
+    dtw_band: float | None = 0.2
+    points_per_segment: int = 8
+
+    def __post_init__(self) -> None:
+        parse_feature_groups(self.features)
+        if self.n_symbols < 2:
+            raise ValueError(f"n_symbols must be at least 2, got {self.n_symbols}")
+        if self.n_keypoint_clusters < 2:
+            raise ValueError(
+                f"n_keypoint_clusters must be at least 2, got {self.n_keypoint_clusters}"
+            )
+        if self.decode not in ("marginal", "viterbi"):
+            raise ValueError(f"decode must be 'marginal' or 'viterbi', got {self.decode!r}")
+        if self.context < 0 or self.context_step < 1:
+            raise ValueError("context must be >= 0 and context_step >= 1")
+        if not 0.0 < self.keypoint_time_band <= 1.0:
+            raise ValueError("keypoint_time_band must be in (0, 1]")
+        if self.dtw_band is not None and not 0.0 < self.dtw_band <= 1.0:
+            raise ValueError("dtw_band must be in (0, 1] or None")
+        if self.points_per_segment < 0:
+            raise ValueError("points_per_segment must be >= 0")
+
+    @property
+    def rich(self) -> bool:
+        """Whether any feature beyond the paper's plain symbols is on."""
+        return self.context > 0 or self.continuous or self.observation_transitions
+
+    def with_options(self, **changes: object) -> LearnConfig:
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+    def plain(self) -> LearnConfig:
+        """The paper's model: plain symbol state features and transitions only."""
+        return replace(self, context=0, continuous=False, observation_transitions=False)
+
+    @classmethod
+    def for_task(cls, task: str, **changes: object) -> LearnConfig:
+        """The paper's settings for ``"painting"`` or ``"peening"``, then ``changes``."""
+        presets = {
+            "painting": {"n_symbols": 32, "n_keypoint_clusters": 32},
+            "peening": {"n_symbols": 16, "n_keypoint_clusters": 4},
+        }
+        if task not in presets:
+            raise ValueError(f"unknown task preset {task!r}; expected painting or peening")
+        return cls(**{**presets[task], **changes})

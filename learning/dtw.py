@@ -1,0 +1,153 @@
+"""Multidimensional dynamic time warping, and mapping times onto a reference time line.
+
+The O(n·m) dynamic programme is compiled with numba: its cell-to-cell dependency leaves no
+vectorizable axis in numpy (an anti-diagonal sweep would be O(n + m) Python steps of unequal
+length). An optional Sakoe–Chiba band restricts the search to |j - i·(m-1)/(n-1)| <= w cells,
+which makes it O(n·w) and keeps the alignment from wandering far off the diagonal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class Alignment:
+    """A DTW alignment of a query sequence to a reference sequence.
+
+    Attributes
+    ----------
+    path : array of int, shape (n_pairs, 2)
+        Matched (query index, reference index) pairs from (0, 0) to (n - 1, m - 1), each index
+        non-decreasing, steps of (1, 0), (0, 1) or (1, 1).
+    cost : float
+        Sum of the Euclidean distances along the path.
+    """
+
+    path: np.ndarray
+    cost: float
+
+    def reference_index(self, n_query: int) -> np.ndarray:
+        """For each query sample, the mean reference index it is matched to.
+
+        Returns
+        -------
+        array, shape (n_query,)
+            Fractional reference indices, non-decreasing.
+        """
+        sums = np.bincount(self.path[:, 0], weights=self.path[:, 1], minlength=n_query)
+        counts = np.bincount(self.path[:, 0], minlength=n_query)
+        return sums / counts
+
+    def map_times(
+        self, query_times: np.ndarray, reference_times: np.ndarray, times: np.ndarray
+    ) -> np.ndarray:
+        """Map times of the query's time line onto the reference time line.
+
+        Parameters
+        ----------
+        query_times : array, shape (n,)
+            The query's sample times.
+        reference_times : array, shape (m,)
+            The reference's sample times.
+        times : array, shape (k,)
+            Times on the query's time line (e.g. its key points).
+
+        Returns
+        -------
+        array, shape (k,)
+        """
+        index = np.interp(times, query_times, self.reference_index(query_times.shape[0]))
+        return np.interp(index, np.arange(reference_times.shape[0]), reference_times)
+
+
+def dtw(query: np.ndarray, reference: np.ndarray, *, band: float | None = None) -> Alignment:
+    """Align ``query`` to ``reference`` by DTW with Euclidean local cost.
+
+    Parameters
+    ----------
+    query : array, shape (n, n_dims) or (n,)
+    reference : array, shape (m, n_dims) or (m,)
+    band : float, optional
+        Sakoe–Chiba half-width as a fraction of max(n, m); None searches the whole matrix.
+
+    Returns
+    -------
+    Alignment
+    """
+    a = _as_2d(query)
+    b = _as_2d(reference)
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(f"dimension mismatch: query {a.shape[1]}, reference {b.shape[1]}")
+    if a.shape[0] == 0 or b.shape[0] == 0:
+        raise ValueError("DTW needs non-empty sequences")
+    n, m = a.shape[0], b.shape[0]
+    if band is None:
+        width = max(n, m)
+    else:
+        # Wide enough that neighbouring rows' windows connect, whatever the length ratio.
+        width = max(int(np.ceil(band * max(n, m))), int(np.ceil(max(n, m) / min(n, m))) + 1)
+    path, cost = _dtw_kernel(a, b, width)
+    return Alignment(path=path, cost=float(cost))
+
+
+def _as_2d(x: np.ndarray) -> np.ndarray:
+    x = np.ascontiguousarray(x, dtype=float)
+    return x[:, None] if x.ndim == 1 else x
+
+
+@numba.njit(cache=True, nogil=True)
+def _dtw_kernel(a, b, width):  # pragma: no cover - compiled
+    n, m = a.shape[0], b.shape[0]
+    slope = (m - 1) / (n - 1) if n > 1 else 0.0
+    acc = np.full((n, m), np.inf)
+    for i in range(n):
+        centre = i * slope
+        lo = max(0, int(np.floor(centre - width)))
+        hi = min(m - 1, int(np.ceil(centre + width)))
+        for j in range(lo, hi + 1):
+            d = 0.0
+            for k in range(a.shape[1]):
+                diff = a[i, k] - b[j, k]
+                d += diff * diff
+            d = np.sqrt(d)
+            if i == 0 and j == 0:
+                acc[i, j] = d
+                continue
+            best = np.inf
+            if i > 0 and acc[i - 1, j] < best:
+                best = acc[i - 1, j]
+            if j > 0 and acc[i, j - 1] < best:
+                best = acc[i, j - 1]
+            if i > 0 and j > 0 and acc[i - 1, j - 1] < best:
+                best = acc[i - 1, j - 1]
+            acc[i, j] = d + best
+    # Trace back from the end, preferring the diagonal on ties.
+    path = np.empty((n + m, 2), dtype=np.intp)
+    i, j = n - 1, m - 1
+    count = 0
+    while True:
+        path[count, 0] = i
+        path[count, 1] = j
+        count += 1
+        if i == 0 and j == 0:
+            break
+        if i == 0:
+            j -= 1
+        elif j == 0:
+            i -= 1
+        else:
+            diag = acc[i - 1, j - 1]
+            up = acc[i - 1, j]
+            left = acc[i, j - 1]
+            if diag <= up and diag <= left:
+                i -= 1
+                j -= 1
+            elif up <= left:
+                i -= 1
+            else:
+                j -= 1
+    return path[:count][::-1].copy(), acc[n - 1, m - 1]
