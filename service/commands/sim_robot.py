@@ -14,7 +14,7 @@ import zenoh
 
 from robot.limits import JointLimits
 from robot.model import RobotModel, RobotModelError
-from service import config as service_config
+from service.client import add_client_arguments, load_client_config
 from service.sim_robot import SimRobotCore, run_sim_robot
 from service.zenoh_config import client_config
 
@@ -31,9 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "prints what it saw."
         ),
     )
-    parser.add_argument("--config", help="service TOML config (robot, rate, endpoints)")
     parser.add_argument("--robot", help="robot name (default: the config's, ur5)")
-    parser.add_argument("--connect", action="append", help="endpoint of the service")
     parser.add_argument("--rate", type=float, help="state rate in Hz (default: control rate)")
     parser.add_argument(
         "--lag-ms",
@@ -48,13 +46,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="hold when no setpoint arrives for this long during motion",
     )
     parser.add_argument("--home", help="start configuration, comma-separated joint values (rad)")
-    parser.add_argument("--json", action="store_true", help="print the final report as JSON")
+    add_client_arguments(parser)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        config = service_config.load(args.config)
+        config = load_client_config(args)
         model = RobotModel.load(args.robot or config.robot.name)
         home = (
             model.home if args.home is None else np.array([float(v) for v in args.home.split(",")])
