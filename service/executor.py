@@ -1,0 +1,820 @@
+"""Executing skills: the execute/stop/pause/resume queryables and the control-loop process.
+
+Two processes, so the setpoint stream never waits for Python work elsewhere in the service:
+
+- the **service process** (this module's :class:`Executor` component) answers the queries,
+  plans in a worker thread (IK of the whole path, limits and continuity verified, via
+  ``robot.planning.plan_motion``), publishes Events, and drives the preview;
+- the **control process** (:func:`control_process_main`) is spawned once when the service
+  starts. It owns its own Zenoh session, the declared setpoint publisher (congestion control
+  BLOCK, express, real-time priority) and a polled robot-state subscriber, and runs the
+  ruckig-based setpoint stream on a :class:`~service.control_loop.PacedLoop`. It talks to the
+  service process over a pipe: commands in, progress and outcomes out.
+
+The control process listens on a random loopback port of its own: two peers that only connect
+to the service would not reach each other, and gossip scouting lets the robot driver find it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import logging
+import multiprocessing
+import multiprocessing.connection
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from proto import codec
+from proto import skillcell_pb2 as pb
+from proto.keys import Keys
+from service.config import Config, ZenohSection
+from service.robot_feedback import FeedbackMonitor, JointFeedback, RobotFeedback
+
+log = logging.getLogger("skillcell")
+
+SOURCE = "executor"
+
+
+# ------------------------------------------------------------------------------ pipe messages
+
+
+@dataclass(frozen=True)
+class StartMotion:
+    execution_id: int
+    plan: Any  # robot.planning.MotionPlan, pickled across the pipe
+
+
+@dataclass(frozen=True)
+class MotionCommand:
+    """stop / pause / resume, answered by a CommandAck with the same token."""
+
+    action: str
+    token: int
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Shutdown:
+    pass
+
+
+@dataclass(frozen=True)
+class WorkerReady:
+    zid: str
+    listen: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class WorkerFailed:
+    message: str
+
+
+@dataclass(frozen=True)
+class CommandAck:
+    token: int
+    accepted: bool
+    reason: str = ""
+    stop_duration: float = 0.0
+
+
+@dataclass(frozen=True)
+class MotionUpdate:
+    """Progress (``phase`` approach / skill / stopping / paused) or the final outcome."""
+
+    execution_id: int
+    kind: str  # "started", "progress", "paused", "resumed", "stopping", "ended"
+    phase: str
+    time: float  # seconds of motion so far (setpoint time since start)
+    q: tuple[float, ...]
+    stats: dict[str, float | int]
+    outcome: str = ""  # for "ended": finished / stopped / failed
+    reason: str = ""
+    details: dict[str, str] = field(default_factory=dict)
+
+
+def decode_joint_state(payload: bytes, received_at: float) -> JointFeedback:
+    """A JointState payload as JointFeedback (raises ValueError when malformed)."""
+    message = pb.JointState()
+    try:
+        message.ParseFromString(payload)
+    except Exception as error:  # protobuf raises its own DecodeError type
+        raise ValueError(str(error)) from error
+    q = np.array(message.q, dtype=float)
+    qd = np.array(message.qd, dtype=float) if len(message.qd) else np.zeros_like(q)
+    return JointFeedback(
+        q=q, qd=qd, stamp=message.time, received_at=received_at,
+        names=tuple(message.joint_names),
+    )
+
+
+# ------------------------------------------------------------------------------ control process
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """Everything the control process needs, picklable (it is spawned, not forked)."""
+
+    zenoh: ZenohSection
+    connect: tuple[str, ...]
+    prefix: str
+    rate_hz: float
+    stale_feedback_s: float
+    joint_names: tuple[str, ...]
+    limits: Any  # robot.limits.JointLimits
+    spin_s: float = 0.0003
+    progress_interval_s: float = 0.05
+    listen_host: str = "127.0.0.1"
+
+
+def control_zenoh_config(settings: ControlSettings):
+    """The control process's session: connects like a client, listens on a free port."""
+    from service.zenoh_config import client_config
+
+    conf = client_config(settings.zenoh, connect=list(settings.connect) or None)
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/{settings.listen_host}:0"]))
+    return conf
+
+
+def control_process_main(settings: ControlSettings, conn: multiprocessing.connection.Connection):
+    """Entry point of the spawned control process."""
+    import zenoh
+
+    try:
+        session = zenoh.open(control_zenoh_config(settings))
+    except Exception as error:  # report instead of dying silently
+        conn.send(WorkerFailed(f"control process cannot open Zenoh: {error}"))
+        return
+    with session:
+        worker = ControlWorker(session, settings, conn)
+        try:
+            worker.serve()
+        finally:
+            worker.close()
+
+
+class ControlWorker:
+    """The control process: idle until a StartMotion, then one paced loop per motion."""
+
+    IDLE_POLL_S = 0.01
+
+    def __init__(self, session, settings: ControlSettings, conn) -> None:
+        import zenoh
+
+        self.session = session
+        self.settings = settings
+        self.conn = conn
+        keys = Keys(settings.prefix)
+        self.publisher = session.declare_publisher(
+            keys.robot_setpoint,
+            encoding=codec.encoding_for(pb.JointSetpoint),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+        self.monitor = FeedbackMonitor(settings.stale_feedback_s, n_joints=len(settings.joint_names))
+        self.feedback = RobotFeedback(
+            session, keys.robot_state, self.monitor, decode_joint_state, polled=True
+        )
+        self.message = pb.JointSetpoint(joint_names=settings.joint_names)
+        self.sequence = 0
+        self.origin = time.perf_counter()
+        self.clock_time = 0.0  # setpoint time, continuous across motions
+        listen = tuple(str(loc) for loc in session.info.locators()) if hasattr(
+            session.info, "locators") else ()
+        conn.send(WorkerReady(str(session.zid()), listen))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.feedback.close()
+            self.publisher.undeclare()
+
+    def serve(self) -> None:
+        conn = self.conn
+        while True:
+            if not conn.poll(self.IDLE_POLL_S):
+                self.feedback.poll()
+                continue
+            try:
+                command = conn.recv()
+            except (EOFError, OSError):
+                return  # the service went away
+            if isinstance(command, Shutdown):
+                return
+            if isinstance(command, StartMotion):
+                self.run_motion(command)
+            elif isinstance(command, MotionCommand):
+                # Nothing moves: stop is trivially done, pause/resume make no sense.
+                accepted = command.action == "stop"
+                conn.send(CommandAck(command.token, accepted, "" if accepted else "no motion"))
+
+    def fresh_start_state(self) -> JointFeedback | None:
+        """A robot state that arrived after now (the ring holds an old one maybe)."""
+        self.feedback.poll()
+        before = time.perf_counter()
+        deadline = before + self.settings.stale_feedback_s
+        while time.perf_counter() < deadline:
+            self.feedback.poll()
+            latest = self.monitor.latest()
+            if latest is not None and latest.received_at >= before:
+                return latest
+            time.sleep(0.0005)
+        return None
+
+    def send_update(self, run: MotionRun, kind: str, **extra: Any) -> None:
+        self.conn.send(
+            MotionUpdate(
+                execution_id=run.execution_id, kind=kind, phase=run.phase, time=run.elapsed,
+                q=tuple(run.q.tolist()), stats=run.loop.stats.as_dict(), **extra,
+            )
+        )
+
+    def run_motion(self, command: StartMotion) -> None:
+        settings = self.settings
+        start = self.fresh_start_state()
+        if start is None:
+            self.conn.send(
+                MotionUpdate(
+                    command.execution_id, "ended", "approach", 0.0, (), {}, outcome="failed",
+                    reason=(
+                        "robot state unknown to the control loop: no JointState within "
+                        f"{settings.stale_feedback_s * 1e3:.0f} ms"
+                    ),
+                )
+            )
+            return
+        run = MotionRun(command.execution_id, command.plan, start, settings)
+        self.send_update(run, "started")
+        conn, feedback, monitor, publisher = self.conn, self.feedback, self.monitor, self.publisher
+        message = self.message
+        period = run.loop.period_s
+        progress_every = max(1, round(settings.progress_interval_s * settings.rate_hz))
+        clock = time.perf_counter
+        base_time = self.clock_time
+
+        def cycle(index: int) -> bool:
+            feedback.poll()
+            if not run.stopping and monitor.is_stale(clock()):
+                age = monitor.age(clock())
+                reason = (
+                    f"robot feedback stale ({age * 1e3:.0f} ms > "
+                    f"{settings.stale_feedback_s * 1e3:.0f} ms)"
+                )
+                run.stop(reason)
+                self.send_update(run, "stopping", reason=reason)
+            while conn.poll():
+                self.handle_command(run, conn.recv())
+            run.update()
+            message.sequence = self.sequence
+            message.time = base_time + index * period
+            message.q[:] = run.q.tolist()
+            message.qd[:] = run.qd.tolist()
+            message.qdd[:] = run.qdd.tolist()
+            publisher.put(message.SerializeToString())
+            self.sequence += 1
+            if index % progress_every == 0:
+                self.send_update(run, "progress")
+            return not run.done
+
+        try:
+            run.loop.run(cycle)
+        except Exception as error:  # a bug must not leave the robot without an outcome
+            log.exception("control loop failed")
+            run.fail(f"control loop error: {type(error).__name__}: {error}")
+        self.clock_time = base_time + (run.loop.stats.cycles + 1) * period
+        self.send_update(
+            run, "ended", outcome=run.outcome, reason=run.reason, details=run.details()
+        )
+
+    def handle_command(self, run: MotionRun, command: Any) -> None:
+        if isinstance(command, MotionCommand):
+            if command.action == "stop":
+                duration = run.stop(command.reason or "stop requested")
+                self.conn.send(CommandAck(command.token, True, stop_duration=duration))
+                self.send_update(run, "stopping", reason=run.reason)
+            elif command.action == "pause":
+                ok, reason = run.pause()
+                self.conn.send(CommandAck(command.token, ok, reason))
+                if ok:
+                    self.send_update(run, "paused")
+            elif command.action == "resume":
+                ok, reason = run.resume()
+                self.conn.send(CommandAck(command.token, ok, reason))
+                if ok:
+                    self.send_update(run, "resumed")
+        elif isinstance(command, StartMotion):
+            self.conn.send(
+                MotionUpdate(command.execution_id, "ended", "approach", 0.0, (), {},
+                             outcome="failed", reason="another execution is running")
+            )
+        elif isinstance(command, Shutdown):
+            run.stop("the service is shutting down")
+
+
+# ------------------------------------------------------------------------------ robot glue
+
+
+def pause_key(keys: Keys) -> str:
+    """Queryable: pause the running motion (jerk-limited) — not in proto/keys.py yet."""
+    return f"{keys.prefix}/robot/pause"
+
+
+def resume_key(keys: Keys) -> str:
+    """Queryable: resume a paused motion — not in proto/keys.py yet."""
+    return f"{keys.prefix}/robot/resume"
+
+
+def load_calibration(config: Config, calibration_type):
+    """The cell calibration: the configured TOML file, else the robot's default layout."""
+    import tomllib
+    from pathlib import Path
+
+    if not config.robot.calibration:
+        return calibration_type.default(config.robot.name)
+    path = Path(config.robot.calibration).expanduser()
+    with path.open("rb") as handle:
+        return calibration_type.from_dict(tomllib.load(handle), config.robot.name)
+
+
+def executor_limits(robot, config: Config):
+    """The limits setpoints are planned and streamed with: the robot's limits scaled down by
+    the config's ``[limits]`` (never above the robot's, so the driver's check holds)."""
+    from robot.limits import JointLimits
+
+    hard = JointLimits.for_robot(robot)
+    section = config.limits
+    return JointLimits(
+        hard.lower,
+        hard.upper,
+        hard.velocity * section.velocity_scale,
+        np.minimum(hard.acceleration, section.max_acceleration) * section.acceleration_scale,
+        np.minimum(hard.jerk, section.max_jerk),
+        position_margin=max(hard.position_margin, section.position_margin_rad),
+        planning_fraction=hard.planning_fraction,
+    )
+
+
+# ------------------------------------------------------------------------------ service side
+
+
+@dataclass
+class Execution:
+    """One execute request, from planning to its outcome."""
+
+    id: int
+    skill: str
+    version: int
+    speed_scale: float
+    state: str = "planning"  # planning / approach / skill / stopping / paused / ended
+    cancelled: str = ""  # set by a stop during planning
+    planned_duration: float = 0.0
+    approach_duration: float = 0.0
+    planning_s: float = 0.0
+    progress_time: float = 0.0
+    outcome: str = ""
+    reason: str = ""
+    details: dict[str, str] = field(default_factory=dict)
+    stats: dict[str, float | int] = field(default_factory=dict)
+    reported_missed: int = 0
+    ended_at: float = 0.0
+
+
+class Executor:
+    """The executor component: queryables, planning, the control process, events, preview."""
+
+    name = "executor"
+    PREVIEW_INTERVAL_S = 0.04  # preview follows the setpoints at <= 25 Hz
+    PROGRESS_EVENT_INTERVAL_S = 1.0
+    CONTROL_START_TIMEOUT_S = 30.0
+
+    def __init__(self) -> None:
+        self._ctx = None
+        self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._active: Execution | None = None
+        self._last: Execution | None = None
+        self._ids = itertools.count(1)
+        self._tokens = itertools.count(1)
+        self._pending: dict[int, tuple[Any, str, Execution | None]] = {}
+        self._worker_ready = threading.Event()
+        self._worker_error = ""
+        self._closing = False
+        self._preview = None
+        self._last_preview = 0.0
+        self._last_progress_event = 0.0
+        self.executions = 0
+
+    # --- life cycle -----------------------------------------------------------------------
+
+    def start(self, ctx) -> None:
+        from robot.calibration import CellCalibration
+        from robot.model import RobotModel
+
+        self._ctx = ctx
+        config: Config = ctx.config
+        keys = ctx.keys
+        self.robot = RobotModel.load(config.robot.name)
+        self.calibration = load_calibration(config, CellCalibration)
+        self.limits = executor_limits(self.robot, config)
+        self.monitor = FeedbackMonitor(
+            config.robot.stale_feedback_ms / 1e3, n_joints=self.robot.n_joints
+        )
+        self.feedback = RobotFeedback(ctx.session, keys.robot_state, self.monitor,
+                                      decode_joint_state)
+        settings = ControlSettings(
+            zenoh=config.zenoh,
+            connect=tuple(self._service_endpoints(ctx)),
+            prefix=keys.prefix,
+            rate_hz=config.robot.control_rate_hz,
+            stale_feedback_s=config.robot.stale_feedback_ms / 1e3,
+            joint_names=self.robot.joint_names,
+            limits=self.limits,
+        )
+        spawn = multiprocessing.get_context("spawn")
+        self._conn, child_conn = spawn.Pipe()
+        self._process = spawn.Process(
+            target=control_process_main, args=(settings, child_conn),
+            name="skillcell-control", daemon=True,
+        )
+        self._process.start()
+        child_conn.close()
+        self._reader = threading.Thread(target=self._read_worker, name="executor-reader",
+                                        daemon=True)
+        self._reader.start()
+        ctx.declare_queryable(keys.execute_any, self._on_execute, source=SOURCE)
+        ctx.declare_queryable(keys.robot_stop, self._on_stop, source=SOURCE)
+        ctx.declare_queryable(pause_key(keys), self._on_pause, source=SOURCE)
+        ctx.declare_queryable(resume_key(keys), self._on_resume, source=SOURCE)
+        if config.preview.enabled:
+            self._preview = open_preview(self.robot, config, ctx.events)
+
+    def _service_endpoints(self, ctx) -> list[str]:
+        """Where the control process connects: the service's own listeners (loopback form)."""
+        from service.zenoh_config import endpoints_of, service_config
+
+        conf = service_config(ctx.config.zenoh)
+        endpoints = []
+        for endpoint in endpoints_of(conf, "listen"):
+            # A service listening on all interfaces is reachable on loopback.
+            endpoints.append(endpoint.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]"))
+        return endpoints
+
+    def close(self) -> None:
+        self._closing = True
+        with contextlib.suppress(Exception):
+            self._send(Shutdown())
+        self._process.join(timeout=0.4)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(timeout=0.5)
+        with contextlib.suppress(Exception):
+            self._conn.close()
+        self.feedback.close()
+        if self._preview is not None:
+            with contextlib.suppress(Exception):
+                self._preview.close()
+
+    def _send(self, message: Any) -> None:
+        with self._send_lock:
+            self._conn.send(message)
+
+    # --- queries --------------------------------------------------------------------------
+
+    def _reject(self, request, reason: str, kind: str = "execution.rejected", **extra: Any):
+        self._ctx.events.warning(SOURCE, kind, reason, key=request.key)
+        reply = pb.ExecuteReply(accepted=False, reason=reason)
+        for name, value in extra.items():
+            if name == "failing_pose":
+                reply.failing_pose.CopyFrom(value)
+            else:
+                setattr(reply, name, value)
+        return reply
+
+    def _on_execute(self, request):
+        from service.node import bad_request
+        from service.store import NotFoundError
+
+        ctx = self._ctx
+        skill = ctx.keys.skill_of_key(request.key, "execute")
+        if skill is None or not request.is_concrete:
+            raise bad_request("execute needs one concrete key <prefix>/skills/<name>/execute")
+        message = request.message(pb.ExecuteRequest)
+        speed = message.speed_scale or ctx.config.robot.speed_scale
+        if not (np.isfinite(speed) and 0.0 < speed <= 1.0):
+            return self._reject(request, f"speed_scale must be in (0, 1], got {speed}")
+        if message.robot and message.robot != self.robot.name:
+            return self._reject(
+                request, f"this cell drives robot {self.robot.name!r}, not {message.robot!r}"
+            )
+        if not self._worker_ready.is_set():
+            return self._reject(
+                request, self._worker_error or "the control loop process is not ready yet"
+            )
+        version = message.version if message.HasField("version") else None
+        with self._lock:
+            if self._active is not None:
+                active = self._active
+                return self._reject(
+                    request,
+                    f"another execution is running (#{active.id}, skill {active.skill!r}, "
+                    f"{active.state})",
+                )
+            start = self.monitor.fresh()
+            if start is None:
+                age = self.monitor.age()
+                when = "never received" if age is None else f"last one {age * 1e3:.0f} ms ago"
+                return self._reject(
+                    request,
+                    f"robot state unknown: no fresh JointState on {ctx.keys.robot_state} "
+                    f"({when})",
+                )
+            try:
+                record, learned = ctx.store.load_skill(skill, version)
+            except NotFoundError as error:
+                return self._reject(request, str(error))
+            execution = Execution(next(self._ids), skill, record.version, speed)
+            self._active = execution
+            self.executions += 1
+        request.defer()
+        threading.Thread(
+            target=self._plan_and_start, args=(request, execution, learned.trajectory, start),
+            name=f"executor-plan-{execution.id}", daemon=True,
+        ).start()
+        return None
+
+    def _plan_and_start(self, request, execution: Execution, trajectory, start) -> None:
+        ctx = self._ctx
+        began = time.perf_counter()
+        try:
+            result = plan_execution(
+                trajectory, self.robot, self.calibration, self.limits, start.q,
+                execution.speed_scale, ctx.config.robot.control_rate_hz,
+            )
+        except Exception as error:  # a planner bug: reject with the reason, keep serving
+            log.exception("planning failed")
+            result = PlanFailure(f"planning error: {type(error).__name__}: {error}")
+        execution.planning_s = time.perf_counter() - began
+        if isinstance(result, PlanFailure):
+            self._finish_without_motion(execution)
+            extra = {}
+            if result.waypoint is not None:
+                extra["failing_waypoint"] = result.waypoint
+                extra["failing_pose"] = result.pose
+            request.reply(self._reject(request, result.reason, **extra))
+            return
+        plan = result
+        execution.planned_duration = plan.duration
+        execution.approach_duration = plan.approach_duration
+        if execution.cancelled:
+            self._finish_without_motion(execution)
+            request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
+            return
+        if self._preview is not None:
+            with contextlib.suppress(Exception):
+                self._preview.show_plan(plan)
+        ctx.events.info(
+            SOURCE, "execution.planned",
+            f"skill {execution.skill!r} v{execution.version}: {plan.duration:.2f} s planned "
+            f"(approach {plan.approach_duration:.2f} s), planning took "
+            f"{execution.planning_s * 1e3:.0f} ms",
+            execution=execution.id, skill=execution.skill, version=execution.version,
+            planned_duration=f"{plan.duration:.4f}", speed_scale=execution.speed_scale,
+            planning_ms=f"{execution.planning_s * 1e3:.1f}", waypoints=plan.n_waypoints,
+        )
+        try:
+            self._send(StartMotion(execution.id, plan.motion))
+        except (OSError, EOFError, ValueError) as error:
+            self._finish_without_motion(execution)
+            request.reply(self._reject(request, f"control loop unavailable: {error}"))
+            return
+        request.reply(pb.ExecuteReply(accepted=True, planned_duration=plan.duration,
+                                      version=execution.version))
+
+    def _finish_without_motion(self, execution: Execution) -> None:
+        with self._lock:
+            execution.state = "ended"
+            execution.outcome = "rejected"
+            execution.ended_at = time.time()
+            if self._active is execution:
+                self._active = None
+
+    def _motion_command(self, request, action: str, reply_type, reason: str = ""):
+        with self._lock:
+            active = self._active
+            if active is not None and active.state == "planning":
+                if action == "stop":
+                    active.cancelled = reason or "stop requested"
+                    return reply_type(accepted=True, reason="execution cancelled before motion")
+                return reply_type(accepted=False, reason="the execution is still planning")
+            token = next(self._tokens)
+            request.defer()
+            self._pending[token] = (request, action, active)
+        try:
+            self._send(MotionCommand(action, token, reason))
+        except (OSError, EOFError, ValueError) as error:
+            with self._lock:
+                self._pending.pop(token, None)
+            request.reply(reply_type(accepted=False, reason=f"control loop unavailable: {error}"))
+        return None
+
+    def _on_stop(self, request):
+        message = request.message(pb.StopRequest)
+        if message.robot and message.robot != self.robot.name:
+            return pb.StopReply(accepted=False, reason=f"this cell drives {self.robot.name!r}")
+        return self._motion_command(request, "stop", pb.StopReply,
+                                    message.reason or "stop requested")
+
+    def _on_pause(self, request):
+        request.message(pb.StopRequest)  # validates the payload when there is one
+        return self._motion_command(request, "pause", pb.StopReply)
+
+    def _on_resume(self, request):
+        request.message(pb.StopRequest)
+        return self._motion_command(request, "resume", pb.StopReply)
+
+    # --- control process messages ---------------------------------------------------------
+
+    def _read_worker(self) -> None:
+        ctx = self._ctx
+        deadline = time.monotonic() + self.CONTROL_START_TIMEOUT_S
+        while not self._worker_ready.is_set():
+            if not self._conn.poll(0.2):
+                if time.monotonic() > deadline or not self._process.is_alive():
+                    self._worker_error = "the control loop process did not start"
+                    ctx.events.error(SOURCE, "executor.control_failed", self._worker_error)
+                    return
+                continue
+            first = self._conn.recv()
+            if isinstance(first, WorkerFailed):
+                self._worker_error = first.message
+                ctx.events.error(SOURCE, "executor.control_failed", first.message)
+                return
+            if isinstance(first, WorkerReady):
+                self._worker_ready.set()
+                ctx.events.info(SOURCE, "executor.ready",
+                                f"control loop process ready (pid {self._process.pid})",
+                                pid=self._process.pid, zid=first.zid,
+                                rate_hz=ctx.config.robot.control_rate_hz)
+        while True:
+            try:
+                message = self._conn.recv()
+            except (EOFError, OSError):
+                break
+            try:
+                self._dispatch(message)
+            except Exception:  # never lose the reader
+                log.exception("executor: handling %r failed", type(message).__name__)
+        if not self._closing:
+            self._worker_ready.clear()
+            self._worker_error = "the control loop process exited"
+            ctx.events.error(SOURCE, "executor.control_failed", self._worker_error,
+                             exitcode=self._process.exitcode)
+            with self._lock:
+                active, self._active = self._active, None
+            if active is not None:
+                active.outcome, active.reason = "failed", self._worker_error
+
+    def _dispatch(self, message: Any) -> None:
+        if isinstance(message, CommandAck):
+            self._on_ack(message)
+        elif isinstance(message, MotionUpdate):
+            self._on_update(message)
+
+    def _on_ack(self, ack: CommandAck) -> None:
+        with self._lock:
+            pending = self._pending.pop(ack.token, None)
+        if pending is None:
+            return
+        request, action, execution = pending
+        if action == "stop":
+            reason = ack.reason or ("stopping" if execution is not None else "no motion")
+            request.reply(pb.StopReply(accepted=ack.accepted, stop_duration=ack.stop_duration,
+                                       reason=reason))
+        else:
+            request.reply(pb.StopReply(accepted=ack.accepted, reason=ack.reason))
+            if ack.accepted and execution is not None:
+                self._ctx.events.info(SOURCE, f"execution.{action}d",
+                                      f"execution #{execution.id} {action}d",
+                                      execution=execution.id)
+
+    def _execution(self, execution_id: int) -> Execution | None:
+        with self._lock:
+            active = self._active
+        return active if active is not None and active.id == execution_id else None
+
+    def _on_update(self, update: MotionUpdate) -> None:
+        ctx = self._ctx
+        execution = self._execution(update.execution_id)
+        if execution is None:
+            return
+        previous_phase = execution.state
+        execution.state = update.phase
+        execution.progress_time = update.time
+        execution.stats = dict(update.stats)
+        common = {"execution": execution.id, "skill": execution.skill}
+        missed = int(update.stats.get("missed_cycles", 0))
+        if missed > execution.reported_missed:
+            ctx.events.warning(
+                SOURCE, "execution.missed_cycles",
+                f"control loop missed {missed - execution.reported_missed} cycle(s) "
+                f"(total {missed}, max lateness {update.stats.get('max_lateness_ms', 0):.2f} ms)",
+                **common, missed_cycles=missed,
+            )
+            execution.reported_missed = missed
+        if update.q:
+            self._follow(update.q)
+        if update.kind == "started":
+            ctx.events.info(
+                SOURCE, "execution.started",
+                f"execution #{execution.id}: approach then skill {execution.skill!r}",
+                **common, planned_duration=f"{execution.planned_duration:.4f}",
+            )
+        elif update.kind == "progress":
+            if update.phase != previous_phase:
+                ctx.events.info(SOURCE, "execution.phase",
+                                f"execution #{execution.id}: {update.phase}", **common,
+                                phase=update.phase)
+            now = time.monotonic()
+            if now - self._last_progress_event >= self.PROGRESS_EVENT_INTERVAL_S:
+                self._last_progress_event = now
+                fraction = update.time / execution.planned_duration if (
+                    execution.planned_duration > 0) else 0.0
+                ctx.events.info(
+                    SOURCE, "execution.progress",
+                    f"execution #{execution.id}: {update.phase} {update.time:.1f} s / "
+                    f"{execution.planned_duration:.1f} s",
+                    **common, phase=update.phase, time=f"{update.time:.3f}",
+                    fraction=f"{min(fraction, 1.0):.3f}",
+                )
+        elif update.kind == "stopping":
+            ctx.events.warning(SOURCE, "execution.stopping",
+                               f"execution #{execution.id}: jerk-limited stop: {update.reason}",
+                               **common, reason=update.reason)
+        elif update.kind in ("paused", "resumed"):
+            ctx.events.info(SOURCE, f"execution.{update.kind}",
+                            f"execution #{execution.id} {update.kind}", **common)
+        elif update.kind == "ended":
+            execution.outcome = update.outcome
+            execution.reason = update.reason
+            execution.details = dict(update.details)
+            execution.ended_at = time.time()
+            details = {
+                **common,
+                "outcome": update.outcome,
+                "planned_duration": f"{execution.planned_duration:.4f}",
+                "executed_duration": f"{update.time:.4f}",
+                **update.details,
+                **{k: (f"{v:.4f}" if isinstance(v, float) else v)
+                   for k, v in update.stats.items()},
+            }
+            text = (f"execution #{execution.id} {update.outcome} after {update.time:.2f} s"
+                    + (f": {update.reason}" if update.reason else ""))
+            if update.outcome == "finished":
+                ctx.events.info(SOURCE, "execution.finished", text, **details)
+            elif update.outcome == "stopped":
+                ctx.events.warning(SOURCE, "execution.stopped", text, reason=update.reason,
+                                   **details)
+            else:
+                ctx.events.error(SOURCE, "execution.failed", text, reason=update.reason,
+                                 **details)
+            with self._lock:
+                if self._active is execution:
+                    self._active = None
+                self._last = execution
+
+    def _follow(self, q: tuple[float, ...]) -> None:
+        if self._preview is None:
+            return
+        now = time.monotonic()
+        if now - self._last_preview < self.PREVIEW_INTERVAL_S:
+            return
+        self._last_preview = now
+        with contextlib.suppress(Exception):
+            self._preview.follow(np.asarray(q))
+
+    # --- status ---------------------------------------------------------------------------
+
+    def contribute_status(self, status: pb.ServiceStatus) -> None:
+        component = status.components.add(name=self.name)
+        details = component.details
+        details["robot"] = self.robot.name
+        details["control_rate_hz"] = f"{self._ctx.config.robot.control_rate_hz:g}"
+        details["control_process"] = (
+            f"pid {self._process.pid}" if self._worker_ready.is_set()
+            else (self._worker_error or "starting")
+        )
+        age = self.monitor.age()
+        details["robot_feedback"] = "never" if age is None else f"{age * 1e3:.0f} ms ago"
+        details["executions"] = str(self.executions)
+        with self._lock:
+            active, last = self._active, self._last
+        details["state"] = "idle" if active is None else f"#{active.id} {active.state}"
+        if last is not None:
+            details["last_outcome"] = f"#{last.id} {last.skill} {last.outcome} {last.reason}"
+        if self._preview is not None:
+            details["preview"] = getattr(self._preview, "url", "")
