@@ -55,6 +55,8 @@ class RecorderSection:
     # Samples reach SQLite at least this often, or every flush_samples samples.
     flush_interval_s: float = 0.05
     flush_samples: int = 100
+    # A STOP naming an end_time waits at most this long for samples still in flight.
+    stop_grace_s: float = 0.5
 
 
 @dataclass
@@ -227,6 +229,7 @@ def validate(config: Config) -> Config:
         "recorder.max_position_m": config.recorder.max_position_m,
         "recorder.flush_interval_s": config.recorder.flush_interval_s,
         "recorder.flush_samples": config.recorder.flush_samples,
+        "recorder.stop_grace_s": config.recorder.stop_grace_s,
         "learner.timeout_s": config.learner.timeout_s,
         "learner.max_jobs": config.learner.max_jobs,
         "robot.control_rate_hz": config.robot.control_rate_hz,

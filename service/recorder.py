@@ -15,6 +15,7 @@ import queue
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -66,6 +67,8 @@ class Recording:
     n_gaps: int = 0
     max_gap: float = 0.0
     pending: list[SampleRow] = field(default_factory=list)
+    # A STOP/DISCARD waiting for samples up to its end_time: (request, message, deadline).
+    stopping: tuple[Request, pb.RecordRequest, float] | None = None
 
     @property
     def n_rejected(self) -> int:
@@ -245,7 +248,8 @@ class Recorder:
         pending = 0
         deadline = math.inf
         while True:
-            timeout = max(0.0, deadline - time.monotonic()) if pending else None
+            wake = min([deadline if pending else math.inf, *self._stop_deadlines()])
+            timeout = None if wake == math.inf else max(0.0, wake - time.monotonic())
             try:
                 item = self._queue.get(timeout=timeout)
             except queue.Empty:
@@ -273,6 +277,28 @@ class Recorder:
             due = pending >= batch_size or time.monotonic() >= deadline
             if pending and due and self._flush():
                 pending = 0
+            if self._finish_due_stops():
+                pending = 0
+
+    def _stop_deadlines(self) -> list[float]:
+        return [r.stopping[2] for r in self._recordings.values() if r.stopping is not None]
+
+    def _finish_due_stops(self) -> bool:
+        """Finish recordings whose STOP waited long enough or got its last sample."""
+        now = time.monotonic()
+        due = [
+            r for r in self._recordings.values()
+            if r.stopping is not None
+            and (now >= r.stopping[2] or r.last_time >= r.stopping[1].end_time)
+        ]
+        if not due:
+            return False
+        self._flush()
+        for recording in due:
+            assert recording.stopping is not None
+            request, message, _ = recording.stopping
+            self._reply(request, lambda m=message: self._finish_recording(m))
+        return True
 
     def _sample(self, tool: str, payload: bytes, encoding: str) -> bool:
         """Handle one sample; True when a row was added."""
@@ -332,11 +358,21 @@ class Recorder:
         return True
 
     def _command(self, request: Request, message: pb.RecordRequest) -> None:
+        if message.action == pb.RecordRequest.START:
+            self._reply(request, lambda: self._start_recording(message))
+            return
+        recording = self._recordings.get(message.tool)
+        if recording is not None and recording.stopping is None:
+            waiting = message.end_time > 0 and not (recording.last_time >= message.end_time)
+            if waiting:  # samples up to end_time may still be in flight
+                deadline = time.monotonic() + self._limits.stop_grace_s
+                recording.stopping = (request, message, deadline)
+                return
+        self._reply(request, lambda: self._finish_recording(message))
+
+    def _reply(self, request: Request, action: Callable[[], pb.RecordReply]) -> None:
         try:
-            if message.action == pb.RecordRequest.START:
-                reply = self._start_recording(message)
-            else:
-                reply = self._finish_recording(message)
+            reply = action()
         except ServiceError as exc:
             request.error(exc.code, exc.message, **exc.details)
             return
@@ -376,6 +412,10 @@ class Recorder:
         if recording is None:
             raise ServiceError(
                 pb.ErrorReply.NOT_FOUND, f"tool {message.tool} is not recording"
+            )
+        if recording.stopping is not None and recording.stopping[1] is not message:
+            raise ServiceError(
+                pb.ErrorReply.BUSY, f"tool {message.tool}: a stop is already under way"
             )
         if message.skill and message.skill != recording.skill:
             raise ServiceError(
@@ -422,6 +462,10 @@ class Recorder:
 
     def _shutdown_recordings(self) -> None:
         for recording in list(self._recordings.values()):
+            if recording.stopping is not None:
+                request, message, _ = recording.stopping
+                self._reply(request, lambda m=message: self._finish_recording(m))
+                continue
             try:
                 self._end(recording, "incomplete", "the service stopped while recording")
             except Exception as exc:  # recovery at the next start marks it incomplete

@@ -1,0 +1,211 @@
+"""Query helpers for the client commands (skills, demos, status, learn-remote, sim-tracker)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+from collections.abc import Iterator, Mapping
+from typing import TypeVar
+
+import zenoh
+from google.protobuf.message import Message
+
+from proto import codec
+from proto import skillcell_pb2 as pb
+from proto.keys import Keys
+from service import config as config_module
+from service.config import Config, ConfigError
+from service.zenoh_config import client_config
+
+M = TypeVar("M", bound=Message)
+
+DEFAULT_TIMEOUT_S = 10.0
+LEARN_TIMEOUT_S = 600.0
+
+
+class ClientError(RuntimeError):
+    """The service answered with an error, or did not answer."""
+
+    def __init__(self, message: str, code: int = pb.ErrorReply.CODE_UNSPECIFIED) -> None:
+        super().__init__(message)
+        self.code = code
+
+    @property
+    def code_name(self) -> str:
+        return pb.ErrorReply.Code.Name(self.code)
+
+
+def error_from_reply(error: zenoh.ReplyError) -> ClientError:
+    payload = error.payload.to_bytes()
+    encoding = str(error.encoding)
+    try:
+        reply = codec.decode(payload, encoding, pb.ErrorReply)
+    except codec.CodecError:  # Zenoh's own errors (timeout...) are text
+        return ClientError(payload.decode("utf-8", errors="replace") or "error without payload")
+    return ClientError(reply.message or "error without message", reply.code)
+
+
+class ServiceClient:
+    """Typed queries to one service over an open session."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        keys: Keys,
+        *,
+        fmt: codec.WireFormat = codec.WireFormat.PROTOBUF,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+    ) -> None:
+        self.session = session
+        self.keys = keys
+        self.fmt = fmt
+        self.timeout_s = timeout_s
+
+    def query(
+        self,
+        key: str,
+        reply_type: type[M],
+        request: Message | None = None,
+        *,
+        params: Mapping[str, object] | None = None,
+        timeout_s: float | None = None,
+    ) -> M:
+        """One query, one reply of ``reply_type``; ClientError for errors or silence."""
+        selector = key
+        parameters = {k: str(v) for k, v in (params or {}).items()}
+        if request is None and self.fmt is codec.WireFormat.JSON:
+            parameters.setdefault("encoding", "json")
+        if parameters:
+            selector += "?" + ";".join(f"{k}={v}" for k, v in parameters.items())
+        kwargs: dict[str, object] = {}
+        if request is not None:
+            payload, encoding = codec.encode(request, self.fmt)
+            kwargs = {"payload": payload, "encoding": encoding}
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        replies = self.session.get(selector, timeout=timeout, **kwargs)
+        for reply in replies:
+            if reply.ok is not None:
+                sample = reply.ok
+                try:
+                    return codec.decode(
+                        sample.payload.to_bytes(), str(sample.encoding), reply_type
+                    )
+                except codec.CodecError as exc:
+                    raise ClientError(f"unreadable reply from {key}: {exc}") from exc
+            raise error_from_reply(reply.err)
+        raise ClientError(
+            f"no reply from {key} within {timeout:g} s: is the service running and reachable?",
+            pb.ErrorReply.UNAVAILABLE,
+        )
+
+    # --- typed helpers ----------------------------------------------------------------------
+    def record(
+        self, action: int, tool: str, skill: str = "", note: str = "", end_time: float = 0.0
+    ) -> pb.RecordReply:
+        request = pb.RecordRequest(
+            action=action, skill=skill, tool=tool, note=note, end_time=end_time
+        )
+        return self.query(self.keys.record, pb.RecordReply, request)
+
+    def skills(self, all_versions: bool = False) -> pb.SkillList:
+        params = {"all": "true"} if all_versions else None
+        return self.query(self.keys.skills, pb.SkillList, params=params)
+
+    def skill(
+        self, name: str, version: int | None = None, trajectory: bool = False
+    ) -> pb.Skill:
+        params: dict[str, object] = {}
+        if version is not None:
+            params["version"] = version
+        if trajectory:
+            params["trajectory"] = "true"
+        return self.query(self.keys.skill(name), pb.Skill, params=params)
+
+    def delete_skill(self, name: str, version: int) -> pb.Skill:
+        return self.query(self.keys.skill(name), pb.Skill, params={"delete": version})
+
+    def demos(self, skill: str | None = None, state: str | None = None) -> pb.DemoList:
+        key = self.keys.demos if skill is None else self.keys.demos_of(skill)
+        return self.query(key, pb.DemoList, params={"state": state} if state else None)
+
+    def delete_demo(self, demo_id: int) -> pb.DemoList:
+        return self.query(self.keys.demos, pb.DemoList, params={"delete": demo_id})
+
+    def learn(
+        self,
+        name: str,
+        request: pb.LearnRequest | None = None,
+        timeout_s: float = LEARN_TIMEOUT_S,
+    ) -> pb.LearnReport:
+        return self.query(
+            self.keys.learn(name), pb.LearnReport, request or pb.LearnRequest(),
+            timeout_s=timeout_s,
+        )
+
+    def status(self) -> pb.ServiceStatus:
+        return self.query(self.keys.status, pb.ServiceStatus)
+
+
+# ------------------------------------------------------------------------------------ CLI glue
+
+
+def add_client_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", help="service TOML config (cell, endpoints)")
+    parser.add_argument(
+        "--connect", action="append", metavar="EP",
+        help="Zenoh endpoint of the service (default: the config's listen endpoint, "
+        "tcp/127.0.0.1:7447)",
+    )
+    parser.add_argument("--cell", help="cell id (default: the config's, cell1)")
+    parser.add_argument(
+        "--timeout", type=float, default=None, help="query timeout in seconds"
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def load_client_config(args: argparse.Namespace) -> Config:
+    config = config_module.load(getattr(args, "config", None))
+    if getattr(args, "cell", None):
+        config.service.cell = args.cell
+        config.service.prefix = ""
+        config_module.validate(config)
+    return config
+
+
+@contextlib.contextmanager
+def open_client(
+    args: argparse.Namespace, default_timeout_s: float = DEFAULT_TIMEOUT_S
+) -> Iterator[ServiceClient]:
+    """Session + ServiceClient for a command; raises ClientError when unreachable."""
+    config = load_client_config(args)
+    conf = client_config(config.zenoh, connect=getattr(args, "connect", None))
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise ClientError(f"cannot reach the service: {exc}", pb.ErrorReply.UNAVAILABLE) from exc
+    timeout = args.timeout if getattr(args, "timeout", None) else default_timeout_s
+    fmt = codec.WireFormat.JSON if getattr(args, "json", False) else codec.WireFormat.PROTOBUF
+    with session:
+        yield ServiceClient(session, config.keys, fmt=fmt, timeout_s=timeout)
+
+
+def print_json(message: Message) -> None:
+    print(json.dumps(codec.to_json_dict(message), indent=2))
+
+
+def run_client_command(handler: object) -> object:
+    """Wrap a command body: ClientError / ConfigError → message on stderr, exit status 1/2."""
+
+    def wrapped(args: argparse.Namespace) -> int:
+        try:
+            return int(handler(args) or 0)  # type: ignore[operator]
+        except ClientError as exc:
+            print(f"skillcell: error: {exc}", file=sys.stderr)
+            return 1
+        except (ConfigError, ValueError) as exc:
+            print(f"skillcell: error: {exc}", file=sys.stderr)
+            return 2
+
+    return wrapped

@@ -1,0 +1,42 @@
+"""``skillcell config``: print the default configuration, or check a file."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from service import config as config_module
+from service.config import ConfigError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "config",
+        help="print the default service configuration (TOML) or check a config file",
+        description="Print the default TOML (--default) or the effective configuration of FILE.",
+    )
+    parser.add_argument("file", nargs="?", help="config file to check and print")
+    parser.add_argument("--default", action="store_true", help="print the default TOML")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    try:
+        config = config_module.load(None if args.default else args.file)
+    except ConfigError as exc:
+        print(f"skillcell config: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        data = {
+            f.name: dataclasses.asdict(getattr(config, f.name))
+            for f in dataclasses.fields(config)
+            if f.name not in ("extra", "source")
+        }
+        data.update(config.extra)
+        print(json.dumps(data, indent=2))
+    else:
+        print(config_module.to_toml(config), end="")
+    return 0

@@ -1,0 +1,85 @@
+"""``skillcell skills list|show|delete``: the skill library."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from proto import skillcell_pb2 as pb
+from service.client import add_client_arguments, open_client, print_json, run_client_command
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("skills", help="list and show the skills the service knows")
+    actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
+    listing = actions.add_parser("list", help="list skills (latest version of each)")
+    listing.add_argument("--all", action="store_true", help="every version")
+    add_client_arguments(listing)
+    listing.set_defaults(handler=run_client_command(handle_list))
+    show = actions.add_parser("show", help="one skill: summary, learn report, trajectory")
+    show.add_argument("name")
+    show.add_argument("--version", type=int, default=None, help="default: the latest")
+    show.add_argument("--trajectory", action="store_true", help="include the trajectory")
+    add_client_arguments(show)
+    show.set_defaults(handler=run_client_command(handle_show))
+    delete = actions.add_parser("delete", help="delete one version of a skill")
+    delete.add_argument("name")
+    delete.add_argument("--version", type=int, required=True)
+    add_client_arguments(delete)
+    delete.set_defaults(handler=run_client_command(handle_delete))
+
+
+def _summary_line(summary: pb.SkillSummary) -> str:
+    created = time.strftime("%Y-%m-%d %H:%M", time.localtime(summary.created))
+    return (
+        f"{summary.name:<16} v{summary.version:<3} {created}  {len(summary.demo_ids):>3} demos  "
+        f"CR {100 * summary.crf_mean:5.1f} ± {100 * summary.crf_std:4.1f} %  "
+        f"{summary.features:<14} {summary.duration:6.1f} s  {summary.n_versions} version(s)"
+    )
+
+
+def handle_list(args: argparse.Namespace) -> int:
+    with open_client(args) as client:
+        skills = client.skills(all_versions=args.all)
+    if args.json:
+        print_json(skills)
+    elif not skills.skills:
+        print("no skills yet")
+    else:
+        for summary in skills.skills:
+            print(_summary_line(summary))
+    return 0
+
+
+def handle_show(args: argparse.Namespace) -> int:
+    with open_client(args) as client:
+        skill = client.skill(args.name, version=args.version, trajectory=args.trajectory)
+    if args.json:
+        print_json(skill)
+        return 0
+    report = skill.report
+    print(_summary_line(skill.summary))
+    print(f"  demos {', '.join(map(str, report.demo_ids))}; reference demo index "
+          f"{report.reference_demo}; {report.n_keypoints} key points, {report.n_states} states")
+    print("  CRF CR per demo: " + " ".join(f"{100 * c:.1f}" for c in report.crf.per_demo))
+    if report.HasField("hmm"):
+        print(f"  HMM CR {100 * report.hmm.mean:.1f} ± {100 * report.hmm.std:.1f} %")
+    if report.seconds:
+        print("  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in report.seconds.items()))
+    for warning in report.warnings:
+        print(f"  warning: {warning}")
+    if args.trajectory:
+        n = len(skill.trajectory.times)
+        print(f"  trajectory: {n} samples; key points at "
+              + " ".join(f"{t:.2f}" for t in skill.keypoints.times))
+    return 0
+
+
+def handle_delete(args: argparse.Namespace) -> int:
+    with open_client(args) as client:
+        deleted = client.delete_skill(args.name, args.version)
+    if args.json:
+        print_json(deleted)
+    else:
+        print(f"deleted {deleted.summary.name} version {deleted.summary.version}")
+    return 0
