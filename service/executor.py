@@ -108,7 +108,10 @@ def decode_joint_state(payload: bytes, received_at: float) -> JointFeedback:
     q = np.array(message.q, dtype=float)
     qd = np.array(message.qd, dtype=float) if len(message.qd) else np.zeros_like(q)
     return JointFeedback(
-        q=q, qd=qd, stamp=message.time, received_at=received_at,
+        q=q,
+        qd=qd,
+        stamp=message.time,
+        received_at=received_at,
         names=tuple(message.joint_names),
     )
 
@@ -158,6 +161,172 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
             worker.close()
 
 
+class MotionRun:
+    """One motion in the control process: approach, skill, and the online stop/pause/rejoin.
+
+    ``update()`` advances one control period and leaves the setpoint in ``q``, ``qd``, ``qdd``.
+    Phases: ``approach`` (ruckig to the first sample), ``skill`` (the planned samples),
+    ``stopping`` (ruckig velocity interface to rest, jerk-limited), ``paused`` (holding),
+    ``rejoin`` (ruckig back onto the skill where it paused). ``done`` when at rest for good.
+    """
+
+    def __init__(
+        self,
+        execution_id: int,
+        motion: JointMotion,
+        start: JointFeedback,
+        settings: ControlSettings,
+    ) -> None:
+        from service.control_loop import PacedLoop
+
+        self.execution_id = execution_id
+        self.motion = motion
+        self.loop = PacedLoop(settings.rate_hz, spin_s=settings.spin_s)
+        self.dt = self.loop.period_s
+        self.q = start.q.copy()
+        self.qd = np.zeros_like(self.q)
+        self.qdd = np.zeros_like(self.q)
+        self.elapsed = 0.0
+        self.index = 0
+        self.done = False
+        self.stopping = False
+        self.outcome = ""
+        self.reason = ""
+        self.max_tracking_error = 0.0
+        self._pausing = False
+        self._trajectory = approach_trajectory(motion, self.q, self.qd)
+        self._phase_time = 0.0
+        self._after = "skill"  # phase that follows the current ruckig trajectory
+        self.phase = "approach"
+
+    def update(self) -> None:
+        self.elapsed += self.dt
+        phase = self.phase
+        if phase == "skill":
+            self.index += 1
+            motion = self.motion
+            self.q, self.qd, self.qdd = (
+                motion.q[self.index],
+                motion.qd[self.index],
+                motion.qdd[self.index],
+            )
+            if self.index >= motion.q.shape[0] - 1:
+                self._end("finished")
+        elif phase == "paused":
+            pass  # hold the rest state
+        else:  # a ruckig trajectory: approach, stopping, rejoin
+            self._phase_time += self.dt
+            trajectory = self._trajectory
+            t = min(self._phase_time, trajectory.duration)
+            q, qd, qdd = trajectory.at_time(t)
+            self.q, self.qd, self.qdd = np.array(q), np.array(qd), np.array(qdd)
+            if self._phase_time >= trajectory.duration:
+                self._phase_ended()
+
+    def _phase_ended(self) -> None:
+        if self.phase == "stopping":
+            self.qd = np.zeros_like(self.q)
+            self.qdd = np.zeros_like(self.q)
+            if self._pausing:
+                self._pausing = False
+                self.stopping = False
+                self.phase = "paused"
+            else:
+                self._end("stopped", self.reason)
+            return
+        # approach or rejoin reached the skill's sample: continue the skill from there.
+        self.phase = "skill"
+        self.q = self.motion.q[self.index]
+        self.qd = self.motion.qd[self.index]
+        self.qdd = self.motion.qdd[self.index]
+
+    def _ruckig(self, target=None, velocity_only: bool = False):
+        import ruckig
+
+        n = self.q.shape[0]
+        otg = ruckig.Ruckig(n)
+        inp = ruckig.InputParameter(n)
+        inp.current_position = self.q.tolist()
+        inp.current_velocity = self.qd.tolist()
+        inp.current_acceleration = self.qdd.tolist()
+        inp.max_velocity = self.motion.velocity.tolist()
+        inp.max_acceleration = self.motion.acceleration.tolist()
+        inp.max_jerk = self.motion.jerk.tolist()
+        if velocity_only:
+            inp.control_interface = ruckig.ControlInterface.Velocity
+            inp.target_velocity = [0.0] * n
+            inp.target_acceleration = [0.0] * n
+        else:
+            q, qd, qdd = target
+            inp.target_position = q.tolist()
+            inp.target_velocity = qd.tolist()
+            inp.target_acceleration = qdd.tolist()
+        trajectory = ruckig.Trajectory(n)
+        result = otg.calculate(inp, trajectory)
+        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+            raise ValueError(f"ruckig: {result}")
+        return trajectory
+
+    def stop(self, reason: str) -> float:
+        """Begin a jerk-limited stop; returns the time to standstill."""
+        if self.done:
+            return 0.0
+        if self.phase == "paused":
+            self.reason = reason
+            self._end("stopped", reason)
+            return 0.0
+        if self.stopping and not self._pausing:
+            return max(0.0, self._trajectory.duration - self._phase_time)
+        self.reason = reason
+        self._pausing = False
+        self._begin_stop()
+        return self._trajectory.duration
+
+    def _begin_stop(self) -> None:
+        self._trajectory = self._ruckig(velocity_only=True)
+        self._phase_time = 0.0
+        self.stopping = True
+        self.phase = "stopping"
+
+    def pause(self) -> tuple[bool, str]:
+        if self.done or self.stopping or self.phase == "paused":
+            return False, f"cannot pause while {self.phase}"
+        self._resume_phase = self.phase
+        self._pausing = True
+        self._begin_stop()
+        return True, ""
+
+    def resume(self) -> tuple[bool, str]:
+        if self.phase != "paused":
+            return False, f"not paused ({self.phase})"
+        motion = self.motion
+        if self._resume_phase == "approach":
+            self._trajectory = approach_trajectory(motion, self.q, self.qd)
+        else:
+            k = self.index
+            self._trajectory = self._ruckig((motion.q[k], motion.qd[k], motion.qdd[k]))
+        self._phase_time = 0.0
+        self.phase = "rejoin"
+        return True, ""
+
+    def fail(self, reason: str) -> None:
+        self.reason = reason
+        self._end("failed", reason)
+
+    def _end(self, outcome: str, reason: str = "") -> None:
+        self.done = True
+        self.outcome = outcome
+        self.reason = reason
+        self.stopping = False
+
+    def details(self) -> dict[str, str]:
+        return {
+            "max_tracking_error_rad": f"{self.max_tracking_error:.6f}",
+            "skill_samples_done": str(self.index),
+            "skill_samples": str(self.motion.q.shape[0]),
+        }
+
+
 class ControlWorker:
     """The control process: idle until a StartMotion, then one paced loop per motion."""
 
@@ -177,7 +346,9 @@ class ControlWorker:
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )
-        self.monitor = FeedbackMonitor(settings.stale_feedback_s, n_joints=len(settings.joint_names))
+        self.monitor = FeedbackMonitor(
+            settings.stale_feedback_s, n_joints=len(settings.joint_names)
+        )
         self.feedback = RobotFeedback(
             session, keys.robot_state, self.monitor, decode_joint_state, polled=True
         )
@@ -185,8 +356,12 @@ class ControlWorker:
         self.sequence = 0
         self.origin = time.perf_counter()
         self.clock_time = 0.0  # setpoint time, continuous across motions
-        listen = tuple(str(loc) for loc in session.info.locators()) if hasattr(
-            session.info, "locators") else ()
+        self.shutdown_requested = False
+        listen = (
+            tuple(str(loc) for loc in session.info.locators())
+            if hasattr(session.info, "locators")
+            else ()
+        )
         conn.send(WorkerReady(str(session.zid()), listen))
 
     def close(self) -> None:
@@ -208,6 +383,8 @@ class ControlWorker:
                 return
             if isinstance(command, StartMotion):
                 self.run_motion(command)
+                if self.shutdown_requested:
+                    return
             elif isinstance(command, MotionCommand):
                 # Nothing moves: stop is trivially done, pause/resume make no sense.
                 accepted = command.action == "stop"
@@ -229,8 +406,13 @@ class ControlWorker:
     def send_update(self, run: MotionRun, kind: str, **extra: Any) -> None:
         self.conn.send(
             MotionUpdate(
-                execution_id=run.execution_id, kind=kind, phase=run.phase, time=run.elapsed,
-                q=tuple(run.q.tolist()), stats=run.loop.stats.as_dict(), **extra,
+                execution_id=run.execution_id,
+                kind=kind,
+                phase=run.phase,
+                time=run.elapsed,
+                q=tuple(run.q.tolist()),
+                stats=run.loop.stats.as_dict(),
+                **extra,
             )
         )
 
@@ -240,7 +422,13 @@ class ControlWorker:
         if start is None:
             self.conn.send(
                 MotionUpdate(
-                    command.execution_id, "ended", "approach", 0.0, (), {}, outcome="failed",
+                    command.execution_id,
+                    "ended",
+                    "approach",
+                    0.0,
+                    (),
+                    {},
+                    outcome="failed",
                     reason=(
                         "robot state unknown to the control loop: no JointState within "
                         f"{settings.stale_feedback_s * 1e3:.0f} ms"
@@ -248,7 +436,22 @@ class ControlWorker:
                 )
             )
             return
-        run = MotionRun(command.execution_id, command.plan, start, settings)
+        try:
+            run = MotionRun(command.execution_id, command.plan, start, settings)
+        except ValueError as error:
+            self.conn.send(
+                MotionUpdate(
+                    command.execution_id,
+                    "ended",
+                    "approach",
+                    0.0,
+                    (),
+                    {},
+                    outcome="failed",
+                    reason=str(error),
+                )
+            )
+            return
         self.send_update(run, "started")
         conn, feedback, monitor, publisher = self.conn, self.feedback, self.monitor, self.publisher
         message = self.message
@@ -257,8 +460,18 @@ class ControlWorker:
         clock = time.perf_counter
         base_time = self.clock_time
 
+        last_seen = [monitor.latest()]
+        previous_q = [run.q]
+
         def cycle(index: int) -> bool:
             feedback.poll()
+            latest = monitor.latest()
+            if latest is not last_seen[0] and latest is not None:
+                # Measured vs the setpoint sent one cycle earlier (the driver's latency).
+                last_seen[0] = latest
+                error = float(np.max(np.abs(latest.q - previous_q[0])))
+                if error > run.max_tracking_error:
+                    run.max_tracking_error = error
             if not run.stopping and monitor.is_stale(clock()):
                 age = monitor.age(clock())
                 reason = (
@@ -276,6 +489,7 @@ class ControlWorker:
             message.qd[:] = run.qd.tolist()
             message.qdd[:] = run.qdd.tolist()
             publisher.put(message.SerializeToString())
+            previous_q[0] = run.q
             self.sequence += 1
             if index % progress_every == 0:
                 self.send_update(run, "progress")
@@ -309,10 +523,19 @@ class ControlWorker:
                     self.send_update(run, "resumed")
         elif isinstance(command, StartMotion):
             self.conn.send(
-                MotionUpdate(command.execution_id, "ended", "approach", 0.0, (), {},
-                             outcome="failed", reason="another execution is running")
+                MotionUpdate(
+                    command.execution_id,
+                    "ended",
+                    "approach",
+                    0.0,
+                    (),
+                    {},
+                    outcome="failed",
+                    reason="another execution is running",
+                )
             )
         elif isinstance(command, Shutdown):
+            self.shutdown_requested = True
             run.stop("the service is shutting down")
 
 
@@ -357,6 +580,247 @@ def executor_limits(robot, config: Config):
         position_margin=max(hard.position_margin, section.position_margin_rad),
         planning_fraction=hard.planning_fraction,
     )
+
+
+# ------------------------------------------------------------------------------ planning
+#
+# Until robot/ provides plan_motion and a streaming generator, the executor plans here with the
+# robot engineer's IK, limits and calibration: IK along the whole path (warm-started), continuity
+# check, a smooth time law (rest to rest, zero acceleration at both ends), uniform slow-down until
+# velocity, acceleration and jerk (by differencing at the control period) fit the planning
+# fraction of the limits, sampled at the control rate. The control loop then only indexes arrays;
+# ruckig is used online for what depends on the moment: approach, stop, pause and rejoin.
+
+MAX_JOINT_STEP_RAD = 0.25  # between consecutive path samples: more is a configuration flip
+RAMP_S = 0.5  # time law ease-in / ease-out
+
+
+@dataclass(frozen=True)
+class PlanFailure:
+    """Why a skill cannot be executed (and where, for an unreachable waypoint)."""
+
+    reason: str
+    waypoint: int | None = None
+    pose: pb.Pose | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class JointMotion:
+    """The skill in joint space sampled at the control period; sent to the control process.
+
+    q, qd, qdd : array, shape (n_samples, n_joints); rest at both ends.
+    """
+
+    dt: float
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return (self.q.shape[0] - 1) * self.dt
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedExecution:
+    motion: JointMotion
+    duration: float  # approach + skill
+    approach_duration: float
+    n_waypoints: int
+    slowdown: float  # uniform time stretch applied to fit the limits (1 = none)
+
+
+def pose_message(placement) -> pb.Pose:
+    import pinocchio as pin
+
+    quat = pin.Quaternion(placement.rotation).coeffs()  # x y z w
+    x, y, z = (float(v) for v in placement.translation)
+    return pb.Pose(
+        position=pb.Vector3(x=x, y=y, z=z),
+        orientation=pb.Quaternion(
+            x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])
+        ),
+    )
+
+
+def solve_path(robot, limits, targets, q_start: np.ndarray) -> np.ndarray | PlanFailure:
+    """IK of every target, warm-started from the previous solution; array (n, n_joints)."""
+    from robot.ik import IKSolver
+
+    solver = IKSolver(robot, limits, mode="5d")
+    first = solver.solve_cold(targets[0], q0=q_start, rng=np.random.default_rng(0))
+    if not first.success:
+        return PlanFailure(f"waypoint 0 unreachable: {first.reason}", 0, pose_message(targets[0]))
+    path = np.empty((len(targets), robot.n_joints))
+    path[0] = first.q
+    for index in range(1, len(targets)):
+        result = solver.solve(targets[index], path[index - 1])
+        if not result.success:
+            # A warm start can lose track near a singularity: one cold try from here.
+            result = solver.solve_cold(
+                targets[index], q0=path[index - 1], rng=np.random.default_rng(index)
+            )
+        if not result.success:
+            return PlanFailure(
+                f"waypoint {index} unreachable (position error {result.position_error:.4f} m): "
+                f"{result.reason}",
+                index,
+                pose_message(targets[index]),
+            )
+        step = float(np.max(np.abs(result.q - path[index - 1])))
+        if step > MAX_JOINT_STEP_RAD:
+            return PlanFailure(
+                f"joint motion not continuous at waypoint {index}: a {step:.2f} rad jump "
+                "(configuration change)",
+                index,
+                pose_message(targets[index]),
+            )
+        path[index] = result.q
+    return path
+
+
+def _time_law(duration: float, ramp: float, dt: float):
+    """Path time u(t), du/dt, d2u/dt2 sampled at dt: rest, smootherstep ramp, 1, ramp, rest."""
+    total = duration + ramp
+    t = np.arange(int(np.ceil(total / dt)) + 1) * dt
+    t[-1] = total
+    u, du, ddu = np.empty_like(t), np.ones_like(t), np.zeros_like(t)
+    x_in = np.clip(t / ramp, 0.0, 1.0)
+    x_out = np.clip((total - t) / ramp, 0.0, 1.0)
+    for x, sign in ((x_in, 1.0), (x_out, -1.0)):
+        inside = x < 1.0
+        xi = x[inside]
+        du[inside] = 6 * xi**5 - 15 * xi**4 + 10 * xi**3
+        ddu[inside] = sign * (30 * xi**4 - 60 * xi**3 + 30 * xi**2) / ramp
+    # Path time: half a ramp is lost at each end.
+    u = np.where(
+        x_in < 1.0,
+        ramp * (x_in**6 - 3 * x_in**5 + 2.5 * x_in**4),
+        np.where(
+            x_out < 1.0,
+            duration - ramp * (x_out**6 - 3 * x_out**5 + 2.5 * x_out**4),
+            t - 0.5 * ramp,
+        ),
+    )
+    return np.clip(u, 0.0, duration), du, ddu
+
+
+def sample_motion(path: np.ndarray, times: np.ndarray, limits, speed_scale: float, dt: float):
+    """Time-parametrize the joint path; returns (JointMotion, slowdown) or PlanFailure."""
+    from scipy.interpolate import CubicSpline
+
+    fraction = limits.planning_fraction
+    bounds = [limits.velocity * fraction, limits.acceleration * fraction, limits.jerk * fraction]
+    base = (times - times[0]) / speed_scale
+    slowdown = 1.0
+    for _ in range(6):
+        stretched = base * slowdown
+        spline = CubicSpline(stretched, path, axis=0)
+        duration = float(stretched[-1])
+        ramp = min(RAMP_S * slowdown, duration / 3)
+        u, du, ddu = _time_law(duration, ramp, dt)
+        q = spline(u)
+        d1, d2 = spline(u, 1), spline(u, 2)
+        qd = d1 * du[:, None]
+        qdd = d2 * (du**2)[:, None] + d1 * ddu[:, None]
+        # Check what the robot will see: differences of the sampled positions.
+        ratio = 1.0
+        diff = q
+        for order in range(3):
+            diff = np.diff(diff, axis=0) / dt
+            peak = np.max(np.abs(diff), axis=0) / bounds[order]
+            ratio = max(ratio, float(np.max(peak)) ** (1.0 / (order + 1)))
+        if ratio <= 1.0:
+            break
+        slowdown *= ratio * 1.02
+    else:
+        return PlanFailure(f"cannot fit the motion in the joint limits (slow-down {slowdown:.1f})")
+    low, high = (
+        limits.lower + 0.5 * limits.position_margin,
+        limits.upper - 0.5 * limits.position_margin,
+    )
+    outside = np.flatnonzero(np.any((q < low) | (q > high), axis=1))
+    if outside.size:
+        return PlanFailure(
+            f"the interpolated motion leaves the joint position limits at "
+            f"t = {outside[0] * dt:.3f} s"
+        )
+    qd[0] = qd[-1] = 0.0
+    qdd[0] = qdd[-1] = 0.0
+    motion = JointMotion(
+        dt,
+        q,
+        qd,
+        qdd,
+        np.array(limits.velocity),
+        np.array(limits.acceleration),
+        np.array(limits.jerk),
+    )
+    return motion, slowdown
+
+
+def approach_trajectory(motion: JointMotion, q: np.ndarray, qd: np.ndarray):
+    """Ruckig: from the robot's state to the first sample of the motion, at rest."""
+    import ruckig
+
+    n = q.shape[0]
+    otg = ruckig.Ruckig(n)
+    inp = ruckig.InputParameter(n)
+    inp.current_position = q.tolist()
+    inp.current_velocity = qd.tolist()
+    inp.current_acceleration = [0.0] * n
+    inp.target_position = motion.q[0].tolist()
+    inp.target_velocity = [0.0] * n
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = motion.velocity.tolist()
+    inp.max_acceleration = motion.acceleration.tolist()
+    inp.max_jerk = motion.jerk.tolist()
+    trajectory = ruckig.Trajectory(n)
+    result = otg.calculate(inp, trajectory)
+    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
+        raise ValueError(f"ruckig cannot plan the approach: {result}")
+    return trajectory
+
+
+def plan_execution(trajectory, robot, calibration, limits, q_start, speed_scale, rate_hz):
+    """Plan a skill execution from ``q_start``: PlannedExecution or PlanFailure."""
+    targets = calibration.trajectory_targets(trajectory)
+    path = solve_path(robot, limits, targets, np.asarray(q_start, dtype=float))
+    if isinstance(path, PlanFailure):
+        return path
+    sampled = sample_motion(path, np.asarray(trajectory.times), limits, speed_scale, 1.0 / rate_hz)
+    if isinstance(sampled, PlanFailure):
+        return sampled
+    motion, slowdown = sampled
+    approach = approach_trajectory(motion, np.asarray(q_start), np.zeros(robot.n_joints))
+    return PlannedExecution(
+        motion=motion,
+        duration=approach.duration + motion.duration,
+        approach_duration=approach.duration,
+        n_waypoints=len(targets),
+        slowdown=slowdown,
+    )
+
+
+def open_preview(robot, config: Config, events):
+    """The meshcat preview from robot/ (bound to the configured host), or None without it."""
+    try:
+        from robot.preview import Preview
+    except ImportError:
+        events.warning(
+            SOURCE,
+            "executor.preview_unavailable",
+            "robot.preview is not available: running without a preview",
+        )
+        return None
+    try:
+        return Preview(robot, host=config.preview.host, port=config.preview.port)
+    except Exception as error:  # the preview is optional: never fail the service for it
+        events.warning(SOURCE, "executor.preview_unavailable", f"preview not started: {error}")
+        return None
 
 
 # ------------------------------------------------------------------------------ service side
@@ -424,8 +888,9 @@ class Executor:
         self.monitor = FeedbackMonitor(
             config.robot.stale_feedback_ms / 1e3, n_joints=self.robot.n_joints
         )
-        self.feedback = RobotFeedback(ctx.session, keys.robot_state, self.monitor,
-                                      decode_joint_state)
+        self.feedback = RobotFeedback(
+            ctx.session, keys.robot_state, self.monitor, decode_joint_state
+        )
         settings = ControlSettings(
             zenoh=config.zenoh,
             connect=tuple(self._service_endpoints(ctx)),
@@ -438,13 +903,16 @@ class Executor:
         spawn = multiprocessing.get_context("spawn")
         self._conn, child_conn = spawn.Pipe()
         self._process = spawn.Process(
-            target=control_process_main, args=(settings, child_conn),
-            name="skillcell-control", daemon=True,
+            target=control_process_main,
+            args=(settings, child_conn),
+            name="skillcell-control",
+            daemon=True,
         )
         self._process.start()
         child_conn.close()
-        self._reader = threading.Thread(target=self._read_worker, name="executor-reader",
-                                        daemon=True)
+        self._reader = threading.Thread(
+            target=self._read_worker, name="executor-reader", daemon=True
+        )
         self._reader.start()
         ctx.declare_queryable(keys.execute_any, self._on_execute, source=SOURCE)
         ctx.declare_queryable(keys.robot_stop, self._on_stop, source=SOURCE)
@@ -530,8 +998,7 @@ class Executor:
                 when = "never received" if age is None else f"last one {age * 1e3:.0f} ms ago"
                 return self._reject(
                     request,
-                    f"robot state unknown: no fresh JointState on {ctx.keys.robot_state} "
-                    f"({when})",
+                    f"robot state unknown: no fresh JointState on {ctx.keys.robot_state} ({when})",
                 )
             try:
                 record, learned = ctx.store.load_skill(skill, version)
@@ -542,8 +1009,10 @@ class Executor:
             self.executions += 1
         request.defer()
         threading.Thread(
-            target=self._plan_and_start, args=(request, execution, learned.trajectory, start),
-            name=f"executor-plan-{execution.id}", daemon=True,
+            target=self._plan_and_start,
+            args=(request, execution, learned.trajectory, start),
+            name=f"executor-plan-{execution.id}",
+            daemon=True,
         ).start()
         return None
 
@@ -552,8 +1021,13 @@ class Executor:
         began = time.perf_counter()
         try:
             result = plan_execution(
-                trajectory, self.robot, self.calibration, self.limits, start.q,
-                execution.speed_scale, ctx.config.robot.control_rate_hz,
+                trajectory,
+                self.robot,
+                self.calibration,
+                self.limits,
+                start.q,
+                execution.speed_scale,
+                ctx.config.robot.control_rate_hz,
             )
         except Exception as error:  # a planner bug: reject with the reason, keep serving
             log.exception("planning failed")
@@ -578,13 +1052,18 @@ class Executor:
             with contextlib.suppress(Exception):
                 self._preview.show_plan(plan)
         ctx.events.info(
-            SOURCE, "execution.planned",
+            SOURCE,
+            "execution.planned",
             f"skill {execution.skill!r} v{execution.version}: {plan.duration:.2f} s planned "
             f"(approach {plan.approach_duration:.2f} s), planning took "
             f"{execution.planning_s * 1e3:.0f} ms",
-            execution=execution.id, skill=execution.skill, version=execution.version,
-            planned_duration=f"{plan.duration:.4f}", speed_scale=execution.speed_scale,
-            planning_ms=f"{execution.planning_s * 1e3:.1f}", waypoints=plan.n_waypoints,
+            execution=execution.id,
+            skill=execution.skill,
+            version=execution.version,
+            planned_duration=f"{plan.duration:.4f}",
+            speed_scale=execution.speed_scale,
+            planning_ms=f"{execution.planning_s * 1e3:.1f}",
+            waypoints=plan.n_waypoints,
         )
         try:
             self._send(StartMotion(execution.id, plan.motion))
@@ -592,8 +1071,11 @@ class Executor:
             self._finish_without_motion(execution)
             request.reply(self._reject(request, f"control loop unavailable: {error}"))
             return
-        request.reply(pb.ExecuteReply(accepted=True, planned_duration=plan.duration,
-                                      version=execution.version))
+        request.reply(
+            pb.ExecuteReply(
+                accepted=True, planned_duration=plan.duration, version=execution.version
+            )
+        )
 
     def _finish_without_motion(self, execution: Execution) -> None:
         with self._lock:
@@ -626,8 +1108,9 @@ class Executor:
         message = request.message(pb.StopRequest)
         if message.robot and message.robot != self.robot.name:
             return pb.StopReply(accepted=False, reason=f"this cell drives {self.robot.name!r}")
-        return self._motion_command(request, "stop", pb.StopReply,
-                                    message.reason or "stop requested")
+        return self._motion_command(
+            request, "stop", pb.StopReply, message.reason or "stop requested"
+        )
 
     def _on_pause(self, request):
         request.message(pb.StopRequest)  # validates the payload when there is one
@@ -656,10 +1139,14 @@ class Executor:
                 return
             if isinstance(first, WorkerReady):
                 self._worker_ready.set()
-                ctx.events.info(SOURCE, "executor.ready",
-                                f"control loop process ready (pid {self._process.pid})",
-                                pid=self._process.pid, zid=first.zid,
-                                rate_hz=ctx.config.robot.control_rate_hz)
+                ctx.events.info(
+                    SOURCE,
+                    "executor.ready",
+                    f"control loop process ready (pid {self._process.pid})",
+                    pid=self._process.pid,
+                    zid=first.zid,
+                    rate_hz=ctx.config.robot.control_rate_hz,
+                )
         while True:
             try:
                 message = self._conn.recv()
@@ -672,8 +1159,12 @@ class Executor:
         if not self._closing:
             self._worker_ready.clear()
             self._worker_error = "the control loop process exited"
-            ctx.events.error(SOURCE, "executor.control_failed", self._worker_error,
-                             exitcode=self._process.exitcode)
+            ctx.events.error(
+                SOURCE,
+                "executor.control_failed",
+                self._worker_error,
+                exitcode=self._process.exitcode,
+            )
             with self._lock:
                 active, self._active = self._active, None
             if active is not None:
@@ -693,14 +1184,18 @@ class Executor:
         request, action, execution = pending
         if action == "stop":
             reason = ack.reason or ("stopping" if execution is not None else "no motion")
-            request.reply(pb.StopReply(accepted=ack.accepted, stop_duration=ack.stop_duration,
-                                       reason=reason))
+            request.reply(
+                pb.StopReply(accepted=ack.accepted, stop_duration=ack.stop_duration, reason=reason)
+            )
         else:
             request.reply(pb.StopReply(accepted=ack.accepted, reason=ack.reason))
             if ack.accepted and execution is not None:
-                self._ctx.events.info(SOURCE, f"execution.{action}d",
-                                      f"execution #{execution.id} {action}d",
-                                      execution=execution.id)
+                self._ctx.events.info(
+                    SOURCE,
+                    f"execution.{action}d",
+                    f"execution #{execution.id} {action}d",
+                    execution=execution.id,
+                )
 
     def _execution(self, execution_id: int) -> Execution | None:
         with self._lock:
@@ -720,44 +1215,66 @@ class Executor:
         missed = int(update.stats.get("missed_cycles", 0))
         if missed > execution.reported_missed:
             ctx.events.warning(
-                SOURCE, "execution.missed_cycles",
+                SOURCE,
+                "execution.missed_cycles",
                 f"control loop missed {missed - execution.reported_missed} cycle(s) "
                 f"(total {missed}, max lateness {update.stats.get('max_lateness_ms', 0):.2f} ms)",
-                **common, missed_cycles=missed,
+                **common,
+                missed_cycles=missed,
             )
             execution.reported_missed = missed
         if update.q:
             self._follow(update.q)
         if update.kind == "started":
             ctx.events.info(
-                SOURCE, "execution.started",
+                SOURCE,
+                "execution.started",
                 f"execution #{execution.id}: approach then skill {execution.skill!r}",
-                **common, planned_duration=f"{execution.planned_duration:.4f}",
+                **common,
+                planned_duration=f"{execution.planned_duration:.4f}",
             )
         elif update.kind == "progress":
             if update.phase != previous_phase:
-                ctx.events.info(SOURCE, "execution.phase",
-                                f"execution #{execution.id}: {update.phase}", **common,
-                                phase=update.phase)
+                ctx.events.info(
+                    SOURCE,
+                    "execution.phase",
+                    f"execution #{execution.id}: {update.phase}",
+                    **common,
+                    phase=update.phase,
+                )
             now = time.monotonic()
             if now - self._last_progress_event >= self.PROGRESS_EVENT_INTERVAL_S:
                 self._last_progress_event = now
-                fraction = update.time / execution.planned_duration if (
-                    execution.planned_duration > 0) else 0.0
+                fraction = (
+                    update.time / execution.planned_duration
+                    if (execution.planned_duration > 0)
+                    else 0.0
+                )
                 ctx.events.info(
-                    SOURCE, "execution.progress",
+                    SOURCE,
+                    "execution.progress",
                     f"execution #{execution.id}: {update.phase} {update.time:.1f} s / "
                     f"{execution.planned_duration:.1f} s",
-                    **common, phase=update.phase, time=f"{update.time:.3f}",
+                    **common,
+                    phase=update.phase,
+                    time=f"{update.time:.3f}",
                     fraction=f"{min(fraction, 1.0):.3f}",
                 )
         elif update.kind == "stopping":
-            ctx.events.warning(SOURCE, "execution.stopping",
-                               f"execution #{execution.id}: jerk-limited stop: {update.reason}",
-                               **common, reason=update.reason)
+            ctx.events.warning(
+                SOURCE,
+                "execution.stopping",
+                f"execution #{execution.id}: jerk-limited stop: {update.reason}",
+                **common,
+                reason=update.reason,
+            )
         elif update.kind in ("paused", "resumed"):
-            ctx.events.info(SOURCE, f"execution.{update.kind}",
-                            f"execution #{execution.id} {update.kind}", **common)
+            ctx.events.info(
+                SOURCE,
+                f"execution.{update.kind}",
+                f"execution #{execution.id} {update.kind}",
+                **common,
+            )
         elif update.kind == "ended":
             execution.outcome = update.outcome
             execution.reason = update.reason
@@ -769,19 +1286,19 @@ class Executor:
                 "planned_duration": f"{execution.planned_duration:.4f}",
                 "executed_duration": f"{update.time:.4f}",
                 **update.details,
-                **{k: (f"{v:.4f}" if isinstance(v, float) else v)
-                   for k, v in update.stats.items()},
+                **{k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in update.stats.items()},
             }
-            text = (f"execution #{execution.id} {update.outcome} after {update.time:.2f} s"
-                    + (f": {update.reason}" if update.reason else ""))
+            text = f"execution #{execution.id} {update.outcome} after {update.time:.2f} s" + (
+                f": {update.reason}" if update.reason else ""
+            )
             if update.outcome == "finished":
                 ctx.events.info(SOURCE, "execution.finished", text, **details)
             elif update.outcome == "stopped":
-                ctx.events.warning(SOURCE, "execution.stopped", text, reason=update.reason,
-                                   **details)
+                ctx.events.warning(
+                    SOURCE, "execution.stopped", text, reason=update.reason, **details
+                )
             else:
-                ctx.events.error(SOURCE, "execution.failed", text, reason=update.reason,
-                                 **details)
+                ctx.events.error(SOURCE, "execution.failed", text, reason=update.reason, **details)
             with self._lock:
                 if self._active is execution:
                     self._active = None
@@ -805,7 +1322,8 @@ class Executor:
         details["robot"] = self.robot.name
         details["control_rate_hz"] = f"{self._ctx.config.robot.control_rate_hz:g}"
         details["control_process"] = (
-            f"pid {self._process.pid}" if self._worker_ready.is_set()
+            f"pid {self._process.pid}"
+            if self._worker_ready.is_set()
             else (self._worker_error or "starting")
         )
         age = self.monitor.age()
