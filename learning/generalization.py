@@ -2,14 +2,14 @@
 
 Paper section 4 / DESIGN.md step 11. Every demo contributes its key points (and, optionally,
 points at fixed fractions between consecutive key points), each mapped onto the reference
-demo's time line by DTW. Points that correspond across demos form a *group* (key point k, or
-fraction m of segment k). A group's weight is the inverse of its variance across the demos, per
-coordinate, so the spline follows what the demonstrator did consistently and smooths over what
-varied. One smoothing cubic spline per coordinate (``scipy.interpolate.UnivariateSpline``,
-with FITPACK's smoothing condition Σ w·r² = n, see :func:`weighted_smoothing_spline`) is fitted to all pooled points and
-sampled at the reference demo's sample times.
+demo's time line by DTW. Each pooled point is weighted by the inverse of the variance across
+the demos at its time stamp (every demo warped onto the reference time line), per coordinate,
+so the spline follows what the demonstrator did consistently and smooths over what varied.
+One smoothing cubic spline per coordinate (``scipy.interpolate.UnivariateSpline`` with FITPACK's
+smoothing condition Σ w·r² = n, see :func:`weighted_smoothing_spline`) is fitted to all pooled
+points and sampled at the reference demo's sample times.
 
-Orientation is splined in a tangent space: each pooled quaternion q becomes log(q̄⁻¹ ⊗ q), a
+Orientation is splined in a tangent space: each quaternion q becomes log(q̄⁻¹ ⊗ q), a
 rotation vector relative to the Markley mean q̄ of all of them, and back by the exponential.
 That is sound while the orientations stay well within a half-turn of their mean (a hand-held
 tool's do); raw quaternion components are never averaged or splined.
@@ -141,17 +141,21 @@ def generalize(
             for a, s, d in zip(anchors, samples, demos, strict=True)
         ]
     )  # (n_demos, n_groups, 3)
-    weights = 1.0 / (positions.var(axis=0) + POSITION_VARIANCE_FLOOR)  # (n_groups, 3)
-    weights = np.broadcast_to(weights, positions.shape)
     ref = demos[reference]
     out_times = ref.times - ref.times[0]
+    variance = _variance_at_same_time(
+        [d.positions for d in demos], reference_times, out_times, POSITION_VARIANCE_FLOOR
+    )
+    weights = 1.0 / _interp_rows(times, out_times, variance)
     splines = weighted_smoothing_spline(
         times.ravel(), positions.reshape(-1, 3), weights.reshape(-1, 3)
     )
     out_positions = _evaluate(splines, out_times)
     out_orientations = None
     if all(d.orientations is not None for d in demos):
-        out_orientations = _generalize_orientation(demos, anchors, times, out_times)
+        out_orientations = _generalize_orientation(
+            demos, anchors, times, reference_times, out_times
+        )
     keypoint_times = times[:, ::stride].mean(axis=0)
     keypoint_positions = _evaluate(splines, keypoint_times)
     return GeneralizedTrajectory(
@@ -167,22 +171,50 @@ def _generalize_orientation(
     demos: Sequence[Demonstration],
     anchors: Sequence[np.ndarray],
     times: np.ndarray,
+    reference_times: Sequence[np.ndarray],
     out_times: np.ndarray,
 ) -> np.ndarray:
-    # Nearest sample's orientation at each pooled point (they are 10 ms apart).
-    quats = np.stack(
+    signed = [align_signs(d.orientations) for d in demos]
+    mean = mean_quaternion(np.concatenate(signed))
+    tangents = [relative_rotvec(q, mean) for q in signed]  # (n_steps, 3) per demo
+    pooled = np.stack(
         [
-            align_signs(d.orientations)[np.clip(np.rint(a).astype(int), 0, d.n_steps - 1)]
-            for a, d in zip(anchors, demos, strict=True)
+            np.column_stack([np.interp(a, np.arange(t.shape[0]), t[:, c]) for c in range(3)])
+            for a, t in zip(anchors, tangents, strict=True)
         ]
-    )  # (n_demos, n_groups, 4)
-    mean = mean_quaternion(quats.reshape(-1, 4))
-    tangent = relative_rotvec(quats.reshape(-1, 4), mean).reshape(quats.shape[0], -1, 3)
-    weights = 1.0 / (tangent.var(axis=0) + ANGLE_VARIANCE_FLOOR)
-    weights = np.broadcast_to(weights, tangent.shape)
+    )  # (n_demos, n_groups, 3)
+    variance = _variance_at_same_time(tangents, reference_times, out_times, ANGLE_VARIANCE_FLOOR)
+    weights = 1.0 / _interp_rows(times, out_times, variance)
     splines = weighted_smoothing_spline(
-        times.ravel(), tangent.reshape(-1, 3), weights.reshape(-1, 3)
+        times.ravel(), pooled.reshape(-1, 3), weights.reshape(-1, 3)
     )
-    fitted = _evaluate(splines, out_times)
-    q = quaternion_multiply(mean, rotvec_to_quaternion(fitted))
+    q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines, out_times)))
     return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _variance_at_same_time(
+    values: Sequence[np.ndarray],
+    reference_times: Sequence[np.ndarray],
+    out_times: np.ndarray,
+    floor: float,
+) -> np.ndarray:
+    """Variance across demos of their values warped onto the reference time line.
+
+    This is the paper's "variance relative to the other trajectories with the same time stamps":
+    every demo is evaluated at each reference time, so a demo that is merely faster or slower
+    somewhere does not count as variability. Returns shape (n_out, n_dims), at least ``floor``.
+    """
+    warped = np.stack(
+        [
+            np.column_stack([np.interp(out_times, r, v[:, c]) for c in range(v.shape[1])])
+            for v, r in zip(values, reference_times, strict=True)
+        ]
+    )
+    return warped.var(axis=0) + floor
+
+
+def _interp_rows(times: np.ndarray, grid: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """``table`` (n_grid, n_dims) interpolated at ``times`` (any shape) → (*times.shape, n_dims)."""
+    flat = times.ravel()
+    out = np.column_stack([np.interp(flat, grid, table[:, c]) for c in range(table.shape[1])])
+    return out.reshape(*times.shape, table.shape[1])

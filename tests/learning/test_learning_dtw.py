@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+
+from learning.dtw import dtw
+
+
+def warped_pair(n_ref=400, n_query=300):
+    t = np.linspace(0.0, 1.0, n_ref)
+    reference = np.column_stack([np.sin(2 * np.pi * t), np.cos(3 * np.pi * t)])
+    u = np.linspace(0.0, 1.0, n_query)
+    warp = u + 0.15 * np.sin(np.pi * u)  # monotone, fixed ends
+    query = np.column_stack([np.sin(2 * np.pi * warp), np.cos(3 * np.pi * warp)])
+    return t, reference, u, warp, query
+
+
+def test_recovers_a_known_warp():
+    t, reference, u, warp, query = warped_pair()
+    alignment = dtw(query, reference)
+    mapped = alignment.reference_index(query.shape[0]) / (reference.shape[0] - 1)
+    assert np.abs(mapped - warp).max() < 0.01
+    # Mapping query times (here u) onto the reference time line gives the warp back.
+    np.testing.assert_allclose(
+        alignment.map_times(u, t, np.array([0.25, 0.5])), np.interp([0.25, 0.5], u, warp), atol=0.01
+    )
+
+
+def test_path_is_monotone_and_connected_from_start_to_end():
+    _, reference, _, _, query = warped_pair()
+    path = dtw(query, reference, band=0.1).path
+    assert tuple(path[0]) == (0, 0)
+    assert tuple(path[-1]) == (query.shape[0] - 1, reference.shape[0] - 1)
+    steps = np.diff(path, axis=0)
+    assert np.all((steps >= 0) & (steps <= 1)) and np.all(steps.sum(axis=1) >= 1)
+
+
+def test_band_agrees_with_full_search_when_the_warp_is_inside_it():
+    _, reference, _, _, query = warped_pair()
+    full = dtw(query, reference)
+    banded = dtw(query, reference, band=0.2)
+    assert banded.cost == pytest.approx(full.cost)
+    # A band too narrow for the warp can only cost more.
+    assert dtw(query, reference, band=0.01).cost >= full.cost
+
+
+def test_identical_sequences_align_on_the_diagonal_at_zero_cost():
+    x = np.random.default_rng(0).standard_normal((50, 3))
+    alignment = dtw(x, x, band=0.1)
+    assert alignment.cost == 0.0
+    np.testing.assert_array_equal(alignment.path, np.column_stack([np.arange(50)] * 2))
+
+
+def test_cost_equals_a_plain_reference_implementation():
+    rng = np.random.default_rng(1)
+    a, b = rng.standard_normal((17, 2)), rng.standard_normal((23, 2))
+    d = np.linalg.norm(a[:, None] - b[None], axis=2)
+    acc = np.full((18, 24), np.inf)
+    acc[0, 0] = 0.0
+    for i in range(1, 18):
+        for j in range(1, 24):
+            acc[i, j] = d[i - 1, j - 1] + min(acc[i - 1, j], acc[i, j - 1], acc[i - 1, j - 1])
+    assert dtw(a, b).cost == pytest.approx(acc[-1, -1])
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="dimension"):
+        dtw(np.zeros((5, 2)), np.zeros((5, 3)))
+    with pytest.raises(ValueError):
+        dtw(np.zeros((0, 2)), np.zeros((5, 2)))

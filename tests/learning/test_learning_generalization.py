@@ -1,0 +1,82 @@
+import numpy as np
+
+from learning.demonstration import Demonstration
+from learning.generalization import anchor_points, generalize, weighted_smoothing_spline
+from learning.orientation import quaternion_to_rotvec, rotvec_to_quaternion
+
+
+def test_anchor_points_place_keypoints_at_every_stride():
+    anchors = anchor_points(np.array([0, 10, 30]), 3)
+    np.testing.assert_allclose(anchors, [0, 2.5, 5, 7.5, 10, 15, 20, 25, 30])
+
+
+def test_inverse_variance_weights_follow_the_consistent_points():
+    # Two kinds of pooled points on the same time line: a tight group (small variance) and a
+    # scattered one. The spline must stay near the tight group's mean where they conflict.
+    rng = np.random.default_rng(0)
+    times = np.repeat(np.linspace(0, 10, 41), 2)
+    truth = np.sin(times / 2)
+    tight = np.arange(times.size) % 2 == 0
+    values = truth + np.where(tight, 0.001, 0.3) * rng.standard_normal(times.size)
+    values[~tight] += 0.2  # the scattered points are also biased
+    variance = np.where(tight, 0.001**2, 0.3**2)
+    weighted = weighted_smoothing_spline(times, values[:, None], 1.0 / variance[:, None])[0]
+    uniform = weighted_smoothing_spline(
+        times, values[:, None], np.full((times.size, 1), 1.0 / 0.1**2)
+    )[0]
+    grid = np.linspace(0, 10, 200)
+    err_weighted = np.abs(weighted(grid) - np.sin(grid / 2)).max()
+    err_uniform = np.abs(uniform(grid) - np.sin(grid / 2)).max()
+    assert err_weighted < 0.01
+    assert err_uniform > 0.05
+
+
+def test_high_variance_points_are_smoothed_more():
+    # A noisy stretch: residuals there are allowed to be large, the quiet stretch is followed.
+    rng = np.random.default_rng(1)
+    t = np.linspace(0, 10, 400)
+    noise = np.where(t > 5, 0.2, 0.002)
+    y = t * 0.1 + noise * rng.standard_normal(t.size)
+    spline = weighted_smoothing_spline(t, y[:, None], 1.0 / noise[:, None] ** 2)[0]
+    quiet = np.abs(spline(t[t < 5]) - y[t < 5]).mean()
+    rough = np.abs(spline(t[t > 5]) - 0.1 * t[t > 5]).mean()
+    assert quiet < 0.004
+    assert rough < 0.05  # smoothed towards the line, not through the noise (~0.16 mean abs)
+
+
+def make_demo(n, warp, offset, rng, name):
+    u = np.linspace(0, 1, n)
+    tau = u + warp * np.sin(np.pi * u)
+    positions = np.column_stack([np.cos(2 * tau), np.sin(3 * tau), 0.1 * tau]) + offset
+    positions += 1e-3 * rng.standard_normal(positions.shape)
+    angle = 0.3 * tau
+    q = rotvec_to_quaternion(np.column_stack([np.zeros(n), np.zeros(n), angle]))
+    return Demonstration(np.arange(n) / 100.0, positions, q, name=name), tau
+
+
+def test_generalize_recovers_the_common_path_on_the_reference_time_line():
+    rng = np.random.default_rng(2)
+    demos, taus = [], []
+    for i, (n, warp) in enumerate([(300, 0.0), (260, 0.1), (340, -0.1), (310, 0.05)]):
+        offset = 0.005 * rng.standard_normal(3)
+        d, tau = make_demo(n, warp, offset, rng, f"d{i}")
+        demos.append(d)
+        taus.append(tau)
+    reference = 0
+    ref_tau = taus[0]
+    # Exact warps: each sample's reference time is where the reference has the same tau.
+    reference_times = [np.interp(tau, ref_tau, demos[0].times) for tau in taus]
+    keypoints = [np.searchsorted(tau, np.linspace(0, 1, 8)).clip(0, len(tau) - 1) for tau in taus]
+    keypoints = [np.r_[0, k[1:-1], len(t) - 1] for k, t in zip(keypoints, taus, strict=True)]
+    out = generalize(demos, keypoints, reference_times, reference, points_per_segment=6)
+    assert out.times.shape == (300,) and out.positions.shape == (300, 3)
+    truth = np.column_stack([np.cos(2 * ref_tau), np.sin(3 * ref_tau), 0.1 * ref_tau])
+    mean_offset = np.mean([d.positions[0] - truth[0] for d in demos], axis=0)
+    error = np.linalg.norm(out.positions - truth - mean_offset, axis=1)
+    assert np.sqrt(np.mean(error**2)) < 4e-3
+    # Orientation: the twist 0.3·tau about z, averaged as rotations.
+    angle = quaternion_to_rotvec(out.orientations)[:, 2]
+    assert np.abs(angle - 0.3 * ref_tau).max() < 0.01
+    np.testing.assert_allclose(np.linalg.norm(out.orientations, axis=1), 1.0)
+    assert out.keypoint_times.shape == (8,) and out.keypoint_positions.shape == (8, 3)
+    assert np.all(np.diff(out.keypoint_times) > 0)
