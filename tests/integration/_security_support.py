@@ -62,6 +62,7 @@ class Deployment:
     pki: Path
     port: int
     passwords: dict[str, str] = field(default_factory=dict)
+    made: int = 0
 
     def config(self, name: str, **replace: str) -> Path:
         """Copy configs/security/<name> into the run folder with paths, port and secrets set.
@@ -69,15 +70,17 @@ class Deployment:
         ``replace`` maps extra literal strings to substitutes (e.g. a rogue certificate).
         """
         text = (CONFIGS / name).read_text()
+        for old, new in replace.items():
+            assert old in text, f"{old!r} not in {name}"
+            text = text.replace(old, new)
         text = text.replace(EXAMPLE_PKI_DIR, f"{self.pki}/")
         text = text.replace(EXAMPLE_SECRETS_DIR, f"{self.root}/secrets/")
         text = text.replace(f"127.0.0.1:{EXAMPLE_PORT}", f"127.0.0.1:{self.port}")
         text = text.replace(f"localhost:{EXAMPLE_PORT}", f"localhost:{self.port}")
         text = EXAMPLE_PASSWORD.sub(lambda m: self.password_for(m.group(0)), text)
-        for old, new in replace.items():
-            assert old in text, f"{old!r} not in {name}"
-            text = text.replace(old, new)
-        out = self.root / "run" / name
+        # A fresh file per call: variants of one example must not overwrite each other.
+        self.made += 1
+        out = self.root / "run" / f"{self.made:02d}-{name}"
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
         return out
@@ -190,18 +193,34 @@ def probes() -> Iterator[list[Probe]]:
 
 
 def listener(
-    config: Path, subs: list[str], queryables: list[str], seconds: float = 30.0
+    config: Path,
+    subs: list[str],
+    queryables: list[str],
+    publish: tuple[str, ...] = (),
+    tokens: tuple[str, ...] = (),
+    alive_subs: tuple[str, ...] = (),
+    seconds: float = 30.0,
 ) -> list[str]:
+    """argv of a probe that serves like the service: subscribers, queryables, publications."""
     argv = [sys.executable, __file__, "listen", str(config), "--seconds", str(seconds)]
-    for key in subs:
-        argv += ["--sub", key]
-    for key in queryables:
-        argv += ["--queryable", key]
+    for flag, keys in (
+        ("--sub", subs),
+        ("--queryable", queryables),
+        ("--publish", publish),
+        ("--token", tokens),
+        ("--alive-sub", alive_subs),
+    ):
+        for key in keys:
+            argv += [flag, key]
     return argv
 
 
 def talker(config: Path, *actions: str, connect_timeout: float = 5.0) -> list[str]:
-    """argv of a probe that connects, then runs actions like ``put:KEY=HEX``, ``get:SELECTOR``."""
+    """argv of a probe that connects, then runs actions in order.
+
+    Actions: ``put:KEY=HEX``, ``delete:KEY``, ``get:SELECTOR[@HEX payload]``, ``sub:KEY``,
+    ``token:KEY`` (liveliness), ``alive:KEY`` (liveliness query), ``sleep:SECONDS``.
+    """
     argv = [
         sys.executable,
         __file__,
@@ -218,8 +237,15 @@ def talker(config: Path, *actions: str, connect_timeout: float = 5.0) -> list[st
 # ---------------------------------------------------------------- probe processes
 
 
+_EMIT_LOCK = threading.Lock()
+
+
 def _emit(**event: object) -> None:
-    print(json.dumps(event), flush=True)
+    # Zenoh calls back from several threads: one whole line at a time.
+    line = json.dumps(event) + "\n"
+    with _EMIT_LOCK:
+        sys.stdout.write(line)
+        sys.stdout.flush()
 
 
 def _connected_zids(session) -> list[str]:
@@ -237,6 +263,10 @@ def _run_listen(args: argparse.Namespace) -> int:
             payload=sample.payload.to_bytes().hex(),
         )
 
+    def on_token(sample: zenoh.Sample) -> None:
+        kind = str(sample.kind).rsplit(".", 1)[-1].lower()
+        _emit(event="token", key=str(sample.key_expr), kind=kind)
+
     def on_query(query: zenoh.Query) -> None:
         _emit(event="query", selector=str(query.selector))
         query.reply(query.key_expr, f"reply:{query.key_expr}")
@@ -244,17 +274,27 @@ def _run_listen(args: argparse.Namespace) -> int:
     with zenoh.open(zenoh.Config.from_file(args.config)) as session:
         subs = [session.declare_subscriber(key, on_sample) for key in args.sub]
         queryables = [session.declare_queryable(key, on_query) for key in args.queryable]
+        publishers = [session.declare_publisher(key) for key in args.publish]
+        tokens = [session.liveliness().declare_token(key) for key in args.token]
+        alive_subs = [
+            session.liveliness().declare_subscriber(key, on_token) for key in args.alive_sub
+        ]
         _emit(
             event="ready", zid=str(session.info.zid()), subs=len(subs), queryables=len(queryables)
         )
         deadline = time.monotonic() + args.seconds
         last: list[str] = []
+        count = 0
         while time.monotonic() < deadline:
             zids = _connected_zids(session)
             if zids != last:
                 _emit(event="peers", zids=zids)
                 last = zids
-            time.sleep(0.1)
+            count += 1
+            for publisher in publishers:
+                publisher.put(str(count))
+            time.sleep(0.05)
+        del tokens, alive_subs
     return 0
 
 
@@ -288,7 +328,7 @@ def _run_talk(args: argparse.Namespace) -> int:
                 session.delete(rest)
                 _emit(event="delete", key=rest)
             elif verb == "get":
-                selector, _, payload = rest.partition("=")
+                selector, _, payload = rest.partition("@")
                 n = 0
                 kwargs = {"payload": bytes.fromhex(payload)} if payload else {}
                 for reply in session.get(selector, timeout=3.0, **kwargs):
@@ -299,6 +339,12 @@ def _run_talk(args: argparse.Namespace) -> int:
                     else:
                         _emit(event="reply", ok=False, payload=reply.err.payload.to_bytes().hex())
                 _emit(event="get_done", selector=selector, replies=n)
+            elif verb == "token":
+                subs.append(session.liveliness().declare_token(rest))
+                _emit(event="token", key=rest)
+            elif verb == "alive":
+                n = sum(1 for reply in session.liveliness().get(rest, timeout=2.0) if reply.ok)
+                _emit(event="alive", key=rest, tokens=n)
             elif verb == "sub":
 
                 def on_sample(sample: zenoh.Sample) -> None:
@@ -322,6 +368,9 @@ def main(argv: list[str] | None = None) -> int:
     listen.add_argument("config")
     listen.add_argument("--sub", action="append", default=[])
     listen.add_argument("--queryable", action="append", default=[])
+    listen.add_argument("--publish", action="append", default=[])
+    listen.add_argument("--token", action="append", default=[])
+    listen.add_argument("--alive-sub", action="append", default=[])
     listen.add_argument("--seconds", type=float, default=30.0)
     talk = sub.add_parser("talk")
     talk.add_argument("config")
