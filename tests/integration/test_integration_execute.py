@@ -1,0 +1,301 @@
+"""Execute skills over real Zenoh: service and sim-robot as separate processes on loopback.
+
+Skills are stored directly through the store API (short noise-free painting segments) before the
+service starts; everything else goes through the real service, control process and sim-robot.
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from learning.synthetic import generate
+from proto import skillcell_pb2 as pb
+from robot.limits import JointLimits
+from robot.model import RobotModel
+from service.client import ClientError, ServiceClient
+from service.config import ZenohSection, load
+from service.sim_robot import SetpointLimitChecker
+from service.store import Store
+from service.zenoh_config import client_config
+
+pytestmark = pytest.mark.integration
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def store_skill(store: Store, name: str, n_samples: int, offset=(0.0, 0.0, 0.0)) -> None:
+    intended = generate("painting", n_demos=1).intended
+    times = intended.times[:n_samples] - intended.times[0]
+    positions = intended.positions[:n_samples] + np.asarray(offset)
+    trajectory = GeneralizedTrajectory(times, positions, None, times[[0, -1]], positions[[0, -1]])
+    report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
+    store.store_skill(name, Skill(trajectory, report), demo_ids=[], task="painting")
+
+
+class Recorder:
+    """Setpoints and events seen by the test's own session."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.setpoints: list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.events: list[pb.Event] = []
+
+    def on_setpoint(self, sample: zenoh.Sample) -> None:
+        message = pb.JointSetpoint()
+        message.ParseFromString(sample.payload.to_bytes())
+        with self.lock:
+            self.setpoints.append(
+                (
+                    message.sequence,
+                    message.time,
+                    np.array(message.q),
+                    np.array(message.qd),
+                    np.array(message.qdd),
+                )
+            )
+
+    def on_event(self, sample: zenoh.Sample) -> None:
+        event = pb.Event()
+        event.ParseFromString(sample.payload.to_bytes())
+        with self.lock:
+            self.events.append(event)
+
+    def mark(self) -> tuple[int, int]:
+        with self.lock:
+            return len(self.setpoints), len(self.events)
+
+    def wait_event(self, since: int, kinds: tuple[str, ...], timeout: float) -> pb.Event:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                for event in self.events[since:]:
+                    if event.kind in kinds:
+                        return event
+            time.sleep(0.05)
+        raise AssertionError(f"no {kinds} event within {timeout} s")
+
+    def setpoints_since(self, since: int):
+        with self.lock:
+            return list(self.setpoints[since:])
+
+
+def start(args: list[str], log: Path, capture: bool = False) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "service.cli", *args],
+        stdout=subprocess.PIPE if capture else log.open("w"),
+        stderr=log.open("a"),
+        text=True,
+    )
+
+
+def stop_process(process: subprocess.Popen, timeout: float = 10.0) -> str:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        out, _ = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    return out or ""
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("execute")
+    data = tmp / "data"
+    data.mkdir()
+    store = Store(data / "skillcell.sqlite")
+    store_skill(store, "paint", 250)
+    store_skill(store, "paint_long", 900)
+    store_skill(store, "far_away", 250, offset=(4.0, 0.0, 0.0))
+    store.close()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config_path = tmp / "cell.toml"
+    config_path.write_text(
+        f'[service]\ndata_dir = "{data.as_posix()}"\n[zenoh]\nlisten = ["{endpoint}"]\n'
+        "[robot]\nspeed_scale = 1.0\ncontrol_rate_hz = 500.0\nstale_feedback_ms = 100.0\n"
+        "[preview]\nenabled = false\n"
+    )
+    service = start(["serve", "--config", str(config_path)], tmp / "service.log")
+    robot = start(
+        ["sim-robot", "--config", str(config_path), "--json"], tmp / "robot.log", capture=True
+    )
+    recorder = Recorder()
+    conf = client_config(ZenohSection(listen=[endpoint]), timeout_s=20.0)
+    try:
+        deadline = time.monotonic() + 60
+        session = None
+        while session is None:
+            try:
+                session = zenoh.open(conf)
+            except zenoh.ZError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.3)
+        with session:
+            keys = load(config_path).keys
+            session.declare_subscriber(keys.robot_setpoint, recorder.on_setpoint)
+            session.declare_subscriber(keys.events, recorder.on_event)
+            client = ServiceClient(session, keys, timeout_s=30.0)
+
+            def executor_details() -> dict[str, str]:
+                status = client.status()
+                return next(dict(c.details) for c in status.components if c.name == "executor")
+
+            while True:
+                try:  # the status queryable appears once every component started
+                    details = executor_details()
+                except ClientError:
+                    details = {}
+                if details.get("control_process", "").startswith("pid") and (
+                    details.get("robot_feedback", "never") != "never"
+                ):
+                    break
+                assert time.monotonic() < deadline, f"service not ready: {details}"
+                time.sleep(0.3)
+            time.sleep(1.0)  # gossip: let this session reach the control process directly
+            yield {
+                "client": client,
+                "recorder": recorder,
+                "config": config_path,
+                "tmp": tmp,
+                "robot": robot,
+                "service": service,
+                "details": executor_details,
+            }
+    finally:
+        if robot.poll() is None:
+            stop_process(robot)
+        stop_process(service)
+
+
+LIMITS = JointLimits.for_robot(RobotModel.load("ur5"))
+
+
+def execute(cell, name: str) -> pb.ExecuteReply:
+    client = cell["client"]
+    return client.query(
+        client.keys.execute(name), pb.ExecuteReply, pb.ExecuteRequest(skill=name, speed_scale=1.0)
+    )
+
+
+def assert_stream_clean(setpoints) -> None:
+    """No sequence gaps, within the robot's limits by differencing, ends at rest."""
+    assert len(setpoints) > 50
+    sequences = np.array([s[0] for s in setpoints])
+    assert np.all(np.diff(sequences) == 1), "sequence gaps in the setpoint stream"
+    checker = SetpointLimitChecker(LIMITS)
+    violations = [v for s in setpoints for v in checker.check(s[0], s[1], s[2])]
+    assert violations == [], violations[:3]
+    _, _, _, qd_last, qdd_last = setpoints[-1]
+    assert np.max(np.abs(qd_last)) < 1e-9
+    assert np.max(np.abs(qdd_last)) < 1e-9
+    # At rest by differencing too: the last two positions agree.
+    assert np.max(np.abs(setpoints[-1][2] - setpoints[-2][2])) < 1e-6
+
+
+def test_unreachable_skill_is_rejected_before_any_setpoint(cell):
+    recorder = cell["recorder"]
+    before, _ = recorder.mark()
+    reply = execute(cell, "far_away")
+    assert not reply.accepted
+    assert "unreachable" in reply.reason
+    assert reply.HasField("failing_waypoint") and reply.failing_waypoint == 0
+    assert reply.failing_pose.position.y > 3.0  # tracker x (+4 m) is base y
+    time.sleep(0.5)
+    assert recorder.mark()[0] == before
+
+
+def test_unknown_skill_is_rejected(cell):
+    reply = execute(cell, "no_such_skill")
+    assert not reply.accepted
+    assert "unknown skill" in reply.reason
+
+
+def test_skill_executes_to_completion_within_limits(cell):
+    recorder = cell["recorder"]
+    since_setpoints, since_events = recorder.mark()
+    reply = execute(cell, "paint")
+    assert reply.accepted, reply.reason
+    assert 2.0 < reply.planned_duration < 30.0
+    busy = execute(cell, "paint")
+    assert not busy.accepted and "another execution" in busy.reason
+    finished = recorder.wait_event(
+        since_events,
+        ("execution.finished", "execution.stopped", "execution.failed"),
+        timeout=reply.planned_duration + 20,
+    )
+    assert finished.kind == "execution.finished", finished.message
+    time.sleep(0.3)
+    setpoints = recorder.setpoints_since(since_setpoints)
+    assert_stream_clean(setpoints)
+    # One setpoint per period of the planned motion (approach + skill), none lost.
+    assert len(setpoints) == pytest.approx(reply.planned_duration * 500, abs=3)
+    assert int(finished.details["cycles"]) == len(setpoints)
+    kinds = [e.kind for e in recorder.events[since_events:]]
+    assert kinds.index("execution.planned") < kinds.index("execution.started")
+    assert "execution.progress" in kinds
+
+
+def test_stop_request_mid_motion_ends_at_rest_within_limits(cell):
+    recorder = cell["recorder"]
+    client = cell["client"]
+    since_setpoints, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.wait_event(since_events, ("execution.started",), timeout=10)
+    time.sleep(2.5)
+    stop = client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
+    assert stop.accepted
+    assert 0.0 < stop.stop_duration < 3.0
+    ended = recorder.wait_event(
+        since_events, ("execution.stopped", "execution.finished", "execution.failed"), timeout=10
+    )
+    assert ended.kind == "execution.stopped"
+    assert ended.details["reason"] == "test"
+    assert float(ended.details["executed_duration"]) < reply.planned_duration - 1.0
+    time.sleep(0.3)
+    assert_stream_clean(recorder.setpoints_since(since_setpoints))
+
+
+def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
+    recorder = cell["recorder"]
+    since_setpoints, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.wait_event(since_events, ("execution.started",), timeout=10)
+    time.sleep(2.0)
+    robot: subprocess.Popen = cell["robot"]
+    robot.kill()  # by PID: the driver dies without a word
+    killed_at = time.monotonic()
+    robot.wait(timeout=5)
+    ended = recorder.wait_event(
+        since_events, ("execution.stopped", "execution.finished", "execution.failed"), timeout=10
+    )
+    assert time.monotonic() - killed_at < 3.0
+    assert ended.kind == "execution.stopped"
+    assert "robot feedback stale" in ended.details["reason"]
+    stopping = recorder.wait_event(since_events, ("execution.stopping",), timeout=1)
+    assert "stale" in stopping.message
+    time.sleep(0.3)
+    assert_stream_clean(recorder.setpoints_since(since_setpoints))
+    # Without a robot there is no state: the next execution is refused before planning.
+    time.sleep(0.3)
+    refused = execute(cell, "paint")
+    assert not refused.accepted
+    assert "robot state unknown" in refused.reason
