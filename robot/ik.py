@@ -123,7 +123,7 @@ class IKSolver:
         """Solve from ``q0`` (warm start); one attempt, no restarts."""
         return self._attempt(
             target,
-            np.clip(np.asarray(q0, dtype=float), self._lower, self._upper),
+            np.minimum(np.maximum(np.asarray(q0, dtype=float), self._lower), self._upper),
             mode or self.mode,
             0,
         )
