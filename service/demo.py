@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -25,7 +24,6 @@ from pathlib import Path
 
 import zenoh
 
-from proto import codec
 from proto import skillcell_pb2 as pb
 from service.client import ClientError, ServiceClient
 from service.config import Config, ZenohSection
@@ -377,10 +375,3 @@ def summary_json(summary: DemoSummary) -> str:
     from dataclasses import asdict
 
     return json.dumps({**asdict(summary), "ok": summary.ok})
-
-
-def environment_note() -> str:
-    return f"pid {os.getpid()}, python {sys.version.split()[0]}"
-
-
-__all__ = ["DemoError", "DemoOptions", "DemoSummary", "codec", "format_summary", "run_demo"]
