@@ -4,7 +4,7 @@ Two processes, so the setpoint stream never waits for Python work elsewhere in t
 
 - the **service process** (this module's :class:`Executor` component) answers the queries,
   plans in a worker thread (IK of the whole path, limits and continuity verified, via
-  ``robot.planning.plan_motion``), publishes Events, and drives the preview;
+  ``robot.plan.plan_motion``), publishes Events, and drives the preview;
 - the **control process** (:func:`control_process_main`) is spawned once when the service
   starts. It owns its own Zenoh session, the declared setpoint publisher (congestion control
   BLOCK, express, real-time priority) and a polled robot-state subscriber, and runs the
@@ -47,7 +47,7 @@ SOURCE = "executor"
 @dataclass(frozen=True)
 class StartMotion:
     execution_id: int
-    plan: Any  # robot.planning.MotionPlan, pickled across the pipe
+    plan: Any  # StreamSpec
 
 
 @dataclass(frozen=True)
@@ -162,168 +162,97 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
 
 
 class MotionRun:
-    """One motion in the control process: approach, skill, and the online stop/pause/rejoin.
+    """One motion in the control process, around ``robot.otg.SetpointStream``.
 
-    ``update()`` advances one control period and leaves the setpoint in ``q``, ``qd``, ``qdd``.
-    Phases: ``approach`` (ruckig to the first sample), ``skill`` (the planned samples),
-    ``stopping`` (ruckig velocity interface to rest, jerk-limited), ``paused`` (holding),
-    ``rejoin`` (ruckig back onto the skill where it paused). ``done`` when at rest for good.
+    ``update()`` advances one control period and leaves the setpoint in ``q``, ``qd``, ``qdd``;
+    ``phase`` is approach / skill / stopping / paused; ``done`` once at rest for good, with
+    ``outcome`` finished / stopped / failed.
     """
 
     def __init__(
-        self,
-        execution_id: int,
-        motion: JointMotion,
-        start: JointFeedback,
-        settings: ControlSettings,
+        self, execution_id: int, spec: StreamSpec, start: JointFeedback, settings: ControlSettings
     ) -> None:
+        from robot.otg import SetpointStream
         from service.control_loop import PacedLoop
 
         self.execution_id = execution_id
-        self.motion = motion
+        self.limits = spec.limits
         self.loop = PacedLoop(settings.rate_hz, spin_s=settings.spin_s)
-        self.dt = self.loop.period_s
+        # The driver's velocity only when it really moves: noise must not shape the approach.
+        qd = start.qd if float(np.max(np.abs(start.qd))) > 1e-3 else None
+        self.stream = SetpointStream(
+            spec.reference, spec.limits, start.q, qd, spec.approach_fraction
+        )
+        self.n_samples = int(spec.reference.q.shape[0])
         self.q = start.q.copy()
         self.qd = np.zeros_like(self.q)
         self.qdd = np.zeros_like(self.q)
         self.elapsed = 0.0
-        self.index = 0
+        self.progress = 0.0
         self.done = False
-        self.stopping = False
         self.outcome = ""
         self.reason = ""
         self.max_tracking_error = 0.0
-        self._pausing = False
-        self._trajectory = approach_trajectory(motion, self.q, self.qd)
-        self._phase_time = 0.0
-        self._after = "skill"  # phase that follows the current ruckig trajectory
         self.phase = "approach"
+        self._stop_reason = ""
+
+    @property
+    def stopping(self) -> bool:
+        return self.phase == "stopping" or self.done
 
     def update(self) -> None:
-        self.elapsed += self.dt
-        phase = self.phase
-        if phase == "skill":
-            self.index += 1
-            motion = self.motion
-            self.q, self.qd, self.qdd = (
-                motion.q[self.index],
-                motion.qd[self.index],
-                motion.qdd[self.index],
-            )
-            if self.index >= motion.q.shape[0] - 1:
-                self._end("finished")
-        elif phase == "paused":
-            pass  # hold the rest state
-        else:  # a ruckig trajectory: approach, stopping, rejoin
-            self._phase_time += self.dt
-            trajectory = self._trajectory
-            t = min(self._phase_time, trajectory.duration)
-            q, qd, qdd = trajectory.at_time(t)
-            self.q, self.qd, self.qdd = np.array(q), np.array(qd), np.array(qdd)
-            if self._phase_time >= trajectory.duration:
-                self._phase_ended()
-
-    def _phase_ended(self) -> None:
-        if self.phase == "stopping":
-            self.qd = np.zeros_like(self.q)
-            self.qdd = np.zeros_like(self.q)
-            if self._pausing:
-                self._pausing = False
-                self.stopping = False
-                self.phase = "paused"
+        setpoint = self.stream.update()
+        self.q, self.qd, self.qdd = setpoint.q, setpoint.qd, setpoint.qdd
+        self.elapsed = setpoint.time
+        self.progress = setpoint.progress
+        self.phase = (
+            "paused"
+            if setpoint.paused
+            and self.phase != "stopping"
+            and float(np.max(np.abs(setpoint.qd))) == 0.0
+            else setpoint.phase.value
+        )
+        if setpoint.done and not self.done:
+            error = setpoint.error
+            if error:
+                self._end("failed", error)
+            elif self._stop_reason:
+                self._end("stopped", self._stop_reason)
             else:
-                self._end("stopped", self.reason)
-            return
-        # approach or rejoin reached the skill's sample: continue the skill from there.
-        self.phase = "skill"
-        self.q = self.motion.q[self.index]
-        self.qd = self.motion.qd[self.index]
-        self.qdd = self.motion.qdd[self.index]
-
-    def _ruckig(self, target=None, velocity_only: bool = False):
-        import ruckig
-
-        n = self.q.shape[0]
-        otg = ruckig.Ruckig(n)
-        inp = ruckig.InputParameter(n)
-        inp.current_position = self.q.tolist()
-        inp.current_velocity = self.qd.tolist()
-        inp.current_acceleration = self.qdd.tolist()
-        inp.max_velocity = self.motion.velocity.tolist()
-        inp.max_acceleration = self.motion.acceleration.tolist()
-        inp.max_jerk = self.motion.jerk.tolist()
-        if velocity_only:
-            inp.control_interface = ruckig.ControlInterface.Velocity
-            inp.target_velocity = [0.0] * n
-            inp.target_acceleration = [0.0] * n
-        else:
-            q, qd, qdd = target
-            inp.target_position = q.tolist()
-            inp.target_velocity = qd.tolist()
-            inp.target_acceleration = qdd.tolist()
-        trajectory = ruckig.Trajectory(n)
-        result = otg.calculate(inp, trajectory)
-        if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-            raise ValueError(f"ruckig: {result}")
-        return trajectory
+                self._end("finished")
 
     def stop(self, reason: str) -> float:
         """Begin a jerk-limited stop; returns the time to standstill."""
         if self.done:
             return 0.0
-        if self.phase == "paused":
-            self.reason = reason
-            self._end("stopped", reason)
-            return 0.0
-        if self.stopping and not self._pausing:
-            return max(0.0, self._trajectory.duration - self._phase_time)
-        self.reason = reason
-        self._pausing = False
-        self._begin_stop()
-        return self._trajectory.duration
-
-    def _begin_stop(self) -> None:
-        self._trajectory = self._ruckig(velocity_only=True)
-        self._phase_time = 0.0
-        self.stopping = True
+        duration = stop_duration(self.q, self.qd, self.qdd, self.limits)
+        if not self._stop_reason:
+            self._stop_reason = reason
+        self.stream.request_stop(reason)
         self.phase = "stopping"
+        return duration
 
     def pause(self) -> tuple[bool, str]:
-        if self.done or self.stopping or self.phase == "paused":
-            return False, f"cannot pause while {self.phase}"
-        self._resume_phase = self.phase
-        self._pausing = True
-        self._begin_stop()
-        return True, ""
+        ack = self.stream.pause()
+        return ack.accepted, ack.reason
 
     def resume(self) -> tuple[bool, str]:
-        if self.phase != "paused":
-            return False, f"not paused ({self.phase})"
-        motion = self.motion
-        if self._resume_phase == "approach":
-            self._trajectory = approach_trajectory(motion, self.q, self.qd)
-        else:
-            k = self.index
-            self._trajectory = self._ruckig((motion.q[k], motion.qd[k], motion.qdd[k]))
-        self._phase_time = 0.0
-        self.phase = "rejoin"
-        return True, ""
+        ack = self.stream.resume()
+        return ack.accepted, ack.reason
 
     def fail(self, reason: str) -> None:
-        self.reason = reason
         self._end("failed", reason)
 
     def _end(self, outcome: str, reason: str = "") -> None:
         self.done = True
         self.outcome = outcome
         self.reason = reason
-        self.stopping = False
 
     def details(self) -> dict[str, str]:
         return {
             "max_tracking_error_rad": f"{self.max_tracking_error:.6f}",
-            "skill_samples_done": str(self.index),
-            "skill_samples": str(self.motion.q.shape[0]),
+            "skill_progress": f"{self.progress:.4f}",
+            "skill_samples": str(self.n_samples),
         }
 
 
@@ -583,16 +512,6 @@ def executor_limits(robot, config: Config):
 
 
 # ------------------------------------------------------------------------------ planning
-#
-# Until robot/ provides plan_motion and a streaming generator, the executor plans here with the
-# robot engineer's IK, limits and calibration: IK along the whole path (warm-started), continuity
-# check, a smooth time law (rest to rest, zero acceleration at both ends), uniform slow-down until
-# velocity, acceleration and jerk (by differencing at the control period) fit the planning
-# fraction of the limits, sampled at the control rate. The control loop then only indexes arrays;
-# ruckig is used online for what depends on the moment: approach, stop, pause and rejoin.
-
-MAX_JOINT_STEP_RAD = 0.25  # between consecutive path samples: more is a configuration flip
-RAMP_S = 0.5  # time law ease-in / ease-out
 
 
 @dataclass(frozen=True)
@@ -605,204 +524,74 @@ class PlanFailure:
 
 
 @dataclass(frozen=True, eq=False)
-class JointMotion:
-    """The skill in joint space sampled at the control period; sent to the control process.
+class StreamSpec:
+    """What the control process needs to build ``robot.otg.SetpointStream`` (small, picklable:
+    the MotionPlan itself holds Pinocchio models)."""
 
-    q, qd, qdd : array, shape (n_samples, n_joints); rest at both ends.
-    """
-
-    dt: float
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    jerk: np.ndarray
-
-    @property
-    def duration(self) -> float:
-        return (self.q.shape[0] - 1) * self.dt
+    reference: Any  # robot.otg.JointReference
+    limits: Any  # robot.limits.JointLimits
+    approach_fraction: float
 
 
 @dataclass(frozen=True, eq=False)
 class PlannedExecution:
-    motion: JointMotion
+    stream: StreamSpec
     duration: float  # approach + skill
     approach_duration: float
     n_waypoints: int
-    slowdown: float  # uniform time stretch applied to fit the limits (1 = none)
-
-
-def pose_message(placement) -> pb.Pose:
-    import pinocchio as pin
-
-    quat = pin.Quaternion(placement.rotation).coeffs()  # x y z w
-    x, y, z = (float(v) for v in placement.translation)
-    return pb.Pose(
-        position=pb.Vector3(x=x, y=y, z=z),
-        orientation=pb.Quaternion(
-            x=float(quat[0]), y=float(quat[1]), z=float(quat[2]), w=float(quat[3])
-        ),
-    )
-
-
-def solve_path(robot, limits, targets, q_start: np.ndarray) -> np.ndarray | PlanFailure:
-    """IK of every target, warm-started from the previous solution; array (n, n_joints)."""
-    from robot.ik import IKSolver
-
-    solver = IKSolver(robot, limits, mode="5d")
-    first = solver.solve_cold(targets[0], q0=q_start, rng=np.random.default_rng(0))
-    if not first.success:
-        return PlanFailure(f"waypoint 0 unreachable: {first.reason}", 0, pose_message(targets[0]))
-    path = np.empty((len(targets), robot.n_joints))
-    path[0] = first.q
-    for index in range(1, len(targets)):
-        result = solver.solve(targets[index], path[index - 1])
-        if not result.success:
-            # A warm start can lose track near a singularity: one cold try from here.
-            result = solver.solve_cold(
-                targets[index], q0=path[index - 1], rng=np.random.default_rng(index)
-            )
-        if not result.success:
-            return PlanFailure(
-                f"waypoint {index} unreachable (position error {result.position_error:.4f} m): "
-                f"{result.reason}",
-                index,
-                pose_message(targets[index]),
-            )
-        step = float(np.max(np.abs(result.q - path[index - 1])))
-        if step > MAX_JOINT_STEP_RAD:
-            return PlanFailure(
-                f"joint motion not continuous at waypoint {index}: a {step:.2f} rad jump "
-                "(configuration change)",
-                index,
-                pose_message(targets[index]),
-            )
-        path[index] = result.q
-    return path
-
-
-def _time_law(duration: float, ramp: float, dt: float):
-    """Path time u(t), du/dt, d2u/dt2 sampled at dt: rest, smootherstep ramp, 1, ramp, rest."""
-    total = duration + ramp
-    t = np.arange(int(np.ceil(total / dt)) + 1) * dt
-    t[-1] = total
-    u, du, ddu = np.empty_like(t), np.ones_like(t), np.zeros_like(t)
-    x_in = np.clip(t / ramp, 0.0, 1.0)
-    x_out = np.clip((total - t) / ramp, 0.0, 1.0)
-    for x, sign in ((x_in, 1.0), (x_out, -1.0)):
-        inside = x < 1.0
-        xi = x[inside]
-        du[inside] = 6 * xi**5 - 15 * xi**4 + 10 * xi**3
-        ddu[inside] = sign * (30 * xi**4 - 60 * xi**3 + 30 * xi**2) / ramp
-    # Path time: half a ramp is lost at each end.
-    u = np.where(
-        x_in < 1.0,
-        ramp * (x_in**6 - 3 * x_in**5 + 2.5 * x_in**4),
-        np.where(
-            x_out < 1.0,
-            duration - ramp * (x_out**6 - 3 * x_out**5 + 2.5 * x_out**4),
-            t - 0.5 * ramp,
-        ),
-    )
-    return np.clip(u, 0.0, duration), du, ddu
-
-
-def sample_motion(path: np.ndarray, times: np.ndarray, limits, speed_scale: float, dt: float):
-    """Time-parametrize the joint path; returns (JointMotion, slowdown) or PlanFailure."""
-    from scipy.interpolate import CubicSpline
-
-    fraction = limits.planning_fraction
-    bounds = [limits.velocity * fraction, limits.acceleration * fraction, limits.jerk * fraction]
-    base = (times - times[0]) / speed_scale
-    slowdown = 1.0
-    for _ in range(6):
-        stretched = base * slowdown
-        spline = CubicSpline(stretched, path, axis=0)
-        duration = float(stretched[-1])
-        ramp = min(RAMP_S * slowdown, duration / 3)
-        u, du, ddu = _time_law(duration, ramp, dt)
-        q = spline(u)
-        d1, d2 = spline(u, 1), spline(u, 2)
-        qd = d1 * du[:, None]
-        qdd = d2 * (du**2)[:, None] + d1 * ddu[:, None]
-        # Check what the robot will see: differences of the sampled positions.
-        ratio = 1.0
-        diff = q
-        for order in range(3):
-            diff = np.diff(diff, axis=0) / dt
-            peak = np.max(np.abs(diff), axis=0) / bounds[order]
-            ratio = max(ratio, float(np.max(peak)) ** (1.0 / (order + 1)))
-        if ratio <= 1.0:
-            break
-        slowdown *= ratio * 1.02
-    else:
-        return PlanFailure(f"cannot fit the motion in the joint limits (slow-down {slowdown:.1f})")
-    low, high = (
-        limits.lower + 0.5 * limits.position_margin,
-        limits.upper - 0.5 * limits.position_margin,
-    )
-    outside = np.flatnonzero(np.any((q < low) | (q > high), axis=1))
-    if outside.size:
-        return PlanFailure(
-            f"the interpolated motion leaves the joint position limits at "
-            f"t = {outside[0] * dt:.3f} s"
-        )
-    qd[0] = qd[-1] = 0.0
-    qdd[0] = qdd[-1] = 0.0
-    motion = JointMotion(
-        dt,
-        q,
-        qd,
-        qdd,
-        np.array(limits.velocity),
-        np.array(limits.acceleration),
-        np.array(limits.jerk),
-    )
-    return motion, slowdown
-
-
-def approach_trajectory(motion: JointMotion, q: np.ndarray, qd: np.ndarray):
-    """Ruckig: from the robot's state to the first sample of the motion, at rest."""
-    import ruckig
-
-    n = q.shape[0]
-    otg = ruckig.Ruckig(n)
-    inp = ruckig.InputParameter(n)
-    inp.current_position = q.tolist()
-    inp.current_velocity = qd.tolist()
-    inp.current_acceleration = [0.0] * n
-    inp.target_position = motion.q[0].tolist()
-    inp.target_velocity = [0.0] * n
-    inp.target_acceleration = [0.0] * n
-    inp.max_velocity = motion.velocity.tolist()
-    inp.max_acceleration = motion.acceleration.tolist()
-    inp.max_jerk = motion.jerk.tolist()
-    trajectory = ruckig.Trajectory(n)
-    result = otg.calculate(inp, trajectory)
-    if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-        raise ValueError(f"ruckig cannot plan the approach: {result}")
-    return trajectory
+    summary: dict[str, Any]
 
 
 def plan_execution(trajectory, robot, calibration, limits, q_start, speed_scale, rate_hz):
-    """Plan a skill execution from ``q_start``: PlannedExecution or PlanFailure."""
-    targets = calibration.trajectory_targets(trajectory)
-    path = solve_path(robot, limits, targets, np.asarray(q_start, dtype=float))
-    if isinstance(path, PlanFailure):
-        return path
-    sampled = sample_motion(path, np.asarray(trajectory.times), limits, speed_scale, 1.0 / rate_hz)
-    if isinstance(sampled, PlanFailure):
-        return sampled
-    motion, slowdown = sampled
-    approach = approach_trajectory(motion, np.asarray(q_start), np.zeros(robot.n_joints))
-    return PlannedExecution(
-        motion=motion,
-        duration=approach.duration + motion.duration,
-        approach_duration=approach.duration,
-        n_waypoints=len(targets),
-        slowdown=slowdown,
+    """``robot.plan.plan_motion`` from ``q_start``: PlannedExecution or PlanFailure."""
+    from robot.plan import PlanError, plan_motion
+
+    plan = plan_motion(
+        trajectory,
+        robot,
+        calibration,
+        np.asarray(q_start, dtype=float),
+        speed_scale,
+        limits=limits,
+        rate_hz=rate_hz,
     )
+    if isinstance(plan, PlanError):
+        pose = None
+        if plan.position is not None:
+            x, y, z = plan.position
+            pose = pb.Pose(position=pb.Vector3(x=x, y=y, z=z))
+            if plan.quaternion is not None:
+                qx, qy, qz, qw = plan.quaternion
+                pose.orientation.CopyFrom(pb.Quaternion(x=qx, y=qy, z=qz, w=qw))
+        return PlanFailure(f"{plan.kind}: {plan.reason}", plan.index, pose)
+    return PlannedExecution(
+        stream=StreamSpec(plan.reference, plan.limits, plan.approach_fraction),
+        duration=plan.duration,
+        approach_duration=plan.approach_duration,
+        n_waypoints=int(plan.joint_path.q.shape[0]),
+        summary=plan.summary(),
+    )
+
+
+def stop_duration(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, limits) -> float:
+    """Seconds a jerk-limited stop from this state takes (ruckig velocity interface)."""
+    import ruckig
+
+    n = q.shape[0]
+    inp = ruckig.InputParameter(n)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.current_position, inp.current_velocity = q.tolist(), qd.tolist()
+    inp.current_acceleration = qdd.tolist()
+    inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
+    inp.max_velocity = limits.velocity.tolist()
+    inp.max_acceleration = limits.acceleration.tolist()
+    inp.max_jerk = limits.jerk.tolist()
+    trajectory = ruckig.Trajectory(n)
+    try:
+        ruckig.Ruckig(n).calculate(inp, trajectory)
+    except ruckig.RuckigError:
+        return 0.0
+    return float(trajectory.duration)
 
 
 def open_preview(robot, config: Config, events):
@@ -1064,9 +853,10 @@ class Executor:
             speed_scale=execution.speed_scale,
             planning_ms=f"{execution.planning_s * 1e3:.1f}",
             waypoints=plan.n_waypoints,
+            warnings="; ".join(plan.summary.get("warnings", [])),
         )
         try:
-            self._send(StartMotion(execution.id, plan.motion))
+            self._send(StartMotion(execution.id, plan.stream))
         except (OSError, EOFError, ValueError) as error:
             self._finish_without_motion(execution)
             request.reply(self._reject(request, f"control loop unavailable: {error}"))
