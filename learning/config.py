@@ -34,7 +34,11 @@ class LearnConfig:
     context_step : int
         Samples between neighbouring observations used as context (k × step).
     continuous : bool
-        Add the normalized features as continuous CRF state features (Vail et al.).
+        Add the normalized features as continuous CRF state features (Vail et al.). On by
+        default: with symbols alone the CRF loses track of the stroke in the periodic peening
+        motion (an unseen state–symbol pair weighs 0 there, where the HMM's emission
+        probability for it is near 0); the continuous position pins the progress
+        (seed 0, pos+vel: peening 74.0 → 97.6 %, painting 94.4 → 96.0 %).
     observation_transitions : bool
         Observation-dependent CRF transition features.
     l2 : float or None
@@ -63,7 +67,7 @@ class LearnConfig:
     velocity_window_s: float = 0.15
     context: int = 0
     context_step: int = 5
-    continuous: bool = False
+    continuous: bool = True
     observation_transitions: bool = False
     l2: float | None = None
     crf_max_iter: int = 200

@@ -151,3 +151,25 @@ def _dtw_kernel(a, b, width):  # pragma: no cover - compiled
             else:
                 j -= 1
     return path[:count][::-1].copy(), acc[n - 1, m - 1]
+
+
+def aligned_rms(query: np.ndarray, reference: np.ndarray, *, band: float | None = 0.2) -> float:
+    """Root-mean-square distance between two paths after aligning them by DTW.
+
+    The mean runs over the matched pairs of the DTW path, so every sample of both sequences
+    counts; it measures the shape difference, not timing.
+
+    Parameters
+    ----------
+    query, reference : array, shape (n, n_dims) and (m, n_dims)
+    band : float, optional
+
+    Returns
+    -------
+    float
+        In the units of the inputs.
+    """
+    a, b = _as_2d(query), _as_2d(reference)
+    path = dtw(a, b, band=band).path
+    difference = a[path[:, 0]] - b[path[:, 1]]
+    return float(np.sqrt(np.mean(np.sum(difference * difference, axis=1))))

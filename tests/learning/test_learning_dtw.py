@@ -66,3 +66,14 @@ def test_bad_input():
         dtw(np.zeros((5, 2)), np.zeros((5, 3)))
     with pytest.raises(ValueError):
         dtw(np.zeros((0, 2)), np.zeros((5, 2)))
+
+
+def test_aligned_rms_ignores_timing_and_measures_offset():
+    from learning.dtw import aligned_rms
+
+    # Dense sequences, so the sampling adds little to the distance.
+    _, reference, _, _, query = warped_pair(n_ref=2000, n_query=1500)
+    assert aligned_rms(query, reference, band=None) < 0.002
+    shifted = aligned_rms(query + np.array([0.003, 0.004]), reference, band=None)
+    # A 5 mm offset: the part along the path is absorbed by the alignment, the rest stays.
+    assert 0.003 < shifted <= 0.0051

@@ -1,0 +1,78 @@
+"""Figures like the paper's Fig. 2/3: demos thin, key points as dots, the generalized path red."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only: no display on a robot cell's server
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from learning.demonstration import Demonstration
+from learning.skill import Skill
+
+
+def plot_skill(
+    demos: Sequence[Demonstration],
+    skill: Skill,
+    path: Path,
+    *,
+    title: str = "",
+    intended: Demonstration | None = None,
+) -> Path:
+    """Save a 3-D figure of the demos, their CRF key points and the generalized trajectory.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    skill : Skill
+    path : Path
+        Output image (format from the suffix, e.g. ``.png``, ``.svg``).
+    title : str
+    intended : Demonstration, optional
+        The noise-free path (synthetic data), drawn dashed.
+
+    Returns
+    -------
+    Path
+    """
+    figure = plt.figure(figsize=(12, 5.5))
+    sample = figure.add_subplot(1, 2, 1, projection="3d")
+    overview = figure.add_subplot(1, 2, 2, projection="3d")
+    report = skill.report
+    first = demos[report.reference_demo]
+    keypoint_times = np.asarray(report.keypoint_times[report.reference_demo])
+    sample.plot(*first.positions.T, color="tab:blue", linewidth=0.8)
+    kp = _positions_at(first, keypoint_times)
+    sample.scatter(*kp.T, color="black", s=12, depthshade=False, label="key points")
+    sample.set_title(f"reference demo {first.name or report.reference_demo} and its key points")
+    for demo, times in zip(demos, report.keypoint_times, strict=True):
+        overview.plot(*demo.positions.T, color="tab:blue", linewidth=0.4, alpha=0.6)
+        overview.scatter(
+            *_positions_at(demo, np.asarray(times)).T, color="black", s=3, depthshade=False
+        )
+    if intended is not None:
+        overview.plot(*intended.positions.T, color="tab:green", linewidth=1.0, linestyle="--")
+    overview.plot(*skill.trajectory.positions.T, color="red", linewidth=2.5)
+    overview.set_title("demonstrations (blue) and the generalized trajectory (red)")
+    for axes in (sample, overview):
+        axes.set_xlabel("x [m]")
+        axes.set_ylabel("y [m]")
+        axes.set_zlabel("z [m]")
+    sample.legend(loc="upper left")
+    if title:
+        figure.suptitle(title)
+    figure.tight_layout()
+    path = Path(path)
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def _positions_at(demo: Demonstration, times: np.ndarray) -> np.ndarray:
+    own = demo.times - demo.times[0]
+    return np.column_stack([np.interp(times, own, demo.positions[:, c]) for c in range(3)])
