@@ -34,6 +34,7 @@ if TYPE_CHECKING:
     from service.node import Request, ServiceContext
 
 MAX_GAPS_LISTED = 50
+PROGRESS_INTERVAL_S = 1.0
 _STOP = object()
 
 
@@ -66,7 +67,9 @@ class Recording:
     gaps: list[tuple[float, float]] = field(default_factory=list)
     n_gaps: int = 0
     max_gap: float = 0.0
-    pending: list[SampleRow] = field(default_factory=list)
+    last_row: SampleRow | None = None  # the row accept() just kept
+    # When the demo's counters/quality were last written (monotonic seconds).
+    progress_written: float = 0.0
     # A STOP/DISCARD waiting for samples up to its end_time: (request, message, deadline).
     stopping: tuple[Request, pb.RecordRequest, float] | None = None
 
@@ -109,7 +112,7 @@ class Recording:
             if dt < 0:
                 return SampleCheck(None, "time stamp before the previous sample")
         quality = sample.quality if sample.HasField("quality") else None
-        row = (self.n_valid, t, x, y, z, *quat, quality)
+        row = (self.demo_id, self.n_valid, t, x, y, z, *quat, quality)
         gap = 0.0
         if self.n_valid:
             dt = t - self.last_time
@@ -129,13 +132,13 @@ class Recording:
             self.max_gap = max(self.max_gap, result.gap)
             if len(self.gaps) < MAX_GAPS_LISTED:
                 self.gaps.append((self.last_time, result.gap))
-        if result.row[5] is None:
+        if result.row[6] is None:
             self.n_missing_orientation += 1
         if self.n_valid == 0:
             self.first_time = sample.time
         self.last_time = sample.time
         self.n_valid += 1
-        self.pending.append(result.row)
+        self.last_row = result.row
         return ""
 
     def reject(self, reason: str) -> None:
@@ -173,6 +176,9 @@ class Recorder:
         # Tools whose samples the callback forwards: read by Zenoh's thread, changed under GIL.
         self._forward: set[str] = set()
         self._recordings: dict[str, Recording] = {}  # writer thread owns it
+        self._stopping: dict[str, Recording] = {}  # the ones waiting for in-flight samples
+        self._rows: list[SampleRow] = []  # accepted rows not yet on disk
+        self._dirty: dict[int, Recording] = {}  # recordings with rows since their last progress
         self._thread: threading.Thread | None = None
         self._rate = RateLimiter(1.0)
         self.n_received = 0
@@ -281,13 +287,15 @@ class Recorder:
                 pending = 0
 
     def _stop_deadlines(self) -> list[float]:
-        return [r.stopping[2] for r in self._recordings.values() if r.stopping is not None]
+        return [r.stopping[2] for r in self._stopping.values() if r.stopping is not None]
 
     def _finish_due_stops(self) -> bool:
         """Finish recordings whose STOP waited long enough or got its last sample."""
         now = time.monotonic()
+        if not self._stopping:
+            return False
         due = [
-            r for r in self._recordings.values()
+            r for r in self._stopping.values()
             if r.stopping is not None
             and (now >= r.stopping[2] or r.last_time >= r.stopping[1].end_time)
         ]
@@ -316,7 +324,10 @@ class Recorder:
         reason = recording.accept(sample)
         if reason:
             self._warn_rejected(recording, reason)
+            self._dirty[recording.demo_id] = recording
             return False
+        self._rows.append(recording.last_row)  # type: ignore[arg-type]
+        self._dirty[recording.demo_id] = recording
         return True
 
     def _warn_rejected(self, recording: Recording, reason: str) -> None:
@@ -334,15 +345,19 @@ class Recorder:
             )
 
     def _flush(self) -> bool:
-        """Write pending rows of every recording in one transaction; False if it failed."""
-        batch = SampleBatch()
-        for recording in self._recordings.values():
-            if recording.pending:
-                batch.rows[recording.demo_id] = recording.pending
-                batch.progress[recording.demo_id] = (
+        """Write pending rows in one transaction; False if it failed (rows kept for a retry).
+
+        A demo's counters and quality are rewritten at most once per
+        PROGRESS_INTERVAL_S (they are recomputed from the samples after a crash anyway).
+        """
+        now = time.monotonic()
+        batch = SampleBatch(rows=self._rows)
+        for demo_id, recording in list(self._dirty.items()):
+            if now - recording.progress_written >= PROGRESS_INTERVAL_S:
+                batch.progress[demo_id] = (
                     recording.n_valid, recording.duration, recording.quality()
                 )
-        if not batch.rows:
+        if not batch.rows and not batch.progress:
             return True
         try:
             self._store.write_batch(batch)
@@ -351,9 +366,9 @@ class Recorder:
                 self.name, "record.write_failed", f"samples not written yet: {exc}"
             )
             return False
-        for recording in self._recordings.values():
-            if recording.pending:
-                recording.pending = []
+        self._rows = []
+        for demo_id in batch.progress:
+            self._dirty.pop(demo_id).progress_written = now
         self.n_flushes += 1
         return True
 
@@ -367,6 +382,7 @@ class Recorder:
             if waiting:  # samples up to end_time may still be in flight
                 deadline = time.monotonic() + self._limits.stop_grace_s
                 recording.stopping = (request, message, deadline)
+                self._stopping[recording.tool] = recording
                 return
         self._reply(request, lambda: self._finish_recording(message))
 
@@ -454,6 +470,8 @@ class Recorder:
 
     def _end(self, recording: Recording, state: str, note: str) -> None:
         self._forward.discard(recording.tool)
+        self._stopping.pop(recording.tool, None)
+        self._dirty.pop(recording.demo_id, None)
         self._store.finish_demo(
             recording.demo_id, state, recording.n_valid, recording.duration,
             recording.quality(note),

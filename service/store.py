@@ -125,19 +125,19 @@ class SkillRecord:
     n_versions: int = 1
 
 
-# One sample row: (seq, t, x, y, z, qx, qy, qz, qw, quality), None for absent values.
-SampleRow = tuple[int, float, float, float, float, Any, Any, Any, Any, Any]
+# One sample row: (demo_id, seq, t, x, y, z, qx, qy, qz, qw, quality), None for absent values.
+SampleRow = tuple[int, int, float, float, float, float, Any, Any, Any, Any, Any]
 
 
 @dataclass
 class SampleBatch:
-    """Rows to append per demo, and the demos' counters/quality after them."""
+    """Rows to append (any demos), and some demos' counters/quality after them."""
 
-    rows: dict[int, list[SampleRow]] = field(default_factory=dict)
+    rows: list[SampleRow] = field(default_factory=list)
     progress: dict[int, tuple[int, float, dict[str, Any]]] = field(default_factory=dict)
 
     def __len__(self) -> int:
-        return sum(len(r) for r in self.rows.values())
+        return len(self.rows)
 
 
 def array_to_blob(array: np.ndarray) -> bytes:
@@ -266,12 +266,11 @@ class Store:
     def write_batch(self, batch: SampleBatch) -> None:
         """Append samples and update the demos' counters, in one transaction."""
         with self.transaction() as con:
-            for demo_id, rows in batch.rows.items():
-                con.executemany(
-                    f"INSERT INTO samples (demo_id, seq, t, x, y, z, qx, qy, qz, qw, quality) "
-                    f"VALUES ({int(demo_id)}, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    rows,
-                )
+            con.executemany(
+                "INSERT INTO samples (demo_id, seq, t, x, y, z, qx, qy, qz, qw, quality) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                batch.rows,
+            )
             for demo_id, (n_samples, duration, quality) in batch.progress.items():
                 con.execute(
                     "UPDATE demos SET n_samples = ?, duration = ?, quality = ? WHERE id = ?",

@@ -1,0 +1,216 @@
+"""Tracker ingest and learn-request latency of one service, over real Zenoh on loopback.
+
+Starts ``skillcell serve`` as a separate process, records N tools at once from this process and
+prints:
+
+1. paced: N tools × 100 Hz for D seconds (the goal: 200 tools = 20 000 samples/s), samples lost;
+2. unpaced: the same tools published as fast as this process can, the service's sustained
+   recording rate (first sample → last STOP reply, i.e. everything committed to SQLite), and
+   a bare Zenoh subscriber process (decode nothing, store nothing) measured on the same stream as
+   the peer, with the ratio;
+3. learn-request latency: record a few painting demos, ask for learning, compare the client's
+   wall time with the pipeline's own total (the difference is worker start, loading, storing).
+
+Run: /work/venv/bin/python benchmarks/ingest.py [--tools 200] [--seconds 5] [--learn-demos 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import zenoh
+
+from proto import codec
+from proto import skillcell_pb2 as pb
+from proto.keys import Keys
+from service.client import ClientError, ServiceClient
+from service.config import Config
+from service.sim_tracker import tracker_samples
+from service.zenoh_config import client_config
+
+BARE_SUBSCRIBER = r"""
+import sys, time, json, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"peer"')
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
+count = [0, 0.0, 0.0]
+def on_sample(sample):
+    if count[0] == 0:
+        count[1] = time.monotonic()
+    count[0] += 1
+    count[2] = time.monotonic()
+with zenoh.open(conf) as session:
+    sub = session.declare_subscriber(sys.argv[2], on_sample)
+    print("ready", flush=True)
+    for line in sys.stdin:  # "reset" or "report"
+        if line.strip() == "report":
+            print(json.dumps({"n": count[0], "seconds": count[2] - count[1]}), flush=True)
+        count[:] = [0, 0.0, 0.0]
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def sample_payloads(tool: str, n: int, t0: float) -> list[bytes]:
+    out = []
+    for i in range(n):
+        sample = pb.TrackerSample(
+            time=t0 + i * 0.01, tool=tool,
+            position=pb.Vector3(x=0.1 + 1e-4 * i, y=0.2, z=0.3),
+            orientation=pb.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0), sequence=i,
+        )
+        out.append(sample.SerializeToString())
+    return out
+
+
+def record_round(
+    client: ServiceClient, publishers: dict[str, zenoh.Publisher], n_per_tool: int,
+    rate_hz: float | None, round_no: int,
+) -> tuple[int, int, float]:
+    """Record every tool at once; (published, recorded, seconds until the last STOP reply)."""
+    t0 = 1000.0 * round_no
+    payloads = {tool: sample_payloads(tool, n_per_tool, t0) for tool in publishers}
+    for tool in publishers:
+        client.record(pb.RecordRequest.START, tool=tool, skill="bench")
+    start = time.monotonic()
+    for i in range(n_per_tool):
+        for tool, publisher in publishers.items():
+            publisher.put(payloads[tool][i])
+        if rate_hz is not None:
+            delay = start + (i + 1) / rate_hz - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+    recorded = 0
+    end_time = t0 + (n_per_tool - 1) * 0.01
+    for tool in publishers:
+        reply = client.record(pb.RecordRequest.STOP, tool=tool, end_time=end_time)
+        recorded += reply.demo.n_samples
+    return n_per_tool * len(publishers), recorded, time.monotonic() - start
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tools", type=int, default=200)
+    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--learn-demos", type=int, default=5)
+    args = parser.parse_args()
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    keys = Keys()
+    tmp = Path(tempfile.mkdtemp(prefix="skillcell-bench-"))
+    log = (tmp / "service.log").open("wb")
+    service = subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "serve", "--data", str(tmp / "data"),
+         "--listen", endpoint, "--quiet"],
+        stdout=log, stderr=subprocess.STDOUT,
+    )
+    # The peer: a bare subscriber process this one connects to directly (peers do not relay).
+    bare_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bare = subprocess.Popen(
+        [sys.executable, "-c", BARE_SUBSCRIBER, bare_endpoint, keys.tracker_pose_all],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert bare.stdout is not None and bare.stdin is not None
+        assert bare.stdout.readline().strip() == "ready"
+        conf = client_config(
+            Config().zenoh, connect=[endpoint, bare_endpoint], timeout_s=20.0
+        )
+        with zenoh.open(conf) as session:
+            client = ServiceClient(session, keys, timeout_s=30.0)
+            deadline = time.monotonic() + 30
+            while True:
+                try:
+                    client.status()
+                    break
+                except ClientError:
+                    if time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.2)
+            tools = [f"t{i:03d}" for i in range(args.tools)]
+            publishers = {
+                tool: session.declare_publisher(
+                    keys.tracker_pose(tool), encoding=codec.encoding_for(pb.TrackerSample),
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE,
+                )
+                for tool in tools
+            }
+            n_per_tool = int(args.seconds * 100)
+            print(f"service pid {service.pid}, {args.tools} tools, {n_per_tool} samples each")
+
+            published, recorded, seconds = record_round(client, publishers, n_per_tool, 100.0, 1)
+            print(f"paced   {args.tools} tools x 100 Hz: offered {published / args.seconds:,.0f} "
+                  f"samples/s for {args.seconds:g} s; recorded {recorded}/{published} "
+                  f"(lost {published - recorded}); last STOP reply after {seconds:.2f} s")
+
+            bare.stdin.write("reset\n")
+            bare.stdin.flush()
+            published, recorded, seconds = record_round(client, publishers, n_per_tool, None, 2)
+            time.sleep(0.5)
+            bare.stdin.write("report\n")
+            bare.stdin.flush()
+            peer = json.loads(bare.stdout.readline())
+            rate = recorded / seconds
+            peer_rate = peer["n"] / peer["seconds"] if peer["seconds"] > 0 else float("nan")
+            print(f"unpaced: recorded {recorded}/{published} (lost {published - recorded}) in "
+                  f"{seconds:.2f} s -> {rate:,.0f} samples/s committed to SQLite")
+            print(f"peer    bare Zenoh subscriber process on the same stream: received "
+                  f"{peer['n']} at {peer_rate:,.0f} samples/s; service/peer = "
+                  f"{rate / peer_rate:.2f}")
+            for publisher in publishers.values():
+                publisher.undeclare()
+
+            # Learn-request latency.
+            from learning.synthetic import generate
+
+            demos = generate("painting", n_demos=args.learn_demos, seed=1).demos
+            learn_pub = session.declare_publisher(
+                keys.tracker_pose("pen"), congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+            clock = 0.0
+            for demo in demos:
+                client.record(pb.RecordRequest.START, tool="pen", skill="latency")
+                samples = tracker_samples(demo, "pen", clock)
+                for sample in samples:
+                    learn_pub.put(sample.SerializeToString())
+                client.record(pb.RecordRequest.STOP, tool="pen", end_time=samples[-1].time)
+                clock += demo.duration + 1.0
+            request = pb.LearnRequest(options={"run_hmm": "false"})
+            t0 = time.monotonic()
+            report = client.learn("latency", request, timeout_s=600)
+            latency = time.monotonic() - t0
+            total = report.seconds.get("total", float("nan"))
+            print(f"learn   {args.learn_demos} painting demos: request latency {latency:.2f} s, "
+                  f"pipeline total {total:.2f} s, service overhead (worker start, load, store) "
+                  f"{latency - total:.2f} s; CR {100 * report.crf.mean:.1f} %")
+    finally:
+        if bare is not None and bare.poll() is None:
+            os.kill(bare.pid, signal.SIGKILL)
+        if service.poll() is None:
+            os.kill(service.pid, signal.SIGTERM)
+            try:
+                service.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.kill(service.pid, signal.SIGKILL)
+        log.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
