@@ -141,6 +141,20 @@ class ChainData:
         """Cut a per-step array (n_total, ...) back into per-sequence arrays."""
         return np.split(rows, self.starts[1:-1])
 
+    def select(self, seq_ids: Sequence[int]) -> ChainData:
+        """A batch of only the given sequences (copied), in the given order."""
+        pieces = [slice(self.starts[n], self.starts[n + 1]) for n in seq_ids]
+        lengths = [p.stop - p.start for p in pieces]
+        return ChainData(
+            symbols=np.ascontiguousarray(np.concatenate([self.symbols[p] for p in pieces])),
+            continuous=np.ascontiguousarray(np.concatenate([self.continuous[p] for p in pieces])),
+            starts=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+            n_symbols=self.n_symbols,
+            labels=None
+            if self.labels is None
+            else np.concatenate([self.labels[p] for p in pieces]),
+        )
+
     def with_labels(self, labels: np.ndarray) -> ChainData:
         return replace(self, labels=labels)
 

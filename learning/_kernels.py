@@ -80,11 +80,13 @@ def chain_expectations(
     Returns
     -------
     log_z : float
-        Sum of log partition functions; ``nan`` when some sequence has no feasible path
-        (or its potentials underflow), in which case the outputs are incomplete.
+        Sum of log partition functions; ``nan`` when some sequence has no feasible path,
+        in which case the outputs are incomplete.
     """
     n_rows, n_states = state_w.shape
     n_succ = trans_w.shape[1]
+    n_obs = obs_trans_w.shape[0]
+    valid = _valid_moves(n_states, n_succ, banded)
 
     # exp(W - rowmax) once per call: a step's emission potential is then a product over
     # features instead of n_states exponentials.
@@ -93,125 +95,196 @@ def chain_expectations(
     for r in range(n_rows):
         m = -np.inf
         for j in range(n_states):
-            if state_w[r, j] > m:
-                m = state_w[r, j]
-        if not np.isfinite(m):
-            m = 0.0
-        row_shift[r] = m
+            m = max(m, state_w[r, j])
+        row_shift[r] = m if np.isfinite(m) else 0.0
         for j in range(n_states):
-            exp_w[r, j] = np.exp(state_w[r, j] - m)
+            exp_w[r, j] = np.exp(state_w[r, j] - row_shift[r])
 
-    dest = np.full((n_states, n_succ), -1, np.int64)
-    for i in range(n_states):
-        for k in range(n_succ):
-            j = i + k if banded else k
-            if j < n_states:
-                dest[i, k] = j
+    # Transition potentials in "edge" layout: banded (n_succ, n_states) with [k, i] for the
+    # move i -> i + k, so the recursions run over contiguous memory; full (n_states, n_states).
+    trans_shift = _max_valid(trans_w, valid)
+    edge_trans = _to_edges(trans_w, valid, banded, trans_shift)
+    obs_shift = np.zeros(n_obs)
+    edge_obs = np.zeros((n_obs, edge_trans.shape[0], edge_trans.shape[1]))
+    for r in range(n_obs):
+        obs_shift[r] = _max_valid(obs_trans_w[r], valid)
+        edge_obs[r] = _to_edges(obs_trans_w[r], valid, banded, obs_shift[r])
 
-    trans_shift = -np.inf
-    for i in range(n_states):
-        for k in range(n_succ):
-            if dest[i, k] >= 0 and trans_w[i, k] > trans_shift:
-                trans_shift = trans_w[i, k]
-    if not np.isfinite(trans_shift):
-        trans_shift = 0.0
-    exp_trans = np.zeros((n_states, n_succ))
-    for i in range(n_states):
-        for k in range(n_succ):
-            if dest[i, k] >= 0:
-                exp_trans[i, k] = np.exp(trans_w[i, k] - trans_shift)
-
-    n_obs_rows = obs_trans_w.shape[0]
-    obs_shift = np.zeros(n_obs_rows)
-    exp_obs = np.zeros((n_obs_rows, n_states, n_succ))
-    for r in range(n_obs_rows):
-        m = -np.inf
-        for i in range(n_states):
-            for k in range(n_succ):
-                if dest[i, k] >= 0 and obs_trans_w[r, i, k] > m:
-                    m = obs_trans_w[r, i, k]
-        if not np.isfinite(m):
-            m = 0.0
-        obs_shift[r] = m
-        for i in range(n_states):
-            for k in range(n_succ):
-                if dest[i, k] >= 0:
-                    exp_obs[r, i, k] = np.exp(obs_trans_w[r, i, k] - m)
-
-    n_obs = obs_trans_w.shape[0]
+    total_state = np.zeros(state_counts.shape)
+    total_cont = np.zeros(cont_counts.shape)
+    total_trans = np.zeros(edge_trans.shape)
+    total_obs = np.zeros(edge_obs.shape)
     seq_state = np.zeros(state_counts.shape)
     seq_cont = np.zeros(cont_counts.shape)
-    seq_trans = np.zeros(trans_counts.shape)
-    seq_obs = np.zeros(obs_trans_counts.shape)
+    seq_trans = np.zeros(edge_trans.shape)
+    seq_obs = np.zeros(edge_obs.shape)
     log_z_total = 0.0
     for n in seq_ids:
         t0 = starts[n]
         n_steps = starts[n + 1] - t0
         # Counts go to per-sequence buffers first, so a failed scaled pass leaves no trace.
-        if want_counts:
-            seq_state[:] = 0.0
-            seq_cont[:] = 0.0
-            seq_trans[:] = 0.0
-            seq_obs[:] = 0.0
-        log_z = _scaled_sequence(
-            t0,
-            n_steps,
-            exp_w,
-            row_shift,
-            state_w,
-            cont_w,
-            exp_trans,
-            trans_shift,
-            exp_obs,
-            obs_shift,
-            dest,
-            symbols,
-            continuous,
-            force_start,
-            force_end,
-            seq_state,
-            seq_cont,
-            seq_trans,
-            seq_obs,
-            marginals,
-            want_counts,
-        )
-        if np.isnan(log_z):
-            # Potentials beyond the double range within one step: redo it in log space.
+        for attempt in range(2):
             if want_counts:
                 seq_state[:] = 0.0
                 seq_cont[:] = 0.0
                 seq_trans[:] = 0.0
                 seq_obs[:] = 0.0
-            log_z = _log_space_sequence(
-                t0,
-                n_steps,
-                state_w,
-                cont_w,
-                trans_w,
-                obs_trans_w,
-                dest,
-                symbols,
-                continuous,
-                force_start,
-                force_end,
-                seq_state,
-                seq_cont,
-                seq_trans,
-                seq_obs,
-                marginals,
-                want_counts,
-            )
-            if np.isnan(log_z):
-                return np.nan
+            if attempt == 0:
+                log_z = _scaled_sequence(
+                    t0,
+                    n_steps,
+                    exp_w,
+                    row_shift,
+                    state_w,
+                    cont_w,
+                    continuous,
+                    edge_trans,
+                    trans_shift,
+                    edge_obs,
+                    obs_shift,
+                    symbols,
+                    banded,
+                    force_start,
+                    force_end,
+                    seq_state,
+                    seq_cont,
+                    seq_trans,
+                    seq_obs,
+                    marginals,
+                    want_counts,
+                )
+            else:
+                # Potentials beyond the double range within one step: redo it in log space.
+                log_z = _log_space_sequence(
+                    t0,
+                    n_steps,
+                    state_w,
+                    cont_w,
+                    trans_w,
+                    obs_trans_w,
+                    valid,
+                    symbols,
+                    continuous,
+                    banded,
+                    force_start,
+                    force_end,
+                    seq_state,
+                    seq_cont,
+                    seq_trans,
+                    seq_obs,
+                    marginals,
+                    want_counts,
+                )
+            if not np.isnan(log_z):
+                break
+        if np.isnan(log_z):
+            return np.nan
         log_z_total += log_z
         if want_counts:
-            state_counts += seq_state
-            cont_counts += seq_cont
-            trans_counts += seq_trans
+            total_state += seq_state
+            total_cont += seq_cont
+            total_trans += seq_trans
             if n_obs > 0:
-                obs_trans_counts += seq_obs
+                total_obs += seq_obs
+    if want_counts:
+        state_counts += total_state
+        cont_counts += total_cont
+        _add_from_edges(trans_counts, total_trans, valid, banded)
+        for r in range(n_obs):
+            _add_from_edges(obs_trans_counts[r], total_obs[r], valid, banded)
     return log_z_total
+
+
+@njit(cache=True, nogil=True)
+def _valid_moves(n_states, n_succ, banded):
+    valid = np.zeros((n_states, n_succ), np.bool_)
+    for i in range(n_states):
+        for k in range(n_succ):
+            valid[i, k] = (i + k < n_states) if banded else True
+    return valid
+
+
+@njit(cache=True, nogil=True)
+def _max_valid(weights, valid):
+    m = -np.inf
+    for i in range(weights.shape[0]):
+        for k in range(weights.shape[1]):
+            if valid[i, k]:
+                m = max(m, weights[i, k])
+    return m if np.isfinite(m) else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _to_edges(weights, valid, banded, shift):
+    """exp(weights - shift) in edge layout (0 for forbidden moves)."""
+    n_states, n_succ = weights.shape
+    out = np.zeros((n_succ, n_states)) if banded else np.zeros((n_states, n_succ))
+    for i in range(n_states):
+        for k in range(n_succ):
+            if valid[i, k]:
+                v = np.exp(weights[i, k] - shift)
+                if banded:
+                    out[k, i] = v
+                else:
+                    out[i, k] = v
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _add_from_edges(counts, edges, valid, banded):
+    for i in range(counts.shape[0]):
+        for k in range(counts.shape[1]):
+            if valid[i, k]:
+                counts[i, k] += edges[k, i] if banded else edges[i, k]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mul_sum(a, b, out):
+    """out = a * b elementwise; returns sum(out). Four partial sums: the per-step reductions
+    sit on the recursion's critical path, and a single accumulator serializes them."""
+    n = a.shape[0]
+    s0 = s1 = s2 = s3 = 0.0
+    j = 0
+    while j + 4 <= n:
+        v0 = a[j] * b[j]
+        v1 = a[j + 1] * b[j + 1]
+        v2 = a[j + 2] * b[j + 2]
+        v3 = a[j + 3] * b[j + 3]
+        out[j] = v0
+        out[j + 1] = v1
+        out[j + 2] = v2
+        out[j + 3] = v3
+        s0 += v0
+        s1 += v1
+        s2 += v2
+        s3 += v3
+        j += 4
+    while j < n:
+        v0 = a[j] * b[j]
+        out[j] = v0
+        s0 += v0
+        j += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _scale(a, factor):
+    for j in range(a.shape[0]):
+        a[j] *= factor
+
+
+@njit(cache=True, nogil=True)
+def _add_to(target, values):
+    for a in range(target.shape[0]):
+        for b in range(target.shape[1]):
+            target[a, b] += values[a, b]
+
+
+@njit(cache=True, nogil=True)
+def _multiply_by(target, values):
+    for a in range(target.shape[0]):
+        for b in range(target.shape[1]):
+            target[a, b] *= values[a, b]
 
 
 @njit(cache=True, nogil=True, fastmath=False)
@@ -222,13 +295,13 @@ def _scaled_sequence(
     row_shift,
     state_w,
     cont_w,
-    exp_trans,
-    trans_shift,
-    exp_obs,
-    obs_shift,
-    dest,
-    symbols,
     continuous,
+    edge_trans,
+    trans_shift,
+    edge_obs,
+    obs_shift,
+    symbols,
+    banded,
     force_start,
     force_end,
     state_counts,
@@ -238,125 +311,105 @@ def _scaled_sequence(
     marginals,
     want_counts,
 ):
-    """Forward–backward of one sequence with normalized messages; ``nan`` on underflow."""
+    """Forward–backward of one sequence with normalized messages; ``nan`` on underflow.
+
+    Transition arrays and counts are in edge layout (see :func:`chain_expectations`).
+    """
     n_states = exp_w.shape[1]
-    n_succ = exp_trans.shape[1]
+    n_succ = edge_trans.shape[0] if banded else n_states
     n_features = symbols.shape[1]
     n_cont = cont_w.shape[0]
-    has_obs_trans = exp_obs.shape[0] > 0
+    has_obs = edge_obs.shape[0] > 0
     want_marginals = marginals.shape[0] > 0
-    acc = np.empty(n_states)
-    beta_next = np.empty(n_states)
-    beta_cur = np.empty(n_states)
-    tmp = np.empty(n_states)
-    pair = np.zeros((n_states, n_succ))
-    gamma = np.empty(n_states)
-    logs = np.empty(n_states)
     psi = np.empty((n_steps, n_states))
     alpha = np.empty((n_steps, n_states))
-    scale = np.empty(n_steps)
-    log_z = 0.0
+    logs = np.empty(n_states)
+    log_z = (n_steps - 1) * trans_shift
 
     # Emission potentials, with the per-step log shift folded into log Z.
     for t in range(n_steps):
+        row = t0 + t
         shift = 0.0
         for j in range(n_states):
             psi[t, j] = 1.0
         for f in range(n_features):
-            r = symbols[t0 + t, f]
+            r = symbols[row, f]
             shift += row_shift[r]
             for j in range(n_states):
                 psi[t, j] *= exp_w[r, j]
         peak = 0.0
         for j in range(n_states):
-            if psi[t, j] > peak:
-                peak = psi[t, j]
+            peak = max(peak, psi[t, j])
         if peak < _TINY:
             # Features disagree too strongly for the product: redo this step in logs.
-            for j in range(n_states):
-                logs[j] = 0.0
+            logs[:] = 0.0
             for f in range(n_features):
-                r = symbols[t0 + t, f]
+                r = symbols[row, f]
                 for j in range(n_states):
                     logs[j] += state_w[r, j]
-            m = -np.inf
-            for j in range(n_states):
-                if logs[j] > m:
-                    m = logs[j]
-            if not np.isfinite(m):
+            shift = logs.max()
+            if not np.isfinite(shift):
                 return np.nan
-            shift = m
             for j in range(n_states):
-                psi[t, j] = np.exp(logs[j] - m)
+                psi[t, j] = np.exp(logs[j] - shift)
         if n_cont > 0:
-            m = -np.inf
-            for j in range(n_states):
-                s = 0.0
-                for u in range(n_cont):
-                    s += continuous[t0 + t, u] * cont_w[u, j]
-                logs[j] = s
-                if s > m:
-                    m = s
+            logs[:] = 0.0
+            for u in range(n_cont):
+                x = continuous[row, u]
+                for j in range(n_states):
+                    logs[j] += x * cont_w[u, j]
+            m = logs.max()
             shift += m
             for j in range(n_states):
                 psi[t, j] *= np.exp(logs[j] - m)
         log_z += shift
-    log_z += (n_steps - 1) * trans_shift
 
     # Per-step transition potentials when transitions depend on the observation.
-    if has_obs_trans:
-        trans_t = np.empty((n_steps, n_states, n_succ))
+    if has_obs:
+        trans_t = np.empty((n_steps, edge_trans.shape[0], edge_trans.shape[1]))
         for t in range(1, n_steps):
-            shift = 0.0
-            for i in range(n_states):
-                for k in range(n_succ):
-                    trans_t[t, i, k] = exp_trans[i, k]
+            step = trans_t[t]
+            step[:, :] = edge_trans
             for f in range(n_features):
                 r = symbols[t0 + t, f]
-                shift += obs_shift[r]
-                for i in range(n_states):
-                    for k in range(n_succ):
-                        trans_t[t, i, k] *= exp_obs[r, i, k]
-            log_z += shift
+                log_z += obs_shift[r]
+                _multiply_by(step, edge_obs[r])
     else:
-        trans_t = np.empty((0, n_states, n_succ))
+        trans_t = np.empty((0, edge_trans.shape[0], edge_trans.shape[1]))
 
     # Forward pass, normalized at every step.
     total = 0.0
     for j in range(n_states):
-        a = psi[0, j]
-        if force_start and j != 0:
-            a = 0.0
+        a = psi[0, j] if (j == 0 or not force_start) else 0.0
         alpha[0, j] = a
         total += a
     if not total > 0.0:
         return np.nan
-    scale[0] = total
-    for j in range(n_states):
-        alpha[0, j] /= total
+    _scale(alpha[0], 1.0 / total)
     log_z += np.log(total)
     for t in range(1, n_steps):
-        for j in range(n_states):
-            acc[j] = 0.0
-        for i in range(n_states):
-            a = alpha[t - 1, i]
-            if a == 0.0:
-                continue
-            for k in range(n_succ):
-                j = dest[i, k]
-                if j >= 0:
-                    m_ik = trans_t[t, i, k] if has_obs_trans else exp_trans[i, k]
-                    acc[j] += a * m_ik
-        total = 0.0
-        for j in range(n_states):
-            a = acc[j] * psi[t, j]
-            alpha[t, j] = a
-            total += a
+        trans = trans_t[t] if has_obs else edge_trans
+        prev = alpha[t - 1]
+        cur = alpha[t]
+        if banded:
+            first = trans[0]
+            for j in range(n_states):
+                cur[j] = prev[j] * first[j]
+            for k in range(1, n_succ):
+                moves = trans[k]
+                for j in range(k, n_states):
+                    cur[j] += prev[j - k] * moves[j - k]
+        else:
+            cur[:] = 0.0
+            for i in range(n_states):
+                a = prev[i]
+                moves = trans[i]
+                for j in range(n_states):
+                    cur[j] += a * moves[j]
+        total = _mul_sum(cur, psi[t], cur)
         if not total > 0.0:
             return np.nan
-        scale[t] = total
-        for j in range(n_states):
-            alpha[t, j] /= total
+        _scale(cur, 1.0 / total)
         log_z += np.log(total)
     last = n_steps - 1
     end_mass = alpha[last, n_states - 1] if force_end else 1.0
@@ -366,19 +419,24 @@ def _scaled_sequence(
     if not (want_counts or want_marginals):
         return log_z
 
-    # Backward pass fused with the expected counts; only two beta rows are kept. Betas
-    # get their own per-step normalization (max 1) instead of the forward scales: with
-    # sharp weights, forward-scaled betas of states the past rules out overflow.
+    # Backward pass fused with the expected counts; two beta rows are kept. Betas get their
+    # own per-step normalization (max 1) instead of the forward scales: with sharp weights,
+    # forward-scaled betas of states the past rules out overflow.
+    beta = np.zeros(n_states)
+    below = np.empty(n_states)
+    tmp = np.empty(n_states)
+    gamma = np.empty(n_states)
+    weight = np.empty(n_states)
+    pair = np.zeros(edge_trans.shape)
     for j in range(n_states):
-        beta_cur[j] = 1.0 if (j == n_states - 1 or not force_end) else 0.0
+        beta[j] = 1.0 if (j == n_states - 1 or not force_end) else 0.0
     norm = 0.0
     for j in range(n_states):
-        gamma[j] = alpha[last, j] * beta_cur[j]
+        gamma[j] = alpha[last, j] * beta[j]
         norm += gamma[j]
     for t in range(last, -1, -1):
         row = t0 + t
-        for j in range(n_states):
-            gamma[j] /= norm
+        _scale(gamma, 1.0 / norm)
         if want_marginals:
             for j in range(n_states):
                 marginals[row, j] = gamma[j]
@@ -394,43 +452,55 @@ def _scaled_sequence(
         if t == 0:
             break
         # beta_{t-1}(i) ∝ sum_k M_t(i, k) psi_t(j) beta_t(j); the pairwise marginal
-        # xi_t(i, k) ∝ alpha_{t-1}(i) * (that summand), both normalized by
+        # xi_t(i, k) ∝ alpha_{t-1}(i) * (that summand), normalized by
         # sum_i alpha_{t-1}(i) beta_{t-1}(i).
-        for j in range(n_states):
-            tmp[j] = psi[t, j] * beta_cur[j]
-        norm = 0.0
-        for i in range(n_states):
-            s = 0.0
-            for k in range(n_succ):
-                j = dest[i, k]
-                if j >= 0:
-                    m_ik = trans_t[t, i, k] if has_obs_trans else exp_trans[i, k]
-                    v = m_ik * tmp[j]
-                    pair[i, k] = v
-                    s += v
-            beta_next[i] = s
-            gamma[i] = alpha[t - 1, i] * s
-            norm += gamma[i]
+        trans = trans_t[t] if has_obs else edge_trans
+        _mul_sum(psi[t], beta, tmp)
+        if banded:
+            for i in range(n_states):
+                v = trans[0, i] * tmp[i]
+                pair[0, i] = v
+                below[i] = v
+            for k in range(1, n_succ):
+                for i in range(n_states - k):
+                    v = trans[k, i] * tmp[i + k]
+                    pair[k, i] = v
+                    below[i] += v
+        else:
+            for i in range(n_states):
+                _mul_sum(trans[i], tmp, pair[i])
+            below[:] = 0.0
+            for i in range(n_states):
+                row_pair = pair[i]
+                s = 0.0
+                for j in range(n_states):
+                    s += row_pair[j]
+                below[i] = s
+        norm = _mul_sum(alpha[t - 1], below, gamma)
         if not norm > 0.0:
             return np.nan
         if want_counts:
+            inv = 1.0 / norm
             for i in range(n_states):
-                a = alpha[t - 1, i] / norm
-                if a == 0.0:
-                    continue
+                weight[i] = alpha[t - 1, i] * inv
+            if banded:
                 for k in range(n_succ):
-                    if dest[i, k] >= 0:
-                        xi = a * pair[i, k]
-                        trans_counts[i, k] += xi
-                        if has_obs_trans:
-                            for f in range(n_features):
-                                obs_trans_counts[symbols[row, f], i, k] += xi
+                    for i in range(n_states - k):
+                        pair[k, i] *= weight[i]
+            else:
+                for i in range(n_states):
+                    for j in range(n_states):
+                        pair[i, j] *= weight[i]
+            _add_to(trans_counts, pair)
+            if has_obs:
+                for f in range(n_features):
+                    _add_to(obs_trans_counts[symbols[row, f]], pair)
         peak = 0.0
         for i in range(n_states):
-            if beta_next[i] > peak:
-                peak = beta_next[i]
+            peak = max(peak, below[i])
+        inv = 1.0 / peak
         for i in range(n_states):
-            beta_cur[i] = beta_next[i] / peak
+            beta[i] = below[i] * inv
     return log_z
 
 
@@ -442,9 +512,10 @@ def _log_space_sequence(
     cont_w,
     trans_w,
     obs_trans_w,
-    dest,
+    valid,
     symbols,
     continuous,
+    banded,
     force_start,
     force_end,
     state_counts,
@@ -480,8 +551,8 @@ def _log_space_sequence(
     def fill_log_m(t):
         for i in range(n_states):
             for k in range(n_succ):
-                v = trans_w[i, k] if dest[i, k] >= 0 else -np.inf
-                if has_obs_trans and dest[i, k] >= 0:
+                v = trans_w[i, k] if valid[i, k] else -np.inf
+                if has_obs_trans and valid[i, k]:
                     for f in range(n_features):
                         v += obs_trans_w[symbols[t0 + t, f], i, k]
                 log_m[i, k] = v
@@ -499,12 +570,12 @@ def _log_space_sequence(
         total[:] = 0.0
         for i in range(n_states):
             for k in range(n_succ):
-                j = dest[i, k]
+                j = (i + k if banded else k) if valid[i, k] else -1
                 if j >= 0 and log_alpha[t - 1, i] + log_m[i, k] > peak[j]:
                     peak[j] = log_alpha[t - 1, i] + log_m[i, k]
         for i in range(n_states):
             for k in range(n_succ):
-                j = dest[i, k]
+                j = (i + k if banded else k) if valid[i, k] else -1
                 if j >= 0 and peak[j] > -np.inf:
                     total[j] += np.exp(log_alpha[t - 1, i] + log_m[i, k] - peak[j])
         for j in range(n_states):
@@ -519,7 +590,7 @@ def _log_space_sequence(
         for i in range(n_states):
             m = -np.inf
             for k in range(n_succ):
-                j = dest[i, k]
+                j = (i + k if banded else k) if valid[i, k] else -1
                 if j >= 0:
                     v = log_m[i, k] + log_psi[t, j] + log_beta[t, j]
                     if v > m:
@@ -528,7 +599,7 @@ def _log_space_sequence(
                 continue
             s = 0.0
             for k in range(n_succ):
-                j = dest[i, k]
+                j = (i + k if banded else k) if valid[i, k] else -1
                 if j >= 0:
                     s += np.exp(log_m[i, k] + log_psi[t, j] + log_beta[t, j] - m)
             log_beta[t - 1, i] = m + np.log(s)
@@ -559,16 +630,18 @@ def _log_space_sequence(
             fill_log_m(t)
             for i in range(n_states):
                 for k in range(n_succ):
-                    j = dest[i, k]
+                    j = (i + k if banded else k) if valid[i, k] else -1
                     if j < 0:
                         continue
                     xi = np.exp(
                         log_alpha[t - 1, i] + log_m[i, k] + log_psi[t, j] + log_beta[t, j] - log_z
                     )
-                    trans_counts[i, k] += xi
+                    # Counts in edge layout, as the scaled pass writes them.
+                    a, b = (k, i) if banded else (i, k)
+                    trans_counts[a, b] += xi
                     if has_obs_trans:
                         for f in range(n_features):
-                            obs_trans_counts[symbols[row, f], i, k] += xi
+                            obs_trans_counts[symbols[row, f], a, b] += xi
     return log_z
 
 

@@ -140,7 +140,7 @@ class LinearChainCRF:
         force_end: bool = True,
         l2: float = 1.0,
         max_iter: int = 300,
-        tol: float = 1e-7,
+        tol: float = 1e-5,
         continuous: bool = False,
         observation_transitions: bool = False,
         warm_start: bool = False,
