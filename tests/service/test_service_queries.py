@@ -1,0 +1,278 @@
+"""The service's queryables over real Zenoh on loopback: replies, encodings, clear errors.
+
+The service runs in this process (a thread) with its own session listening on a random
+127.0.0.1 port, multicast scouting off; the client is a second session connected to it.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from proto import codec
+from proto import skillcell_pb2 as pb
+from service.client import ClientError, ServiceClient
+from service.config import Config
+from service.learner import Learner
+from service.library import Library
+from service.node import Service, ServiceContext
+from service.recorder import Recorder
+from service.zenoh_config import client_config
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+class Running:
+    def __init__(self, service: Service, ctx: ServiceContext, session: zenoh.Session) -> None:
+        self.service = service
+        self.ctx = ctx
+        self.session = session
+        self.client = ServiceClient(session, ctx.keys, timeout_s=5.0)
+        self.json_client = ServiceClient(
+            session, ctx.keys, fmt=codec.WireFormat.JSON, timeout_s=5.0
+        )
+
+    def raw(self, selector: str, payload: bytes | None = None, encoding: str | None = None):
+        kwargs = {} if payload is None else {"payload": payload, "encoding": encoding}
+        replies = list(self.session.get(selector, timeout=5.0, **kwargs))
+        assert len(replies) == 1, f"expected one reply, got {len(replies)}"
+        return replies[0]
+
+
+@pytest.fixture
+def running(tmp_path: Path) -> Iterator[Running]:
+    config = Config()
+    config.service.data_dir = str(tmp_path / "data")
+    config.zenoh.listen = [f"tcp/127.0.0.1:{free_port()}"]
+    config.recorder.stop_grace_s = 0.3
+    service = Service(config, factories=[Recorder, Library, Learner])
+    ready: list[ServiceContext] = []
+    thread = threading.Thread(target=service.run, kwargs={"ready": ready.append}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not ready and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert ready, "service did not start"
+    try:
+        with zenoh.open(client_config(config.zenoh, timeout_s=5.0)) as session:
+            yield Running(service, ready[0], session)
+    finally:
+        service.request_stop()
+        thread.join(timeout=5)
+        assert not thread.is_alive(), "service did not stop"
+
+
+def error_of(reply: zenoh.Reply, fmt: codec.WireFormat = codec.WireFormat.PROTOBUF):
+    assert reply.err is not None, "expected an error reply"
+    encoding = str(reply.err.encoding)
+    if fmt is codec.WireFormat.JSON:
+        assert encoding == codec.JSON
+    else:
+        assert encoding == codec.encoding_for(pb.ErrorReply)
+    return codec.decode(reply.err.payload.to_bytes(), encoding, pb.ErrorReply)
+
+
+def publish(session: zenoh.Session, key: str, payloads: list[bytes]) -> None:
+    publisher = session.declare_publisher(
+        key, congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
+    )
+    for payload in payloads:
+        publisher.put(payload)
+    publisher.undeclare()
+
+
+def sample(t: float, x: float = 0.1, **fields) -> bytes:
+    message = pb.TrackerSample(time=t, position=pb.Vector3(x=x, y=0.2, z=0.3), **fields)
+    return message.SerializeToString()
+
+
+def fake_skill(n: int = 50) -> Skill:
+    times = np.linspace(0.0, 2.0, n)
+    positions = np.column_stack([times, np.sin(times), np.zeros(n)])
+    trajectory = GeneralizedTrajectory(
+        times=times, positions=positions, orientations=None,
+        keypoint_times=np.array([0.0, 1.0, 2.0]),
+        keypoint_positions=positions[[0, n // 2, n - 1]],
+    )
+    report = LearnReport(
+        features="pos,vel", n_demos=3, n_keypoints=3, n_states=2,
+        crf=FeatureSetScore((0.8, 0.9, 1.0)), hmm=None, reference_demo=2,
+        keypoint_times=((0.0, 1.0, 2.0),) * 3, seconds={"total": 1.5},
+    )
+    return Skill(trajectory=trajectory, report=report)
+
+
+# ------------------------------------------------------------------------------------ recording
+
+
+def test_recording_counts_bad_samples_and_gaps_and_keeps_valid_ones(running: Running):
+    client, keys = running.client, running.ctx.keys
+    start = client.record(pb.RecordRequest.START, tool="pen", skill="paint")
+    assert start.accepted and start.state == pb.RECORDING
+    payloads = [sample(0.00), sample(0.01), sample(0.01)]           # duplicate
+    payloads += [sample(0.005)]                                     # out of order
+    payloads += [sample(float("nan")), b"\xff\xfe not protobuf"]   # invalid
+    payloads += [sample(0.02, x=1e4)]                               # 10 km: wrong units
+    payloads += [sample(0.03, orientation=pb.Quaternion())]         # zero quaternion
+    payloads += [sample(0.04), sample(0.50), sample(0.51)]          # a 0.46 s gap
+    publish(running.session, keys.tracker_pose("pen"), payloads)
+    stop = client.record(pb.RecordRequest.STOP, tool="pen", end_time=0.51)
+    demo = stop.demo
+    assert stop.state == pb.COMPLETE
+    assert demo.n_samples == 5
+    q = demo.quality
+    assert (q.n_received, q.n_duplicate, q.n_out_of_order, q.n_invalid) == (11, 1, 1, 4)
+    assert q.n_gaps == 1 and q.max_gap == pytest.approx(0.46)
+    assert q.gaps[0].start == pytest.approx(0.04)
+    assert q.reasons["undecodable payload"] == 1
+    assert q.reasons["zero quaternion"] == 1
+    stored = running.ctx.store.load_demonstration(demo.id)
+    np.testing.assert_allclose(stored.times, [0.0, 0.01, 0.04, 0.50, 0.51])
+
+
+def test_several_tools_record_at_once(running: Running):
+    client, keys = running.client, running.ctx.keys
+    for tool in ("a", "b"):
+        client.record(pb.RecordRequest.START, tool=tool, skill="paint")
+    publish(running.session, keys.tracker_pose("a"), [sample(i * 0.01) for i in range(30)])
+    publish(running.session, keys.tracker_pose("b"), [sample(i * 0.01) for i in range(20)])
+    a = client.record(pb.RecordRequest.STOP, tool="a", end_time=0.29)
+    b = client.record(pb.RecordRequest.DISCARD, tool="b", end_time=0.19)
+    assert (a.demo.n_samples, a.state) == (30, pb.COMPLETE)
+    assert (b.demo.n_samples, b.state) == (20, pb.DISCARDED)
+    listed = client.demos("paint", state="discarded").demos
+    assert [d.id for d in listed] == [b.demo_id]
+
+
+def test_record_refusals_are_clear(running: Running):
+    client = running.client
+    with pytest.raises(ClientError, match="not recording") as err:
+        client.record(pb.RecordRequest.STOP, tool="pen")
+    assert err.value.code == pb.ErrorReply.NOT_FOUND
+    client.record(pb.RecordRequest.START, tool="pen", skill="paint")
+    with pytest.raises(ClientError, match="already recording") as err:
+        client.record(pb.RecordRequest.START, tool="pen", skill="paint")
+    assert err.value.code == pb.ErrorReply.BUSY
+    with pytest.raises(ClientError, match="invalid skill name"):
+        client.record(pb.RecordRequest.START, tool="other", skill="a/b")
+    with pytest.raises(ClientError, match="START, STOP or DISCARD"):
+        client.record(pb.RecordRequest.ACTION_UNSPECIFIED, tool="pen")
+    # Too few samples: the demo is kept but incomplete.
+    stop = client.record(pb.RecordRequest.STOP, tool="pen")
+    assert stop.state == pb.INCOMPLETE and "too few" in stop.demo.quality.note
+
+
+# ------------------------------------------------------------------------------------ encodings
+
+
+def test_bad_payloads_and_encodings_get_clear_error_replies(running: Running):
+    keys = running.ctx.keys
+    err = error_of(running.raw(keys.record, b"\xff\xff\xff", codec.encoding_for(pb.RecordRequest)))
+    assert err.code == pb.ErrorReply.BAD_REQUEST and "not a valid protobuf" in err.message
+    reply = running.raw(keys.record, b'{"action": "JUMP"}', codec.JSON)
+    err = error_of(reply, codec.WireFormat.JSON)
+    assert err.code == pb.ErrorReply.BAD_REQUEST and "JSON" in err.message
+    wrong_schema = f"{codec.PROTOBUF};skillcell.v1.LearnRequest"
+    err = error_of(running.raw(keys.record, b"", wrong_schema))
+    assert "expected a skillcell.v1.RecordRequest" in err.message
+    # An unsupported encoding is answered once (not also by the demos/<skill> queryable), in JSON.
+    err = error_of(running.raw(keys.record, b"start", "text/plain"), codec.WireFormat.JSON)
+    assert err.code == pb.ErrorReply.BAD_REQUEST and "unsupported encoding" in err.message
+    err = error_of(running.raw(f"{keys.skills}?encoding=xml"), codec.WireFormat.JSON)
+    assert "unsupported encoding" in err.message
+    # The service is still fine afterwards.
+    assert running.client.status().prefix == keys.prefix
+
+
+def test_replies_follow_the_request_encoding(running: Running):
+    keys = running.ctx.keys
+    request = pb.RecordRequest(action=pb.RecordRequest.START, tool="pen", skill="paint")
+    payload, encoding = codec.encode(request, codec.WireFormat.JSON)
+    reply = running.raw(keys.record, payload, encoding).ok
+    assert str(reply.encoding) == codec.JSON
+    assert json.loads(reply.payload.to_bytes())["state"] == "RECORDING"
+    reply = running.raw(keys.demos).ok
+    assert str(reply.encoding) == codec.encoding_for(pb.DemoList)
+    listed = codec.decode(reply.payload.to_bytes(), str(reply.encoding), pb.DemoList)
+    assert [d.state for d in listed.demos] == [pb.RECORDING]
+    assert running.json_client.demos() == listed
+
+
+# ------------------------------------------------------------------------------------ library
+
+
+def test_skill_library_versions_trajectories_and_deletes(running: Running):
+    store, client = running.ctx.store, running.client
+    v1 = store.store_skill("paint", fake_skill(40), demo_ids=[1, 2, 3], task="painting")
+    v2 = store.store_skill("paint", fake_skill(60), demo_ids=[1, 2, 3], task="painting")
+    assert (v1, v2) == (1, 2)
+    listed = client.skills().skills
+    assert [(s.name, s.version, s.n_versions) for s in listed] == [("paint", 2, 2)]
+    assert len(client.skills(all_versions=True).skills) == 2
+    latest = client.skill("paint")
+    assert latest.summary.version == 2 and not latest.HasField("trajectory")
+    assert latest.report.crf.mean == pytest.approx(0.9)
+    old = client.skill("paint", version=1, trajectory=True)
+    assert len(old.trajectory.times) == 40 and len(old.trajectory.positions) == 120
+    assert list(old.keypoints.times) == [0.0, 1.0, 2.0]
+    assert client.skill("paint", version=1, trajectory=True) == running.json_client.skill(
+        "paint", version=1, trajectory=True
+    )
+    client.delete_skill("paint", 2)
+    assert client.skill("paint").summary.version == 1
+    # Versions are never reused.
+    assert store.store_skill("paint", fake_skill(), demo_ids=[1], task="painting") == 3
+
+
+def test_unknown_skills_versions_and_demos_are_not_found(running: Running):
+    client = running.client
+    with pytest.raises(ClientError, match="unknown skill 'nope'") as err:
+        client.skill("nope")
+    assert err.value.code == pb.ErrorReply.NOT_FOUND
+    running.ctx.store.store_skill("paint", fake_skill(), demo_ids=[1], task="painting")
+    with pytest.raises(ClientError, match="no version 7; versions: 1"):
+        client.skill("paint", version=7)
+    with pytest.raises(ClientError, match="no demo with id 99"):
+        client.delete_demo(99)
+    with pytest.raises(ClientError, match="not an integer"):
+        client.query(running.ctx.keys.skill("paint"), pb.Skill, params={"version": "two"})
+    with pytest.raises(ClientError, match="unknown demo state"):
+        client.query(running.ctx.keys.demos, pb.DemoList, params={"state": "lost"})
+
+
+def test_learn_refusals_reply_immediately(running: Running):
+    client = running.client
+    with pytest.raises(ClientError, match="0 complete demo") as err:
+        client.learn("paint", timeout_s=5)
+    assert err.value.code == pb.ErrorReply.FAILED
+    with pytest.raises(ClientError, match="unknown learn option") as err:
+        client.learn("paint", pb.LearnRequest(options={"colour": "red"}), timeout_s=5)
+    assert err.value.code == pb.ErrorReply.BAD_REQUEST
+    with pytest.raises(ClientError, match="unknown task preset"):
+        client.learn("paint", pb.LearnRequest(task="welding"), timeout_s=5)
+    with pytest.raises(ClientError, match="not complete demos"):
+        client.learn("paint", pb.LearnRequest(demo_ids=[5]), timeout_s=5)
+
+
+def test_status_reports_recordings_and_components(running: Running):
+    client = running.client
+    client.record(pb.RecordRequest.START, tool="pen", skill="paint")
+    status = client.status()
+    assert status.prefix == running.ctx.keys.prefix
+    assert [(r.tool, r.skill) for r in status.recordings] == [("pen", "paint")]
+    assert {c.name for c in status.components} >= {"recorder", "library", "learner"}
+    assert status.listen == running.service.config.zenoh.listen
