@@ -276,3 +276,24 @@ def test_status_reports_recordings_and_components(running: Running):
     assert [(r.tool, r.skill) for r in status.recordings] == [("pen", "paint")]
     assert {c.name for c in status.components} >= {"recorder", "library", "learner"}
     assert status.listen == running.service.config.zenoh.listen
+
+
+def test_listen_on_an_occupied_port_fails_clearly(running: Running, tmp_path: Path):
+    from service.node import StartupError
+
+    config = Config()
+    config.service.data_dir = str(tmp_path / "other")
+    config.zenoh.listen = list(running.service.config.zenoh.listen)
+    with pytest.raises(StartupError, match="Address already in use"):
+        Service(config, factories=[]).run()
+
+
+def test_connect_without_a_peer_is_reported(tmp_path: Path, capsys):
+    config = Config()
+    config.service.data_dir = str(tmp_path / "data")
+    config.zenoh.listen = []
+    config.zenoh.connect_timeout_s = 0.3
+    service = Service(config, connect=[f"tcp/127.0.0.1:{free_port()}"], factories=[])
+    service.request_stop()  # stop right after start-up
+    assert service.run() == 0
+    assert "no peer or router reachable" in capsys.readouterr().err

@@ -1,0 +1,124 @@
+"""SQLite store: schema versioning, crash recovery, skill versions; the TOML config."""
+
+from __future__ import annotations
+
+import sqlite3
+import tomllib
+
+import numpy as np
+import pytest
+
+from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from service import config as config_module
+from service.config import ConfigError
+from service.store import SCHEMA_VERSION, NotFoundError, SampleBatch, Store, StoreError
+
+
+def rows(demo_id: int, n: int, t0: float = 0.0):
+    return [(demo_id, i, t0 + 0.01 * i, 0.1 * i, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, None)
+            for i in range(n)]
+
+
+def small_skill() -> Skill:
+    times = np.linspace(0, 1, 11)
+    positions = np.column_stack([times, times**2, np.ones_like(times)])
+    return Skill(
+        trajectory=GeneralizedTrajectory(times, positions, None, times[[0, 10]],
+                                         positions[[0, 10]]),
+        report=LearnReport("pos", 3, 2, 1, FeatureSetScore((0.5, 0.75, 1.0)),
+                           FeatureSetScore((0.4, 0.5, 0.6)), 2, ((0.0, 1.0),) * 3,
+                           {"crf": 0.25}, ("a warning",)),
+    )
+
+
+def test_schema_version_and_pragmas(tmp_path):
+    store = Store(tmp_path / "db.sqlite")
+    con = store.connection()
+    assert store.schema_version == SCHEMA_VERSION
+    assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert con.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+    store.close()
+    # Re-opening does not migrate again, and a newer schema is refused.
+    Store(tmp_path / "db.sqlite").close()
+    raw = sqlite3.connect(tmp_path / "db.sqlite")
+    raw.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
+    raw.close()
+    with pytest.raises(StoreError, match="newer"):
+        Store(tmp_path / "db.sqlite")
+
+
+def test_interrupted_recordings_become_incomplete_with_their_samples(tmp_path):
+    store = Store(tmp_path / "db.sqlite")
+    done = store.create_demo("paint", "pen")
+    store.write_batch(SampleBatch(rows=rows(done, 30)))
+    store.finish_demo(done, "complete", 30, 0.29, {})
+    cut = store.create_demo("paint", "pen")
+    store.write_batch(SampleBatch(rows=rows(cut, 12, t0=5.0)))
+    store.close()  # as after a crash: the demo is still "recording"
+
+    store = Store(tmp_path / "db.sqlite")
+    assert store.recover_interrupted() == [cut]
+    demo = store.get_demo(cut)
+    assert (demo.state, demo.n_samples) == ("incomplete", 12)
+    assert demo.duration == pytest.approx(0.11)
+    assert "interrupted" in demo.quality["note"]
+    assert store.get_demo(done).state == "complete"
+    assert store.recover_interrupted() == []
+    loaded = store.load_demonstration(cut)
+    assert loaded.times[0] == 0.0 and loaded.n_steps == 12
+    assert loaded.orientations is not None
+
+
+def test_recording_demos_cannot_be_deleted_and_delete_cascades(tmp_path):
+    store = Store(tmp_path / "db.sqlite")
+    demo = store.create_demo("paint", "pen")
+    store.write_batch(SampleBatch(rows=rows(demo, 5)))
+    with pytest.raises(ValueError, match="being recorded"):
+        store.delete_demo(demo)
+    store.finish_demo(demo, "complete", 5, 0.04, {})
+    store.delete_demo(demo)
+    count = store.connection().execute("SELECT count(*) FROM samples").fetchone()[0]
+    assert count == 0
+    with pytest.raises(NotFoundError):
+        store.get_demo(demo)
+
+
+def test_skills_round_trip_with_versions(tmp_path):
+    store = Store(tmp_path / "db.sqlite")
+    skill = small_skill()
+    assert store.store_skill("paint", skill, demo_ids=[3, 4, 5], task="painting") == 1
+    assert store.store_skill("paint", skill, demo_ids=[3, 4], task="painting") == 2
+    record, loaded = store.load_skill("paint", 1)
+    assert record.demo_ids == (3, 4, 5) and record.n_versions == 2
+    assert loaded.report == skill.report
+    np.testing.assert_array_equal(loaded.trajectory.positions, skill.trajectory.positions)
+    assert loaded.trajectory.orientations is None
+    assert store.get_skill("paint").version == 2
+    store.delete_skill("paint", 2)
+    assert store.skill_versions("paint") == [1]
+    with pytest.raises(NotFoundError, match="versions: 1"):
+        store.get_skill("paint", 2)
+    assert store.counts() == (0, 1)
+
+
+def test_default_config_round_trips_and_typos_are_errors(tmp_path):
+    text = config_module.default_toml()
+    assert config_module.from_dict(tomllib.loads(text)) == config_module.Config()
+    defaults = config_module.Config()
+    assert defaults.zenoh.listen == ["tcp/127.0.0.1:7447"]
+    assert defaults.zenoh.multicast_scouting is False
+    assert defaults.robot.control_rate_hz == 500 and defaults.robot.stale_feedback_ms == 100
+    path = tmp_path / "cell.toml"
+    path.write_text('[service]\ncell = "cell7"\n[executor]\nanything = 1\n')
+    loaded = config_module.load(path)
+    assert loaded.prefix == "skillcell/cell7"
+    assert loaded.section("executor") == {"anything": 1}
+    path.write_text("[recorder]\nflush_sample = 10\n")
+    with pytest.raises(ConfigError, match="unknown key 'flush_sample'"):
+        config_module.load(path)
+    path.write_text("[robot]\nspeed_scale = 2.0\n")
+    with pytest.raises(ConfigError, match="speed_scale"):
+        config_module.load(path)
+    path.write_text("[zenoh]\nlisten = 'tcp/127.0.0.1:1'\n")
+    with pytest.raises(ConfigError, match="list of strings"):
+        config_module.load(path)
