@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -57,7 +58,14 @@ def loopback_config(*, listen: str | None = None, connect: str | None = None):
 # ------------------------------------------------------------------------------- subscriber
 
 
-def run_subscriber(listen: str, key: str, out: Path, idle_s: float, timeout_s: float) -> int:
+def run_subscriber(
+    listen: str | None,
+    key: str,
+    out: Path,
+    idle_s: float,
+    timeout_s: float,
+    connect: str | None = None,
+) -> int:
     """Record (arrival time, sequence) of every setpoint until the stream stays idle."""
     import zenoh
 
@@ -74,7 +82,7 @@ def run_subscriber(listen: str, key: str, out: Path, idle_s: float, timeout_s: f
         arrivals.append(now)
         sequences.append(message.sequence)
 
-    with zenoh.open(loopback_config(listen=listen)) as session:
+    with zenoh.open(loopback_config(listen=listen, connect=connect)) as session:
         subscriber = session.declare_subscriber(key, on_sample)
         print("ready", flush=True)
         started = clock()
@@ -148,24 +156,18 @@ def run_bare_publisher(connect: str, key: str, rate_hz: float, seconds: float) -
     return 0
 
 
-def start_subscriber(listen: str, out: Path, timeout_s: float) -> subprocess.Popen:
-    process = subprocess.Popen(
-        [
-            sys.executable,
-            __file__,
-            "--role",
-            "subscriber",
-            "--listen",
-            listen,
-            "--out",
-            str(out),
-            "--timeout",
-            str(timeout_s),
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
+def start_subscriber(
+    listen: str | None,
+    out: Path,
+    timeout_s: float,
+    connect: str | None = None,
+    key: str = KEY,
+) -> subprocess.Popen:
+    """The subscriber process; returns once its subscription is declared."""
+    where = ["--listen", listen] if listen else ["--connect", str(connect)]
+    command = [sys.executable, __file__, "--role", "subscriber", *where, "--key", key]
+    command += ["--out", str(out), "--timeout", str(timeout_s)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=ROOT)
     line = process.stdout.readline().strip() if process.stdout else ""
     if line != "ready":
         process.kill()
@@ -208,6 +210,199 @@ def measure_bare(rate_hz: float, seconds: float, workdir: Path) -> dict:
     return figures
 
 
+# ------------------------------------------------------------------------------- execution
+
+
+def store_benchmark_skill(path: Path, seconds: float) -> None:
+    """A noise-free painting segment of about ``seconds`` (played at speed 1)."""
+    from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+    from learning.synthetic import generate
+    from service.store import Store
+
+    intended = generate("painting", n_demos=1).intended
+    n = min(intended.n_steps, int(seconds * 100) + 1)
+    times = intended.times[:n] - intended.times[0]
+    positions = intended.positions[:n]
+    trajectory = GeneralizedTrajectory(times, positions, None, times[[0, -1]], positions[[0, -1]])
+    report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
+    store = Store(path)
+    store.store_skill("bench", Skill(trajectory, report), demo_ids=[], task="painting")
+    store.close()
+
+
+LEARN_LOAD = (
+    "from learning.synthetic import generate\n"
+    "from learning.pipeline import learn_skill\n"
+    "while True:\n"
+    "    learn_skill(generate('painting', n_demos=5).demos)\n"
+)
+
+
+def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: bool) -> dict:
+    """Execute a skill through the real service + sim-robot; subscribe from another process."""
+    import zenoh
+
+    from proto import skillcell_pb2 as pb
+    from service.client import ClientError, ServiceClient
+    from service.config import load
+
+    tag = f"exec-{int(rate_hz)}-{int(learn_load)}"
+    data = workdir / tag
+    data.mkdir()
+    store_benchmark_skill(data / "skillcell.sqlite", seconds)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config = data / "cell.toml"
+    config.write_text(
+        f'[service]\ndata_dir = "{data.as_posix()}"\n[zenoh]\nlisten = ["{endpoint}"]\n'
+        f"[robot]\ncontrol_rate_hz = {rate_hz!r}\nspeed_scale = 1.0\n[preview]\nenabled = false\n"
+    )
+    keys = load(config).keys
+    cli = [sys.executable, "-m", "service.cli"]
+    log = (data / "processes.log").open("w")
+    children = [
+        subprocess.Popen([*cli, "serve", "--config", str(config), "--quiet"], stderr=log, cwd=ROOT),
+    ]
+    try:
+        time.sleep(1.0)
+        children.append(
+            subprocess.Popen(
+                [*cli, "sim-robot", "--config", str(config)], stderr=log, stdout=log, cwd=ROOT
+            )
+        )
+        with zenoh.open(loopback_config(connect=endpoint)) as session:
+            client = ServiceClient(session, keys, timeout_s=10.0)
+            deadline = time.monotonic() + 60
+            while True:
+                try:
+                    status = client.status()
+                    details = next(
+                        dict(c.details) for c in status.components if c.name == "executor"
+                    )
+                    if (
+                        details["control_process"].startswith("pid")
+                        and details["robot_feedback"] != "never"
+                    ):
+                        break
+                except (ClientError, StopIteration):
+                    pass
+                if time.monotonic() > deadline:
+                    raise RuntimeError("service not ready")
+                time.sleep(0.3)
+            if learn_load:
+                children.append(
+                    subprocess.Popen([sys.executable, "-c", LEARN_LOAD], stderr=log, cwd=ROOT)
+                )
+                time.sleep(2.0)  # let it reach the CRF training
+            out = data / "stream.npz"
+            subscriber = start_subscriber(
+                None, out, timeout_s=seconds * 4 + 60, connect=endpoint, key=keys.robot_setpoint
+            )
+            time.sleep(1.5)  # gossip: the subscriber reaches the control process
+            ended: list[pb.Event] = []
+
+            def on_event(sample: zenoh.Sample) -> None:
+                event = pb.Event()
+                event.ParseFromString(sample.payload.to_bytes())
+                if event.kind.startswith("execution.") and event.kind in (
+                    "execution.finished",
+                    "execution.stopped",
+                    "execution.failed",
+                ):
+                    ended.append(event)
+
+            session.declare_subscriber(keys.events, on_event)
+            reply = client.query(
+                keys.execute("bench"),
+                pb.ExecuteReply,
+                pb.ExecuteRequest(skill="bench", speed_scale=1.0),
+                timeout_s=60.0,
+            )
+            if not reply.accepted:
+                raise RuntimeError(f"execute rejected: {reply.reason}")
+            deadline = time.monotonic() + reply.planned_duration * 3 + 30
+            while not ended and time.monotonic() < deadline:
+                time.sleep(0.1)
+            subscriber.wait(timeout=60)
+    finally:
+        for child in reversed(children):
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+        for child in reversed(children):
+            try:
+                child.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                child.kill()
+    stream = np.load(out)
+    figures = stream_figures(stream["arrivals"], stream["sequences"], rate_hz)
+    if ended:
+        details = dict(ended[-1].details)
+        figures["outcome"] = details.get("outcome", "")
+        for name in (
+            "late_cycles",
+            "missed_cycles",
+            "max_lateness_ms",
+            "mean_work_ms",
+            "max_work_ms",
+            "cycles",
+        ):
+            if name in details:
+                figures[f"loop_{name}"] = float(details[name])
+    return figures
+
+
+def per_cycle_costs() -> dict[str, float]:
+    """The ruckig stream's update and the IK per waypoint, microseconds."""
+    from learning.skill import GeneralizedTrajectory
+    from learning.synthetic import generate
+    from robot.model import RobotModel
+    from robot.plan import plan_motion
+
+    intended = generate("painting", n_demos=1).intended
+    trajectory = GeneralizedTrajectory(
+        intended.times - intended.times[0],
+        intended.positions,
+        None,
+        intended.times[[0, -1]] - intended.times[0],
+        intended.positions[[0, -1]],
+    )
+    robot = RobotModel.load("ur5")
+    began = time.perf_counter()
+    plan = plan_motion(trajectory, robot, rate_hz=1000.0)
+    planning = time.perf_counter() - began
+    stream = plan.stream()
+    n = 0
+    began = time.perf_counter()
+    while n < 20000 and not stream.update().done:
+        n += 1
+    update = (time.perf_counter() - began) / max(n, 1)
+    waypoints = int(plan.joint_path.q.shape[0])
+    return {
+        "ruckig stream update per cycle (us)": update * 1e6,
+        f"plan_motion for {waypoints} waypoints (ms)": planning * 1e3,
+        "plan_motion per waypoint (us)": planning / waypoints * 1e6,
+    }
+
+
+def goal_verdicts(rows: list[dict]) -> list[str]:
+    """The issue's goals at 1 kHz, against the bare loop of the same run."""
+    lines = []
+    bare = next((r for r in rows if r["scenario"] == "bare" and r["rate"] == 1000.0), None)
+    for row in rows:
+        if row["scenario"] == "bare" or bare is None or row["rate"] != 1000.0:
+            continue
+        if "jitter_p99_ms" not in row:
+            continue
+        ratio = row["jitter_p99_ms"] / bare["jitter_p99_ms"]
+        cycles = row.get("received", 0)
+        late_allowed = bare.get("loop_late_cycles", 0) + 0.001 * cycles
+        late = row.get("loop_late_cycles", float("nan"))
+        lines.append(
+            f"{row['scenario']} @1 kHz: p99 jitter {ratio:.2f}x bare (goal <= 1.25), late "
+            f"{late:.0f} vs allowed {late_allowed:.1f}, sequence gaps {row['sequence_gaps']}"
+        )
+    return lines
+
+
 # ------------------------------------------------------------------------------- report
 
 
@@ -240,6 +435,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--listen")
     parser.add_argument("--connect")
     parser.add_argument("--out")
+    parser.add_argument("--key", default=KEY)
+    parser.add_argument("--skip-execute", action="store_true", help="bare loops only")
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--timeout", type=float, default=60.0)
@@ -247,23 +444,49 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.role == "subscriber":
-        return run_subscriber(args.listen, KEY, Path(args.out), idle_s=1.0, timeout_s=args.timeout)
+        return run_subscriber(
+            args.listen,
+            args.key,
+            Path(args.out),
+            idle_s=1.0,
+            timeout_s=args.timeout,
+            connect=args.connect,
+        )
     if args.role == "bare":
         return run_bare_publisher(args.connect, KEY, args.rate, args.seconds)
 
     import tempfile
 
     rows: list[dict] = []
+    costs: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="skillcell-bench-") as tmp:
         workdir = Path(tmp)
         for rate in (float(r) for r in args.rates.split(",")):
             row = {"scenario": "bare", "rate": rate}
             row.update(measure_bare(rate, args.seconds, workdir))
             rows.append(row)
+        if not args.skip_execute:
+            for rate in (float(r) for r in args.rates.split(",")):
+                for load in (False, True):
+                    name = "execute+learn" if load else "execute"
+                    row = {"scenario": name, "rate": rate}
+                    row.update(measure_execute(rate, args.seconds, workdir, learn_load=load))
+                    rows.append(row)
+            costs = per_cycle_costs()
+    verdicts = goal_verdicts(rows)
     if args.json:
-        print(json.dumps({"rows": rows, "cpu_count": os.cpu_count()}, indent=2))
+        print(
+            json.dumps(
+                {"rows": rows, "costs": costs, "goals": verdicts, "cpu_count": os.cpu_count()},
+                indent=2,
+            )
+        )
     else:
         print_table(rows)
+        for name, value in costs.items():
+            print(f"{name}: {value:.2f}")
+        for line in verdicts:
+            print(line)
     return 0
 
 
