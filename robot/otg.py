@@ -189,6 +189,11 @@ class SetpointStream:
         self._stop_reason = ""
         self._last_error = ""
         start = reference.q[0]
+        if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(qd0))) or q0.shape != (n,):
+            if q0.shape != (n,):
+                self._q, self._qd = np.full(n, np.nan), np.full(n, np.nan)
+            self._fail_now("the current robot state is not a finite configuration")
+            return
         if np.any(start < self._lower - 1e-9) or np.any(start > self._upper + 1e-9):
             self._fail_now("the reference starts outside the joint limits")
         if np.any(q0 < self._hard_lower) or np.any(q0 > self._hard_upper):

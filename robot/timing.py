@@ -29,7 +29,8 @@ class Slowdown:
     start, end : float
         Path time (s, on the demonstrated time line at the requested speed scale).
     min_ratio : float
-        Smallest path speed there (1 = as demonstrated, 0.5 = half speed).
+        Smallest path speed the limits allow there (1 = as demonstrated at the requested speed
+        scale, 0.5 = half that); the executed speed is at most this.
     limit : str
         What forced it, e.g. ``"acceleration of shoulder_lift_joint"``.
     """
@@ -158,7 +159,7 @@ def time_parametrize(
         correction = minimum_filter1d(correction, window, mode="nearest")
     duration = float(t_way[-1])
     path_time = make_interp_spline(t_way, s, k=5, bc_type=([(1, 0.0), (2, 0.0)],) * 2)
-    slowdowns = _slowdowns(s, speed, t_way, which, names)
+    slowdowns = _slowdowns(s, speed, allowed * correction, which, names)
     peak = {
         "velocity": float(np.max(peaks[0] / limits.velocity)),
         "acceleration": float(np.max(peaks[1] / limits.acceleration)),
@@ -223,17 +224,18 @@ def _check(
 def _slowdowns(
     s: np.ndarray,
     speed: np.ndarray,
-    t_way: np.ndarray,
+    bound: np.ndarray,
     which: tuple[np.ndarray, np.ndarray],
     names: tuple[str, ...],
 ) -> tuple[Slowdown, ...]:
-    """Stretches below 98 % of the demonstrated speed, outside the start/end ramps."""
+    """Stretches run below 98 % of the demonstrated speed because a limit demanded it.
+
+    A stretch is a run of waypoints slower than 98 %; it counts when some waypoint in it has
+    its own limit-derived bound below 98 % (the ramps from and to rest alone do not).
+    ``min_ratio`` is the smallest speed a limit allows in it.
+    """
     slow = speed < 0.98
-    # The ramps from and to rest are not slowdowns of the demonstration.
-    ramp_end = int(np.argmax(speed >= 0.98)) if np.any(speed >= 0.98) else len(s)
-    ramp_start = len(s) - int(np.argmax(speed[::-1] >= 0.98)) if np.any(speed >= 0.98) else 0
-    slow[:ramp_end] = False
-    slow[ramp_start:] = False
+    limited = bound < 0.98
     kinds = ("velocity", "acceleration", "jerk")
     found = []
     i = 0
@@ -244,14 +246,16 @@ def _slowdowns(
         j = i
         while j + 1 < len(s) and slow[j + 1]:
             j += 1
-        k = i + int(np.argmin(speed[i : j + 1]))
-        found.append(
-            Slowdown(
-                float(s[i]),
-                float(s[j]),
-                float(speed[k]),
-                f"{kinds[which[0][k]]} of {names[which[1][k]]}",
+        inside = np.flatnonzero(limited[i : j + 1]) + i
+        if inside.size:
+            k = int(inside[np.argmin(bound[inside])])
+            found.append(
+                Slowdown(
+                    float(s[i]),
+                    float(s[j]),
+                    float(min(bound[k], 1.0)),
+                    f"{kinds[which[0][k]]} of {names[which[1][k]]}",
+                )
             )
-        )
         i = j + 1
     return tuple(found)
