@@ -35,6 +35,8 @@ CERT_TOOL = REPO / "tools" / "make_test_certs.py"
 # The example configs name these; tests rewrite them to a tmp PKI folder and a free port.
 EXAMPLE_PKI_DIR = "/etc/skillcell/pki/"
 EXAMPLE_SECRETS_DIR = "/etc/skillcell/secrets/"
+EXAMPLE_ETC_DIR = "/etc/skillcell/"
+EXAMPLE_DATA_DIR = "/var/lib/skillcell"
 EXAMPLE_PORT = "7447"
 EXAMPLE_PASSWORD = re.compile(r"CHANGE-ME-[A-Za-z0-9-]+")
 
@@ -64,25 +66,46 @@ class Deployment:
     passwords: dict[str, str] = field(default_factory=dict)
     made: int = 0
 
-    def config(self, name: str, **replace: str) -> Path:
-        """Copy configs/security/<name> into the run folder with paths, port and secrets set.
+    @property
+    def etc(self) -> Path:
+        """Where :meth:`install` puts the examples (the test's /etc/skillcell)."""
+        return self.root / "etc"
 
-        ``replace`` maps extra literal strings to substitutes (e.g. a rogue certificate).
+    @property
+    def data(self) -> Path:
+        return self.root / "data"
+
+    def substitute(self, text: str) -> str:
+        """Example text with this run's folders, port and passwords."""
+        text = text.replace(EXAMPLE_PKI_DIR, f"{self.pki}/")
+        text = text.replace(EXAMPLE_SECRETS_DIR, f"{self.root}/secrets/")
+        text = text.replace(EXAMPLE_ETC_DIR, f"{self.etc}/")
+        text = text.replace(EXAMPLE_DATA_DIR, str(self.data))
+        text = text.replace(f"127.0.0.1:{EXAMPLE_PORT}", f"127.0.0.1:{self.port}")
+        text = text.replace(f"localhost:{EXAMPLE_PORT}", f"localhost:{self.port}")
+        return EXAMPLE_PASSWORD.sub(lambda m: self.password_for(m.group(0)), text)
+
+    def install(self) -> Path:
+        """Every example of configs/security/ into :attr:`etc`, plus the password dictionary."""
+        self.etc.mkdir(parents=True, exist_ok=True)
+        for example in CONFIGS.iterdir():
+            (self.etc / example.name).write_text(self.substitute(example.read_text()))
+        self.write_dictionary()
+        return self.etc
+
+    def config(self, name: str, **replace: str) -> Path:
+        """A variant of configs/security/<name>: ``replace`` maps literal strings of the
+        example to substitutes (e.g. another certificate), then :meth:`substitute` applies.
         """
         text = (CONFIGS / name).read_text()
         for old, new in replace.items():
             assert old in text, f"{old!r} not in {name}"
             text = text.replace(old, new)
-        text = text.replace(EXAMPLE_PKI_DIR, f"{self.pki}/")
-        text = text.replace(EXAMPLE_SECRETS_DIR, f"{self.root}/secrets/")
-        text = text.replace(f"127.0.0.1:{EXAMPLE_PORT}", f"127.0.0.1:{self.port}")
-        text = text.replace(f"localhost:{EXAMPLE_PORT}", f"localhost:{self.port}")
-        text = EXAMPLE_PASSWORD.sub(lambda m: self.password_for(m.group(0)), text)
         # A fresh file per call: variants of one example must not overwrite each other.
         self.made += 1
         out = self.root / "run" / f"{self.made:02d}-{name}"
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
+        out.write_text(self.substitute(text))
         return out
 
     def password_for(self, placeholder: str) -> str:
@@ -215,7 +238,12 @@ def listener(
     return argv
 
 
-def talker(config: Path, *actions: str, connect_timeout: float = 5.0) -> list[str]:
+def talker(
+    config: Path,
+    *actions: str,
+    connect_timeout: float = 5.0,
+    settings: dict[str, object] | None = None,
+) -> list[str]:
     """argv of a probe that connects, then runs actions in order.
 
     Actions: ``put:KEY=HEX``, ``delete:KEY``, ``get:SELECTOR[@HEX payload]``, ``sub:KEY``,
@@ -231,6 +259,8 @@ def talker(config: Path, *actions: str, connect_timeout: float = 5.0) -> list[st
     ]
     for action in actions:
         argv += ["--do", action]
+    for key, value in (settings or {}).items():
+        argv += ["--set", f"{key}={json.dumps(value)}"]
     return argv
 
 
@@ -301,8 +331,12 @@ def _run_listen(args: argparse.Namespace) -> int:
 def _run_talk(args: argparse.Namespace) -> int:
     import zenoh
 
+    conf = zenoh.Config.from_file(args.config)
+    for setting in args.set:
+        key, _, value = setting.partition("=")
+        conf.insert_json5(key, value)
     try:
-        session_cm = zenoh.open(zenoh.Config.from_file(args.config))
+        session_cm = zenoh.open(conf)
     except zenoh.ZError as error:
         _emit(event="open_failed", error=str(error))
         return 3
@@ -376,6 +410,7 @@ def main(argv: list[str] | None = None) -> int:
     talk.add_argument("config")
     talk.add_argument("--connect-timeout", type=float, default=5.0)
     talk.add_argument("--do", action="append", default=[])
+    talk.add_argument("--set", action="append", default=[], help="KEY=JSON5 config override")
     args = parser.parse_args(argv)
     return _run_listen(args) if args.role == "listen" else _run_talk(args)
 

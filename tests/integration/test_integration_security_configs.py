@@ -25,6 +25,23 @@ pytestmark = pytest.mark.integration
 KEYS = Keys.for_cell("cell1")
 SKILL = "paint"
 DEVICES = ("tracker1", "robot-driver", "operator1", "viewer1")
+SERVICE_CONFIGS = {"mtls": "service-mtls-acl.json5", "usrpwd": "service-usrpwd-acl.json5"}
+
+
+def as_control_process(deployment: Deployment) -> dict[str, object]:
+    """Overrides that turn the service's json5 into its control process's session.
+
+    A Zenoh client of the service (a peer would not route its setpoints to the driver, another
+    peer), with no listener and no access control of its own: its one link is to the service,
+    which enforces the rules (a client applying the service's rules denies itself everything).
+    """
+    return {
+        "mode": "client",
+        "listen/endpoints": [],
+        "connect/endpoints": [f"tls/127.0.0.1:{deployment.port}"],
+        "access_control/enabled": False,
+    }
+
 
 # What a device tries, as (name, talker action). Puts carry the device name as payload.
 QUERIES = {
@@ -42,10 +59,15 @@ QUERIES = {
 PUTS = {
     "tracker sample": KEYS.tracker_pose("tool1"),
     "robot state": KEYS.robot_state,
+    "setpoint": KEYS.robot_setpoint,
     "event": KEYS.events,
     "pose as service": KEYS.alive_service,
 }
-SUBSCRIPTIONS = {"setpoints": KEYS.robot_setpoint, "events": KEYS.events}
+SUBSCRIPTIONS = {
+    "setpoints": KEYS.robot_setpoint,
+    "robot states": KEYS.robot_state,
+    "events": KEYS.events,
+}
 
 # The rights each role has in service-*-acl.json5; everything else must be denied.
 ALLOWED = {
@@ -59,6 +81,9 @@ ALLOWED = {
     },
     "operator1": {*QUERIES, "setpoints", "events", "alive"},
     "viewer1": {"list skills", "status", "events", "alive"},
+    # The executor's control process: a Zenoh client of the service with the service's own
+    # config and identity; it streams setpoints and follows the robot state.
+    "service": {"setpoint", "robot states", "events", "alive"},
 }
 EVERYTHING = {*QUERIES, *PUTS, *SUBSCRIPTIONS, "alive", "announce"}
 
@@ -77,7 +102,13 @@ def service_side(config: Path, seconds: float = 40.0) -> list[str]:
     """A listener that declares what the service declares, publishes setpoints and events."""
     return listener(
         config,
-        subs=[KEYS.tracker_pose_all, KEYS.robot_state, KEYS.events, KEYS.alive_service],
+        subs=[
+            KEYS.tracker_pose_all,
+            KEYS.robot_state,
+            KEYS.robot_setpoint,
+            KEYS.events,
+            KEYS.alive_service,
+        ],
         queryables=[
             KEYS.skills,
             KEYS.skill_any,
@@ -89,7 +120,8 @@ def service_side(config: Path, seconds: float = 40.0) -> list[str]:
             KEYS.status,
             KEYS.robot_stop,
         ],
-        publish=(KEYS.robot_setpoint, KEYS.events),
+        # What the service sends out: setpoints, events, and the driver's states it routes.
+        publish=(KEYS.robot_setpoint, KEYS.robot_state, KEYS.events),
         tokens=(KEYS.alive_service,),
         alive_subs=(f"{KEYS.prefix}/alive/**",),
         seconds=seconds,
@@ -104,8 +136,9 @@ def device_actions(device: str) -> list[str]:
     actions += ["sleep:0.5"]
     actions += [f"put:{key}={tag}" for key in PUTS.values()]
     actions += [f"get:{selector}" for selector in QUERIES.values()]
-    actions += [f"token:{KEYS.alive(device)}", f"token:{KEYS.alive_service}"]
-    actions += [f"alive:{KEYS.prefix}/alive/**", "sleep:1.0"]
+    # Ask who is alive before declaring tokens of our own (a session sees its own tokens).
+    actions += [f"alive:{KEYS.prefix}/alive/**"]
+    actions += [f"token:{KEYS.alive(device)}", f"token:{KEYS.alive_service}", "sleep:1.0"]
     return actions
 
 
@@ -118,11 +151,12 @@ def what_got_through(service: Probe, device: Probe, device_name: str) -> set[str
         if selector in replied:
             assert f"reply:{selector.split('?')[0]}".encode().hex() in answers
             done.add(name)
-    received = {e["key"] for e in device.named("sample")}
+    tag = device_name.encode().hex()
+    # A session's own puts reach its own subscribers: count only what came from the service.
+    received = {e["key"] for e in device.named("sample") if e["payload"] != tag}
     done |= {name for name, key in SUBSCRIPTIONS.items() if key in received}
     if any(e["tokens"] > 0 for e in device.named("alive")):
         done.add("alive")
-    tag = device_name.encode().hex()
     stored = {e["key"] for e in service.named("sample") if e["payload"] == tag}
     done |= {name for name, key in PUTS.items() if key in stored}
     tokens = {e["key"] for e in service.named("token") if e["kind"] == "put"}
@@ -131,7 +165,11 @@ def what_got_through(service: Probe, device: Probe, device_name: str) -> set[str
     return done
 
 
-def run_matrix(service_config: Path, device_configs: dict[str, Path]) -> dict[str, set[str]]:
+def run_matrix(
+    service_config: Path,
+    device_configs: dict[str, Path],
+    settings: dict[str, dict[str, object]] | None = None,
+) -> dict[str, set[str]]:
     results: dict[str, set[str]] = {}
     with probes() as started:
         service = Probe(service_side(service_config))
@@ -139,7 +177,10 @@ def run_matrix(service_config: Path, device_configs: dict[str, Path]) -> dict[st
         service.wait_for("ready")
         talkers = {}
         for device, config in device_configs.items():
-            talkers[device] = Probe(talker_argv(config, *device_actions(device)))
+            overrides = (settings or {}).get(device)
+            talkers[device] = Probe(
+                talker_argv(config, *device_actions(device), settings=overrides)
+            )
             started.append(talkers[device])
         for device, probe in talkers.items():
             assert probe.wait_exit(30) == 0, probe.output()
@@ -267,20 +308,20 @@ def test_mtls_service_refuses_devices_without_a_cell_certificate(deployment: Dep
 # ---------------------------------------------------------------- access control
 
 
-def test_mtls_access_control_gives_each_device_exactly_its_role(deployment: Deployment) -> None:
-    devices = {d: deployment.config(f"{d}-mtls.json5") for d in DEVICES}
-    results = run_matrix(deployment.config("service-mtls-acl.json5"), devices)
-    for device in DEVICES:
+@pytest.mark.parametrize("scheme", sorted(SERVICE_CONFIGS))
+def test_access_control_gives_each_device_exactly_its_role(
+    deployment: Deployment, scheme: str
+) -> None:
+    deployment.write_dictionary()
+    service = SERVICE_CONFIGS[scheme]
+    devices = {d: deployment.config(f"{d}-{scheme}.json5") for d in DEVICES}
+    devices["service"] = deployment.config(service)
+    results = run_matrix(
+        deployment.config(service), devices, {"service": as_control_process(deployment)}
+    )
+    for device in devices:
         assert results[device] == ALLOWED[device], device
     assert all(r <= EVERYTHING for r in results.values())
-
-
-def test_usrpwd_access_control_gives_each_device_exactly_its_role(deployment: Deployment) -> None:
-    deployment.write_dictionary()
-    devices = {d: deployment.config(f"{d}-usrpwd.json5") for d in DEVICES}
-    results = run_matrix(deployment.config("service-usrpwd-acl.json5"), devices)
-    for device in DEVICES:
-        assert results[device] == ALLOWED[device], device
 
 
 def test_usrpwd_service_refuses_wrong_passwords_and_unknown_users(deployment: Deployment) -> None:
