@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
 
@@ -93,11 +94,10 @@ class LBGQuantizer:
 
     def _lloyd(self, data: np.ndarray, centers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         previous = np.inf
-        labels = _nearest(data, centers)
+        labels, sums, counts, distortion = _assign(data, centers)
         for _ in range(self.max_iter):
-            centers = _recenter(data, labels, centers)
-            labels = _nearest(data, centers)
-            distortion = np.mean(np.sum((data - centers[labels]) ** 2, axis=1))
+            centers = _recenter(data, labels, centers, sums, counts)
+            labels, sums, counts, distortion = _assign(data, centers)
             if previous - distortion <= self.tol * max(distortion, 1e-300):
                 break
             previous = distortion
@@ -157,24 +157,16 @@ def _as_2d(X: np.ndarray) -> np.ndarray:
 
 
 def _nearest(data: np.ndarray, centers: np.ndarray) -> np.ndarray:
-    if centers.shape[1] == 1:
-        # 1-D: nearest centroid by bisection between the sorted centroids' midpoints.
-        order = np.argsort(centers[:, 0], kind="stable")
-        sorted_c = centers[order, 0]
-        midpoints = 0.5 * (sorted_c[1:] + sorted_c[:-1])
-        return order[np.searchsorted(midpoints, data[:, 0], side="left")]
-    distances = (
-        np.sum(data * data, axis=1)[:, None]
-        - 2.0 * data @ centers.T
-        + np.sum(centers * centers, axis=1)[None, :]
-    )
-    return np.argmin(distances, axis=1)
+    return _assign(np.ascontiguousarray(data), np.ascontiguousarray(centers))[0]
 
 
-def _recenter(data: np.ndarray, labels: np.ndarray, centers: np.ndarray) -> np.ndarray:
-    k = centers.shape[0]
-    counts = np.bincount(labels, minlength=k).astype(float)
-    sums = _cluster_sums(data, labels, k)
+def _recenter(
+    data: np.ndarray,
+    labels: np.ndarray,
+    centers: np.ndarray,
+    sums: np.ndarray,
+    counts: np.ndarray,
+) -> np.ndarray:
     new = centers.copy()
     filled = counts > 0
     new[filled] = sums[filled] / counts[filled, None]
@@ -185,6 +177,38 @@ def _recenter(data: np.ndarray, labels: np.ndarray, centers: np.ndarray) -> np.n
         for index, point in zip(empty, np.argsort(-errors, kind="stable"), strict=False):
             new[index] = data[point]
     return new
+
+
+@numba.njit(cache=True, nogil=True)
+def _assign(data, centers):  # pragma: no cover - compiled
+    """Nearest centroid of every point, with the per-cluster sums and counts, in one pass.
+
+    Compiled: numpy would materialize the (n_samples, n_symbols) distance matrix every Lloyd
+    iteration, which made LBG the slowest step of the data preparation.
+    """
+    n, d = data.shape
+    k = centers.shape[0]
+    labels = np.empty(n, dtype=np.intp)
+    sums = np.zeros((k, d))
+    counts = np.zeros(k)
+    total = 0.0
+    for i in range(n):
+        best = np.inf
+        arg = 0
+        for c in range(k):
+            dist = 0.0
+            for j in range(d):
+                diff = data[i, j] - centers[c, j]
+                dist += diff * diff
+            if dist < best:
+                best = dist
+                arg = c
+        labels[i] = arg
+        counts[arg] += 1.0
+        for j in range(d):
+            sums[arg, j] += data[i, j]
+        total += best
+    return labels, sums, counts, total / n
 
 
 def _cluster_spread(data: np.ndarray, labels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
