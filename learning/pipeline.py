@@ -240,15 +240,19 @@ def learn_skill(
     lap("crf")
     hmm = None
     if config.run_hmm:
-        hmm_labels = loo.hmm_leave_one_out(
-            data.plain_symbols,
-            data.labels,
-            data.n_states,
-            data.n_plain_symbols,
-            n_jobs=config.n_jobs,
-            progress=_fold_reporter(report, "hmm", n_folds),
-        ).labels
-        hmm = FeatureSetScore(classification_rates(hmm_labels, data.labels))
+        # The baseline is for comparison only: its failure is reported, not fatal.
+        try:
+            hmm_labels = loo.hmm_leave_one_out(
+                data.plain_symbols,
+                data.labels,
+                data.n_states,
+                data.n_plain_symbols,
+                n_jobs=config.n_jobs,
+                progress=_fold_reporter(report, "hmm", n_folds),
+            ).labels
+            hmm = FeatureSetScore(classification_rates(hmm_labels, data.labels))
+        except (ValueError, FloatingPointError) as exc:
+            data.warnings.append(f"HMM baseline failed: {exc}")
         lap("hmm")
     reference = int(np.argmax(crf.per_demo))
     keypoints = [keypoints_from_labels(labels, data.n_states) for labels in crf_labels]
