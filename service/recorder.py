@@ -2,10 +2,11 @@
 
 ``<prefix>/demos/record`` (RecordRequest START / STOP / DISCARD for a skill and tool) opens and
 closes a recording; while one is open, the tool's samples from ``<prefix>/tracker/<tool>/pose``
-are validated and appended to the store. The Zenoh callbacks only hand work to one writer thread
-through a queue (they never touch SQLite); record commands travel the same queue, so a STOP is
-handled after every sample that arrived before it. Samples reach disk every
-``recorder.flush_interval_s`` or ``recorder.flush_samples`` samples, one transaction per batch.
+are validated and appended to the store. Zenoh queues the samples in its own FIFO channel and the
+record queryable's callback queues the commands; one writer thread drains both (no callback
+touches SQLite). A STOP is handled after every sample that arrived before it. Samples reach
+disk every ``recorder.flush_interval_s`` or ``recorder.flush_samples`` samples, one transaction
+per batch.
 """
 
 from __future__ import annotations
@@ -34,6 +35,10 @@ if TYPE_CHECKING:
     from service.node import Request, ServiceContext
 
 MAX_GAPS_LISTED = 50
+FIFO_CAPACITY = 1 << 16
+DRAIN_BURST = 2000       # samples taken from the FIFO before looking at commands again
+IDLE_POLL_S = 0.002      # how often an idle writer looks at the FIFO
+DRAIN_BEFORE_STOP_S = 0.5  # at shutdown
 PROGRESS_INTERVAL_S = 1.0
 _STOP = object()
 
@@ -173,8 +178,6 @@ class Recorder:
 
     def __init__(self) -> None:
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        # Tools whose samples the callback forwards: read by Zenoh's thread, changed under GIL.
-        self._forward: set[str] = set()
         self._recordings: dict[str, Recording] = {}  # writer thread owns it
         self._stopping: dict[str, Recording] = {}  # the ones waiting for in-flight samples
         self._rows: list[SampleRow] = []  # accepted rows not yet on disk
@@ -192,9 +195,13 @@ class Recorder:
         self._limits = ctx.config.recorder
         head = f"{ctx.keys.prefix}/tracker/"
         self._head_len = len(head)
+        # Samples wait in Zenoh's own FIFO (no Python per sample on Zenoh's threads, no GIL
+        # hand-over per sample); when it is full, Zenoh applies back-pressure instead of dropping.
+        self._samples = ctx.declare_subscriber(
+            ctx.keys.tracker_pose_all, zenoh.handlers.FifoChannel(FIFO_CAPACITY)
+        )
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
-        ctx.declare_subscriber(ctx.keys.tracker_pose_all, self._on_sample)
         ctx.declare_queryable(ctx.keys.record, self._on_record, source=self.name)
 
     def close(self) -> None:
@@ -216,18 +223,10 @@ class Recorder:
         component = status.components.add(name=self.name)
         component.details["samples_received"] = str(self.n_received)
         component.details["samples_ignored"] = str(self.n_ignored)
-        component.details["queue_depth"] = str(self._queue.qsize())
+        component.details["command_queue_depth"] = str(self._queue.qsize())
         component.details["flushes"] = str(self.n_flushes)
 
     # --- Zenoh callbacks (fast: no SQLite, no decoding) ------------------------------------
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        tool = key[self._head_len : -5]  # "<prefix>/tracker/<tool>/pose"
-        self.n_received += 1
-        if tool in self._forward:
-            self._queue.put((tool, sample.payload.to_bytes(), str(sample.encoding)))
-        else:
-            self.n_ignored += 1
 
     def _on_record(self, request: Request) -> None:
         if not request.is_concrete:
@@ -243,48 +242,91 @@ class Recorder:
             pb.RecordRequest.START, pb.RecordRequest.STOP, pb.RecordRequest.DISCARD
         ):
             raise bad_request("RecordRequest.action must be START, STOP or DISCARD")
-        if message.action == pb.RecordRequest.START:
-            self._forward.add(message.tool)  # samples from now on reach the writer
         self._queue.put((None, request.defer(), message))
 
     # --- writer thread ----------------------------------------------------------------------
     def _run(self) -> None:
-        interval = self._limits.flush_interval_s
+        """Writer loop: commands from the queue, samples from Zenoh's FIFO, batches to disk.
+
+        A START is handled at once (samples sent after its reply are recorded); a STOP or
+        DISCARD first takes every sample already in the FIFO (they arrived before it).
+        """
         batch_size = self._limits.flush_samples
-        pending = 0
-        deadline = math.inf
+        self._pending = 0
+        self._deadline = math.inf
+        self._caught_up = True
         while True:
-            wake = min([deadline if pending else math.inf, *self._stop_deadlines()])
-            timeout = None if wake == math.inf else max(0.0, wake - time.monotonic())
+            taken = self._drain(DRAIN_BURST)
+            # A backlog means samples that came before a parked STOP may still be in the FIFO.
+            self._caught_up = taken < DRAIN_BURST
+            if not self._caught_up:
+                self._extend_stop_deadlines()
+            elif self._finish_due_stops():  # checked right after a drain only
+                self._pending = 0
+            wake = min([self._deadline if self._pending else math.inf, *self._stop_deadlines()])
+            timeout = 0.0 if taken else IDLE_POLL_S
+            if wake != math.inf:
+                timeout = min(timeout, max(0.0, wake - time.monotonic()))
             try:
-                item = self._queue.get(timeout=timeout)
+                item = self._queue.get(timeout=timeout) if timeout else self._queue.get_nowait()
             except queue.Empty:
                 item = None
             if item is _STOP:
+                self._drain(None, time.monotonic() + DRAIN_BEFORE_STOP_S)
                 self._flush()
                 self._shutdown_recordings()
                 return
             if item is not None:
-                tool, payload, extra = item
+                _, request, message = item
                 try:
-                    if tool is None:
-                        if self._flush():
-                            pending = 0
-                        self._command(payload, extra)
-                        continue
-                    if self._sample(tool, payload, extra):
-                        if pending == 0:
-                            deadline = time.monotonic() + interval
-                        pending += 1
+                    if self._flush():
+                        self._pending = 0
+                    self._command(request, message)
                 except Exception as exc:  # keep the writer alive whatever happens
                     self._ctx.events.error(
                         self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
                     )
-            due = pending >= batch_size or time.monotonic() >= deadline
-            if pending and due and self._flush():
-                pending = 0
-            if self._finish_due_stops():
-                pending = 0
+            due = self._pending >= batch_size or time.monotonic() >= self._deadline
+            if self._pending and due and self._flush():
+                self._pending = 0
+
+    def _drain(self, limit: int | None, until: float = math.inf) -> int:
+        """Take samples from the FIFO: at most ``limit``, or until empty or ``until``."""
+        taken = 0
+        try_recv = self._samples.try_recv
+        batch_size = self._limits.flush_samples
+        while limit is None or taken < limit:
+            sample = try_recv()
+            if sample is None:
+                break
+            taken += 1
+            self.n_received += 1
+            try:
+                key = str(sample.key_expr)
+                tool = key[self._head_len : -5]  # "<prefix>/tracker/<tool>/pose"
+                if tool not in self._recordings:
+                    self.n_ignored += 1
+                    continue
+                if self._sample(tool, sample.payload.to_bytes(), str(sample.encoding)):
+                    if self._pending == 0:
+                        self._deadline = time.monotonic() + self._limits.flush_interval_s
+                    self._pending += 1
+                    if self._pending >= batch_size and self._flush():
+                        self._pending = 0
+            except Exception as exc:  # keep the writer alive whatever happens
+                self._ctx.events.error(
+                    self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
+                )
+            if until != math.inf and taken % 256 == 0 and time.monotonic() > until:
+                break
+        return taken
+
+    def _extend_stop_deadlines(self) -> None:
+        later = time.monotonic() + self._limits.stop_grace_s
+        for recording in self._stopping.values():
+            if recording.stopping is not None:
+                request, message, deadline = recording.stopping
+                recording.stopping = (request, message, max(deadline, later))
 
     def _stop_deadlines(self) -> list[float]:
         return [r.stopping[2] for r in self._stopping.values() if r.stopping is not None]
@@ -294,10 +336,14 @@ class Recorder:
         now = time.monotonic()
         if not self._stopping:
             return False
+        caught_up = self._caught_up
         due = [
             r for r in self._stopping.values()
             if r.stopping is not None
-            and (now >= r.stopping[2] or r.last_time >= r.stopping[1].end_time)
+            and (
+                (r.stopping[1].end_time > 0 and r.last_time >= r.stopping[1].end_time)
+                or (caught_up and now >= r.stopping[2])
+            )
         ]
         if not due:
             return False
@@ -378,10 +424,12 @@ class Recorder:
             return
         recording = self._recordings.get(message.tool)
         if recording is not None and recording.stopping is None:
-            waiting = message.end_time > 0 and not (recording.last_time >= message.end_time)
-            if waiting:  # samples up to end_time may still be in flight
-                deadline = time.monotonic() + self._limits.stop_grace_s
-                recording.stopping = (request, message, deadline)
+            # Finish once the FIFO holds nothing older than the STOP; with an end_time, wait
+            # (up to stop_grace_s once caught up) for that last sample, which may be in flight.
+            end_time = message.end_time
+            if not (end_time > 0 and recording.last_time >= end_time):
+                grace = self._limits.stop_grace_s if end_time > 0 else 0.0
+                recording.stopping = (request, message, time.monotonic() + grace)
                 self._stopping[recording.tool] = recording
                 return
         self._reply(request, lambda: self._finish_recording(message))
@@ -409,7 +457,6 @@ class Recorder:
         demo_id = self._store.create_demo(message.skill, message.tool, message.note)
         recording = Recording(demo_id, message.skill, message.tool, self._limits)
         self._recordings[message.tool] = recording
-        self._forward.add(message.tool)
         self._ctx.events.info(
             self.name, "record.started",
             f"recording demo {demo_id} of {message.skill} with tool {message.tool}",
@@ -469,7 +516,6 @@ class Recorder:
         )
 
     def _end(self, recording: Recording, state: str, note: str) -> None:
-        self._forward.discard(recording.tool)
         self._stopping.pop(recording.tool, None)
         self._dirty.pop(recording.demo_id, None)
         self._store.finish_demo(
