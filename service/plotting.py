@@ -11,6 +11,7 @@ matplotlib.use("Agg")  # files only: no display on a robot cell's server
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from learning.demonstration import Demonstration
 from learning.skill import Skill
@@ -59,7 +60,9 @@ def plot_skill(
         overview.plot(*intended.positions.T, color="tab:green", linewidth=1.0, linestyle="--")
     overview.plot(*skill.trajectory.positions.T, color="red", linewidth=2.5)
     overview.set_title("demonstrations (blue) and the generalized trajectory (red)")
+    everything = np.concatenate([d.positions for d in demos])
     for axes in (sample, overview):
+        _true_scale(axes, everything)
         axes.set_xlabel("x [m]")
         axes.set_ylabel("y [m]")
         axes.set_zlabel("z [m]")
@@ -76,3 +79,11 @@ def plot_skill(
 def _positions_at(demo: Demonstration, times: np.ndarray) -> np.ndarray:
     own = demo.times - demo.times[0]
     return np.column_stack([np.interp(times, own, demo.positions[:, c]) for c in range(3)])
+
+
+def _true_scale(axes: plt.Axes, points: np.ndarray) -> None:
+    """Same scale on every axis: a flat panel looks flat, not like millimetre noise in a box."""
+    span = np.ptp(points, axis=0)
+    axes.set_box_aspect(np.maximum(span, 0.05 * span.max()))
+    for axis, extent in zip((axes.xaxis, axes.yaxis, axes.zaxis), span, strict=True):
+        axis.set_major_locator(MaxNLocator(max(2, int(6 * extent / span.max()))))
