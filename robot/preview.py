@@ -1,0 +1,353 @@
+"""The meshcat preview: robot, workpiece, demos, learned path, planned motion, live setpoints.
+
+The web server runs as a subprocess (:mod:`robot.meshcat_server`) bound to 127.0.0.1 unless
+told otherwise, and is killed by PID on :meth:`Preview.close`. :meth:`Preview.follow` never
+blocks the caller: it drops the configuration into a latest-value slot that a background thread
+draws at most ``follow_rate_hz`` times a second (intermediate values are dropped).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import meshcat
+import meshcat.geometry as g
+import meshcat.transformations as tf
+import numpy as np
+import pinocchio as pin
+from meshcat.animation import Animation
+from pinocchio.visualize import MeshcatVisualizer
+
+from learning.demonstration import Demonstration
+from learning.skill import GeneralizedTrajectory
+from robot.calibration import CellCalibration
+from robot.model import RobotModel
+
+TRAJECTORY_RED = 0xE0201B
+DEMO_BLUE = 0x4A78B5
+KEYPOINT_YELLOW = 0xF2B705
+WORKPIECE_GREY = 0xB8B8B8
+
+
+class PreviewError(RuntimeError):
+    """The meshcat server did not start."""
+
+
+@dataclass(frozen=True)
+class Workpiece:
+    """A workpiece of the synthetic tasks, in the tracker frame (see learning/synthetic.py).
+
+    ``kind`` is ``"panel"`` (a flat ``size[0] × size[1]`` plate in the plane z = 0, centred on
+    the origin) or ``"cylinder"`` (a section of a cylinder of ``radius`` about the y axis, apex at
+    z = radius, ``size[0]`` rad wide, ``size[1]`` m long).
+    """
+
+    kind: str
+    size: tuple[float, float]
+    radius: float = 0.0
+
+    @classmethod
+    def for_task(cls, task: str) -> Workpiece:
+        if task == "painting":
+            return cls("panel", (0.6, 0.4))
+        if task == "peening":
+            return cls("cylinder", (np.deg2rad(60.0), 0.6), radius=0.5)
+        raise ValueError(f"unknown task {task!r}; known: painting, peening")
+
+
+class Preview:
+    """A meshcat scene of the cell.
+
+    Parameters
+    ----------
+    robot : RobotModel
+        Needs its visual meshes (``robot.visual_model``).
+    calibration : CellCalibration, optional
+        Places tracker-frame content (workpiece, demonstrations, learned path) in the base frame.
+    host : str
+        Address the web server binds to; loopback by default.
+    port : int, optional
+        Web port (default: 7000 or the next free one).
+    follow_rate_hz : float
+        Most redraws per second of :meth:`follow`.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        calibration: CellCalibration | None = None,
+        host: str = "127.0.0.1",
+        port: int | None = None,
+        follow_rate_hz: float = 30.0,
+    ) -> None:
+        if robot.visual_model is None:
+            raise PreviewError(f"robot {robot.name!r} has no visual meshes to show")
+        self.robot = robot
+        self.calibration = calibration or CellCalibration.default(robot.name)
+        self._process, zmq_url, self.url = _start_server(host, port)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
+                self.viewer = meshcat.Visualizer(zmq_url=zmq_url)
+            self._viz = MeshcatVisualizer(robot.model, None, robot.visual_model)
+            self._viz.initViewer(viewer=self.viewer)
+            self._viz.loadViewerModel(rootNodeName="robot")
+        except Exception:
+            self.close()
+            raise
+        self._lock = threading.Lock()  # meshcat's socket and the visualizer's data: one user
+        self._q = np.array(robot.home)
+        self._viz.display(self._q)
+        self._frame_camera()
+        self._period = 1.0 / follow_rate_hz
+        self._slot: np.ndarray | None = None
+        self._wake = threading.Event()
+        self._closed = threading.Event()
+        self.follow_drawn = 0  # redraws made by follow (for tests and diagnostics)
+        self._thread = threading.Thread(
+            target=self._follow_loop, name="preview-follow", daemon=True
+        )
+        self._thread.start()
+
+    # --- scene content --------------------------------------------------------------------
+
+    def show_workpiece(self, workpiece: Workpiece | str) -> None:
+        """Draw the workpiece (``"painting"`` / ``"peening"`` or a :class:`Workpiece`)."""
+        piece = Workpiece.for_task(workpiece) if isinstance(workpiece, str) else workpiece
+        placement = self._tracker_to_base()
+        material = g.MeshLambertMaterial(color=WORKPIECE_GREY, opacity=0.9)
+        with self._lock:
+            node = self.viewer["workpiece"]
+            if piece.kind == "panel":
+                node.set_object(g.Box([piece.size[0], piece.size[1], 0.01]), material)
+                node.set_transform(placement @ tf.translation_matrix([0.0, 0.0, -0.005]))
+            else:
+                vertices, faces = _cylinder_patch(piece.radius, piece.size[0], piece.size[1])
+                node.set_object(g.TriangularMeshGeometry(vertices, faces), material)
+                node.set_transform(placement)
+
+    def show_demonstrations(self, demos: Sequence[Demonstration]) -> None:
+        """Thin lines, one per demonstration."""
+        with self._lock:
+            self.viewer["demonstrations"].delete()
+            for i, demo in enumerate(demos):
+                points = self.calibration.tracker_to_base(demo.positions)
+                self.viewer["demonstrations"][f"demo_{i}"].set_object(
+                    g.Line(
+                        g.PointsGeometry(points.T.astype(np.float32)),
+                        g.LineBasicMaterial(color=DEMO_BLUE, linewidth=1),
+                    )
+                )
+
+    def show_trajectory(self, trajectory: GeneralizedTrajectory, radius: float = 0.004) -> None:
+        """The learned trajectory as a thick red tube, its key points as spheres."""
+        points = self.calibration.tracker_to_base(trajectory.positions)
+        vertices, faces = _tube(points, radius)
+        with self._lock:
+            self.viewer["trajectory"].delete()
+            self.viewer["trajectory"]["path"].set_object(
+                g.TriangularMeshGeometry(vertices, faces),
+                g.MeshLambertMaterial(color=TRAJECTORY_RED),
+            )
+            keypoints = self.calibration.tracker_to_base(trajectory.keypoint_positions)
+            sphere = g.Sphere(radius * 2.5)
+            material = g.MeshLambertMaterial(color=KEYPOINT_YELLOW)
+            for i, point in enumerate(keypoints):
+                node = self.viewer["trajectory"]["keypoints"][f"k{i}"]
+                node.set_object(sphere, material)
+                node.set_transform(tf.translation_matrix(point))
+
+    def show_plan(
+        self, q: np.ndarray, rate_hz: float, fps: float = 30.0, play: bool = True
+    ) -> None:
+        """Animate a joint motion (e.g. ``plan.reference.q`` at ``plan.rate_hz``) in the page."""
+        q = np.asarray(q, dtype=float)
+        step = max(1, round(rate_hz / fps))
+        frames = q[::step]
+        model, visual = self.robot.model, self.robot.visual_model
+        data, geom_data = model.createData(), pin.GeometryData(visual)
+        names = [
+            self._viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)
+            for obj in visual.geometryObjects
+        ]
+        animation = Animation(default_framerate=fps)
+        for index, config in enumerate(frames):
+            pin.forwardKinematics(model, data, config)
+            pin.updateGeometryPlacements(model, data, visual, geom_data)
+            with animation.at_frame(self.viewer, index) as frame:
+                for gid, name in enumerate(names):
+                    scale = visual.geometryObjects[gid].meshScale
+                    transform = geom_data.oMg[gid].homogeneous @ np.diag([*scale, 1.0])
+                    frame[name].set_transform(transform)
+        with self._lock:
+            self.viewer.set_animation(animation, play=play, repetitions=1)
+
+    def display(self, q: np.ndarray) -> None:
+        """Draw the robot at ``q`` now (blocking, for static scenes)."""
+        with self._lock:
+            self._q = np.asarray(q, dtype=float)
+            self._viz.display(self._q)
+
+    def follow(self, q: np.ndarray) -> None:
+        """Show a live setpoint; returns at once, redraws at most ``follow_rate_hz``."""
+        self._slot = np.array(q, dtype=float)
+        self._wake.set()
+
+    def static_html(self) -> str:
+        """A self-contained HTML page of the current scene (for files and screenshots)."""
+        with self._lock:
+            return self.viewer.static_html()
+
+    def close(self) -> None:
+        """Stop the follow thread and the server process."""
+        if hasattr(self, "_closed"):
+            self._closed.set()
+            self._wake.set()
+            self._thread.join(timeout=2.0)
+        process = getattr(self, "_process", None)
+        if process is not None and process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait(timeout=3.0)
+
+    def __enter__(self) -> Preview:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def server_pid(self) -> int:
+        return self._process.pid
+
+    # --- internals ------------------------------------------------------------------------
+
+    def _follow_loop(self) -> None:
+        next_draw = 0.0
+        while not self._closed.is_set():
+            self._wake.wait()
+            self._wake.clear()
+            if self._closed.is_set():
+                return
+            delay = next_draw - time.monotonic()
+            if delay > 0 and self._closed.wait(delay):
+                return
+            q, self._slot = self._slot, None  # the latest value; older ones are dropped
+            if q is None:
+                continue
+            with contextlib.suppress(Exception):  # a lost viewer must not kill the thread
+                self.display(q)
+                self.follow_drawn += 1
+            next_draw = time.monotonic() + self._period
+
+    def _tracker_to_base(self) -> np.ndarray:
+        cal = self.calibration
+        return (cal.base_T_tracker.to_se3() * cal.placement.to_se3()).homogeneous
+
+    def _frame_camera(self) -> None:
+        """Look at the robot and the work area from the front-right, on a plain background."""
+        with self._lock:
+            self.viewer["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
+            self.viewer["/Background"].set_property("bottom_color", [1.0, 1.0, 1.0])
+            self.viewer["/Grid"].set_property("visible", False)
+            self.viewer["/Axes"].set_property("visible", False)
+            centre = self._tracker_to_base()[:3, 3] * 0.5
+            self.viewer["/Cameras/default"].set_transform(tf.translation_matrix(centre))
+            # The camera node sits in meshcat's y-up "rotated" frame: (x, z, -y) of the world.
+            x, y, z = 0.9, -0.8, 0.55
+            self.viewer["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+
+
+def _start_server(host: str, port: int | None) -> tuple[subprocess.Popen, str, str]:
+    args = [sys.executable, "-u", "-m", "robot.meshcat_server", "--host", host]
+    if port is not None:
+        args += ["--port", str(port)]
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    errors = tempfile.TemporaryFile()  # noqa: SIM115 - lives as long as the server
+    process = subprocess.Popen(
+        args, stdout=subprocess.PIPE, stderr=errors, env=env, start_new_session=True
+    )
+    zmq_url = web_url = ""
+    deadline = time.monotonic() + 30.0
+    assert process.stdout is not None
+    while not (zmq_url and web_url):
+        line = process.stdout.readline().decode()
+        if line.startswith("zmq_url="):
+            zmq_url = line.strip().split("=", 1)[1]
+        elif line.startswith("web_url="):
+            web_url = line.strip().split("=", 1)[1]
+        elif not line and process.poll() is not None:
+            errors.seek(0)
+            error = errors.read().decode(errors="replace")
+            raise PreviewError(f"meshcat server exited ({process.returncode}): {error.strip()}")
+        if time.monotonic() > deadline:
+            process.kill()
+            raise PreviewError("meshcat server did not report its address within 30 s")
+    # Keep draining the server's output so it never blocks on a full pipe.
+    threading.Thread(target=_drain, args=(process.stdout,), daemon=True).start()
+    return process, zmq_url, web_url
+
+
+def _drain(stream) -> None:  # type: ignore[no-untyped-def]
+    with contextlib.suppress(Exception):
+        while stream.read(4096):
+            pass
+
+
+def _tube(
+    points: np.ndarray, radius: float, sides: int = 8, max_points: int = 1500
+) -> tuple[np.ndarray, np.ndarray]:
+    """A tube mesh along a polyline (WebGL draws lines 1 px wide whatever the line width)."""
+    points = np.asarray(points, dtype=float)
+    if len(points) > max_points:
+        points = points[np.linspace(0, len(points) - 1, max_points).round().astype(int)]
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9])
+    points = points[keep]
+    tangents = np.gradient(points, axis=0)
+    tangents /= np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-12)
+    helper = np.where(np.abs(tangents[:, 2:3]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    normal = np.cross(tangents, helper)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    binormal = np.cross(tangents, normal)
+    angles = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
+    ring = (
+        np.cos(angles)[None, :, None] * normal[:, None]
+        + np.sin(angles)[None, :, None] * (binormal[:, None])
+    )
+    vertices = (points[:, None, :] + radius * ring).reshape(-1, 3)
+    faces = []
+    for i in range(len(points) - 1):
+        for k in range(sides):
+            a, b = i * sides + k, i * sides + (k + 1) % sides
+            c, d = a + sides, b + sides
+            faces += [(a, b, c), (b, d, c)]
+    return vertices.astype(np.float32), np.array(faces, dtype=np.uint32)
+
+
+def _cylinder_patch(
+    radius: float, width: float, length: float, n_arc: int = 40, n_len: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """A cylinder section about the y axis, apex at z = radius, both faces."""
+    theta = np.linspace(-width / 2, width / 2, n_arc)
+    y = np.linspace(-length / 2, length / 2, n_len)
+    tt, yy = np.meshgrid(theta, y, indexing="ij")
+    vertices = np.stack([radius * np.sin(tt), yy, radius * np.cos(tt)], axis=-1).reshape(-1, 3)
+    faces = []
+    for i in range(n_arc - 1):
+        for j in range(n_len - 1):
+            a, b = i * n_len + j, (i + 1) * n_len + j
+            faces += [(a, b, a + 1), (b, b + 1, a + 1), (a, a + 1, b), (b, a + 1, b + 1)]
+    return vertices.astype(np.float32), np.array(faces, dtype=np.uint32)

@@ -1,0 +1,118 @@
+"""The meshcat preview in a real headless chromium: the robot and the red path are drawn."""
+
+from __future__ import annotations
+
+import io
+import socket
+import time
+
+import numpy as np
+import pytest
+from PIL import Image
+from playwright.sync_api import sync_playwright
+
+from learning.skill import GeneralizedTrajectory
+from learning.synthetic import generate
+from robot.model import RobotModel
+from robot.preview import Preview
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--use-gl=angle",
+    "--use-angle=gl-egl",
+    "--ignore-gpu-blocklist",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+
+pytestmark = pytest.mark.browser
+
+
+def _trajectory() -> GeneralizedTrajectory:
+    d = generate("painting", n_demos=1).intended
+    return GeneralizedTrajectory(
+        d.times, d.positions, d.orientations, d.times[::150], d.positions[::150]
+    )
+
+
+def _counts(png: bytes) -> tuple[int, int]:
+    """(red-ish pixels, non-background pixels) of a screenshot on the white background."""
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+    red = (r > 150) & (g < 90) & (b < 90)
+    drawn = np.abs(pixels - 255).sum(axis=-1) > 30
+    drawn[:40, :] = False  # meshcat's "Open Controls" bar
+    return int(red.sum()), int(drawn.sum())
+
+
+def _screenshot(browser, html_path) -> bytes:
+    page = browser.new_page(viewport={"width": 900, "height": 700})
+    page.goto(html_path.as_uri())
+    page.wait_for_selector("canvas", timeout=30_000)
+    # The scene is decoded and drawn over a few frames: wait until the picture settles.
+    previous, shot = b"", b""
+    for _ in range(20):
+        page.wait_for_timeout(500)
+        shot = page.screenshot()
+        if shot == previous:
+            break
+        previous = shot
+    page.close()
+    return shot
+
+
+def test_preview_draws_robot_and_red_path_in_a_real_browser(tmp_path):
+    robot = RobotModel.load("ur5")
+    trajectory = _trajectory()
+    with Preview(robot) as preview:
+        assert preview.url.startswith("http://127.0.0.1:")
+        # The web server answers on loopback.
+        port = int(preview.url.split(":")[2].split("/")[0])
+        with socket.create_connection(("127.0.0.1", port), timeout=5):
+            pass
+        preview.show_workpiece("painting")
+        preview.display(robot.home)
+        scenes = {}
+        preview.viewer["robot"].set_property("visible", False)
+        scenes["empty"] = preview.static_html()
+        preview.viewer["robot"].set_property("visible", True)
+        scenes["robot"] = preview.static_html()
+        preview.show_trajectory(trajectory)
+        scenes["robot_and_path"] = preview.static_html()
+        # follow() returns at once even when called far faster than the redraw rate.
+        t0 = time.perf_counter()
+        for k in range(500):
+            preview.follow(robot.home + 0.001 * k)
+        assert time.perf_counter() - t0 < 0.1
+        deadline = time.monotonic() + 5.0
+        while preview.follow_drawn == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert 1 <= preview.follow_drawn < 500  # drawn, and intermediate values dropped
+        pid = preview.server_pid
+    assert preview._process.poll() is not None, f"meshcat server {pid} still running"
+
+    paths = {}
+    for name, html in scenes.items():
+        paths[name] = tmp_path / f"{name}.html"
+        paths[name].write_text(html)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+        try:
+            shots = {name: _screenshot(browser, path) for name, path in paths.items()}
+        finally:
+            browser.close()
+    (tmp_path / "robot_and_path.png").write_bytes(shots["robot_and_path"])
+    counts = {name: _counts(png) for name, png in shots.items()}
+    red_empty, drawn_empty = counts["empty"]
+    red_robot, drawn_robot = counts["robot"]
+    red_path, drawn_path = counts["robot_and_path"]
+    # The robot adds many drawn pixels over the workpiece-only scene, none of them red.
+    assert drawn_robot > drawn_empty + 3000, counts
+    assert red_robot < 50 and red_empty < 50, counts
+    # The learned path adds a red tube.
+    assert red_path > red_robot + 500, counts
+    assert drawn_path > drawn_robot, counts
