@@ -1,0 +1,337 @@
+"""The real service behind mutual TLS and access control: allowed devices work, denied ones can't.
+
+`skillcell serve --config service-mtls.toml` (configs/security/, certificates made at run time)
+on 127.0.0.1 with a free port; devices are the real client commands with their own
+`<device>-mtls.toml`, and raw zenoh sessions (probes) for what an attacker would send. Zenoh
+drops denied puts silently, so the checks look at what the service kept or sent: the recorded
+demo, the executor's robot feedback, the setpoint stream, the skill library.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import zenoh
+from _security_support import Deployment, Probe, free_port, make_pki, probes, talker
+
+from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from learning.synthetic import generate
+from proto import skillcell_pb2 as pb
+from proto.keys import Keys
+from robot.model import RobotModel
+from service.client import ServiceClient
+from service.config import load
+from service.store import Store
+from service.zenoh_config import client_config
+
+pytestmark = pytest.mark.integration
+
+KEYS = Keys.for_cell("cell1")
+NOT_TRACKERS = ("operator1", "viewer1", "robot-driver")
+NOT_OPERATORS = ("viewer1", "tracker1", "robot-driver")
+NOT_DRIVERS = ("operator1", "viewer1", "tracker1")
+END_KINDS = ("execution.finished", "execution.stopped", "execution.failed")
+
+
+def skillcell(*args: str) -> list[str]:
+    return [sys.executable, "-m", "service.cli", *args]
+
+
+def stop(process: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGINT (clean shutdown), then SIGKILL by PID if it lingers."""
+    if process.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(process.pid, signal.SIGINT)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.kill(process.pid, signal.SIGKILL)
+            process.wait(timeout=5)
+
+
+def wait_for_line(log: Path, text: str, process: subprocess.Popen, timeout: float) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        content = log.read_text() if log.exists() else ""
+        if text in content:
+            return content
+        assert process.poll() is None, f"exited ({process.returncode}): {content[-3000:]}"
+        time.sleep(0.1)
+    raise AssertionError(f"no {text!r} within {timeout} s: {log.read_text()[-3000:]}")
+
+
+def store_skill(store: Store, name: str, n_samples: int) -> None:
+    """A short stretch of the painting path as a skill, straight into the store."""
+    path = generate("painting", n_demos=1).intended
+    times = path.times[:n_samples] - path.times[0]
+    positions = path.positions[:n_samples]
+    ends = [0, n_samples - 1]
+    trajectory = GeneralizedTrajectory(times, positions, None, times[ends], positions[ends])
+    report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
+    store.store_skill(name, Skill(trajectory, report), demo_ids=[], task="painting")
+
+
+@dataclass
+class Observer:
+    """An operator's session watching the setpoint stream and the events."""
+
+    setpoints: list[int] = field(default_factory=list)
+    events: list[pb.Event] = field(default_factory=list)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def on_setpoint(self, sample: zenoh.Sample) -> None:
+        message = pb.JointSetpoint()
+        message.ParseFromString(sample.payload.to_bytes())
+        with self.lock:
+            self.setpoints.append(message.sequence)
+
+    def on_event(self, sample: zenoh.Sample) -> None:
+        event = pb.Event()
+        event.ParseFromString(sample.payload.to_bytes())
+        with self.lock:
+            self.events.append(event)
+
+    def counts(self) -> tuple[int, int]:
+        with self.lock:
+            return len(self.setpoints), len(self.events)
+
+    def wait_for_kinds(self, since: int, kinds: tuple[str, ...], timeout: float) -> pb.Event:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                found = [e for e in self.events[since:] if e.kind in kinds]
+            if found:
+                return found[0]
+            time.sleep(0.05)
+        raise AssertionError(f"no {kinds} event within {timeout} s: {self.event_kinds(since)}")
+
+    def event_kinds(self, since: int) -> list[str]:
+        with self.lock:
+            return [e.kind for e in self.events[since:]]
+
+
+class Cell:
+    """The service, its devices' configs, an operator's observer session; sim-robot on demand."""
+
+    def __init__(self, deployment: Deployment, service_toml: Path, logs: Path) -> None:
+        self.deployment = deployment
+        self.service_toml = service_toml
+        self.logs = logs
+        self.service: subprocess.Popen | None = None
+        self.robot: subprocess.Popen | None = None
+        self.observer = Observer()
+
+    def toml(self, device: str) -> Path:
+        return self.deployment.etc / f"{device}-mtls.toml"
+
+    def run(self, device: str, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+        """A client command as ``device`` (its own certificate and TOML)."""
+        command = skillcell(*args, "--config", str(self.toml(device)))
+        return subprocess.run(command, capture_output=True, text=True, timeout=timeout)
+
+    def run_all(
+        self, devices: tuple[str, ...], *args: str
+    ) -> dict[str, subprocess.CompletedProcess]:
+        """The same command as several devices at once."""
+        running = {
+            d: subprocess.Popen(
+                skillcell(*args, "--config", str(self.toml(d))),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for d in devices
+        }
+        done = {}
+        for device, process in running.items():
+            try:
+                out, err = process.communicate(timeout=60)
+            finally:
+                stop(process)
+            done[device] = subprocess.CompletedProcess(process.args, process.returncode, out, err)
+        return done
+
+    def start_robot(self) -> None:
+        if self.robot is not None and self.robot.poll() is None:
+            return
+        log = self.logs / "sim-robot.log"
+        self.robot = subprocess.Popen(
+            skillcell("sim-robot", "--config", str(self.toml("robot-driver"))),
+            stdout=log.open("w"), stderr=subprocess.STDOUT,
+        )  # fmt: skip
+        deadline = time.monotonic() + 40
+        while self.feedback_age_ms() is None or self.feedback_age_ms() > 500:
+            assert self.robot.poll() is None, log.read_text()[-3000:]
+            assert time.monotonic() < deadline, f"no robot state: {log.read_text()[-3000:]}"
+            time.sleep(0.2)
+
+    def stop_robot(self) -> None:
+        if self.robot is not None:
+            stop(self.robot)
+            self.robot = None
+
+    def executor_details(self) -> dict[str, str]:
+        status = self.client.query(KEYS.status, pb.ServiceStatus)
+        for component in status.components:
+            if component.name == "executor":
+                return dict(component.details)
+        raise AssertionError(f"no executor in {status}")
+
+    def feedback_age_ms(self) -> float | None:
+        """The executor's robot feedback age (None: never had any)."""
+        text = self.executor_details()["robot_feedback"]
+        return None if text == "never" else float(text.split()[0])
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
+    root = tmp_path_factory.mktemp("secure-cell")
+    deployment = Deployment(root=root, pki=make_pki(root / "pki"), port=free_port())
+    deployment.install()
+    deployment.data.mkdir()
+    store = Store(deployment.data / "skillcell.sqlite")
+    store_skill(store, "paint", 200)
+    store_skill(store, "keep", 120)
+    store.close()
+    # The example service TOML as is, except: no browser preview in tests, full speed.
+    service_toml = deployment.config(
+        "service-mtls.toml",
+        **{"[preview]\n": "[robot]\nspeed_scale = 1.0\n\n[preview]\nenabled = false\n"},
+    )
+    cell = Cell(deployment, service_toml, root)
+    log = root / "service.log"
+    cell.service = subprocess.Popen(
+        skillcell("serve", "--config", str(service_toml)), stdout=log.open("w"),
+        stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    try:
+        wait_for_line(log, "skillcell serve: ready", cell.service, timeout=60)
+        operator = load(cell.toml("operator1")).zenoh
+        with zenoh.open(client_config(operator, timeout_s=10.0)) as session:
+            cell.client = ServiceClient(session, KEYS, timeout_s=10.0)
+            session.declare_subscriber(KEYS.robot_setpoint, cell.observer.on_setpoint)
+            session.declare_subscriber(KEYS.events, cell.observer.on_event)
+            yield cell
+    finally:
+        cell.stop_robot()
+        stop(cell.service)
+
+
+def tracker_samples(tool: str, n: int, start: float) -> list[str]:
+    """Valid TrackerSample puts (100 Hz, moving), as probe actions."""
+    actions = []
+    for i in range(n):
+        sample = pb.TrackerSample(time=start + i * 0.01, tool=tool, sequence=i)
+        sample.position.x, sample.position.y, sample.position.z = 0.5 + 0.001 * i, 0.1, 0.3
+        sample.orientation.w = 1.0
+        actions.append(f"put:{KEYS.tracker_pose(tool)}={sample.SerializeToString().hex()}")
+    return actions
+
+
+def joint_states(n: int, q: float) -> list[str]:
+    actions = []
+    names = RobotModel.load("ur5").joint_names
+    for i in range(n):
+        state = pb.JointState(time=i * 0.01, joint_names=names, q=[q] * len(names))
+        state.qd.extend([0.0] * len(names))
+        actions += [f"put:{KEYS.robot_state}={state.SerializeToString().hex()}", "sleep:0.01"]
+    return actions
+
+
+def device_probe(cell: Cell, device: str, actions: list[str]) -> list[str]:
+    config = cell.deployment.etc / f"{device}-mtls.json5"
+    # Let the service's subscriber declarations arrive before publishing.
+    return talker(config, "sleep:0.5", *actions, "sleep:0.3")
+
+
+# ---------------------------------------------------------------- tracker samples
+
+
+def test_only_trackers_inject_tracker_samples(cell: Cell) -> None:
+    started = cell.client.record(pb.RecordRequest.START, tool="wand", skill="injected")
+    assert started.accepted, started
+    with probes() as running:
+        for device in NOT_TRACKERS:
+            running.append(Probe(device_probe(cell, device, tracker_samples("wand", 20, 100.0))))
+        running.append(Probe(device_probe(cell, "tracker1", tracker_samples("wand", 30, 0.0))))
+        for probe in running:
+            assert probe.wait_exit(30) == 0, probe.output()
+            assert probe.named("connected"), probe.output()
+    stopped = cell.client.record(pb.RecordRequest.STOP, tool="wand")
+    # Exactly the tracker's 30 samples: the 60 others never reached the recorder.
+    assert stopped.demo.quality.n_received == 30, stopped
+    assert stopped.demo.n_samples == 30
+    assert stopped.demo.state == pb.COMPLETE
+
+
+def test_sim_tracker_records_as_a_tracker_and_not_as_a_viewer(cell: Cell) -> None:
+    args = ("sim-tracker", "--task", "painting", "--demos", "1", "--speed", "25", "--json")
+    denied = cell.run("viewer1", *args, "--skill", "by_viewer", "--timeout", "3")
+    allowed = cell.run("tracker1", *args, "--skill", "by_tracker")
+    assert allowed.returncode == 0, allowed.stderr
+    assert denied.returncode != 0
+    assert "no reply" in denied.stderr
+    demos = cell.client.query(KEYS.demos, pb.DemoList).demos
+    by_skill = {d.skill: d for d in demos}
+    assert "by_viewer" not in by_skill
+    assert by_skill["by_tracker"].state == pb.COMPLETE
+    assert by_skill["by_tracker"].n_samples > 1000
+
+
+# ---------------------------------------------------------------- robot state
+
+
+def test_only_the_robot_driver_sets_the_robot_state(cell: Cell) -> None:
+    cell.stop_robot()
+    before = cell.feedback_age_ms()
+    measured = time.monotonic()
+    with probes() as running:
+        for device in NOT_DRIVERS:
+            running.append(Probe(device_probe(cell, device, joint_states(60, 0.3))))
+        for probe in running:
+            assert probe.wait_exit(30) == 0, probe.output()
+            assert probe.named("connected"), probe.output()
+    # The executor heard none of those 180 states (its feedback is as old as before, or
+    # older)...
+    age = cell.feedback_age_ms()
+    if before is None:
+        assert age is None, age
+    else:
+        elapsed_ms = (time.monotonic() - measured) * 1e3
+        assert age is not None and age > before + elapsed_ms - 250, (before, elapsed_ms, age)
+    # ...while the driver's states arrive.
+    cell.start_robot()
+    assert cell.feedback_age_ms() < 500
+
+
+# ---------------------------------------------------------------- execute and delete
+
+
+def test_only_operators_delete_skills(cell: Cell) -> None:
+    denied = cell.run_all(
+        NOT_OPERATORS, "skills", "delete", "keep", "--version", "1", "--timeout", "3"
+    )
+    for device, result in denied.items():
+        assert result.returncode != 0, (device, result.stdout)
+        assert "no reply" in result.stderr, (device, result.stderr)
+    names = {s.name for s in cell.client.query(KEYS.skills, pb.SkillList).skills}
+    assert "keep" in names
+    # Reading one skill goes with deleting it (same key): viewers get the list only.
+    viewer = cell.run("viewer1", "skills", "show", "keep", "--timeout", "3")
+    listing = cell.run("viewer1", "skills", "list", "--json")
+    assert viewer.returncode != 0 and "no reply" in viewer.stderr
+    assert listing.returncode == 0 and "keep" in listing.stdout
+    allowed = cell.run("operator1", "skills", "delete", "keep", "--version", "1")
+    assert allowed.returncode == 0, allowed.stderr
+    names = {s.name for s in cell.client.query(KEYS.skills, pb.SkillList).skills}
+    assert "keep" not in names
