@@ -94,8 +94,10 @@ class LinearChainCRF:
         Left-right only: sequences end in the last state.
     l2 : float
         L2 strength; the objective is ``-loglik + l2 / 2 * ||w||²`` summed over sequences
-        (CRFsuite's ``c2`` equals ``l2 / 2``). The default 1.0 was picked by leave-one-out on
-        the synthetic painting and peening demonstrations (benchmarks/README.md).
+        (CRFsuite's ``c2`` equals ``l2 / 2``). The default 30 was picked by leave-one-out on
+        the synthetic demonstrations (plain pos+vel symbols, mean CR %, l2 = 1 / 3 / 10 / 30 /
+        100): painting 94.3 / 95.3 / 95.6 / 95.8 / 95.4, peening 74.0 / 78.3 / 95.3 / 96.9 /
+        96.7. Weak L2 lets the left-right chain lock one waving stroke behind on peening.
     max_iter : int
         L-BFGS iteration limit.
     tol : float
@@ -138,7 +140,7 @@ class LinearChainCRF:
         topology: str = "left-right",
         max_jump: int = 2,
         force_end: bool = True,
-        l2: float = 1.0,
+        l2: float = 30.0,
         max_iter: int = 300,
         tol: float = 1e-5,
         continuous: bool = False,

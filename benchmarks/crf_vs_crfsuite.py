@@ -1,0 +1,163 @@
+"""Leave-one-out CRF training + labeling: skillcell's LinearChainCRF vs python-crfsuite.
+
+Both see the same data: the pipeline's synthetic demonstrations (learning.synthetic), pos+vel
+features, LBG symbols and initial key-point labels from ``learning.pipeline.prepare`` with the
+paper's presets (32 symbols / 32 key-point clusters painting, 16 / 4 peening) and the plain
+paper features (no context, no continuous, no observation transitions).
+
+CRFsuite: ``pycrfsuite.Trainer`` with algorithm ``lbfgs``, one attribute ``f{f}={symbol}`` per
+feature and nothing else, CRFsuite's default feature generation and stopping rule. Our
+objective is ``-loglik + l2/2 ||w||²``; CRFsuite's is ``-loglik + c2 ||w||²``, so ``c2 = l2/2``.
+
+The ratio is crfsuite_s / skillcell_s for the whole leave-one-out, measured in the same run.
+skillcell uses its defaults (2 threads); its single-thread time is printed too.
+
+    python benchmarks/crf_vs_crfsuite.py [--json] [--task painting|peening|all]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+import pycrfsuite
+
+from learning import loo, synthetic
+from learning.config import LearnConfig
+from learning.crf import LinearChainCRF
+from learning.pipeline import prepare
+
+L2 = LinearChainCRF(2, 2).l2
+
+
+def task_data(task: str):
+    demos = synthetic.generate(task).demos
+    return prepare(demos, LearnConfig.for_task(task).plain())
+
+
+def compile_seconds() -> float:
+    """Time of the first tiny fit in this process: numba cache load (or compile when cold)."""
+    start = time.perf_counter()
+    rng = np.random.default_rng(0)
+    symbols = [rng.integers(0, 4, (30, 2)) for _ in range(3)]
+    labels = [np.minimum(np.arange(30) // 6, 4) for _ in range(3)]
+    LinearChainCRF(5, 4, max_iter=2).fit(symbols, labels).predict(symbols, method="viterbi")
+    return time.perf_counter() - start
+
+
+def skillcell_loo(data, n_jobs: int) -> dict:
+    result = loo.crf_leave_one_out(
+        data.symbols, data.labels, data.n_states, data.n_symbols, n_jobs=n_jobs, l2=L2
+    )
+    return {
+        "seconds": result.total_seconds,
+        "fold_seconds": result.seconds.tolist(),
+        "iterations": result.n_iter.tolist(),
+        "warm_start_iterations": result.warm_start_iter,
+        "cr": result.mean_cr,
+    }
+
+
+def _attributes(symbols: np.ndarray) -> list[list[str]]:
+    return [[f"f{f}={v}" for f, v in enumerate(row)] for row in symbols]
+
+
+def crfsuite_loo(data) -> dict:
+    start = time.perf_counter()
+    xs = [_attributes(s) for s in data.symbols]
+    ys = [[str(v) for v in y] for y in data.labels]
+    fold_seconds, iterations, rates = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        model = os.path.join(tmp, "fold.crfsuite")
+        for n in range(len(xs)):
+            fold_start = time.perf_counter()
+            trainer = pycrfsuite.Trainer(algorithm="lbfgs", verbose=False)
+            for k in range(len(xs)):
+                if k != n:
+                    trainer.append(xs[k], ys[k])
+            trainer.set_params({"c1": 0.0, "c2": L2 / 2})
+            trainer.train(model)
+            tagger = pycrfsuite.Tagger()
+            tagger.open(model)
+            predicted = np.array([int(v) for v in tagger.tag(xs[n])])
+            tagger.close()
+            fold_seconds.append(time.perf_counter() - fold_start)
+            iterations.append(len(trainer.logparser.iterations))
+            rates.append(float(np.mean(predicted == data.labels[n])))
+    return {
+        "seconds": time.perf_counter() - start,
+        "fold_seconds": fold_seconds,
+        "iterations": iterations,
+        "cr": float(np.mean(rates)),
+    }
+
+
+def run(task: str) -> dict:
+    data = task_data(task)
+    ours = skillcell_loo(data, n_jobs=2)
+    ours_1 = skillcell_loo(data, n_jobs=1)
+    peer = crfsuite_loo(data)
+    return {
+        "task": task,
+        "n_demos": len(data.symbols),
+        "n_states": data.n_states,
+        "n_features": len(data.n_symbols),
+        "n_samples": int(sum(len(y) for y in data.labels)),
+        "skillcell_s": ours["seconds"],
+        "skillcell_1thread_s": ours_1["seconds"],
+        "crfsuite_s": peer["seconds"],
+        "ratio": peer["seconds"] / ours["seconds"],
+        "ratio_1thread": peer["seconds"] / ours_1["seconds"],
+        "skillcell_cr": ours["cr"],
+        "crfsuite_cr": peer["cr"],
+        "skillcell_fold_s": float(np.mean(ours["fold_seconds"])),
+        "crfsuite_fold_s": float(np.mean(peer["fold_seconds"])),
+        "skillcell_iterations": float(np.mean(ours["iterations"])),
+        "skillcell_warm_start_iterations": ours["warm_start_iterations"],
+        "crfsuite_iterations": float(np.mean(peer["iterations"])),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=["painting", "peening", "all"], default="all")
+    parser.add_argument("--json", action="store_true", help="print JSON only")
+    args = parser.parse_args(argv)
+    first_call = compile_seconds()
+    tasks = ["painting", "peening"] if args.task == "all" else [args.task]
+    rows = [run(task) for task in tasks]
+    if args.json:
+        print(json.dumps({"rows": rows, "first_call_s": first_call, "l2": L2}, indent=2))
+        return 0
+    print(f"first CRF call in this process (numba cache load or compile): {first_call:.2f} s")
+    print(f"L2: skillcell l2={L2:g}, crfsuite c2={L2 / 2:g}\n")
+    header = (
+        f"{'task':<9} {'demos':>5} {'states':>6} {'skillcell s':>11} {'1-thread s':>10} "
+        f"{'crfsuite s':>10} {'ratio':>6} {'fold s ours/cs':>15} {'iters ours/cs':>14} "
+        f"{'CR ours %':>9} {'CR cs %':>8}"
+    )
+    print(header)
+    for r in rows:
+        print(
+            f"{r['task']:<9} {r['n_demos']:>5} {r['n_states']:>6} {r['skillcell_s']:>11.2f} "
+            f"{r['skillcell_1thread_s']:>10.2f} {r['crfsuite_s']:>10.2f} {r['ratio']:>6.1f} "
+            f"{r['skillcell_fold_s']:>7.3f}/{r['crfsuite_fold_s']:<7.3f} "
+            f"{r['skillcell_iterations']:>6.1f}/{r['crfsuite_iterations']:<7.1f} "
+            f"{100 * r['skillcell_cr']:>9.2f} {100 * r['crfsuite_cr']:>8.2f}"
+        )
+    print(
+        "\nskillcell iterations are per warm-started fold; the all-data fit they start from "
+        "took "
+        + ", ".join(f"{r['skillcell_warm_start_iterations']}" for r in rows)
+        + " iterations and is included in skillcell s."
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
