@@ -89,7 +89,10 @@ def decode(payload: bytes | None, encoding: str | None, message_type: type[M]) -
     expected = message_type.DESCRIPTOR.full_name
     data = bytes(payload or b"")
     if fmt is WireFormat.JSON:
-        text = data.decode("utf-8", errors="strict") if data else ""
+        try:
+            text = data.decode("utf-8", errors="strict")
+        except UnicodeDecodeError as exc:
+            raise CodecError(f"payload is not UTF-8 JSON for {expected}: {exc}") from exc
         if not text.strip():
             return message_type()
         try:
