@@ -1,0 +1,251 @@
+"""Property tests of every wire-message decoder in proto/codec.py.
+
+Whatever arrives (random bytes, truncated protobuf, another message type, any encoding string,
+JSON with wrong types, NaN/inf, odd strings), ``codec.decode`` returns the expected message type
+or raises ``CodecError`` with a message; nothing else escapes. Valid messages of every type,
+with extreme values, survive a protobuf and a JSON round trip bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+from _support import PROPERTY_SETTINGS, report_cases
+from google.protobuf import json_format
+from google.protobuf.descriptor import FieldDescriptor
+from google.protobuf.message import Message
+from hypothesis import given
+from hypothesis import strategies as st
+
+from proto import codec
+from proto import skillcell_pb2 as pb
+
+MESSAGE_TYPES: list[type[Message]] = sorted(
+    (getattr(pb, name) for name in pb.DESCRIPTOR.message_types_by_name),
+    key=lambda t: t.DESCRIPTOR.name,
+)
+ENCODINGS = [
+    "", "zenoh/bytes", "application/octet-stream", codec.JSON, "text/json", "application/json5",
+    "text/plain", "application/xml", "APPLICATION/JSON", " application/protobuf ; x ",
+    *(codec.encoding_for(t) for t in MESSAGE_TYPES),
+]
+_INT_RANGES = {
+    FieldDescriptor.TYPE_INT32: (-(2**31), 2**31 - 1),
+    FieldDescriptor.TYPE_SINT32: (-(2**31), 2**31 - 1),
+    FieldDescriptor.TYPE_UINT32: (0, 2**32 - 1),
+    FieldDescriptor.TYPE_INT64: (-(2**63), 2**63 - 1),
+    FieldDescriptor.TYPE_UINT64: (0, 2**64 - 1),
+}
+ODD_TEXT = st.text(
+    alphabet=st.characters(codec="utf-8", exclude_categories=["Cs"]), max_size=40
+)
+
+
+def scalar(field: FieldDescriptor) -> st.SearchStrategy:
+    if field.type in (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT):
+        if field.type == FieldDescriptor.TYPE_FLOAT:
+            return st.floats(width=32, allow_nan=True, allow_infinity=True)
+        return st.floats(allow_nan=True, allow_infinity=True)
+    if field.type in _INT_RANGES:
+        low, high = _INT_RANGES[field.type]
+        return st.integers(low, high)
+    if field.type == FieldDescriptor.TYPE_BOOL:
+        return st.booleans()
+    if field.type == FieldDescriptor.TYPE_STRING:
+        return ODD_TEXT
+    if field.type == FieldDescriptor.TYPE_BYTES:
+        return st.binary(max_size=40)
+    if field.type == FieldDescriptor.TYPE_ENUM:
+        return st.sampled_from([v.number for v in field.enum_type.values])
+    raise NotImplementedError(field.type)
+
+
+def messages(message_type: type[Message], depth: int = 0) -> st.SearchStrategy[Message]:
+    """Valid messages of ``message_type`` with arbitrary field values (nested up to 2 deep)."""
+
+    @st.composite
+    def build(draw: st.DrawFn) -> Message:
+        message = message_type()
+        for field in message_type.DESCRIPTOR.fields:
+            if not draw(st.booleans()):
+                continue
+            is_map = field.message_type is not None and field.message_type.GetOptions().map_entry
+            if is_map:
+                key_field = field.message_type.fields_by_name["key"]
+                value_field = field.message_type.fields_by_name["value"]
+                entries = draw(st.dictionaries(scalar(key_field), scalar(value_field), max_size=3))
+                getattr(message, field.name).update(entries)
+            elif field.type == FieldDescriptor.TYPE_MESSAGE:
+                if depth >= 2:
+                    continue
+                nested = messages(_child_class(message_type, field), depth + 1)
+                if _repeated(field):
+                    for child in draw(st.lists(nested, max_size=3)):
+                        getattr(message, field.name).add().CopyFrom(child)
+                else:
+                    getattr(message, field.name).CopyFrom(draw(nested))
+            elif _repeated(field):
+                getattr(message, field.name).extend(draw(st.lists(scalar(field), max_size=5)))
+            else:
+                setattr(message, field.name, draw(scalar(field)))
+        return message
+
+    return build()
+
+
+def _repeated(field: FieldDescriptor) -> bool:
+    return field.is_repeated
+
+
+def _child_class(message_type: type[Message], field: FieldDescriptor) -> type[Message]:
+    holder = getattr(message_type(), field.name)
+    return type(holder.add()) if _repeated(field) else type(holder)
+
+
+def json_values(depth: int = 2) -> st.SearchStrategy[object]:
+    leaves = st.one_of(
+        st.none(), st.booleans(), st.integers(-(2**70), 2**70),
+        st.floats(allow_nan=True, allow_infinity=True), ODD_TEXT,
+        st.sampled_from(["NaN", "Infinity", "-Infinity", "1e999", "-1", "START", "0x10"]),
+    )
+    return st.recursive(
+        leaves,
+        lambda inner: st.lists(inner, max_size=3) | st.dictionaries(ODD_TEXT, inner, max_size=3),
+        max_leaves=8,
+    )
+
+
+@st.composite
+def hostile_json(draw: st.DrawFn, message_type: type[Message]) -> bytes:
+    """A JSON object using the message's own field names with values of any type."""
+    names = [f.name for f in message_type.DESCRIPTOR.fields] + ["unknown_field"]
+    keys = draw(st.lists(st.sampled_from(names), max_size=5, unique=True))
+    document = {key: draw(json_values()) for key in keys}
+    text = json.dumps(document, allow_nan=True)
+    cut = draw(st.integers(0, len(text)))
+    return (text if draw(st.booleans()) else text[:cut]).encode("utf-8")
+
+
+def assert_decodes_or_refuses(payload: bytes, encoding: str, message_type: type[Message]) -> bool:
+    """True when decoded, False when refused with CodecError; anything else fails the test."""
+    try:
+        message = codec.decode(payload, encoding, message_type)
+    except codec.CodecError as exc:
+        assert str(exc), "a CodecError must say why"
+        return False
+    assert isinstance(message, message_type)
+    return True
+
+
+def test_random_bytes_and_encodings_decode_or_are_refused():
+    seen = {"decoded": 0, "refused": 0}
+
+    @PROPERTY_SETTINGS
+    @given(
+        payload=st.binary(max_size=200),
+        encoding=st.sampled_from(ENCODINGS) | ODD_TEXT,
+        message_type=st.sampled_from(MESSAGE_TYPES),
+    )
+    def prop(payload: bytes, encoding: str, message_type: type[Message]) -> None:
+        ok = assert_decodes_or_refuses(payload, encoding, message_type)
+        seen["decoded" if ok else "refused"] += 1
+
+    prop()
+    report_cases("codec.random_bytes", sum(seen.values()), **seen)
+    assert seen["refused"] > 0 and sum(seen.values()) >= 100
+
+
+def test_truncated_and_foreign_protobuf_decode_or_are_refused():
+    seen = {"decoded": 0, "refused": 0}
+
+    @PROPERTY_SETTINGS
+    @given(data=st.data())
+    def prop(data: st.DataObject) -> None:
+        source_type = data.draw(st.sampled_from(MESSAGE_TYPES))
+        target_type = data.draw(st.sampled_from(MESSAGE_TYPES))
+        wire = data.draw(messages(source_type)).SerializeToString()
+        cut = data.draw(st.integers(0, len(wire)))
+        encoding = data.draw(
+            st.sampled_from(["", codec.encoding_for(source_type), codec.encoding_for(target_type)])
+        )
+        ok = assert_decodes_or_refuses(wire[:cut], encoding, target_type)
+        seen["decoded" if ok else "refused"] += 1
+        if encoding == codec.encoding_for(source_type) and source_type is not target_type:
+            assert not ok, "a payload labelled as another message type must be refused"
+
+    prop()
+    report_cases("codec.truncated_foreign", sum(seen.values()), **seen)
+    assert seen["refused"] > 0
+
+
+def test_json_with_wrong_types_decodes_or_is_refused():
+    seen = {"decoded": 0, "refused": 0}
+
+    @PROPERTY_SETTINGS
+    @given(data=st.data())
+    def prop(data: st.DataObject) -> None:
+        message_type = data.draw(st.sampled_from(MESSAGE_TYPES))
+        payload = data.draw(hostile_json(message_type) | st.binary(max_size=60))
+        ok = assert_decodes_or_refuses(payload, codec.JSON, message_type)
+        seen["decoded" if ok else "refused"] += 1
+
+    prop()
+    report_cases("codec.hostile_json", sum(seen.values()), **seen)
+    assert seen["refused"] > seen["decoded"] / 10
+
+
+def test_every_message_round_trips_through_protobuf_and_json():
+    count = [0]
+
+    @PROPERTY_SETTINGS
+    @given(data=st.data())
+    def prop(data: st.DataObject) -> None:
+        message_type = data.draw(st.sampled_from(MESSAGE_TYPES))
+        message = data.draw(messages(message_type))
+        expected = message.SerializeToString(deterministic=True)
+        for fmt in codec.WireFormat:
+            payload, encoding = codec.encode(message, fmt)
+            back = codec.decode(payload, encoding, message_type)
+            assert back.SerializeToString(deterministic=True) == expected, fmt
+        count[0] += 1
+
+    prop()
+    report_cases("codec.round_trip", count[0])
+
+
+def test_format_names_parse_or_are_refused():
+    count = [0]
+
+    @PROPERTY_SETTINGS
+    @given(name=st.sampled_from(["json", "protobuf", "JSON", " json ", "xml", ""]) | ODD_TEXT)
+    def prop(name: str) -> None:
+        try:
+            fmt = codec.parse_format_name(name)
+        except codec.CodecError as exc:
+            assert "unsupported encoding" in str(exc)
+        else:
+            assert fmt in codec.WireFormat
+        count[0] += 1
+
+    prop()
+    report_cases("codec.format_names", count[0])
+
+
+def test_non_finite_values_survive_json_as_the_mapping_spells_them():
+    message = pb.TrackerSample(time=math.nan, position=pb.Vector3(x=math.inf, y=-math.inf))
+    payload, encoding = codec.encode(message, codec.WireFormat.JSON)
+    document = json.loads(payload)
+    assert document["time"] == "NaN" and document["position"]["x"] == "Infinity"
+    back = codec.decode(payload, encoding, pb.TrackerSample)
+    assert math.isnan(back.time) and back.position.y == -math.inf
+    # Valid JSON mapping syntax is all it takes: the JSON parser never sees bare NaN tokens.
+    assert json_format.MessageToDict(back)["position"]["y"] == "-Infinity"
+
+
+def test_deeply_nested_payloads_are_refused_not_a_recursion_crash():
+    nested_json = [b"[" * 100_000, b'{"details": {"a": ' + b"[" * 5000 + b"]" * 5000 + b"}}"]
+    for payload in nested_json:
+        assert not assert_decodes_or_refuses(payload, codec.JSON, pb.Event)
+    # Start-group tags nested 10 000 deep exceed protobuf's recursion limit.
+    assert not assert_decodes_or_refuses(b"\x0b" * 10_000, "", pb.Event)
