@@ -88,9 +88,10 @@ def deviation_mm(
     tcp = plan.robot.tcp_positions(q)
     times = np.asarray(trajectory.times)
     path_time = plan.timing.path_time(reference_time) * plan.speed_scale + times[0]
-    taught = CubicSpline(times, plan.tcp_targets)(np.clip(path_time, times[0], times[-1]))
+    learned = CubicSpline(times, plan.calibration.tracker_to_base(trajectory.positions))
+    taught = learned(np.clip(path_time, times[0], times[-1]))
     synced = np.linalg.norm(tcp - taught, axis=1) * 1e3
-    dense = CubicSpline(times, plan.tcp_targets)(np.linspace(times[0], times[-1], 20 * len(times)))
+    dense = learned(np.linspace(times[0], times[-1], 20 * len(times)))
     return {
         "max_mm": float(synced.max()),
         "rms_mm": float(np.sqrt(np.mean(synced**2))),

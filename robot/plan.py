@@ -22,6 +22,7 @@ from robot.limits import JointLimits
 from robot.model import RobotModel
 from robot.otg import JointReference, SetpointStream, TimeScaleLimits
 from robot.path_ik import JointPath, PathIKFailure, PathIKOptions, PathIKSolver
+from robot.resample import densify
 from robot.timing import Slowdown, TimedReference, TimingError, time_parametrize
 
 MAX_SPEED_SCALE = 4.0
@@ -78,7 +79,10 @@ class MotionPlan:
     reference : JointReference
         ``timing`` sampled at ``rate_hz`` (what the stream tracks).
     tcp_targets : array, shape (n_waypoints, 3)
-        The taught TCP positions in the base frame.
+        The taught TCP positions in the base frame, one per IK waypoint (the trajectory's samples
+        plus any inserted by the densification).
+    waypoint_times : array, shape (n_waypoints,)
+        The waypoints' times on the trajectory's (demonstrated) time line.
     approach_duration : float
         Seconds of the approach (time-optimal at ``approach_fraction`` of the limits).
     approach_fraction : float
@@ -95,6 +99,7 @@ class MotionPlan:
     timing: TimedReference
     reference: JointReference
     tcp_targets: np.ndarray
+    waypoint_times: np.ndarray
     approach_duration: float
     approach_fraction: float
     speed_scale: float
@@ -177,6 +182,7 @@ def plan_motion(
     approach_fraction: float = 0.5,
     ik_options: IKOptions | None = None,
     path_options: PathIKOptions | None = None,
+    max_step: float = 0.005,
 ) -> MotionPlan | PlanError:
     """Plan the execution of a learned trajectory.
 
@@ -200,6 +206,10 @@ def plan_motion(
         ``"5d"`` leaves the rotation about the tool axis free (painting, peening).
     approach_fraction : float
         Share of the limits the approach motion uses.
+    max_step : float
+        Largest Cartesian distance (m) between consecutive IK waypoints: where the taught samples
+        are further apart, points are inserted along a cubic spline (see :mod:`robot.resample`).
+        IK failures name the original sample index.
     """
     if isinstance(robot, str):
         try:
@@ -218,20 +228,22 @@ def plan_motion(
         return problem
     q0 = arm.home.copy() if q_start is None else np.asarray(q_start, dtype=float)
     solver = IKSolver(arm, limits, ik_options, mode)
-    targets = calibration.trajectory_targets(trajectory)
+    dense = densify(trajectory.times, trajectory.positions, trajectory.orientations, max_step)
+    targets = calibration.tcp_targets(dense.positions, dense.orientations)
     path = PathIKSolver(solver, path_options).solve(targets, q0, mode)
     if isinstance(path, PathIKFailure):
+        sample = int(dense.source_index[path.index])
         return PlanError(
             path.kind,
-            path.reason,
-            path.index,
+            path.reason.replace(f"waypoint {path.index}", f"waypoint {sample}"),
+            sample,
             path.position,
             path.quaternion,
             path.position_error,
             path.orientation_error,
         )
     try:
-        timing = time_parametrize(path.q, trajectory.times, limits, speed_scale, arm.joint_names)
+        timing = time_parametrize(path.q, dense.times, limits, speed_scale, arm.joint_names)
     except TimingError as error:
         return PlanError("timing", str(error))
     _, q_ref, qd_ref, qdd_ref = timing.sample(rate_hz)
@@ -260,6 +272,7 @@ def plan_motion(
         timing,
         reference,
         np.array([t.translation for t in targets]),
+        dense.times,
         approach,
         approach_fraction,
         float(speed_scale),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
 
 from learning.skill import GeneralizedTrajectory
 from learning.synthetic import generate
@@ -98,13 +99,11 @@ def test_full_painting_execution_stays_within_every_limit_and_follows_the_path(f
     # The executed TCP stays on the taught path (reference-time synchronized).
     skill = [sp for sp in setpoints if sp.phase in (Phase.SKILL, Phase.DONE)]
     tcp = full_plan.robot.tcp_positions(np.array([sp.q for sp in skill]))
+    # Speed scale 1: the path time is the trajectory's own time line.
     path_time = full_plan.timing.path_time(np.array([sp.reference_time for sp in skill]))
-    times = full_plan.joint_path.q.shape[0] - 1
-    del times
-    demo_t = full_plan.timing.nominal_duration * 0 + path_time  # speed_scale 1: path time = demo
-    from scipy.interpolate import CubicSpline
-
-    taught = CubicSpline(np.asarray(_trajectory().times), full_plan.tcp_targets)(demo_t)
+    trajectory = _trajectory()
+    taught_base = full_plan.calibration.tracker_to_base(trajectory.positions)
+    taught = CubicSpline(trajectory.times, taught_base)(path_time)
     deviation = np.linalg.norm(tcp - taught, axis=1)
     assert deviation.max() < 0.5e-3
 
