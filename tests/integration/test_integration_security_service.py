@@ -317,6 +317,27 @@ def test_only_the_robot_driver_sets_the_robot_state(cell: Cell) -> None:
 # ---------------------------------------------------------------- execute and delete
 
 
+def test_only_operators_execute_skills(cell: Cell) -> None:
+    cell.start_robot()
+    setpoints, events = cell.observer.counts()
+    executions = cell.executor_details()["executions"]
+    denied = cell.run_all(NOT_OPERATORS, "execute", "paint", "--timeout", "3")
+    for device, result in denied.items():
+        assert result.returncode != 0, (device, result.stdout)
+        assert "no reply" in result.stderr, (device, result.stderr)
+    time.sleep(0.5)
+    # The requests never reached the executor: nothing planned, nothing streamed.
+    assert cell.executor_details()["executions"] == executions
+    assert not [k for k in cell.observer.event_kinds(events) if k.startswith("execution")]
+    assert cell.observer.counts()[0] == setpoints, "a denied execute moved the robot"
+    assert "paint" in {s.name for s in cell.client.query(KEYS.skills, pb.SkillList).skills}
+    # The operator's request does reach the executor, which answers it.
+    reply = cell.client.query(KEYS.execute("paint"), pb.ExecuteReply, pb.ExecuteRequest())
+    assert reply.accepted or reply.reason, reply
+    if reply.accepted:  # let the motion end before the next test
+        cell.observer.wait_for_kinds(events, END_KINDS, timeout=60)
+
+
 def test_only_operators_delete_skills(cell: Cell) -> None:
     denied = cell.run_all(
         NOT_OPERATORS, "skills", "delete", "keep", "--version", "1", "--timeout", "3"
