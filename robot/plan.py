@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from learning.skill import GeneralizedTrajectory
 from robot.calibration import CellCalibration
@@ -248,7 +248,7 @@ def plan_motion(
         return PlanError("timing", str(error))
     _, q_ref, qd_ref, qdd_ref = timing.sample(rate_hz)
     reference = JointReference(q_ref, qd_ref, qdd_ref, rate_hz)
-    bad = _reference_violation(reference, limits)
+    bad = _reference_violation(reference, limits) or _stop_violation(reference, limits)
     if bad:
         return PlanError("limits", bad)
     approach = _approach(q0, q_ref[0], limits, approach_fraction, rate_hz)
@@ -369,6 +369,55 @@ def _reference_violation(reference: JointReference, limits: JointLimits) -> str:
     return ""
 
 
+def _stop_violation(reference: JointReference, limits: JointLimits, every_s: float = 0.1) -> str:
+    """Would a controlled stop, started anywhere along the reference, leave the position limits?
+
+    Checked with the same ruckig velocity-to-zero stop the stream performs, every ``every_s``
+    seconds of the reference (the braking distance changes slowly along a feasible reference).
+    """
+    n = limits.n_joints
+    otg = Ruckig(n)
+    inp = InputParameter(n)
+    inp.control_interface = ControlInterface.Velocity
+    inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
+    inp.max_velocity = limits.velocity.tolist()
+    inp.max_acceleration = limits.acceleration.tolist()
+    inp.max_jerk = limits.jerk.tolist()
+    trajectory = Trajectory(n)
+    step = max(1, round(every_s * reference.rate_hz))
+    for k in range(0, reference.q.shape[0], step):
+        if np.max(np.abs(reference.qd[k])) < 1e-9 and np.max(np.abs(reference.qdd[k])) < 1e-9:
+            continue  # at rest: nothing to stop (ruckig leaves the extrema unset then)
+        inp.current_position = reference.q[k].tolist()
+        inp.current_velocity = reference.qd[k].tolist()
+        inp.current_acceleration = reference.qdd[k].tolist()
+        try:
+            result = otg.calculate(inp, trajectory)
+        except RuckigError as error:
+            return f"a stop at t = {k / reference.rate_hz:.3f} s cannot be planned: {error}"
+        if result not in (Result.Working, Result.Finished):
+            return f"a stop at t = {k / reference.rate_hz:.3f} s cannot be planned ({result.name})"
+        low, high = _sampled_range(trajectory)
+        for j in range(n):
+            if low[j] < limits.lower[j] or high[j] > limits.upper[j]:
+                return (
+                    f"a stop at t = {k / reference.rate_hz:.3f} s would carry joint {j} past "
+                    f"its position limit"
+                )
+    return ""
+
+
+def _sampled_range(trajectory: Trajectory, samples: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint min and max position of a ruckig trajectory, sampled in time.
+
+    ``Trajectory.position_extrema`` of this ruckig version returns a spurious 0 for some
+    velocity-interface trajectories; sampling is cheap and sure.
+    """
+    times = np.linspace(0.0, trajectory.duration, samples)
+    positions = np.array([trajectory.at_time(float(t))[0] for t in times])
+    return positions.min(axis=0), positions.max(axis=0)
+
+
 def _approach(
     q0: np.ndarray, q1: np.ndarray, limits: JointLimits, fraction: float, rate_hz: float
 ) -> float | PlanError:
@@ -398,7 +447,8 @@ def _approach(
         return PlanError("limits", f"approach: ruckig rejected the input: {str(error).strip()}")
     if result not in (Result.Working, Result.Finished):
         return PlanError("limits", f"approach: ruckig failed ({result.name})")
-    for j, extrema in enumerate(trajectory.position_extrema):
-        if extrema.min < limits.lower[j] or extrema.max > limits.upper[j]:
+    low, high = _sampled_range(trajectory)
+    for j in range(n):
+        if low[j] < limits.lower[j] or high[j] > limits.upper[j]:
             return PlanError("limits", f"the approach would leave the limits of joint {j}")
     return float(trajectory.duration)

@@ -12,7 +12,7 @@ from robot.calibration import CellCalibration
 from robot.limits import JointLimits
 from robot.model import RobotModel
 from robot.otg import Phase, SetpointStream
-from robot.plan import MotionPlan, plan_motion
+from robot.plan import MotionPlan, PlanError, plan_motion
 
 
 def _trajectory(n: int | None = None) -> GeneralizedTrajectory:
@@ -214,3 +214,32 @@ def test_invalid_robot_state_is_an_error_value_not_an_exception(short_plan):
     stream = short_plan.stream(q_current=np.full(6, 20.0))
     sp = stream.update()
     assert sp.done and "outside the joint limits" in sp.error
+
+
+def test_a_plan_whose_stop_would_overshoot_a_position_limit_is_rejected(ur5, short_plan):
+    # Limits hugging the planned joint range: the motion fits, but braking from speed would
+    # carry a joint past its limit, so the plan is refused before anything moves.
+    q = short_plan.reference.q
+    hugging = JointLimits(
+        np.minimum(q.min(axis=0), short_plan.q_start) - 0.03,
+        np.maximum(q.max(axis=0), short_plan.q_start) + 0.03,
+        short_plan.limits.velocity,
+        short_plan.limits.acceleration,
+        short_plan.limits.jerk,
+        position_margin=0.02,
+    )
+    result = plan_motion(_trajectory(500), ur5, limits=hugging, q_start=short_plan.q_start)
+    assert isinstance(result, PlanError), "the stop check must refuse this plan"
+    assert result.kind == "limits"
+    assert "stop" in result.reason and "position limit" in result.reason
+    # With room to brake, the same motion is accepted.
+    roomy = JointLimits(
+        hugging.lower - 0.5,
+        hugging.upper + 0.5,
+        hugging.velocity,
+        hugging.acceleration,
+        hugging.jerk,
+    )
+    assert isinstance(
+        plan_motion(_trajectory(500), ur5, limits=roomy, q_start=short_plan.q_start), MotionPlan
+    )
