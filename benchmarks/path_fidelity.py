@@ -91,7 +91,7 @@ def deviation_mm(
     learned = CubicSpline(times, plan.calibration.tracker_to_base(trajectory.positions))
     taught = learned(np.clip(path_time, times[0], times[-1]))
     synced = np.linalg.norm(tcp - taught, axis=1) * 1e3
-    dense = learned(np.linspace(times[0], times[-1], 20 * len(times)))
+    dense = learned(np.linspace(times[0], times[-1], 200 * len(times)))  # sharp turns: fine
     return {
         "max_mm": float(synced.max()),
         "rms_mm": float(np.sqrt(np.mean(synced**2))),
