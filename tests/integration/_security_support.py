@@ -204,6 +204,43 @@ class Probe:
                 self.process.wait(timeout=3)
 
 
+def serve_probe(started: list[Probe], config: Path, queryables: list[str]) -> Probe:
+    """A listener probe answering ``queryables``, ready, closed with ``started``."""
+    probe = Probe(listener(config, [], queryables))
+    started.append(probe)
+    probe.wait_for("ready")
+    return probe
+
+
+def skillcell(*args: str) -> list[str]:
+    """argv of a skillcell command run by this interpreter."""
+    return [sys.executable, "-m", "service.cli", *args]
+
+
+def stop(process: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGINT (a clean shutdown), then SIGKILL by PID if it lingers."""
+    if process.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(process.pid, signal.SIGINT)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.kill(process.pid, signal.SIGKILL)
+            process.wait(timeout=5)
+
+
+def wait_for_line(log: Path, text: str, process: subprocess.Popen, timeout: float) -> str:
+    """The log once it contains ``text``; fails if the process exits or time runs out."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        content = log.read_text() if log.exists() else ""
+        if text in content:
+            return content
+        assert process.poll() is None, f"exited ({process.returncode}): {content[-3000:]}"
+        time.sleep(0.1)
+    raise AssertionError(f"no {text!r} within {timeout} s: {log.read_text()[-3000:]}")
+
+
 @contextlib.contextmanager
 def probes() -> Iterator[list[Probe]]:
     """Collects probes started in the block and closes every one of them, whatever happens."""

@@ -15,7 +15,16 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from _security_support import CONFIGS, Deployment, Probe, free_port, listener, make_pki, probes
+from _security_support import (
+    CONFIGS,
+    Deployment,
+    Probe,
+    free_port,
+    listener,
+    make_pki,
+    probes,
+    serve_probe,
+)
 from _security_support import talker as talker_argv
 
 from proto.keys import Keys
@@ -258,9 +267,7 @@ def test_tls_service_accepts_a_device_that_trusts_the_ca_only_over_tls(
     deployment: Deployment,
 ) -> None:
     with probes() as started:
-        service = Probe(listener(deployment.config("service-tls.json5"), [], ["demo/q"]))
-        started.append(service)
-        service.wait_for("ready")
+        service = serve_probe(started, deployment.config("service-tls.json5"), ["demo/q"])
         cases = {
             "good": deployment.config("client-tls.json5"),
             "plain tcp": deployment.config(
@@ -279,9 +286,7 @@ def test_tls_service_accepts_a_device_that_trusts_the_ca_only_over_tls(
 
 def test_mtls_service_refuses_devices_without_a_cell_certificate(deployment: Deployment) -> None:
     with probes() as started:
-        service = Probe(listener(deployment.config("service-mtls-acl.json5"), [], [KEYS.status]))
-        started.append(service)
-        service.wait_for("ready")
+        serve_probe(started, deployment.config("service-mtls-acl.json5"), [KEYS.status])
         viewer = "viewer1-mtls.json5"
         cases = {
             "own certificate": deployment.config(viewer),
@@ -327,9 +332,7 @@ def test_access_control_gives_each_device_exactly_its_role(
 def test_usrpwd_service_refuses_wrong_passwords_and_unknown_users(deployment: Deployment) -> None:
     deployment.write_dictionary()
     with probes() as started:
-        service = Probe(listener(deployment.config("service-usrpwd-acl.json5"), [], [KEYS.status]))
-        started.append(service)
-        service.wait_for("ready")
+        serve_probe(started, deployment.config("service-usrpwd-acl.json5"), [KEYS.status])
         operator = "operator1-usrpwd.json5"
         # The placeholder becomes this run's password unless a case replaces it first.
         cases = {
@@ -359,9 +362,7 @@ def test_devices_refuse_a_service_whose_certificate_names_another_host(
     # The service certificate names 127.0.0.1 and localhost only; serve it on 127.0.0.2.
     other_host = {"tls/127.0.0.1:": "tls/127.0.0.2:"}
     with probes() as started:
-        service = Probe(listener(deployment.config("service-tls.json5", **other_host), [], ["q"]))
-        started.append(service)
-        service.wait_for("ready")
+        serve_probe(started, deployment.config("service-tls.json5", **other_host), ["q"])
         checked = deployment.config("client-tls.json5", **other_host)
         unchecked = deployment.config(
             "client-tls.json5",

@@ -9,11 +9,7 @@ demo, the executor's robot feedback, the setpoint stream, the skill library.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -22,7 +18,17 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from _security_support import Deployment, Probe, free_port, make_pki, probes, talker
+from _security_support import (
+    Deployment,
+    Probe,
+    free_port,
+    make_pki,
+    probes,
+    skillcell,
+    stop,
+    talker,
+    wait_for_line,
+)
 
 from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from learning.synthetic import generate
@@ -41,33 +47,6 @@ NOT_TRACKERS = ("operator1", "viewer1", "robot-driver")
 NOT_OPERATORS = ("viewer1", "tracker1", "robot-driver")
 NOT_DRIVERS = ("operator1", "viewer1", "tracker1")
 END_KINDS = ("execution.finished", "execution.stopped", "execution.failed")
-
-
-def skillcell(*args: str) -> list[str]:
-    return [sys.executable, "-m", "service.cli", *args]
-
-
-def stop(process: subprocess.Popen, timeout: float = 10.0) -> None:
-    """SIGINT (clean shutdown), then SIGKILL by PID if it lingers."""
-    if process.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(process.pid, signal.SIGINT)
-        try:
-            process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            os.kill(process.pid, signal.SIGKILL)
-            process.wait(timeout=5)
-
-
-def wait_for_line(log: Path, text: str, process: subprocess.Popen, timeout: float) -> str:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        content = log.read_text() if log.exists() else ""
-        if text in content:
-            return content
-        assert process.poll() is None, f"exited ({process.returncode}): {content[-3000:]}"
-        time.sleep(0.1)
-    raise AssertionError(f"no {text!r} within {timeout} s: {log.read_text()[-3000:]}")
 
 
 def store_skill(store: Store, name: str, n_samples: int) -> None:

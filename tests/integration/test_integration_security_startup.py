@@ -9,15 +9,22 @@ must listen on loopback only. Real `skillcell serve` and client commands, 127.0.
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 
 import pytest
-from _security_support import Deployment, Probe, free_port, listener, make_pki, probes
+from _security_support import (
+    Deployment,
+    Probe,
+    free_port,
+    listener,
+    make_pki,
+    probes,
+    skillcell,
+    stop,
+    wait_for_line,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -25,10 +32,6 @@ ROGUE_CERT = {
     "/service.pem": "/rogue-operator1.pem",
     "/service-key.pem": "/rogue-operator1-key.pem",
 }
-
-
-def skillcell(*args: str) -> list[str]:
-    return [sys.executable, "-m", "service.cli", *args]
 
 
 def listening_addresses(port: int) -> set[str]:
@@ -68,23 +71,13 @@ def started(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
             stdout=log.open("w"), stderr=subprocess.STDOUT,
         )  # fmt: skip
         try:
-            deadline = time.monotonic() + 60
-            while "skillcell serve: ready" not in log.read_text():
-                assert service.poll() is None, log.read_text()[-3000:]
-                assert time.monotonic() < deadline, log.read_text()[-3000:]
-                time.sleep(0.1)
+            wait_for_line(log, "skillcell serve: ready", service, timeout=60)
             yield {
                 "deployment": deployment, "log": log, "endpoint": endpoint,
                 "preview_port": preview_port, "rogue_probe": running[0],
             }  # fmt: skip
         finally:
-            if service.poll() is None:
-                os.kill(service.pid, signal.SIGINT)
-                try:
-                    service.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    os.kill(service.pid, signal.SIGKILL)
-                    service.wait(timeout=5)
+            stop(service)
 
 
 def test_service_reports_a_peer_with_a_bad_certificate(started: dict) -> None:
