@@ -47,6 +47,7 @@ log = logging.getLogger("skillcell")
 
 M = TypeVar("M", bound=Message)
 ErrorCode = pb.ErrorReply.Code
+MAX_INTEGER = 2**63 - 1  # SQLite's INTEGER range: larger ids and versions cannot exist
 
 
 # ------------------------------------------------------------------------------------ protocol
@@ -149,15 +150,20 @@ class Request:
         raise bad_request(f"selector parameter {name}={value!r} is not a boolean")
 
     def integer(self, name: str) -> int | None:
+        """A non-negative integer selector parameter: ASCII digits only, below 2**63 (SQLite)."""
         value = self.parameters.get(name)
         if value is None or value == "":
             return None
-        try:
-            number = int(value)
-        except ValueError:
-            raise bad_request(f"selector parameter {name}={value!r} is not an integer") from None
-        if number < 0:
+        if value.startswith("-") and value[1:].isascii() and value[1:].isdigit():
             raise bad_request(f"selector parameter {name}={value!r} must not be negative")
+        # int() would also take " 1", "1_0" and non-ASCII digits ("١"): refuse them.
+        if not (value.isascii() and value.isdigit()):
+            raise bad_request(f"selector parameter {name}={value!r} is not an integer")
+        number = int(value)
+        if number > MAX_INTEGER:
+            raise bad_request(
+                f"selector parameter {name}={value!r} is too large (at most {MAX_INTEGER})"
+            )
         return number
 
     def defer(self) -> Request:
