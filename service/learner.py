@@ -130,6 +130,11 @@ class Learner:
         self._closing = threading.Event()
 
     def start(self, ctx: ServiceContext) -> None:
+        # Import the learning stack (numba; seconds on a cold cache) now, never inside a query
+        # callback: the first learn request used to stall a Zenoh callback thread for ~6 s.
+        from learning.pipeline import MIN_DEMOS
+
+        self._min_demos = MIN_DEMOS
         self._ctx = ctx
         self._settings = ctx.config.learner
         self._mp = multiprocessing.get_context(self._settings.start_method)
@@ -184,8 +189,6 @@ class Learner:
         thread.start()
 
     def _select_demos(self, skill: str, wanted: list[int]) -> list[int]:
-        from learning.pipeline import MIN_DEMOS
-
         complete = [d.id for d in self._ctx.store.list_demos(skill=skill, state="complete")]
         if wanted:
             missing = sorted(set(wanted) - set(complete))
@@ -194,11 +197,11 @@ class Learner:
                     f"demo(s) {', '.join(map(str, missing))} are not complete demos of {skill}"
                 )
             complete = sorted(set(wanted))
-        if len(complete) < MIN_DEMOS:
+        if len(complete) < self._min_demos:
             raise ServiceError(
                 pb.ErrorReply.FAILED,
                 f"skill {skill} has {len(complete)} complete demo(s); learning needs at least "
-                f"{MIN_DEMOS} (leave-one-out)",
+                f"{self._min_demos} (leave-one-out)",
                 n_demos=len(complete),
             )
         return complete
