@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 from learning.features import parse_feature_groups
@@ -78,6 +79,15 @@ class LearnConfig:
     points_per_segment: int = 8
 
     def __post_init__(self) -> None:
+        # Values arrive from requests (JSON options): check types and sizes before anything uses
+        # them, so that "5" features or 10**9 symbols are a clear ValueError, not a crash or an
+        # allocation that takes the machine down.
+        for name, kind in _FIELD_TYPES.items():
+            _check_type(name, getattr(self, name), kind)
+        for name, (low, high) in _RANGES.items():
+            value = getattr(self, name)
+            if value is not None and not low <= value <= high:
+                raise ValueError(f"{name} must be in [{low:g}, {high:g}], got {value!r}")
         parse_feature_groups(self.features)
         if self.n_symbols < 2:
             raise ValueError(f"n_symbols must be at least 2, got {self.n_symbols}")
@@ -119,3 +129,49 @@ class LearnConfig:
         if task not in presets:
             raise ValueError(f"unknown task preset {task!r}; expected painting or peening")
         return cls(**{**presets[task], **changes})
+
+
+_FIELD_TYPES: dict[str, str] = {
+    "features": "str", "decode": "str",
+    "n_symbols": "int", "n_keypoint_clusters": "int", "context": "int", "context_step": "int",
+    "crf_max_iter": "int", "n_jobs": "int", "points_per_segment": "int",
+    "min_dwell_s": "float", "keypoint_time_band": "float", "velocity_window_s": "float",
+    "l2": "float?", "dtw_band": "float?",
+    "continuous": "bool", "observation_transitions": "bool", "run_hmm": "bool",
+}
+# Sizes far beyond any use (the paper: 16-32 symbols, 4-32 clusters) that would only exhaust
+# memory or threads.
+_RANGES: dict[str, tuple[float, float]] = {
+    "n_symbols": (2, 1024),
+    "n_keypoint_clusters": (2, 1024),
+    "context": (0, 16),
+    "context_step": (1, 10_000),
+    "crf_max_iter": (1, 100_000),
+    "n_jobs": (1, 256),
+    "points_per_segment": (0, 1000),
+    "min_dwell_s": (0.0, 3600.0),
+    "velocity_window_s": (0.0, 3600.0),
+    "l2": (0.0, 1e12),
+}
+
+
+def _check_type(name: str, value: object, kind: str) -> None:
+    if kind.endswith("?"):
+        if value is None:
+            return
+        kind = kind[:-1]
+    if kind == "str":
+        ok = isinstance(value, str)
+    elif kind == "bool":
+        ok = isinstance(value, bool)
+    elif kind == "int":
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if ok and not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+    if not ok:
+        raise ValueError(f"{name} must be {_TYPE_WORDS[kind]}, got {value!r}")
+
+
+_TYPE_WORDS = {"str": "a string", "bool": "true or false", "int": "an integer", "float": "a number"}
