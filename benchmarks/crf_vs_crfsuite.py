@@ -10,7 +10,9 @@ feature and nothing else, CRFsuite's default feature generation and stopping rul
 objective is ``-loglik + l2/2 ||w||²``; CRFsuite's is ``-loglik + c2 ||w||²``, so ``c2 = l2/2``.
 
 The ratio is crfsuite_s / skillcell_s for the whole leave-one-out, measured in the same run.
-skillcell uses its defaults (2 threads); its single-thread time is printed too.
+skillcell uses its defaults (2 threads, folds warm-started from an all-data fit); its
+single-thread time and a cold-start run (folds from zeros: same CR expected, since a converged
+fold forgets the all-data fit's view of the held-out demo) are printed too.
 
     python benchmarks/crf_vs_crfsuite.py [--json] [--task painting|peening|all]
 """
@@ -50,9 +52,15 @@ def compile_seconds() -> float:
     return time.perf_counter() - start
 
 
-def skillcell_loo(data, n_jobs: int) -> dict:
+def skillcell_loo(data, n_jobs: int, warm_start: bool = True) -> dict:
     result = loo.crf_leave_one_out(
-        data.symbols, data.labels, data.n_states, data.n_symbols, n_jobs=n_jobs, l2=L2
+        data.symbols,
+        data.labels,
+        data.n_states,
+        data.n_symbols,
+        n_jobs=n_jobs,
+        warm_start=warm_start,
+        l2=L2,
     )
     return {
         "seconds": result.total_seconds,
@@ -101,6 +109,9 @@ def run(task: str) -> dict:
     data = task_data(task)
     ours = skillcell_loo(data, n_jobs=2)
     ours_1 = skillcell_loo(data, n_jobs=1)
+    # Folds start from the all-data fit, which saw the held-out demo: only converged folds
+    # are free of it. Cold folds (from zeros) must give the same CR.
+    ours_cold = skillcell_loo(data, n_jobs=2, warm_start=False)
     peer = crfsuite_loo(data)
     return {
         "task": task,
@@ -114,6 +125,8 @@ def run(task: str) -> dict:
         "ratio": peer["seconds"] / ours["seconds"],
         "ratio_1thread": peer["seconds"] / ours_1["seconds"],
         "skillcell_cr": ours["cr"],
+        "skillcell_cold_start_cr": ours_cold["cr"],
+        "skillcell_cold_start_s": ours_cold["seconds"],
         "crfsuite_cr": peer["cr"],
         "skillcell_fold_s": float(np.mean(ours["fold_seconds"])),
         "crfsuite_fold_s": float(np.mean(peer["fold_seconds"])),

@@ -238,7 +238,7 @@ def _add_from_edges(counts, edges, valid, banded):
                 counts[i, k] += edges[k, i] if banded else edges[i, k]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _mul_sum(a, b, out):
     """out = a * b elementwise; returns sum(out). Four partial sums: the per-step reductions
     sit on the recursion's critical path, and a single accumulator serializes them."""
@@ -267,7 +267,7 @@ def _mul_sum(a, b, out):
     return (s0 + s1) + (s2 + s3)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _scale(a, factor):
     for j in range(a.shape[0]):
         a[j] *= factor
@@ -504,6 +504,21 @@ def _scaled_sequence(
     return log_z
 
 
+@njit(cache=True, nogil=True)
+def _fill_log_moves(log_m, trans_w, obs_trans_w, valid, symbols, row):
+    """Log-potentials of the moves into step ``row`` (log-space fallback)."""
+    for i in range(log_m.shape[0]):
+        for k in range(log_m.shape[1]):
+            if not valid[i, k]:
+                log_m[i, k] = -np.inf
+                continue
+            v = trans_w[i, k]
+            if obs_trans_w.shape[0] > 0:
+                for f in range(symbols.shape[1]):
+                    v += obs_trans_w[symbols[row, f], i, k]
+            log_m[i, k] = v
+
+
 @njit(cache=True, nogil=True, fastmath=False)
 def _log_space_sequence(
     t0,
@@ -548,15 +563,6 @@ def _log_space_sequence(
     # Transition log-potentials of step t (into t), rebuilt per step: memory O(S·K).
     log_m = np.empty((n_states, n_succ))
 
-    def fill_log_m(t):
-        for i in range(n_states):
-            for k in range(n_succ):
-                v = trans_w[i, k] if valid[i, k] else -np.inf
-                if has_obs_trans and valid[i, k]:
-                    for f in range(n_features):
-                        v += obs_trans_w[symbols[t0 + t, f], i, k]
-                log_m[i, k] = v
-
     log_alpha = np.full((n_steps, n_states), -np.inf)
     log_beta = np.full((n_steps, n_states), -np.inf)
     peak = np.empty(n_states)
@@ -565,7 +571,7 @@ def _log_space_sequence(
         if j == 0 or not force_start:
             log_alpha[0, j] = log_psi[0, j]
     for t in range(1, n_steps):
-        fill_log_m(t)
+        _fill_log_moves(log_m, trans_w, obs_trans_w, valid, symbols, t0 + t)
         peak[:] = -np.inf
         total[:] = 0.0
         for i in range(n_states):
@@ -586,7 +592,7 @@ def _log_space_sequence(
         if j == n_states - 1 or not force_end:
             log_beta[last, j] = 0.0
     for t in range(last, 0, -1):
-        fill_log_m(t)
+        _fill_log_moves(log_m, trans_w, obs_trans_w, valid, symbols, t0 + t)
         for i in range(n_states):
             m = -np.inf
             for k in range(n_succ):
@@ -627,7 +633,7 @@ def _log_space_sequence(
                 for u in range(n_cont):
                     cont_counts[u, j] += continuous[row, u] * g
         if want_counts and t > 0:
-            fill_log_m(t)
+            _fill_log_moves(log_m, trans_w, obs_trans_w, valid, symbols, t0 + t)
             for i in range(n_states):
                 for k in range(n_succ):
                     j = (i + k if banded else k) if valid[i, k] else -1
