@@ -46,6 +46,7 @@ KEYS = Keys.for_cell("cell1")
 NOT_TRACKERS = ("operator1", "viewer1", "robot-driver")
 NOT_OPERATORS = ("viewer1", "tracker1", "robot-driver")
 NOT_DRIVERS = ("operator1", "viewer1", "tracker1")
+NO_REPLY = dict.fromkeys(NOT_OPERATORS, 0)
 END_KINDS = ("execution.finished", "execution.stopped", "execution.failed")
 
 
@@ -109,6 +110,8 @@ class Cell:
         self.service: subprocess.Popen | None = None
         self.robot: subprocess.Popen | None = None
         self.observer = Observer()
+        self.kept_demo = 0
+        self.client: ServiceClient
 
     def toml(self, device: str) -> Path:
         return self.deployment.etc / f"{device}-mtls.toml"
@@ -118,27 +121,36 @@ class Cell:
         command = skillcell(*args, "--config", str(self.toml(device)))
         return subprocess.run(command, capture_output=True, text=True, timeout=timeout)
 
-    def run_all(
-        self, devices: tuple[str, ...], *args: str
-    ) -> dict[str, subprocess.CompletedProcess]:
-        """The same command as several devices at once."""
-        running = {
-            d: subprocess.Popen(
-                skillcell(*args, "--config", str(self.toml(d))),
+    def run_together(self, *commands: tuple[str, ...]) -> list[subprocess.CompletedProcess]:
+        """Several client commands at once, each ``(device, *args)``; results in order."""
+        running = [
+            subprocess.Popen(
+                skillcell(*args, "--config", str(self.toml(device))),
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 text=True,
             )
-            for d in devices
-        }
-        done = {}
-        for device, process in running.items():
+            for device, *args in commands
+        ]
+        done = []
+        for process in running:
             try:
-                out, err = process.communicate(timeout=60)
+                out, err = process.communicate(timeout=90)
             finally:
                 stop(process)
-            done[device] = subprocess.CompletedProcess(process.args, process.returncode, out, err)
+            done.append(subprocess.CompletedProcess(process.args, process.returncode, out, err))
         return done
+
+    def replies(self, devices: tuple[str, ...], selector: str, payload: bytes = b"") -> dict:
+        """How many replies each device's raw session gets to one query (all at once)."""
+        action = f"get:{selector}" + (f"@{payload.hex()}" if payload else "")
+        with probes() as running:
+            asked = {d: Probe(device_probe(self, d, [action])) for d in devices}
+            running.extend(asked.values())
+            for device, probe in asked.items():
+                assert probe.wait_exit(30) == 0, probe.output()
+                assert probe.named("connected"), (device, probe.output())
+            return {d: sum(e["replies"] for e in p.named("get_done")) for d, p in asked.items()}
 
     def start_robot(self) -> None:
         if self.robot is not None and self.robot.poll() is None:
@@ -181,6 +193,8 @@ def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
     store = Store(deployment.data / "skillcell.sqlite")
     store_skill(store, "paint", 200)
     store_skill(store, "keep", 120)
+    demo_id = store.create_demo("keep", "wand", note="kept for the delete test")
+    store.finish_demo(demo_id, "discarded", 0, 0.0, {})
     store.close()
     # The example service TOML as is, except: no browser preview in tests, full speed.
     service_toml = deployment.config(
@@ -188,6 +202,7 @@ def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
         **{"[preview]\n": "[robot]\nspeed_scale = 1.0\n\n[preview]\nenabled = false\n"},
     )
     cell = Cell(deployment, service_toml, root)
+    cell.kept_demo = demo_id
     log = root / "service.log"
     cell.service = subprocess.Popen(
         skillcell("serve", "--config", str(service_toml)), stdout=log.open("w"),
@@ -255,8 +270,10 @@ def test_only_trackers_inject_tracker_samples(cell: Cell) -> None:
 
 def test_sim_tracker_records_as_a_tracker_and_not_as_a_viewer(cell: Cell) -> None:
     args = ("sim-tracker", "--task", "painting", "--demos", "1", "--speed", "25", "--json")
-    denied = cell.run("viewer1", *args, "--skill", "by_viewer", "--timeout", "3")
-    allowed = cell.run("tracker1", *args, "--skill", "by_tracker")
+    denied, allowed = cell.run_together(
+        ("viewer1", *args, "--skill", "by_viewer", "--timeout", "3"),
+        ("tracker1", *args, "--skill", "by_tracker"),
+    )
     assert allowed.returncode == 0, allowed.stderr
     assert denied.returncode != 0
     assert "no reply" in denied.stderr
@@ -300,11 +317,10 @@ def test_only_operators_execute_skills(cell: Cell) -> None:
     cell.start_robot()
     setpoints, events = cell.observer.counts()
     executions = cell.executor_details()["executions"]
-    denied = cell.run_all(NOT_OPERATORS, "execute", "paint", "--timeout", "3")
-    for device, result in denied.items():
-        assert result.returncode != 0, (device, result.stdout)
-        assert "no reply" in result.stderr, (device, result.stderr)
-    time.sleep(0.5)
+    request = pb.ExecuteRequest(skill="paint").SerializeToString()
+    assert cell.replies(NOT_OPERATORS, KEYS.execute("paint"), request) == NO_REPLY
+    as_viewer = cell.run("viewer1", "execute", "paint", "--timeout", "3")
+    assert as_viewer.returncode != 0 and "no reply" in as_viewer.stderr, as_viewer.stderr
     # The requests never reached the executor: nothing planned, nothing streamed.
     assert cell.executor_details()["executions"] == executions
     assert not [k for k in cell.observer.event_kinds(events) if k.startswith("execution")]
@@ -318,20 +334,27 @@ def test_only_operators_execute_skills(cell: Cell) -> None:
 
 
 def test_only_operators_delete_skills(cell: Cell) -> None:
-    denied = cell.run_all(
-        NOT_OPERATORS, "skills", "delete", "keep", "--version", "1", "--timeout", "3"
+    assert cell.replies(NOT_OPERATORS, f"{KEYS.skill('keep')}?delete=1") == NO_REPLY
+    as_viewer, listing = cell.run_together(
+        ("viewer1", "skills", "delete", "keep", "--version", "1", "--timeout", "3"),
+        ("viewer1", "skills", "list", "--json"),
     )
-    for device, result in denied.items():
-        assert result.returncode != 0, (device, result.stdout)
-        assert "no reply" in result.stderr, (device, result.stderr)
+    assert as_viewer.returncode != 0 and "no reply" in as_viewer.stderr, as_viewer.stderr
     names = {s.name for s in cell.client.query(KEYS.skills, pb.SkillList).skills}
     assert "keep" in names
     # Reading one skill goes with deleting it (same key): viewers get the list only.
-    viewer = cell.run("viewer1", "skills", "show", "keep", "--timeout", "3")
-    listing = cell.run("viewer1", "skills", "list", "--json")
-    assert viewer.returncode != 0 and "no reply" in viewer.stderr
-    assert listing.returncode == 0 and "keep" in listing.stdout
+    assert listing.returncode == 0 and "keep" in listing.stdout, listing.stderr
+    assert cell.replies(("viewer1",), KEYS.skill("keep")) == {"viewer1": 0}
     allowed = cell.run("operator1", "skills", "delete", "keep", "--version", "1")
     assert allowed.returncode == 0, allowed.stderr
     names = {s.name for s in cell.client.query(KEYS.skills, pb.SkillList).skills}
     assert "keep" not in names
+
+
+def test_only_operators_delete_demos(cell: Cell) -> None:
+    demo = str(cell.kept_demo)
+    assert cell.replies(NOT_OPERATORS, f"{KEYS.demos}?delete={demo}") == NO_REPLY
+    assert cell.kept_demo in {d.id for d in cell.client.query(KEYS.demos, pb.DemoList).demos}
+    allowed = cell.run("operator1", "demos", "delete", demo)
+    assert allowed.returncode == 0, allowed.stderr
+    assert cell.kept_demo not in {d.id for d in cell.client.query(KEYS.demos, pb.DemoList).demos}
