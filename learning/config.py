@@ -36,10 +36,12 @@ class LearnConfig:
         Samples between neighbouring observations used as context (k × step).
     continuous : bool
         Add the normalized features as continuous CRF state features (Vail et al.). On by
-        default: with symbols alone the CRF loses track of the stroke in the periodic peening
-        motion (an unseen state–symbol pair weighs 0 there, where the HMM's emission
-        probability for it is near 0); the continuous position pins the progress
-        (seed 0, pos+vel: peening 74.0 → 97.6 %, painting 94.4 → 96.0 %).
+        default: the continuous position pins the progress through a repetitive motion, where
+        an unseen state–symbol pair only weighs 0 for the CRF (the HMM's emission probability
+        for it is near 0). Seed 0, pos+vel, leave-one-out CR: painting 95.8 → 96.5 %,
+        peening 96.9 → 98.5 % (with l2 = 1 the plain CRF lost track of the peening strokes in
+        some demos, 74 % → 97.6 %), at about 1.5–4× the CRF training time. Neighbouring-sample
+        symbols (``context=1``) gave less (96.2 / 97.2 %) at more cost, so they stay off.
     observation_transitions : bool
         Observation-dependent CRF transition features.
     l2 : float or None
