@@ -84,6 +84,9 @@ def dtw(query: np.ndarray, reference: np.ndarray, *, band: float | None = None) 
         raise ValueError(f"dimension mismatch: query {a.shape[1]}, reference {b.shape[1]}")
     if a.shape[0] == 0 or b.shape[0] == 0:
         raise ValueError("DTW needs non-empty sequences")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        # NaN costs compare false: the kernel would return an arbitrary path, not an error.
+        raise ValueError("DTW needs finite values (NaN or inf in a sequence)")
     n, m = a.shape[0], b.shape[0]
     if band is None:
         width = max(n, m)

@@ -178,8 +178,8 @@ def common_events(events: Sequence[TransitionEvents], time_band: float) -> np.nd
             tokens = tokens[pairs_a]
             # Consensus time: mean over the members so far.
             times = (times[pairs_a] * step + events[other].times[pairs_b]) / (step + 1)
-            if tokens.shape[0] < best_key[0]:
-                break  # cannot beat the best already found
+            if tokens.shape[0] < best_key[0] or tokens.shape[0] == 0:
+                break  # cannot beat the best already found (nothing common is the fallback)
         else:
             key = (int(tokens.shape[0]), gain)
             if key > best_key:

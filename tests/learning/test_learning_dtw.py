@@ -77,3 +77,11 @@ def test_aligned_rms_ignores_timing_and_measures_offset():
     shifted = aligned_rms(query + np.array([0.003, 0.004]), reference, band=None)
     # A 5 mm offset: the part along the path is absorbed by the alignment, the rest stays.
     assert 0.003 < shifted <= 0.0051
+
+
+def test_non_finite_values_are_rejected():
+    x = np.zeros((5, 2))
+    y = np.zeros((5, 2))
+    y[2, 1] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        dtw(x, y)
