@@ -26,6 +26,10 @@ from robot.resample import densify
 from robot.timing import Slowdown, TimedReference, TimingError, time_parametrize
 
 MAX_SPEED_SCALE = 4.0
+#: IK converged to ~machine precision along a path: the time parametrization differentiates the
+#: joint path three times, and solver noise of 1e-7 rad at 10 ms spacing already reads as
+#: 0.1 rad/s³ of jerk (one more Levenberg–Marquardt step per waypoint costs ~10 µs).
+PATH_IK_OPTIONS = IKOptions(position_tolerance=1e-10, orientation_tolerance=1e-9)
 
 
 @dataclass(frozen=True)
@@ -227,7 +231,7 @@ def plan_motion(
     if problem is not None:
         return problem
     q0 = arm.home.copy() if q_start is None else np.asarray(q_start, dtype=float)
-    solver = IKSolver(arm, limits, ik_options, mode)
+    solver = IKSolver(arm, limits, ik_options or PATH_IK_OPTIONS, mode)
     dense = densify(trajectory.times, trajectory.positions, trajectory.orientations, max_step)
     targets = calibration.tcp_targets(dense.positions, dense.orientations)
     path = PathIKSolver(solver, path_options).solve(targets, q0, mode)
