@@ -33,6 +33,7 @@ from robot.calibration import CellCalibration
 from robot.ik import IKOptions, IKSolver
 from robot.model import RobotModel
 from robot.path_ik import PathIKSolver
+from robot.plan import PATH_IK_OPTIONS
 
 
 def _poses(robot: RobotModel, solver: IKSolver, n: int, seed: int):
@@ -160,6 +161,12 @@ def painting_path() -> dict:
             return {"error": f"painting path failed: {result.reason}"}
         q = result.q
         max_p, max_r = max(max_p, result.position_error), max(max_r, result.orientation_error)
+    # plan_motion solves paths to ~machine precision (PATH_IK_OPTIONS): one more step each.
+    tight, tight_times, q = IKSolver(robot, options=PATH_IK_OPTIONS, mode="5d"), [], q0
+    for target in targets:
+        t0 = time.perf_counter()
+        q = tight.solve(target, q).q
+        tight_times.append(time.perf_counter() - t0)
     t0 = time.perf_counter()
     whole = path_solver.solve(targets, robot.home)
     whole_s = time.perf_counter() - t0
@@ -172,6 +179,7 @@ def painting_path() -> dict:
         "warm_mean_ms_per_waypoint": float(np.mean(t)),
         "max_position_error_mm": max_p * 1e3,
         "max_tool_axis_error_deg": math.degrees(max_r),
+        "warm_median_ms_per_waypoint_plan_tolerance": float(np.median(tight_times) * 1e3),
         "whole_path_solve_s": whole_s,
         "whole_path_note": "start selection + 2 candidate paths + checks (PathIKSolver.solve)",
         "whole_path_ok": not hasattr(whole, "kind"),
