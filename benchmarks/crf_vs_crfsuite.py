@@ -163,6 +163,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['skillcell_iterations']:>6.1f}/{r['crfsuite_iterations']:<7.1f} "
             f"{100 * r['skillcell_cr']:>9.2f} {100 * r['crfsuite_cr']:>8.2f}"
         )
+    for r in rows:
+        print(
+            f"{r['task']}: cold-start folds (no warm start) CR "
+            f"{100 * r['skillcell_cold_start_cr']:.2f} % in {r['skillcell_cold_start_s']:.2f} s"
+        )
     print(
         "\nskillcell iterations are per warm-started fold; the all-data fit they start from "
         "took "
