@@ -264,6 +264,13 @@ class MultidimensionalHMM:
             if self.force_end:
                 ends = data.starts[1:] - 1
                 labels[ends] = self.n_states - 1
+            for n, (lo, hi) in enumerate(zip(data.starts[:-1], data.starts[1:], strict=True)):
+                # A sequence shorter than the chain cannot be split into left-right moves.
+                if np.any(np.diff(labels[lo:hi]) > self.max_jump):
+                    raise ValueError(
+                        f"sequence {n} has {hi - lo} samples: too short for {self.n_states} "
+                        f"left-right states with jumps of at most {self.max_jump}"
+                    )
             self._set_from_counts(data.n_symbols, *self._counts_from_labels(data, labels))
         self.history_: list[float] = []
         self.log_likelihoods_: list[float] = []
