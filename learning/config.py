@@ -134,12 +134,23 @@ class LearnConfig:
 
 
 _FIELD_TYPES: dict[str, str] = {
-    "features": "str", "decode": "str",
-    "n_symbols": "int", "n_keypoint_clusters": "int", "context": "int", "context_step": "int",
-    "crf_max_iter": "int", "n_jobs": "int", "points_per_segment": "int",
-    "min_dwell_s": "float", "keypoint_time_band": "float", "velocity_window_s": "float",
-    "l2": "float?", "dtw_band": "float?",
-    "continuous": "bool", "observation_transitions": "bool", "run_hmm": "bool",
+    "features": "str",
+    "decode": "str",
+    "n_symbols": "int",
+    "n_keypoint_clusters": "int",
+    "context": "int",
+    "context_step": "int",
+    "crf_max_iter": "int",
+    "n_jobs": "int",
+    "points_per_segment": "int",
+    "min_dwell_s": "float",
+    "keypoint_time_band": "float",
+    "velocity_window_s": "float",
+    "l2": "float?",
+    "dtw_band": "float?",
+    "continuous": "bool",
+    "observation_transitions": "bool",
+    "run_hmm": "bool",
 }
 # Sizes far beyond any use (the paper: 16-32 symbols, 4-32 clusters) that would only exhaust
 # memory or threads.
