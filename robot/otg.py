@@ -5,8 +5,9 @@ acceleration = the last setpoint), sets a target each cycle, calls ``Ruckig.upda
 the output state as the next :class:`Setpoint`.
 
 Phases: ``approach`` (time-optimal state-to-state to the path start, at a fraction of the limits),
-``skill`` (each cycle the target is the joint reference one cycle ahead — position, velocity and
-acceleration — with ``minimum_duration = dt``, so a feasible reference is tracked exactly),
+``skill`` (each cycle the target is the joint reference a few milliseconds ahead — position,
+velocity and acceleration — with ``minimum_duration`` = that horizon, so a feasible reference is
+tracked almost exactly),
 ``stopping`` (velocity control to zero: a jerk-limited stop from any state), ``done``.
 Pause/resume and speed changes move a time-scale factor σ with its own jerk-limited 1-D profile,
 so the tool slows down and speeds up *along the path*.
@@ -129,6 +130,9 @@ class SetpointStream:
     approach_fraction : float
         Share of the velocity, acceleration and jerk limits used by the approach.
     time_scale_limits : TimeScaleLimits, optional
+    tracking_horizon_s : float
+        How far ahead on the reference each cycle's ruckig target lies (rounded to whole
+        cycles, at least one).
     """
 
     def __init__(
@@ -139,12 +143,14 @@ class SetpointStream:
         qd_current: np.ndarray | None = None,
         approach_fraction: float = 0.5,
         time_scale_limits: TimeScaleLimits | None = None,
+        tracking_horizon_s: float = 0.002,
     ) -> None:
         n = limits.n_joints
         self.reference = reference
         self.limits = limits
         self.rate_hz = reference.rate_hz
         self.dt = 1.0 / reference.rate_hz
+        self._horizon = max(1, round(tracking_horizon_s * reference.rate_hz)) * self.dt
         self._n = n
         self._otg = Ruckig(n, self.dt)
         self._inp = InputParameter(n)
@@ -302,12 +308,14 @@ class SetpointStream:
         self._tau = min(self._duration, self._tau + sigma * self.dt)
         ref = self.reference
         q, qd, qdd = self._target_q, self._target_qd, self._target_qdd
+        if self._tau >= self._duration:
+            self._inp.minimum_duration = None  # the final rest state: arrive and finish
         _reference_target(
             ref.q,
             ref.qd,
             ref.qdd,
             ref.rate_hz,
-            self._tau,
+            min(self._duration, self._tau + sigma * (self._horizon - self.dt)),
             sigma,
             so.new_velocity[0],
             self._lower,
@@ -337,7 +345,11 @@ class SetpointStream:
     def _configure_tracking(self) -> None:
         inp = self._inp
         inp.control_interface = ControlInterface.Position
-        inp.minimum_duration = self.dt  # reach the reference state exactly one cycle ahead
+        # Reach the reference state a short horizon ahead (2 ms: one cycle at 500 Hz, two at
+        # 1 kHz) in exactly that time: on a smooth, feasible reference this reproduces it. One
+        # cycle at 1 kHz is too short: numeric mismatches of 1e-12 rad then need jerk ∝ error/dt³,
+        # saturate it, and the setpoints drift off the path (measured: 0.05 rad).
+        inp.minimum_duration = self._horizon
         self._set_limits(self._full)
         si = self._sigma_inp
         si.current_position, si.current_velocity, si.current_acceleration = (

@@ -243,3 +243,15 @@ def test_a_plan_whose_stop_would_overshoot_a_position_limit_is_rejected(ur5, sho
     assert isinstance(
         plan_motion(_trajectory(500), ur5, limits=roomy, q_start=short_plan.q_start), MotionPlan
     )
+
+
+def test_one_kilohertz_stream_tracks_the_reference_within_limits(ur5):
+    plan = plan_motion(_trajectory(700), ur5, rate_hz=1000.0)
+    assert isinstance(plan, MotionPlan), plan
+    setpoints = _run(plan.stream())
+    _assert_within_limits(np.array([sp.q for sp in setpoints]), plan.limits, 1e-3)
+    skill = [sp for sp in setpoints if sp.phase in (Phase.SKILL, Phase.DONE)]
+    reference = plan.timing.spline(np.array([sp.reference_time for sp in skill]))
+    # One-cycle targets at 1 kHz drift off by centiradians; the 2 ms horizon keeps it exact.
+    assert np.max(np.abs(np.array([sp.q for sp in skill]) - reference)) < 1e-6
+    assert setpoints[-1].time == pytest.approx(plan.duration, abs=0.01)
