@@ -308,8 +308,6 @@ class SetpointStream:
         self._tau = min(self._duration, self._tau + sigma * self.dt)
         ref = self.reference
         q, qd, qdd = self._target_q, self._target_qd, self._target_qdd
-        if self._tau >= self._duration:
-            self._inp.minimum_duration = None  # the final rest state: arrive and finish
         _reference_target(
             ref.q,
             ref.qd,
