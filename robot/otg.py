@@ -76,6 +76,11 @@ class Setpoint:
     def ok(self) -> bool:
         return not self.error
 
+    @property
+    def at_rest(self) -> bool:
+        """Velocity and acceleration are (numerically) zero, e.g. held by a pause."""
+        return float(np.max(np.abs(self.qd))) < 1e-9 and float(np.max(np.abs(self.qdd))) < 1e-7
+
 
 @dataclass(frozen=True)
 class Ack:

@@ -158,7 +158,7 @@ def test_pause_holds_on_the_path_and_resume_finishes(short_plan):
     assert all(sp.paused for sp in hold)
     spread = np.ptp(np.array([sp.q for sp in hold]), axis=0)
     assert np.max(spread) < 1e-9
-    assert np.max(np.abs(held[0].qd)) < 1e-9
+    assert held[0].at_rest and held[0].paused
     assert 0.0 < held[0].progress < 1.0
     # The hold point is on the taught path: FK equals the reference at the held reference time.
     reference_q = short_plan.timing.spline(held[0].reference_time)

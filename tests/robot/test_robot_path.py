@@ -165,3 +165,19 @@ def test_calibration_and_limits_round_trip_through_dicts(ur5):
         JointLimits.from_dict({"speed": 1.0}, ur5)
     with pytest.raises(ValueError, match="positive"):
         JointLimits.for_robot(ur5, jerk=-1.0)
+
+
+@pytest.mark.parametrize("name", ["ur5", "ur10", "panda", "kinova"])
+def test_default_calibration_reaches_both_synthetic_tasks_comfortably(name):
+    calibration = CellCalibration.default(name)
+    robot = RobotModel.load(name, calibration.flange_T_tcp.to_se3())
+    # Every other sample (50 Hz): twice the per-sample jump bound, same joint speed.
+    solver = PathIKSolver(IKSolver(robot, mode="5d"), PathIKOptions(max_joint_step=0.2))
+    for task in ("painting", "peening"):
+        intended = generate(task, n_demos=1).intended
+        every = slice(None, None, 2)
+        targets = calibration.tcp_targets(intended.positions[every], intended.orientations[every])
+        path = solver.solve(targets, robot.home)
+        assert isinstance(path, JointPath), f"{name} {task}: {path}"
+        assert path.manipulability.min() > 0.01, f"{name} {task} near a singularity"
+        assert path.limit_distance > 0.1, f"{name} {task} close to a joint limit"
