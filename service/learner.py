@@ -40,14 +40,34 @@ def progress_details(progress: object) -> dict[str, str]:
     return {"message": str(progress)}
 
 
+def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thread:
+    """Exit this process as soon as ``parent_pid`` is no longer its parent.
+
+    A SIGKILLed service cannot kill its workers; without this an orphaned worker would learn
+    on for minutes (and a crash loop would pile them up on the CPUs).
+    """
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(interval_s)
+        os._exit(3)
+
+    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    thread.start()
+    return thread
+
+
 def learn_worker(
     db_path: str,
     demo_ids: list[int],
     config: LearnConfig,
     nice: int,
     results: Any,
+    parent_pid: int | None = None,
 ) -> None:
     """Worker process body: load demos, learn, send ("progress", dict) … ("result", Skill)."""
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     try:
         if nice:
             os.nice(nice)
@@ -250,7 +270,8 @@ class Learner:
         process = self._mp.Process(
             target=learn_worker,
             args=(
-                str(self._ctx.store.path), job.demo_ids, job.config, self._settings.nice, results
+                str(self._ctx.store.path), job.demo_ids, job.config, self._settings.nice, results,
+                os.getpid(),
             ),
             name=f"skillcell-learn-{job.skill}",
             daemon=True,
