@@ -94,24 +94,25 @@ class Preview:
         self.robot = robot
         self.calibration = calibration or CellCalibration.default(robot.name)
         self._process, zmq_url, self.url = _start_server(host, port)
-        try:
+        self._lock = threading.Lock()  # meshcat's socket and the visualizer's data: one user
+        self._closed = threading.Event()
+        self._wake = threading.Event()
+        self._slot: np.ndarray | None = None
+        self._period = 1.0 / follow_rate_hz
+        self.follow_drawn = 0  # redraws made by follow (for tests and diagnostics)
+        self._thread: threading.Thread | None = None
+        try:  # from here on, any failure must not leave the server process behind
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
                 self.viewer = meshcat.Visualizer(zmq_url=zmq_url)
             self._viz = MeshcatVisualizer(robot.model, None, robot.visual_model)
             self._viz.initViewer(viewer=self.viewer)
             self._viz.loadViewerModel(rootNodeName="robot")
+            self._q = np.array(robot.home)
+            self._viz.display(self._q)
+            self._frame_camera()
         except Exception:
             self.close()
             raise
-        self._lock = threading.Lock()  # meshcat's socket and the visualizer's data: one user
-        self._q = np.array(robot.home)
-        self._viz.display(self._q)
-        self._frame_camera()
-        self._period = 1.0 / follow_rate_hz
-        self._slot: np.ndarray | None = None
-        self._wake = threading.Event()
-        self._closed = threading.Event()
-        self.follow_drawn = 0  # redraws made by follow (for tests and diagnostics)
         self._thread = threading.Thread(
             target=self._follow_loop, name="preview-follow", daemon=True
         )
@@ -208,9 +209,9 @@ class Preview:
 
     def close(self) -> None:
         """Stop the follow thread and the server process."""
-        if hasattr(self, "_closed"):
-            self._closed.set()
-            self._wake.set()
+        self._closed.set()
+        self._wake.set()
+        if self._thread is not None:
             self._thread.join(timeout=2.0)
         process = getattr(self, "_process", None)
         if process is not None and process.poll() is None:
@@ -295,6 +296,7 @@ def _start_server(host: str, port: int | None) -> tuple[subprocess.Popen, str, s
             raise PreviewError(f"meshcat server exited ({process.returncode}): {error.strip()}")
         if time.monotonic() > deadline:
             process.kill()
+            process.wait(timeout=5.0)
             raise PreviewError("meshcat server did not report its address within 30 s")
     # Keep draining the server's output so it never blocks on a full pipe.
     threading.Thread(target=_drain, args=(process.stdout,), daemon=True).start()
