@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import queue
 import subprocess
 import sys
 import tempfile
@@ -281,32 +282,36 @@ def _start_server(host: str, port: int | None) -> tuple[subprocess.Popen, str, s
     process = subprocess.Popen(
         args, stdout=subprocess.PIPE, stderr=errors, env=env, start_new_session=True
     )
+    lines: queue.Queue[str] = queue.Queue()
+    # A reader thread: the wait for the address must time out even if the server hangs; it
+    # then keeps draining the output so the server never blocks on a full pipe.
+    threading.Thread(target=_read_lines, args=(process.stdout, lines), daemon=True).start()
     zmq_url = web_url = ""
     deadline = time.monotonic() + 30.0
-    assert process.stdout is not None
     while not (zmq_url and web_url):
-        line = process.stdout.readline().decode()
+        try:
+            line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+        except queue.Empty:
+            process.kill()
+            process.wait(timeout=5.0)
+            raise PreviewError("meshcat server did not report its address within 30 s") from None
         if line.startswith("zmq_url="):
             zmq_url = line.strip().split("=", 1)[1]
         elif line.startswith("web_url="):
             web_url = line.strip().split("=", 1)[1]
-        elif not line and process.poll() is not None:
+        elif not line:  # end of output: the server exited
+            process.wait(timeout=5.0)
             errors.seek(0)
             error = errors.read().decode(errors="replace")
             raise PreviewError(f"meshcat server exited ({process.returncode}): {error.strip()}")
-        if time.monotonic() > deadline:
-            process.kill()
-            process.wait(timeout=5.0)
-            raise PreviewError("meshcat server did not report its address within 30 s")
-    # Keep draining the server's output so it never blocks on a full pipe.
-    threading.Thread(target=_drain, args=(process.stdout,), daemon=True).start()
     return process, zmq_url, web_url
 
 
-def _drain(stream) -> None:  # type: ignore[no-untyped-def]
+def _read_lines(stream, lines: queue.Queue[str]) -> None:  # type: ignore[no-untyped-def]
     with contextlib.suppress(Exception):
-        while stream.read(4096):
-            pass
+        for raw in iter(stream.readline, b""):
+            lines.put(raw.decode(errors="replace"))
+    lines.put("")  # end of output
 
 
 def _tube(
