@@ -24,12 +24,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import signal
+import sqlite3
 import sys
 import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib import metadata
+from pathlib import Path
 from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import zenoh
@@ -344,9 +346,12 @@ class Service:
         """Serve until :meth:`request_stop`; return an exit status."""
         keys = self.config.keys
         data_dir = self.config.data_dir
-        data_dir.mkdir(parents=True, exist_ok=True)
-        store = Store(data_dir / "skillcell.sqlite")
-        interrupted = store.recover_interrupted()
+        store = self._open_store(data_dir)
+        try:
+            interrupted = store.recover_interrupted()
+        except sqlite3.Error as exc:
+            store.close()
+            raise StartupError(f"cannot use the store in {data_dir}: {exc}") from exc
         conf = service_config(
             self.config.zenoh, listen=self.listen_override, connect=self.connect_override
         )
@@ -393,6 +398,15 @@ class Service:
                 events.close()
                 store.close()
         return 0
+
+    @staticmethod
+    def _open_store(data_dir: Path) -> Store:
+        """The store in ``data_dir``; StartupError (a message, no traceback) if unusable."""
+        try:
+            data_dir.mkdir(parents=True, exist_ok=True)
+            return Store(data_dir / "skillcell.sqlite")
+        except (OSError, sqlite3.Error) as exc:
+            raise StartupError(f"cannot use the data folder {data_dir}: {exc}") from exc
 
     def _start_components(self, ctx: ServiceContext) -> None:
         factories = self._factories
