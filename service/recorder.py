@@ -2,11 +2,15 @@
 
 ``<prefix>/demos/record`` (RecordRequest START / STOP / DISCARD for a skill and tool) opens and
 closes a recording; while one is open, the tool's samples from ``<prefix>/tracker/<tool>/pose``
-are validated and appended to the store. Zenoh queues the samples in its own FIFO channel and the
-record queryable's callback queues the commands; one writer thread drains both (no callback
-touches SQLite). A STOP is handled after every sample that arrived before it. Samples reach
-disk every ``recorder.flush_interval_s`` or ``recorder.flush_samples`` samples, one transaction
-per batch.
+are validated and appended to the store.
+
+Zenoh queues the samples in its own FIFO channel and the record queryable's callback queues the
+commands; one writer thread owns the recording state and drains both (no callback touches
+SQLite). The writer blocks on the command queue between rounds (every ``flush_interval_s`` while
+something records, rarely when nothing does) and each round takes what the FIFO holds: raw
+payloads only, per sample. The round's samples are then decoded and checked together by the
+compiled passes of :mod:`service.tracker_batch` and written in one transaction, one packed block
+per demo. A command is handled after every sample that was queued before it.
 """
 
 from __future__ import annotations
@@ -20,36 +24,34 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import zenoh
 
 from proto import codec
 from proto import skillcell_pb2 as pb
 from proto.keys import InvalidNameError, check_name, check_skill_name
+from service import tracker_batch as tb
 from service.config import RecorderSection
 from service.events import RateLimiter
 from service.library import demo_message
 from service.node import ServiceError, bad_request
-from service.store import SampleBatch, SampleRow, Store
+from service.store import SampleBatch, SampleBlock, Store
 
 if TYPE_CHECKING:
     from service.node import Request, ServiceContext
 
 MAX_GAPS_LISTED = 50
 FIFO_CAPACITY = 1 << 16
-DRAIN_BURST = 2000       # samples taken from the FIFO before looking at commands again
-IDLE_POLL_S = 0.002      # how often an idle writer looks at the FIFO
+DRAIN_BURST = 4096       # samples taken from the FIFO per round while it has a backlog
+IDLE_WAIT_S = 0.5        # nothing records: the FIFO (ignored samples) is emptied this often
 DRAIN_BEFORE_STOP_S = 0.5  # at shutdown
 PROGRESS_INTERVAL_S = 1.0
 _STOP = object()
-
-
-@dataclass
-class SampleCheck:
-    """Validation of one tracker sample against the recording's history."""
-
-    row: SampleRow | None  # None when rejected
-    reason: str = ""       # rejection reason, or "" when valid
-    gap: float = 0.0       # seconds since the previous valid sample when it is a gap
+# Payload encodings read as protobuf TrackerSample without looking at the text.
+_FAST_ENCODINGS = (
+    zenoh.Encoding(codec.encoding_for(pb.TrackerSample)),
+    zenoh.Encoding.ZENOH_BYTES,
+)
 
 
 @dataclass
@@ -60,6 +62,7 @@ class Recording:
     skill: str
     tool: str
     limits: RecorderSection
+    slot: int = 0  # index of this recording in the writer's batches
     n_valid: int = 0
     first_time: float = math.nan
     last_time: float = math.nan
@@ -72,7 +75,6 @@ class Recording:
     gaps: list[tuple[float, float]] = field(default_factory=list)
     n_gaps: int = 0
     max_gap: float = 0.0
-    last_row: SampleRow | None = None  # the row accept() just kept
     # When the demo's counters/quality were last written (monotonic seconds).
     progress_written: float = 0.0
     # A STOP/DISCARD waiting for samples up to its end_time: (request, message, deadline).
@@ -86,66 +88,6 @@ class Recording:
     def duration(self) -> float:
         return 0.0 if self.n_valid == 0 else self.last_time - self.first_time
 
-    def check(self, sample: pb.TrackerSample) -> SampleCheck:
-        """Validate ``sample``; a valid one becomes the next row."""
-        t = sample.time
-        if not math.isfinite(t):
-            return SampleCheck(None, "non-finite time stamp")
-        if not sample.HasField("position"):
-            return SampleCheck(None, "missing position")
-        p = sample.position
-        x, y, z = p.x, p.y, p.z
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            return SampleCheck(None, "non-finite position")
-        if math.sqrt(x * x + y * y + z * z) >= self.limits.max_position_m:
-            return SampleCheck(
-                None, f"position beyond {self.limits.max_position_m:g} m (wrong units?)"
-            )
-        quat: tuple[Any, Any, Any, Any] = (None, None, None, None)
-        if sample.HasField("orientation"):
-            q = sample.orientation
-            norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
-            if not math.isfinite(norm):
-                return SampleCheck(None, "non-finite orientation")
-            if norm < 1e-3:
-                return SampleCheck(None, "zero quaternion")
-            quat = (q.x / norm, q.y / norm, q.z / norm, q.w / norm)
-        if self.n_valid:
-            dt = t - self.last_time
-            if dt == 0:
-                return SampleCheck(None, "duplicate time stamp")
-            if dt < 0:
-                return SampleCheck(None, "time stamp before the previous sample")
-        quality = sample.quality if sample.HasField("quality") else None
-        row = (self.demo_id, self.n_valid, t, x, y, z, *quat, quality)
-        gap = 0.0
-        if self.n_valid:
-            dt = t - self.last_time
-            if dt > self.limits.gap_factor / self.limits.nominal_rate_hz:
-                gap = dt
-        return SampleCheck(row, "", gap)
-
-    def accept(self, sample: pb.TrackerSample) -> str:
-        """Count and keep ``sample`` if valid; return the rejection reason or ""."""
-        self.n_received += 1
-        result = self.check(sample)
-        if result.row is None:
-            self.reject(result.reason)
-            return result.reason
-        if result.gap:
-            self.n_gaps += 1
-            self.max_gap = max(self.max_gap, result.gap)
-            if len(self.gaps) < MAX_GAPS_LISTED:
-                self.gaps.append((self.last_time, result.gap))
-        if result.row[6] is None:
-            self.n_missing_orientation += 1
-        if self.n_valid == 0:
-            self.first_time = sample.time
-        self.last_time = sample.time
-        self.n_valid += 1
-        self.last_row = result.row
-        return ""
-
     def reject(self, reason: str) -> None:
         self.reasons[reason] += 1
         if reason == "duplicate time stamp":
@@ -154,6 +96,21 @@ class Recording:
             self.n_out_of_order += 1
         else:
             self.n_invalid += 1
+
+    def keep(self, block: np.ndarray, gaps: list[tuple[float, float]]) -> SampleBlock:
+        """Count the valid, checked rows ``block`` (shape (n, 9)) and the gaps before them."""
+        if self.n_valid == 0:
+            self.first_time = float(block[0, tb.T])
+        self.last_time = float(block[-1, tb.T])
+        first_seq = self.n_valid
+        self.n_valid += block.shape[0]
+        self.n_missing_orientation += int(np.count_nonzero(np.isnan(block[:, tb.QW])))
+        for start, gap in gaps:
+            self.n_gaps += 1
+            self.max_gap = max(self.max_gap, gap)
+            if len(self.gaps) < MAX_GAPS_LISTED:
+                self.gaps.append((start, gap))
+        return SampleBlock(self.demo_id, first_seq, block)
 
     def quality(self, note: str = "") -> dict[str, Any]:
         """Fields of DemoQuality (proto JSON names)."""
@@ -171,6 +128,127 @@ class Recording:
         }
 
 
+@dataclass
+class PendingSamples:
+    """Samples taken from the FIFO, not yet checked: raw payloads in arrival order."""
+
+    slots: list[int] = field(default_factory=list)
+    payloads: list[bytes] = field(default_factory=list)
+    encodings: dict[int, str] = field(default_factory=dict)  # index → text, when not fast
+
+    def __len__(self) -> int:
+        return len(self.payloads)
+
+
+@dataclass
+class CheckedSamples:
+    """A batch after :func:`check_batch`: per-sample verdicts in arrival order."""
+
+    values: np.ndarray   # shape (n, 9): rows, quaternions normalized, NaN for absent
+    reasons: np.ndarray  # shape (n,), int8: tracker_batch reason codes, 0 = valid
+    previous: np.ndarray  # shape (n,): previous valid time for a sample after a gap, else NaN
+    errors: dict[int, str]  # index → decoder message for undecodable payloads
+
+
+def _fill_row(row: np.ndarray, sample: pb.TrackerSample) -> int:
+    """One decoded message into a batch row; its flags."""
+    row[:] = 0.0
+    row[tb.T] = sample.time
+    flags = 0
+    if sample.HasField("position"):
+        p = sample.position
+        row[tb.X], row[tb.Y], row[tb.Z] = p.x, p.y, p.z
+        flags |= tb.HAS_POSITION
+    if sample.HasField("orientation"):
+        q = sample.orientation
+        row[tb.QX], row[tb.QY], row[tb.QZ], row[tb.QW] = q.x, q.y, q.z, q.w
+        flags |= tb.HAS_ORIENTATION
+    if sample.HasField("quality"):
+        row[tb.QUALITY] = sample.quality
+        flags |= tb.HAS_QUALITY
+    return flags
+
+
+def check_batch(
+    pending: PendingSamples, recordings: list[Recording | None], limits: RecorderSection
+) -> CheckedSamples:
+    """Decode and check ``pending`` against each recording's history (advanced in place only
+    through the returned verdicts: see :meth:`Recorder._apply`)."""
+    n = len(pending)
+    lengths = np.fromiter(map(len, pending.payloads), dtype=np.int64, count=n)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
+    buffer = np.frombuffer(b"".join(pending.payloads), dtype=np.uint8)
+    values = np.empty((n, tb.N_COLUMNS))
+    flags = np.empty(n, dtype=np.uint8)
+    tb.decode_samples(buffer, offsets, values, flags)
+    errors: dict[int, str] = {}
+    fallback = set(pending.encodings) | set(np.flatnonzero(flags & tb.FALLBACK).tolist())
+    protobuf = _FAST_ENCODINGS[0]
+    for i in sorted(fallback):
+        encoding = pending.encodings.get(i, str(protobuf))
+        try:
+            sample = codec.decode(pending.payloads[i], encoding, pb.TrackerSample)
+        except codec.CodecError as exc:
+            flags[i] = tb.UNDECODABLE
+            errors[i] = str(exc)
+            continue
+        flags[i] = _fill_row(values[i], sample)
+    last_time = np.zeros(len(recordings))
+    n_valid = np.zeros(len(recordings), dtype=np.int64)
+    for slot, recording in enumerate(recordings):
+        if recording is not None and recording.n_valid:
+            last_time[slot], n_valid[slot] = recording.last_time, recording.n_valid
+    reasons = np.empty(n, dtype=np.int8)
+    previous = np.empty(n)
+    tb.check_samples(
+        values, flags, np.asarray(pending.slots, dtype=np.int64), last_time, n_valid,
+        float(limits.max_position_m), limits.gap_factor / limits.nominal_rate_hz,
+        reasons, previous,
+    )
+    return CheckedSamples(values, reasons, previous, errors)
+
+
+def record_batch(
+    pending: PendingSamples,
+    checked: CheckedSamples,
+    recordings: list[Recording | None],
+    limits: RecorderSection,
+) -> tuple[list[SampleBlock], list[tuple[Recording, str]]]:
+    """Count a checked batch into its recordings; the blocks of valid samples to write (one
+    per recording) and the rejections in arrival order (recording, reason for the Event)."""
+    slots = np.asarray(pending.slots, dtype=np.int64)
+    rejections: list[tuple[Recording, str]] = []
+    for i in np.flatnonzero(checked.reasons).tolist():
+        recording = recordings[slots[i]]
+        assert recording is not None
+        code = int(checked.reasons[i])
+        reason = tb.reason_text(code, limits.max_position_m)
+        recording.reject(reason)
+        if code == tb.UNDECODED:
+            reason = f"{reason}: {checked.errors[i]}"
+        rejections.append((recording, reason))
+    counts = np.bincount(slots, minlength=len(recordings))
+    valid = np.flatnonzero(checked.reasons == tb.VALID)
+    by_slot = valid[np.argsort(slots[valid], kind="stable")]
+    bounds = np.cumsum(np.bincount(slots[valid], minlength=len(recordings)))
+    blocks: list[SampleBlock] = []
+    for slot in np.flatnonzero(counts).tolist():
+        recording = recordings[slot]
+        assert recording is not None
+        recording.n_received += int(counts[slot])
+        rows = by_slot[(bounds[slot - 1] if slot else 0) : bounds[slot]]
+        if not rows.size:
+            continue
+        previous = checked.previous[rows]
+        gaps = [
+            (float(previous[j]), float(checked.values[rows[j], tb.T] - previous[j]))
+            for j in np.flatnonzero(~np.isnan(previous)).tolist()
+        ]
+        blocks.append(recording.keep(checked.values[rows], gaps))
+    return blocks, rejections
+
+
 class Recorder:
     """Component: the record queryable, the tracker subscriber and the writer thread."""
 
@@ -178,12 +256,16 @@ class Recorder:
 
     def __init__(self) -> None:
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._recordings: dict[str, Recording] = {}  # writer thread owns it
+        self._recordings: dict[str, Recording] = {}  # by tool; the writer thread owns it
+        self._by_key: dict[zenoh.KeyExpr, Recording] = {}  # by tracker key
+        self._slots: list[Recording | None] = []
         self._stopping: dict[str, Recording] = {}  # the ones waiting for in-flight samples
-        self._rows: list[SampleRow] = []  # accepted rows not yet on disk
-        self._dirty: dict[int, Recording] = {}  # recordings with rows since their last progress
+        self._pending = PendingSamples()
+        self._blocks: list[SampleBlock] = []  # checked samples not yet on disk
+        self._dirty: dict[int, Recording] = {}  # recordings with samples since their progress
         self._thread: threading.Thread | None = None
         self._rate = RateLimiter(1.0)
+        self._caught_up = True
         self.n_received = 0
         self.n_ignored = 0
         self.n_flushes = 0
@@ -193,8 +275,7 @@ class Recorder:
         self._ctx = ctx
         self._store: Store = ctx.store
         self._limits = ctx.config.recorder
-        head = f"{ctx.keys.prefix}/tracker/"
-        self._head_len = len(head)
+        tb.warm_up()  # compiled once per machine (numba cache), then loaded in milliseconds
         # Samples wait in Zenoh's own FIFO (no Python per sample on Zenoh's threads, no GIL
         # hand-over per sample); when it is full, Zenoh applies back-pressure instead of dropping.
         self._samples = ctx.declare_subscriber(
@@ -242,84 +323,124 @@ class Recorder:
             pb.RecordRequest.START, pb.RecordRequest.STOP, pb.RecordRequest.DISCARD
         ):
             raise bad_request("RecordRequest.action must be START, STOP or DISCARD")
-        self._queue.put((None, request.defer(), message))
+        self._queue.put((request.defer(), message))
 
     # --- writer thread ----------------------------------------------------------------------
     def _run(self) -> None:
-        """Writer loop: commands from the queue, samples from Zenoh's FIFO, batches to disk.
+        """Writer loop: rounds of (take samples, check and write them, wait for a command).
 
-        A START is handled at once (samples sent after its reply are recorded); a STOP or
-        DISCARD first takes every sample already in the FIFO (they arrived before it).
+        The wait is the only pause: ``flush_interval_s`` while something records (so a batch
+        holds about one interval of samples), ``IDLE_WAIT_S`` when nothing does, none while the
+        FIFO has a backlog. A command first takes every sample already in the FIFO (at most its
+        capacity: they arrived before it) and writes them.
         """
-        batch_size = self._limits.flush_samples
-        self._pending = 0
-        self._deadline = math.inf
-        self._caught_up = True
         while True:
-            taken = self._drain(DRAIN_BURST)
-            # A backlog means samples that came before a parked STOP may still be in the FIFO.
-            self._caught_up = taken < DRAIN_BURST
-            if not self._caught_up:
-                self._extend_stop_deadlines()
-            elif self._finish_due_stops():  # checked right after a drain only
-                self._pending = 0
-            wake = min([self._deadline if self._pending else math.inf, *self._stop_deadlines()])
-            timeout = 0.0 if taken else IDLE_POLL_S
-            if wake != math.inf:
-                timeout = min(timeout, max(0.0, wake - time.monotonic()))
             try:
-                item = self._queue.get(timeout=timeout) if timeout else self._queue.get_nowait()
-            except queue.Empty:
-                item = None
+                self._caught_up = self._drain(DRAIN_BURST)
+                if not self._caught_up:
+                    self._extend_stop_deadlines()
+                if self._caught_up or len(self._pending) >= self._batch_limit():
+                    self._flush()
+                if self._caught_up:
+                    self._finish_due_stops()
+            except Exception as exc:  # keep the writer alive whatever happens
+                self._internal_error(exc)
+            item = self._next_command()
+            if item is None:
+                continue
             if item is _STOP:
-                self._drain(None, time.monotonic() + DRAIN_BEFORE_STOP_S)
-                self._flush()
-                self._shutdown_recordings()
+                self._shutdown()
                 return
-            if item is not None:
-                _, request, message = item
-                try:
-                    if self._flush():
-                        self._pending = 0
-                    self._command(request, message)
-                except Exception as exc:  # keep the writer alive whatever happens
-                    self._ctx.events.error(
-                        self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
-                    )
-            due = self._pending >= batch_size or time.monotonic() >= self._deadline
-            if self._pending and due and self._flush():
-                self._pending = 0
+            request, message = item
+            try:
+                self._drain(FIFO_CAPACITY)
+                self._flush()
+                self._command(request, message)
+            except Exception as exc:  # keep the writer alive whatever happens
+                self._internal_error(exc)
 
-    def _drain(self, limit: int | None, until: float = math.inf) -> int:
-        """Take samples from the FIFO: at most ``limit``, or until empty or ``until``."""
-        taken = 0
+    def _next_command(self) -> Any:
+        """The next command, waiting as long as this round allows; None when none came."""
+        if not self._caught_up:
+            timeout = 0.0
+        elif self._recordings or self._blocks:
+            timeout = self._limits.flush_interval_s
+        else:
+            timeout = IDLE_WAIT_S
+        deadlines = self._stop_deadlines()
+        if deadlines:
+            timeout = min(timeout, max(0.0, min(deadlines) - time.monotonic()))
+        try:
+            return self._queue.get(timeout=timeout) if timeout > 0 else self._queue.get_nowait()
+        except queue.Empty:
+            return None
+
+    def _batch_limit(self) -> int:
+        """Samples a batch holds at most while the writer catches up: flush_samples per open
+        recording (a crash loses no more than that, or one flush interval)."""
+        return self._limits.flush_samples * max(1, len(self._recordings))
+
+    def _internal_error(self, exc: Exception) -> None:
+        self._ctx.events.error(
+            self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
+        )
+
+    def _shutdown(self) -> None:
+        until = time.monotonic() + DRAIN_BEFORE_STOP_S
+        while not self._drain(DRAIN_BURST) and time.monotonic() < until:
+            pass
+        try:
+            self._flush()
+        except Exception as exc:
+            self._internal_error(exc)
+        self._shutdown_recordings()
+
+    def _drain(self, limit: int) -> bool:
+        """Take at most ``limit`` samples from the FIFO; True when it ran empty.
+
+        Per sample only the key (is the tool recording?), the encoding and the payload bytes:
+        everything else happens per batch in :meth:`_check`.
+        """
         try_recv = self._samples.try_recv
-        batch_size = self._limits.flush_samples
-        while limit is None or taken < limit:
+        by_key = self._by_key
+        pending = self._pending
+        slots, payloads, encodings = pending.slots, pending.payloads, pending.encodings
+        fast_protobuf, fast_default = _FAST_ENCODINGS
+        taken = ignored = 0
+        empty = False
+        while taken < limit:
             sample = try_recv()
             if sample is None:
+                empty = True
                 break
             taken += 1
-            self.n_received += 1
-            try:
-                key = str(sample.key_expr)
-                tool = key[self._head_len : -5]  # "<prefix>/tracker/<tool>/pose"
-                if tool not in self._recordings:
-                    self.n_ignored += 1
-                    continue
-                if self._sample(tool, sample.payload.to_bytes(), str(sample.encoding)):
-                    if self._pending == 0:
-                        self._deadline = time.monotonic() + self._limits.flush_interval_s
-                    self._pending += 1
-                    if self._pending >= batch_size and self._flush():
-                        self._pending = 0
-            except Exception as exc:  # keep the writer alive whatever happens
-                self._ctx.events.error(
-                    self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
-                )
-            if until != math.inf and taken % 256 == 0 and time.monotonic() > until:
-                break
-        return taken
+            recording = by_key.get(sample.key_expr)
+            if recording is None:
+                ignored += 1
+                continue
+            encoding = sample.encoding
+            if encoding != fast_protobuf and encoding != fast_default:
+                encodings[len(payloads)] = str(encoding)
+            slots.append(recording.slot)
+            payloads.append(sample.payload.to_bytes())
+        self.n_received += taken
+        self.n_ignored += ignored
+        return empty
+
+    def _check(self) -> None:
+        """Decode and check the pending samples; keep the valid ones as blocks to write."""
+        pending, self._pending = self._pending, PendingSamples()
+        if not len(pending):
+            return
+        checked = check_batch(pending, self._slots, self._limits)
+        blocks, rejections = record_batch(pending, checked, self._slots, self._limits)
+        for recording, reason in rejections:
+            self._warn_rejected(recording, reason)
+        self._blocks.extend(blocks)
+        for slot in set(pending.slots):
+            recording = self._slots[slot]
+            assert recording is not None
+            self._dirty[recording.demo_id] = recording
 
     def _extend_stop_deadlines(self) -> None:
         later = time.monotonic() + self._limits.stop_grace_s
@@ -331,50 +452,23 @@ class Recorder:
     def _stop_deadlines(self) -> list[float]:
         return [r.stopping[2] for r in self._stopping.values() if r.stopping is not None]
 
-    def _finish_due_stops(self) -> bool:
+    def _finish_due_stops(self) -> None:
         """Finish recordings whose STOP waited long enough or got its last sample."""
-        now = time.monotonic()
         if not self._stopping:
-            return False
-        caught_up = self._caught_up
+            return
+        now = time.monotonic()
         due = [
             r for r in self._stopping.values()
             if r.stopping is not None
             and (
                 (r.stopping[1].end_time > 0 and r.last_time >= r.stopping[1].end_time)
-                or (caught_up and now >= r.stopping[2])
+                or now >= r.stopping[2]
             )
         ]
-        if not due:
-            return False
-        self._flush()
         for recording in due:
             assert recording.stopping is not None
             request, message, _ = recording.stopping
             self._reply(request, lambda m=message: self._finish_recording(m))
-        return True
-
-    def _sample(self, tool: str, payload: bytes, encoding: str) -> bool:
-        """Handle one sample; True when a row was added."""
-        recording = self._recordings.get(tool)
-        if recording is None:
-            self.n_ignored += 1
-            return False
-        try:
-            sample = codec.decode(payload, encoding, pb.TrackerSample)
-        except codec.CodecError as exc:
-            recording.n_received += 1
-            recording.reject("undecodable payload")
-            self._warn_rejected(recording, f"undecodable payload: {exc}")
-            return False
-        reason = recording.accept(sample)
-        if reason:
-            self._warn_rejected(recording, reason)
-            self._dirty[recording.demo_id] = recording
-            return False
-        self._rows.append(recording.last_row)  # type: ignore[arg-type]
-        self._dirty[recording.demo_id] = recording
-        return True
 
     def _warn_rejected(self, recording: Recording, reason: str) -> None:
         allowed, held = self._rate.allow(f"reject/{recording.tool}")
@@ -391,28 +485,30 @@ class Recorder:
             )
 
     def _flush(self) -> bool:
-        """Write pending rows in one transaction; False if it failed (rows kept for a retry).
+        """Check the pending samples and write them in one transaction; False if the write
+        failed (the checked samples are kept for a retry).
 
         A demo's counters and quality are rewritten at most once per
         PROGRESS_INTERVAL_S (they are recomputed from the samples after a crash anyway).
         """
+        self._check()
         now = time.monotonic()
-        batch = SampleBatch(rows=self._rows)
+        batch = SampleBatch(blocks=self._blocks)
         for demo_id, recording in list(self._dirty.items()):
             if now - recording.progress_written >= PROGRESS_INTERVAL_S:
                 batch.progress[demo_id] = (
                     recording.n_valid, recording.duration, recording.quality()
                 )
-        if not batch.rows and not batch.progress:
+        if not batch.blocks and not batch.progress:
             return True
         try:
             self._store.write_batch(batch)
-        except Exception as exc:  # keep the rows: retried at the next flush
+        except Exception as exc:  # keep the samples: retried at the next flush
             self._ctx.events.error(
                 self.name, "record.write_failed", f"samples not written yet: {exc}"
             )
             return False
-        self._rows = []
+        self._blocks = []
         for demo_id in batch.progress:
             self._dirty.pop(demo_id).progress_written = now
         self.n_flushes += 1
@@ -455,8 +551,13 @@ class Recorder:
                 demo_id=current.demo_id,
             )
         demo_id = self._store.create_demo(message.skill, message.tool, message.note)
-        recording = Recording(demo_id, message.skill, message.tool, self._limits)
+        slot = next((i for i, r in enumerate(self._slots) if r is None), len(self._slots))
+        recording = Recording(demo_id, message.skill, message.tool, self._limits, slot=slot)
+        if slot == len(self._slots):
+            self._slots.append(None)
+        self._slots[slot] = recording
         self._recordings[message.tool] = recording
+        self._by_key[zenoh.KeyExpr(self._ctx.keys.tracker_pose(message.tool))] = recording
         self._ctx.events.info(
             self.name, "record.started",
             f"recording demo {demo_id} of {message.skill} with tool {message.tool}",
@@ -523,6 +624,8 @@ class Recorder:
             recording.quality(note),
         )
         del self._recordings[recording.tool]
+        self._by_key = {k: r for k, r in self._by_key.items() if r is not recording}
+        self._slots[recording.slot] = None
 
     def _shutdown_recordings(self) -> None:
         for recording in list(self._recordings.values()):

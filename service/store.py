@@ -5,6 +5,11 @@ One file in the data folder, WAL journal (readers never wait for the recorder), 
 transaction. Connections are per thread (``sqlite3`` objects must not cross threads). Arrays are
 stored as ``np.save`` bytes. With ``synchronous=NORMAL`` a committed batch survives a crash of the
 process (SIGKILL); only a power loss can lose the last transactions.
+
+Samples: the recorder writes each flush as one ``sample_blocks`` row per demo (the samples packed
+as float64, NaN for absent values), so a write costs per batch, not per sample; ``samples`` (one
+row per sample) still holds what older versions recorded and what callers add as rows. Reading a
+demo merges both by sequence number.
 """
 
 from __future__ import annotations
@@ -80,6 +85,17 @@ _MIGRATIONS: tuple[str, ...] = (
         keypoint_positions BLOB NOT NULL
     );
     """,
+    """
+    CREATE TABLE sample_blocks (
+        demo_id INTEGER NOT NULL REFERENCES demos (id) ON DELETE CASCADE,
+        first_seq INTEGER NOT NULL,
+        n INTEGER NOT NULL,
+        t_first REAL NOT NULL,
+        t_last REAL NOT NULL,
+        data BLOB NOT NULL,
+        PRIMARY KEY (demo_id, first_seq)
+    ) WITHOUT ROWID;
+    """,
 )
 SCHEMA_VERSION = len(_MIGRATIONS)
 
@@ -129,15 +145,34 @@ class SkillRecord:
 SampleRow = tuple[int, int, float, float, float, float, Any, Any, Any, Any, Any]
 
 
+# Columns of a packed block: t, x, y, z, qx, qy, qz, qw, quality (NaN: absent).
+BLOCK_COLUMNS = 9
+_BLOCK_DTYPE = np.dtype("<f8")
+
+
+@dataclass(frozen=True)
+class SampleBlock:
+    """Consecutive samples of one demo, sequence numbers ``first_seq ..``."""
+
+    demo_id: int
+    first_seq: int
+    data: np.ndarray  # shape (n, BLOCK_COLUMNS), float64, NaN for absent values
+
+    def __len__(self) -> int:
+        return int(self.data.shape[0])
+
+
 @dataclass
 class SampleBatch:
-    """Rows to append (any demos), and some demos' counters/quality after them."""
+    """Samples to append (any demos, as rows or packed blocks), and some demos' counters/quality
+    after them."""
 
     rows: list[SampleRow] = field(default_factory=list)
     progress: dict[int, tuple[int, float, dict[str, Any]]] = field(default_factory=dict)
+    blocks: list[SampleBlock] = field(default_factory=list)
 
     def __len__(self) -> int:
-        return len(self.rows)
+        return len(self.rows) + sum(len(block) for block in self.blocks)
 
 
 def array_to_blob(array: np.ndarray) -> bytes:
@@ -241,8 +276,14 @@ class Store:
             ids = [r[0] for r in con.execute("SELECT id FROM demos WHERE state = 'recording'")]
             for demo_id in ids:
                 n, t0, t1 = con.execute(
-                    "SELECT count(*), min(t), max(t) FROM samples WHERE demo_id = ?", (demo_id,)
+                    "SELECT sum(n), min(t0), max(t1) FROM ("
+                    "SELECT count(*) AS n, min(t) AS t0, max(t) AS t1 FROM samples "
+                    "WHERE demo_id = ?1 UNION ALL "
+                    "SELECT sum(n), min(t_first), max(t_last) FROM sample_blocks "
+                    "WHERE demo_id = ?1)",
+                    (demo_id,),
                 ).fetchone()
+                n = int(n or 0)
                 quality = json.loads(
                     con.execute("SELECT quality FROM demos WHERE id = ?", (demo_id,)).fetchone()[0]
                 )
@@ -265,12 +306,27 @@ class Store:
 
     def write_batch(self, batch: SampleBatch) -> None:
         """Append samples and update the demos' counters, in one transaction."""
-        with self.transaction() as con:
-            con.executemany(
-                "INSERT INTO samples (demo_id, seq, t, x, y, z, qx, qy, qz, qw, quality) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                batch.rows,
+        blocks = [
+            (
+                b.demo_id, b.first_seq, len(b), float(b.data[0, 0]), float(b.data[-1, 0]),
+                np.ascontiguousarray(b.data, dtype=_BLOCK_DTYPE).tobytes(),
             )
+            for b in batch.blocks
+            if len(b)
+        ]
+        with self.transaction() as con:
+            if batch.rows:
+                con.executemany(
+                    "INSERT INTO samples (demo_id, seq, t, x, y, z, qx, qy, qz, qw, quality) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    batch.rows,
+                )
+            if blocks:
+                con.executemany(
+                    "INSERT INTO sample_blocks (demo_id, first_seq, n, t_first, t_last, data) "
+                    "VALUES (?, ?, ?, ?, ?, ?)",
+                    blocks,
+                )
             for demo_id, (n_samples, duration, quality) in batch.progress.items():
                 con.execute(
                     "UPDATE demos SET n_samples = ?, duration = ?, quality = ? WHERE id = ?",
@@ -350,13 +406,7 @@ class Store:
 
         Orientations are kept only when every sample has one.
         """
-        rows = self.connection().execute(
-            "SELECT t, x, y, z, qx, qy, qz, qw FROM samples WHERE demo_id = ? ORDER BY seq",
-            (demo_id,),
-        )
-        data = np.array(
-            [[np.nan if v is None else v for v in r] for r in rows], dtype=float
-        ).reshape(-1, 8)
+        data = self.demo_samples(demo_id)[:, :8]
         orientations = data[:, 4:8]
         has_orientation = data.shape[0] > 0 and bool(np.isfinite(orientations).all())
         # Learning works on each demo's own time line, from 0 at its first sample.
@@ -367,6 +417,36 @@ class Store:
             orientations=orientations if has_orientation else None,
             name=f"demo {demo_id}",
         )
+
+    def demo_samples(self, demo_id: int) -> np.ndarray:
+        """Every stored sample of a demo by sequence number.
+
+        Returns
+        -------
+        array, shape (n_samples, 9)
+            t, x, y, z, qx, qy, qz, qw, quality; NaN for absent values.
+        """
+        con = self.connection()
+        rows = con.execute(
+            "SELECT seq, t, x, y, z, qx, qy, qz, qw, quality FROM samples WHERE demo_id = ?",
+            (demo_id,),
+        ).fetchall()
+        parts: list[tuple[int, np.ndarray]] = []
+        if rows:
+            table = np.array(
+                [[np.nan if v is None else v for v in r] for r in rows], dtype=float
+            )
+            parts.extend((int(r[0]), r[1:].reshape(1, -1)) for r in table)
+        for first_seq, n, blob in con.execute(
+            "SELECT first_seq, n, data FROM sample_blocks WHERE demo_id = ?", (demo_id,)
+        ):
+            parts.append(
+                (int(first_seq), np.frombuffer(blob, dtype=_BLOCK_DTYPE).reshape(n, BLOCK_COLUMNS))
+            )
+        if not parts:
+            return np.empty((0, BLOCK_COLUMNS))
+        parts.sort(key=lambda part: part[0])
+        return np.concatenate([part[1] for part in parts]).astype(float)
 
     # --- skills -----------------------------------------------------------------------------
     def store_skill(

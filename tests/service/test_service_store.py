@@ -10,8 +10,16 @@ import pytest
 
 from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from service import config as config_module
+from service import store as store_module
 from service.config import ConfigError
-from service.store import SCHEMA_VERSION, NotFoundError, SampleBatch, Store, StoreError
+from service.store import (
+    SCHEMA_VERSION,
+    NotFoundError,
+    SampleBatch,
+    SampleBlock,
+    Store,
+    StoreError,
+)
 
 
 def rows(demo_id: int, n: int, t0: float = 0.0):
@@ -122,3 +130,51 @@ def test_default_config_round_trips_and_typos_are_errors(tmp_path):
     path.write_text("[zenoh]\nlisten = 'tcp/127.0.0.1:1'\n")
     with pytest.raises(ConfigError, match="list of strings"):
         config_module.load(path)
+
+
+def block(demo_id: int, first_seq: int, n: int, t0: float = 0.0) -> SampleBlock:
+    times = t0 + 0.01 * (first_seq + np.arange(n))
+    data = np.full((n, 9), np.nan)
+    data[:, 0], data[:, 1], data[:, 2], data[:, 3] = times, 0.1 * times, 0.0, 1.0
+    data[:, 4:8] = [0.0, 0.0, 0.0, 1.0]
+    return SampleBlock(demo_id, first_seq, data)
+
+
+def test_packed_blocks_and_rows_read_back_by_sequence(tmp_path):
+    store = Store(tmp_path / "db.sqlite")
+    demo = store.create_demo("paint", "pen")
+    # Out of order on purpose: blocks 0-9 and 15-19, legacy rows 10-14.
+    store.write_batch(SampleBatch(blocks=[block(demo, 15, 5), block(demo, 0, 10)]))
+    store.write_batch(SampleBatch(rows=[(demo, 10 + i, 0.1 + 0.01 * i, 0.0, 0.0, 1.0,
+                                         None, None, None, None, 0.5) for i in range(5)]))
+    samples = store.demo_samples(demo)
+    np.testing.assert_allclose(samples[:, 0], 0.01 * np.arange(20))
+    assert np.isnan(samples[10:15, 4:8]).all() and (samples[10:15, 8] == 0.5).all()
+    assert np.isnan(samples[:10, 8]).all()
+    # Some samples lack an orientation: the demonstration has none.
+    assert store.load_demonstration(demo).orientations is None
+    store.close()
+    store = Store(tmp_path / "db.sqlite")
+    assert store.recover_interrupted() == [demo]
+    recovered = store.get_demo(demo)
+    assert recovered.n_samples == 20 and recovered.duration == pytest.approx(0.19)
+    store.delete_demo(demo)
+    assert store.connection().execute("SELECT count(*) FROM sample_blocks").fetchone()[0] == 0
+
+
+def test_a_version_1_database_is_migrated_and_its_samples_stay_readable(tmp_path):
+    path = tmp_path / "db.sqlite"
+    raw = sqlite3.connect(path)
+    raw.executescript(store_module._MIGRATIONS[0] + "PRAGMA user_version = 1;")
+    raw.execute("INSERT INTO demos (skill, tool, state, started) VALUES ('p', 't', 'complete', 0)")
+    raw.executemany(
+        "INSERT INTO samples VALUES (1, ?, ?, 0.5, 0, 1, 0, 0, 0, 1, NULL)",
+        [(i, 2.0 + 0.01 * i) for i in range(7)],
+    )
+    raw.commit()
+    raw.close()
+    store = Store(path)
+    assert store.schema_version == SCHEMA_VERSION == 2
+    demonstration = store.load_demonstration(1)
+    np.testing.assert_allclose(demonstration.times, 0.01 * np.arange(7))
+    assert demonstration.orientations is not None
