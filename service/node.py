@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import signal
+import socket
 import sqlite3
 import sys
 import threading
@@ -420,22 +421,28 @@ class Service:
             self.components.append(component)
 
     def _check_connect(self, ctx: ServiceContext, conf: zenoh.Config) -> None:
-        """In peer mode ``zenoh.open`` succeeds with no link: say so when connect fails."""
+        """In peer mode ``zenoh.open`` succeeds with no link: name every connect endpoint that
+        has no link after the timeout (bad certificate, wrong port), not only the all-down case."""
         endpoints = endpoints_of(conf, "connect")
         if not endpoints:
             return
         deadline = time.monotonic() + self.config.zenoh.connect_timeout_s
-        info = ctx.session.info
-        while time.monotonic() < deadline:
-            if info.peers_zid() or info.routers_zid():
-                return
+        down = endpoints
+        while True:
+            linked = [_locator_key(str(link.dst)) for link in ctx.session.info.links()]
+            down = [ep for ep in endpoints if not _endpoint_linked(ep, linked)]
+            if not down or time.monotonic() >= deadline:
+                break
             time.sleep(0.05)
+        if not down:
+            return
         message = (
-            f"no peer or router reachable at {', '.join(endpoints)} after "
-            f"{self.config.zenoh.connect_timeout_s:g} s (still retrying)"
+            f"no link to {', '.join(down)} after {self.config.zenoh.connect_timeout_s:g} s "
+            f"(still retrying; {len(endpoints) - len(down)} of {len(endpoints)} connect "
+            "endpoints up)"
         )
         print(f"skillcell serve: warning: {message}", file=sys.stderr)
-        ctx.events.warning("node", "zenoh.connect_failed", message)
+        ctx.events.warning("node", "zenoh.connect_failed", message, endpoints=", ".join(down))
 
     def _status_handler(self, ctx: ServiceContext, conf: zenoh.Config) -> Handler:
         def handle(request: Request) -> Message:
@@ -474,3 +481,24 @@ class Service:
 
 def details_of(mapping: Mapping[str, object]) -> dict[str, str]:
     return {str(k): str(v) for k, v in mapping.items()}
+
+
+def _locator_key(locator: str) -> tuple[str, set[str], str]:
+    """(protocol, resolved host addresses, port) of ``proto/host:port[?...][#...]``."""
+    proto, _, rest = locator.partition("/")
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    host, _, port = address.rpartition(":")
+    host = host.strip("[]")
+    try:
+        hosts = {info[4][0] for info in socket.getaddrinfo(host, None)}
+    except (OSError, UnicodeError):
+        hosts = set()
+    return proto, hosts | {host}, port
+
+
+def _endpoint_linked(endpoint: str, linked: list[tuple[str, set[str], str]]) -> bool:
+    proto, hosts, port = _locator_key(endpoint)
+    return any(
+        proto == l_proto and port == l_port and hosts & l_hosts
+        for l_proto, l_hosts, l_port in linked
+    )

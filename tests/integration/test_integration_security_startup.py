@@ -83,7 +83,7 @@ def started(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
 def test_service_reports_a_peer_with_a_bad_certificate(started: dict) -> None:
     text = started["log"].read_text()
     # Reported before the service says it is ready, naming the endpoint; it is not silent.
-    warning = f"warning: no peer or router reachable at {started['endpoint']}"
+    warning = f"warning: no link to {started['endpoint']}"
     assert warning in text
     assert text.index(warning) < text.index("skillcell serve: ready")
     assert started["rogue_probe"].named("peers") == [], "the TLS handshake must have failed"

@@ -296,4 +296,21 @@ def test_connect_without_a_peer_is_reported(tmp_path: Path, capsys):
     service = Service(config, connect=[f"tcp/127.0.0.1:{free_port()}"], factories=[])
     service.request_stop()  # stop right after start-up
     assert service.run() == 0
-    assert "no peer or router reachable" in capsys.readouterr().err
+    assert "no link to tcp/127.0.0.1:" in capsys.readouterr().err
+
+
+def test_each_unreachable_connect_endpoint_is_named(running: Running, tmp_path: Path, capsys):
+    """One endpoint up and one down must still be reported: the service is half deaf."""
+    config = Config()
+    config.service.data_dir = str(tmp_path / "data")
+    config.zenoh.listen = []
+    config.zenoh.connect_timeout_s = 1.0
+    good = running.service.config.zenoh.listen[0]
+    bad = f"tcp/127.0.0.1:{free_port()}"
+    service = Service(config, connect=[good, bad], factories=[])
+    service.request_stop()
+    assert service.run() == 0
+    err = capsys.readouterr().err
+    assert f"no link to {bad} " in err
+    assert good not in err
+    assert "1 of 2 connect endpoints up" in err
