@@ -193,6 +193,13 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
                 alive=service,
             )
             say(f"service up on {endpoint} (data in {summary.data_dir})")
+            # Announce the preview now, so the recording and the execution can be watched live.
+            summary.preview_url = executor_details(client).get("preview", "")
+            if summary.preview_url:
+                say(f"preview (live): {summary.preview_url}")
+                if options.browser:
+                    with contextlib.suppress(Exception):
+                        webbrowser.open(summary.preview_url)
             processes.start("sim-robot", "sim-robot", *common, "--json", capture=True)
             wait_for(
                 "sim-robot feedback",
@@ -236,13 +243,9 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
             _take_report(summary, report)
             say(format_cr_table(report))
             _execute(client, session, summary, options, say)
-            details = executor_details(client)
-            summary.preview_url = details.get("preview", "")
+            summary.preview_url = executor_details(client).get("preview", summary.preview_url)
             if summary.preview_url and options.preview_seconds > 0:
                 say(f"preview: {summary.preview_url} (open for {options.preview_seconds:g} s)")
-                if options.browser:
-                    with contextlib.suppress(Exception):
-                        webbrowser.open(summary.preview_url)
                 time.sleep(options.preview_seconds)
         robot_report = processes.stop("sim-robot")
         _take_robot_report(summary, robot_report)
