@@ -8,10 +8,14 @@ prints:
    recording rate (first sample → last STOP reply, i.e. everything committed to SQLite), and
    a bare Zenoh subscriber process (decode nothing, store nothing) measured on the same stream as
    the peer, with the ratio;
-3. learn-request latency: record a few painting demos, ask for learning, compare the client's
+   (``--repeat`` rounds; the machine is shared, so the spread is printed);
+3. the service's CPU use while idle (no recording, no samples) and while recording nothing but
+   200 tools x 100 Hz of samples nobody records (both should be small: the writer blocks);
+4. learn-request latency: record a few painting demos, ask for learning, compare the client's
    wall time with the pipeline's own total (the difference is worker start, loading, storing).
 
-Run: /work/venv/bin/python benchmarks/ingest.py [--tools 200] [--seconds 5] [--learn-demos 5]
+Run: /work/venv/bin/python benchmarks/ingest.py [--tools 200] [--seconds 5] [--repeat 3]
+     [--learn-demos 5]   (--learn-demos 0 skips part 4)
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import json
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -65,6 +70,17 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def spread(values: list[float]) -> str:
+    return (f"median {statistics.median(values):,.0f} (min {min(values):,.0f}, "
+            f"max {max(values):,.0f}, n={len(values)})")
+
+
 def sample_payloads(tool: str, n: int, t0: float) -> list[bytes]:
     out = []
     for i in range(n):
@@ -106,6 +122,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tools", type=int, default=200)
     parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--repeat", type=int, default=3, help="unpaced rounds")
     parser.add_argument("--learn-demos", type=int, default=5)
     args = parser.parse_args()
 
@@ -158,23 +175,54 @@ def main() -> int:
                   f"samples/s for {args.seconds:g} s; recorded {recorded}/{published} "
                   f"(lost {published - recorded}); last STOP reply after {seconds:.2f} s")
 
-            bare.stdin.write("reset\n")
-            bare.stdin.flush()
-            published, recorded, seconds = record_round(client, publishers, n_per_tool, None, 2)
-            time.sleep(0.5)
-            bare.stdin.write("report\n")
-            bare.stdin.flush()
-            peer = json.loads(bare.stdout.readline())
-            rate = recorded / seconds
-            peer_rate = peer["n"] / peer["seconds"] if peer["seconds"] > 0 else float("nan")
-            print(f"unpaced: recorded {recorded}/{published} (lost {published - recorded}) in "
-                  f"{seconds:.2f} s -> {rate:,.0f} samples/s committed to SQLite")
-            print(f"peer    bare Zenoh subscriber process on the same stream: received "
-                  f"{peer['n']} at {peer_rate:,.0f} samples/s; service/peer = "
-                  f"{rate / peer_rate:.2f}")
+            rates, peer_rates, ratios = [], [], []
+            for round_no in range(2, 2 + args.repeat):
+                bare.stdin.write("reset\n")
+                bare.stdin.flush()
+                published, recorded, seconds = record_round(
+                    client, publishers, n_per_tool, None, round_no
+                )
+                time.sleep(0.5)
+                bare.stdin.write("report\n")
+                bare.stdin.flush()
+                peer = json.loads(bare.stdout.readline())
+                rate = recorded / seconds
+                peer_rate = (
+                    peer["n"] / peer["seconds"] if peer["seconds"] > 0 else float("nan")
+                )
+                rates.append(rate)
+                peer_rates.append(peer_rate)
+                ratios.append(rate / peer_rate)
+                print(f"unpaced round {round_no - 1}: recorded {recorded}/{published} (lost "
+                      f"{published - recorded}) in {seconds:.2f} s -> {rate:,.0f} samples/s "
+                      f"committed to SQLite; peer received {peer['n']} at {peer_rate:,.0f}/s; "
+                      f"service/peer = {rate / peer_rate:.2f}")
+            print(f"unpaced service samples/s: {spread(rates)}")
+            print(f"peer    bare Zenoh subscriber process on the same stream, samples/s: "
+                  f"{spread(peer_rates)}")
+            print(f"ratio   service/peer: median {statistics.median(ratios):.2f} "
+                  f"(min {min(ratios):.2f}, max {max(ratios):.2f})")
+
+            # CPU while idle, and while samples stream that nobody records.
+            before, t0 = cpu_seconds(service.pid), time.monotonic()
+            time.sleep(3.0)
+            idle = (cpu_seconds(service.pid) - before) / (time.monotonic() - t0)
+            payloads = {tool: sample_payloads(tool, 300, 9e5) for tool in publishers}
+            before, t0 = cpu_seconds(service.pid), time.monotonic()
+            for i in range(300):
+                for tool, publisher in publishers.items():
+                    publisher.put(payloads[tool][i])
+                delay = t0 + (i + 1) / 100.0 - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            ignored = (cpu_seconds(service.pid) - before) / (time.monotonic() - t0)
+            print(f"cpu     service idle: {100 * idle:.1f} % of a core; with {args.tools} tools "
+                  f"x 100 Hz not recorded: {100 * ignored:.1f} %")
             for publisher in publishers.values():
                 publisher.undeclare()
 
+            if args.learn_demos < 1:
+                return 0
             # Learn-request latency.
             from learning.synthetic import generate
 
