@@ -23,7 +23,7 @@ kernels release the GIL so several evaluations can run on threads at once.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 
 # Below this a product of per-feature potentials is recomputed in log space (underflow guard).
 _TINY = 1e-200
@@ -110,6 +110,25 @@ def chain_expectations(
         obs_shift[r] = _max_valid(obs_trans_w[r], valid)
         edge_obs[r] = _to_edges(obs_trans_w[r], valid, banded, obs_shift[r])
 
+    # The hot path: left-right moves without observation-dependent transitions.
+    fused = banded and n_obs == 0
+    max_steps = 0
+    for n in seq_ids:
+        max_steps = max(max_steps, starts[n + 1] - starts[n])
+    pad = n_succ - 1
+    if fused:
+        fwd_trans = _shifted_edges(edge_trans)
+        psi_buf = np.empty((max_steps, n_states))
+        alpha_buf = np.empty((max_steps, pad + n_states))
+        work = np.zeros((6, n_states + pad))
+        trans_acc = np.zeros(edge_trans.shape)
+    else:
+        fwd_trans = edge_trans
+        psi_buf = np.empty((0, n_states))
+        alpha_buf = np.empty((0, n_states))
+        work = np.zeros((6, n_states))
+        trans_acc = np.zeros((0, 0))
+
     total_state = np.zeros(state_counts.shape)
     total_cont = np.zeros(cont_counts.shape)
     total_trans = np.zeros(edge_trans.shape)
@@ -129,7 +148,35 @@ def chain_expectations(
                 seq_cont[:] = 0.0
                 seq_trans[:] = 0.0
                 seq_obs[:] = 0.0
-            if attempt == 0:
+            if attempt == 0 and fused:
+                if want_counts:
+                    trans_acc[:] = 0.0
+                log_z = _banded_sequence(
+                    t0,
+                    n_steps,
+                    exp_w,
+                    row_shift,
+                    state_w,
+                    cont_w,
+                    continuous,
+                    fwd_trans,
+                    edge_trans,
+                    trans_shift,
+                    symbols,
+                    force_start,
+                    force_end,
+                    psi_buf,
+                    alpha_buf,
+                    work,
+                    seq_state,
+                    seq_cont,
+                    trans_acc,
+                    marginals,
+                    want_counts,
+                )
+                if want_counts:
+                    _multiply_into(seq_trans, edge_trans, trans_acc)
+            elif attempt == 0:
                 log_z = _scaled_sequence(
                     t0,
                     n_steps,
@@ -228,6 +275,23 @@ def _to_edges(weights, valid, banded, shift):
                 else:
                     out[i, k] = v
     return out
+
+
+@njit(cache=True, nogil=True)
+def _shifted_edges(edges):
+    """Banded edges by target state: ``out[k, j] = edges[k, j - k]`` (0 for j < k)."""
+    out = np.zeros(edges.shape)
+    for k in range(edges.shape[0]):
+        for j in range(k, edges.shape[1]):
+            out[k, j] = edges[k, j - k]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _multiply_into(out, a, b):
+    for x in range(out.shape[0]):
+        for y in range(out.shape[1]):
+            out[x, y] = a[x, y] * b[x, y]
 
 
 @njit(cache=True, nogil=True)
@@ -501,6 +565,217 @@ def _scaled_sequence(
         inv = 1.0 / peak
         for i in range(n_states):
             beta[i] = below[i] * inv
+    return log_z
+
+
+# Reassociation and contraction only (no nnan/ninf/afn): sums may be vectorized and FMAs used,
+# which moves results by rounding (~1e-16 relative); exp, log, inf and nan keep their meaning.
+_VECTOR_MATH = {"reassoc", "contract", "nsz", "arcp"}
+
+# The running product of forward scales is turned into a log only when it leaves this range.
+_SCALE_FLUSH = 1e-200
+
+
+@njit(cache=True, nogil=True, fastmath=_VECTOR_MATH)
+def _banded_sequence(
+    t0,
+    n_steps,
+    exp_w,
+    row_shift,
+    state_w,
+    cont_w,
+    continuous,
+    fwd_trans,
+    bwd_trans,
+    trans_shift,
+    symbols,
+    force_start,
+    force_end,
+    psi,
+    alpha,
+    work,
+    state_counts,
+    cont_counts,
+    trans_acc,
+    marginals,
+    want_counts,
+):
+    """Left-right forward–backward of one sequence, fused and vectorizable; ``nan`` on underflow.
+
+    The hot path (banded, no observation-dependent transitions). Moves are stored twice:
+    ``bwd_trans[k, i]`` for i → i + k and ``fwd_trans[k, j]`` for j - k → j (0 outside the
+    chain), so both recursions are plain loops over states. ``alpha`` rows carry ``n_succ - 1``
+    leading zeros for the shifted reads. Alphas are normalized per step (the scales multiply
+    into a running product, logged rarely), betas by their sum. ``trans_acc[k, i]`` receives
+    sum_t alpha_{t-1}(i) psi_t(i+k) beta_t(i+k) / norm_t; the expected move count is that
+    times ``bwd_trans[k, i]`` (the caller's job).
+    """
+    n_states = exp_w.shape[1]
+    n_succ = fwd_trans.shape[0]
+    pad = n_succ - 1
+    n_features = symbols.shape[1]
+    n_cont = cont_w.shape[0]
+    want_marginals = marginals.shape[0] > 0
+    # work rows: 0 logs, 1 psi_t * beta_t (zeros past the last state), 2 below, 3 beta,
+    # 4 scaled alpha, 5 gamma. Rows of 2-D arrays are indexed, not sliced: a view per step
+    # costs reference counting in the innermost loop.
+    for j in range(n_states, work.shape[1]):
+        work[1, j] = 0.0
+    log_z = (n_steps - 1) * trans_shift
+
+    # Emission potentials, with the per-step log shift folded into log Z.
+    for t in range(n_steps):
+        row = t0 + t
+        r = symbols[row, 0]
+        shift = row_shift[r]
+        for j in range(n_states):
+            psi[t, j] = exp_w[r, j]
+        for f in range(1, n_features):
+            r = symbols[row, f]
+            shift += row_shift[r]
+            for j in range(n_states):
+                psi[t, j] *= exp_w[r, j]
+        mass = 0.0
+        for j in range(n_states):
+            mass += psi[t, j]
+        if mass < _TINY:
+            # Features disagree too strongly for the product: redo this step in logs.
+            for j in range(n_states):
+                work[0, j] = 0.0
+            for f in range(n_features):
+                r = symbols[row, f]
+                for j in range(n_states):
+                    work[0, j] += state_w[r, j]
+            shift = -np.inf
+            for j in range(n_states):
+                shift = max(shift, work[0, j])
+            if not np.isfinite(shift):
+                return np.nan
+            for j in range(n_states):
+                psi[t, j] = np.exp(work[0, j] - shift)
+        if n_cont > 0:
+            for j in range(n_states):
+                work[0, j] = 0.0
+            for u in range(n_cont):
+                x = continuous[row, u]
+                for j in range(n_states):
+                    work[0, j] += x * cont_w[u, j]
+            m = -np.inf
+            for j in range(n_states):
+                m = max(m, work[0, j])
+            shift += m
+            for j in range(n_states):
+                psi[t, j] *= np.exp(work[0, j] - m)
+        log_z += shift
+
+    # Forward pass.
+    for t in range(n_steps):
+        for j in range(pad):
+            alpha[t, j] = 0.0
+    total = 0.0
+    for j in range(n_states):
+        v = psi[0, j] if (j == 0 or not force_start) else 0.0
+        alpha[0, pad + j] = v
+        total += v
+    if not total > 0.0:
+        return np.nan
+    inv = 1.0 / total
+    for j in range(n_states):
+        alpha[0, pad + j] *= inv
+    log_z += np.log(total)
+    product = 1.0
+    for t in range(1, n_steps):
+        # Unsigned column indices: numba then skips its negative-index wraparound, which
+        # would keep these loops from vectorizing.
+        for j in range(n_states):
+            col = uint64(pad + j)
+            alpha[t, col] = fwd_trans[0, j] * alpha[t - 1, col]
+        for k in range(1, n_succ):
+            for j in range(n_states):
+                col = uint64(pad + j)
+                alpha[t, col] += fwd_trans[k, j] * alpha[t - 1, uint64(pad + j - k)]
+        total = 0.0
+        for j in range(n_states):
+            col = uint64(pad + j)
+            v = alpha[t, col] * psi[t, j]
+            alpha[t, col] = v
+            total += v
+        if not total > 0.0:
+            return np.nan
+        inv = 1.0 / total
+        for j in range(n_states):
+            alpha[t, uint64(pad + j)] *= inv
+        if total < _SCALE_FLUSH:
+            log_z += np.log(total)
+        else:
+            product *= total
+            if product < _SCALE_FLUSH or product > 1.0 / _SCALE_FLUSH:
+                log_z += np.log(product)
+                product = 1.0
+    log_z += np.log(product)
+    last = n_steps - 1
+    end_mass = alpha[last, pad + n_states - 1] if force_end else 1.0
+    if not end_mass > 0.0:
+        return np.nan
+    log_z += np.log(end_mass)
+    if not (want_counts or want_marginals):
+        return log_z
+
+    # Backward pass fused with the expected counts. gamma_{t-1} and the pairwise terms come
+    # from alpha_{t-1}, psi_t, beta_t, normalized by sum_i alpha_{t-1}(i) beta_{t-1}(i), so
+    # neither alpha's nor beta's scale matters.
+    norm = 0.0
+    for j in range(n_states):
+        b = 1.0 if (j == n_states - 1 or not force_end) else 0.0
+        work[3, j] = b
+        work[5, j] = alpha[last, uint64(pad + j)] * b
+        norm += work[5, j]
+    inv = 1.0 / norm
+    for j in range(n_states):
+        work[5, j] *= inv
+    for t in range(last, -1, -1):
+        row = t0 + t
+        if want_marginals:
+            for j in range(n_states):
+                marginals[row, j] = work[5, j]
+        if want_counts:
+            for f in range(n_features):
+                r = symbols[row, f]
+                for j in range(n_states):
+                    state_counts[r, j] += work[5, j]
+            for u in range(n_cont):
+                x = continuous[row, u]
+                for j in range(n_states):
+                    cont_counts[u, j] += x * work[5, j]
+        if t == 0:
+            break
+        for j in range(n_states):
+            work[1, j] = psi[t, j] * work[3, j]
+        for i in range(n_states):
+            work[2, i] = bwd_trans[0, i] * work[1, i]
+        for k in range(1, n_succ):
+            for i in range(n_states):
+                work[2, i] += bwd_trans[k, i] * work[1, uint64(i + k)]
+        norm = 0.0
+        mass = 0.0
+        for i in range(n_states):
+            b = work[2, i]
+            norm += alpha[t - 1, uint64(pad + i)] * b
+            mass += b
+        if not norm > 0.0:
+            return np.nan
+        inv = 1.0 / norm
+        for i in range(n_states):
+            a = alpha[t - 1, uint64(pad + i)] * inv
+            work[4, i] = a
+            work[5, i] = a * work[2, i]
+        if want_counts:
+            for k in range(n_succ):
+                for i in range(n_states):
+                    trans_acc[k, i] += work[4, i] * work[1, uint64(i + k)]
+        inv = 1.0 / mass
+        for i in range(n_states):
+            work[3, i] = work[2, i] * inv
     return log_z
 
 
