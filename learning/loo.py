@@ -162,18 +162,18 @@ def crf_leave_one_out(
     total = per_demo.sum(axis=0)
     everything = np.arange(n_folds)
 
-    x0 = None
+    x0 = memory = None
     warm_iter = 0
     if warm_start:
         with ThreadPoolExecutor(n_jobs) as pool:
             full = LinearChainCRF(n_states, n_symbols, **params)  # type: ignore[arg-type]
             full.fit_prepared(data, everything, total, pool=pool if n_jobs > 1 else None)
-        x0 = full.coef_
+        x0, memory = full.coef_, full.curvature_
         warm_iter = full.n_iter_
 
     def run_fold(n: int) -> tuple:
         crf = LinearChainCRF(n_states, n_symbols, **{**params, "n_jobs": 1})  # type: ignore[arg-type]
-        crf.fit_prepared(data, np.delete(everything, n), total - per_demo[n], x0)
+        crf.fit_prepared(data, np.delete(everything, n), total - per_demo[n], x0, memory=memory)
         held_out = data.select([n])
         predicted = crf.predict_prepared(held_out, method)[0]
         marginals = crf._marginals_prepared(held_out) if return_marginals else None

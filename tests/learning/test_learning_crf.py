@@ -347,3 +347,30 @@ def test_bad_prediction_input_and_settings():
         cont.fit(symbols, labels, [np.full((12, 1), np.nan), np.zeros((10, 1))])
     with pytest.raises(ValueError, match="shape"):
         cont.fit(symbols, labels, [np.zeros((11, 1)), np.zeros((10, 1))])
+
+
+def test_optimizer_reaches_the_scipy_minimum():
+    """The built-in L-BFGS ends where scipy's L-BFGS-B does, cold and from a warm memory."""
+    from scipy.optimize import minimize
+
+    symbols, labels = chain_problem(6, (8, 8), (60, 70, 50, 65), seed=12)
+    crf = LinearChainCRF(6, 8, l2=2.0, tol=1e-13, max_iter=1000).fit(symbols, labels)
+    reference = minimize(
+        lambda w: crf.loss_and_gradient(w, symbols, labels),
+        np.zeros_like(crf.coef_),
+        jac=True,
+        method="L-BFGS-B",
+        options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 5000},
+    )
+    assert crf.converged_
+    assert crf.objective_ == pytest.approx(reference.fun, rel=1e-10)
+    np.testing.assert_allclose(crf.coef_, reference.x, atol=1e-4)
+    _, grad = crf.loss_and_gradient(crf.coef_, symbols, labels)
+    assert np.abs(grad).max() < 1e-3
+    # A fold-like restart on fewer sequences from this optimum and its curvature.
+    fold = LinearChainCRF(6, 8, l2=2.0, tol=1e-13, max_iter=1000, warm_start=True)
+    fold.coef_, fold.curvature_ = crf.coef_, crf.curvature_
+    fold.fit(symbols[1:], labels[1:])
+    cold = LinearChainCRF(6, 8, l2=2.0, tol=1e-13, max_iter=1000).fit(symbols[1:], labels[1:])
+    assert fold.objective_ == pytest.approx(cold.objective_, rel=1e-10)
+    assert len(fold.curvature_.s) == fold.n_corrections
