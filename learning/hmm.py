@@ -246,6 +246,34 @@ class MultidimensionalHMM:
             )
         return float(log_z), state_counts, trans_counts
 
+    def _even_split(self, n_steps: int) -> np.ndarray:
+        """Left-right labels spreading ``n_steps`` evenly over the states (the start of EM).
+
+        A sequence at least as long as the chain gets the usual ``t * S // T`` split (moves of
+        0 or 1). A shorter one climbs by rounded equal moves ``round(t * top / (T - 1))``,
+        each at most ``max_jump`` whenever the length is feasible, to the last state with
+        ``force_end`` (else as far as the jumps allow).
+
+        Raises
+        ------
+        ValueError
+            When no left-right path of ``n_steps`` reaches the last state under ``force_end``.
+        """
+        s, jump = self.n_states, self.max_jump
+        if n_steps >= s:
+            return (np.arange(n_steps) * s // n_steps).astype(np.int64)
+        reach = (n_steps - 1) * jump
+        if self.force_end and reach < s - 1:
+            raise ValueError(
+                f"a sequence of {n_steps} samples cannot cross {s} left-right states with jumps "
+                f"of at most {jump}; it needs at least {self.topology_.min_length()}"
+            )
+        if n_steps == 1:
+            return np.zeros(1, dtype=np.int64)
+        top = min(s - 1, reach)
+        t = np.arange(n_steps)
+        return ((2 * t * top + (n_steps - 1)) // (2 * (n_steps - 1))).astype(np.int64)
+
     def fit(self, symbols: Sequence[np.ndarray]) -> MultidimensionalHMM:
         """Baum–Welch on unlabeled sequences, starting from the current parameters.
 
@@ -258,19 +286,7 @@ class MultidimensionalHMM:
         """
         data = self._prepare(symbols)
         if not hasattr(self, "_log_trans") or not hasattr(self, "_log_emission"):
-            labels = np.concatenate(
-                [(np.arange(n) * self.n_states // n) for n in data.lengths]
-            ).astype(np.int64)
-            if self.force_end:
-                ends = data.starts[1:] - 1
-                labels[ends] = self.n_states - 1
-            for n, (lo, hi) in enumerate(zip(data.starts[:-1], data.starts[1:], strict=True)):
-                # A sequence shorter than the chain cannot be split into left-right moves.
-                if np.any(np.diff(labels[lo:hi]) > self.max_jump):
-                    raise ValueError(
-                        f"sequence {n} has {hi - lo} samples: too short for {self.n_states} "
-                        f"left-right states with jumps of at most {self.max_jump}"
-                    )
+            labels = np.concatenate([self._even_split(int(n)) for n in data.lengths])
             self._set_from_counts(data.n_symbols, *self._counts_from_labels(data, labels))
         self.history_: list[float] = []
         self.log_likelihoods_: list[float] = []

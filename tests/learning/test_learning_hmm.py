@@ -141,3 +141,33 @@ def test_bad_input_raises_clear_value_error():
     unseen.emissionprob_ = [np.eye(5, 6), np.full((5, 4), 0.25)]
     with pytest.raises(ValueError, match="probability zero"):
         unseen.predict([np.column_stack([np.full(30, 5), np.zeros(30, int)])])
+
+
+@pytest.mark.parametrize("max_jump", [1, 2, 3])
+@pytest.mark.parametrize("force_end", [True, False])
+def test_even_split_start_is_valid_for_every_feasible_length(max_jump, force_end):
+    """Sequences shorter than the chain (down to the shortest feasible) start EM validly."""
+    n_states = 9
+    hmm = MultidimensionalHMM(n_states, (4,), max_jump=max_jump, force_end=force_end)
+    shortest = hmm.topology_.min_length()
+    assert shortest == (1 + -(-(n_states - 1) // max_jump) if force_end else 1)
+    rng = np.random.default_rng(max_jump)
+    for n_steps in range(shortest, n_states + 3):
+        labels = hmm._even_split(n_steps)
+        steps = np.diff(labels)
+        assert labels.shape == (n_steps,) and labels[0] == 0
+        assert steps.min(initial=0) >= 0 and steps.max(initial=0) <= max_jump
+        if force_end:
+            assert labels[-1] == n_states - 1
+        symbols = [rng.integers(0, 4, (n_steps, 1)), rng.integers(0, 4, (n_steps + 1, 1))]
+        fitted = MultidimensionalHMM(
+            n_states, (4,), max_jump=max_jump, force_end=force_end, n_iter=3
+        ).fit(symbols)
+        assert np.isfinite(fitted.history_).all()
+        for path, s in zip(fitted.predict(symbols), symbols, strict=True):
+            assert len(path) == len(s) and np.diff(path).max(initial=0) <= max_jump
+    if force_end:
+        with pytest.raises(ValueError, match="needs at least"):
+            hmm._even_split(shortest - 1)
+        with pytest.raises(ValueError, match="needs at least"):
+            hmm.fit([rng.integers(0, 4, (shortest - 1, 1))])
