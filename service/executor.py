@@ -23,6 +23,7 @@ import json
 import logging
 import multiprocessing
 import multiprocessing.connection
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -155,6 +156,10 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
         return
     with session:
         worker = ControlWorker(session, settings, conn)
+        # The service decides when to stop: Ctrl-C to the process group must not kill the
+        # loop mid-motion, and SIGTERM (e.g. to the whole group) ends with a jerk-limited stop.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, worker.request_shutdown)
         try:
             worker.serve()
         finally:
@@ -260,6 +265,7 @@ class ControlWorker:
     """The control process: idle until a StartMotion, then one paced loop per motion."""
 
     IDLE_POLL_S = 0.01
+    SIGNAL_GRACE_S = 1.0
 
     def __init__(self, session, settings: ControlSettings, conn) -> None:
         import zenoh
@@ -286,6 +292,8 @@ class ControlWorker:
         self.origin = time.perf_counter()
         self.clock_time = 0.0  # setpoint time, continuous across motions
         self.shutdown_requested = False
+        self.signalled_at = 0.0
+        self.service_gone = False
         listen = (
             tuple(str(loc) for loc in session.info.locators())
             if hasattr(session.info, "locators")
@@ -298,26 +306,46 @@ class ControlWorker:
             self.feedback.close()
             self.publisher.undeclare()
 
+    def send(self, message: Any) -> None:
+        """To the service; once the pipe broke (the service died) nothing more is sent."""
+        if self.service_gone:
+            return
+        try:
+            self.conn.send(message)
+        except (EOFError, OSError):
+            self.service_gone = True
+
+    def request_shutdown(self, *_args: object) -> None:
+        """SIGTERM: a running motion stops jerk-limited; then the process ends, after waiting
+        a moment for the service's own Shutdown (a SIGTERM to the whole process group reaches
+        the service too, and it must not see its control process vanish first)."""
+        self.shutdown_requested = True
+        self.signalled_at = time.monotonic()
+
     def serve(self) -> None:
         conn = self.conn
         while True:
-            if not conn.poll(self.IDLE_POLL_S):
-                self.feedback.poll()
-                continue
+            if self.shutdown_requested and (
+                time.monotonic() - self.signalled_at > self.SIGNAL_GRACE_S
+            ):
+                return
             try:
+                if not conn.poll(self.IDLE_POLL_S):
+                    self.feedback.poll()
+                    continue
                 command = conn.recv()
-            except (EOFError, OSError):
+            except (EOFError, OSError):  # ConnectionResetError, BrokenPipeError...
                 return  # the service went away
             if isinstance(command, Shutdown):
                 return
             if isinstance(command, StartMotion):
                 self.run_motion(command)
-                if self.shutdown_requested:
-                    return
+                if self.shutdown_requested and not self.signalled_at:
+                    return  # a Shutdown command during the motion
             elif isinstance(command, MotionCommand):
                 # Nothing moves: stop is trivially done, pause/resume make no sense.
                 accepted = command.action == "stop"
-                conn.send(CommandAck(command.token, accepted, "" if accepted else "no motion"))
+                self.send(CommandAck(command.token, accepted, "" if accepted else "no motion"))
 
     def fresh_start_state(self) -> JointFeedback | None:
         """A robot state that arrived after now (the ring holds an old one maybe)."""
@@ -333,7 +361,7 @@ class ControlWorker:
         return None
 
     def send_update(self, run: MotionRun, kind: str, **extra: Any) -> None:
-        self.conn.send(
+        self.send(
             MotionUpdate(
                 execution_id=run.execution_id,
                 kind=kind,
@@ -349,7 +377,7 @@ class ControlWorker:
         settings = self.settings
         start = self.fresh_start_state()
         if start is None:
-            self.conn.send(
+            self.send(
                 MotionUpdate(
                     command.execution_id,
                     "ended",
@@ -368,7 +396,7 @@ class ControlWorker:
         try:
             run = MotionRun(command.execution_id, command.plan, start, settings)
         except ValueError as error:
-            self.conn.send(
+            self.send(
                 MotionUpdate(
                     command.execution_id,
                     "ended",
@@ -409,8 +437,14 @@ class ControlWorker:
                 )
                 run.stop(reason)
                 self.send_update(run, "stopping", reason=reason)
-            while conn.poll():
-                self.handle_command(run, conn.recv())
+            try:
+                while not self.service_gone and conn.poll():
+                    self.handle_command(run, conn.recv())
+            except (EOFError, OSError):  # the service died: stop, nobody to obey any more
+                self.service_gone = True
+                self.shutdown_requested = True
+            if self.shutdown_requested and not run.stopping:
+                run.stop("the service is shutting down")
             run.update()
             message.sequence = self.sequence
             message.time = base_time + index * period
@@ -438,20 +472,20 @@ class ControlWorker:
         if isinstance(command, MotionCommand):
             if command.action == "stop":
                 duration = run.stop(command.reason or "stop requested")
-                self.conn.send(CommandAck(command.token, True, stop_duration=duration))
+                self.send(CommandAck(command.token, True, stop_duration=duration))
                 self.send_update(run, "stopping", reason=run.reason)
             elif command.action == "pause":
                 ok, reason = run.pause()
-                self.conn.send(CommandAck(command.token, ok, reason))
+                self.send(CommandAck(command.token, ok, reason))
                 if ok:
                     self.send_update(run, "paused")
             elif command.action == "resume":
                 ok, reason = run.resume()
-                self.conn.send(CommandAck(command.token, ok, reason))
+                self.send(CommandAck(command.token, ok, reason))
                 if ok:
                     self.send_update(run, "resumed")
         elif isinstance(command, StartMotion):
-            self.conn.send(
+            self.send(
                 MotionUpdate(
                     command.execution_id,
                     "ended",
@@ -644,6 +678,7 @@ class Executor:
     PREVIEW_INTERVAL_S = 0.04  # preview follows the setpoints at <= 25 Hz
     PROGRESS_EVENT_INTERVAL_S = 1.0
     CONTROL_START_TIMEOUT_S = 30.0
+    CLOSE_STOP_TIMEOUT_S = 1.2  # for the jerk-limited stop of a motion, within serve's 2 s
 
     def __init__(self) -> None:
         self._ctx = None
@@ -723,14 +758,18 @@ class Executor:
 
     def close(self) -> None:
         self._closing = True
+        with self._lock:
+            moving = self._active is not None
         with contextlib.suppress(Exception):
             self._send(Shutdown())
-        self._process.join(timeout=0.4)
+        # A motion ends with a jerk-limited stop in the control process: give it time.
+        self._process.join(timeout=self.CLOSE_STOP_TIMEOUT_S if moving else 0.4)
         if self._process.is_alive():
-            self._process.terminate()
+            self._process.kill()
             self._process.join(timeout=0.5)
         with contextlib.suppress(Exception):
             self._conn.close()
+        self._reader.join(timeout=0.5)
         self.feedback.close()
         if self._preview is not None:
             with contextlib.suppress(Exception):
@@ -913,20 +952,54 @@ class Executor:
     # --- control process messages ---------------------------------------------------------
 
     def _read_worker(self) -> None:
+        """Reader thread: the control process's ready message, then its acks and updates.
+
+        The pipe breaking (EOFError; OSError such as ConnectionResetError or BrokenPipeError,
+        or "handle is closed" once :meth:`close` closed our end) ends the thread quietly at
+        shutdown; otherwise it means the control process died, which is reported.
+        """
+        try:
+            if self._wait_for_worker():
+                self._read_messages()
+        except (EOFError, OSError):
+            pass
+        if self._closing:
+            return
+        ready = self._worker_ready.is_set()
+        self._worker_ready.clear()
+        if not ready and self._worker_error:
+            return  # start-up failure, already reported
+        self._worker_error = (
+            "the control loop process exited" if ready
+            else "the control loop process exited before it was ready"
+        )
+        self._ctx.events.error(
+            SOURCE,
+            "executor.control_failed",
+            self._worker_error,
+            exitcode=self._process.exitcode,
+        )
+        with self._lock:
+            active, self._active = self._active, None
+        if active is not None:
+            active.outcome, active.reason = "failed", self._worker_error
+
+    def _wait_for_worker(self) -> bool:
+        """Until WorkerReady (True) or WorkerFailed / no start in time (False, reported)."""
         ctx = self._ctx
         deadline = time.monotonic() + self.CONTROL_START_TIMEOUT_S
-        while not self._worker_ready.is_set():
+        while not self._closing:
             if not self._conn.poll(0.2):
                 if time.monotonic() > deadline or not self._process.is_alive():
                     self._worker_error = "the control loop process did not start"
                     ctx.events.error(SOURCE, "executor.control_failed", self._worker_error)
-                    return
+                    return False
                 continue
             first = self._conn.recv()
             if isinstance(first, WorkerFailed):
                 self._worker_error = first.message
                 ctx.events.error(SOURCE, "executor.control_failed", first.message)
-                return
+                return False
             if isinstance(first, WorkerReady):
                 self._worker_ready.set()
                 ctx.events.info(
@@ -937,28 +1010,16 @@ class Executor:
                     zid=first.zid,
                     rate_hz=ctx.config.robot.control_rate_hz,
                 )
+                return True
+        return False
+
+    def _read_messages(self) -> None:
         while True:
-            try:
-                message = self._conn.recv()
-            except (EOFError, OSError):
-                break
+            message = self._conn.recv()  # EOFError / OSError when the pipe closes
             try:
                 self._dispatch(message)
             except Exception:  # never lose the reader
                 log.exception("executor: handling %r failed", type(message).__name__)
-        if not self._closing:
-            self._worker_ready.clear()
-            self._worker_error = "the control loop process exited"
-            ctx.events.error(
-                SOURCE,
-                "executor.control_failed",
-                self._worker_error,
-                exitcode=self._process.exitcode,
-            )
-            with self._lock:
-                active, self._active = self._active, None
-            if active is not None:
-                active.outcome, active.reason = "failed", self._worker_error
 
     def _dispatch(self, message: Any) -> None:
         if isinstance(message, CommandAck):
