@@ -646,6 +646,7 @@ class CrashFigures:
     skills_reported: int = 0
     learns_interrupted: int = 0
     stale_holds: int = 0
+    rest_stops: int = 0  # the control process stopped the robot itself when the service died
     orphans: int = 0
     orphan_exit_s: float = 0.0  # longest time a child of the killed service took to exit
     integrity: list[str] = field(default_factory=list)
@@ -657,7 +658,8 @@ class CrashFigures:
             "demos_interrupted": self.demos_interrupted,
             "skills_reported_learned": self.skills_reported,
             "learns_interrupted": self.learns_interrupted,
-            "sim_robot_stale_holds": self.stale_holds, "orphan_processes": self.orphans,
+            "sim_robot_stale_holds": self.stale_holds,
+            "control_rest_stops": self.rest_stops, "orphan_processes": self.orphans,
             "max_child_exit_s": round(self.orphan_exit_s, 2),
             "integrity_ok": self.integrity.count("ok"),
         }
@@ -819,6 +821,14 @@ class CrashLoop:
             stdout=subprocess.PIPE, stderr=robot_log.open("ab"), text=True,
         )
         self.group.popens.append(robot)
+        seen: list[tuple[float, float]] = []  # (arrival, max |qd|) of every setpoint
+
+        def on_setpoint(sample: zenoh.Sample) -> None:
+            message = pb.JointSetpoint()
+            message.ParseFromString(sample.payload.to_bytes())
+            seen.append((time.monotonic(), max((abs(v) for v in message.qd), default=0.0)))
+
+        subscriber = session.declare_subscriber(client.keys.robot_setpoint, on_setpoint)
         try:
             deadline = time.monotonic() + 30
             while True:
@@ -830,20 +840,35 @@ class CrashLoop:
                     break
                 time.sleep(0.3)  # robot state not there yet
             assert reply.accepted, reply.reason
-            events.wait_for(("execution.started",), 0, timeout=10)
-            time.sleep(self.rng.uniform(0.3, 1.5))
+            # Kill in the skill phase, while the robot moves (at rest a lost stream needs no
+            # hold: the approach ends at rest before the skill starts).
+            deadline = time.monotonic() + 20
+            while not [
+                e for e in events.of_kind("execution.phase") if e.details.get("phase") == "skill"
+            ]:
+                assert time.monotonic() < deadline, f"no skill phase: {events.kinds()}"
+                time.sleep(0.01)
+            time.sleep(self.rng.uniform(0.2, 1.5))
+            killed_at = time.monotonic()
             self._kill()
-            time.sleep(0.5)  # > sim-robot's 100 ms stale limit
+            # The stream must end: quiet for 0.3 s (> sim-robot's 100 ms stale limit).
+            assert poll_until(lambda: seen and time.monotonic() - seen[-1][0] > 0.3, 10.0)
             robot.send_signal(signal.SIGINT)
             out, _ = robot.communicate(timeout=15)
         finally:
+            subscriber.undeclare()
             if robot.poll() is None:
                 robot.kill()
                 robot.wait(timeout=5)
         report = json.loads(out.strip().splitlines()[-1])
-        assert report["stale_holds"] >= 1, report
         assert report["violations"] == 0 and report["sequence_gaps"] == 0, report
+        # Either the stream stopped mid-motion and the driver held, or the control process
+        # brought the robot to rest itself (jerk-limited: no violations) before it went quiet.
+        after_kill = [qd for arrival, qd in seen if arrival > killed_at]
+        stopped_at_rest = bool(after_kill) and after_kill[-1] < 1e-9
+        assert report["stale_holds"] >= 1 or stopped_at_rest, (report, after_kill[-3:])
         self.figures.stale_holds += report["stale_holds"]
+        self.figures.rest_stops += int(report["stale_holds"] == 0 and stopped_at_rest)
 
     # --- after a restart ------------------------------------------------------------------------
     def verify(self, client: ServiceClient) -> None:

@@ -47,5 +47,5 @@ def test_six_kills_at_each_moment_lose_nothing_completed(tmp_path: Path):
     report_cases("crash.sigkill", figures.runs, **figures.as_dict())
     assert figures.runs == len(CI_MOMENTS)
     assert figures.integrity == ["ok"] * figures.runs
-    assert figures.stale_holds >= 1 and figures.orphans == 0
+    assert figures.stale_holds + figures.rest_stops >= 1 and figures.orphans == 0
     assert figures.demos_completed >= 2 and figures.demos_interrupted >= 2
