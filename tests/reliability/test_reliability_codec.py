@@ -11,9 +11,8 @@ from __future__ import annotations
 import json
 import math
 
-from _support import PROPERTY_SETTINGS, report_cases
+from _support import ODD_TEXT, PROPERTY_SETTINGS, hostile_json, messages, report_cases
 from google.protobuf import json_format
-from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 from hypothesis import given
 from hypothesis import strategies as st
@@ -30,103 +29,6 @@ ENCODINGS = [
     "text/plain", "application/xml", "APPLICATION/JSON", " application/protobuf ; x ",
     *(codec.encoding_for(t) for t in MESSAGE_TYPES),
 ]
-_INT_RANGES = {
-    FieldDescriptor.TYPE_INT32: (-(2**31), 2**31 - 1),
-    FieldDescriptor.TYPE_SINT32: (-(2**31), 2**31 - 1),
-    FieldDescriptor.TYPE_UINT32: (0, 2**32 - 1),
-    FieldDescriptor.TYPE_INT64: (-(2**63), 2**63 - 1),
-    FieldDescriptor.TYPE_UINT64: (0, 2**64 - 1),
-}
-ODD_TEXT = st.text(
-    alphabet=st.characters(codec="utf-8", exclude_categories=["Cs"]), max_size=40
-)
-
-
-def scalar(field: FieldDescriptor) -> st.SearchStrategy:
-    if field.type in (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT):
-        if field.type == FieldDescriptor.TYPE_FLOAT:
-            return st.floats(width=32, allow_nan=True, allow_infinity=True)
-        return st.floats(allow_nan=True, allow_infinity=True)
-    if field.type in _INT_RANGES:
-        low, high = _INT_RANGES[field.type]
-        return st.integers(low, high)
-    if field.type == FieldDescriptor.TYPE_BOOL:
-        return st.booleans()
-    if field.type == FieldDescriptor.TYPE_STRING:
-        return ODD_TEXT
-    if field.type == FieldDescriptor.TYPE_BYTES:
-        return st.binary(max_size=40)
-    if field.type == FieldDescriptor.TYPE_ENUM:
-        return st.sampled_from([v.number for v in field.enum_type.values])
-    raise NotImplementedError(field.type)
-
-
-def messages(message_type: type[Message], depth: int = 0) -> st.SearchStrategy[Message]:
-    """Valid messages of ``message_type`` with arbitrary field values (nested up to 2 deep)."""
-
-    @st.composite
-    def build(draw: st.DrawFn) -> Message:
-        message = message_type()
-        for field in message_type.DESCRIPTOR.fields:
-            if not draw(st.booleans()):
-                continue
-            is_map = field.message_type is not None and field.message_type.GetOptions().map_entry
-            if is_map:
-                key_field = field.message_type.fields_by_name["key"]
-                value_field = field.message_type.fields_by_name["value"]
-                entries = draw(st.dictionaries(scalar(key_field), scalar(value_field), max_size=3))
-                getattr(message, field.name).update(entries)
-            elif field.type == FieldDescriptor.TYPE_MESSAGE:
-                if depth >= 2:
-                    continue
-                nested = messages(_child_class(message_type, field), depth + 1)
-                if _repeated(field):
-                    for child in draw(st.lists(nested, max_size=3)):
-                        getattr(message, field.name).add().CopyFrom(child)
-                else:
-                    getattr(message, field.name).CopyFrom(draw(nested))
-            elif _repeated(field):
-                getattr(message, field.name).extend(draw(st.lists(scalar(field), max_size=5)))
-            else:
-                setattr(message, field.name, draw(scalar(field)))
-        return message
-
-    return build()
-
-
-def _repeated(field: FieldDescriptor) -> bool:
-    return field.is_repeated
-
-
-def _child_class(message_type: type[Message], field: FieldDescriptor) -> type[Message]:
-    holder = getattr(message_type(), field.name)
-    return type(holder.add()) if _repeated(field) else type(holder)
-
-
-def json_values(depth: int = 2) -> st.SearchStrategy[object]:
-    leaves = st.one_of(
-        st.none(), st.booleans(), st.integers(-(2**70), 2**70),
-        st.floats(allow_nan=True, allow_infinity=True), ODD_TEXT,
-        st.sampled_from(["NaN", "Infinity", "-Infinity", "1e999", "-1", "START", "0x10"]),
-    )
-    return st.recursive(
-        leaves,
-        lambda inner: st.lists(inner, max_size=3) | st.dictionaries(ODD_TEXT, inner, max_size=3),
-        max_leaves=8,
-    )
-
-
-@st.composite
-def hostile_json(draw: st.DrawFn, message_type: type[Message]) -> bytes:
-    """A JSON object using the message's own field names with values of any type."""
-    names = [f.name for f in message_type.DESCRIPTOR.fields] + ["unknown_field"]
-    keys = draw(st.lists(st.sampled_from(names), max_size=5, unique=True))
-    document = {key: draw(json_values()) for key in keys}
-    text = json.dumps(document, allow_nan=True)
-    cut = draw(st.integers(0, len(text)))
-    return (text if draw(st.booleans()) else text[:cut]).encode("utf-8")
-
-
 def assert_decodes_or_refuses(payload: bytes, encoding: str, message_type: type[Message]) -> bool:
     """True when decoded, False when refused with CodecError; anything else fails the test."""
     try:
