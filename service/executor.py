@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import logging
 import multiprocessing
 import multiprocessing.connection
@@ -133,24 +132,16 @@ class ControlSettings:
     limits: Any  # robot.limits.JointLimits
     spin_s: float = 0.0003
     progress_interval_s: float = 0.05
-    listen_host: str = "127.0.0.1"
-
-
-def control_zenoh_config(settings: ControlSettings):
-    """The control process's session: connects like a client, listens on a free port."""
-    from service.zenoh_config import client_config
-
-    conf = client_config(settings.zenoh, connect=list(settings.connect) or None)
-    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/{settings.listen_host}:0"]))
-    return conf
 
 
 def control_process_main(settings: ControlSettings, conn: multiprocessing.connection.Connection):
     """Entry point of the spawned control process."""
     import zenoh
 
+    from service.zenoh_config import worker_config
+
     try:
-        session = zenoh.open(control_zenoh_config(settings))
+        session = zenoh.open(worker_config(settings.zenoh, list(settings.connect) or None))
     except Exception as error:  # report instead of dying silently
         conn.send(WorkerFailed(f"control process cannot open Zenoh: {error}"))
         return

@@ -80,6 +80,27 @@ def client_config(
     return conf
 
 
+WORKER_LISTEN = "tcp/127.0.0.1:0"
+
+
+def worker_config(
+    settings: ZenohSection,
+    connect: Sequence[str] | None = None,
+    *,
+    timeout_s: float | None = None,
+) -> zenoh.Config:
+    """A worker process's session (the executor's control process): a client of the service
+    (as :func:`client_config`) that also listens on a free loopback port.
+
+    Two peers connected only to the service do not reach each other; with its own listener the
+    worker is found (gossip scouting) and connected to directly by the robot driver and other
+    subscribers of its streams.
+    """
+    conf = client_config(settings, connect=connect, timeout_s=timeout_s)
+    _insert(conf, "listen/endpoints", [WORKER_LISTEN])
+    return conf
+
+
 def endpoints_of(conf: zenoh.Config, what: str) -> list[str]:
     """The listen or connect endpoints a config holds (``what`` is "listen" or "connect")."""
     try:

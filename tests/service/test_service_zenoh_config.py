@@ -1,0 +1,51 @@
+"""The session configs of service/zenoh_config.py, checked on real Zenoh sessions on loopback."""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+import time
+
+import zenoh
+
+from service.config import ZenohSection
+from service.zenoh_config import client_config, service_config, worker_config
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def test_worker_config_is_a_client_with_a_loopback_listener():
+    settings = ZenohSection(listen=["tcp/127.0.0.1:7447"])
+    conf = worker_config(settings, ["tcp/127.0.0.1:9999"], timeout_s=2.5)
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9999"]
+    assert json.loads(conf.get_json("connect/timeout_ms")) == 2500
+    assert json.loads(conf.get_json("mode")) == "peer"
+    # Without connect endpoints it connects where a client would: the service's listener.
+    default = worker_config(settings)
+    assert json.loads(default.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
+
+
+def test_a_worker_reaches_a_client_that_only_knows_the_service():
+    """Why workers listen: a client (no listener) connected only to the service receives what
+    a worker publishes, because gossip tells it where the worker listens."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    settings = ZenohSection(listen=[endpoint])
+    received = threading.Event()
+    with (
+        zenoh.open(service_config(settings)),
+        zenoh.open(client_config(settings, timeout_s=5.0)) as client,
+    ):
+        client.declare_subscriber("test/worker/stream", lambda _sample: received.set())
+        with zenoh.open(worker_config(settings, timeout_s=5.0)) as worker:
+            publisher = worker.declare_publisher("test/worker/stream")
+            deadline = time.monotonic() + 10.0
+            while not received.is_set() and time.monotonic() < deadline:
+                publisher.put(b"x")
+                received.wait(0.1)
+    assert received.is_set(), "the client never received the worker's samples"
