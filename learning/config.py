@@ -56,6 +56,11 @@ class LearnConfig:
         Threads for the leave-one-out folds.
     dtw_band : float or None
         Sakoe–Chiba band as a fraction of the longer sequence; None = unconstrained.
+    warp_smoothing_s : float
+        Gaussian smoothing (s) of each DTW warp before key points are placed on the reference
+        time line (:func:`learning.dtw.smooth_warp`); 0 keeps DTW's staircase.
+    rest_at_ends : bool
+        The generalized trajectory starts and ends at rest, as the demonstrations do.
     points_per_segment : int
         Extra points between consecutive key points pooled into the spline (0 = key points only,
         as in the paper). They are taken at the same fraction of each demo's key-point segment, so
@@ -78,6 +83,8 @@ class LearnConfig:
     run_hmm: bool = True
     n_jobs: int = 2
     dtw_band: float | None = 0.2
+    warp_smoothing_s: float = 0.1
+    rest_at_ends: bool = True
     points_per_segment: int = 8
 
     def __post_init__(self) -> None:
@@ -146,11 +153,13 @@ _FIELD_TYPES: dict[str, str] = {
     "min_dwell_s": "float",
     "keypoint_time_band": "float",
     "velocity_window_s": "float",
+    "warp_smoothing_s": "float",
     "l2": "float?",
     "dtw_band": "float?",
     "continuous": "bool",
     "observation_transitions": "bool",
     "run_hmm": "bool",
+    "rest_at_ends": "bool",
 }
 # Sizes far beyond any use (the paper: 16-32 symbols, 4-32 clusters) that would only exhaust
 # memory or threads.
@@ -164,6 +173,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "points_per_segment": (0, 1000),
     "min_dwell_s": (0.0, 3600.0),
     "velocity_window_s": (0.0, 3600.0),
+    "warp_smoothing_s": (0.0, 60.0),
     "l2": (0.0, 1e12),
 }
 

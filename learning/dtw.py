@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,3 +177,39 @@ def aligned_rms(query: np.ndarray, reference: np.ndarray, *, band: float | None 
     path = dtw(a, b, band=band).path
     difference = a[path[:, 0]] - b[path[:, 1]]
     return float(np.sqrt(np.mean(np.sum(difference * difference, axis=1))))
+
+
+def smooth_warp(index: np.ndarray, n_reference: int, sigma: float) -> np.ndarray:
+    """A smooth, strictly increasing version of a DTW warp, ends pinned to the ends.
+
+    DTW's warp is a staircase: runs of query samples matched to one reference sample and jumps
+    over several. Samples placed on the reference time line through it bunch up and skip, and
+    the times of neighbouring pooled points jitter by a sample or more — at the tool's cruising
+    speed that is millimetres. A Gaussian of a non-decreasing sequence is non-decreasing, so the
+    smoothing keeps the warp monotone; a 0.1 % share of the straight line makes it strictly
+    increasing (invertible), and an affine map puts its ends back on 0 and ``n_reference - 1``.
+
+    Parameters
+    ----------
+    index : array, shape (n_query,)
+        Reference index per query sample, non-decreasing (``Alignment.reference_index``).
+    n_reference : int
+    sigma : float
+        Gaussian standard deviation in query samples (0 = only the strictness and the ends).
+
+    Returns
+    -------
+    array, shape (n_query,)
+        Strictly increasing, from 0 to ``n_reference - 1``.
+    """
+    index = np.asarray(index, dtype=float)
+    if index.shape[0] < 2:
+        return np.zeros_like(index)
+    smooth = gaussian_filter1d(index, sigma, mode="nearest") if sigma > 0 else index.copy()
+    span = smooth[-1] - smooth[0]
+    unit = (smooth - smooth[0]) / span if span > 0 else np.zeros_like(smooth)
+    line = np.linspace(0.0, 1.0, index.shape[0])
+    return ((1.0 - _STRICTNESS) * unit + _STRICTNESS * line) * (n_reference - 1)
+
+
+_STRICTNESS = 1e-3

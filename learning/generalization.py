@@ -5,9 +5,10 @@ points at fixed fractions between consecutive key points), each mapped onto the 
 demo's time line by DTW. Each pooled point is weighted by the inverse of the variance across
 the demos at its time stamp (every demo warped onto the reference time line), per coordinate,
 so the spline follows what the demonstrator did consistently and smooths over what varied.
-One smoothing cubic spline per coordinate (``scipy.interpolate.UnivariateSpline`` with FITPACK's
-smoothing condition Σ w·r² = n, see :func:`weighted_smoothing_spline`) is fitted to all pooled
-points and sampled at the reference demo's sample times.
+One smoothing cubic spline per coordinate, its smoothing chosen by generalized
+cross-validation (see :func:`weighted_smoothing_spline`), is fitted to all pooled points and
+sampled at the reference demo's sample times. The DTW warps are smoothed first
+(:func:`learning.dtw.smooth_warp`), and the path starts and ends at rest like the demos.
 
 Orientation is splined in a tangent space: each quaternion q becomes log(q̄⁻¹ ⊗ q), a
 rotation vector relative to the Markley mean q̄ of all of them, and back by the exponential.
@@ -20,7 +21,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.interpolate import UnivariateSpline
+from scipy import sparse
+from scipy.interpolate import BSpline
+from scipy.linalg import eigh
+from scipy.optimize import minimize_scalar
 
 from learning.demonstration import Demonstration
 from learning.orientation import (
@@ -36,6 +40,21 @@ from learning.skill import GeneralizedTrajectory
 # a group where demos agree to the micrometre would pin the spline with an unbounded weight.
 POSITION_VARIANCE_FLOOR = (0.5e-3) ** 2
 ANGLE_VARIANCE_FLOOR = np.deg2rad(0.1) ** 2
+# Mirrored span at each end for starting and ending at rest: several times the smoothing
+# length GCV picks on tracker-rate demos (a few tenths of a second), so the mirror decides the
+# end slope and nothing else.
+REST_WINDOW_S = 1.0
+# A demo is at rest at an end when its speed there is below 5 cm/s (a stroke cut mid-way moves
+# ~0.4 m/s); the speed from a quadratic fit over 0.3 s of samples.
+REST_SPEED = 0.05
+REST_PROBE_S = 0.3
+# 10 knots a second: finer than the demonstrated motion (strokes of ~1 s, corners of ~0.25 s;
+# 0.05 s gave the same errors within 0.01 mm) while GCV, not the knots, decides the smoothness.
+KNOT_SPACING_S = 0.1
+# Third differences of the coefficients (~ the integral of f'''^2): the roughness that matters
+# to the robot's time parametrization is jerk; against second differences (~ f''^2) it cut the
+# jerk p99 by 5-15 % at the same error to the intended path (benchmarks/generalization.py).
+PENALTY_ORDER = 3
 
 
 def anchor_points(keypoints: np.ndarray, points_per_segment: int) -> np.ndarray:
@@ -59,13 +78,29 @@ def anchor_points(keypoints: np.ndarray, points_per_segment: int) -> np.ndarray:
 
 
 def weighted_smoothing_spline(
-    times: np.ndarray, values: np.ndarray, weights: np.ndarray
-) -> list[UnivariateSpline]:
-    """One smoothing cubic spline per column, weighted by inverse variance.
+    times: np.ndarray,
+    values: np.ndarray,
+    weights: np.ndarray,
+    *,
+    rest_at: tuple[bool, bool] = (False, False),
+    knot_spacing: float = KNOT_SPACING_S,
+) -> list[BSpline]:
+    """One weighted smoothing cubic spline per column, its smoothing chosen by GCV.
 
-    With weights 1/σ² the residuals are expected to sum to about one per point
-    (Σ w·r² ≈ n, a χ² with n degrees of freedom), which is FITPACK's smoothing condition
-    ``s = n`` with its weights 1/σ: the spline bends no more than the demos' spread requires.
+    Each column's cubic spline f (B-splines on knots ``knot_spacing`` apart, far finer than
+    anything a hand-held tool does) minimizes Σ wᵢ (yᵢ - f(tᵢ))² + λ·‖D₃c‖², the third
+    differences of the coefficients standing in for ∫ f'''² (a P-spline, Eilers & Marx 1996).
+    λ minimizes the generalized cross-validation score n·RSS / (n - tr H)², searched in log λ
+    through the Demmler–Reinsch basis (one generalized eigenproblem per column, then every λ
+    costs O(n_coefficients)). GCV only uses the weights' ratios: a point with a tenth of the
+    variance pulls ten times as hard, and the noise level is estimated from the data.
+
+    Why not FITPACK's ``UnivariateSpline(s=n)`` (used before): its condition Σ w·r² ≤ n is met
+    by adding knots where the residual budget is exceeded; where pooled points disagree more than
+    their weights admit (demos warped a little apart where the tool is fast) it crowded knots and
+    chased them — the 2 cm jump near the painting path's end. Nor scipy's
+    ``make_smoothing_spline``: its GCV search is a bounded scalar search on a linear λ scale that
+    ends at a local optimum; on the peening strokes it smoothed them away to a straight line.
 
     Parameters
     ----------
@@ -73,25 +108,117 @@ def weighted_smoothing_spline(
     values : array, shape (n_points, n_dims)
     weights : array, shape (n_points, n_dims)
         Weights of the squared residuals (inverse variances).
+    rest_at : (bool, bool)
+        Start / end at rest: the points within ``REST_WINDOW_S`` of that end are mirrored about
+        it (t → 2·t_end - t), so the fitted spline is (nearly) symmetric there and its slope at
+        the end ~0, as for a demonstration that starts or ends with the tool still. False leaves
+        that end free.
+    knot_spacing : float
+        Seconds between knots.
 
     Returns
     -------
-    list of scipy.interpolate.UnivariateSpline, one per column
+    list of scipy.interpolate.BSpline, one per column
+        Each maps times, shape (k,), to values, shape (k,); defined on the points' time span.
     """
-    # The spline needs distinct abscissae: pool points within the same millisecond into their
-    # weighted mean with the summed weight (the same least-squares problem up to a
-    # sub-millisecond shift).
-    unique, inverse = np.unique(np.round(times, 3), return_inverse=True)
-    splines = []
-    for d in range(values.shape[1]):
-        w = np.bincount(inverse, weights=weights[:, d])
-        y = np.bincount(inverse, weights=weights[:, d] * values[:, d]) / w
-        k = min(3, unique.shape[0] - 1)
-        splines.append(UnivariateSpline(unique, y, w=np.sqrt(w), k=k, s=float(unique.shape[0])))
-    return splines
+    times = np.asarray(times, dtype=float)
+    values = np.asarray(values, dtype=float)
+    weights = np.asarray(weights, dtype=float)
+    if any(rest_at):
+        times, values, weights = _mirror_ends(times, values, weights, REST_WINDOW_S, rest_at)
+    start, end = float(times.min()), float(times.max())
+    # No more knot intervals than distinct times: between sparse points finer knots only let
+    # the spline wander where no data holds it.
+    n_distinct = np.unique(np.round(times, 6)).shape[0]
+    n_inner = max(1, min(int(np.ceil((end - start) / knot_spacing)), n_distinct - 1))
+    inner = np.linspace(start, end, n_inner + 1)
+    knots = np.concatenate([[start] * 3, inner, [end] * 3])
+    basis = BSpline.design_matrix(times, knots, 3).tocsr()  # sparse (n_points, n_coefficients)
+    n_coef = basis.shape[1]
+    difference = np.diff(np.eye(n_coef), n=PENALTY_ORDER, axis=0)
+    penalty = difference.T @ difference
+    return [
+        BSpline(knots, _gcv_coefficients(basis, values[:, d], weights[:, d], penalty), 3)
+        for d in range(values.shape[1])
+    ]
 
 
-def _evaluate(splines: Sequence[UnivariateSpline], at: np.ndarray) -> np.ndarray:
+def _gcv_coefficients(
+    basis: sparse.csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarray
+) -> np.ndarray:
+    """Coefficients of the penalized weighted least squares fit at the GCV-optimal λ."""
+    w = w / w.mean()
+    gram = (basis.T @ sparse.diags_array(w) @ basis).toarray()
+    # A knot interval without points leaves the Gram matrix singular; the ridge is far below
+    # any penalty GCV picks.
+    gram[np.diag_indices_from(gram)] += 1e-9 * np.trace(gram) / gram.shape[0]
+    rhs = basis.T @ (w * y)
+    # Demmler–Reinsch: penalty·v = s·gram·v with Vᵀ gram V = I, so for every λ the fit is
+    # c = V (I + λS)⁻¹ Vᵀ rhs, tr H = Σ 1/(1 + λs), RSS = yᵀWy - Σ z²·(2/(1+λs) - 1/(1+λs)²).
+    eigenvalues, vectors = eigh(penalty, gram)
+    eigenvalues = np.clip(eigenvalues, 0.0, None)
+    z = vectors.T @ rhs
+    total = float(np.sum(w * y * y))
+    n = y.shape[0]
+
+    def gcv(log_lam: float) -> float:
+        shrink = 1.0 / (1.0 + np.exp(log_lam) * eigenvalues)
+        rss = max(total - float(np.sum(z * z * (2 * shrink - shrink * shrink))), 0.0)
+        dof = float(np.sum(shrink))
+        return n * rss / max(n - dof, 1.0) ** 2
+
+    positive = eigenvalues[eigenvalues > 1e-12 * eigenvalues.max()]
+    centre = -np.log(np.median(positive))
+    grid = centre + np.linspace(-25.0, 25.0, 101)
+    scores = np.array([gcv(g) for g in grid])
+    best = int(np.argmin(scores))
+    low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.shape[0] - 1)]
+    log_lam = minimize_scalar(gcv, bounds=(low, high), method="bounded").x
+    shrink = 1.0 / (1.0 + np.exp(log_lam) * eigenvalues)
+    return vectors @ (shrink * z)
+
+
+def _mirror_ends(
+    times: np.ndarray,
+    values: np.ndarray,
+    weights: np.ndarray,
+    window: float,
+    ends: tuple[bool, bool],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points plus their mirror images about the chosen ends (those within ``window``)."""
+    start, end = times.min(), times.max()
+    window = min(window, 0.5 * (end - start))
+    head = (times > start) & (times <= start + window) & ends[0]
+    tail = (times < end) & (times >= end - window) & ends[1]
+    return (
+        np.concatenate([2 * start - times[head], times, 2 * end - times[tail]]),
+        np.concatenate([values[head], values, values[tail]]),
+        np.concatenate([weights[head], weights, weights[tail]]),
+    )
+
+
+def at_rest(demos: Sequence[Demonstration]) -> tuple[bool, bool]:
+    """Whether the demos start / end with the tool still (median over the demos).
+
+    The end velocity is the slope at that end of a least-squares quadratic through the first /
+    last ``REST_PROBE_S`` of positions: robust to the tracker's per-sample noise (which makes a
+    finite-difference speed of a still tool read ~0.1 m/s), and zero for a tool that starts from
+    rest however fast it then accelerates.
+    """
+    speeds = []
+    for demo in demos:
+        span = max(3, min(demo.n_steps, round(REST_PROBE_S * demo.sample_rate)))
+        ends = []
+        for index in (np.arange(span), np.arange(demo.n_steps - span, demo.n_steps)[::-1]):
+            dt = demo.times[index] - demo.times[index[0]]
+            slope = np.polynomial.polynomial.polyfit(dt, demo.positions[index], 2)[1]
+            ends.append(np.linalg.norm(slope))
+        speeds.append(ends)
+    head, tail = np.median(np.asarray(speeds), axis=0) < REST_SPEED
+    return bool(head), bool(tail)
+
+
+def _evaluate(splines: Sequence[BSpline], at: np.ndarray) -> np.ndarray:
     return np.column_stack([spline(at) for spline in splines])
 
 
@@ -102,6 +229,7 @@ def generalize(
     reference: int,
     *,
     points_per_segment: int = 8,
+    rest_at_ends: bool = True,
 ) -> GeneralizedTrajectory:
     """Generalize demonstrations into one trajectory on the reference time line.
 
@@ -118,6 +246,9 @@ def generalize(
         Index of the reference demo.
     points_per_segment : int
         Pooled points between consecutive key points (0 = key points only).
+    rest_at_ends : bool
+        Start / end at rest (zero velocity) where the demonstrations do (:func:`at_rest`); see
+        ``rest_at`` of :func:`weighted_smoothing_spline`. False leaves both ends free.
 
     Returns
     -------
@@ -147,14 +278,15 @@ def generalize(
         [d.positions for d in demos], reference_times, out_times, POSITION_VARIANCE_FLOOR
     )
     weights = 1.0 / _interp_rows(times, out_times, variance)
+    rest_at = at_rest(demos) if rest_at_ends else (False, False)
     splines = weighted_smoothing_spline(
-        times.ravel(), positions.reshape(-1, 3), weights.reshape(-1, 3)
+        times.ravel(), positions.reshape(-1, 3), weights.reshape(-1, 3), rest_at=rest_at
     )
     out_positions = _evaluate(splines, out_times)
     out_orientations = None
     if all(d.orientations is not None for d in demos):
         out_orientations = _generalize_orientation(
-            demos, anchors, times, reference_times, out_times
+            demos, anchors, times, reference_times, out_times, rest_at
         )
     keypoint_times = times[:, ::stride].mean(axis=0)
     keypoint_positions = _evaluate(splines, keypoint_times)
@@ -173,6 +305,7 @@ def _generalize_orientation(
     times: np.ndarray,
     reference_times: Sequence[np.ndarray],
     out_times: np.ndarray,
+    rest_at: tuple[bool, bool],
 ) -> np.ndarray:
     signed = [align_signs(d.orientations) for d in demos]
     mean = mean_quaternion(np.concatenate(signed))
@@ -186,7 +319,7 @@ def _generalize_orientation(
     variance = _variance_at_same_time(tangents, reference_times, out_times, ANGLE_VARIANCE_FLOOR)
     weights = 1.0 / _interp_rows(times, out_times, variance)
     splines = weighted_smoothing_spline(
-        times.ravel(), pooled.reshape(-1, 3), weights.reshape(-1, 3)
+        times.ravel(), pooled.reshape(-1, 3), weights.reshape(-1, 3), rest_at=rest_at
     )
     q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines, out_times)))
     return q / np.linalg.norm(q, axis=1, keepdims=True)

@@ -17,7 +17,7 @@ import numpy as np
 from learning import loo
 from learning.config import LearnConfig
 from learning.demonstration import Demonstration
-from learning.dtw import dtw
+from learning.dtw import dtw, smooth_warp
 from learning.features import (
     FeatureNormalizer,
     add_context,
@@ -259,18 +259,28 @@ def learn_skill(
     report(Progress("dtw", message=f"aligning to reference demonstration {reference}"))
     ref_demo = demos[reference]
     ref_times = ref_demo.times - ref_demo.times[0]
+    rate = float(np.median([d.sample_rate for d in demos]))
     reference_times = []
     for n, features in enumerate(data.alignment_features):
         if n == reference:
             reference_times.append(ref_times)
             continue
         alignment = dtw(features, data.alignment_features[reference], band=config.dtw_band)
-        index = alignment.reference_index(features.shape[0])
+        index = smooth_warp(
+            alignment.reference_index(features.shape[0]),
+            ref_times.shape[0],
+            sigma=config.warp_smoothing_s * rate,
+        )
         reference_times.append(np.interp(index, np.arange(ref_times.shape[0]), ref_times))
     lap("dtw")
     report(Progress("generalization"))
     trajectory = generalize(
-        demos, keypoints, reference_times, reference, points_per_segment=config.points_per_segment
+        demos,
+        keypoints,
+        reference_times,
+        reference,
+        points_per_segment=config.points_per_segment,
+        rest_at_ends=config.rest_at_ends,
     )
     lap("generalization")
     seconds["total"] = time.perf_counter() - start

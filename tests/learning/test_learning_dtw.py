@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from learning.dtw import dtw
+from learning.dtw import dtw, smooth_warp
 
 
 def warped_pair(n_ref=400, n_query=300):
@@ -85,3 +85,16 @@ def test_non_finite_values_are_rejected():
     y[2, 1] = np.nan
     with pytest.raises(ValueError, match="finite"):
         dtw(x, y)
+
+
+def test_smooth_warp_is_strictly_increasing_with_pinned_ends():
+    # A staircase warp, as DTW gives: runs on one reference sample and jumps over several.
+    staircase = np.repeat(np.arange(0, 150, 5), 6).astype(float)  # 180 samples
+    staircase[-1] = 149.0
+    warp = smooth_warp(staircase, 150, sigma=10.0)
+    assert warp[0] == 0.0 and warp[-1] == pytest.approx(149.0)
+    assert np.all(np.diff(warp) > 0)
+    # Smooth: the staircase's jumps (5 samples in one step) is spread out.
+    assert np.abs(np.diff(warp)).max() < 0.25 * np.abs(np.diff(staircase)).max()
+    # Still the same warp at large: within a few samples of the staircase away from the ends.
+    assert np.abs(warp[20:-20] - staircase[20:-20]).max() < 6.0

@@ -1,7 +1,8 @@
 import numpy as np
 
 from learning.demonstration import Demonstration
-from learning.generalization import anchor_points, generalize, weighted_smoothing_spline
+from learning.dtw import aligned_rms
+from learning.generalization import anchor_points, at_rest, generalize, weighted_smoothing_spline
 from learning.orientation import quaternion_to_rotvec, rotvec_to_quaternion
 
 
@@ -80,3 +81,64 @@ def test_generalize_recovers_the_common_path_on_the_reference_time_line():
     np.testing.assert_allclose(np.linalg.norm(out.orientations, axis=1), 1.0)
     assert out.keypoint_times.shape == (8,) and out.keypoint_positions.shape == (8, 3)
     assert np.all(np.diff(out.keypoint_times) > 0)
+
+
+def _jerk(times, positions):
+    dt = times[1] - times[0]
+    return np.linalg.norm(np.diff(positions, n=3, axis=0), axis=1) / dt**3
+
+
+def _rest_to_rest_demos(rng):
+    """Demos of one path that starts and ends at rest (smoothstep progress), warped in time,
+    with 1 mm tracker noise, a few mm offset, and exact reference times."""
+    demos, taus = [], []
+    for i, (n, warp) in enumerate([(300, 0.0), (270, 0.08), (330, -0.08), (310, 0.04)]):
+        u = np.linspace(0, 1, n)
+        s = u + warp * np.sin(np.pi * u)
+        tau = 3 * s**2 - 2 * s**3  # zero speed at both ends
+        truth = np.column_stack([0.2 * np.cos(3 * tau), 0.2 * np.sin(2 * tau), 0.05 * tau])
+        positions = truth + 0.003 * rng.standard_normal(3) + 1e-3 * rng.standard_normal((n, 3))
+        demos.append(Demonstration(np.arange(n) / 100.0, positions, None, name=f"d{i}"))
+        taus.append(tau)
+    reference_times = [np.interp(tau, taus[0], demos[0].times) for tau in taus]
+    keypoints = [np.r_[0, np.searchsorted(t, np.linspace(0, 1, 8)[1:-1]), len(t) - 1] for t in taus]
+    tau = taus[0]
+    intended = np.column_stack([0.2 * np.cos(3 * tau), 0.2 * np.sin(2 * tau), 0.05 * tau])
+    return demos, keypoints, reference_times, intended
+
+
+def test_generalized_path_is_smooth_at_rest_at_the_ends_and_closer_than_the_demos():
+    demos, keypoints, reference_times, intended = _rest_to_rest_demos(np.random.default_rng(5))
+    assert at_rest(demos) == (True, True)
+    out = generalize(demos, keypoints, reference_times, 0, points_per_segment=8)
+    times = out.times
+    # No jump: no step much beyond the intended path's largest step.
+    steps = np.linalg.norm(np.diff(out.positions, axis=0), axis=1)
+    intended_steps = np.linalg.norm(np.diff(intended, axis=0), axis=1)
+    assert steps.max() < 1.5 * intended_steps.max()
+    # Tracker noise is averaged out, not turned into jerk (the noisy demos' jerk p99 is ~1e3×).
+    jerk, intended_jerk = _jerk(times, out.positions), _jerk(times, intended)
+    assert np.percentile(jerk, 99) < 3 * np.percentile(intended_jerk, 99)
+    assert np.percentile(_jerk(times, demos[0].positions), 99) > 100 * np.percentile(jerk, 99)
+    # At rest at both ends, like the demos: the end speed a small fraction of the top speed.
+    speed = steps * 100.0
+    assert max(speed[0], speed[-1]) < 0.05 * speed.max()
+    # Closer to the intended path than the demos are (offsets average out partly).
+    mean_offset = np.mean([d.positions[0] - intended[0] for d in demos], axis=0)
+    error = np.sqrt(np.mean(np.sum((out.positions - intended - mean_offset) ** 2, axis=1)))
+    demo_error = np.mean([aligned_rms(d.positions, intended) for d in demos])
+    assert error < 0.5 * demo_error
+
+
+def test_ends_of_demos_cut_mid_motion_are_left_free():
+    demos, _, _, _ = _rest_to_rest_demos(np.random.default_rng(6))
+    cut = [
+        Demonstration(d.times[: len(d.times) // 2], d.positions[: len(d.times) // 2]) for d in demos
+    ]
+    assert at_rest(cut) == (True, False)
+    assert at_rest(
+        [
+            Demonstration(d.times[::-1][:150][::-1] - d.times[-150], d.positions[-150:])
+            for d in demos
+        ]
+    ) == (False, True)
