@@ -9,12 +9,15 @@ CRFsuite: ``pycrfsuite.Trainer`` with algorithm ``lbfgs``, one attribute ``f{f}=
 feature and nothing else, CRFsuite's default feature generation and stopping rule. Our
 objective is ``-loglik + l2/2 ||w||²``; CRFsuite's is ``-loglik + c2 ||w||²``, so ``c2 = l2/2``.
 
-The ratio is crfsuite_s / skillcell_s for the whole leave-one-out, measured in the same run.
+The ratio is crfsuite_s / skillcell_s for the whole leave-one-out, measured in the same run:
+``--repeat`` interleaved runs of each side (default 3), median and range printed, plus the
+process CPU seconds of each side (less sensitive to other jobs on a shared machine).
 skillcell uses its defaults (2 threads, folds warm-started from an all-data fit); its
 single-thread time and a cold-start run (folds from zeros: same CR expected, since a converged
 fold forgets the all-data fit's view of the held-out demo) are printed too.
 
-    python benchmarks/crf_vs_crfsuite.py [--json] [--task painting|peening|all]
+    python benchmarks/crf_vs_crfsuite.py [--json] [--task painting|peening|all] [--repeat N]
+    python benchmarks/crf_vs_crfsuite.py --pipeline --task painting   # learn_skill stage times
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ def compile_seconds() -> float:
 
 
 def skillcell_loo(data, n_jobs: int, warm_start: bool = True) -> dict:
+    cpu = time.process_time()
     result = loo.crf_leave_one_out(
         data.symbols,
         data.labels,
@@ -64,6 +68,7 @@ def skillcell_loo(data, n_jobs: int, warm_start: bool = True) -> dict:
     )
     return {
         "seconds": result.total_seconds,
+        "cpu_seconds": time.process_time() - cpu,
         "fold_seconds": result.seconds.tolist(),
         "iterations": result.n_iter.tolist(),
         "warm_start_iterations": result.warm_start_iter,
@@ -77,6 +82,7 @@ def _attributes(symbols: np.ndarray) -> list[list[str]]:
 
 def crfsuite_loo(data) -> dict:
     start = time.perf_counter()
+    cpu = time.process_time()
     xs = [_attributes(s) for s in data.symbols]
     ys = [[str(v) for v in y] for y in data.labels]
     fold_seconds, iterations, rates = [], [], []
@@ -99,30 +105,51 @@ def crfsuite_loo(data) -> dict:
             rates.append(float(np.mean(predicted == data.labels[n])))
     return {
         "seconds": time.perf_counter() - start,
+        "cpu_seconds": time.process_time() - cpu,
         "fold_seconds": fold_seconds,
         "iterations": iterations,
         "cr": float(np.mean(rates)),
     }
 
 
-def run(task: str) -> dict:
+def _spread(values: list[float]) -> dict:
+    return {"median": float(np.median(values)), "min": min(values), "max": max(values)}
+
+
+def run(task: str, repeat: int) -> dict:
     data = task_data(task)
-    ours = skillcell_loo(data, n_jobs=2)
+    # Interleaved repeats, so both sides see the same (shared, noisy) machine.
+    ours_runs, peer_runs = [], []
+    for _ in range(repeat):
+        ours_runs.append(skillcell_loo(data, n_jobs=2))
+        peer_runs.append(crfsuite_loo(data))
+    ours = ours_runs[int(np.argsort([r["seconds"] for r in ours_runs])[len(ours_runs) // 2])]
+    peer = peer_runs[int(np.argsort([r["seconds"] for r in peer_runs])[len(peer_runs) // 2])]
     ours_1 = skillcell_loo(data, n_jobs=1)
     # Folds start from the all-data fit, which saw the held-out demo: only converged folds
     # are free of it. Cold folds (from zeros) must give the same CR.
     ours_cold = skillcell_loo(data, n_jobs=2, warm_start=False)
-    peer = crfsuite_loo(data)
+    ratios = [p["seconds"] / o["seconds"] for o, p in zip(ours_runs, peer_runs, strict=True)]
+    cpu_ratios = [
+        p["cpu_seconds"] / o["cpu_seconds"] for o, p in zip(ours_runs, peer_runs, strict=True)
+    ]
     return {
         "task": task,
         "n_demos": len(data.symbols),
         "n_states": data.n_states,
         "n_features": len(data.n_symbols),
         "n_samples": int(sum(len(y) for y in data.labels)),
+        "repeat": repeat,
         "skillcell_s": ours["seconds"],
+        "skillcell_s_spread": _spread([r["seconds"] for r in ours_runs]),
+        "skillcell_cpu_s": ours["cpu_seconds"],
         "skillcell_1thread_s": ours_1["seconds"],
         "crfsuite_s": peer["seconds"],
-        "ratio": peer["seconds"] / ours["seconds"],
+        "crfsuite_s_spread": _spread([r["seconds"] for r in peer_runs]),
+        "crfsuite_cpu_s": peer["cpu_seconds"],
+        "ratio": float(np.median(ratios)),
+        "ratio_spread": _spread(ratios),
+        "ratio_cpu": float(np.median(cpu_ratios)),
         "ratio_1thread": peer["seconds"] / ours_1["seconds"],
         "skillcell_cr": ours["cr"],
         "skillcell_cold_start_cr": ours_cold["cr"],
@@ -136,14 +163,43 @@ def run(task: str) -> dict:
     }
 
 
+def pipeline_stages(task: str, repeat: int) -> dict:
+    """Wall seconds per stage of ``learn_skill`` (what ``skillcell reproduce --task T
+    --features pos,vel`` runs: the default, richer CRF with continuous features, and the HMM)."""
+    from learning.pipeline import learn_skill
+
+    demos = synthetic.generate(task).demos
+    config = LearnConfig.for_task(task, features="pos,vel")
+    runs = [learn_skill(demos, config).report.seconds for _ in range(repeat)]
+    return {stage: _spread([r[stage] for r in runs]) for stage in runs[0]}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=["painting", "peening", "all"], default="all")
     parser.add_argument("--json", action="store_true", help="print JSON only")
+    parser.add_argument(
+        "--repeat", type=int, default=3, help="interleaved LOO runs of each side (median)"
+    )
+    parser.add_argument(
+        "--pipeline",
+        action="store_true",
+        help="instead: wall seconds per stage of the whole learn_skill pipeline (pos,vel)",
+    )
     args = parser.parse_args(argv)
     first_call = compile_seconds()
     tasks = ["painting", "peening"] if args.task == "all" else [args.task]
-    rows = [run(task) for task in tasks]
+    if args.pipeline:
+        stages = {task: pipeline_stages(task, max(1, args.repeat)) for task in tasks}
+        if args.json:
+            print(json.dumps({"pipeline": stages, "first_call_s": first_call}, indent=2))
+            return 0
+        for task, by_stage in stages.items():
+            print(f"{task} learn_skill pos,vel, {max(1, args.repeat)} runs (median, min..max s):")
+            for stage, s in by_stage.items():
+                print(f"  {stage:<15} {s['median']:6.2f}  {s['min']:.2f}..{s['max']:.2f}")
+        return 0
+    rows = [run(task, max(1, args.repeat)) for task in tasks]
     if args.json:
         print(json.dumps({"rows": rows, "first_call_s": first_call, "l2": L2}, indent=2))
         return 0
@@ -162,6 +218,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['skillcell_fold_s']:>7.3f}/{r['crfsuite_fold_s']:<7.3f} "
             f"{r['skillcell_iterations']:>6.1f}/{r['crfsuite_iterations']:<7.1f} "
             f"{100 * r['skillcell_cr']:>9.2f} {100 * r['crfsuite_cr']:>8.2f}"
+        )
+    for r in rows:
+        s, c, q = r["skillcell_s_spread"], r["crfsuite_s_spread"], r["ratio_spread"]
+        print(
+            f"{r['task']}: {r['repeat']} runs, skillcell {s['min']:.2f}..{s['max']:.2f} s, "
+            f"crfsuite {c['min']:.2f}..{c['max']:.2f} s, ratio {q['min']:.1f}..{q['max']:.1f}; "
+            f"CPU s skillcell / crfsuite {r['skillcell_cpu_s']:.2f} / {r['crfsuite_cpu_s']:.2f} "
+            f"(ratio {r['ratio_cpu']:.1f})"
         )
     for r in rows:
         print(
