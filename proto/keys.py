@@ -158,6 +158,17 @@ class Keys:
         return f"{self.prefix}/robot/stop"
 
     @property
+    def robot_pause(self) -> str:
+        """Queryable (executor): StopRequest -> StopReply, pause the running motion
+        (jerk-limited, to rest on the path)."""
+        return f"{self.prefix}/robot/pause"
+
+    @property
+    def robot_resume(self) -> str:
+        """Queryable (executor): StopRequest -> StopReply, resume a paused motion."""
+        return f"{self.prefix}/robot/resume"
+
+    @property
     def robot_setpoint(self) -> str:
         """Published stream (executor): JointSetpoint."""
         return f"{self.prefix}/robot/setpoint"

@@ -497,13 +497,14 @@ class ControlWorker:
 
 
 def pause_key(keys: Keys) -> str:
-    """Queryable: pause the running motion (jerk-limited) — not in proto/keys.py yet."""
-    return f"{keys.prefix}/robot/pause"
+    """Old name of ``keys.robot_pause``, kept until service/commands/stop.py and
+    tests/reliability use the key from proto/keys.py."""
+    return keys.robot_pause
 
 
 def resume_key(keys: Keys) -> str:
-    """Queryable: resume a paused motion — not in proto/keys.py yet."""
-    return f"{keys.prefix}/robot/resume"
+    """Old name of ``keys.robot_resume`` (see :func:`pause_key`)."""
+    return keys.robot_resume
 
 
 def load_calibration(config: Config, calibration_type):
@@ -731,8 +732,8 @@ class Executor:
         self._reader.start()
         ctx.declare_queryable(keys.execute_any, self._on_execute, source=SOURCE)
         ctx.declare_queryable(keys.robot_stop, self._on_stop, source=SOURCE)
-        ctx.declare_queryable(pause_key(keys), self._on_pause, source=SOURCE)
-        ctx.declare_queryable(resume_key(keys), self._on_resume, source=SOURCE)
+        ctx.declare_queryable(keys.robot_pause, self._on_pause, source=SOURCE)
+        ctx.declare_queryable(keys.robot_resume, self._on_resume, source=SOURCE)
         if config.preview.enabled:
             self._preview = open_preview(self.robot, config, ctx.events)
 

@@ -273,6 +273,47 @@ def test_stop_request_mid_motion_ends_at_rest_within_limits(cell):
     assert_stream_clean(recorder.setpoints_since(since_setpoints))
 
 
+def test_pause_holds_the_stream_at_rest_and_resume_finishes(cell):
+    recorder = cell["recorder"]
+    client = cell["client"]
+    rate = 500.0
+    since_setpoints, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.wait_event(since_events, ("execution.started",), timeout=10)
+    time.sleep(2.0)
+    pause = client.query(client.keys.robot_pause, pb.StopReply, pb.StopRequest())
+    assert pause.accepted, pause.reason
+    paused_from, _ = recorder.mark()
+    recorder.wait_event(since_events, ("execution.paused",), timeout=5)
+    time.sleep(2.5)  # decelerate (jerk-limited), then hold
+    held = recorder.setpoints_since(paused_from)
+    assert len(held) > 2.0 * rate, "the setpoint stream must go on while paused"
+    last_second = held[-int(rate) :]
+    q = np.array([s[2] for s in last_second])
+    assert np.max(np.abs([s[3] for s in last_second])) < 1e-9, "not at rest while paused"
+    assert np.max(np.abs([s[4] for s in last_second])) < 1e-9
+    assert np.max(np.abs(q - q[0])) < 1e-9, "the paused position drifts"
+    resume = client.query(client.keys.robot_resume, pb.StopReply, pb.StopRequest())
+    assert resume.accepted, resume.reason
+    ended = recorder.wait_event(
+        since_events,
+        ("execution.finished", "execution.stopped", "execution.failed"),
+        timeout=reply.planned_duration + 20,
+    )
+    assert ended.kind == "execution.finished", ended.message
+    kinds = [e.kind for e in recorder.events[since_events:]]
+    assert "execution.resumed" in kinds
+    time.sleep(0.3)
+    setpoints = recorder.setpoints_since(since_setpoints)
+    assert_stream_clean(setpoints)
+    # The pause added setpoints at the same rate; the motion itself was not cut short.
+    assert len(setpoints) > (reply.planned_duration + 2.0) * rate
+    # Nothing moves now: pause and resume are refused with a reason.
+    idle = client.query(client.keys.robot_pause, pb.StopReply, pb.StopRequest())
+    assert not idle.accepted and idle.reason
+
+
 def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
     recorder = cell["recorder"]
     since_setpoints, since_events = recorder.mark()

@@ -74,6 +74,8 @@ def test_keys_are_built_from_the_prefix():
     assert keys.learn("paint") == "skillcell/cellA/skills/paint/learn"
     assert keys.execute("paint") == "skillcell/cellA/skills/paint/execute"
     assert keys.robot_setpoint == "skillcell/cellA/robot/setpoint"
+    assert keys.robot_pause == "skillcell/cellA/robot/pause"
+    assert keys.robot_resume == "skillcell/cellA/robot/resume"
     assert keys.alive_service == "skillcell/cellA/alive/service"
     assert keys.tool_of_tracker_key("skillcell/cellA/tracker/pen/pose") == "pen"
     assert keys.skill_of_key("skillcell/cellA/skills/paint/learn", "learn") == "paint"
