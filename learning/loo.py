@@ -2,9 +2,10 @@
 
 ``crf_leave_one_out`` validates and batches all demonstrations once, counts each one's
 empirical features once (a fold's counts are the total minus the held-out demo's), fits the
-CRF on all demonstrations first and starts every fold from those weights (the all-data optimum
-is one demonstration's influence away from each fold's, so folds converge in far fewer
-L-BFGS iterations; the objective is strictly convex, so the optimum is the same as from zeros),
+CRF on all demonstrations first and starts every fold from those weights and that fit's L-BFGS
+curvature memory (the all-data optimum is one demonstration's influence away from each fold's,
+so folds converge in far fewer L-BFGS iterations; the objective is strictly convex, so the
+optimum is the same as from zeros),
 and runs the folds on a thread pool (the compiled kernels release the GIL).
 
 ``hmm_leave_one_out`` follows the paper's HMM protocol: for held-out demo n, initialize from
