@@ -25,25 +25,44 @@ DEFAULT_TIMEOUT_S = 10.0
 LEARN_TIMEOUT_S = 600.0
 
 
-class ClientError(RuntimeError):
-    """The service answered with an error, or did not answer."""
+NO_QUERYABLE = "no_queryable"  # nothing answers the key (not running, unreachable, starting)
+TIMED_OUT = "timed_out"        # a queryable took the query but did not answer in time
 
-    def __init__(self, message: str, code: int = pb.ErrorReply.CODE_UNSPECIFIED) -> None:
+
+class ClientError(RuntimeError):
+    """The service answered with an error, or did not answer (``silence`` says how)."""
+
+    def __init__(
+        self, message: str, code: int = pb.ErrorReply.CODE_UNSPECIFIED, silence: str = ""
+    ) -> None:
         super().__init__(message)
         self.code = code
+        self.silence = silence  # NO_QUERYABLE, TIMED_OUT, or "" for an error reply
 
     @property
     def code_name(self) -> str:
         return pb.ErrorReply.Code.Name(self.code)
 
 
-def error_from_reply(error: zenoh.ReplyError) -> ClientError:
+ZENOH_TIMEOUT = "Timeout"  # the text of Zenoh's own error reply when a query times out
+
+
+def error_from_reply(error: zenoh.ReplyError, key: str = "", timeout_s: float = 0.0) -> ClientError:
     payload = error.payload.to_bytes()
     encoding = str(error.encoding)
     try:
         reply = codec.decode(payload, encoding, pb.ErrorReply)
     except codec.CodecError:  # Zenoh's own errors (timeout...) are text
-        return ClientError(payload.decode("utf-8", errors="replace") or "error without payload")
+        text = payload.decode("utf-8", errors="replace")
+        if text == ZENOH_TIMEOUT:
+            return ClientError(
+                f"no reply from {key or 'the service'} within {timeout_s:g} s: timed out (a "
+                "queryable took the query but did not answer: busy, or the request takes "
+                "longer: raise the timeout)",
+                pb.ErrorReply.UNAVAILABLE,
+                TIMED_OUT,
+            )
+        return ClientError(text or "error without payload")
     return ClientError(reply.message or "error without message", reply.code)
 
 
@@ -94,10 +113,14 @@ class ServiceClient:
                     )
                 except codec.CodecError as exc:
                     raise ClientError(f"unreadable reply from {key}: {exc}") from exc
-            raise error_from_reply(reply.err)
+            raise error_from_reply(reply.err, key, timeout)
+        # Zenoh ends a query at once when no queryable matches (a timeout is an error reply).
         raise ClientError(
-            f"no reply from {key} within {timeout:g} s: is the service running and reachable?",
+            f"no reply from {key}: no queryable matched (the service is not running, not "
+            "reachable, not allowed, or still starting: its queryables appear once its "
+            "components have started)",
             pb.ErrorReply.UNAVAILABLE,
+            NO_QUERYABLE,
         )
 
     # --- typed helpers ----------------------------------------------------------------------
