@@ -266,6 +266,7 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._rate = RateLimiter(1.0)
         self._caught_up = True
+        self._write_error = ""
         self.n_received = 0
         self.n_ignored = 0
         self.n_flushes = 0
@@ -504,10 +505,12 @@ class Recorder:
         try:
             self._store.write_batch(batch)
         except Exception as exc:  # keep the samples: retried at the next flush
+            self._write_error = f"{type(exc).__name__}: {exc}"
             self._ctx.events.error(
                 self.name, "record.write_failed", f"samples not written yet: {exc}"
             )
             return False
+        self._write_error = ""
         self._blocks = []
         for demo_id in batch.progress:
             self._dirty.pop(demo_id).progress_written = now
@@ -580,6 +583,19 @@ class Recorder:
         if recording.stopping is not None and recording.stopping[1] is not message:
             raise ServiceError(
                 pb.ErrorReply.BUSY, f"tool {message.tool}: a stop is already under way"
+            )
+        unwritten = sum(len(b) for b in self._blocks if b.demo_id == recording.demo_id)
+        if unwritten:  # never finish a demo that claims samples not on disk
+            recording.stopping = None
+            self._stopping.pop(recording.tool, None)
+            action = pb.RecordRequest.Action.Name(message.action)
+            raise ServiceError(
+                pb.ErrorReply.UNAVAILABLE,
+                f"tool {message.tool}: {unwritten} samples of demo {recording.demo_id} are not "
+                f"written yet ({self._write_error}; is the disk full?); the recording stays "
+                f"open: retry the {action}",
+                demo_id=recording.demo_id,
+                unwritten=unwritten,
             )
         if message.skill and message.skill != recording.skill:
             raise ServiceError(
