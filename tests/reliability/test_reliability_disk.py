@@ -90,15 +90,11 @@ def test_disk_full_is_reported_queries_go_on_and_no_sample_is_lost(tmp_path: Pat
     report_cases("disk.full", 1, samples=n_samples, write_failures_reported=failures, lost=0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="service/recorder.py finishes a demo on STOP although the flush before it failed "
-    "(COMPLETE with 40000 samples, 0 on disk); fix requested from the recorder's owner, "
-    "see docs/reliability.md",
-)
 def test_a_stop_while_the_disk_is_full_never_completes_a_demo_with_unwritten_samples(
     tmp_path: Path,
 ):
+    """STOP is refused (UNAVAILABLE, "full") while samples are unwritten; the recording stays
+    open, so nothing is reported complete that is not on disk."""
     n_samples = 40_000
     with tmpfs(tmp_path / "data", "2m") as data:
         config = loopback_config(data, recorder={"stop_grace_s": 0.3})
@@ -107,23 +103,13 @@ def test_a_stop_while_the_disk_is_full_never_completes_a_demo_with_unwritten_sam
             start = client.record(pb.RecordRequest.START, tool="pen", skill="paint")
             publish_samples(cell.session, cell.keys.tracker_pose("pen"), n_samples)
             assert poll_until(lambda: cell.events.of_kind("record.write_failed"), 30)
-            try:
-                stop = client.record(
-                    pb.RecordRequest.STOP, tool="pen", end_time=0.01 * (n_samples - 1)
-                )
-            except ClientError as refused:  # the wanted behaviour: refused, still recording
-                assert "full" in str(refused) and refused.code != pb.ErrorReply.INTERNAL
-                assert client.status().recordings[0].demo_id == start.demo_id
-                return
-            # Otherwise the demo must really hold every sample it claims.
+            with pytest.raises(ClientError) as refused:
+                client.record(pb.RecordRequest.STOP, tool="pen", end_time=0.01 * (n_samples - 1))
+            assert "full" in str(refused.value)
+            assert refused.value.code == pb.ErrorReply.UNAVAILABLE
+            assert client.status().recordings[0].demo_id == start.demo_id
             demo = next(d for d in client.demos().demos if d.id == start.demo_id)
-            stored = cell.ctx.store.connection().execute(
-                "SELECT count(*) FROM samples WHERE demo_id = ?", (start.demo_id,)
-            ).fetchone()[0]
-            assert (stop.state, demo.n_samples) == (pb.COMPLETE, stored), (
-                f"STOP answered {pb.DemoState.Name(stop.state)} with {stop.demo.n_samples} "
-                f"samples while {stored} are on disk"
-            )
+            assert demo.state == pb.RECORDING
 
 
 def test_serve_on_an_unwritable_data_folder_exits_with_a_clear_error(tmp_path: Path):
