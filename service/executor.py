@@ -739,11 +739,8 @@ class Executor:
 
     def _service_endpoints(self, ctx) -> list[str]:
         """Where the control process connects: the service's own listeners (loopback form)."""
-        from service.zenoh_config import endpoints_of, service_config
-
-        conf = service_config(ctx.config.zenoh)
         endpoints = []
-        for endpoint in endpoints_of(conf, "listen"):
+        for endpoint in ctx.listen_endpoints:
             # A service listening on all interfaces is reachable on loopback.
             endpoints.append(endpoint.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]"))
         return endpoints

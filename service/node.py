@@ -239,6 +239,9 @@ class ServiceContext:
     counters: Counters = field(default_factory=Counters)
     shutting_down: threading.Event = field(default_factory=threading.Event)
     started: float = field(default_factory=time.time)
+    # The session's effective listen endpoints (command line, config file or section), for
+    # components whose workers connect back to the service.
+    listen_endpoints: list[str] = field(default_factory=list)
     _declared: list[Any] = field(default_factory=list)
 
     def declare_queryable(self, key: str, handler: Handler, *, source: str) -> Any:
@@ -364,7 +367,8 @@ class Service:
         with session:
             events = EventPublisher(session, keys.events)
             ctx = ServiceContext(
-                session=session, config=self.config, keys=keys, store=store, events=events
+                session=session, config=self.config, keys=keys, store=store, events=events,
+                listen_endpoints=endpoints_of(conf, "listen"),
             )
             token = session.liveliness().declare_token(keys.alive_service)
             try:

@@ -80,27 +80,40 @@ class Served:
         return self.stderr.read_text(errors="replace")
 
 
-@pytest.fixture
-def served(tmp_path: Path) -> Iterator[Served]:
+def start_serve(tmp_path: Path, *, listen_on_command_line: bool = False) -> Served:
+    """``skillcell serve`` on a free loopback port, from the config file or from ``--listen``."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     config = tmp_path / "cell.toml"
+    listen = "" if listen_on_command_line else f'[zenoh]\nlisten = ["{endpoint}"]\n'
     config.write_text(
         f'[service]\ndata_dir = "{(tmp_path / "data").as_posix()}"\n'
-        f'[zenoh]\nlisten = ["{endpoint}"]\n[preview]\nenabled = false\n'
+        f"{listen}[preview]\nenabled = false\n"
     )
+    command = [sys.executable, "-m", "service.cli", "serve", "--config", str(config)]
+    if listen_on_command_line:
+        command += ["--listen", endpoint]
     stderr = tmp_path / "serve.stderr"
     with stderr.open("wb") as handle:
         process = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", "serve", "--config", str(config)],
-            stdout=subprocess.DEVNULL, stderr=handle, cwd=tmp_path,
+            command, stdout=subprocess.DEVNULL, stderr=handle, cwd=tmp_path,
             start_new_session=True,  # its own process group, for the group-signal test
-        )
+        )  # fmt: skip
+    return Served(process, endpoint, stderr)
+
+
+def kill(served: Served) -> None:
+    if served.process.poll() is None:
+        os.kill(served.process.pid, signal.SIGKILL)
+        served.process.wait(timeout=10)
+
+
+@pytest.fixture
+def served(tmp_path: Path) -> Iterator[Served]:
+    service = start_serve(tmp_path)
     try:
-        yield Served(process, endpoint, stderr)
+        yield service
     finally:
-        if process.poll() is None:
-            os.kill(process.pid, signal.SIGKILL)
-            process.wait(timeout=10)
+        kill(service)
 
 
 def assert_clean_exit(served: Served, status: int, seconds: float) -> None:
@@ -132,3 +145,14 @@ def test_sigterm_to_the_whole_process_group_is_not_a_lost_control_process(served
     os.killpg(os.getpgid(served.process.pid), signal.SIGTERM)
     status = served.process.wait(timeout=30)
     assert_clean_exit(served, status, time.monotonic() - began)
+
+
+def test_listen_from_the_command_line_reaches_the_control_process(tmp_path: Path):
+    """``serve --listen EP`` (not in the config): the executor's control process must connect
+    to EP, not to the default endpoint."""
+    service = start_serve(tmp_path, listen_on_command_line=True)
+    try:
+        service.wait_for_executor()
+        assert "control process cannot open Zenoh" not in service.log()
+    finally:
+        kill(service)
