@@ -8,7 +8,6 @@ import json
 from proto import codec
 from proto import skillcell_pb2 as pb
 from service.client import add_client_arguments, open_client, run_client_command
-from service.executor import pause_key, resume_key
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -29,9 +28,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def handle(args: argparse.Namespace) -> int:
     with open_client(args) as client:
         keys = client.keys
-        key = (
-            pause_key(keys) if args.pause else resume_key(keys) if args.resume else keys.robot_stop
-        )
+        key = keys.robot_stop
+        if args.pause:
+            key = keys.robot_pause
+        elif args.resume:
+            key = keys.robot_resume
         reply = client.query(key, pb.StopReply, pb.StopRequest(reason=args.reason))
     if args.json:
         print(json.dumps(codec.to_json_dict(reply)))

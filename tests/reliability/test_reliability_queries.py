@@ -35,7 +35,7 @@ from hypothesis import strategies as st
 
 from proto import codec
 from proto import skillcell_pb2 as pb
-from service.executor import Executor, pause_key, resume_key
+from service.executor import Executor
 from service.learner import Learner
 from service.library import Library
 from service.recorder import Recorder
@@ -73,8 +73,8 @@ def endpoints(cell: InProcessService) -> dict[str, tuple[str, type[Message] | No
         "learn": (keys.learn(SKILL), pb.LearnRequest, pb.LearnReport),
         "execute": (keys.execute(SKILL), pb.ExecuteRequest, pb.ExecuteReply),
         "stop": (keys.robot_stop, pb.StopRequest, pb.StopReply),
-        "pause": (pause_key(keys), pb.StopRequest, pb.StopReply),
-        "resume": (resume_key(keys), pb.StopRequest, pb.StopReply),
+        "pause": (keys.robot_pause, pb.StopRequest, pb.StopReply),
+        "resume": (keys.robot_resume, pb.StopRequest, pb.StopReply),
         "status": (keys.status, None, pb.ServiceStatus),
     }
 
