@@ -80,7 +80,6 @@ def client_config(
     return conf
 
 
-WORKER_LISTEN = "tcp/127.0.0.1:0"
 
 
 def worker_config(
@@ -89,15 +88,18 @@ def worker_config(
     *,
     timeout_s: float | None = None,
 ) -> zenoh.Config:
-    """A worker process's session (the executor's control process): a client of the service
-    (as :func:`client_config`) that also listens on a free loopback port.
+    """A worker process's session (the executor's control process): a Zenoh *client* of the
+    service, with the same transport settings as :func:`client_config`.
 
-    Two peers connected only to the service do not reach each other; with its own listener the
-    worker is found (gossip scouting) and connected to directly by the robot driver and other
-    subscribers of its streams.
+    As a client, everything it publishes or subscribes is routed by the service (a peer
+    forwards for its clients, not between two peers): the robot driver receives setpoints over
+    its one link to the service, TLS-only configs need no extra listener, and the service's
+    access control sees every message. The worker itself runs no access control: loading the
+    service's rules it would deny itself.
     """
     conf = client_config(settings, connect=connect, timeout_s=timeout_s)
-    _insert(conf, "listen/endpoints", [WORKER_LISTEN])
+    _insert(conf, "mode", "client")
+    _insert(conf, "access_control/enabled", False)
     return conf
 
 

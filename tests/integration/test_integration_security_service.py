@@ -16,6 +16,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 from _security_support import (
@@ -326,11 +327,12 @@ def test_only_operators_execute_skills(cell: Cell) -> None:
     assert not [k for k in cell.observer.event_kinds(events) if k.startswith("execution")]
     assert cell.observer.counts()[0] == setpoints, "a denied execute moved the robot"
     assert "paint" in {s.name for s in cell.client.query(KEYS.skills, pb.SkillList).skills}
-    # The operator's request does reach the executor, which answers it.
-    reply = cell.client.query(KEYS.execute("paint"), pb.ExecuteReply, pb.ExecuteRequest())
-    assert reply.accepted or reply.reason, reply
-    if reply.accepted:  # let the motion end before the next test
-        cell.observer.wait_for_kinds(events, END_KINDS, timeout=60)
+    # The operator's request is executed: setpoints stream through the service, gap-free.
+    allowed = cell.run("operator1", "execute", "paint")
+    assert allowed.returncode == 0 and "accepted" in allowed.stdout, allowed.stderr
+    cell.observer.wait_for_kinds(events, END_KINDS, 60)
+    assert cell.observer.counts()[0] > setpoints + 100, "the operator's execute sent no motion"
+    assert np.all(np.diff(cell.observer.setpoints[setpoints:]) == 1), "sequence gaps"
 
 
 def test_only_operators_delete_skills(cell: Cell) -> None:

@@ -19,21 +19,22 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def test_worker_config_is_a_client_with_a_loopback_listener():
+def test_worker_config_is_a_zenoh_client_without_listener_or_access_control():
     settings = ZenohSection(listen=["tcp/127.0.0.1:7447"])
     conf = worker_config(settings, ["tcp/127.0.0.1:9999"], timeout_s=2.5)
-    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
+    assert json.loads(conf.get_json("listen/endpoints")) == []
     assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9999"]
     assert json.loads(conf.get_json("connect/timeout_ms")) == 2500
-    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("mode")) == "client"
+    assert json.loads(conf.get_json("access_control/enabled")) is False
     # Without connect endpoints it connects where a client would: the service's listener.
     default = worker_config(settings)
     assert json.loads(default.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
 
 
 def test_a_worker_reaches_a_client_that_only_knows_the_service():
-    """Why workers listen: a client (no listener) connected only to the service receives what
-    a worker publishes, because gossip tells it where the worker listens."""
+    """A client command (a peer with no listener) connected only to the service receives what
+    a worker publishes: the service routes for the worker, its client."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     settings = ZenohSection(listen=[endpoint])
     received = threading.Event()
