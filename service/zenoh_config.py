@@ -69,7 +69,10 @@ def client_config(
     conf = _base(settings)
     if not settings.config_file:
         _insert(conf, "mode", "peer")
-    endpoints = list(connect) if connect else (settings.connect or settings.listen)
+    # Precedence: the command line, the [zenoh] section, the config file's own connect
+    # endpoints (a device's json5 names its service), then the service's listen endpoint.
+    from_file = endpoints_of(conf, "connect") if settings.config_file else []
+    endpoints = list(connect) if connect else (settings.connect or from_file or settings.listen)
     if not endpoints:
         raise ConfigError("no endpoint to connect to: pass --connect or set zenoh.listen")
     _insert(conf, "listen/endpoints", [])

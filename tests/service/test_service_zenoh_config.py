@@ -6,6 +6,7 @@ import json
 import socket
 import threading
 import time
+from pathlib import Path
 
 import zenoh
 
@@ -50,3 +51,14 @@ def test_a_worker_reaches_a_client_that_only_knows_the_service():
                 publisher.put(b"x")
                 received.wait(0.1)
     assert received.is_set(), "the client never received the worker's samples"
+
+
+def test_client_connects_where_its_config_file_says(tmp_path: Path):
+    """A device's json5 names its service's endpoint; the default listen must not replace it."""
+    device = tmp_path / "device.json5"
+    device.write_text('{ connect: { endpoints: ["tcp/127.0.0.1:17471"] } }')
+    conf = client_config(ZenohSection(config_file=str(device)))
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:17471"]
+    # The command line still wins.
+    conf = client_config(ZenohSection(config_file=str(device)), connect=["tcp/127.0.0.1:9"])
+    assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9"]
