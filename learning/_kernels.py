@@ -762,7 +762,9 @@ def _banded_sequence(
             b = work[2, i]
             norm += alpha[t - 1, uint64(pad + i)] * b
             mass += b
-        if not norm > 0.0:
+        # A near-zero beta sum would overflow 1 / mass into inf (then nan counts with a finite
+        # log Z): leave such a sequence to the exact log-space fallback.
+        if not (norm > _TINY and mass > _TINY):
             return np.nan
         inv = 1.0 / norm
         for i in range(n_states):

@@ -171,3 +171,27 @@ def test_even_split_start_is_valid_for_every_feasible_length(max_jump, force_end
             hmm._even_split(shortest - 1)
         with pytest.raises(ValueError, match="needs at least"):
             hmm.fit([rng.integers(0, 4, (shortest - 1, 1))])
+
+
+def test_expected_counts_stay_finite_when_the_scaled_beta_sum_underflows():
+    """Peening pos,vel,orient: demo 2 under a model initialized from demo 0 has a finite log Z
+    but drove the scaled backward pass's beta sum to ~0, so 1 / sum overflowed into nan counts
+    (then "probability zero" in Baum–Welch). The exact log-space fallback must take over."""
+    from learning.config import LearnConfig
+    from learning.pipeline import prepare
+    from learning.synthetic import generate
+
+    data = prepare(
+        generate("peening").demos, LearnConfig.for_task("peening", features="pos,vel,orient")
+    )
+    hmm = MultidimensionalHMM(data.n_states, data.n_plain_symbols)
+    hmm.init_from_labeled([data.plain_symbols[0]], [data.labels[0]])
+    chain = hmm._prepare([data.plain_symbols[3]])
+    log_z, state_counts, trans_counts = hmm._expectations(chain, want_counts=True)
+    assert np.isfinite(log_z)
+    assert np.isfinite(state_counts).all() and np.isfinite(trans_counts).all()
+    n_steps = len(data.plain_symbols[3])
+    n_features = len(data.n_plain_symbols)
+    # Every step's posterior sums to one in every feature's block of symbol rows.
+    assert np.isclose(state_counts.sum(), n_steps * n_features)
+    assert np.isclose(trans_counts.sum(), n_steps - 1)
