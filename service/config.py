@@ -52,7 +52,8 @@ class RecorderSection:
     gap_factor: float = 3.0
     # Samples with |position| at or above this (metres) are rejected as wrong units.
     max_position_m: float = 100.0
-    # Samples reach SQLite at least this often, or every flush_samples samples.
+    # Samples reach SQLite at least this often, or every flush_samples samples per open
+    # recording.
     flush_interval_s: float = 0.05
     flush_samples: int = 100
     # A STOP naming an end_time waits at most this long for samples still in flight.
