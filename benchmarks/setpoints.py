@@ -8,9 +8,17 @@ Measured from a separate subscriber process over real Zenoh on loopback, at 500 
   setpoints coming from the executor's control-loop process;
 - ``execute+learn``: the same while a learn request runs on the same machine.
 
-Also the per-cycle cost of the ruckig update and of IK. Goals (from issue 6): zero sequence gaps;
-at 1 kHz, p99 |jitter| within 1.25x the bare loop's, late cycles at most the bare loop's + 0.1 %
-of cycles. Only ratios against the bare loop measured in the same run are fair on a noisy machine.
+Also the per-cycle cost of the ruckig update and of IK.
+
+The bare loop and the control process get the same real-time set-up
+(``service.control_loop.enter_realtime``: SCHED_FIFO where allowed, GC frozen after start-up and
+collected between cycles), so the ratio compares work, not privileges. The subscriber, the
+instrument, runs SCHED_FIFO too and ends when told (stdin), not after an idle second: a stall of
+the stream used to end it early (827 of ~5000 setpoints received once).
+
+Goals (from issue 6): zero sequence gaps; at 1 kHz, p99 |jitter| within 1.25x the bare loop's,
+late cycles at most the bare loop's + 0.1 % of cycles. Only ratios against the bare loop
+measured in the same run are fair on a noisy machine.
 
 Run: ``/work/venv/bin/python benchmarks/setpoints.py [--seconds 8] [--json]``
 """
@@ -18,6 +26,7 @@ Run: ``/work/venv/bin/python benchmarks/setpoints.py [--seconds 8] [--json]``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -62,14 +71,18 @@ def run_subscriber(
     listen: str | None,
     key: str,
     out: Path,
-    idle_s: float,
     timeout_s: float,
     connect: str | None = None,
 ) -> int:
-    """Record (arrival time, sequence) of every setpoint until the stream stays idle."""
+    """Record (arrival time, sequence) of every setpoint until stdin says stop (or closes)."""
+    import threading
+
     import zenoh
 
     from proto import skillcell_pb2 as pb
+    from service.control_loop import enter_realtime
+
+    enter_realtime()  # before the session: its receiving threads inherit it
 
     arrivals: list[float] = []
     sequences: list[int] = []
@@ -82,14 +95,12 @@ def run_subscriber(
         arrivals.append(now)
         sequences.append(message.sequence)
 
+    told = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.readline(), told.set()), daemon=True).start()
     with zenoh.open(loopback_config(listen=listen, connect=connect)) as session:
         subscriber = session.declare_subscriber(key, on_sample)
         print("ready", flush=True)
-        started = clock()
-        while clock() - started < timeout_s:
-            time.sleep(0.05)
-            if arrivals and clock() - arrivals[-1] > idle_s:
-                break
+        told.wait(timeout_s)
         subscriber.undeclare()
     np.savez(out, arrivals=np.asarray(arrivals), sequences=np.asarray(sequences, dtype=np.int64))
     return 0
@@ -120,11 +131,14 @@ def stream_figures(arrivals: np.ndarray, sequences: np.ndarray, rate_hz: float) 
 
 def run_bare_publisher(connect: str, key: str, rate_hz: float, seconds: float) -> int:
     """Publish a JointSetpoint every period from a PacedLoop, with no other work."""
+    import gc
+
     import zenoh
 
     from proto import skillcell_pb2 as pb
-    from service.control_loop import PacedLoop
+    from service.control_loop import PacedLoop, enter_realtime
 
+    enter_realtime()  # as the control process does
     with zenoh.open(loopback_config(connect=connect)) as session:
         publisher = session.declare_publisher(
             key,
@@ -141,8 +155,9 @@ def run_bare_publisher(connect: str, key: str, rate_hz: float, seconds: float) -
         message.qd.extend([0.0] * len(JOINTS))
         message.qdd.extend([0.0] * len(JOINTS))
         n_cycles = round(seconds * rate_hz)
-        loop = PacedLoop(rate_hz)
+        loop = PacedLoop(rate_hz, collect_every=max(1, round(0.02 * rate_hz)))
         period = loop.period_s
+        gc.freeze()
 
         def cycle(index: int) -> bool:
             message.sequence = index
@@ -167,12 +182,23 @@ def start_subscriber(
     where = ["--listen", listen] if listen else ["--connect", str(connect)]
     command = [sys.executable, __file__, "--role", "subscriber", *where, "--key", key]
     command += ["--out", str(out), "--timeout", str(timeout_s)]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    process = subprocess.Popen(
+        command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT
+    )
     line = process.stdout.readline().strip() if process.stdout else ""
     if line != "ready":
         process.kill()
         raise RuntimeError(f"subscriber did not start (said {line!r})")
     return process
+
+
+def stop_subscriber(process: subprocess.Popen, linger_s: float = 0.5) -> None:
+    """Tell the subscriber the stream is over (after the last samples had time to arrive)."""
+    time.sleep(linger_s)
+    with contextlib.suppress(OSError, ValueError):
+        process.stdin.write("stop\n")
+        process.stdin.flush()
+    process.wait(timeout=30)
 
 
 def measure_bare(rate_hz: float, seconds: float, workdir: Path) -> dict:
@@ -199,7 +225,7 @@ def measure_bare(rate_hz: float, seconds: float, workdir: Path) -> dict:
             timeout=seconds + 30,
             check=True,
         )
-        subscriber.wait(timeout=30)
+        stop_subscriber(subscriber)
     finally:
         if subscriber.poll() is None:
             subscriber.kill()
@@ -322,7 +348,7 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
             deadline = time.monotonic() + reply.planned_duration * 3 + 30
             while not ended and time.monotonic() < deadline:
                 time.sleep(0.1)
-            subscriber.wait(timeout=60)
+            stop_subscriber(subscriber)
     finally:
         for child in reversed(children):
             if child.poll() is None:
@@ -355,6 +381,7 @@ def per_cycle_costs() -> dict[str, float]:
     from learning.skill import GeneralizedTrajectory
     from learning.synthetic import generate
     from robot.model import RobotModel
+    from robot.otg import warm_up
     from robot.plan import plan_motion
 
     intended = generate("painting", n_demos=1).intended
@@ -369,15 +396,22 @@ def per_cycle_costs() -> dict[str, float]:
     began = time.perf_counter()
     plan = plan_motion(trajectory, robot, rate_hz=1000.0)
     planning = time.perf_counter() - began
+    warm_up()  # as the control process does at start-up
     stream = plan.stream()
-    n = 0
-    began = time.perf_counter()
-    while n < 20000 and not stream.update().done:
-        n += 1
-    update = (time.perf_counter() - began) / max(n, 1)
+    clock = time.perf_counter_ns
+    costs = []
+    while len(costs) < 20000:
+        began = clock()
+        done = stream.update().done
+        costs.append(clock() - began)
+        if done:
+            break
+    update = np.asarray(costs) * 1e-3
     waypoints = int(plan.joint_path.q.shape[0])
     return {
-        "ruckig stream update per cycle (us)": update * 1e6,
+        "ruckig stream update per cycle, mean (us)": float(update.mean()),
+        "ruckig stream update per cycle, p99 (us)": float(np.percentile(update, 99)),
+        "ruckig stream update per cycle, max (us)": float(update.max()),
         f"plan_motion for {waypoints} waypoints (ms)": planning * 1e3,
         "plan_motion per waypoint (us)": planning / waypoints * 1e6,
     }
@@ -448,7 +482,6 @@ def main(argv: list[str] | None = None) -> int:
             args.listen,
             args.key,
             Path(args.out),
-            idle_s=1.0,
             timeout_s=args.timeout,
             connect=args.connect,
         )

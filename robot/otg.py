@@ -300,7 +300,8 @@ class SetpointStream:
                 self._phase = Phase.DONE
         elif self._phase == Phase.STOPPING and result == Result.Finished:
             self._phase = Phase.DONE
-        return self._setpoint(done=self._phase == Phase.DONE)
+        # The arrays were made fresh this cycle and are never written in place: no copies.
+        return self._setpoint(done=self._phase == Phase.DONE, copy=False)
 
     # --- internals ----------------------------------------------------------------------------
 
@@ -404,16 +405,19 @@ class SetpointStream:
     def stop_reason(self) -> str:
         return self._stop_reason
 
-    def _setpoint(self, done: bool, error: str = "") -> Setpoint:
+    def _setpoint(self, done: bool, error: str = "", copy: bool = True) -> Setpoint:
         duration = self._duration
         progress = min(1.0, self._tau / duration) if duration > 0 else 1.0
         if done and not error:
             error = self._last_error  # a stream that ended on a failure says so to the end
+        q, qd, qdd = self._q, self._qd, self._qdd
+        if copy:
+            q, qd, qdd = q.copy(), qd.copy(), qdd.copy()
         return Setpoint(
             self._cycle * self.dt,
-            self._q.copy(),
-            self._qd.copy(),
-            self._qdd.copy(),
+            q,
+            qd,
+            qdd,
             self._phase,
             progress,
             done,
@@ -421,6 +425,20 @@ class SetpointStream:
             self._tau,
             error,
         )
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the per-cycle kernels now.
+
+    A control process calls this at start-up: otherwise the first cycle of the approach and the
+    first cycle of the skill each stall while numba loads them (measured 3–6 ms idle, hundreds
+    of ms in a freshly spawned process on a loaded machine: hundreds of missed cycles at 1 kHz).
+    """
+    table = np.zeros((2, 1))
+    bound = np.array([-1.0]), np.array([1.0])
+    out = np.zeros(1), np.zeros(1), np.zeros(1)
+    _first_outside(np.zeros(1), *bound)
+    _reference_target(table, table, table, 1.0, 0.5, 1.0, 0.0, *bound, *out)
 
 
 @numba.njit(cache=True)

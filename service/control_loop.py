@@ -6,10 +6,18 @@ Linux) and spins the rest. A cycle that starts more than ``late_after_s`` past i
 *late*; when the loop falls a whole period or more behind, the slots it could not serve are
 *missed*: they are counted and the loop resumes on the next future slot of the same grid instead
 of bursting to catch up (a burst of setpoints would reach the robot all at once).
+
+Two things a 1 kHz loop in CPython needs besides the pacing (measured in
+``benchmarks/setpoints.py``): the garbage collector must not run inside a cycle (a collection of
+the start-up heap took milliseconds), so :meth:`PacedLoop.run` can keep it off and collect the
+youngest generation between cycles; and on a loaded machine the process needs a real-time
+scheduling class (:func:`enter_realtime`), or a CPU-bound neighbour delays it by a time slice.
 """
 
 from __future__ import annotations
 
+import gc
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,6 +52,7 @@ class LoopStats:
     total_lateness_s: float = 0.0
     max_work_s: float = 0.0
     total_work_s: float = 0.0
+    collections: int = 0
 
     @property
     def mean_lateness_s(self) -> float:
@@ -62,7 +71,45 @@ class LoopStats:
             "mean_lateness_ms": self.mean_lateness_s * 1e3,
             "max_work_ms": self.max_work_s * 1e3,
             "mean_work_ms": self.mean_work_s * 1e3,
+            "gc_collections": self.collections,
         }
+
+
+@dataclass(frozen=True)
+class RealtimeSetup:
+    """What :func:`enter_realtime` could apply to this process.
+
+    Attributes
+    ----------
+    scheduler : str
+        ``"SCHED_FIFO <priority>"``, or ``"SCHED_OTHER"`` when not allowed.
+    reason : str
+        Why the real-time class was not applied (empty when it was).
+    """
+
+    scheduler: str
+    reason: str = ""
+
+    @property
+    def realtime(self) -> bool:
+        return not self.reason
+
+
+def enter_realtime(priority: int = 40) -> RealtimeSetup:
+    """Put the calling thread (and the threads it starts afterwards) in SCHED_FIFO.
+
+    Call it before opening the Zenoh session, so the session's I/O threads that send the
+    setpoints inherit the class too. Falls back quietly (needs root or CAP_SYS_NICE, Linux);
+    the kernel's RT throttling (``sched_rt_runtime_us``) still leaves other processes CPU time.
+    """
+    setter = getattr(os, "sched_setscheduler", None)
+    if setter is None:
+        return RealtimeSetup("SCHED_OTHER", "no sched_setscheduler on this platform")
+    try:
+        setter(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, ValueError) as error:
+        return RealtimeSetup("SCHED_OTHER", f"SCHED_FIFO not allowed: {error}")
+    return RealtimeSetup(f"SCHED_FIFO {priority}")
 
 
 CycleFunction = Callable[[int], bool]
@@ -81,6 +128,11 @@ class PacedLoop:
     late_after_s : float, optional
         A cycle starting later than this after its deadline counts as late (default: half a
         period).
+    collect_every : int, optional
+        When given, the garbage collector is off while :meth:`run` runs (restored after) and
+        its youngest generation is collected after every ``collect_every``-th cycle's work, in
+        the cycle's slack rather than at an arbitrary allocation inside it. Call
+        ``gc.freeze()`` after start-up so the long-lived heap is never scanned again.
     clock, sleep : callable
         The monotonic clock and the sleep function; replaceable so the accounting can be tested
         without real time.
@@ -92,6 +144,7 @@ class PacedLoop:
         *,
         spin_s: float = 0.0003,
         late_after_s: float | None = None,
+        collect_every: int | None = None,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
@@ -102,6 +155,9 @@ class PacedLoop:
         self.period_s = 1.0 / float(rate_hz)
         self.spin_s = float(spin_s)
         self.late_after_s = 0.5 * self.period_s if late_after_s is None else float(late_after_s)
+        if collect_every is not None and collect_every < 1:
+            raise ValueError(f"collect_every must be >= 1, got {collect_every}")
+        self.collect_every = collect_every
         self._clock = clock
         self._sleep = sleep
         self.stats = LoopStats()
@@ -112,7 +168,19 @@ class PacedLoop:
         The first cycle runs immediately; its deadline is the loop's time origin. Returns the
         statistics (also kept in ``self.stats``, updated live so another thread may read them).
         """
+        if self.collect_every is None:
+            return self._run(cycle, max_cycles)
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._run(cycle, max_cycles)
+        finally:
+            if was_enabled:
+                gc.enable()
+
+    def _run(self, cycle: CycleFunction, max_cycles: int | None) -> LoopStats:
         clock, sleep, period, spin = self._clock, self._sleep, self.period_s, self.spin_s
+        collect_every = self.collect_every or 0
         stats = self.stats
         deadline = clock()
         index = 0
@@ -146,4 +214,7 @@ class PacedLoop:
             deadline += period
             if not keep_going:
                 break
+            if collect_every and index % collect_every == 0:
+                gc.collect(0)
+                stats.collections += 1
         return stats

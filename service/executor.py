@@ -68,6 +68,7 @@ class Shutdown:
 class WorkerReady:
     zid: str
     listen: tuple[str, ...]
+    scheduler: str = ""  # e.g. "SCHED_FIFO 40", or "SCHED_OTHER (why)"
 
 
 @dataclass(frozen=True)
@@ -105,8 +106,11 @@ def decode_joint_state(payload: bytes, received_at: float) -> JointFeedback:
         message.ParseFromString(payload)
     except Exception as error:  # protobuf raises its own DecodeError type
         raise ValueError(str(error)) from error
-    q = np.array(message.q, dtype=float)
-    qd = np.array(message.qd, dtype=float) if len(message.qd) else np.zeros_like(q)
+    # fromiter: a third of np.array's cost on a repeated field (this runs every control cycle).
+    n = len(message.q)
+    q = np.fromiter(message.q, float, n)
+    n_qd = len(message.qd)
+    qd = np.fromiter(message.qd, float, n_qd) if n_qd else np.zeros(n)
     return JointFeedback(
         q=q,
         qd=qd,
@@ -132,21 +136,32 @@ class ControlSettings:
     limits: Any  # robot.limits.JointLimits
     spin_s: float = 0.0003
     progress_interval_s: float = 0.05
+    realtime_priority: int = 40  # SCHED_FIFO where allowed (root / CAP_SYS_NICE)
+    collect_interval_s: float = 0.02  # young-generation GC between cycles, this often
 
 
 def control_process_main(settings: ControlSettings, conn: multiprocessing.connection.Connection):
     """Entry point of the spawned control process."""
+    import gc
+
     import zenoh
 
+    from robot.otg import warm_up
+    from service.control_loop import enter_realtime
     from service.zenoh_config import worker_config
 
+    # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.
+    realtime = enter_realtime(settings.realtime_priority)
+    scheduler = realtime.scheduler + (f" ({realtime.reason})" if realtime.reason else "")
+    warm_up()  # numba kernels loaded now, not in the first cycles of a motion
     try:
         session = zenoh.open(worker_config(settings.zenoh, list(settings.connect) or None))
     except Exception as error:  # report instead of dying silently
         conn.send(WorkerFailed(f"control process cannot open Zenoh: {error}"))
         return
     with session:
-        worker = ControlWorker(session, settings, conn)
+        worker = ControlWorker(session, settings, conn, scheduler)
+        gc.freeze()  # the start-up heap is never scanned again (see PacedLoop collect_every)
         # The service decides when to stop: Ctrl-C to the process group must not kill the
         # loop mid-motion, and SIGTERM (e.g. to the whole group) ends with a jerk-limited stop.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -173,7 +188,11 @@ class MotionRun:
 
         self.execution_id = execution_id
         self.limits = spec.limits
-        self.loop = PacedLoop(settings.rate_hz, spin_s=settings.spin_s)
+        self.loop = PacedLoop(
+            settings.rate_hz,
+            spin_s=settings.spin_s,
+            collect_every=max(1, round(settings.collect_interval_s * settings.rate_hz)),
+        )
         # The driver's velocity only when it really moves: noise must not shape the approach.
         qd = start.qd if float(np.max(np.abs(start.qd))) > 1e-3 else None
         self.stream = SetpointStream(
@@ -201,13 +220,7 @@ class MotionRun:
         self.q, self.qd, self.qdd = setpoint.q, setpoint.qd, setpoint.qdd
         self.elapsed = setpoint.time
         self.progress = setpoint.progress
-        self.phase = (
-            "paused"
-            if setpoint.paused
-            and self.phase != "stopping"
-            and float(np.max(np.abs(setpoint.qd))) == 0.0
-            else setpoint.phase.value
-        )
+        self.phase = "paused" if setpoint.paused and setpoint.at_rest else setpoint.phase.value
         if setpoint.done and not self.done:
             error = setpoint.error
             if error:
@@ -258,7 +271,7 @@ class ControlWorker:
     IDLE_POLL_S = 0.01
     SIGNAL_GRACE_S = 1.0
 
-    def __init__(self, session, settings: ControlSettings, conn) -> None:
+    def __init__(self, session, settings: ControlSettings, conn, scheduler: str = "") -> None:
         import zenoh
 
         self.session = session
@@ -290,7 +303,7 @@ class ControlWorker:
             if hasattr(session.info, "locators")
             else ()
         )
-        conn.send(WorkerReady(str(session.zid()), listen))
+        conn.send(WorkerReady(str(session.zid()), listen, scheduler))
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
@@ -417,7 +430,8 @@ class ControlWorker:
             if latest is not last_seen[0] and latest is not None:
                 # Measured vs the setpoint sent one cycle earlier (the driver's latency).
                 last_seen[0] = latest
-                error = float(np.max(np.abs(latest.q - previous_q[0])))
+                difference = latest.q - previous_q[0]
+                error = max(float(difference.max()), -float(difference.min()))
                 if error > run.max_tracking_error:
                     run.max_tracking_error = error
             if not run.stopping and monitor.is_stale(clock()):
@@ -997,6 +1011,7 @@ class Executor:
                     f"control loop process ready (pid {self._process.pid})",
                     pid=self._process.pid,
                     zid=first.zid,
+                    scheduler=first.scheduler,
                     rate_hz=ctx.config.robot.control_rate_hz,
                 )
                 return True
