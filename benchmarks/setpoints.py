@@ -10,11 +10,11 @@ Measured from a separate subscriber process over real Zenoh on loopback, at 500 
 
 Also the per-cycle cost of the ruckig update and of IK.
 
-The bare loop and the control process get the same real-time set-up
-(``service.control_loop.enter_realtime``: SCHED_FIFO where allowed, GC frozen after start-up and
-collected between cycles), so the ratio compares work, not privileges. The subscriber, the
-instrument, runs SCHED_FIFO too and ends when told (stdin), not after an idle second: a stall of
-the stream used to end it early (827 of ~5000 setpoints received once).
+The bare loop gets the control process's set-up (GC frozen after start-up, collected between
+cycles), so the ratio compares work, not privileges; with ``SETPOINTS_REALTIME=1`` in the
+environment the bare loop and the subscriber also run SCHED_FIFO (the control process only with
+``ControlSettings.realtime_priority > 0``). The subscriber ends when told (stdin), not after an
+idle second: a stall of the stream used to end it early (827 of ~5000 setpoints received once).
 
 Goals (from issue 6): zero sequence gaps; at 1 kHz, p99 |jitter| within 1.25x the bare loop's,
 late cycles at most the bare loop's + 0.1 % of cycles. Only ratios against the bare loop
@@ -82,7 +82,8 @@ def run_subscriber(
     from proto import skillcell_pb2 as pb
     from service.control_loop import enter_realtime
 
-    enter_realtime()  # before the session: its receiving threads inherit it
+    if os.environ.get("SETPOINTS_REALTIME"):
+        enter_realtime()  # before the session: its receiving threads inherit it
 
     arrivals: list[float] = []
     sequences: list[int] = []
@@ -138,7 +139,8 @@ def run_bare_publisher(connect: str, key: str, rate_hz: float, seconds: float) -
     from proto import skillcell_pb2 as pb
     from service.control_loop import PacedLoop, enter_realtime
 
-    enter_realtime()  # as the control process does
+    if os.environ.get("SETPOINTS_REALTIME"):
+        enter_realtime()  # as a control process with realtime_priority > 0 does
     with zenoh.open(loopback_config(connect=connect)) as session:
         publisher = session.declare_publisher(
             key,
@@ -363,6 +365,7 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
     if ended:
         details = dict(ended[-1].details)
         figures["outcome"] = details.get("outcome", "")
+        figures["reason"] = details.get("reason", "")
         for name in (
             "late_cycles",
             "missed_cycles",

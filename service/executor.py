@@ -136,7 +136,10 @@ class ControlSettings:
     limits: Any  # robot.limits.JointLimits
     spin_s: float = 0.0003
     progress_interval_s: float = 0.05
-    realtime_priority: int = 40  # SCHED_FIFO where allowed (root / CAP_SYS_NICE)
+    # SCHED_FIFO priority where allowed (root / CAP_SYS_NICE); 0: normal scheduling. Off by
+    # default: on 2 cores a SCHED_FIFO loop starved the (normal) sim-robot at 1 kHz until its
+    # feedback went stale and motions stopped (benchmarks/setpoints.py, docs/execution.md).
+    realtime_priority: int = 0
     collect_interval_s: float = 0.02  # young-generation GC between cycles, this often
 
 
@@ -151,8 +154,10 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     from service.zenoh_config import worker_config
 
     # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.
-    realtime = enter_realtime(settings.realtime_priority)
-    scheduler = realtime.scheduler + (f" ({realtime.reason})" if realtime.reason else "")
+    scheduler = "SCHED_OTHER"
+    if settings.realtime_priority > 0:
+        realtime = enter_realtime(settings.realtime_priority)
+        scheduler = realtime.scheduler + (f" ({realtime.reason})" if realtime.reason else "")
     warm_up()  # numba kernels loaded now, not in the first cycles of a motion
     try:
         session = zenoh.open(worker_config(settings.zenoh, list(settings.connect) or None))
