@@ -18,11 +18,13 @@ to the service would not reach each other, and gossip scouting lets the robot dr
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import itertools
 import logging
 import multiprocessing
 import multiprocessing.connection
 import signal
+import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -651,10 +653,27 @@ def open_preview(robot, config: Config, events):
         )
         return None
     try:
-        return Preview(robot, host=config.preview.host, port=config.preview.port)
+        preview = Preview(robot, host=config.preview.host, port=config.preview.port)
     except Exception as error:  # the preview is optional: never fail the service for it
         events.warning(SOURCE, "executor.preview_unavailable", f"preview not started: {error}")
         return None
+    host = config.preview.host
+    try:
+        loopback = ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        loopback = False
+    if loopback:
+        message = f"preview at {preview.url} (bound to {host}: this machine only)"
+        events.info(SOURCE, "executor.preview_started", message, url=preview.url, host=host)
+        log.info(message)
+    else:
+        message = (
+            f"preview at {preview.url} is bound to {host}: reachable from the network, "
+            "without authentication"
+        )
+        events.warning(SOURCE, "executor.preview_started", message, url=preview.url, host=host)
+        log.warning(message)
+    return preview
 
 
 # ------------------------------------------------------------------------------ service side

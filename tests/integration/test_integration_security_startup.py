@@ -128,6 +128,12 @@ def test_preview_listens_on_loopback_only(started: dict) -> None:
         time.sleep(0.2)
     # 0100007F is 127.0.0.1 in /proc/net/tcp's byte order; nothing on 0.0.0.0 or [::].
     assert listening_addresses(port) == {"0100007F"}, listening_addresses(port)
+    # ... and the service says so at start.
+    said = f"preview at http://127.0.0.1:{port}/"
+    deadline = time.monotonic() + 20
+    while said not in started["log"].read_text() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert "(bound to 127.0.0.1: this machine only)" in started["log"].read_text()
 
 
 def test_status_names_the_preview_address(started: dict) -> None:
