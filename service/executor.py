@@ -676,6 +676,22 @@ def open_preview(robot, config: Config, events):
     return preview
 
 
+def _loopback_form(endpoint: str) -> str:
+    """``proto/host:port[...]`` with an unspecified (all-interfaces) host replaced by loopback:
+    a service listening on every interface is reachable on loopback."""
+    proto, sep, rest = endpoint.partition("/")
+    host, colon, tail = rest.rpartition(":")
+    bare = host.strip("[]")
+    try:
+        unspecified = ipaddress.ip_address(bare).is_unspecified
+    except ValueError:
+        return endpoint
+    if not (sep and colon and unspecified):
+        return endpoint
+    loopback = "[::1]" if ":" in bare else "127.0.0.1"
+    return f"{proto}/{loopback}:{tail}"
+
+
 # ------------------------------------------------------------------------------ service side
 
 
@@ -777,11 +793,7 @@ class Executor:
 
     def _service_endpoints(self, ctx) -> list[str]:
         """Where the control process connects: the service's own listeners (loopback form)."""
-        endpoints = []
-        for endpoint in ctx.listen_endpoints:
-            # A service listening on all interfaces is reachable on loopback.
-            endpoints.append(endpoint.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]"))
-        return endpoints
+        return [_loopback_form(endpoint) for endpoint in ctx.listen_endpoints]
 
     def close(self) -> None:
         self._closing = True
