@@ -384,41 +384,29 @@ class ControlWorker:
             )
         )
 
+    def send_failed_start(self, command: StartMotion, reason: str) -> None:
+        """An execution that ended before its first setpoint."""
+        self.send(
+            MotionUpdate(
+                command.execution_id, "ended", "approach", 0.0, (), {},
+                outcome="failed", reason=reason,
+            )
+        )  # fmt: skip
+
     def run_motion(self, command: StartMotion) -> None:
         settings = self.settings
         start = self.fresh_start_state()
         if start is None:
-            self.send(
-                MotionUpdate(
-                    command.execution_id,
-                    "ended",
-                    "approach",
-                    0.0,
-                    (),
-                    {},
-                    outcome="failed",
-                    reason=(
-                        "robot state unknown to the control loop: no JointState within "
-                        f"{settings.stale_feedback_s * 1e3:.0f} ms"
-                    ),
-                )
+            self.send_failed_start(
+                command,
+                "robot state unknown to the control loop: no JointState within "
+                f"{settings.stale_feedback_s * 1e3:.0f} ms",
             )
             return
         try:
             run = MotionRun(command.execution_id, command.plan, start, settings)
         except ValueError as error:
-            self.send(
-                MotionUpdate(
-                    command.execution_id,
-                    "ended",
-                    "approach",
-                    0.0,
-                    (),
-                    {},
-                    outcome="failed",
-                    reason=str(error),
-                )
-            )
+            self.send_failed_start(command, str(error))
             return
         self.send_update(run, "started")
         conn, feedback, monitor, publisher = self.conn, self.feedback, self.monitor, self.publisher
