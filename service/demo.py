@@ -27,7 +27,7 @@ import zenoh
 from proto import skillcell_pb2 as pb
 from service.client import ClientError, ServiceClient
 from service.config import Config, ZenohSection
-from service.zenoh_config import client_config
+from service.zenoh_config import client_config, free_port
 
 EXECUTION_END = ("execution.finished", "execution.stopped", "execution.failed")
 
@@ -80,12 +80,6 @@ class DemoSummary:
     @property
     def ok(self) -> bool:
         return self.outcome == "finished" and self.limit_violations == 0 and self.sequence_gaps == 0
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def write_config(options: DemoOptions, endpoint: str, preview_port: int) -> Path:

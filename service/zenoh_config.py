@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -115,3 +116,10 @@ def endpoints_of(conf: zenoh.Config, what: str) -> list[str]:
     if isinstance(value, dict):  # per-mode form {"peer": [...], "router": [...]}
         value = value.get("peer", []) + value.get("router", []) + value.get("client", [])
     return [str(v) for v in value or []]
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now (for the demo's and the tests' endpoints)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])

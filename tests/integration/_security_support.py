@@ -20,7 +20,6 @@ import queue
 import re
 import secrets
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -39,12 +38,6 @@ EXAMPLE_ETC_DIR = "/etc/skillcell/"
 EXAMPLE_DATA_DIR = "/var/lib/skillcell"
 EXAMPLE_PORT = "7447"
 EXAMPLE_PASSWORD = re.compile(r"CHANGE-ME-[A-Za-z0-9-]+")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def make_pki(out_dir: Path, rogue: tuple[str, ...] = ("operator1",)) -> Path:

@@ -7,7 +7,6 @@ service starts; everything else goes through the real service, control process a
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -27,15 +26,9 @@ from service.client import ClientError, ServiceClient
 from service.config import ZenohSection, load
 from service.sim_robot import SetpointLimitChecker
 from service.store import Store
-from service.zenoh_config import client_config
+from service.zenoh_config import client_config, free_port
 
 pytestmark = pytest.mark.integration
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def store_skill(store: Store, name: str, n_samples: int, offset=(0.0, 0.0, 0.0)) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,18 +24,12 @@ from proto import skillcell_pb2 as pb
 from proto.keys import Keys
 from service.client import ClientError, ServiceClient
 from service.config import Config
-from service.zenoh_config import client_config
+from service.zenoh_config import client_config, free_port
 
 pytestmark = pytest.mark.integration
 
 N_DEMOS = 14
 LEARN_OPTIONS = ["--option", "run_hmm=false", "--option", "crf_max_iter=20"]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def skillcell(*args: str) -> list[str]:

@@ -19,7 +19,6 @@ from _security_support import (
     CONFIGS,
     Deployment,
     Probe,
-    free_port,
     listener,
     make_pki,
     probes,
@@ -28,6 +27,7 @@ from _security_support import (
 from _security_support import talker as talker_argv
 
 from proto.keys import Keys
+from service.zenoh_config import free_port
 
 pytestmark = pytest.mark.integration
 

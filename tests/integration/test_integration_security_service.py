@@ -22,7 +22,6 @@ import zenoh
 from _security_support import (
     Deployment,
     Probe,
-    free_port,
     make_pki,
     probes,
     skillcell,
@@ -39,7 +38,7 @@ from robot.model import RobotModel
 from service.client import ServiceClient
 from service.config import load
 from service.store import Store
-from service.zenoh_config import client_config
+from service.zenoh_config import client_config, free_port
 
 pytestmark = pytest.mark.integration
 

@@ -17,7 +17,6 @@ import pytest
 from _security_support import (
     Deployment,
     Probe,
-    free_port,
     listener,
     make_pki,
     probes,
@@ -25,6 +24,8 @@ from _security_support import (
     stop,
     wait_for_line,
 )
+
+from service.zenoh_config import free_port
 
 pytestmark = pytest.mark.integration
 

@@ -21,7 +21,6 @@ import hashlib
 import json
 import os
 import signal
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -44,7 +43,7 @@ from proto.keys import Keys
 from service.client import ClientError, ServiceClient
 from service.config import Config, ZenohSection
 from service.node import ComponentFactory, Service, ServiceContext
-from service.zenoh_config import client_config
+from service.zenoh_config import client_config, free_port
 
 PROFILE = os.environ.get("SKILLCELL_HYPOTHESIS", "ci")
 _EXAMPLES = {"ci": 150, "long": 2000}
@@ -71,12 +70,6 @@ def report_cases(family: str, cases: int, **figures: object) -> None:
     if log:
         with open(log, "a", encoding="utf-8") as handle:
             handle.write(json.dumps({"family": family, "cases": cases, **figures}) + "\n")
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 # ------------------------------------------------------------------------------------ strategies

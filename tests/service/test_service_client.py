@@ -6,7 +6,6 @@ service, holding plain queryables, and a client session connected to it.
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -19,13 +18,7 @@ from proto import skillcell_pb2 as pb
 from proto.keys import Keys
 from service.client import NO_QUERYABLE, TIMED_OUT, ClientError, ServiceClient
 from service.config import ZenohSection
-from service.zenoh_config import client_config, service_config
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+from service.zenoh_config import client_config, free_port, service_config
 
 
 @pytest.fixture

@@ -7,7 +7,6 @@ The service runs in this process (a thread) with its own session listening on a 
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -26,13 +25,7 @@ from service.learner import Learner
 from service.library import Library
 from service.node import Service, ServiceContext
 from service.recorder import Recorder
-from service.zenoh_config import client_config
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+from service.zenoh_config import client_config, free_port
 
 
 class Running:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -21,15 +20,9 @@ import zenoh
 
 from service.client import ClientError, ServiceClient
 from service.config import Config, ZenohSection
-from service.zenoh_config import client_config
+from service.zenoh_config import client_config, free_port
 
 EXIT_BOUND_S = 5.0  # the goal is < 2 s; the bound is loose for a loaded machine
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 class Served:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 from pathlib import Path
@@ -11,13 +10,7 @@ from pathlib import Path
 import zenoh
 
 from service.config import ZenohSection
-from service.zenoh_config import client_config, service_config, worker_config
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+from service.zenoh_config import client_config, free_port, service_config, worker_config
 
 
 def test_worker_config_is_a_zenoh_client_without_listener_or_access_control():
