@@ -13,9 +13,10 @@ Pause/resume and speed changes move a time-scale factor σ with its own jerk-lim
 so the tool slows down and speeds up *along the path*.
 
 ruckig's position limits are Pro-only: targets are clamped inside the position limits minus the
-margin, and every output is checked against the hard limits. ``intermediate_positions`` is never
-used (it calls a remote service in this version). Errors are values: a failed cycle returns a
-setpoint with ``error`` set and starts a stop; it never returns a silent zero.
+margin, and every output is checked against the hard limits. ruckig's intermediate waypoints are
+never used (the Community Version computes them with a remote service). Errors are values: a
+failed cycle returns a setpoint with ``error`` set and starts a stop; it never returns a silent
+zero.
 """
 
 from __future__ import annotations

@@ -127,7 +127,7 @@ def test_preview_listens_on_loopback_only(started: dict) -> None:
     deadline = time.monotonic() + 20
     while not listening_addresses(port) and time.monotonic() < deadline:
         time.sleep(0.2)
-    # 0100007F is 127.0.0.1 in /proc/net/tcp's byte order; nothing on 0.0.0.0 or [::].
+    # 0100007F is 127.0.0.1 in /proc/net/tcp's byte order; nothing on an all-interfaces address.
     assert listening_addresses(port) == {"0100007F"}, listening_addresses(port)
     # ... and the service says so at start.
     said = f"preview at http://127.0.0.1:{port}/"
