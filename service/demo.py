@@ -99,6 +99,18 @@ def write_config(options: DemoOptions, endpoint: str, preview_port: int) -> Path
     return path
 
 
+def stop_process(process: subprocess.Popen, timeout: float = 10.0) -> str:
+    """SIGINT, wait, SIGKILL if needed; returns the captured stdout (when captured)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        out, _ = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    return out or ""
+
+
 class Processes:
     """Child processes started by the demo, stopped by PID (SIGINT, then SIGKILL)."""
 
@@ -120,16 +132,7 @@ class Processes:
     def stop(self, name: str, timeout: float = 10.0) -> str:
         """SIGINT, wait, SIGKILL if needed; returns the captured stdout (when captured)."""
         process = self.children.pop(name, None)
-        if process is None:
-            return ""
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-        try:
-            out, _ = process.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            out, _ = process.communicate()
-        return out or ""
+        return "" if process is None else stop_process(process, timeout)
 
     def stop_all(self) -> None:
         for name in list(self.children)[::-1]:

@@ -6,7 +6,6 @@ service starts; everything else goes through the real service, control process a
 
 from __future__ import annotations
 
-import signal
 import subprocess
 import sys
 import threading
@@ -24,6 +23,7 @@ from robot.limits import JointLimits
 from robot.model import RobotModel
 from service.client import ClientError, ServiceClient
 from service.config import ZenohSection, load
+from service.demo import stop_process
 from service.sim_robot import SetpointLimitChecker
 from service.store import Store
 from service.zenoh_config import client_config, free_port
@@ -94,17 +94,6 @@ def start(args: list[str], log: Path, capture: bool = False) -> subprocess.Popen
         stderr=log.open("a"),
         text=True,
     )
-
-
-def stop_process(process: subprocess.Popen, timeout: float = 10.0) -> str:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-    try:
-        out, _ = process.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        out, _ = process.communicate()
-    return out or ""
 
 
 @pytest.fixture(scope="module")
