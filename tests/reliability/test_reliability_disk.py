@@ -63,30 +63,38 @@ def publish_samples(session: zenoh.Session, key: str, n: int) -> None:
     publisher.undeclare()
 
 
-def test_disk_full_is_reported_queries_go_on_and_no_sample_is_lost(tmp_path: Path):
-    n_samples = 40_000  # ~4 MB of rows and WAL: more than the 2 MB filesystem holds
+@contextlib.contextmanager
+def recording_on_a_full_disk(tmp_path: Path, n_samples: int) -> Iterator[tuple]:
+    """A service on a 2 MB tmpfs whose open recording of ``n_samples`` has filled it:
+    yields (cell, START reply, the tmpfs folder)."""
     with tmpfs(tmp_path / "data", "2m") as data:
         config = loopback_config(data, recorder={"stop_grace_s": 0.3})
         with InProcessService(config, [Recorder, Library, Learner]) as cell:
-            client = cell.client
-            start = client.record(pb.RecordRequest.START, tool="pen", skill="paint")
+            start = cell.client.record(pb.RecordRequest.START, tool="pen", skill="paint")
             publish_samples(cell.session, cell.keys.tracker_pose("pen"), n_samples)
             assert poll_until(lambda: cell.events.of_kind("record.write_failed"), 30)
-            failure = cell.events.of_kind("record.write_failed")[0]
-            assert "full" in failure.message, failure.message
-            # The service stays up for queries while the disk is full.
-            assert client.status().recordings[0].demo_id == start.demo_id
-            assert client.skills().skills == []
-            assert [d.id for d in client.demos().demos] == [start.demo_id]
-            # Room again: the samples kept in memory reach the disk; the demo completes whole.
-            mount("-o", "remount,size=64m", str(data))
-            stop = client.record(pb.RecordRequest.STOP, tool="pen", end_time=0.01 * (n_samples - 1))
-            assert stop.state == pb.COMPLETE
-            assert stop.demo.n_samples == n_samples
-            stored = cell.ctx.store.load_demonstration(start.demo_id)
-            assert stored.n_steps == n_samples
-            assert cell.alive()
-            failures = len(cell.events.of_kind("record.write_failed"))
+            yield cell, start, data
+
+
+def test_disk_full_is_reported_queries_go_on_and_no_sample_is_lost(tmp_path: Path):
+    n_samples = 40_000  # ~4 MB of rows and WAL: more than the 2 MB filesystem holds
+    with recording_on_a_full_disk(tmp_path, n_samples) as (cell, start, data):
+        client = cell.client
+        failure = cell.events.of_kind("record.write_failed")[0]
+        assert "full" in failure.message, failure.message
+        # The service stays up for queries while the disk is full.
+        assert client.status().recordings[0].demo_id == start.demo_id
+        assert client.skills().skills == []
+        assert [d.id for d in client.demos().demos] == [start.demo_id]
+        # Room again: the samples kept in memory reach the disk; the demo completes whole.
+        mount("-o", "remount,size=64m", str(data))
+        stop = client.record(pb.RecordRequest.STOP, tool="pen", end_time=0.01 * (n_samples - 1))
+        assert stop.state == pb.COMPLETE
+        assert stop.demo.n_samples == n_samples
+        stored = cell.ctx.store.load_demonstration(start.demo_id)
+        assert stored.n_steps == n_samples
+        assert cell.alive()
+        failures = len(cell.events.of_kind("record.write_failed"))
     report_cases("disk.full", 1, samples=n_samples, write_failures_reported=failures, lost=0)
 
 
@@ -96,20 +104,15 @@ def test_a_stop_while_the_disk_is_full_never_completes_a_demo_with_unwritten_sam
     """STOP is refused (UNAVAILABLE, "full") while samples are unwritten; the recording stays
     open, so nothing is reported complete that is not on disk."""
     n_samples = 40_000
-    with tmpfs(tmp_path / "data", "2m") as data:
-        config = loopback_config(data, recorder={"stop_grace_s": 0.3})
-        with InProcessService(config, [Recorder, Library, Learner]) as cell:
-            client = cell.client
-            start = client.record(pb.RecordRequest.START, tool="pen", skill="paint")
-            publish_samples(cell.session, cell.keys.tracker_pose("pen"), n_samples)
-            assert poll_until(lambda: cell.events.of_kind("record.write_failed"), 30)
-            with pytest.raises(ClientError) as refused:
-                client.record(pb.RecordRequest.STOP, tool="pen", end_time=0.01 * (n_samples - 1))
-            assert "full" in str(refused.value)
-            assert refused.value.code == pb.ErrorReply.UNAVAILABLE
-            assert client.status().recordings[0].demo_id == start.demo_id
-            demo = next(d for d in client.demos().demos if d.id == start.demo_id)
-            assert demo.state == pb.RECORDING
+    with recording_on_a_full_disk(tmp_path, n_samples) as (cell, start, _):
+        client = cell.client
+        with pytest.raises(ClientError) as refused:
+            client.record(pb.RecordRequest.STOP, tool="pen", end_time=0.01 * (n_samples - 1))
+        assert "full" in str(refused.value)
+        assert refused.value.code == pb.ErrorReply.UNAVAILABLE
+        assert client.status().recordings[0].demo_id == start.demo_id
+        demo = next(d for d in client.demos().demos if d.id == start.demo_id)
+        assert demo.state == pb.RECORDING
 
 
 def test_serve_on_an_unwritable_data_folder_exits_with_a_clear_error(tmp_path: Path):
