@@ -431,10 +431,11 @@ class Service:
         if not endpoints:
             return
         deadline = time.monotonic() + self.config.zenoh.connect_timeout_s
+        wanted = {ep: _locator_key(ep) for ep in endpoints}  # resolve host names once
         down = endpoints
         while True:
             linked = [_locator_key(str(link.dst)) for link in ctx.session.info.links()]
-            down = [ep for ep in endpoints if not _endpoint_linked(ep, linked)]
+            down = [ep for ep, key in wanted.items() if not _endpoint_linked(key, linked)]
             if not down or time.monotonic() >= deadline:
                 break
             time.sleep(0.05)
@@ -500,8 +501,10 @@ def _locator_key(locator: str) -> tuple[str, set[str], str]:
     return proto, hosts | {host}, port
 
 
-def _endpoint_linked(endpoint: str, linked: list[tuple[str, set[str], str]]) -> bool:
-    proto, hosts, port = _locator_key(endpoint)
+def _endpoint_linked(
+    endpoint: tuple[str, set[str], str], linked: list[tuple[str, set[str], str]]
+) -> bool:
+    proto, hosts, port = endpoint
     return any(
         proto == l_proto and port == l_port and hosts & l_hosts
         for l_proto, l_hosts, l_port in linked
