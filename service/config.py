@@ -60,12 +60,19 @@ class RecorderSection:
     stop_grace_s: float = 0.5
 
 
+LEARNER_SCHEDULERS = ("idle", "batch", "normal")
+
+
 @dataclass
 class LearnerSection:
     # LearnConfig preset used when a LearnRequest names no task.
     task: str = "painting"
     # Niceness added to the learning worker process (0 = same priority as the service).
     nice: int = 10
+    # Linux scheduling class of the worker: "idle" (SCHED_IDLE: runs only on CPU time nothing
+    # else wants, so the 1 kHz setpoint loop is not delayed by learning; see docs/execution.md),
+    # "batch" (SCHED_BATCH) or "normal".
+    scheduler: str = "idle"
     timeout_s: float = 600.0
     # Learning jobs that may run at once (each one a worker process).
     max_jobs: int = 1
@@ -182,9 +189,7 @@ def _build_section(name: str, section_type: type, values: dict[str, Any]) -> Any
     kwargs: dict[str, Any] = {}
     for key, value in values.items():
         if key not in known:
-            raise ConfigError(
-                f"unknown key {key!r} in [{name}]; known: {', '.join(sorted(known))}"
-            )
+            raise ConfigError(f"unknown key {key!r} in [{name}]; known: {', '.join(sorted(known))}")
         expected = getattr(defaults, key)
         kwargs[key] = _coerce(f"{name}.{key}", value, expected)
     return dataclasses.replace(defaults, **kwargs)
@@ -253,6 +258,11 @@ def validate(config: Config) -> Config:
         raise ConfigError("learner.start_method must be spawn or forkserver")
     if not 0 <= config.learner.nice <= 19:
         raise ConfigError("learner.nice must be in 0..19")
+    if config.learner.scheduler not in LEARNER_SCHEDULERS:
+        raise ConfigError(
+            f"learner.scheduler must be one of {', '.join(LEARNER_SCHEDULERS)}, "
+            f"got {config.learner.scheduler!r}"
+        )
     if not 0 < config.preview.port < 65536:
         raise ConfigError(f"preview.port must be a TCP port, got {config.preview.port}")
     return config

@@ -57,6 +57,28 @@ def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thre
     return thread
 
 
+def lower_priority(nice: int, scheduler: str = "idle") -> str:
+    """Make the calling process's CPU use yield to the service's (before it starts threads).
+
+    ``nice`` is added to the niceness; ``scheduler`` "idle" or "batch" puts the calling thread
+    in SCHED_IDLE / SCHED_BATCH, inherited by threads started afterwards (numba's fold
+    threads). Under SCHED_IDLE the learner runs only on CPU time no normal task wants: a nice
+    value alone still lets it delay the control loop's wake-ups by milliseconds on 2 cores
+    (benchmarks/setpoints.py). No privilege is needed to lower one's own class; where the
+    platform lacks it, niceness alone applies. Returns what was applied, for the logs.
+    """
+    if nice:
+        os.nice(nice)
+    policy = {"idle": "SCHED_IDLE", "batch": "SCHED_BATCH"}.get(scheduler)
+    if policy is None or not hasattr(os, policy):
+        return f"nice +{nice}"
+    try:
+        os.sched_setscheduler(0, getattr(os, policy), os.sched_param(0))
+    except OSError as error:
+        return f"nice +{nice} ({policy} refused: {error})"
+    return f"nice +{nice}, {policy}"
+
+
 def learn_worker(
     db_path: str,
     demo_ids: list[int],
@@ -64,13 +86,18 @@ def learn_worker(
     nice: int,
     results: Any,
     parent_pid: int | None = None,
+    scheduler: str = "idle",
 ) -> None:
     """Worker process body: load demos, learn, send ("progress", dict) … ("result", Skill)."""
+    try:
+        # First: every thread started from here on (the parent watch, numba's) inherits it.
+        priority = lower_priority(nice, scheduler)
+    except OSError as exc:
+        results.put(("error", f"cannot lower the learning worker's priority: {exc}"))
+        return
     if parent_pid is not None:
         exit_with_parent(parent_pid)
     try:
-        if nice:
-            os.nice(nice)
         from learning.pipeline import learn_skill
         from service.store import Store
 
@@ -79,7 +106,12 @@ def learn_worker(
             demos = [store.load_demonstration(demo_id) for demo_id in demo_ids]
         finally:
             store.close()
-        results.put(("progress", {"message": f"loaded {len(demos)} demos", "stage": "load"}))
+        results.put(
+            (
+                "progress",
+                {"message": f"loaded {len(demos)} demos", "stage": "load", "priority": priority},
+            )
+        )
         skill = learn_skill(
             demos, config, progress=lambda p: results.put(("progress", progress_details(p)))
         )
@@ -88,9 +120,7 @@ def learn_worker(
         results.put(("error", str(exc)))
     except Exception as exc:  # a bug in learning: say where
         last = traceback.extract_tb(exc.__traceback__)[-1]
-        results.put(
-            ("error", f"{type(exc).__name__}: {exc} (at {last.filename}:{last.lineno})")
-        )
+        results.put(("error", f"{type(exc).__name__}: {exc} (at {last.filename}:{last.lineno})"))
 
 
 # ------------------------------------------------------------------------------------ service
@@ -232,9 +262,12 @@ class Learner:
         t0 = time.monotonic()
         try:
             events.info(
-                self.name, "learn.started",
+                self.name,
+                "learn.started",
                 f"learning {job.skill} from {len(job.demo_ids)} demos ({job.config.features})",
-                skill=job.skill, n_demos=len(job.demo_ids), features=job.config.features,
+                skill=job.skill,
+                n_demos=len(job.demo_ids),
+                features=job.config.features,
             )
             outcome, value = self._run_worker(job)
             if outcome == "result":
@@ -245,10 +278,13 @@ class Learner:
                 reply = report_message(record)
                 reply.elapsed = time.monotonic() - t0
                 events.info(
-                    self.name, "learn.finished",
+                    self.name,
+                    "learn.finished",
                     f"learned {job.skill} version {version}: CR "
                     f"{100 * record.crf_mean:.1f} ± {100 * record.crf_std:.1f} %",
-                    skill=job.skill, version=version, elapsed=f"{reply.elapsed:.2f}",
+                    skill=job.skill,
+                    version=version,
+                    elapsed=f"{reply.elapsed:.2f}",
                 )
                 job.request.reply(reply)
                 return
@@ -270,8 +306,13 @@ class Learner:
         process = self._mp.Process(
             target=learn_worker,
             args=(
-                str(self._ctx.store.path), job.demo_ids, job.config, self._settings.nice, results,
+                str(self._ctx.store.path),
+                job.demo_ids,
+                job.config,
+                self._settings.nice,
+                results,
                 os.getpid(),
+                self._settings.scheduler,
             ),
             name=f"skillcell-learn-{job.skill}",
             daemon=True,
@@ -298,7 +339,9 @@ class Learner:
                 if kind == "progress":
                     job.stage = str(value.get("message", value.get("stage", "")))
                     self._ctx.events.info(
-                        self.name, "learn.progress", f"{job.skill}: {job.stage}",
+                        self.name,
+                        "learn.progress",
+                        f"{job.skill}: {job.stage}",
                         {**value, "skill": job.skill},
                     )
                     continue
