@@ -30,7 +30,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -42,21 +41,17 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from service.zenoh_config import free_port  # noqa: E402
+
 KEY = "skillcell/bench/robot/setpoint"
 JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def loopback_config(*, listen: str | None = None, connect: str | None = None):
+def loopback_config(*, listen: str | None = None, connect: str | None = None, mode: str = "peer"):
     import zenoh
 
     conf = {
-        "mode": "peer",
+        "mode": mode,
         "scouting": {"multicast": {"enabled": False}},
         "listen": {"endpoints": [listen] if listen else []},
         "connect": {"endpoints": [connect] if connect else []},
@@ -130,8 +125,14 @@ def stream_figures(arrivals: np.ndarray, sequences: np.ndarray, rate_hz: float) 
 # ------------------------------------------------------------------------------- bare loop
 
 
-def run_bare_publisher(connect: str, key: str, rate_hz: float, seconds: float) -> int:
-    """Publish a JointSetpoint every period from a PacedLoop, with no other work."""
+def run_bare_publisher(
+    connect: str, key: str, rate_hz: float, seconds: float, mode: str = "peer"
+) -> int:
+    """Publish a JointSetpoint every period from a PacedLoop, with no other work.
+
+    ``mode`` "peer": straight to the subscriber; "client": a Zenoh client of a running service,
+    which routes every sample, as the control process's setpoints are routed.
+    """
     import gc
 
     import zenoh
@@ -141,7 +142,7 @@ def run_bare_publisher(connect: str, key: str, rate_hz: float, seconds: float) -
 
     if os.environ.get("SETPOINTS_REALTIME"):
         enter_realtime()  # as a control process with realtime_priority > 0 does
-    with zenoh.open(loopback_config(connect=connect)) as session:
+    with zenoh.open(loopback_config(connect=connect, mode=mode)) as session:
         publisher = session.declare_publisher(
             key,
             encoding="application/protobuf;skillcell.v1.JointSetpoint",
@@ -203,35 +204,31 @@ def stop_subscriber(process: subprocess.Popen, linger_s: float = 0.5) -> None:
     process.wait(timeout=30)
 
 
+def run_bare(rate_hz: float, seconds: float, connect: str, mode: str) -> dict:
+    """The bare publisher process, to its end; its PacedLoop's statistics."""
+    command = [sys.executable, __file__, "--role", "bare", "--connect", connect]
+    command += ["--rate", str(rate_hz), "--seconds", str(seconds), "--mode", mode]
+    done = subprocess.run(
+        command, capture_output=True, text=True, cwd=ROOT, timeout=seconds + 30, check=True
+    )
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def measure_bare(rate_hz: float, seconds: float, workdir: Path) -> dict:
+    """Publisher and subscriber connected directly (peer to peer): the machine's floor."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = workdir / f"bare-{int(rate_hz)}.npz"
     subscriber = start_subscriber(endpoint, out, timeout_s=seconds + 30)
     try:
-        publisher = subprocess.run(
-            [
-                sys.executable,
-                __file__,
-                "--role",
-                "bare",
-                "--connect",
-                endpoint,
-                "--rate",
-                str(rate_hz),
-                "--seconds",
-                str(seconds),
-            ],
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-            timeout=seconds + 30,
-            check=True,
-        )
+        loop_stats = run_bare(rate_hz, seconds, endpoint, "peer")
         stop_subscriber(subscriber)
     finally:
         if subscriber.poll() is None:
             subscriber.kill()
-    loop_stats = json.loads(publisher.stdout.strip().splitlines()[-1])
+    return received_figures(out, rate_hz, loop_stats)
+
+
+def received_figures(out: Path, rate_hz: float, loop_stats: dict) -> dict:
     data = np.load(out)
     figures = stream_figures(data["arrivals"], data["sequences"], rate_hz)
     figures.update({f"loop_{k}": v for k, v in loop_stats.items()})
@@ -258,26 +255,42 @@ def store_benchmark_skill(path: Path, seconds: float) -> None:
     store.close()
 
 
-LEARN_LOAD = (
-    "from learning.synthetic import generate\n"
-    "from learning.pipeline import learn_skill\n"
-    "while True:\n"
-    "    learn_skill(generate('painting', n_demos=5).demos)\n"
-)
+def store_learning_demos(path: Path, skill: str = "learnload", n_demos: int = 8) -> None:
+    """Complete painting demonstrations in the store, for the learn requests of the load."""
+    from learning.synthetic import generate
+    from service.store import SampleBatch, Store
+
+    store = Store(path)
+    try:
+        for k, demo in enumerate(generate("painting", n_demos=n_demos).demos):
+            demo_id = store.create_demo(skill, f"wand{k}")
+            rows = [
+                (demo_id, i, float(t), *map(float, p), None, None, None, None, None)
+                for i, (t, p) in enumerate(zip(demo.times, demo.positions, strict=True))
+            ]
+            store.write_batch(SampleBatch(rows=rows))
+            duration = float(demo.times[-1] - demo.times[0])
+            store.finish_demo(demo_id, "complete", len(rows), duration, {})
+    finally:
+        store.close()
 
 
-def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: bool) -> dict:
-    """Execute a skill through the real service + sim-robot; subscribe from another process."""
+LEARN_SKILL = "learnload"
+
+
+@contextlib.contextmanager
+def running_service(tag: str, rate_hz: float, seconds: float, workdir: Path, sim_robot: bool):
+    """``skillcell serve`` (+ ``sim-robot``) as separate processes; yields (endpoint, keys,
+    session, client) once the executor is ready (and has robot feedback)."""
     import zenoh
 
-    from proto import skillcell_pb2 as pb
     from service.client import ClientError, ServiceClient
     from service.config import load
 
-    tag = f"exec-{int(rate_hz)}-{int(learn_load)}"
     data = workdir / tag
     data.mkdir()
     store_benchmark_skill(data / "skillcell.sqlite", seconds)
+    store_learning_demos(data / "skillcell.sqlite", LEARN_SKILL)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     config = data / "cell.toml"
     config.write_text(
@@ -292,11 +305,12 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
     ]
     try:
         time.sleep(1.0)
-        children.append(
-            subprocess.Popen(
-                [*cli, "sim-robot", "--config", str(config)], stderr=log, stdout=log, cwd=ROOT
+        if sim_robot:
+            children.append(
+                subprocess.Popen(
+                    [*cli, "sim-robot", "--config", str(config)], stderr=log, stdout=log, cwd=ROOT
+                )
             )
-        )
         with zenoh.open(loopback_config(connect=endpoint)) as session:
             client = ServiceClient(session, keys, timeout_s=10.0)
             deadline = time.monotonic() + 60
@@ -306,9 +320,8 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
                     details = next(
                         dict(c.details) for c in status.components if c.name == "executor"
                     )
-                    if (
-                        details["control_process"].startswith("pid")
-                        and details["robot_feedback"] != "never"
+                    if details["control_process"].startswith("pid") and (
+                        not sim_robot or details["robot_feedback"] != "never"
                     ):
                         break
                 except (ClientError, StopIteration):
@@ -316,41 +329,7 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
                 if time.monotonic() > deadline:
                     raise RuntimeError("service not ready")
                 time.sleep(0.3)
-            if learn_load:
-                children.append(
-                    subprocess.Popen([sys.executable, "-c", LEARN_LOAD], stderr=log, cwd=ROOT)
-                )
-                time.sleep(2.0)  # let it reach the CRF training
-            out = data / "stream.npz"
-            subscriber = start_subscriber(
-                None, out, timeout_s=seconds * 4 + 60, connect=endpoint, key=keys.robot_setpoint
-            )
-            time.sleep(1.5)  # gossip: the subscriber reaches the control process
-            ended: list[pb.Event] = []
-
-            def on_event(sample: zenoh.Sample) -> None:
-                event = pb.Event()
-                event.ParseFromString(sample.payload.to_bytes())
-                if event.kind.startswith("execution.") and event.kind in (
-                    "execution.finished",
-                    "execution.stopped",
-                    "execution.failed",
-                ):
-                    ended.append(event)
-
-            session.declare_subscriber(keys.events, on_event)
-            reply = client.query(
-                keys.execute("bench"),
-                pb.ExecuteReply,
-                pb.ExecuteRequest(skill="bench", speed_scale=1.0),
-                timeout_s=60.0,
-            )
-            if not reply.accepted:
-                raise RuntimeError(f"execute rejected: {reply.reason}")
-            deadline = time.monotonic() + reply.planned_duration * 3 + 30
-            while not ended and time.monotonic() < deadline:
-                time.sleep(0.1)
-            stop_subscriber(subscriber)
+            yield endpoint, keys, session, client
     finally:
         for child in reversed(children):
             if child.poll() is None:
@@ -360,6 +339,98 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
                 child.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 child.kill()
+        log.close()
+
+
+def measure_bare_via_service(rate_hz: float, seconds: float, workdir: Path) -> dict:
+    """The bare loop as a Zenoh client of a running service: the setpoints' own route."""
+    with running_service(f"via-{int(rate_hz)}", rate_hz, seconds, workdir, False) as running:
+        endpoint = running[0]
+        out = workdir / f"via-{int(rate_hz)}.npz"
+        subscriber = start_subscriber(None, out, timeout_s=seconds + 60, connect=endpoint)
+        try:
+            loop_stats = run_bare(rate_hz, seconds, endpoint, "client")
+            stop_subscriber(subscriber)
+        finally:
+            if subscriber.poll() is None:
+                subscriber.kill()
+    return received_figures(out, rate_hz, loop_stats)
+
+
+class LearnLoad:
+    """Learn requests to the service, one after the other, until stopped (a thread)."""
+
+    def __init__(self, client) -> None:
+        import threading
+
+        self.client = client
+        self.finished = 0
+        self.errors: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.client.learn(LEARN_SKILL, timeout_s=600.0)
+                self.finished += 1
+            except Exception as error:  # ClientError, or the session closing at the end
+                if not self._stop.is_set():
+                    self.errors.append(f"{type(error).__name__}: {error}")
+                return
+
+    def __enter__(self) -> LearnLoad:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._stop.set()  # the running request finishes (or the service's shutdown ends it)
+
+
+def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: bool) -> dict:
+    """Execute a skill through the real service + sim-robot; subscribe from another process.
+
+    With ``learn_load``, learn requests (the service's niced, SCHED_IDLE worker, learning 8
+    painting demos) run back to back from before the execution starts until it ends.
+    """
+    import zenoh
+
+    from proto import skillcell_pb2 as pb
+
+    tag = f"exec-{int(rate_hz)}-{int(learn_load)}"
+    service = running_service(tag, rate_hz, seconds, workdir, sim_robot=True)
+    with service as (endpoint, keys, session, client), contextlib.ExitStack() as stack:
+        load = stack.enter_context(LearnLoad(client)) if learn_load else None
+        if load is not None:
+            time.sleep(3.0)  # the worker is past start-up, in the CRF training
+        out = workdir / f"{tag}.npz"
+        subscriber = start_subscriber(
+            None, out, timeout_s=seconds * 4 + 60, connect=endpoint, key=keys.robot_setpoint
+        )
+        time.sleep(0.5)  # the subscription reaches the service before the first setpoint
+        ended: list[pb.Event] = []
+
+        def on_event(sample: zenoh.Sample) -> None:
+            event = pb.Event()
+            event.ParseFromString(sample.payload.to_bytes())
+            if event.kind in ("execution.finished", "execution.stopped", "execution.failed"):
+                ended.append(event)
+
+        session.declare_subscriber(keys.events, on_event)
+        reply = client.query(
+            keys.execute("bench"),
+            pb.ExecuteReply,
+            pb.ExecuteRequest(skill="bench", speed_scale=1.0),
+            timeout_s=60.0,
+        )
+        if not reply.accepted:
+            raise RuntimeError(f"execute rejected: {reply.reason}")
+        deadline = time.monotonic() + reply.planned_duration * 3 + 30
+        while not ended and time.monotonic() < deadline:
+            time.sleep(0.1)
+        stop_subscriber(subscriber)
+        if load is not None and load.errors:
+            raise RuntimeError(f"learn request failed: {load.errors[0]}")
     stream = np.load(out)
     figures = stream_figures(stream["arrivals"], stream["sequences"], rate_hz)
     if ended:
@@ -421,22 +492,32 @@ def per_cycle_costs() -> dict[str, float]:
 
 
 def goal_verdicts(rows: list[dict]) -> list[str]:
-    """The issue's goals at 1 kHz, against the bare loop of the same run."""
+    """The issue's goals at 1 kHz, against the bare loops of the same run.
+
+    Late cycles are compared as rates (the runs differ in length): allowed = the floor's late
+    fraction + 0.1 %, times the row's cycles.
+    """
     lines = []
-    bare = next((r for r in rows if r["scenario"] == "bare" and r["rate"] == 1000.0), None)
+    floors = [r for r in rows if r["scenario"].startswith("bare") and r["rate"] == 1000.0]
     for row in rows:
-        if row["scenario"] == "bare" or bare is None or row["rate"] != 1000.0:
+        if row["scenario"].startswith("bare") or row["rate"] != 1000.0:
             continue
         if "jitter_p99_ms" not in row:
             continue
-        ratio = row["jitter_p99_ms"] / bare["jitter_p99_ms"]
-        cycles = row.get("received", 0)
-        late_allowed = bare.get("loop_late_cycles", 0) + 0.001 * cycles
+        cycles = row.get("loop_cycles", row.get("received", 0))
         late = row.get("loop_late_cycles", float("nan"))
-        lines.append(
-            f"{row['scenario']} @1 kHz: p99 jitter {ratio:.2f}x bare (goal <= 1.25), late "
-            f"{late:.0f} vs allowed {late_allowed:.1f}, sequence gaps {row['sequence_gaps']}"
-        )
+        for floor in floors:
+            if "jitter_p99_ms" not in floor:
+                continue
+            ratio = row["jitter_p99_ms"] / floor["jitter_p99_ms"]
+            floor_late = floor.get("loop_late_cycles", 0) / max(1, floor.get("loop_cycles", 1))
+            allowed = (floor_late + 0.001) * cycles
+            met = ratio <= 1.25 and late <= allowed and row["sequence_gaps"] == 0
+            lines.append(
+                f"{row['scenario']} @1 kHz vs {floor['scenario']}: p99 jitter {ratio:.2f}x "
+                f"(goal <= 1.25), late {late:.0f} vs allowed {allowed:.1f}, sequence gaps "
+                f"{row['sequence_gaps']}: {'met' if met else 'NOT met'}"
+            )
     return lines
 
 
@@ -466,6 +547,14 @@ def print_table(rows: list[dict]) -> None:
         print("  ".join(cells))
 
 
+SCENARIOS = {
+    "bare": measure_bare,
+    "bare via service": measure_bare_via_service,
+    "execute": lambda rate, seconds, workdir: measure_execute(rate, seconds, workdir, False),
+    "execute+learn": lambda rate, seconds, workdir: measure_execute(rate, seconds, workdir, True),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--role", choices=["main", "subscriber", "bare"], default="main")
@@ -473,7 +562,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--connect")
     parser.add_argument("--out")
     parser.add_argument("--key", default=KEY)
-    parser.add_argument("--skip-execute", action="store_true", help="bare loops only")
+    parser.add_argument(
+        "--scenarios",
+        default=",".join(SCENARIOS),
+        help=f"comma-separated, of {', '.join(SCENARIOS)} (default: all)",
+    )
+    parser.add_argument("--no-costs", action="store_true", help="skip the per-cycle costs")
+    parser.add_argument("--mode", choices=["peer", "client"], default="peer")
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--timeout", type=float, default=60.0)
@@ -489,7 +584,7 @@ def main(argv: list[str] | None = None) -> int:
             connect=args.connect,
         )
     if args.role == "bare":
-        return run_bare_publisher(args.connect, KEY, args.rate, args.seconds)
+        return run_bare_publisher(args.connect, KEY, args.rate, args.seconds, args.mode)
 
     import tempfile
 
@@ -497,17 +592,17 @@ def main(argv: list[str] | None = None) -> int:
     costs: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="skillcell-bench-") as tmp:
         workdir = Path(tmp)
+        scenarios = [name.strip() for name in args.scenarios.split(",") if name.strip()]
+        unknown = sorted(set(scenarios) - set(SCENARIOS))
+        if unknown:
+            parser.error(f"unknown scenario(s) {', '.join(unknown)}")
         for rate in (float(r) for r in args.rates.split(",")):
-            row = {"scenario": "bare", "rate": rate}
-            row.update(measure_bare(rate, args.seconds, workdir))
-            rows.append(row)
-        if not args.skip_execute:
-            for rate in (float(r) for r in args.rates.split(",")):
-                for load in (False, True):
-                    name = "execute+learn" if load else "execute"
+            for name in SCENARIOS:  # bare floors first, in the issue's order
+                if name in scenarios:
                     row = {"scenario": name, "rate": rate}
-                    row.update(measure_execute(rate, args.seconds, workdir, learn_load=load))
+                    row.update(SCENARIOS[name](rate, args.seconds, workdir))
                     rows.append(row)
+        if not args.no_costs:
             costs = per_cycle_costs()
     verdicts = goal_verdicts(rows)
     if args.json:

@@ -10,6 +10,7 @@ answered in every case: success, learning error, worker crash, timeout, shutdown
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import multiprocessing
@@ -57,23 +58,39 @@ def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thre
     return thread
 
 
-def lower_priority(nice: int, scheduler: str = "idle") -> str:
-    """Make the calling process's CPU use yield to the service's (before it starts threads).
+def _threads_of_this_process() -> list[int]:
+    """Thread ids of this process (Linux); just this thread (0) elsewhere."""
+    try:
+        return [int(name) for name in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
 
-    ``nice`` is added to the niceness; ``scheduler`` "idle" or "batch" puts the calling thread
-    in SCHED_IDLE / SCHED_BATCH, inherited by threads started afterwards (numba's fold
-    threads). Under SCHED_IDLE the learner runs only on CPU time no normal task wants: a nice
-    value alone still lets it delay the control loop's wake-ups by milliseconds on 2 cores
-    (benchmarks/setpoints.py). No privilege is needed to lower one's own class; where the
-    platform lacks it, niceness alone applies. Returns what was applied, for the logs.
+
+def lower_priority(nice: int, scheduler: str = "idle") -> str:
+    """Make this process's CPU use yield to the service's.
+
+    Applied to every thread the process has now, and inherited by threads started afterwards
+    (numba's, the fold threads): on Linux both niceness and the scheduling class are
+    per-thread, and a spawned worker already has threads before its target runs (OpenBLAS
+    starts its pool when numpy is imported to unpickle the arguments, and its threads spin).
+    ``nice`` is added to the niceness; ``scheduler`` "idle" or "batch" gives SCHED_IDLE /
+    SCHED_BATCH. Under SCHED_IDLE the learner runs only on CPU time no normal task wants: a nice
+    value alone still let it delay the 1 kHz control loop's wake-ups by milliseconds on 2 cores
+    (benchmarks/setpoints.py). No privilege is needed to lower one's own priority; where the
+    platform lacks a class, niceness alone applies. Returns what was applied, for the logs.
     """
+    threads = _threads_of_this_process()
     if nice:
-        os.nice(nice)
+        for tid in threads:
+            with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+                os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + nice)
     policy = {"idle": "SCHED_IDLE", "batch": "SCHED_BATCH"}.get(scheduler)
     if policy is None or not hasattr(os, policy):
         return f"nice +{nice}"
     try:
-        os.sched_setscheduler(0, getattr(os, policy), os.sched_param(0))
+        for tid in threads:
+            with contextlib.suppress(ProcessLookupError):
+                os.sched_setscheduler(tid, getattr(os, policy), os.sched_param(0))
     except OSError as error:
         return f"nice +{nice} ({policy} refused: {error})"
     return f"nice +{nice}, {policy}"
