@@ -73,6 +73,9 @@ class LearnerSection:
     # else wants, so the 1 kHz setpoint loop is not delayed by learning; see docs/execution.md),
     # "batch" (SCHED_BATCH) or "normal".
     scheduler: str = "idle"
+    # CPUs kept free of learning while a robot motion runs (the lowest-numbered; at least one
+    # CPU always stays with learning; 0: learning may use every CPU all the time).
+    reserved_cpus: int = 1
     timeout_s: float = 600.0
     # Learning jobs that may run at once (each one a worker process).
     max_jobs: int = 1
@@ -258,6 +261,8 @@ def validate(config: Config) -> Config:
         raise ConfigError("learner.start_method must be spawn or forkserver")
     if not 0 <= config.learner.nice <= 19:
         raise ConfigError("learner.nice must be in 0..19")
+    if config.learner.reserved_cpus < 0:
+        raise ConfigError(f"learner.reserved_cpus must be >= 0, got {config.learner.reserved_cpus}")
     if config.learner.scheduler not in LEARNER_SCHEDULERS:
         raise ConfigError(
             f"learner.scheduler must be one of {', '.join(LEARNER_SCHEDULERS)}, "

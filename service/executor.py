@@ -136,7 +136,7 @@ class ControlSettings:
     stale_feedback_s: float
     joint_names: tuple[str, ...]
     limits: Any  # robot.limits.JointLimits
-    spin_s: float = 0.0003
+    spin_s: float = 0.0001
     progress_interval_s: float = 0.05
     # SCHED_FIFO priority where allowed (root / CAP_SYS_NICE); 0: normal scheduling. Off by
     # default: on 2 cores a SCHED_FIFO loop starved the (normal) sim-robot at 1 kHz until its
@@ -997,7 +997,8 @@ class Executor:
         if not ready and self._worker_error:
             return  # start-up failure, already reported
         self._worker_error = (
-            "the control loop process exited" if ready
+            "the control loop process exited"
+            if ready
             else "the control loop process exited before it was ready"
         )
         self._ctx.events.error(
@@ -1010,6 +1011,7 @@ class Executor:
             active, self._active = self._active, None
         if active is not None:
             active.outcome, active.reason = "failed", self._worker_error
+        self._ctx.cpu_reservation.release_all()
 
     def _wait_for_worker(self) -> bool:
         """Until WorkerReady (True) or WorkerFailed / no start in time (False, reported)."""
@@ -1105,6 +1107,7 @@ class Executor:
         if update.q:
             self._follow(update.q)
         if update.kind == "started":
+            ctx.cpu_reservation.hold(execution.id)  # learning moves off the reserved CPUs
             ctx.events.info(
                 SOURCE,
                 "execution.started",
@@ -1155,6 +1158,7 @@ class Executor:
                 **common,
             )
         elif update.kind == "ended":
+            ctx.cpu_reservation.release(execution.id)
             execution.outcome = update.outcome
             execution.reason = update.reason
             execution.details = dict(update.details)

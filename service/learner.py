@@ -1,7 +1,8 @@
 """Learning on request: ``<prefix>/skills/<name>/learn`` runs ``learn_skill`` in a worker process.
 
 Each request gets its own worker PROCESS (multiprocessing ``spawn`` by default), niced by
-``learner.nice``, so the service keeps answering queries, recording and streaming setpoints
+``learner.nice`` and in the SCHED_IDLE class (``learner.scheduler``) from its first
+instruction, so the service keeps answering queries, recording and streaming setpoints at 1 kHz
 while the CPU-heavy learning runs. The worker loads the skill's complete demos from the store,
 sends progress messages (published as Events fold by fold) and the learned Skill back through a
 queue; the service stores it as version n+1 and replies with the LearnReport. The query is
@@ -19,10 +20,12 @@ import queue
 import threading
 import time
 import traceback
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from proto import skillcell_pb2 as pb
+from service.cpu_reservation import set_affinity
 from service.library import report_message
 from service.node import ServiceError, bad_request
 
@@ -66,41 +69,81 @@ def _threads_of_this_process() -> list[int]:
         return [0]
 
 
-def lower_priority(nice: int, scheduler: str = "idle") -> str:
-    """Make this process's CPU use yield to the service's.
+def lower_priority(
+    niceness: int, scheduler: str = "idle", threads: Sequence[int] | None = None
+) -> str:
+    """Make threads of this process yield the CPU to the service's.
 
-    Applied to every thread the process has now, and inherited by threads started afterwards
-    (numba's, the fold threads): on Linux both niceness and the scheduling class are
-    per-thread, and a spawned worker already has threads before its target runs (OpenBLAS
-    starts its pool when numpy is imported to unpickle the arguments, and its threads spin).
-    ``nice`` is added to the niceness; ``scheduler`` "idle" or "batch" gives SCHED_IDLE /
-    SCHED_BATCH. Under SCHED_IDLE the learner runs only on CPU time no normal task wants: a nice
-    value alone still let it delay the 1 kHz control loop's wake-ups by milliseconds on 2 cores
-    (benchmarks/setpoints.py). No privilege is needed to lower one's own priority; where the
-    platform lacks a class, niceness alone applies. Returns what was applied, for the logs.
+    Parameters
+    ----------
+    niceness : int
+        Niceness each thread gets at least (absolute, so applying it twice is harmless).
+    scheduler : {"idle", "batch", "normal"}
+        "idle" or "batch": the SCHED_IDLE / SCHED_BATCH class. Under SCHED_IDLE the learner
+        runs only on CPU time no normal task wants: a nice value alone still let it delay the
+        1 kHz control loop's wake-ups by milliseconds on 2 cores (benchmarks/setpoints.py).
+    threads : sequence of int, optional
+        Thread ids; default every thread the process has now. On Linux niceness and class
+        are per-thread and inherited by threads (and processes) started afterwards; a spawned
+        worker already has threads before its target runs (OpenBLAS starts its spinning pool
+        when numpy is imported to unpickle the arguments). ``[0]``: the calling thread only.
+
+    No privilege is needed to lower one's own priority; where the platform lacks a class,
+    niceness alone applies. Returns what was applied, for the logs.
     """
-    threads = _threads_of_this_process()
-    if nice:
-        for tid in threads:
-            with contextlib.suppress(ProcessLookupError):  # a thread that just ended
-                os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + nice)
+    tids = _threads_of_this_process() if threads is None else list(threads)
+    for tid in tids:
+        with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+            if os.getpriority(os.PRIO_PROCESS, tid) < niceness:
+                os.setpriority(os.PRIO_PROCESS, tid, niceness)
     policy = {"idle": "SCHED_IDLE", "batch": "SCHED_BATCH"}.get(scheduler)
     if policy is None or not hasattr(os, policy):
-        return f"nice +{nice}"
+        return f"nice {niceness}"
     try:
-        for tid in threads:
+        for tid in tids:
             with contextlib.suppress(ProcessLookupError):
                 os.sched_setscheduler(tid, getattr(os, policy), os.sched_param(0))
     except OSError as error:
-        return f"nice +{nice} ({policy} refused: {error})"
-    return f"nice +{nice}, {policy}"
+        return f"nice {niceness} ({policy} refused: {error})"
+    return f"nice {niceness}, {policy}"
+
+
+def start_lowered(
+    process: multiprocessing.process.BaseProcess,
+    niceness: int,
+    scheduler: str,
+    cpus: frozenset[int] | None = None,
+) -> None:
+    """``process.start()`` from a short-lived thread that first lowered its own priority.
+
+    A spawned child inherits the starting thread's niceness, class and CPU set (``cpus``, when
+    given), so the interpreter's start-up (imports, numba's cache: about a second of CPU)
+    already runs lowered; the service's own threads keep theirs (raising a priority again
+    needs privileges).
+    """
+    failure: list[BaseException] = []
+
+    def start() -> None:
+        try:
+            lower_priority(niceness, scheduler, threads=[0])
+            if cpus:
+                set_affinity([0], cpus)
+            process.start()
+        except BaseException as error:  # re-raised in the caller's thread
+            failure.append(error)
+
+    starter = threading.Thread(target=start, name="skillcell-learn-start")
+    starter.start()
+    starter.join()
+    if failure:
+        raise failure[0]
 
 
 def learn_worker(
     db_path: str,
     demo_ids: list[int],
     config: LearnConfig,
-    nice: int,
+    niceness: int,
     results: Any,
     parent_pid: int | None = None,
     scheduler: str = "idle",
@@ -108,7 +151,7 @@ def learn_worker(
     """Worker process body: load demos, learn, send ("progress", dict) … ("result", Skill)."""
     try:
         # First: every thread started from here on (the parent watch, numba's) inherits it.
-        priority = lower_priority(nice, scheduler)
+        priority = lower_priority(niceness, scheduler)
     except OSError as exc:
         results.put(("error", f"cannot lower the learning worker's priority: {exc}"))
         return
@@ -320,13 +363,14 @@ class Learner:
     def _run_worker(self, job: LearnJob) -> tuple[str, Any]:
         """Run the worker; ("result", Skill) or (failure kind, reason)."""
         results = self._mp.Queue()
+        niceness = min(19, os.getpriority(os.PRIO_PROCESS, 0) + self._settings.nice)
         process = self._mp.Process(
             target=learn_worker,
             args=(
                 str(self._ctx.store.path),
                 job.demo_ids,
                 job.config,
-                self._settings.nice,
+                niceness,
                 results,
                 os.getpid(),
                 self._settings.scheduler,
@@ -335,7 +379,9 @@ class Learner:
             daemon=True,
         )
         job.process = process
-        process.start()
+        reservation = self._ctx.cpu_reservation
+        start_lowered(process, niceness, self._settings.scheduler, reservation.background_cpus())
+        reservation.add_worker(process.pid)
         deadline = time.monotonic() + self._settings.timeout_s
         try:
             while True:
@@ -343,6 +389,7 @@ class Learner:
                     return "shutdown", "the service is shutting down"
                 if time.monotonic() > deadline:
                     return "timeout", f"timed out after {self._settings.timeout_s:g} s"
+                reservation.refresh()  # threads the worker started since (numba's, folds)
                 try:
                     kind, value = results.get(timeout=0.1)
                 except queue.Empty:
@@ -364,6 +411,7 @@ class Learner:
                     continue
                 return kind, value
         finally:
+            reservation.remove_worker(process.pid)
             if process.is_alive():
                 process.kill()
             process.join(timeout=1.0)

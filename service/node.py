@@ -42,6 +42,7 @@ from proto import codec
 from proto import skillcell_pb2 as pb
 from proto.keys import Keys
 from service.config import Config
+from service.cpu_reservation import CpuReservation
 from service.events import EventPublisher
 from service.store import Store
 from service.zenoh_config import endpoints_of, service_config
@@ -242,6 +243,8 @@ class ServiceContext:
     # The session's effective listen endpoints (command line, config file or section), for
     # components whose workers connect back to the service.
     listen_endpoints: list[str] = field(default_factory=list)
+    # CPUs the executor keeps free of learning workers while a motion runs.
+    cpu_reservation: CpuReservation = field(default_factory=lambda: CpuReservation(0))
     _declared: list[Any] = field(default_factory=list)
 
     def declare_queryable(self, key: str, handler: Handler, *, source: str) -> Any:
@@ -367,8 +370,13 @@ class Service:
         with session:
             events = EventPublisher(session, keys.events)
             ctx = ServiceContext(
-                session=session, config=self.config, keys=keys, store=store, events=events,
+                session=session,
+                config=self.config,
+                keys=keys,
+                store=store,
+                events=events,
                 listen_endpoints=endpoints_of(conf, "listen"),
+                cpu_reservation=CpuReservation(self.config.learner.reserved_cpus),
             )
             token = session.liveliness().declare_token(keys.alive_service)
             try:
@@ -376,15 +384,18 @@ class Service:
                 ctx.declare_queryable(keys.status, self._status_handler(ctx, conf), source="node")
                 for demo_id in interrupted:
                     events.warning(
-                        "node", "demo.incomplete",
-                        f"demo {demo_id} was recording when the service stopped; "
-                        "marked incomplete", demo_id=demo_id,
+                        "node",
+                        "demo.incomplete",
+                        f"demo {demo_id} was recording when the service stopped; marked incomplete",
+                        demo_id=demo_id,
                     )
                 self._check_connect(ctx, conf)
                 events.info(
-                    "node", "service.started",
+                    "node",
+                    "service.started",
                     f"serving {keys.prefix} on {', '.join(endpoints_of(conf, 'listen')) or '-'}",
-                    zid=str(session.zid()), data_dir=str(data_dir),
+                    zid=str(session.zid()),
+                    data_dir=str(data_dir),
                 )
                 if ready is not None:
                     ready(ctx)

@@ -10,7 +10,32 @@ import threading
 import pytest
 
 from service.config import ConfigError, load
-from service.learner import lower_priority
+from service.learner import lower_priority, start_lowered
+
+
+def _report(out) -> None:
+    out.put((os.getpriority(os.PRIO_PROCESS, 0), os.sched_getscheduler(0)))
+
+
+def test_a_worker_started_lowered_is_lowered_from_its_start_and_the_caller_is_not():
+    context = multiprocessing.get_context("spawn")
+    out = context.Queue()
+    child = context.Process(target=_report, args=(out,))
+    mine = (os.getpriority(os.PRIO_PROCESS, 0), os.sched_getscheduler(0))
+    start_lowered(child, min(19, mine[0] + 7), "idle")
+    # _report runs no lower_priority of its own: the class came with the process.
+    assert out.get(timeout=60) == (min(19, mine[0] + 7), os.SCHED_IDLE)
+    child.join(timeout=30)
+    assert (os.getpriority(os.PRIO_PROCESS, 0), os.sched_getscheduler(0)) == mine
+
+
+def test_a_failing_start_raises_in_the_caller():
+    context = multiprocessing.get_context("spawn")
+    child = context.Process(target=_report, args=(context.Queue(),))
+    child.start()
+    child.join(timeout=30)
+    with pytest.raises(AssertionError, match="cannot start a process twice"):
+        start_lowered(child, 10, "idle")
 
 
 def _apply(nice: int, scheduler: str, out) -> None:
@@ -47,14 +72,14 @@ def test_every_worker_thread_takes_the_configured_class_and_niceness(scheduler, 
     applied, niceness_added, classes = _in_child(10, scheduler)
     assert classes == {getattr(os, policy)}  # main thread, an earlier one and a later one
     assert niceness_added == {10}
-    assert applied == f"nice +10, {label}"
+    assert applied == f"nice 10, {label}"
 
 
 def test_normal_keeps_the_default_class():
     applied, niceness_added, classes = _in_child(0, "normal")
     assert classes == {os.SCHED_OTHER}
     assert niceness_added == {0}
-    assert applied == "nice +0"
+    assert applied == "nice 0"
 
 
 def test_unknown_scheduler_is_a_config_error(tmp_path):
