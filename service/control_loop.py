@@ -16,10 +16,13 @@ scheduling class (:func:`enter_realtime`), or a CPU-bound neighbour delays it by
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import gc
 import os
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 
@@ -112,6 +115,37 @@ def enter_realtime(priority: int = 40) -> RealtimeSetup:
     return RealtimeSetup(f"SCHED_FIFO {priority}")
 
 
+_PR_SET_TIMERSLACK = 29
+_PR_GET_TIMERSLACK = 30
+
+
+@contextlib.contextmanager
+def timer_slack(nanoseconds: int) -> Iterator[bool]:
+    """Set the calling thread's timer slack for the block (Linux); yields whether it applied.
+
+    A normal thread's sleeps may end up to 50 us late by default (the kernel coalesces timer
+    wake-ups); with 1 us slack ``time.sleep`` overshoots by ~13 us median instead of ~63 us on
+    the 2-core test machine, so the loop can sleep closer to its deadline and spin less (a spin
+    is CPU time the robot driver and the service lack on a small machine). Real-time threads
+    have no slack anyway.
+    """
+    if not sys.platform.startswith("linux"):
+        yield False
+        return
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        yield False
+        return
+    previous = prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
+    applied = previous >= 0 and prctl(_PR_SET_TIMERSLACK, int(nanoseconds), 0, 0, 0) == 0
+    try:
+        yield applied
+    finally:
+        if applied:
+            prctl(_PR_SET_TIMERSLACK, previous, 0, 0, 0)
+
+
 CycleFunction = Callable[[int], bool]
 """Called once per cycle with the cycle index; returns False to end the loop."""
 
@@ -124,7 +158,8 @@ class PacedLoop:
     rate_hz : float
         Cycles per second.
     spin_s : float
-        How long before a deadline to stop sleeping and spin on the clock.
+        How long before a deadline to stop sleeping and spin on the clock. The default suits
+        the 1 us timer slack the loop runs with (see :func:`timer_slack`).
     late_after_s : float, optional
         A cycle starting later than this after its deadline counts as late (default: half a
         period).
@@ -142,7 +177,7 @@ class PacedLoop:
         self,
         rate_hz: float,
         *,
-        spin_s: float = 0.0003,
+        spin_s: float = 0.0001,
         late_after_s: float | None = None,
         collect_every: int | None = None,
         clock: Callable[[], float] = time.perf_counter,
@@ -168,15 +203,16 @@ class PacedLoop:
         The first cycle runs immediately; its deadline is the loop's time origin. Returns the
         statistics (also kept in ``self.stats``, updated live so another thread may read them).
         """
-        if self.collect_every is None:
-            return self._run(cycle, max_cycles)
-        was_enabled = gc.isenabled()
-        gc.disable()
-        try:
-            return self._run(cycle, max_cycles)
-        finally:
-            if was_enabled:
-                gc.enable()
+        with timer_slack(1000):
+            if self.collect_every is None:
+                return self._run(cycle, max_cycles)
+            was_enabled = gc.isenabled()
+            gc.disable()
+            try:
+                return self._run(cycle, max_cycles)
+            finally:
+                if was_enabled:
+                    gc.enable()
 
     def _run(self, cycle: CycleFunction, max_cycles: int | None) -> LoopStats:
         clock, sleep, period, spin = self._clock, self._sleep, self.period_s, self.spin_s
