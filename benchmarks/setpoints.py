@@ -342,11 +342,21 @@ def running_service(tag: str, rate_hz: float, seconds: float, workdir: Path, sim
         log.close()
 
 
-def measure_bare_via_service(rate_hz: float, seconds: float, workdir: Path) -> dict:
-    """The bare loop as a Zenoh client of a running service: the setpoints' own route."""
-    with running_service(f"via-{int(rate_hz)}", rate_hz, seconds, workdir, False) as running:
-        endpoint = running[0]
-        out = workdir / f"via-{int(rate_hz)}.npz"
+def measure_bare_via_service(
+    rate_hz: float, seconds: float, workdir: Path, learn_load: bool = False
+) -> dict:
+    """The bare loop as a Zenoh client of a running service: the setpoints' own route.
+
+    With ``learn_load``, while learn requests run as in :func:`measure_execute`: the floor of
+    the machine under that load (the same pacing and publishing, no control work).
+    """
+    tag = f"via-{int(rate_hz)}-{int(learn_load)}"
+    service = running_service(tag, rate_hz, seconds, workdir, sim_robot=False)
+    with service as (endpoint, _keys, _session, client), contextlib.ExitStack() as stack:
+        if learn_load:
+            stack.enter_context(LearnLoad(client))
+            time.sleep(LEARN_SETTLE_S)
+        out = workdir / f"{tag}.npz"
         subscriber = start_subscriber(None, out, timeout_s=seconds + 60, connect=endpoint)
         try:
             loop_stats = run_bare(rate_hz, seconds, endpoint, "client")
@@ -355,6 +365,9 @@ def measure_bare_via_service(rate_hz: float, seconds: float, workdir: Path) -> d
             if subscriber.poll() is None:
                 subscriber.kill()
     return received_figures(out, rate_hz, loop_stats)
+
+
+LEARN_SETTLE_S = 3.0  # a learn request's worker is past its start-up, in the CRF training
 
 
 class LearnLoad:
@@ -402,7 +415,7 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
     with service as (endpoint, keys, session, client), contextlib.ExitStack() as stack:
         load = stack.enter_context(LearnLoad(client)) if learn_load else None
         if load is not None:
-            time.sleep(3.0)  # the worker is past start-up, in the CRF training
+            time.sleep(LEARN_SETTLE_S)
         out = workdir / f"{tag}.npz"
         subscriber = start_subscriber(
             None, out, timeout_s=seconds * 4 + 60, connect=endpoint, key=keys.robot_setpoint
@@ -550,6 +563,9 @@ def print_table(rows: list[dict]) -> None:
 SCENARIOS = {
     "bare": measure_bare,
     "bare via service": measure_bare_via_service,
+    "bare+learn": lambda rate, seconds, workdir: measure_bare_via_service(
+        rate, seconds, workdir, True
+    ),
     "execute": lambda rate, seconds, workdir: measure_execute(rate, seconds, workdir, False),
     "execute+learn": lambda rate, seconds, workdir: measure_execute(rate, seconds, workdir, True),
 }
