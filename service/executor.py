@@ -847,6 +847,7 @@ class Executor:
                     f"another execution is running (#{active.id}, skill {active.skill!r}, "
                     f"{active.state})",
                 )
+            self.feedback.poll()
             start = self.monitor.fresh()
             if start is None:
                 age = self.monitor.age()
@@ -1209,6 +1210,7 @@ class Executor:
             if self._worker_ready.is_set()
             else (self._worker_error or "starting")
         )
+        self.feedback.poll()
         age = self.monitor.age()
         details["robot_feedback"] = "never" if age is None else f"{age * 1e3:.0f} ms ago"
         details["executions"] = str(self.executions)

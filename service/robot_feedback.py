@@ -5,7 +5,9 @@ staleness). ``RobotFeedback`` binds it to the ``<prefix>/robot/state`` subscribe
 receiving fit the two users:
 
 - the service's executor keeps a callback subscriber so the arrival time is the real one even if
-  nobody looks for a while (planning asks "where is the robot now, and is that fresh?");
+  nobody looks for a while (planning asks "where is the robot now, and is that fresh?"); the
+  callback only notes the newest sample and its arrival time, ``poll()`` decodes it when asked
+  (decoding 1000 states a second in the service cost CPU a 2-core cell PC lacks);
 - the control loop polls a one-slot ring channel once per cycle, so no Zenoh thread takes the
   GIL at arbitrary moments inside the timing-critical process; its arrival times are exact to
   one control cycle.
@@ -137,6 +139,8 @@ class RobotFeedback:
     polled : bool
         False: a callback subscriber (arrival time exact). True: a one-slot ring channel read by
         ``poll()``, for the control loop.
+
+    Call ``poll()`` before reading the monitor: it decodes what arrived since (in both modes).
     """
 
     def __init__(
@@ -151,6 +155,8 @@ class RobotFeedback:
         self.monitor = monitor
         self._decode = decode
         self._polled = polled
+        self._pending: tuple[zenoh.Sample, float] | None = None
+        self._pending_lock = threading.Lock()
         if polled:
             self._subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
         else:
@@ -165,13 +171,21 @@ class RobotFeedback:
         self.monitor.update(feedback)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        self._take(sample, time.perf_counter())
+        now = time.perf_counter()
+        with self._pending_lock:
+            self._pending = (sample, now)
 
     def poll(self) -> None:
-        """Drain the ring channel (polled mode); cheap when nothing arrived."""
-        sample = self._subscriber.handler.try_recv()
-        if sample is not None:
-            self._take(sample, time.perf_counter())
+        """Decode the newest sample that arrived since the last poll; cheap when none did."""
+        if self._polled:
+            sample = self._subscriber.handler.try_recv()
+            if sample is not None:
+                self._take(sample, time.perf_counter())
+            return
+        with self._pending_lock:
+            pending, self._pending = self._pending, None
+        if pending is not None:
+            self._take(*pending)
 
     def close(self) -> None:
         self._subscriber.undeclare()

@@ -1,0 +1,64 @@
+"""RobotFeedback on a real Zenoh session: the newest JointState, decoded when asked, with its
+real arrival time; malformed payloads counted, good feedback kept."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from proto import skillcell_pb2 as pb
+from service.config import ZenohSection
+from service.executor import decode_joint_state
+from service.robot_feedback import FeedbackMonitor, RobotFeedback
+from service.zenoh_config import free_port, service_config
+
+KEY = "test/feedback/robot/state"
+
+
+@pytest.fixture
+def session():
+    settings = ZenohSection(listen=[f"tcp/127.0.0.1:{free_port()}"])
+    with zenoh.open(service_config(settings)) as opened:
+        yield opened
+
+
+def state(k: int) -> bytes:
+    return pb.JointState(time=0.001 * k, q=[0.1 * k, 0.2], qd=[0.0, 0.0]).SerializeToString()
+
+
+def wait_until(predicate, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+@pytest.mark.parametrize("polled", [False, True])
+def test_poll_gives_the_newest_state_with_its_arrival_time(session, polled):
+    monitor = FeedbackMonitor(0.1, n_joints=2)
+    feedback = RobotFeedback(session, KEY, monitor, decode_joint_state, polled=polled)
+    publisher = session.declare_publisher(KEY)
+    try:
+        for k in range(1, 51):
+            publisher.put(state(k))
+        sent = time.perf_counter()
+        assert monitor.latest() is None  # nothing decoded until asked
+        time.sleep(0.3)
+        wait_until(lambda: (feedback.poll(), monitor.latest())[1] is not None)
+        latest = monitor.latest()
+        assert latest.stamp == pytest.approx(0.050)
+        np.testing.assert_allclose(latest.q, [5.0, 0.2])
+        if not polled:  # the callback noted when it came, not when we looked
+            assert latest.received_at <= sent + 0.2
+            assert monitor.is_stale()
+        publisher.put(b"\xff\x00 not a JointState")
+        time.sleep(0.1)
+        wait_until(lambda: (feedback.poll(), monitor.rejected)[1] == 1)
+        assert monitor.rejected == 1
+        assert "undecodable robot state" in monitor.last_error
+        assert monitor.latest() is latest  # the good state is kept
+    finally:
+        publisher.undeclare()
+        feedback.close()
