@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -63,73 +62,83 @@ class SetpointLimitChecker:
         self.limits = limits
         self.rel_tol = rel_tol
         self.abs_tol = abs_tol
-        self._bounds = [
-            np.abs(np.asarray(b, dtype=float)) * (1.0 + rel_tol) + abs_tol
+        rates = [
+            np.abs(np.asarray(b, dtype=float))
             for b in (limits.velocity, limits.acceleration, limits.jerk)
         ]
-        self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=4)
+        self._rate_limits = rates
+        self._bounds = [rate * (1.0 + rel_tol) + abs_tol for rate in rates]
+        self._inverse_limits = [1.0 / np.maximum(rate, 1e-12) for rate in rates]
+        self._lower = limits.lower - abs_tol
+        self._upper = limits.upper + abs_tol
+        self._middle = 0.5 * (limits.upper + limits.lower)
+        self._inverse_half_span = 2.0 / np.maximum(limits.upper - limits.lower, 1e-12)
+        # The last 4 setpoints, oldest first (preallocated: this runs at the control rate).
+        self._times = np.zeros(4)
+        self._values = np.zeros((4, limits.lower.shape[0]))
+        self._count = 0
         self.checked = 0
         self.violations = 0
         self.max_ratio = {name: 0.0 for name in QUANTITIES}
 
     def reset(self) -> None:
         """Forget the history (a new, unrelated stream starts)."""
-        self._history.clear()
+        self._count = 0
 
     def check(self, sequence: int, time_s: float, q: np.ndarray) -> list[LimitViolation]:
         """Take the next setpoint; returns the limits it violates (usually none)."""
         q = np.asarray(q, dtype=float)
-        limits = self.limits
         found: list[LimitViolation] = []
-        if q.shape != limits.lower.shape or not np.isfinite(q).all():
+        if q.shape != self._lower.shape or not np.isfinite(q).all():
             found.append(LimitViolation(sequence, 0, "position", float("nan"), float("nan")))
             self.violations += 1
             return found
-        if self._history and time_s <= self._history[-1][0]:
+        times, values = self._times, self._values
+        if self._count and time_s <= times[-1]:
             # Time went back: a new stream (e.g. the next execution); differences would lie.
-            self._history.clear()
-        self._history.append((float(time_s), q))
+            self._count = 0
+        times[:-1] = times[1:]
+        values[:-1] = values[1:]
+        times[-1] = time_s
+        values[-1] = q
+        self._count = min(self._count + 1, 4)
         self.checked += 1
-        below = q < limits.lower - self.abs_tol
-        above = q > limits.upper + self.abs_tol
-        for joint in np.flatnonzero(below | above):
-            bound = limits.lower[joint] if below[joint] else limits.upper[joint]
-            found.append(LimitViolation(sequence, int(joint), "position", q[joint], bound))
-        span = np.maximum(limits.upper - limits.lower, 1e-12)
+        outside = (q < self._lower) | (q > self._upper)
+        if outside.any():
+            for joint in np.flatnonzero(outside):
+                below = q[joint] < self._lower[joint]
+                bound = self.limits.lower[joint] if below else self.limits.upper[joint]
+                found.append(LimitViolation(sequence, int(joint), "position", q[joint], bound))
         self._note_ratio(
-            "position", float(np.max(np.abs(2 * q - limits.upper - limits.lower) / span))
+            "position", float(np.max(np.abs(q - self._middle) * self._inverse_half_span))
         )
-        times = [t for t, _ in self._history]
-        values = [v for _, v in self._history]
         # Newton divided differences over the last 2, 3, 4 samples, times k!.
-        table = values[:]
+        n = self._count
+        recent_times = times[4 - n :]
+        table = values[4 - n :]
         factorial = 1.0
-        for order in range(1, len(values)):
-            table = [
-                (table[i + 1] - table[i]) / (times[i + order] - times[i])
-                for i in range(len(table) - 1)
-            ]
+        for order in range(1, n):
+            steps = recent_times[order:] - recent_times[:-order]
+            table = (table[1:] - table[:-1]) / steps[:, None]
             factorial *= order
-            derivative = table[-1] * factorial
+            magnitude = np.abs(table[-1]) * factorial
             name = QUANTITIES[order]
-            bound = self._bounds[order - 1]
-            raw_limit = np.abs(self._limit_array(order))
-            self._note_ratio(name, float(np.max(np.abs(derivative) / np.maximum(raw_limit, 1e-12))))
-            for joint in np.flatnonzero(np.abs(derivative) > bound):
-                found.append(
-                    LimitViolation(
-                        sequence,
-                        int(joint),
-                        name,
-                        float(derivative[joint]),
-                        float(raw_limit[joint]),
+            self._note_ratio(name, float(np.max(magnitude * self._inverse_limits[order - 1])))
+            exceeded = magnitude > self._bounds[order - 1]
+            if exceeded.any():
+                derivative = table[-1] * factorial
+                for joint in np.flatnonzero(exceeded):
+                    found.append(
+                        LimitViolation(
+                            sequence,
+                            int(joint),
+                            name,
+                            float(derivative[joint]),
+                            float(self._rate_limits[order - 1][joint]),
+                        )
                     )
-                )
         self.violations += len(found)
         return found
-
-    def _limit_array(self, order: int) -> np.ndarray:
-        return (self.limits.velocity, self.limits.acceleration, self.limits.jerk)[order - 1]
 
     def _note_ratio(self, name: str, ratio: float) -> None:
         if ratio > self.max_ratio[name]:
