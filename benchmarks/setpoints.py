@@ -3,24 +3,31 @@
 Measured from a separate subscriber process over real Zenoh on loopback, at 500 Hz and 1 kHz:
 
 - ``bare``: a pacing loop (service.control_loop.PacedLoop) that publishes a JointSetpoint of the
-  same size with no other work, in its own process: the machine's own floor;
+  same size with no other work, in its own process, peer to peer: the machine's own floor;
+- ``bare via service``: the same loop as a Zenoh client of a running ``skillcell serve``, which
+  routes every sample, as it routes the control process's setpoints (a second floor);
+- ``bare+learn``: that, while learn requests run in the service (informative: how the machine
+  itself fares under the load; not a floor of the goal);
 - ``execute``: a skill executing through the real service (service + sim-robot processes), the
   setpoints coming from the executor's control-loop process;
-- ``execute+learn``: the same while a learn request runs on the same machine.
+- ``execute+learn``: the same while learn requests run in the service on the same machine.
 
 Also the per-cycle cost of the ruckig update and of IK.
 
 The bare loop gets the control process's set-up (GC frozen after start-up, collected between
-cycles), so the ratio compares work, not privileges; with ``SETPOINTS_REALTIME=1`` in the
-environment the bare loop and the subscriber also run SCHED_FIFO (the control process only with
-``ControlSettings.realtime_priority > 0``). The subscriber ends when told (stdin), not after an
+cycles), so the ratio compares work, not privileges; with ``--realtime-priority N`` the bare
+loop, the subscriber, the control process and sim-robot all run SCHED_FIFO N (the cell's
+``[robot] realtime_priority``). The subscriber ends when told (stdin), not after an
 idle second: a stall of the stream used to end it early (827 of ~5000 setpoints received once).
 
 Goals (from issue 6): zero sequence gaps; at 1 kHz, p99 |jitter| within 1.25x the bare loop's,
 late cycles at most the bare loop's + 0.1 % of cycles. Only ratios against the bare loop
 measured in the same run are fair on a noisy machine.
 
-Run: ``/work/venv/bin/python benchmarks/setpoints.py [--seconds 8] [--json]``
+With ``--repeat N`` every scenario runs N times, interleaved, and the goals are judged on the
+medians (the floor of this machine moves by 2-3x from run to run).
+
+Run: ``/work/venv/bin/python benchmarks/setpoints.py [--seconds 8] [--repeat 3] [--json]``
 """
 
 from __future__ import annotations
@@ -59,6 +66,11 @@ def loopback_config(*, listen: str | None = None, connect: str | None = None, mo
     return zenoh.Config.from_json5(json.dumps(conf))
 
 
+def realtime_priority() -> int:
+    """``--realtime-priority``, handed to the child processes in the environment."""
+    return int(os.environ.get("SETPOINTS_REALTIME_PRIORITY", "0"))
+
+
 # ------------------------------------------------------------------------------- subscriber
 
 
@@ -77,8 +89,8 @@ def run_subscriber(
     from proto import skillcell_pb2 as pb
     from service.control_loop import enter_realtime
 
-    if os.environ.get("SETPOINTS_REALTIME"):
-        enter_realtime()  # before the session: its receiving threads inherit it
+    if realtime_priority():
+        enter_realtime(realtime_priority())  # before the session: its threads inherit it
 
     arrivals: list[float] = []
     sequences: list[int] = []
@@ -140,8 +152,8 @@ def run_bare_publisher(
     from proto import skillcell_pb2 as pb
     from service.control_loop import PacedLoop, enter_realtime
 
-    if os.environ.get("SETPOINTS_REALTIME"):
-        enter_realtime()  # as a control process with realtime_priority > 0 does
+    if realtime_priority():
+        enter_realtime(realtime_priority())  # as the control process does
     with zenoh.open(loopback_config(connect=connect, mode=mode)) as session:
         publisher = session.declare_publisher(
             key,
@@ -295,7 +307,8 @@ def running_service(tag: str, rate_hz: float, seconds: float, workdir: Path, sim
     config = data / "cell.toml"
     config.write_text(
         f'[service]\ndata_dir = "{data.as_posix()}"\n[zenoh]\nlisten = ["{endpoint}"]\n'
-        f"[robot]\ncontrol_rate_hz = {rate_hz!r}\nspeed_scale = 1.0\n[preview]\nenabled = false\n"
+        f"[robot]\ncontrol_rate_hz = {rate_hz!r}\nspeed_scale = 1.0\n"
+        f"realtime_priority = {realtime_priority()}\n[preview]\nenabled = false\n"
     )
     keys = load(config).keys
     cli = [sys.executable, "-m", "service.cli"]
@@ -504,14 +517,38 @@ def per_cycle_costs() -> dict[str, float]:
     }
 
 
+FLOORS = ("bare", "bare via service")  # no load: the goal's floors (bare+learn is informative)
+
+
+def median_rows(rows: list[dict]) -> list[dict]:
+    """One row per (scenario, rate): the median of each figure over the repeated runs."""
+    groups: dict[tuple[str, float], list[dict]] = {}
+    for row in rows:
+        groups.setdefault((row["scenario"], row["rate"]), []).append(row)
+    medians = []
+    for (scenario, rate), group in groups.items():
+        merged: dict = {"scenario": scenario, "rate": rate, "runs": len(group)}
+        for name in group[0]:
+            values = [r[name] for r in group if isinstance(r.get(name), (int, float))]
+            if name not in merged and len(values) == len(group):
+                merged[name] = float(np.median(values))
+            elif name not in merged:
+                merged[name] = group[-1].get(name)
+        spread = [r["jitter_p99_ms"] for r in group if "jitter_p99_ms" in r]
+        if spread:
+            merged["jitter_p99_range_ms"] = (min(spread), max(spread))
+        medians.append(merged)
+    return medians
+
+
 def goal_verdicts(rows: list[dict]) -> list[str]:
-    """The issue's goals at 1 kHz, against the bare loops of the same run.
+    """The issue's goals at 1 kHz, against the unloaded bare loops of the same run.
 
     Late cycles are compared as rates (the runs differ in length): allowed = the floor's late
     fraction + 0.1 %, times the row's cycles.
     """
     lines = []
-    floors = [r for r in rows if r["scenario"].startswith("bare") and r["rate"] == 1000.0]
+    floors = [r for r in rows if r["scenario"] in FLOORS and r["rate"] == 1000.0]
     for row in rows:
         if row["scenario"].startswith("bare") or row["rate"] != 1000.0:
             continue
@@ -590,6 +627,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, default=60.0)
     parser.add_argument("--rates", default="500,1000")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        default=0,
+        help="SCHED_FIFO priority of the loops, subscriber and sim-robot (0: normal)",
+    )
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="runs of every scenario; goals use the medians"
+    )
     args = parser.parse_args(argv)
     if args.role == "subscriber":
         return run_subscriber(
@@ -604,6 +650,9 @@ def main(argv: list[str] | None = None) -> int:
 
     import tempfile
 
+    if args.realtime_priority:
+        os.environ["SETPOINTS_REALTIME_PRIORITY"] = str(args.realtime_priority)
+
     rows: list[dict] = []
     costs: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="skillcell-bench-") as tmp:
@@ -613,23 +662,26 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             parser.error(f"unknown scenario(s) {', '.join(unknown)}")
         for rate in (float(r) for r in args.rates.split(",")):
-            for name in SCENARIOS:  # bare floors first, in the issue's order
-                if name in scenarios:
-                    row = {"scenario": name, "rate": rate}
-                    row.update(SCENARIOS[name](rate, args.seconds, workdir))
-                    rows.append(row)
+            for run in range(args.repeat):  # interleaved: slow drifts of the machine hit all
+                for name in SCENARIOS:  # bare floors first, in the issue's order
+                    if name in scenarios:
+                        row = {"scenario": name, "rate": rate, "run": run}
+                        rundir = workdir / f"run{run}"
+                        rundir.mkdir(exist_ok=True)
+                        row.update(SCENARIOS[name](rate, args.seconds, rundir))
+                        rows.append(row)
         if not args.no_costs:
             costs = per_cycle_costs()
-    verdicts = goal_verdicts(rows)
+    medians = median_rows(rows)
+    verdicts = goal_verdicts(medians)
     if args.json:
-        print(
-            json.dumps(
-                {"rows": rows, "costs": costs, "goals": verdicts, "cpu_count": os.cpu_count()},
-                indent=2,
-            )
-        )
+        report = {"rows": rows, "medians": medians, "costs": costs, "goals": verdicts}
+        print(json.dumps({**report, "cpu_count": os.cpu_count()}, indent=2))
     else:
         print_table(rows)
+        if args.repeat > 1:
+            print(f"medians over {args.repeat} runs:")
+            print_table(medians)
         for name, value in costs.items():
             print(f"{name}: {value:.2f}")
         for line in verdicts:

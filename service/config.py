@@ -91,6 +91,10 @@ class RobotSection:
     stale_feedback_ms: float = 100.0
     # Default speed scale of an execution (0 < s <= 1).
     speed_scale: float = 0.5
+    # SCHED_FIFO priority (1..99) of the control process and of sim-robot, where allowed (root
+    # or CAP_SYS_NICE); 0: normal scheduling. Off by default: a real-time loop on a small
+    # machine can starve a robot driver that is not real-time too (docs/execution.md).
+    realtime_priority: int = 0
 
 
 @dataclass
@@ -267,6 +271,10 @@ def validate(config: Config) -> Config:
         raise ConfigError(
             f"learner.scheduler must be one of {', '.join(LEARNER_SCHEDULERS)}, "
             f"got {config.learner.scheduler!r}"
+        )
+    if not 0 <= config.robot.realtime_priority <= 99:
+        raise ConfigError(
+            f"robot.realtime_priority must be in 0..99, got {config.robot.realtime_priority}"
         )
     if not 0 < config.preview.port < 65536:
         raise ConfigError(f"preview.port must be a TCP port, got {config.preview.port}")

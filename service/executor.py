@@ -138,9 +138,7 @@ class ControlSettings:
     limits: Any  # robot.limits.JointLimits
     spin_s: float = 0.0001
     progress_interval_s: float = 0.05
-    # SCHED_FIFO priority where allowed (root / CAP_SYS_NICE); 0: normal scheduling. Off by
-    # default: on 2 cores a SCHED_FIFO loop starved the (normal) sim-robot at 1 kHz until its
-    # feedback went stale and motions stopped (benchmarks/setpoints.py, docs/execution.md).
+    # SCHED_FIFO priority where allowed; 0: normal scheduling ([robot] realtime_priority).
     realtime_priority: int = 0
     collect_interval_s: float = 0.02  # young-generation GC between cycles, this often
 
@@ -725,6 +723,7 @@ class Executor:
         self._pending: dict[int, tuple[Any, str, Execution | None]] = {}
         self._worker_ready = threading.Event()
         self._worker_error = ""
+        self._scheduler = ""  # the control process's, as it reported when ready
         self._closing = False
         self._preview = None
         self._last_preview = 0.0
@@ -757,6 +756,7 @@ class Executor:
             stale_feedback_s=config.robot.stale_feedback_ms / 1e3,
             joint_names=self.robot.joint_names,
             limits=self.limits,
+            realtime_priority=config.robot.realtime_priority,
         )
         spawn = multiprocessing.get_context("spawn")
         self._conn, child_conn = spawn.Pipe()
@@ -1031,6 +1031,7 @@ class Executor:
                 ctx.events.error(SOURCE, "executor.control_failed", first.message)
                 return False
             if isinstance(first, WorkerReady):
+                self._scheduler = first.scheduler
                 self._worker_ready.set()
                 ctx.events.info(
                     SOURCE,
@@ -1210,6 +1211,8 @@ class Executor:
             if self._worker_ready.is_set()
             else (self._worker_error or "starting")
         )
+        if self._scheduler:
+            details["control_scheduler"] = self._scheduler
         self.feedback.poll()
         age = self.monitor.age()
         details["robot_feedback"] = "never" if age is None else f"{age * 1e3:.0f} ms ago"

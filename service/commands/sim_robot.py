@@ -15,6 +15,7 @@ import zenoh
 from robot.limits import JointLimits
 from robot.model import RobotModel, RobotModelError
 from service.client import add_client_arguments, load_client_config
+from service.control_loop import enter_realtime
 from service.sim_robot import SimRobotCore, run_sim_robot
 from service.zenoh_config import client_config
 
@@ -46,6 +47,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="hold when no setpoint arrives for this long during motion",
     )
     parser.add_argument("--home", help="start configuration, comma-separated joint values (rad)")
+    parser.add_argument(
+        "--realtime-priority",
+        type=int,
+        help="SCHED_FIFO priority 1..99 where allowed, 0 normal (default: the config's "
+        "[robot] realtime_priority, as the control process uses)",
+    )
     add_client_arguments(parser)
     parser.set_defaults(handler=run)
 
@@ -66,9 +73,19 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError("--rate must be positive")
         limits = JointLimits.for_robot(model)
         conf = client_config(config.zenoh, connect=args.connect)
+        priority = config.robot.realtime_priority
+        if args.realtime_priority is not None:
+            priority = args.realtime_priority
+        if not 0 <= priority <= 99:
+            raise ValueError(f"--realtime-priority must be in 0..99, got {priority}")
     except (ValueError, RobotModelError) as error:
         print(f"skillcell sim-robot: {error}", file=sys.stderr)
         return 2
+    if priority > 0:
+        # Before the session opens: its I/O threads, which carry the states, inherit the class.
+        realtime = enter_realtime(priority)
+        if not realtime.realtime:
+            print(f"skillcell sim-robot: {realtime.reason}; normal scheduling", file=sys.stderr)
     core = SimRobotCore(
         limits, home, 1.0 / rate, lag_s=args.lag_ms / 1e3, stale_setpoint_s=args.stale_ms / 1e3
     )

@@ -6,6 +6,8 @@ service starts; everything else goes through the real service, control process a
 
 from __future__ import annotations
 
+import contextlib
+import os
 import subprocess
 import sys
 import threading
@@ -96,9 +98,10 @@ def start(args: list[str], log: Path, capture: bool = False) -> subprocess.Popen
     )
 
 
-@pytest.fixture(scope="module")
-def cell(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("execute")
+@contextlib.contextmanager
+def running_cell(tmp: Path, realtime_priority: int = 0):
+    """``serve`` + ``sim-robot`` on loopback with three stored skills, until the executor has
+    robot feedback; yields the client side (a recorder of setpoints and events)."""
     data = tmp / "data"
     data.mkdir()
     store = Store(data / "skillcell.sqlite")
@@ -111,7 +114,7 @@ def cell(tmp_path_factory):
     config_path.write_text(
         f'[service]\ndata_dir = "{data.as_posix()}"\n[zenoh]\nlisten = ["{endpoint}"]\n'
         "[robot]\nspeed_scale = 1.0\ncontrol_rate_hz = 500.0\nstale_feedback_ms = 100.0\n"
-        "[preview]\nenabled = false\n"
+        f"realtime_priority = {realtime_priority}\n[preview]\nenabled = false\n"
     )
     service = start(["serve", "--config", str(config_path)], tmp / "service.log")
     robot = start(
@@ -164,6 +167,12 @@ def cell(tmp_path_factory):
         if robot.poll() is None:
             stop_process(robot)
         stop_process(service)
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    with running_cell(tmp_path_factory.mktemp("execute")) as opened:
+        yield opened
 
 
 LIMITS = JointLimits.for_robot(RobotModel.load("ur5"))
@@ -322,3 +331,35 @@ def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
     refused = execute(cell, "paint")
     assert not refused.accepted
     assert "robot state unknown" in refused.reason
+
+
+def fifo_allowed() -> bool:
+    """Whether this machine lets a process enter SCHED_FIFO (root or CAP_SYS_NICE)."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+def test_realtime_priority_runs_the_control_loop_and_the_robot_real_time(tmp_path):
+    with running_cell(tmp_path, realtime_priority=10) as rt:
+        scheduler = rt["details"]()["control_scheduler"]
+        robot_policy = os.sched_getscheduler(rt["robot"].pid)
+        if fifo_allowed():
+            assert scheduler == "SCHED_FIFO 10"
+            assert robot_policy == os.SCHED_FIFO
+            assert os.sched_getparam(rt["robot"].pid).sched_priority == 10
+        else:  # falls back to normal scheduling, and says why
+            assert scheduler.startswith("SCHED_OTHER (SCHED_FIFO not allowed")
+            assert robot_policy == os.SCHED_OTHER
+        # Both real-time on the same cores: the driver is not starved, the motion finishes.
+        recorder = rt["recorder"]
+        since_setpoints, since_events = recorder.mark()
+        reply = execute(rt, "paint")
+        assert reply.accepted, reply.reason
+        finished = recorder.wait_event(
+            since_events,
+            ("execution.finished", "execution.stopped", "execution.failed"),
+            timeout=reply.planned_duration + 20,
+        )
+        assert finished.kind == "execution.finished", finished.message
+        time.sleep(0.3)
+        assert_stream_clean(recorder.setpoints_since(since_setpoints))
