@@ -20,6 +20,7 @@ import contextlib
 import ctypes
 import gc
 import os
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -97,6 +98,11 @@ class RealtimeSetup:
     def realtime(self) -> bool:
         return not self.reason
 
+    @property
+    def label(self) -> str:
+        """The scheduler, and why not real-time where it is not (for status and events)."""
+        return f"{self.scheduler} ({self.reason})" if self.reason else self.scheduler
+
 
 def enter_realtime(priority: int = 40) -> RealtimeSetup:
     """Put the calling thread (and the threads it starts afterwards) in SCHED_FIFO.
@@ -113,6 +119,40 @@ def enter_realtime(priority: int = 40) -> RealtimeSetup:
     except (OSError, ValueError) as error:
         return RealtimeSetup("SCHED_OTHER", f"SCHED_FIFO not allowed: {error}")
     return RealtimeSetup(f"SCHED_FIFO {priority}")
+
+
+ZENOH_THREAD_NAME = re.compile(r"(rx|tx|acc|net|app)-\d+")  # the Zenoh runtime's thread pools
+
+
+def realtime_zenoh_threads(priority: int) -> RealtimeSetup:
+    """Put this process's Zenoh runtime threads (and only those) in SCHED_FIFO.
+
+    For a process that routes the setpoints but runs ordinary Python too (the service): its
+    Python threads keep normal scheduling, while the threads that carry samples between links
+    wake up on time beside real-time control loops (they were the setpoints' last non-real-time
+    hop). ``SCHED_RESET_ON_FORK`` makes any thread they start, e.g. a Python thread started in
+    a query callback, normal again. Call it after opening the session.
+    """
+    from service.cpu_reservation import threads_of
+
+    tids = []
+    for tid in threads_of(os.getpid()):
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as comm:
+                name = comm.read().strip()
+        except OSError:
+            continue
+        if ZENOH_THREAD_NAME.fullmatch(name):
+            tids.append(tid)
+    if not tids:
+        return RealtimeSetup("SCHED_OTHER", "no Zenoh runtime threads found")
+    policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+    try:
+        for tid in tids:
+            os.sched_setscheduler(tid, policy, os.sched_param(priority))
+    except (OSError, ValueError, AttributeError) as error:
+        return RealtimeSetup("SCHED_OTHER", f"SCHED_FIFO not allowed: {error}")
+    return RealtimeSetup(f"SCHED_FIFO {priority} on {len(tids)} Zenoh threads")
 
 
 _PR_SET_TIMERSLACK = 29

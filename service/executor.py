@@ -156,8 +156,7 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.
     scheduler = "SCHED_OTHER"
     if settings.realtime_priority > 0:
-        realtime = enter_realtime(settings.realtime_priority)
-        scheduler = realtime.scheduler + (f" ({realtime.reason})" if realtime.reason else "")
+        scheduler = enter_realtime(settings.realtime_priority).label
     warm_up()  # numba kernels loaded now, not in the first cycles of a motion
     try:
         session = zenoh.open(worker_config(settings.zenoh, list(settings.connect) or None))

@@ -42,6 +42,7 @@ from proto import codec
 from proto import skillcell_pb2 as pb
 from proto.keys import Keys
 from service.config import Config
+from service.control_loop import realtime_zenoh_threads
 from service.cpu_reservation import CpuReservation
 from service.events import EventPublisher
 from service.store import Store
@@ -390,17 +391,19 @@ class Service:
                         demo_id=demo_id,
                     )
                 self._check_connect(ctx, conf)
+                zenoh_scheduler = self._realtime_zenoh()
                 events.info(
                     "node",
                     "service.started",
                     f"serving {keys.prefix} on {', '.join(endpoints_of(conf, 'listen')) or '-'}",
                     zid=str(session.zid()),
                     data_dir=str(data_dir),
+                    zenoh_scheduler=zenoh_scheduler,
                 )
                 if ready is not None:
                     ready(ctx)
-                while not self.stop_requested.wait(0.2):
-                    pass
+                while not self.stop_requested.wait(1.0):
+                    self._realtime_zenoh()  # the runtime starts threads as links come up
                 events.info("node", "service.stopping", "shutting down")
             finally:
                 ctx.shutting_down.set()
@@ -414,6 +417,13 @@ class Service:
                 events.close()
                 store.close()
         return 0
+
+    def _realtime_zenoh(self) -> str:
+        """With ``[robot] realtime_priority``: the Zenoh threads real-time (the setpoints pass
+        through them, as through the control loop and the driver); their scheduler."""
+        if self.config.robot.realtime_priority <= 0:
+            return "SCHED_OTHER"
+        return realtime_zenoh_threads(self.config.robot.realtime_priority).label
 
     @staticmethod
     def _open_store(data_dir: Path) -> Store:

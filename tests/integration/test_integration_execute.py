@@ -25,6 +25,7 @@ from robot.limits import JointLimits
 from robot.model import RobotModel
 from service.client import ClientError, ServiceClient
 from service.config import ZenohSection, load
+from service.control_loop import ZENOH_THREAD_NAME
 from service.demo import stop_process
 from service.sim_robot import SetpointLimitChecker
 from service.store import Store
@@ -333,6 +334,16 @@ def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
     assert "robot state unknown" in refused.reason
 
 
+def thread_policies(pid: int) -> dict[str, set[int]]:
+    """Scheduling policy of a process's threads, by thread name (flags masked off)."""
+    policies: dict[str, set[int]] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+        policy = os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK
+        policies.setdefault(name, set()).add(policy)
+    return policies
+
+
 def fifo_allowed() -> bool:
     """Whether this machine lets a process enter SCHED_FIFO (root or CAP_SYS_NICE)."""
     probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
@@ -343,10 +354,15 @@ def test_realtime_priority_runs_the_control_loop_and_the_robot_real_time(tmp_pat
     with running_cell(tmp_path, realtime_priority=10) as rt:
         scheduler = rt["details"]()["control_scheduler"]
         robot_policy = os.sched_getscheduler(rt["robot"].pid)
+        service = thread_policies(rt["service"].pid)
+        zenoh_threads = {n: p for n, p in service.items() if ZENOH_THREAD_NAME.fullmatch(n)}
+        assert zenoh_threads and service["python"] == {os.SCHED_OTHER}  # Python stays normal
         if fifo_allowed():
             assert scheduler == "SCHED_FIFO 10"
             assert robot_policy == os.SCHED_FIFO
             assert os.sched_getparam(rt["robot"].pid).sched_priority == 10
+            # The service routes the setpoints: its Zenoh threads are real-time too.
+            assert set().union(*zenoh_threads.values()) == {os.SCHED_FIFO}, zenoh_threads
         else:  # falls back to normal scheduling, and says why
             assert scheduler.startswith("SCHED_OTHER (SCHED_FIFO not allowed")
             assert robot_policy == os.SCHED_OTHER
