@@ -15,9 +15,10 @@ Measured from a separate subscriber process over real Zenoh on loopback, at 500 
 Also the per-cycle cost of the ruckig update and of IK.
 
 The bare loop gets the control process's set-up (GC frozen after start-up, collected between
-cycles), so the ratio compares work, not privileges; with ``--realtime-priority N`` the bare
-loop, the subscriber, the control process and sim-robot all run SCHED_FIFO N (the cell's
-``[robot] realtime_priority``). The subscriber ends when told (stdin), not after an
+cycles), so the ratio compares work, not privileges: with ``--realtime-priority N`` (default
+40, as the cell's ``[robot] realtime_priority``; 0: normal scheduling) the bare loop, the
+subscriber, the control process, the service's Zenoh threads and sim-robot all run SCHED_FIFO N
+where allowed. The subscriber ends when told (stdin), not after an
 idle second: a stall of the stream used to end it early (827 of ~5000 setpoints received once).
 
 Goals (from issue 6): zero sequence gaps; at 1 kHz, p99 |jitter| within 1.25x the bare loop's,
@@ -630,8 +631,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--realtime-priority",
         type=int,
-        default=0,
-        help="SCHED_FIFO priority of the loops, subscriber and sim-robot (0: normal)",
+        default=40,
+        help="SCHED_FIFO priority of the loops, the service's Zenoh threads, the subscriber "
+        "and sim-robot, as [robot] realtime_priority (default 40; 0: normal scheduling)",
     )
     parser.add_argument(
         "--repeat", type=int, default=1, help="runs of every scenario; goals use the medians"
@@ -650,8 +652,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import tempfile
 
-    if args.realtime_priority:
-        os.environ["SETPOINTS_REALTIME_PRIORITY"] = str(args.realtime_priority)
+    os.environ["SETPOINTS_REALTIME_PRIORITY"] = str(args.realtime_priority)
 
     rows: list[dict] = []
     costs: dict[str, float] = {}

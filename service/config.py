@@ -91,10 +91,10 @@ class RobotSection:
     stale_feedback_ms: float = 100.0
     # Default speed scale of an execution (0 < s <= 1).
     speed_scale: float = 0.5
-    # SCHED_FIFO priority (1..99) of the control process and of sim-robot, where allowed (root
-    # or CAP_SYS_NICE); 0: normal scheduling. Off by default: a real-time loop on a small
-    # machine can starve a robot driver that is not real-time too (docs/execution.md).
-    realtime_priority: int = 0
+    # SCHED_FIFO priority (1..99) of the control process, sim-robot and the service's Zenoh
+    # threads, where allowed (root or CAP_SYS_NICE; else normal scheduling, and status says
+    # why); 0: normal scheduling. Below the kernel's threaded interrupts (50), as ros2_control.
+    realtime_priority: int = 40
 
 
 @dataclass

@@ -50,8 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--realtime-priority",
         type=int,
-        help="SCHED_FIFO priority 1..99 where allowed, 0 normal (default: the config's "
-        "[robot] realtime_priority, as the control process uses)",
+        help="SCHED_FIFO priority 1..99 where allowed, 0: normal scheduling (default: the "
+        "config's [robot] realtime_priority, 40, as the control process uses)",
     )
     add_client_arguments(parser)
     parser.set_defaults(handler=run)

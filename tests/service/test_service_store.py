@@ -127,7 +127,7 @@ def test_default_config_round_trips_and_typos_are_errors(tmp_path):
     path.write_text("[robot]\nspeed_scale = 2.0\n")
     with pytest.raises(ConfigError, match="speed_scale"):
         config_module.load(path)
-    assert defaults.robot.realtime_priority == 0  # real-time only when the cell asks
+    assert defaults.robot.realtime_priority == 40  # real-time where allowed
     path.write_text("[robot]\nrealtime_priority = 100\n")
     with pytest.raises(ConfigError, match=r"robot\.realtime_priority must be in 0\.\.99"):
         config_module.load(path)
