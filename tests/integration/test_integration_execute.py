@@ -177,6 +177,7 @@ def cell(tmp_path_factory):
 
 
 LIMITS = JointLimits.for_robot(RobotModel.load("ur5"))
+ENDED = ("execution.finished", "execution.stopped", "execution.failed")  # an execution's last
 
 
 def execute(cell, name: str) -> pb.ExecuteReply:
@@ -227,11 +228,7 @@ def test_skill_executes_to_completion_within_limits(cell):
     assert 2.0 < reply.planned_duration < 30.0
     busy = execute(cell, "paint")
     assert not busy.accepted and "another execution" in busy.reason
-    finished = recorder.wait_event(
-        since_events,
-        ("execution.finished", "execution.stopped", "execution.failed"),
-        timeout=reply.planned_duration + 20,
-    )
+    finished = recorder.wait_event(since_events, ENDED, timeout=reply.planned_duration + 20)
     assert finished.kind == "execution.finished", finished.message
     time.sleep(0.3)
     setpoints = recorder.setpoints_since(since_setpoints)
@@ -255,9 +252,7 @@ def test_stop_request_mid_motion_ends_at_rest_within_limits(cell):
     stop = client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
     assert stop.accepted
     assert 0.0 < stop.stop_duration < 3.0
-    ended = recorder.wait_event(
-        since_events, ("execution.stopped", "execution.finished", "execution.failed"), timeout=10
-    )
+    ended = recorder.wait_event(since_events, ENDED, timeout=10)
     assert ended.kind == "execution.stopped"
     assert ended.details["reason"] == "test"
     assert float(ended.details["executed_duration"]) < reply.planned_duration - 1.0
@@ -288,11 +283,7 @@ def test_pause_holds_the_stream_at_rest_and_resume_finishes(cell):
     assert np.max(np.abs(q - q[0])) < 1e-9, "the paused position drifts"
     resume = client.query(client.keys.robot_resume, pb.StopReply, pb.StopRequest())
     assert resume.accepted, resume.reason
-    ended = recorder.wait_event(
-        since_events,
-        ("execution.finished", "execution.stopped", "execution.failed"),
-        timeout=reply.planned_duration + 20,
-    )
+    ended = recorder.wait_event(since_events, ENDED, timeout=reply.planned_duration + 20)
     assert ended.kind == "execution.finished", ended.message
     kinds = [e.kind for e in recorder.events[since_events:]]
     assert "execution.resumed" in kinds
@@ -317,9 +308,7 @@ def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
     robot.kill()  # by PID: the driver dies without a word
     killed_at = time.monotonic()
     robot.wait(timeout=5)
-    ended = recorder.wait_event(
-        since_events, ("execution.stopped", "execution.finished", "execution.failed"), timeout=10
-    )
+    ended = recorder.wait_event(since_events, ENDED, timeout=10)
     assert time.monotonic() - killed_at < 3.0
     assert ended.kind == "execution.stopped"
     assert "robot feedback stale" in ended.details["reason"]
@@ -371,11 +360,7 @@ def test_realtime_priority_runs_the_control_loop_and_the_robot_real_time(tmp_pat
         since_setpoints, since_events = recorder.mark()
         reply = execute(rt, "paint")
         assert reply.accepted, reply.reason
-        finished = recorder.wait_event(
-            since_events,
-            ("execution.finished", "execution.stopped", "execution.failed"),
-            timeout=reply.planned_duration + 20,
-        )
+        finished = recorder.wait_event(since_events, ENDED, timeout=reply.planned_duration + 20)
         assert finished.kind == "execution.finished", finished.message
         time.sleep(0.3)
         assert_stream_clean(recorder.setpoints_since(since_setpoints))
