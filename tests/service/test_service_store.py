@@ -23,19 +23,30 @@ from service.store import (
 
 
 def rows(demo_id: int, n: int, t0: float = 0.0):
-    return [(demo_id, i, t0 + 0.01 * i, 0.1 * i, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, None)
-            for i in range(n)]
+    return [
+        (demo_id, i, t0 + 0.01 * i, 0.1 * i, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, None) for i in range(n)
+    ]
 
 
 def small_skill() -> Skill:
     times = np.linspace(0, 1, 11)
     positions = np.column_stack([times, times**2, np.ones_like(times)])
     return Skill(
-        trajectory=GeneralizedTrajectory(times, positions, None, times[[0, 10]],
-                                         positions[[0, 10]]),
-        report=LearnReport("pos", 3, 2, 1, FeatureSetScore((0.5, 0.75, 1.0)),
-                           FeatureSetScore((0.4, 0.5, 0.6)), 2, ((0.0, 1.0),) * 3,
-                           {"crf": 0.25}, ("a warning",)),
+        trajectory=GeneralizedTrajectory(
+            times, positions, None, times[[0, 10]], positions[[0, 10]]
+        ),
+        report=LearnReport(
+            "pos",
+            3,
+            2,
+            1,
+            FeatureSetScore((0.5, 0.75, 1.0)),
+            FeatureSetScore((0.4, 0.5, 0.6)),
+            2,
+            ((0.0, 1.0),) * 3,
+            {"crf": 0.25},
+            ("a warning",),
+        ),
     )
 
 
@@ -149,8 +160,14 @@ def test_packed_blocks_and_rows_read_back_by_sequence(tmp_path):
     demo = store.create_demo("paint", "pen")
     # Out of order on purpose: blocks 0-9 and 15-19, legacy rows 10-14.
     store.write_batch(SampleBatch(blocks=[block(demo, 15, 5), block(demo, 0, 10)]))
-    store.write_batch(SampleBatch(rows=[(demo, 10 + i, 0.1 + 0.01 * i, 0.0, 0.0, 1.0,
-                                         None, None, None, None, 0.5) for i in range(5)]))
+    store.write_batch(
+        SampleBatch(
+            rows=[
+                (demo, 10 + i, 0.1 + 0.01 * i, 0.0, 0.0, 1.0, None, None, None, None, 0.5)
+                for i in range(5)
+            ]
+        )
+    )
     samples = store.demo_samples(demo)
     np.testing.assert_allclose(samples[:, 0], 0.01 * np.arange(20))
     assert np.isnan(samples[10:15, 4:8]).all() and (samples[10:15, 8] == 0.5).all()
