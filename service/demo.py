@@ -73,6 +73,7 @@ class DemoSummary:
     setpoints_received: int = 0
     limit_violations: int = -1
     sequence_gaps: int = -1
+    control_scheduler: str = ""  # the control loop's, e.g. "SCHED_FIFO 40"
     preview_url: str = ""
     data_dir: str = ""
     seconds: dict[str, float] = field(default_factory=dict)
@@ -189,7 +190,11 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
                 60,
                 alive=service,
             )
-            say(f"service up on {endpoint} (data in {summary.data_dir})")
+            summary.control_scheduler = executor_details(client).get("control_scheduler", "")
+            say(
+                f"service up on {endpoint} (data in {summary.data_dir}; control loop "
+                f"{summary.control_scheduler or 'scheduler unknown'})"
+            )
             # Announce the preview now, so the recording and the execution can be watched live.
             summary.preview_url = executor_details(client).get("preview", "")
             if summary.preview_url:
@@ -362,7 +367,8 @@ def format_summary(summary: DemoSummary) -> str:
         + ")",
         f"  max tracking error: {summary.max_tracking_error_rad:.5f} rad",
         f"  setpoints received: {summary.setpoints_received}, sequence gaps: "
-        f"{summary.sequence_gaps}, missed cycles: {summary.missed_cycles}",
+        f"{summary.sequence_gaps}, missed cycles: {summary.missed_cycles} (control loop "
+        f"{summary.control_scheduler or 'scheduler unknown'})",
         f"  limit violations: {summary.limit_violations}",
         f"  data: {summary.data_dir}"
         + (f", preview {summary.preview_url}" if summary.preview_url else ""),
