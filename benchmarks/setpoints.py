@@ -232,8 +232,20 @@ def measure_bare(rate_hz: float, seconds: float, workdir: Path) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     out = workdir / f"bare-{int(rate_hz)}.npz"
     subscriber = start_subscriber(endpoint, out, timeout_s=seconds + 30)
+    return bare_into(subscriber, out, rate_hz, seconds, endpoint, "peer")
+
+
+def bare_into(
+    subscriber: subprocess.Popen,
+    out: Path,
+    rate_hz: float,
+    seconds: float,
+    endpoint: str,
+    mode: str,
+) -> dict:
+    """Run the bare loop to its end into a started subscriber; the figures it received."""
     try:
-        loop_stats = run_bare(rate_hz, seconds, endpoint, "peer")
+        loop_stats = run_bare(rate_hz, seconds, endpoint, mode)
         stop_subscriber(subscriber)
     finally:
         if subscriber.poll() is None:
@@ -372,13 +384,7 @@ def measure_bare_via_service(
             time.sleep(LEARN_SETTLE_S)
         out = workdir / f"{tag}.npz"
         subscriber = start_subscriber(None, out, timeout_s=seconds + 60, connect=endpoint)
-        try:
-            loop_stats = run_bare(rate_hz, seconds, endpoint, "client")
-            stop_subscriber(subscriber)
-        finally:
-            if subscriber.poll() is None:
-                subscriber.kill()
-    return received_figures(out, rate_hz, loop_stats)
+        return bare_into(subscriber, out, rate_hz, seconds, endpoint, "client")
 
 
 LEARN_SETTLE_S = 3.0  # a learn request's worker is past its start-up, in the CRF training
