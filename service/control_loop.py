@@ -130,8 +130,9 @@ def realtime_zenoh_threads(priority: int) -> RealtimeSetup:
     For a process that routes the setpoints but runs ordinary Python too (the service): its
     Python threads keep normal scheduling, while the threads that carry samples between links
     wake up on time beside real-time control loops (they were the setpoints' last non-real-time
-    hop). ``SCHED_RESET_ON_FORK`` makes any thread they start, e.g. a Python thread started in
-    a query callback, normal again. Call it after opening the session.
+    hop). zenoh-python calls Python callbacks on threads of their own, not on these;
+    ``SCHED_RESET_ON_FORK`` makes sure any thread these start is normal. Call it after opening
+    the session, and again now and then: the runtime starts threads as links come up.
     """
     from service.cpu_reservation import threads_of
 
