@@ -104,12 +104,8 @@ def measure(task: str, seed: int, robot: object | None) -> dict[str, object]:
     }
     if robot is not None:
         planned = planned_skill_duration(trajectory, robot)
-        intended_trajectory = GeneralizedTrajectory(
-            intended.times,
-            intended.positions,
-            intended.orientations,
-            intended.times[[0, -1]],
-            intended.positions[[0, -1]],
+        intended_trajectory = GeneralizedTrajectory.from_path(
+            intended.times, intended.positions, intended.orientations
         )
         planned_intended = planned_skill_duration(intended_trajectory, robot)
         row["planned_skill_s"] = planned

@@ -55,9 +55,7 @@ def learned_trajectory(source: str) -> tuple[GeneralizedTrajectory, str, float]:
             (time.perf_counter() - t0),
         )
     d = task.intended
-    trajectory = GeneralizedTrajectory(
-        d.times, d.positions, d.orientations, d.times[[0, -1]], d.positions[[0, -1]]
-    )
+    trajectory = GeneralizedTrajectory.from_path(d.times, d.positions, d.orientations)
     return trajectory, "learning.synthetic intended painting path (noise-free)", 0.0
 
 

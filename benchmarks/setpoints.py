@@ -273,7 +273,7 @@ def store_benchmark_skill(path: Path, seconds: float) -> None:
     n = min(intended.n_steps, int(seconds * 100) + 1)
     times = intended.times[:n] - intended.times[0]
     positions = intended.positions[:n]
-    trajectory = GeneralizedTrajectory(times, positions, None, times[[0, -1]], positions[[0, -1]])
+    trajectory = GeneralizedTrajectory.from_path(times, positions)
     report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
     store = Store(path)
     store.store_skill("bench", Skill(trajectory, report), demo_ids=[], task="painting")
@@ -492,12 +492,8 @@ def per_cycle_costs() -> dict[str, float]:
     from robot.plan import plan_motion
 
     intended = generate("painting", n_demos=1).intended
-    trajectory = GeneralizedTrajectory(
-        intended.times - intended.times[0],
-        intended.positions,
-        None,
-        intended.times[[0, -1]] - intended.times[0],
-        intended.positions[[0, -1]],
+    trajectory = GeneralizedTrajectory.from_path(
+        intended.times - intended.times[0], intended.positions
     )
     robot = RobotModel.load("ur5")
     began = time.perf_counter()

@@ -31,6 +31,23 @@ class GeneralizedTrajectory:
     keypoint_times: np.ndarray
     keypoint_positions: np.ndarray
 
+    @classmethod
+    def from_path(
+        cls, times: np.ndarray, positions: np.ndarray, orientations: np.ndarray | None = None
+    ) -> GeneralizedTrajectory:
+        """A trajectory that is a given path (e.g. a synthetic task's intended one), its two
+        ends the only key points.
+
+        Parameters
+        ----------
+        times : array, shape (n_steps,)
+        positions : array, shape (n_steps, 3)
+        orientations : array, shape (n_steps, 4), optional
+        """
+        times = np.asarray(times, dtype=float)
+        positions = np.asarray(positions, dtype=float)
+        return cls(times, positions, orientations, times[[0, -1]], positions[[0, -1]])
+
 
 @dataclass(frozen=True)
 class FeatureSetScore:

@@ -38,7 +38,7 @@ def store_skill(store: Store, name: str, n_samples: int, offset=(0.0, 0.0, 0.0))
     intended = generate("painting", n_demos=1).intended
     times = intended.times[:n_samples] - intended.times[0]
     positions = intended.positions[:n_samples] + np.asarray(offset)
-    trajectory = GeneralizedTrajectory(times, positions, None, times[[0, -1]], positions[[0, -1]])
+    trajectory = GeneralizedTrajectory.from_path(times, positions)
     report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
     store.store_skill(name, Skill(trajectory, report), demo_ids=[], task="painting")
 

@@ -55,8 +55,7 @@ def store_skill(store: Store, name: str, n_samples: int) -> None:
     path = generate("painting", n_demos=1).intended
     times = path.times[:n_samples] - path.times[0]
     positions = path.positions[:n_samples]
-    ends = [0, n_samples - 1]
-    trajectory = GeneralizedTrajectory(times, positions, None, times[ends], positions[ends])
+    trajectory = GeneralizedTrajectory.from_path(times, positions)
     report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
     store.store_skill(name, Skill(trajectory, report), demo_ids=[], task="painting")
 

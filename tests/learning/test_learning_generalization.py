@@ -142,3 +142,16 @@ def test_ends_of_demos_cut_mid_motion_are_left_free():
             for d in demos
         ]
     ) == (False, True)
+
+
+def test_a_trajectory_from_a_path_keeps_it_and_has_its_ends_as_key_points():
+    from learning.skill import GeneralizedTrajectory
+
+    times = [0.5, 0.6, 0.7]
+    positions = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 2.0, 0.0]]
+    trajectory = GeneralizedTrajectory.from_path(times, positions)
+    np.testing.assert_array_equal(trajectory.times, times)
+    np.testing.assert_array_equal(trajectory.positions, positions)
+    assert trajectory.orientations is None
+    np.testing.assert_array_equal(trajectory.keypoint_times, [0.5, 0.7])
+    np.testing.assert_array_equal(trajectory.keypoint_positions, [positions[0], positions[-1]])

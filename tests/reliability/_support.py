@@ -621,9 +621,7 @@ def seed_crash_store(db: Path) -> None:
         intended = synthetic.intended
         times = intended.times[:600] - intended.times[0]
         positions = intended.positions[:600]
-        trajectory = GeneralizedTrajectory(
-            times, positions, None, times[[0, -1]], positions[[0, -1]]
-        )
+        trajectory = GeneralizedTrajectory.from_path(times, positions)
         report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
         store.store_skill("move", Skill(trajectory, report), demo_ids=[], task="painting")
     finally:

@@ -18,12 +18,8 @@ from robot.plan import MotionPlan, PlanError, plan_motion
 def _trajectory(n: int | None = None) -> GeneralizedTrajectory:
     intended = generate("painting", n_demos=1).intended
     n = n or intended.n_steps
-    return GeneralizedTrajectory(
-        intended.times[:n],
-        intended.positions[:n],
-        intended.orientations[:n],
-        intended.times[[0, n - 1]],
-        intended.positions[[0, n - 1]],
+    return GeneralizedTrajectory.from_path(
+        intended.times[:n], intended.positions[:n], intended.orientations[:n]
     )
 
 

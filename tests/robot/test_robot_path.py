@@ -28,12 +28,8 @@ def ur5() -> RobotModel:
 def painting() -> GeneralizedTrajectory:
     intended = generate("painting", n_demos=1).intended
     n = 400  # the first 4 s: the start of the contour
-    return GeneralizedTrajectory(
-        intended.times[:n],
-        intended.positions[:n],
-        intended.orientations[:n],
-        intended.times[[0, n - 1]],
-        intended.positions[[0, n - 1]],
+    return GeneralizedTrajectory.from_path(
+        intended.times[:n], intended.positions[:n], intended.orientations[:n]
     )
 
 
