@@ -10,7 +10,6 @@ import contextlib
 import os
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from service.demo import stop_process
 from service.sim_robot import SetpointLimitChecker
 from service.store import Store
 from service.zenoh_config import client_config, free_port
+from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration
 
@@ -41,53 +41,6 @@ def store_skill(store: Store, name: str, n_samples: int, offset=(0.0, 0.0, 0.0))
     trajectory = GeneralizedTrajectory.from_path(times, positions)
     report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
     store.store_skill(name, Skill(trajectory, report), demo_ids=[], task="painting")
-
-
-class Recorder:
-    """Setpoints and events seen by the test's own session."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.setpoints: list[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]] = []
-        self.events: list[pb.Event] = []
-
-    def on_setpoint(self, sample: zenoh.Sample) -> None:
-        message = pb.JointSetpoint()
-        message.ParseFromString(sample.payload.to_bytes())
-        with self.lock:
-            self.setpoints.append(
-                (
-                    message.sequence,
-                    message.time,
-                    np.array(message.q),
-                    np.array(message.qd),
-                    np.array(message.qdd),
-                )
-            )
-
-    def on_event(self, sample: zenoh.Sample) -> None:
-        event = pb.Event()
-        event.ParseFromString(sample.payload.to_bytes())
-        with self.lock:
-            self.events.append(event)
-
-    def mark(self) -> tuple[int, int]:
-        with self.lock:
-            return len(self.setpoints), len(self.events)
-
-    def wait_event(self, since: int, kinds: tuple[str, ...], timeout: float) -> pb.Event:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self.lock:
-                for event in self.events[since:]:
-                    if event.kind in kinds:
-                        return event
-            time.sleep(0.05)
-        raise AssertionError(f"no {kinds} event within {timeout} s")
-
-    def setpoints_since(self, since: int):
-        with self.lock:
-            return list(self.setpoints[since:])
 
 
 def start(args: list[str], log: Path, capture: bool = False) -> subprocess.Popen:
@@ -121,7 +74,7 @@ def running_cell(tmp: Path, realtime_priority: int = 0):
     robot = start(
         ["sim-robot", "--config", str(config_path), "--json"], tmp / "robot.log", capture=True
     )
-    recorder = Recorder()
+    recorder = StreamWatch()
     conf = client_config(ZenohSection(listen=[endpoint]), timeout_s=20.0)
     try:
         deadline = time.monotonic() + 60
@@ -135,8 +88,8 @@ def running_cell(tmp: Path, realtime_priority: int = 0):
                 time.sleep(0.3)
         with session:
             keys = load(config_path).keys
-            session.declare_subscriber(keys.robot_setpoint, recorder.on_setpoint)
-            session.declare_subscriber(keys.events, recorder.on_event)
+            session.declare_subscriber(keys.robot_setpoint, recorder.setpoints.on_sample)
+            session.declare_subscriber(keys.events, recorder.events.on_sample)
             client = ServiceClient(session, keys, timeout_s=30.0)
 
             def executor_details() -> dict[str, str]:
@@ -228,15 +181,15 @@ def test_skill_executes_to_completion_within_limits(cell):
     assert 2.0 < reply.planned_duration < 30.0
     busy = execute(cell, "paint")
     assert not busy.accepted and "another execution" in busy.reason
-    finished = recorder.wait_event(since_events, ENDED, timeout=reply.planned_duration + 20)
+    finished = recorder.events.wait_for(ENDED, since_events, reply.planned_duration + 20)
     assert finished.kind == "execution.finished", finished.message
     time.sleep(0.3)
-    setpoints = recorder.setpoints_since(since_setpoints)
+    setpoints = recorder.setpoints.since(since_setpoints)
     assert_stream_clean(setpoints)
     # One setpoint per period of the planned motion (approach + skill), none lost.
     assert len(setpoints) == pytest.approx(reply.planned_duration * 500, abs=3)
     assert int(finished.details["cycles"]) == len(setpoints)
-    kinds = [e.kind for e in recorder.events[since_events:]]
+    kinds = recorder.events.kinds(since_events)
     assert kinds.index("execution.planned") < kinds.index("execution.started")
     assert "execution.progress" in kinds
 
@@ -247,17 +200,17 @@ def test_stop_request_mid_motion_ends_at_rest_within_limits(cell):
     since_setpoints, since_events = recorder.mark()
     reply = execute(cell, "paint_long")
     assert reply.accepted, reply.reason
-    recorder.wait_event(since_events, ("execution.started",), timeout=10)
+    recorder.events.wait_for(("execution.started",), since_events, 10)
     time.sleep(2.5)
     stop = client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
     assert stop.accepted
     assert 0.0 < stop.stop_duration < 3.0
-    ended = recorder.wait_event(since_events, ENDED, timeout=10)
+    ended = recorder.events.wait_for(ENDED, since_events, 10)
     assert ended.kind == "execution.stopped"
     assert ended.details["reason"] == "test"
     assert float(ended.details["executed_duration"]) < reply.planned_duration - 1.0
     time.sleep(0.3)
-    assert_stream_clean(recorder.setpoints_since(since_setpoints))
+    assert_stream_clean(recorder.setpoints.since(since_setpoints))
 
 
 def test_pause_holds_the_stream_at_rest_and_resume_finishes(cell):
@@ -267,14 +220,14 @@ def test_pause_holds_the_stream_at_rest_and_resume_finishes(cell):
     since_setpoints, since_events = recorder.mark()
     reply = execute(cell, "paint_long")
     assert reply.accepted, reply.reason
-    recorder.wait_event(since_events, ("execution.started",), timeout=10)
+    recorder.events.wait_for(("execution.started",), since_events, 10)
     time.sleep(2.0)
     pause = client.query(client.keys.robot_pause, pb.StopReply, pb.StopRequest())
     assert pause.accepted, pause.reason
     paused_from, _ = recorder.mark()
-    recorder.wait_event(since_events, ("execution.paused",), timeout=5)
+    recorder.events.wait_for(("execution.paused",), since_events, 5)
     time.sleep(2.5)  # decelerate (jerk-limited), then hold
-    held = recorder.setpoints_since(paused_from)
+    held = recorder.setpoints.since(paused_from)
     assert len(held) > 2.0 * rate, "the setpoint stream must go on while paused"
     last_second = held[-int(rate) :]
     q = np.array([s[2] for s in last_second])
@@ -283,12 +236,12 @@ def test_pause_holds_the_stream_at_rest_and_resume_finishes(cell):
     assert np.max(np.abs(q - q[0])) < 1e-9, "the paused position drifts"
     resume = client.query(client.keys.robot_resume, pb.StopReply, pb.StopRequest())
     assert resume.accepted, resume.reason
-    ended = recorder.wait_event(since_events, ENDED, timeout=reply.planned_duration + 20)
+    ended = recorder.events.wait_for(ENDED, since_events, reply.planned_duration + 20)
     assert ended.kind == "execution.finished", ended.message
-    kinds = [e.kind for e in recorder.events[since_events:]]
+    kinds = recorder.events.kinds(since_events)
     assert "execution.resumed" in kinds
     time.sleep(0.3)
-    setpoints = recorder.setpoints_since(since_setpoints)
+    setpoints = recorder.setpoints.since(since_setpoints)
     assert_stream_clean(setpoints)
     # The pause added setpoints at the same rate; the motion itself was not cut short.
     assert len(setpoints) > (reply.planned_duration + 2.0) * rate
@@ -302,20 +255,20 @@ def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
     since_setpoints, since_events = recorder.mark()
     reply = execute(cell, "paint_long")
     assert reply.accepted, reply.reason
-    recorder.wait_event(since_events, ("execution.started",), timeout=10)
+    recorder.events.wait_for(("execution.started",), since_events, 10)
     time.sleep(2.0)
     robot: subprocess.Popen = cell["robot"]
     robot.kill()  # by PID: the driver dies without a word
     killed_at = time.monotonic()
     robot.wait(timeout=5)
-    ended = recorder.wait_event(since_events, ENDED, timeout=10)
+    ended = recorder.events.wait_for(ENDED, since_events, 10)
     assert time.monotonic() - killed_at < 3.0
     assert ended.kind == "execution.stopped"
     assert "robot feedback stale" in ended.details["reason"]
-    stopping = recorder.wait_event(since_events, ("execution.stopping",), timeout=1)
+    stopping = recorder.events.wait_for(("execution.stopping",), since_events, 1)
     assert "stale" in stopping.message
     time.sleep(0.3)
-    assert_stream_clean(recorder.setpoints_since(since_setpoints))
+    assert_stream_clean(recorder.setpoints.since(since_setpoints))
     # Without a robot there is no state: the next execution is refused before planning.
     time.sleep(0.3)
     refused = execute(cell, "paint")
@@ -360,7 +313,7 @@ def test_realtime_priority_runs_the_control_loop_and_the_robot_real_time(tmp_pat
         since_setpoints, since_events = recorder.mark()
         reply = execute(rt, "paint")
         assert reply.accepted, reply.reason
-        finished = recorder.wait_event(since_events, ENDED, timeout=reply.planned_duration + 20)
+        finished = recorder.events.wait_for(ENDED, since_events, reply.planned_duration + 20)
         assert finished.kind == "execution.finished", finished.message
         time.sleep(0.3)
-        assert_stream_clean(recorder.setpoints_since(since_setpoints))
+        assert_stream_clean(recorder.setpoints.since(since_setpoints))

@@ -10,10 +10,8 @@ demo, the executor's robot feedback, the setpoint stream, the skill library.
 from __future__ import annotations
 
 import subprocess
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +37,7 @@ from service.client import ServiceClient
 from service.config import load
 from service.store import Store
 from service.zenoh_config import client_config, free_port
+from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration
 
@@ -60,45 +59,6 @@ def store_skill(store: Store, name: str, n_samples: int) -> None:
     store.store_skill(name, Skill(trajectory, report), demo_ids=[], task="painting")
 
 
-@dataclass
-class Observer:
-    """An operator's session watching the setpoint stream and the events."""
-
-    setpoints: list[int] = field(default_factory=list)
-    events: list[pb.Event] = field(default_factory=list)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-    def on_setpoint(self, sample: zenoh.Sample) -> None:
-        message = pb.JointSetpoint()
-        message.ParseFromString(sample.payload.to_bytes())
-        with self.lock:
-            self.setpoints.append(message.sequence)
-
-    def on_event(self, sample: zenoh.Sample) -> None:
-        event = pb.Event()
-        event.ParseFromString(sample.payload.to_bytes())
-        with self.lock:
-            self.events.append(event)
-
-    def counts(self) -> tuple[int, int]:
-        with self.lock:
-            return len(self.setpoints), len(self.events)
-
-    def wait_for_kinds(self, since: int, kinds: tuple[str, ...], timeout: float) -> pb.Event:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self.lock:
-                found = [e for e in self.events[since:] if e.kind in kinds]
-            if found:
-                return found[0]
-            time.sleep(0.05)
-        raise AssertionError(f"no {kinds} event within {timeout} s: {self.event_kinds(since)}")
-
-    def event_kinds(self, since: int) -> list[str]:
-        with self.lock:
-            return [e.kind for e in self.events[since:]]
-
-
 class Cell:
     """The service, its devices' configs, an operator's observer session; sim-robot on demand."""
 
@@ -108,7 +68,7 @@ class Cell:
         self.logs = logs
         self.service: subprocess.Popen | None = None
         self.robot: subprocess.Popen | None = None
-        self.observer = Observer()
+        self.observer = StreamWatch()
         self.kept_demo = 0
         self.client: ServiceClient
 
@@ -212,8 +172,8 @@ def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cell]:
         operator = load(cell.toml("operator1")).zenoh
         with zenoh.open(client_config(operator, timeout_s=10.0)) as session:
             cell.client = ServiceClient(session, KEYS, timeout_s=10.0)
-            session.declare_subscriber(KEYS.robot_setpoint, cell.observer.on_setpoint)
-            session.declare_subscriber(KEYS.events, cell.observer.on_event)
+            session.declare_subscriber(KEYS.robot_setpoint, cell.observer.setpoints.on_sample)
+            session.declare_subscriber(KEYS.events, cell.observer.events.on_sample)
             yield cell
     finally:
         cell.stop_robot()
@@ -314,7 +274,7 @@ def test_only_the_robot_driver_sets_the_robot_state(cell: Cell) -> None:
 
 def test_only_operators_execute_skills(cell: Cell) -> None:
     cell.start_robot()
-    setpoints, events = cell.observer.counts()
+    setpoints, events = cell.observer.mark()
     executions = cell.executor_details()["executions"]
     request = pb.ExecuteRequest(skill="paint").SerializeToString()
     assert cell.replies(NOT_OPERATORS, KEYS.execute("paint"), request) == NO_REPLY
@@ -322,15 +282,15 @@ def test_only_operators_execute_skills(cell: Cell) -> None:
     assert as_viewer.returncode != 0 and "no reply" in as_viewer.stderr, as_viewer.stderr
     # The requests never reached the executor: nothing planned, nothing streamed.
     assert cell.executor_details()["executions"] == executions
-    assert not [k for k in cell.observer.event_kinds(events) if k.startswith("execution")]
-    assert cell.observer.counts()[0] == setpoints, "a denied execute moved the robot"
+    assert not [k for k in cell.observer.events.kinds(events) if k.startswith("execution")]
+    assert cell.observer.mark()[0] == setpoints, "a denied execute moved the robot"
     assert "paint" in {s.name for s in cell.client.query(KEYS.skills, pb.SkillList).skills}
     # The operator's request is executed: setpoints stream through the service, gap-free.
     allowed = cell.run("operator1", "execute", "paint")
     assert allowed.returncode == 0 and "accepted" in allowed.stdout, allowed.stderr
-    cell.observer.wait_for_kinds(events, END_KINDS, 60)
-    assert cell.observer.counts()[0] > setpoints + 100, "the operator's execute sent no motion"
-    assert np.all(np.diff(cell.observer.setpoints[setpoints:]) == 1), "sequence gaps"
+    cell.observer.events.wait_for(END_KINDS, events, 60)
+    assert cell.observer.mark()[0] > setpoints + 100, "the operator's execute sent no motion"
+    assert np.all(np.diff(cell.observer.setpoints.sequences(setpoints)) == 1), "sequence gaps"
 
 
 def test_only_operators_delete_skills(cell: Cell) -> None:

@@ -44,6 +44,7 @@ from service.client import ClientError, ServiceClient
 from service.config import Config, ZenohSection
 from service.node import ComponentFactory, Service, ServiceContext
 from service.zenoh_config import client_config, free_port
+from watchers import EventLog
 
 PROFILE = os.environ.get("SKILLCELL_HYPOTHESIS", "ci")
 _EXAMPLES = {"ci": 150, "long": 2000}
@@ -203,42 +204,6 @@ def integrity_check(path: Path) -> str:
 
 
 # ------------------------------------------------------------------------------------ events
-
-
-@dataclass
-class EventLog:
-    """Every Event seen on ``<prefix>/events`` by one session."""
-
-    events: list[pb.Event] = field(default_factory=list)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        event = pb.Event()
-        event.ParseFromString(sample.payload.to_bytes())
-        with self.lock:
-            self.events.append(event)
-
-    def kinds(self, since: int = 0) -> list[str]:
-        with self.lock:
-            return [e.kind for e in self.events[since:]]
-
-    def mark(self) -> int:
-        with self.lock:
-            return len(self.events)
-
-    def of_kind(self, kind: str, since: int = 0) -> list[pb.Event]:
-        with self.lock:
-            return [e for e in self.events[since:] if e.kind == kind]
-
-    def wait_for(self, kinds: tuple[str, ...], since: int, timeout: float) -> pb.Event:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            with self.lock:
-                for event in self.events[since:]:
-                    if event.kind in kinds:
-                        return event
-            time.sleep(0.02)
-        raise AssertionError(f"no {kinds} event within {timeout} s; saw {self.kinds(since)}")
 
 
 # ------------------------------------------------------------------------------------ replies
