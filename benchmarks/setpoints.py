@@ -90,8 +90,7 @@ def run_subscriber(
     from proto import skillcell_pb2 as pb
     from service.control_loop import enter_realtime
 
-    if realtime_priority():
-        enter_realtime(realtime_priority())  # before the session: its threads inherit it
+    enter_realtime(realtime_priority())  # before the session: its threads inherit it
 
     arrivals: list[float] = []
     sequences: list[int] = []
@@ -153,8 +152,7 @@ def run_bare_publisher(
     from proto import skillcell_pb2 as pb
     from service.control_loop import PacedLoop, enter_realtime
 
-    if realtime_priority():
-        enter_realtime(realtime_priority())  # as the control process does
+    enter_realtime(realtime_priority())  # as the control process does
     with zenoh.open(loopback_config(connect=connect, mode=mode)) as session:
         publisher = session.declare_publisher(
             key,
@@ -531,12 +529,10 @@ def median_rows(rows: list[dict]) -> list[dict]:
     medians = []
     for (scenario, rate), group in groups.items():
         merged: dict = {"scenario": scenario, "rate": rate, "runs": len(group)}
-        for name in group[0]:
+        for name in group[0].keys() - merged.keys():
             values = [r[name] for r in group if isinstance(r.get(name), (int, float))]
-            if name not in merged and len(values) == len(group):
-                merged[name] = float(np.median(values))
-            elif name not in merged:
-                merged[name] = group[-1].get(name)
+            numeric = len(values) == len(group)  # else text (an outcome): the last run's
+            merged[name] = float(np.median(values)) if numeric else group[-1].get(name)
         spread = [r["jitter_p99_ms"] for r in group if "jitter_p99_ms" in r]
         if spread:
             merged["jitter_p99_range_ms"] = (min(spread), max(spread))

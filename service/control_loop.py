@@ -86,9 +86,10 @@ class RealtimeSetup:
     Attributes
     ----------
     scheduler : str
-        ``"SCHED_FIFO <priority>"``, or ``"SCHED_OTHER"`` when not allowed.
+        ``"SCHED_FIFO <priority>"``, or ``"SCHED_OTHER"`` when not allowed or not asked for.
     reason : str
-        Why the real-time class was not applied (empty when it was).
+        Why the real-time class asked for was not applied (empty when it was, or when normal
+        scheduling was asked for).
     """
 
     scheduler: str
@@ -96,7 +97,7 @@ class RealtimeSetup:
 
     @property
     def realtime(self) -> bool:
-        return not self.reason
+        return self.scheduler.startswith("SCHED_FIFO")
 
     @property
     def label(self) -> str:
@@ -110,7 +111,10 @@ def enter_realtime(priority: int = 40) -> RealtimeSetup:
     Call it before opening the Zenoh session, so the session's I/O threads that send the
     setpoints inherit the class too. Falls back quietly (needs root or CAP_SYS_NICE, Linux);
     the kernel's RT throttling (``sched_rt_runtime_us``) still leaves other processes CPU time.
+    ``priority`` 0 asks for normal scheduling: nothing changes.
     """
+    if priority <= 0:
+        return RealtimeSetup("SCHED_OTHER")
     setter = getattr(os, "sched_setscheduler", None)
     if setter is None:
         return RealtimeSetup("SCHED_OTHER", "no sched_setscheduler on this platform")
@@ -133,8 +137,12 @@ def realtime_zenoh_threads(priority: int) -> RealtimeSetup:
     hop). zenoh-python calls Python callbacks on threads of their own, not on these;
     ``SCHED_RESET_ON_FORK`` makes sure any thread these start is normal. Call it after opening
     the session, and again now and then: the runtime starts threads as links come up.
+    ``priority`` 0 asks for normal scheduling: nothing changes.
     """
     from service.cpu_reservation import threads_of
+
+    if priority <= 0:
+        return RealtimeSetup("SCHED_OTHER")
 
     tids = []
     for tid in threads_of(os.getpid()):

@@ -154,9 +154,7 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     from service.zenoh_config import worker_config
 
     # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.
-    scheduler = "SCHED_OTHER"
-    if settings.realtime_priority > 0:
-        scheduler = enter_realtime(settings.realtime_priority).label
+    scheduler = enter_realtime(settings.realtime_priority).label
     warm_up()  # numba kernels loaded now, not in the first cycles of a motion
     try:
         session = zenoh.open(worker_config(settings.zenoh, list(settings.connect) or None))

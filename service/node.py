@@ -391,7 +391,9 @@ class Service:
                         demo_id=demo_id,
                     )
                 self._check_connect(ctx, conf)
-                zenoh_scheduler = self._realtime_zenoh()
+                priority = self.config.robot.realtime_priority
+                # The setpoints pass through this session's threads: real-time like the loops.
+                zenoh_scheduler = realtime_zenoh_threads(priority).label
                 events.info(
                     "node",
                     "service.started",
@@ -403,7 +405,7 @@ class Service:
                 if ready is not None:
                     ready(ctx)
                 while not self.stop_requested.wait(1.0):
-                    self._realtime_zenoh()  # the runtime starts threads as links come up
+                    realtime_zenoh_threads(priority)  # the runtime starts threads as links come up
                 events.info("node", "service.stopping", "shutting down")
             finally:
                 ctx.shutting_down.set()
@@ -417,13 +419,6 @@ class Service:
                 events.close()
                 store.close()
         return 0
-
-    def _realtime_zenoh(self) -> str:
-        """With ``[robot] realtime_priority``: the Zenoh threads real-time (the setpoints pass
-        through them, as through the control loop and the driver); their scheduler."""
-        if self.config.robot.realtime_priority <= 0:
-            return "SCHED_OTHER"
-        return realtime_zenoh_threads(self.config.robot.realtime_priority).label
 
     @staticmethod
     def _open_store(data_dir: Path) -> Store:

@@ -81,11 +81,10 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, RobotModelError) as error:
         print(f"skillcell sim-robot: {error}", file=sys.stderr)
         return 2
-    if priority > 0:
-        # Before the session opens: its I/O threads, which carry the states, inherit the class.
-        realtime = enter_realtime(priority)
-        if not realtime.realtime:
-            print(f"skillcell sim-robot: {realtime.reason}; normal scheduling", file=sys.stderr)
+    # Before the session opens: its I/O threads, which carry the states, inherit the class.
+    realtime = enter_realtime(priority)
+    if realtime.reason:
+        print(f"skillcell sim-robot: {realtime.reason}; normal scheduling", file=sys.stderr)
     core = SimRobotCore(
         limits, home, 1.0 / rate, lag_s=args.lag_ms / 1e3, stale_setpoint_s=args.stale_ms / 1e3
     )
