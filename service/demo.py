@@ -190,13 +190,14 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
                 60,
                 alive=service,
             )
-            summary.control_scheduler = executor_details(client).get("control_scheduler", "")
+            executor = executor_details(client)
+            summary.control_scheduler = executor.get("control_scheduler", "")
             say(
                 f"service up on {endpoint} (data in {summary.data_dir}; control loop "
                 f"{summary.control_scheduler or 'scheduler unknown'})"
             )
             # Announce the preview now, so the recording and the execution can be watched live.
-            summary.preview_url = executor_details(client).get("preview", "")
+            summary.preview_url = executor.get("preview", "")
             if summary.preview_url:
                 say(f"preview (live): {summary.preview_url}")
                 if options.browser:

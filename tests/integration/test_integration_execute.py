@@ -22,6 +22,7 @@ from learning.synthetic import generate
 from proto import skillcell_pb2 as pb
 from robot.limits import JointLimits
 from robot.model import RobotModel
+from scheduling import fifo_allowed, thread_policies
 from service.client import ClientError, ServiceClient
 from service.config import ZenohSection, load
 from service.control_loop import ZENOH_THREAD_NAME
@@ -274,22 +275,6 @@ def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
     refused = execute(cell, "paint")
     assert not refused.accepted
     assert "robot state unknown" in refused.reason
-
-
-def thread_policies(pid: int) -> dict[str, set[int]]:
-    """Scheduling policy of a process's threads, by thread name (flags masked off)."""
-    policies: dict[str, set[int]] = {}
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
-        policy = os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK
-        policies.setdefault(name, set()).add(policy)
-    return policies
-
-
-def fifo_allowed() -> bool:
-    """Whether this machine lets a process enter SCHED_FIFO (root or CAP_SYS_NICE)."""
-    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
 
 
 def test_realtime_priority_runs_the_control_loop_and_the_robot_real_time(tmp_path):

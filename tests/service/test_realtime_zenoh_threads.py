@@ -10,12 +10,15 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
+from scheduling import fifo_allowed
 from service.control_loop import ZENOH_THREAD_NAME
 
 CHILD = r"""
 import json, os, threading, time
 import zenoh
+from scheduling import thread_policies
 from service.control_loop import ZENOH_THREAD_NAME, realtime_zenoh_threads
 
 def policy():
@@ -55,24 +58,25 @@ with zenoh.open(config([endpoint], [])) as session, zenoh.open(config([], [endpo
     publisher.put(b"x")
     done.wait(10)
     seen["main"] = policy()
-    seen["zenoh_threads"] = sorted({
-        os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK
-        for tid in os.listdir("/proc/self/task")
-        if ZENOH_THREAD_NAME.fullmatch(open(f"/proc/self/task/{tid}/comm").read().strip())
-    })
+    seen["zenoh_threads"] = sorted(set().union(*(
+        policies for name, policies in thread_policies(os.getpid()).items()
+        if ZENOH_THREAD_NAME.fullmatch(name)
+    )))
     seen["label"] = setup.label
     print(json.dumps(seen))
 """
 
 
-def fifo_allowed() -> bool:
-    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
-
-
 def test_zenoh_threads_are_real_time_and_threads_they_start_are_not():
+    tests = str(Path(__file__).resolve().parents[1])  # the child imports the shared helpers
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([tests, os.environ.get("PYTHONPATH", "")])}
     done = subprocess.run(
-        [sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=60, check=True
+        [sys.executable, "-c", CHILD],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+        env=env,
     )
     seen = json.loads(done.stdout.strip().splitlines()[-1])
     assert seen["main"] == os.SCHED_OTHER  # the caller's own thread is untouched
