@@ -38,7 +38,7 @@ def child(which: str, task: str) -> dict:
     import numpy as np
 
     from benchmarks.crf_vs_crfsuite import L2, task_data
-    from learning.crf import LinearChainCRF
+    from skillcell.learning.crf import LinearChainCRF
 
     data = task_data(task)
     if which == "skillcell":

@@ -32,10 +32,10 @@ import time
 import numpy as np
 import pycrfsuite
 
-from learning import loo, synthetic
-from learning.config import LearnConfig
-from learning.crf import LinearChainCRF
-from learning.pipeline import prepare
+from skillcell.learning import loo, synthetic
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.crf import LinearChainCRF
+from skillcell.learning.pipeline import prepare
 
 L2 = LinearChainCRF(2, 2).l2
 
@@ -166,7 +166,7 @@ def run(task: str, repeat: int) -> dict:
 def pipeline_stages(task: str, repeat: int) -> dict:
     """Wall seconds per stage of ``learn_skill`` (what ``skillcell reproduce --task T
     --features pos,vel`` runs: the default, richer CRF with continuous features, and the HMM)."""
-    from learning.pipeline import learn_skill
+    from skillcell.learning.pipeline import learn_skill
 
     demos = synthetic.generate(task).demos
     config = LearnConfig.for_task(task, features="pos,vel")

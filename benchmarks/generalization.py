@@ -32,11 +32,11 @@ import time
 
 import numpy as np
 
-from learning.config import LearnConfig
-from learning.dtw import dtw
-from learning.pipeline import learn_skill
-from learning.skill import GeneralizedTrajectory
-from learning.synthetic import generate
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.dtw import dtw
+from skillcell.learning.pipeline import learn_skill
+from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.learning.synthetic import generate
 
 
 def aligned_errors_mm(path: np.ndarray, intended: np.ndarray) -> tuple[float, float]:
@@ -65,7 +65,7 @@ def motion_statistics(times: np.ndarray, positions: np.ndarray) -> dict[str, flo
 
 
 def planned_skill_duration(trajectory: GeneralizedTrajectory, robot: object) -> float | str:
-    from robot.plan import PlanError, plan_motion
+    from skillcell.robot.plan import PlanError, plan_motion
 
     plan = plan_motion(trajectory, robot)
     if isinstance(plan, PlanError):
@@ -128,7 +128,7 @@ def main() -> int:
     args = parser.parse_args()
     robot = None
     if not args.no_plan:
-        from robot.model import RobotModel
+        from skillcell.robot.model import RobotModel
 
         robot = RobotModel.load(args.robot)
     tasks = ("painting", "peening") if args.task == "all" else (args.task,)

@@ -23,10 +23,10 @@ import time
 import numpy as np
 from hmmlearn.base import BaseHMM
 
-from learning import loo, synthetic
-from learning.config import LearnConfig
-from learning.hmm import MultidimensionalHMM
-from learning.pipeline import prepare
+from skillcell.learning import loo, synthetic
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.hmm import MultidimensionalHMM
+from skillcell.learning.pipeline import prepare
 
 N_ITER = 20
 TOL = 1e-2

@@ -28,12 +28,12 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from learning.synthetic import generate
-from robot.calibration import CellCalibration
-from robot.ik import IKOptions, IKSolver
-from robot.model import RobotModel
-from robot.path_ik import PathIKSolver
-from robot.plan import PATH_IK_OPTIONS
+from skillcell.learning.synthetic import generate
+from skillcell.robot.calibration import CellCalibration
+from skillcell.robot.ik import IKOptions, IKSolver
+from skillcell.robot.model import RobotModel
+from skillcell.robot.path_ik import PathIKSolver
+from skillcell.robot.plan import PATH_IK_OPTIONS
 
 
 def _poses(robot: RobotModel, solver: IKSolver, n: int, seed: int):

@@ -34,13 +34,13 @@ from pathlib import Path
 
 import zenoh
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from service.client import ClientError, ServiceClient
-from service.config import Config
-from service.sim_tracker import tracker_samples
-from service.zenoh_config import client_config
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import Config
+from skillcell.service.sim_tracker import tracker_samples
+from skillcell.service.zenoh_config import client_config
 
 BARE_SUBSCRIBER = r"""
 import sys, time, json, zenoh
@@ -131,7 +131,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="skillcell-bench-"))
     log = (tmp / "service.log").open("wb")
     service = subprocess.Popen(
-        [sys.executable, "-m", "service.cli", "serve", "--data", str(tmp / "data"),
+        [sys.executable, "-m", "skillcell.service.cli", "serve", "--data", str(tmp / "data"),
          "--listen", endpoint, "--quiet"],
         stdout=log, stderr=subprocess.STDOUT,
     )
@@ -224,7 +224,7 @@ def main() -> int:
             if args.learn_demos < 1:
                 return 0
             # Learn-request latency.
-            from learning.synthetic import generate
+            from skillcell.learning.synthetic import generate
 
             demos = generate("painting", n_demos=args.learn_demos, seed=1).demos
             learn_pub = session.declare_publisher(

@@ -34,19 +34,19 @@ from ruckig import InputParameter, OutputParameter, Result, Ruckig
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
-from learning.skill import GeneralizedTrajectory
-from learning.synthetic import generate
-from robot.limits import JointLimits
-from robot.model import RobotModel
-from robot.otg import Phase
-from robot.plan import MotionPlan, PlanError, plan_motion
+from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.learning.synthetic import generate
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel
+from skillcell.robot.otg import Phase
+from skillcell.robot.plan import MotionPlan, PlanError, plan_motion
 
 
 def learned_trajectory(source: str) -> tuple[GeneralizedTrajectory, str, float]:
     task = generate("painting")
     t0 = time.perf_counter()
     if source == "learned":
-        from learning.pipeline import learn_skill
+        from skillcell.learning.pipeline import learn_skill
 
         trajectory = learn_skill(task.demos).trajectory
         return (

@@ -49,7 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from service.zenoh_config import free_port  # noqa: E402
+from skillcell.service.zenoh_config import free_port  # noqa: E402
 
 KEY = "skillcell/bench/robot/setpoint"
 JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
@@ -87,8 +87,8 @@ def run_subscriber(
 
     import zenoh
 
-    from proto import skillcell_pb2 as pb
-    from service.control_loop import enter_realtime
+    from skillcell.proto import skillcell_pb2 as pb
+    from skillcell.service.control_loop import enter_realtime
 
     enter_realtime(realtime_priority())  # before the session: its threads inherit it
 
@@ -149,8 +149,8 @@ def run_bare_publisher(
 
     import zenoh
 
-    from proto import skillcell_pb2 as pb
-    from service.control_loop import PacedLoop, enter_realtime
+    from skillcell.proto import skillcell_pb2 as pb
+    from skillcell.service.control_loop import PacedLoop, enter_realtime
 
     enter_realtime(realtime_priority())  # as the control process does
     with zenoh.open(loopback_config(connect=connect, mode=mode)) as session:
@@ -263,9 +263,9 @@ def received_figures(out: Path, rate_hz: float, loop_stats: dict) -> dict:
 
 def store_benchmark_skill(path: Path, seconds: float) -> None:
     """A noise-free painting segment of about ``seconds`` (played at speed 1)."""
-    from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-    from learning.synthetic import generate
-    from service.store import Store
+    from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+    from skillcell.learning.synthetic import generate
+    from skillcell.service.store import Store
 
     intended = generate("painting", n_demos=1).intended
     n = min(intended.n_steps, int(seconds * 100) + 1)
@@ -280,8 +280,8 @@ def store_benchmark_skill(path: Path, seconds: float) -> None:
 
 def store_learning_demos(path: Path, skill: str = "learnload", n_demos: int = 8) -> None:
     """Complete painting demonstrations in the store, for the learn requests of the load."""
-    from learning.synthetic import generate
-    from service.store import SampleBatch, Store
+    from skillcell.learning.synthetic import generate
+    from skillcell.service.store import SampleBatch, Store
 
     store = Store(path)
     try:
@@ -307,8 +307,8 @@ def running_service(tag: str, rate_hz: float, seconds: float, workdir: Path, sim
     session, client) once the executor is ready (and has robot feedback)."""
     import zenoh
 
-    from service.client import ClientError, ServiceClient
-    from service.config import load
+    from skillcell.service.client import ClientError, ServiceClient
+    from skillcell.service.config import load
 
     data = workdir / tag
     data.mkdir()
@@ -322,7 +322,7 @@ def running_service(tag: str, rate_hz: float, seconds: float, workdir: Path, sim
         f"realtime_priority = {realtime_priority()}\n[preview]\nenabled = false\n"
     )
     keys = load(config).keys
-    cli = [sys.executable, "-m", "service.cli"]
+    cli = [sys.executable, "-m", "skillcell.service.cli"]
     log = (data / "processes.log").open("w")
     children = [
         subprocess.Popen([*cli, "serve", "--config", str(config), "--quiet"], stderr=log, cwd=ROOT),
@@ -426,7 +426,7 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
     """
     import zenoh
 
-    from proto import skillcell_pb2 as pb
+    from skillcell.proto import skillcell_pb2 as pb
 
     tag = f"exec-{int(rate_hz)}-{int(learn_load)}"
     service = running_service(tag, rate_hz, seconds, workdir, sim_robot=True)
@@ -483,11 +483,11 @@ def measure_execute(rate_hz: float, seconds: float, workdir: Path, learn_load: b
 
 def per_cycle_costs() -> dict[str, float]:
     """The ruckig stream's update and the IK per waypoint, microseconds."""
-    from learning.skill import GeneralizedTrajectory
-    from learning.synthetic import generate
-    from robot.model import RobotModel
-    from robot.otg import warm_up
-    from robot.plan import plan_motion
+    from skillcell.learning.skill import GeneralizedTrajectory
+    from skillcell.learning.synthetic import generate
+    from skillcell.robot.model import RobotModel
+    from skillcell.robot.otg import warm_up
+    from skillcell.robot.plan import plan_motion
 
     intended = generate("painting", n_demos=1).intended
     trajectory = GeneralizedTrajectory.from_path(

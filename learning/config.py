@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from learning.features import parse_feature_groups
+from skillcell.learning.features import parse_feature_groups
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from learning._chain import (
+from skillcell.learning._chain import (
     ChainData,
     Topology,
     check_labels,
@@ -38,7 +38,7 @@ from learning._chain import (
     prepare_chain_data,
     split_balanced,
 )
-from learning._kernels import chain_expectations, chain_viterbi
+from skillcell.learning._kernels import chain_expectations, chain_viterbi
 
 __all__ = ["CurvatureMemory", "LinearChainCRF"]
 

@@ -14,8 +14,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import savgol_filter
 
-from learning.demonstration import Demonstration
-from learning.orientation import mean_quaternion, quaternion_conjugate, quaternion_multiply
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.orientation import (
+    mean_quaternion,
+    quaternion_conjugate,
+    quaternion_multiply,
+)
 
 FEATURE_GROUPS: dict[str, tuple[str, ...]] = {
     "pos": ("x", "y", "z"),

@@ -26,15 +26,15 @@ from scipy.interpolate import BSpline
 from scipy.linalg import eigh
 from scipy.optimize import minimize_scalar
 
-from learning.demonstration import Demonstration
-from learning.orientation import (
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.orientation import (
     align_signs,
     mean_quaternion,
     quaternion_multiply,
     relative_rotvec,
     rotvec_to_quaternion,
 )
-from learning.skill import GeneralizedTrajectory
+from skillcell.learning.skill import GeneralizedTrajectory
 
 # Smallest variance a group is credited with: the tracker's noise (0.5 mm, ~0.1°). Without it
 # a group where demos agree to the micrometre would pin the spline with an unbounded weight.

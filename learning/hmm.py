@@ -18,14 +18,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from learning._chain import (
+from skillcell.learning._chain import (
     ChainData,
     Topology,
     check_labels,
     feature_bounds,
     prepare_chain_data,
 )
-from learning._kernels import chain_expectations, chain_viterbi
+from skillcell.learning._kernels import chain_expectations, chain_viterbi
 
 __all__ = ["MultidimensionalHMM"]
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from learning.quantization import LBGQuantizer
+from skillcell.learning.quantization import LBGQuantizer
 
 
 @dataclass(frozen=True, eq=False)

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learning.crf import LinearChainCRF
-from learning.hmm import MultidimensionalHMM
+from skillcell.learning.crf import LinearChainCRF
+from skillcell.learning.hmm import MultidimensionalHMM
 
 __all__ = ["LeaveOneOutResult", "crf_leave_one_out", "hmm_leave_one_out"]
 

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learning import loo
-from learning.config import LearnConfig
-from learning.demonstration import Demonstration
-from learning.dtw import dtw, smooth_warp
-from learning.features import (
+from skillcell.learning import loo
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.dtw import dtw, smooth_warp
+from skillcell.learning.features import (
     FeatureNormalizer,
     add_context,
     feature_groups,
@@ -26,10 +26,10 @@ from learning.features import (
     parse_feature_groups,
     raw_features,
 )
-from learning.generalization import generalize
-from learning.keypoints import InitialKeyPoints, keypoints_from_labels
-from learning.quantization import FeatureQuantizer
-from learning.skill import FeatureSetScore, LearnReport, Skill
+from skillcell.learning.generalization import generalize
+from skillcell.learning.keypoints import InitialKeyPoints, keypoints_from_labels
+from skillcell.learning.quantization import FeatureQuantizer
+from skillcell.learning.skill import FeatureSetScore, LearnReport, Skill
 
 MIN_DEMOS = 3
 MIN_SAMPLES = 20

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from learning.demonstration import Demonstration
-from learning.orientation import quaternion_multiply, rotvec_to_quaternion
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.orientation import quaternion_multiply, rotvec_to_quaternion
 
 SAMPLE_RATE = 100.0  # Hz, the paper's tracker rate
 _TOOL_DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # 180° about x: the tool z axis along -z

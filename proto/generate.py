@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python -m proto.generate            # writes proto/*_pb2.py and proto/*_pb2.pyi
+    python -m skillcell.proto.generate            # writes proto/*_pb2.py and proto/*_pb2.pyi
 
 ``grpcio-tools`` (the ``dev`` extra) provides ``protoc``; the generated code imports with the
 protobuf runtime pinned in pyproject.toml. A test regenerates into a temporary folder and compares

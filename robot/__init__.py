@@ -1,4 +1,27 @@
 """The robot layer: model, limits, calibration, IK along a path, ruckig setpoints, preview.
 
-The service's entry is :func:`robot.plan.plan_motion`; see docs/robot.md.
+Pinocchio's model/data split (:meth:`RobotModel.new_data`), frame notation in names
+(``base_T_tracker``, ``flange_T_tcp``), and errors as values: :func:`plan_motion` returns a
+:class:`MotionPlan` or a :class:`PlanError`; :class:`SetpointStream` follows ruckig's per-cycle
+``update()`` shape. See docs/robot.md. No Zenoh here.
+
+Names load on first use (``lazy_loader``): the preview's web-server process imports no Pinocchio.
 """
+
+import lazy_loader as _lazy
+
+__getattr__, __dir__, __all__ = _lazy.attach(
+    __name__,
+    submod_attrs={
+        "calibration": ["CalibrationError", "CellCalibration", "Frame"],
+        "ik": ["IKOptions", "IKResult", "IKSolver"],
+        "limits": ["JointLimits", "LimitsError"],
+        "model": ["RobotModel", "RobotModelError", "RobotPreset"],
+        "otg": ["JointReference", "Phase", "Setpoint", "SetpointStream", "TimeScaleLimits"],
+        "path_ik": ["JointPath", "PathIKFailure", "PathIKOptions", "PathIKSolver"],
+        "plan": ["MotionPlan", "PlanError", "plan_motion"],
+        "preview": ["Preview", "PreviewError", "Workpiece"],
+        "resample": ["DensePath", "densify"],
+        "timing": ["Slowdown", "TimedReference", "TimingError", "time_parametrize"],
+    },
+)

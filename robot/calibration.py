@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from learning.skill import GeneralizedTrajectory
+from skillcell.learning.skill import GeneralizedTrajectory
 
 
 class CalibrationError(ValueError):

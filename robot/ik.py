@@ -16,8 +16,8 @@ import numba
 import numpy as np
 import pinocchio as pin
 
-from robot.limits import JointLimits
-from robot.model import RobotModel
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel
 
 Mode = Literal["6d", "5d"]
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from robot.model import RobotModel
+from skillcell.robot.model import RobotModel
 
 #: Safe default (acceleration rad/s², jerk rad/s³) per joint, per robot. Conservative fractions of
 #: what the arms can do: a painting or peening tool does not need the robot's full dynamics.

@@ -5,7 +5,7 @@ with ``app.listen(port)``, i.e. on all interfaces. This launcher runs the same b
 server bound to ``--host`` (default 127.0.0.1) and prints the same two lines meshcat's launcher
 prints (``zmq_url=...``, ``web_url=...``), so the preview can start it as a subprocess:
 
-    python -m robot.meshcat_server [--host 127.0.0.1] [--port 7000] [--zmq-port 6000]
+    python -m skillcell.robot.meshcat_server [--host 127.0.0.1] [--port 7000] [--zmq-port 6000]
 """
 
 from __future__ import annotations

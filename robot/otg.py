@@ -29,7 +29,7 @@ import numba
 import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError
 
-from robot.limits import JointLimits
+from skillcell.robot.limits import JointLimits
 
 
 class Phase(StrEnum):

@@ -14,7 +14,7 @@ import numba
 import numpy as np
 import pinocchio as pin
 
-from robot.ik import IKSolver, Mode
+from skillcell.robot.ik import IKSolver, Mode
 
 
 @dataclass(frozen=True)

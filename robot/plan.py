@@ -15,15 +15,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
 
-from learning.skill import GeneralizedTrajectory
-from robot.calibration import CellCalibration
-from robot.ik import IKOptions, IKSolver, Mode
-from robot.limits import JointLimits
-from robot.model import RobotModel
-from robot.otg import JointReference, SetpointStream, TimeScaleLimits
-from robot.path_ik import JointPath, PathIKFailure, PathIKOptions, PathIKSolver
-from robot.resample import densify
-from robot.timing import Slowdown, TimedReference, TimingError, time_parametrize
+from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.robot.calibration import CellCalibration
+from skillcell.robot.ik import IKOptions, IKSolver, Mode
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel
+from skillcell.robot.otg import JointReference, SetpointStream, TimeScaleLimits
+from skillcell.robot.path_ik import JointPath, PathIKFailure, PathIKOptions, PathIKSolver
+from skillcell.robot.resample import densify
+from skillcell.robot.timing import Slowdown, TimedReference, TimingError, time_parametrize
 
 MAX_SPEED_SCALE = 4.0
 #: IK converged to ~machine precision along a path: the time parametrization differentiates the

@@ -28,10 +28,10 @@ import pinocchio as pin
 from meshcat.animation import Animation
 from pinocchio.visualize import MeshcatVisualizer
 
-from learning.demonstration import Demonstration
-from learning.skill import GeneralizedTrajectory
-from robot.calibration import CellCalibration
-from robot.model import RobotModel
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.robot.calibration import CellCalibration
+from skillcell.robot.model import RobotModel
 
 TRAJECTORY_RED = 0xE0201B
 DEMO_BLUE = 0x4A78B5
@@ -272,7 +272,7 @@ class Preview:
 
 
 def _start_server(host: str, port: int | None) -> tuple[subprocess.Popen, str, str]:
-    args = [sys.executable, "-u", "-m", "robot.meshcat_server", "--host", host]
+    args = [sys.executable, "-u", "-m", "skillcell.robot.meshcat_server", "--host", host]
     if port is not None:
         args += ["--port", str(port)]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

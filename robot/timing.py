@@ -17,7 +17,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 from scipy.ndimage import minimum_filter1d, uniform_filter1d
 
-from robot.limits import JointLimits
+from skillcell.robot.limits import JointLimits
 
 
 @dataclass(frozen=True)

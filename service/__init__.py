@@ -1,0 +1,22 @@
+"""The Zenoh node of a robot cell: config, recorder, SQLite store, skill library, learner, executor.
+
+:func:`.config.load` reads the TOML (``skillcell config --default`` prints every section),
+:class:`Service` runs the node with its components in one Zenoh session, :class:`ServiceClient`
+asks it from another process, and :class:`Store` is the SQLite data folder. The command line is
+``skillcell`` (:mod:`.cli`, one module per command in :mod:`.commands`). docs/service.md has the
+key space.
+
+Names load on first use (``lazy_loader``), so a client command imports no learning code.
+"""
+
+import lazy_loader as _lazy
+
+__getattr__, __dir__, __all__ = _lazy.attach(
+    __name__,
+    submod_attrs={
+        "client": ["ClientError", "ServiceClient", "open_client"],
+        "config": ["Config", "ConfigError", "default_toml"],
+        "node": ["Service", "ServiceError", "StartupError"],
+        "store": ["NotFoundError", "Store", "StoreError"],
+    },
+)

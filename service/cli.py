@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from service import commands
+from skillcell.service import commands
 
 # Command name -> module in service/commands (each has ``register(subparsers)``).
 COMMAND_MODULES: dict[str, str] = {

@@ -12,12 +12,12 @@ from typing import TypeVar
 import zenoh
 from google.protobuf.message import Message
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from service import config as config_module
-from service.config import Config, ConfigError
-from service.zenoh_config import client_config
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service import config as config_module
+from skillcell.service.config import Config, ConfigError
+from skillcell.service.zenoh_config import client_config
 
 M = TypeVar("M", bound=Message)
 

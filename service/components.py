@@ -6,11 +6,11 @@ append ONE line here, e.g. ``COMPONENTS.append(Executor)`` after importing it.
 
 from __future__ import annotations
 
-from service.executor import Executor
-from service.learner import Learner
-from service.library import Library
-from service.node import ComponentFactory
-from service.recorder import Recorder
+from skillcell.service.executor import Executor
+from skillcell.service.learner import Learner
+from skillcell.service.library import Library
+from skillcell.service.node import ComponentFactory
+from skillcell.service.recorder import Recorder
 
 COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner]
 COMPONENTS.append(Executor)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from proto.keys import DEFAULT_CELL, ROOT, Keys, check_name
+from skillcell.proto.keys import DEFAULT_CELL, ROOT, Keys, check_name
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 

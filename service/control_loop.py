@@ -139,7 +139,7 @@ def realtime_zenoh_threads(priority: int) -> RealtimeSetup:
     the session, and again now and then: the runtime starts threads as links come up.
     ``priority`` 0 asks for normal scheduling: nothing changes.
     """
-    from service.cpu_reservation import threads_of
+    from skillcell.service.cpu_reservation import threads_of
 
     if priority <= 0:
         return RealtimeSetup("SCHED_OTHER")

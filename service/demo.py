@@ -24,10 +24,10 @@ from pathlib import Path
 
 import zenoh
 
-from proto import skillcell_pb2 as pb
-from service.client import ClientError, ServiceClient
-from service.config import Config, ZenohSection
-from service.zenoh_config import client_config, free_port
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import Config, ZenohSection
+from skillcell.service.zenoh_config import client_config, free_port
 
 EXECUTION_END = ("execution.finished", "execution.stopped", "execution.failed")
 
@@ -122,7 +122,7 @@ class Processes:
     def start(self, name: str, *args: str, capture: bool = False) -> subprocess.Popen:
         log = (self.log_dir / f"{name}.log").open("w")
         process = subprocess.Popen(
-            [sys.executable, "-m", "service.cli", *args],
+            [sys.executable, "-m", "skillcell.service.cli", *args],
             stdout=subprocess.PIPE if capture else log,
             stderr=log,
             text=True,

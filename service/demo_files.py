@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learning.demonstration import Demonstration, InvalidDemonstrationError
+from skillcell.learning.demonstration import Demonstration, InvalidDemonstrationError
 
 POSITION_COLUMNS = ("t", "x", "y", "z")
 ORIENTATION_COLUMNS = ("qx", "qy", "qz", "qw")

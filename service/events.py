@@ -9,8 +9,8 @@ from collections.abc import Mapping
 
 import zenoh
 
-from proto import codec
-from proto import skillcell_pb2 as pb
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
 
 Level = pb.Event.Level
 

@@ -32,11 +32,11 @@ from typing import Any
 
 import numpy as np
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from service.config import Config, ZenohSection
-from service.robot_feedback import FeedbackMonitor, JointFeedback, RobotFeedback
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.config import Config, ZenohSection
+from skillcell.service.robot_feedback import FeedbackMonitor, JointFeedback, RobotFeedback
 
 log = logging.getLogger("skillcell")
 
@@ -149,9 +149,9 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
 
     import zenoh
 
-    from robot.otg import warm_up
-    from service.control_loop import enter_realtime
-    from service.zenoh_config import worker_config
+    from skillcell.robot.otg import warm_up
+    from skillcell.service.control_loop import enter_realtime
+    from skillcell.service.zenoh_config import worker_config
 
     # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.
     scheduler = enter_realtime(settings.realtime_priority).label
@@ -185,8 +185,8 @@ class MotionRun:
     def __init__(
         self, execution_id: int, spec: StreamSpec, start: JointFeedback, settings: ControlSettings
     ) -> None:
-        from robot.otg import SetpointStream
-        from service.control_loop import PacedLoop
+        from skillcell.robot.otg import SetpointStream
+        from skillcell.service.control_loop import PacedLoop
 
         self.execution_id = execution_id
         self.limits = spec.limits
@@ -526,7 +526,7 @@ def load_calibration(config: Config, calibration_type):
 def executor_limits(robot, config: Config):
     """The limits setpoints are planned and streamed with: the robot's limits scaled down by
     the config's ``[limits]`` (never above the robot's, so the driver's check holds)."""
-    from robot.limits import JointLimits
+    from skillcell.robot.limits import JointLimits
 
     hard = JointLimits.for_robot(robot)
     section = config.limits
@@ -574,7 +574,7 @@ class PlannedExecution:
 
 def plan_execution(trajectory, robot, calibration, limits, q_start, speed_scale, rate_hz):
     """``robot.plan.plan_motion`` from ``q_start``: PlannedExecution or PlanFailure."""
-    from robot.plan import PlanError, plan_motion
+    from skillcell.robot.plan import PlanError, plan_motion
 
     plan = plan_motion(
         trajectory,
@@ -627,7 +627,7 @@ def stop_duration(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, limits) -> flo
 def open_preview(robot, config: Config, events):
     """The meshcat preview from robot/ (bound to the configured host), or None without it."""
     try:
-        from robot.preview import Preview
+        from skillcell.robot.preview import Preview
     except ImportError:
         events.warning(
             SOURCE,
@@ -730,8 +730,8 @@ class Executor:
     # --- life cycle -----------------------------------------------------------------------
 
     def start(self, ctx) -> None:
-        from robot.calibration import CellCalibration
-        from robot.model import RobotModel
+        from skillcell.robot.calibration import CellCalibration
+        from skillcell.robot.model import RobotModel
 
         self._ctx = ctx
         config: Config = ctx.config
@@ -816,8 +816,8 @@ class Executor:
         return reply
 
     def _on_execute(self, request):
-        from service.node import bad_request
-        from service.store import NotFoundError
+        from skillcell.service.node import bad_request
+        from skillcell.service.store import NotFoundError
 
         ctx = self._ctx
         skill = ctx.keys.skill_of_key(request.key, "execute")

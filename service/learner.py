@@ -24,14 +24,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from proto import skillcell_pb2 as pb
-from service.cpu_reservation import set_affinity
-from service.library import report_message
-from service.node import ServiceError, bad_request
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.cpu_reservation import set_affinity
+from skillcell.service.library import report_message
+from skillcell.service.node import ServiceError, bad_request
 
 if TYPE_CHECKING:
-    from learning.config import LearnConfig
-    from service.node import Request, ServiceContext
+    from skillcell.learning.config import LearnConfig
+    from skillcell.service.node import Request, ServiceContext
 
 # ------------------------------------------------------------------------------------ worker
 
@@ -158,8 +158,8 @@ def learn_worker(
     if parent_pid is not None:
         exit_with_parent(parent_pid)
     try:
-        from learning.pipeline import learn_skill
-        from service.store import Store
+        from skillcell.learning.pipeline import learn_skill
+        from skillcell.service.store import Store
 
         store = Store(db_path)
         try:
@@ -199,7 +199,7 @@ def parse_options(options: dict[str, str]) -> dict[str, Any]:
 
 def build_learn_config(task: str, features: str, options: dict[str, str]) -> LearnConfig:
     """The LearnConfig for a request; ServiceError BAD_REQUEST if it is not valid."""
-    from learning.config import LearnConfig
+    from skillcell.learning.config import LearnConfig
 
     changes = parse_options(options)
     known = {f.name for f in dataclasses.fields(LearnConfig)}
@@ -242,7 +242,7 @@ class Learner:
     def start(self, ctx: ServiceContext) -> None:
         # Import the learning stack (numba; seconds on a cold cache) now, never inside a query
         # callback: the first learn request used to stall a Zenoh callback thread for ~6 s.
-        from learning.pipeline import MIN_DEMOS
+        from skillcell.learning.pipeline import MIN_DEMOS
 
         self._min_demos = MIN_DEMOS
         self._ctx = ctx

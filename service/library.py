@@ -15,15 +15,15 @@ from typing import TYPE_CHECKING
 
 from google.protobuf import json_format
 
-from proto import skillcell_pb2 as pb
-from proto.keys import PARAM_ALL_VERSIONS, PARAM_DELETE, PARAM_STATE, PARAM_TRAJECTORY
-from proto.keys import PARAM_VERSION as PARAM_VER
-from service.node import ServiceError, bad_request, not_found
-from service.store import DEMO_STATES, DemoRecord, NotFoundError, SkillRecord, Store
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import PARAM_ALL_VERSIONS, PARAM_DELETE, PARAM_STATE, PARAM_TRAJECTORY
+from skillcell.proto.keys import PARAM_VERSION as PARAM_VER
+from skillcell.service.node import ServiceError, bad_request, not_found
+from skillcell.service.store import DEMO_STATES, DemoRecord, NotFoundError, SkillRecord, Store
 
 if TYPE_CHECKING:
-    from learning.skill import GeneralizedTrajectory
-    from service.node import Request, ServiceContext
+    from skillcell.learning.skill import GeneralizedTrajectory
+    from skillcell.service.node import Request, ServiceContext
 
 _STATE_ENUM = {
     "recording": pb.RECORDING,

@@ -38,15 +38,15 @@ from typing import Any, Protocol, TypeVar, runtime_checkable
 import zenoh
 from google.protobuf.message import Message
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from service.config import Config
-from service.control_loop import realtime_zenoh_threads
-from service.cpu_reservation import CpuReservation
-from service.events import EventPublisher
-from service.store import Store
-from service.zenoh_config import endpoints_of, service_config
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.config import Config
+from skillcell.service.control_loop import realtime_zenoh_threads
+from skillcell.service.cpu_reservation import CpuReservation
+from skillcell.service.events import EventPublisher
+from skillcell.service.store import Store
+from skillcell.service.zenoh_config import endpoints_of, service_config
 
 log = logging.getLogger("skillcell")
 
@@ -432,7 +432,7 @@ class Service:
     def _start_components(self, ctx: ServiceContext) -> None:
         factories = self._factories
         if factories is None:
-            from service.components import COMPONENTS
+            from skillcell.service.components import COMPONENTS
 
             factories = list(COMPONENTS)
         for factory in factories:

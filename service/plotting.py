@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from learning.demonstration import Demonstration
-from learning.skill import Skill
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.skill import Skill
 
 
 def plot_skill(

@@ -27,18 +27,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import zenoh
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import InvalidNameError, check_name, check_skill_name
-from service import tracker_batch as tb
-from service.config import RecorderSection
-from service.events import RateLimiter
-from service.library import demo_message
-from service.node import ServiceError, bad_request
-from service.store import SampleBatch, SampleBlock, Store
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import InvalidNameError, check_name, check_skill_name
+from skillcell.service import tracker_batch as tb
+from skillcell.service.config import RecorderSection
+from skillcell.service.events import RateLimiter
+from skillcell.service.library import demo_message
+from skillcell.service.node import ServiceError, bad_request
+from skillcell.service.store import SampleBatch, SampleBlock, Store
 
 if TYPE_CHECKING:
-    from service.node import Request, ServiceContext
+    from skillcell.service.node import Request, ServiceContext
 
 MAX_GAPS_LISTED = 50
 FIFO_CAPACITY = 1 << 16

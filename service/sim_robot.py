@@ -18,12 +18,12 @@ import numpy as np
 import zenoh
 from google.protobuf.message import DecodeError
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from robot.limits import JointLimits
-from service.control_loop import PacedLoop
-from service.events import EventPublisher, RateLimiter
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.robot.limits import JointLimits
+from skillcell.service.control_loop import PacedLoop
+from skillcell.service.events import EventPublisher, RateLimiter
 
 QUANTITIES = ("position", "velocity", "acceleration", "jerk")
 

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import zenoh
 
-from learning.demonstration import Demonstration
-from proto import codec
-from proto import skillcell_pb2 as pb
-from service.client import ServiceClient
+from skillcell.learning.demonstration import Demonstration
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import ServiceClient
 
 # Wall-clock slice in which due samples are published together (sleep granularity).
 PACING_SLICE_S = 0.005

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from learning.demonstration import Demonstration
-from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 
 DEMO_STATES = ("recording", "complete", "incomplete", "discarded")
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import zenoh
 
-from service.config import ConfigError, ZenohSection
+from skillcell.service.config import ConfigError, ZenohSection
 
 
 def _insert(conf: zenoh.Config, key: str, value: object) -> None:

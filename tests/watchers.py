@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from proto import skillcell_pb2 as pb
+from skillcell.proto import skillcell_pb2 as pb
 
 
 @dataclass

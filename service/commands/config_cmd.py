@@ -7,8 +7,8 @@ import dataclasses
 import json
 import sys
 
-from service import config as config_module
-from service.config import ConfigError
+from skillcell.service import config as config_module
+from skillcell.service.config import ConfigError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from service.demo import DemoError, DemoOptions, format_summary, run_demo, summary_json
+from skillcell.service.demo import DemoError, DemoOptions, format_summary, run_demo, summary_json
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -8,9 +8,9 @@ import threading
 
 import zenoh
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from service.client import add_client_arguments, open_client, run_client_command
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import add_client_arguments, open_client, run_client_command
 
 END_KINDS = ("execution.finished", "execution.stopped", "execution.failed")
 PLANNING_TIMEOUT_S = 30.0

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from learning.config import LearnConfig
-from learning.pipeline import Progress, learn_skill
-from learning.skill import Skill
-from service.demo_files import DemoFileError, load_demo_folder
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.pipeline import Progress, learn_skill
+from skillcell.learning.skill import Skill
+from skillcell.service.demo_files import DemoFileError, load_demo_folder
 
 OUTPUT_SUFFIXES = (".npz", ".json")
 
@@ -68,7 +68,7 @@ def handle(args: argparse.Namespace) -> int:
     summary = report_dict(skill)
     summary["out"] = str(out)
     if args.plot:
-        from service.plotting import plot_skill
+        from skillcell.service.plotting import plot_skill
 
         plot_skill(demos, skill, Path(args.plot), title=f"{Path(args.folder).name}")
         summary["plot"] = args.plot

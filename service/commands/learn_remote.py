@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from proto import skillcell_pb2 as pb
-from service.client import (
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import (
     LEARN_TIMEOUT_S,
     add_client_arguments,
     open_client,

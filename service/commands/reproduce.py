@@ -15,10 +15,10 @@ import sys
 import time
 from collections.abc import Callable
 
-from learning.config import LearnConfig
-from learning.dtw import aligned_rms
-from learning.pipeline import Progress, learn_skill
-from learning.synthetic import generate, task_names
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.dtw import aligned_rms
+from skillcell.learning.pipeline import Progress, learn_skill
+from skillcell.learning.synthetic import generate, task_names
 
 TABLE_ROWS = {
     "painting": ("pos", "vel", "pos,vel"),
@@ -89,7 +89,7 @@ def handle(args: argparse.Namespace) -> int:
             }
         )
     if args.plot and skill is not None:
-        from service.plotting import plot_skill
+        from skillcell.service.plotting import plot_skill
 
         plot_skill(
             synthetic.demos,

@@ -6,10 +6,10 @@ import argparse
 import logging
 import sys
 
-from service import config as config_module
-from service.config import ConfigError
-from service.node import Service, StartupError
-from service.store import StoreError
+from skillcell.service import config as config_module
+from skillcell.service.config import ConfigError
+from skillcell.service.node import Service, StartupError
+from skillcell.service.store import StoreError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -12,12 +12,12 @@ import threading
 import numpy as np
 import zenoh
 
-from robot.limits import JointLimits
-from robot.model import RobotModel, RobotModelError
-from service.client import add_client_arguments, load_client_config
-from service.control_loop import enter_realtime
-from service.sim_robot import SimRobotCore, run_sim_robot
-from service.zenoh_config import client_config
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel, RobotModelError
+from skillcell.service.client import add_client_arguments, load_client_config
+from skillcell.service.control_loop import enter_realtime
+from skillcell.service.sim_robot import SimRobotCore, run_sim_robot
+from skillcell.service.zenoh_config import client_config
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

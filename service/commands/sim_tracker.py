@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from proto import codec
-from service import sim_tracker
-from service.client import add_client_arguments, open_client, run_client_command
+from skillcell.proto import codec
+from skillcell.service import sim_tracker
+from skillcell.service.client import add_client_arguments, open_client, run_client_command
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -27,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from learning.synthetic import generate
+    from skillcell.learning.synthetic import generate
 
     if args.speed <= 0:
         raise ValueError("--speed must be positive")

@@ -5,8 +5,13 @@ from __future__ import annotations
 import argparse
 import time
 
-from proto import skillcell_pb2 as pb
-from service.client import add_client_arguments, open_client, print_json, run_client_command
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import (
+    add_client_arguments,
+    open_client,
+    print_json,
+    run_client_command,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

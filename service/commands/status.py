@@ -5,7 +5,12 @@ from __future__ import annotations
 import argparse
 import time
 
-from service.client import add_client_arguments, open_client, print_json, run_client_command
+from skillcell.service.client import (
+    add_client_arguments,
+    open_client,
+    print_json,
+    run_client_command,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from service.client import add_client_arguments, open_client, run_client_command
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import add_client_arguments, open_client, run_client_command
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

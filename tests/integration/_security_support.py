@@ -207,7 +207,7 @@ def serve_probe(started: list[Probe], config: Path, queryables: list[str]) -> Pr
 
 def skillcell(*args: str) -> list[str]:
     """argv of a skillcell command run by this interpreter."""
-    return [sys.executable, "-m", "service.cli", *args]
+    return [sys.executable, "-m", "skillcell.service.cli", *args]
 
 
 def stop(process: subprocess.Popen, timeout: float = 10.0) -> None:

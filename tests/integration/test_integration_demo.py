@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from service.store import Store
+from skillcell.service.store import Store
 
 pytestmark = pytest.mark.integration
 
@@ -22,7 +22,7 @@ RATE_HZ = 500.0  # the default control rate
 
 def test_demo_records_learns_executes_and_leaves_nothing_running(tmp_path):
     data = tmp_path / "data"
-    command = [sys.executable, "-m", "service.cli", "demo", "--no-browser", "--json"]
+    command = [sys.executable, "-m", "skillcell.service.cli", "demo", "--no-browser", "--json"]
     command += ["--preview-seconds", "0", "--demos", "5", "--speed", "20", "--data", str(data)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=400)
     assert done.returncode == 0, done.stderr[-2000:]

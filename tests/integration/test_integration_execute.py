@@ -17,19 +17,19 @@ import numpy as np
 import pytest
 import zenoh
 
-from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-from learning.synthetic import generate
-from proto import skillcell_pb2 as pb
-from robot.limits import JointLimits
-from robot.model import RobotModel
 from scheduling import fifo_allowed, thread_policies
-from service.client import ClientError, ServiceClient
-from service.config import ZenohSection, load
-from service.control_loop import ZENOH_THREAD_NAME
-from service.demo import stop_process
-from service.sim_robot import SetpointLimitChecker
-from service.store import Store
-from service.zenoh_config import client_config, free_port
+from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.learning.synthetic import generate
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import ZenohSection, load
+from skillcell.service.control_loop import ZENOH_THREAD_NAME
+from skillcell.service.demo import stop_process
+from skillcell.service.sim_robot import SetpointLimitChecker
+from skillcell.service.store import Store
+from skillcell.service.zenoh_config import client_config, free_port
 from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration
@@ -46,7 +46,7 @@ def store_skill(store: Store, name: str, n_samples: int, offset=(0.0, 0.0, 0.0))
 
 def start(args: list[str], log: Path, capture: bool = False) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "service.cli", *args],
+        [sys.executable, "-m", "skillcell.service.cli", *args],
         stdout=subprocess.PIPE if capture else log.open("w"),
         stderr=log.open("a"),
         text=True,

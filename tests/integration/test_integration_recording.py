@@ -19,12 +19,12 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from service.client import ClientError, ServiceClient
-from service.config import Config
-from service.zenoh_config import client_config, free_port
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import Config
+from skillcell.service.zenoh_config import client_config, free_port
 
 pytestmark = pytest.mark.integration
 
@@ -33,7 +33,7 @@ LEARN_OPTIONS = ["--option", "run_hmm=false", "--option", "crf_max_iter=20"]
 
 
 def skillcell(*args: str) -> list[str]:
-    return [sys.executable, "-m", "service.cli", *args]
+    return [sys.executable, "-m", "skillcell.service.cli", *args]
 
 
 class Processes:

@@ -26,8 +26,8 @@ from _security_support import (
 )
 from _security_support import talker as talker_argv
 
-from proto.keys import Keys
-from service.zenoh_config import free_port
+from skillcell.proto.keys import Keys
+from skillcell.service.zenoh_config import free_port
 
 pytestmark = pytest.mark.integration
 

@@ -28,15 +28,15 @@ from _security_support import (
     wait_for_line,
 )
 
-from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-from learning.synthetic import generate
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from robot.model import RobotModel
-from service.client import ServiceClient
-from service.config import load
-from service.store import Store
-from service.zenoh_config import client_config, free_port
+from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.learning.synthetic import generate
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.robot.model import RobotModel
+from skillcell.service.client import ServiceClient
+from skillcell.service.config import load
+from skillcell.service.store import Store
+from skillcell.service.zenoh_config import client_config, free_port
 from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration

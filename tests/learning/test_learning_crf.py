@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from learning.crf import LinearChainCRF
-from learning.hmm import MultidimensionalHMM
+from skillcell.learning.crf import LinearChainCRF
+from skillcell.learning.hmm import MultidimensionalHMM
 
 
 def chain_problem(n_states, n_symbols, lengths, seed, *, max_jump=2, sharpness=3.0):
@@ -249,7 +249,7 @@ def test_threads_and_warm_start_reach_the_same_optimum():
     emp = threaded.empirical_counts(data, layout).sum(axis=0)
     from concurrent.futures import ThreadPoolExecutor
 
-    from learning._chain import split_balanced
+    from skillcell.learning._chain import split_balanced
 
     ids = np.arange(4)
     with ThreadPoolExecutor(2) as pool:

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from learning.dtw import dtw, smooth_warp
+from skillcell.learning.dtw import dtw, smooth_warp
 
 
 def warped_pair(n_ref=400, n_query=300):
@@ -69,7 +69,7 @@ def test_bad_input():
 
 
 def test_aligned_rms_ignores_timing_and_measures_offset():
-    from learning.dtw import aligned_rms
+    from skillcell.learning.dtw import aligned_rms
 
     # Dense sequences, so the sampling adds little to the distance.
     _, reference, _, _, query = warped_pair(n_ref=2000, n_query=1500)

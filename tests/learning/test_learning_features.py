@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from learning.demonstration import Demonstration
-from learning.features import (
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.features import (
     FeatureNormalizer,
     add_context,
     parse_feature_groups,
@@ -10,7 +10,7 @@ from learning.features import (
     tool_twist,
     velocities,
 )
-from learning.orientation import rotvec_to_quaternion
+from skillcell.learning.orientation import rotvec_to_quaternion
 
 
 def test_velocity_of_a_noisy_line_is_close_to_the_true_speed():
@@ -80,7 +80,7 @@ def test_twist_is_the_angle_about_the_tool_axis_only():
     twist = np.deg2rad(np.linspace(-10, 10, 21))
     swing = np.deg2rad(15.0)
     # Any swing about x, then the twist about the tool's own z.
-    from learning.orientation import quaternion_multiply
+    from skillcell.learning.orientation import quaternion_multiply
 
     q = quaternion_multiply(
         rotvec_to_quaternion(np.tile([swing, 0.0, 0.0], (21, 1))),

@@ -1,9 +1,14 @@
 import numpy as np
 
-from learning.demonstration import Demonstration
-from learning.dtw import aligned_rms
-from learning.generalization import anchor_points, at_rest, generalize, weighted_smoothing_spline
-from learning.orientation import quaternion_to_rotvec, rotvec_to_quaternion
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.dtw import aligned_rms
+from skillcell.learning.generalization import (
+    anchor_points,
+    at_rest,
+    generalize,
+    weighted_smoothing_spline,
+)
+from skillcell.learning.orientation import quaternion_to_rotvec, rotvec_to_quaternion
 
 
 def test_anchor_points_place_keypoints_at_every_stride():
@@ -145,7 +150,7 @@ def test_ends_of_demos_cut_mid_motion_are_left_free():
 
 
 def test_a_trajectory_from_a_path_keeps_it_and_has_its_ends_as_key_points():
-    from learning.skill import GeneralizedTrajectory
+    from skillcell.learning.skill import GeneralizedTrajectory
 
     times = [0.5, 0.6, 0.7]
     positions = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 2.0, 0.0]]

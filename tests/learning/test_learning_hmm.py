@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from learning.hmm import MultidimensionalHMM
+from skillcell.learning.hmm import MultidimensionalHMM
 
 
 def true_model(n_states=5, n_symbols=(6, 4), seed=0, stay=0.8):
@@ -177,9 +177,9 @@ def test_expected_counts_stay_finite_when_the_scaled_beta_sum_underflows():
     """Peening pos,vel,orient: demo 2 under a model initialized from demo 0 has a finite log Z
     but drove the scaled backward pass's beta sum to ~0, so 1 / sum overflowed into nan counts
     (then "probability zero" in Baum–Welch). The exact log-space fallback must take over."""
-    from learning.config import LearnConfig
-    from learning.pipeline import prepare
-    from learning.synthetic import generate
+    from skillcell.learning.config import LearnConfig
+    from skillcell.learning.pipeline import prepare
+    from skillcell.learning.synthetic import generate
 
     data = prepare(
         generate("peening").demos, LearnConfig.for_task("peening", features="pos,vel,orient")

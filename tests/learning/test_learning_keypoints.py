@@ -1,6 +1,6 @@
 import numpy as np
 
-from learning.keypoints import (
+from skillcell.learning.keypoints import (
     InitialKeyPoints,
     TransitionEvents,
     common_events,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learning import loo
-from learning.crf import LinearChainCRF
-from learning.hmm import MultidimensionalHMM
+from skillcell.learning import loo
+from skillcell.learning.crf import LinearChainCRF
+from skillcell.learning.hmm import MultidimensionalHMM
 
 
 def problem(n_demos=5, n_states=6, seed=0):

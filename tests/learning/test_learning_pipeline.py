@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from learning.config import LearnConfig
-from learning.demonstration import Demonstration
-from learning.dtw import aligned_rms
-from learning.pipeline import Progress, learn_skill, prepare
-from learning.synthetic import generate
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.dtw import aligned_rms
+from skillcell.learning.pipeline import Progress, learn_skill, prepare
+from skillcell.learning.synthetic import generate
 
 N_SAMPLES = 600  # the first ~5 strokes of each peening demo: a small but real problem
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from learning.quantization import FeatureQuantizer, LBGQuantizer
+from skillcell.learning.quantization import FeatureQuantizer, LBGQuantizer
 
 
 def test_lbg_is_deterministic():

@@ -3,7 +3,7 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from learning.synthetic import generate
+from skillcell.learning.synthetic import generate
 
 PAPER_LENGTHS = {"painting": (14, 1393, 2073), "peening": (7, 2438, 2655)}
 

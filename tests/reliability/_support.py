@@ -37,13 +37,13 @@ from google.protobuf.message import Message
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from service.client import ClientError, ServiceClient
-from service.config import Config, ZenohSection
-from service.node import ComponentFactory, Service, ServiceContext
-from service.zenoh_config import client_config, free_port
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import Config, ZenohSection
+from skillcell.service.node import ComponentFactory, Service, ServiceContext
+from skillcell.service.zenoh_config import client_config, free_port
 from watchers import EventLog
 
 PROFILE = os.environ.get("SKILLCELL_HYPOTHESIS", "ci")
@@ -340,7 +340,7 @@ class InProcessService:
 
 
 def skillcell_argv(*args: str) -> list[str]:
-    return [sys.executable, "-m", "service.cli", *args]
+    return [sys.executable, "-m", "skillcell.service.cli", *args]
 
 
 def children_of(pid: int) -> list[int]:
@@ -501,7 +501,7 @@ def small_skill(n: int = 40, scale: float = 1.0):
     """A short stored-skill stand-in (a real GeneralizedTrajectory and LearnReport)."""
     import numpy as np
 
-    from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+    from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 
     times = np.linspace(0.0, 2.0, n)
     positions = scale * np.column_stack([times, np.sin(times), np.zeros(n)])
@@ -519,7 +519,7 @@ def small_skill(n: int = 40, scale: float = 1.0):
 
 def seed_store(path: Path, skill: str = "paint", n_complete: int = 2) -> dict[str, list[int]]:
     """Skills (two versions) and demos (complete and incomplete) written through the Store."""
-    from service.store import SampleBatch, Store
+    from skillcell.service.store import SampleBatch, Store
 
     store = Store(path)
     try:
@@ -568,9 +568,9 @@ def demo_digest(db: Path, demo_id: int) -> tuple[str, int, str]:
 def seed_crash_store(db: Path) -> None:
     """Four short painting demos of skill "paint" (learnable) and a short skill "move"."""
 
-    from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-    from learning.synthetic import generate
-    from service.store import SampleBatch, Store
+    from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+    from skillcell.learning.synthetic import generate
+    from skillcell.service.store import SampleBatch, Store
 
     store = Store(db)
     try:

@@ -17,8 +17,8 @@ from google.protobuf.message import Message
 from hypothesis import given
 from hypothesis import strategies as st
 
-from proto import codec
-from proto import skillcell_pb2 as pb
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
 
 MESSAGE_TYPES: list[type[Message]] = sorted(
     (getattr(pb, name) for name in pb.DESCRIPTOR.message_types_by_name),

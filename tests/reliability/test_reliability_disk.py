@@ -24,11 +24,11 @@ from _support import (
     skillcell_argv,
 )
 
-from proto import skillcell_pb2 as pb
-from service.client import ClientError
-from service.learner import Learner
-from service.library import Library
-from service.recorder import Recorder
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import ClientError
+from skillcell.service.learner import Learner
+from skillcell.service.library import Library
+from skillcell.service.recorder import Recorder
 
 pytestmark = [
     pytest.mark.integration,

@@ -19,15 +19,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from learning.config import LearnConfig
-from learning.crf import LinearChainCRF
-from learning.demonstration import Demonstration, InvalidDemonstrationError
-from learning.dtw import dtw
-from learning.hmm import MultidimensionalHMM
-from learning.pipeline import learn_skill
-from learning.quantization import LBGQuantizer
-from learning.skill import Skill
-from learning.synthetic import generate
+from skillcell.learning.config import LearnConfig
+from skillcell.learning.crf import LinearChainCRF
+from skillcell.learning.demonstration import Demonstration, InvalidDemonstrationError
+from skillcell.learning.dtw import dtw
+from skillcell.learning.hmm import MultidimensionalHMM
+from skillcell.learning.pipeline import learn_skill
+from skillcell.learning.quantization import LBGQuantizer
+from skillcell.learning.skill import Skill
+from skillcell.learning.synthetic import generate
 
 # Small models: the point is the input, not the accuracy.
 CONFIG = LearnConfig.for_task(

@@ -33,13 +33,13 @@ from google.protobuf.message import Message
 from hypothesis import given
 from hypothesis import strategies as st
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from service.executor import Executor
-from service.learner import Learner
-from service.library import Library
-from service.recorder import Recorder
-from service.store import DEMO_STATES
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.executor import Executor
+from skillcell.service.learner import Learner
+from skillcell.service.library import Library
+from skillcell.service.recorder import Recorder
+from skillcell.service.store import DEMO_STATES
 
 pytestmark = pytest.mark.integration
 

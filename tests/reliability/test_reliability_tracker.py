@@ -21,10 +21,10 @@ from _support import PROPERTY_SETTINGS, InProcessService, loopback_config, repor
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from proto import skillcell_pb2 as pb
-from service.learner import Learner
-from service.library import Library
-from service.recorder import Recorder
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.learner import Learner
+from skillcell.service.library import Library
+from skillcell.service.recorder import Recorder
 
 pytestmark = pytest.mark.integration
 

@@ -8,9 +8,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from robot.ik import IKSolver
-from robot.limits import JointLimits
-from robot.model import RobotModel, RobotModelError
+from skillcell.robot.ik import IKSolver
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel, RobotModelError
 
 
 @pytest.fixture(scope="module")

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from learning.skill import GeneralizedTrajectory
-from learning.synthetic import generate
-from robot.calibration import CellCalibration
-from robot.limits import JointLimits
-from robot.model import RobotModel
-from robot.otg import Phase, SetpointStream
-from robot.plan import MotionPlan, PlanError, plan_motion
+from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.learning.synthetic import generate
+from skillcell.robot.calibration import CellCalibration
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel
+from skillcell.robot.otg import Phase, SetpointStream
+from skillcell.robot.plan import MotionPlan, PlanError, plan_motion
 
 
 def _trajectory(n: int | None = None) -> GeneralizedTrajectory:

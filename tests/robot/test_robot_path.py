@@ -8,14 +8,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from learning.skill import GeneralizedTrajectory
-from learning.synthetic import generate
-from robot.calibration import CellCalibration, Frame
-from robot.ik import IKSolver
-from robot.limits import JointLimits
-from robot.model import RobotModel
-from robot.path_ik import JointPath, PathIKFailure, PathIKOptions, PathIKSolver
-from robot.plan import MotionPlan, PlanError, plan_motion
+from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.learning.synthetic import generate
+from skillcell.robot.calibration import CellCalibration, Frame
+from skillcell.robot.ik import IKSolver
+from skillcell.robot.limits import JointLimits
+from skillcell.robot.model import RobotModel
+from skillcell.robot.path_ik import JointPath, PathIKFailure, PathIKOptions, PathIKSolver
+from skillcell.robot.plan import MotionPlan, PlanError, plan_motion
 
 
 @pytest.fixture(scope="module")

@@ -11,10 +11,10 @@ import pytest
 from PIL import Image
 from playwright.sync_api import sync_playwright
 
-from learning.skill import GeneralizedTrajectory
-from learning.synthetic import generate
-from robot.model import RobotModel
-from robot.preview import Preview
+from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.learning.synthetic import generate
+from skillcell.robot.model import RobotModel
+from skillcell.robot.preview import Preview
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = [

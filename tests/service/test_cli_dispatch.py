@@ -5,7 +5,7 @@ import pkgutil
 
 import pytest
 
-from service import cli, commands
+from skillcell.service import cli, commands
 
 
 def test_every_command_module_is_in_the_table():

@@ -3,10 +3,10 @@ import json
 import numpy as np
 import pytest
 
-from learning.demonstration import Demonstration
-from learning.synthetic import generate
-from service.cli import main
-from service.demo_files import save_demo_file
+from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.synthetic import generate
+from skillcell.service.cli import main
+from skillcell.service.demo_files import save_demo_file
 
 N_SAMPLES = 600
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from service.control_loop import PacedLoop
+from skillcell.service.control_loop import PacedLoop
 
 
 class FakeTime:

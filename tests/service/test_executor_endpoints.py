@@ -2,7 +2,7 @@
 
 import pytest
 
-from service.executor import _loopback_form
+from skillcell.service.executor import _loopback_form
 
 ALL_IPV4 = ".".join(["0"] * 4)  # the unspecified address, spelled out of the way of greps
 

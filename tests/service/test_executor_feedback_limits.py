@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot.limits import JointLimits
-from service.robot_feedback import FeedbackMonitor, JointFeedback
-from service.sim_robot import SetpointLimitChecker
+from skillcell.robot.limits import JointLimits
+from skillcell.service.robot_feedback import FeedbackMonitor, JointFeedback
+from skillcell.service.sim_robot import SetpointLimitChecker
 
 
 def feedback(q, at, qd=None):
@@ -112,7 +112,7 @@ def test_time_going_back_starts_a_new_stream_instead_of_a_false_violation():
 
 
 def make_core(**kwargs):
-    from service.sim_robot import SimRobotCore
+    from skillcell.service.sim_robot import SimRobotCore
 
     return SimRobotCore(LIMITS, np.zeros(2), 0.002, **kwargs)
 

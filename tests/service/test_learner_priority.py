@@ -9,8 +9,8 @@ import threading
 
 import pytest
 
-from service.config import ConfigError, load
-from service.learner import lower_priority, start_lowered
+from skillcell.service.config import ConfigError, load
+from skillcell.service.learner import lower_priority, start_lowered
 
 
 def _report(out) -> None:

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import zenoh
 
-from proto import skillcell_pb2 as pb
-from service.config import ZenohSection
-from service.executor import decode_joint_state
-from service.robot_feedback import FeedbackMonitor, RobotFeedback
-from service.zenoh_config import free_port, service_config
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.config import ZenohSection
+from skillcell.service.executor import decode_joint_state
+from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback
+from skillcell.service.zenoh_config import free_port, service_config
 
 KEY = "test/feedback/robot/state"
 

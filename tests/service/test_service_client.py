@@ -13,12 +13,12 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from proto.keys import Keys
-from service.client import NO_QUERYABLE, TIMED_OUT, ClientError, ServiceClient
-from service.config import ZenohSection
-from service.zenoh_config import client_config, free_port, service_config
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.client import NO_QUERYABLE, TIMED_OUT, ClientError, ServiceClient
+from skillcell.service.config import ZenohSection
+from skillcell.service.zenoh_config import client_config, free_port, service_config
 
 
 @pytest.fixture

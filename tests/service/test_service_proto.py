@@ -6,9 +6,9 @@ import importlib
 
 import pytest
 
-from proto import codec, generate
-from proto import skillcell_pb2 as pb
-from proto.keys import InvalidNameError, Keys
+from skillcell.proto import codec, generate
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import InvalidNameError, Keys
 
 
 def test_generated_code_matches_the_schema(tmp_path):
@@ -17,7 +17,7 @@ def test_generated_code_matches_the_schema(tmp_path):
     for path in written:
         committed = generate.PROTO_DIR / path.name
         assert committed.read_bytes() == path.read_bytes(), (
-            f"{committed.name} is stale: run `python -m proto.generate`"
+            f"{committed.name} is stale: run `python -m skillcell.proto.generate`"
         )
 
 

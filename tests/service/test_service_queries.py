@@ -16,16 +16,16 @@ import numpy as np
 import pytest
 import zenoh
 
-from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-from proto import codec
-from proto import skillcell_pb2 as pb
-from service.client import ClientError, ServiceClient
-from service.config import Config
-from service.learner import Learner
-from service.library import Library
-from service.node import Service, ServiceContext
-from service.recorder import Recorder
-from service.zenoh_config import client_config, free_port
+from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import Config
+from skillcell.service.learner import Learner
+from skillcell.service.library import Library
+from skillcell.service.node import Service, ServiceContext
+from skillcell.service.recorder import Recorder
+from skillcell.service.zenoh_config import client_config, free_port
 
 
 class Running:
@@ -272,7 +272,7 @@ def test_status_reports_recordings_and_components(running: Running):
 
 
 def test_listen_on_an_occupied_port_fails_clearly(running: Running, tmp_path: Path):
-    from service.node import StartupError
+    from skillcell.service.node import StartupError
 
     config = Config()
     config.service.data_dir = str(tmp_path / "other")

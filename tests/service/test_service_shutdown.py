@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from service.client import ClientError, ServiceClient
-from service.config import Config, ZenohSection
-from service.zenoh_config import client_config, free_port
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import Config, ZenohSection
+from skillcell.service.zenoh_config import client_config, free_port
 
 EXIT_BOUND_S = 5.0  # the goal is < 2 s; the bound is loose for a loaded machine
 
@@ -82,7 +82,7 @@ def start_serve(tmp_path: Path, *, listen_on_command_line: bool = False) -> Serv
         f'[service]\ndata_dir = "{(tmp_path / "data").as_posix()}"\n'
         f"{listen}[preview]\nenabled = false\n"
     )
-    command = [sys.executable, "-m", "service.cli", "serve", "--config", str(config)]
+    command = [sys.executable, "-m", "skillcell.service.cli", "serve", "--config", str(config)]
     if listen_on_command_line:
         command += ["--listen", endpoint]
     stderr = tmp_path / "serve.stderr"

@@ -8,11 +8,11 @@ import tomllib
 import numpy as np
 import pytest
 
-from learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-from service import config as config_module
-from service import store as store_module
-from service.config import ConfigError
-from service.store import (
+from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.service import config as config_module
+from skillcell.service import store as store_module
+from skillcell.service.config import ConfigError
+from skillcell.service.store import (
     SCHEMA_VERSION,
     NotFoundError,
     SampleBatch,

@@ -16,11 +16,11 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from proto import codec
-from proto import skillcell_pb2 as pb
-from service import tracker_batch as tb
-from service.config import RecorderSection
-from service.recorder import PendingSamples, Recording, check_batch, record_batch
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service import tracker_batch as tb
+from skillcell.service.config import RecorderSection
+from skillcell.service.recorder import PendingSamples, Recording, check_batch, record_batch
 
 LIMITS = RecorderSection()
 PROTOBUF = codec.encoding_for(pb.TrackerSample)

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import zenoh
 
-from service.config import ZenohSection
-from service.zenoh_config import client_config, free_port, service_config, worker_config
+from skillcell.service.config import ZenohSection
+from skillcell.service.zenoh_config import client_config, free_port, service_config, worker_config
 
 
 def test_worker_config_is_a_zenoh_client_without_listener_or_access_control():
