@@ -20,6 +20,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     __name__,
     submod_attrs={
         "config": ["LearnConfig"],
+        "corpus": ["CorpusSet", "DemoVariation", "family_names", "generate_corpus", "generate_set"],
         "crf": ["LinearChainCRF"],
         "demonstration": ["Demonstration", "InvalidDemonstrationError"],
         "dtw": ["Alignment", "aligned_rms", "dtw"],
