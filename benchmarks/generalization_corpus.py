@@ -1,0 +1,445 @@
+"""Generalization on the human-like corpus: skillcell against three peers, leave-one-out.
+
+For each set of ``skillcell.learning.corpus`` (families of planar and 3-D shapes, 1 cm to 1 m,
+30–500 Hz, 4–15 demonstrations; see that module's docstring), each demonstration in turn is held
+out and every method learns one trajectory from the others, on the same fold in the same
+process:
+
+skillcell
+    ``learn_skill(others, LearnConfig.for_task(preset, run_hmm=False))``; the default preset,
+    painting (32 symbols, 32 key-point clusters), is what ``skillcell learn DIR`` runs; peening
+    (16 symbols, 4 clusters) is the "fewer key-point clusters" its refusal suggests. Without the
+    HMM baseline, which does not change the trajectory. A ``ValueError`` is a refusal (counted,
+    with its message); any other exception is a crash, printed with its traceback, counted apart.
+dtw-mean
+    The DTW-aligned mean: the reference is the others' DTW medoid (least summed mean-cost DTW
+    distance to the rest); each other demonstration is aligned to it (unconstrained
+    multidimensional DTW on positions) and the samples matched to each reference index are
+    averaged, then averaged over the demonstrations, the reference included.
+gmr
+    ``gmr.GMM`` (20 components, k-means++ initialization, seed 0) fitted on (phase, position)
+    with the phase the normalized time 0..1, each demonstration resampled to 200 phase points;
+    the trajectory is the conditional mean of the position given the phase.
+promp
+    ``movement_primitives.promp.ProMP`` (30 Gaussian basis functions per dimension) fitted
+    with ``imitate`` on the same phase-normalized demonstrations at 100 points (its EM
+    builds dense (n_steps·n_dims)² matrices); the trajectory is ``mean_trajectory``.
+
+BLAS runs on one thread (``OPENBLAS_NUM_THREADS=1`` unless set): see the note at the imports.
+GMR and ProMP see positions centred on the training mean and divided by their RMS distance to
+it (one scalar: the shape is kept), dimensions that are constant (planar sets, z = 0) are left
+out and filled with their value. The peers' settings were chosen once, as usual values for
+shapes of up to ~15 strokes, and are not tuned on the corpus. GMR and ProMP are evaluated at
+the median length of the training demonstrations.
+
+Measured against the held-out demonstration (all in mm): ``dtw`` the mean cost per aligned pair
+of an unconstrained multidimensional DTW on positions; ``arc`` the mean distance after resampling
+both by arc length to 200 points; ``start`` / ``end`` the distance of the first / last samples;
+``dtw_pct`` the DTW distance in % of the set's size. A held-out fold that is the set's planted
+outlier is not scored (the outlier stays among the others in the other folds). When the learn
+report has an ``excluded_demos``-like field (indices or names of the demonstrations left out as
+outliers), the benchmark reports in how many folds the planted outlier was named; else "n/a".
+
+The table gives, per family and overall, the sets, the sets and folds skillcell refused, the
+methods' means over the folds skillcell learned (the same folds for all), and the ratio
+skillcell / best peer per measure (< 1: skillcell is better).
+
+    python benchmarks/generalization_corpus.py [--json] [--families curve,loop,...]
+        [--sets-per-family 3] [--seed 0] [--folds N] [--preset painting|peening] [--smoke]
+"""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS thread, set before numpy loads: on the shared 2-core machine OpenBLAS's thread pool made
+# gmr's small triangular solves ~20x slower (21.7 s against 1.3 s for one fold's fit).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from skillcell.learning import Demonstration, LearnConfig, dtw, learn_skill  # noqa: E402
+from skillcell.learning.corpus import CorpusSet, family_names, generate_set  # noqa: E402
+
+METHODS = ("skillcell", "dtw-mean", "gmr", "promp")
+PEERS = METHODS[1:]
+MEASURES = ("dtw", "arc", "start", "end", "dtw_pct")
+ARC_POINTS = 200
+GMR_COMPONENTS, GMR_POINTS = 20, 200
+PROMP_WEIGHTS, PROMP_POINTS = 30, 100
+EXCLUDED_FIELDS = ("excluded_demos", "excluded", "outliers", "outlier_demos")
+SMOKE = {"families": ("letter",), "sets_per_family": 2, "folds": 2}
+
+
+# ---------------------------------------------------------------------------------------------
+# Measures.
+
+
+def dtw_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean Euclidean cost per aligned pair of an unconstrained DTW, in the inputs' units."""
+    alignment = dtw(a, b, band=None)
+    return alignment.cost / alignment.path.shape[0]
+
+
+def arc_resample(positions: np.ndarray, n_points: int = ARC_POINTS) -> np.ndarray:
+    """``n_points`` points uniform in arc length along a path, shape (n_points, n_dims)."""
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(steps)])
+    if s[-1] <= 0.0:
+        return np.repeat(positions[:1], n_points, axis=0)
+    target = np.linspace(0.0, s[-1], n_points)
+    return np.stack([np.interp(target, s, positions[:, d]) for d in range(positions.shape[1])], 1)
+
+
+def distances_mm(candidate: np.ndarray, held_out: np.ndarray, size: float) -> dict[str, float]:
+    """The measures of a generalized path (n, 3) against a held-out demonstration (m, 3)."""
+    dtw_m = dtw_distance(candidate, held_out)
+    arc = np.linalg.norm(arc_resample(candidate) - arc_resample(held_out), axis=1).mean()
+    return {
+        "dtw": 1e3 * dtw_m,
+        "arc": 1e3 * float(arc),
+        "start": 1e3 * float(np.linalg.norm(candidate[0] - held_out[0])),
+        "end": 1e3 * float(np.linalg.norm(candidate[-1] - held_out[-1])),
+        "dtw_pct": 100.0 * dtw_m / size,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Peers.
+
+
+def dtw_medoid(paths: Sequence[np.ndarray], pairwise: np.ndarray | None = None) -> int:
+    """Index of the path with the least summed DTW distance to the others."""
+    if pairwise is None:
+        pairwise = pairwise_dtw(paths)
+    return int(np.argmin(pairwise.sum(axis=1)))
+
+
+def pairwise_dtw(paths: Sequence[np.ndarray]) -> np.ndarray:
+    """Symmetric matrix of :func:`dtw_distance` between paths, shape (n, n)."""
+    n = len(paths)
+    out = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            out[i, j] = out[j, i] = dtw_distance(paths[i], paths[j])
+    return out
+
+
+def dtw_aligned_mean(paths: Sequence[np.ndarray], pairwise: np.ndarray | None = None) -> np.ndarray:
+    """The DTW-aligned mean of paths on their medoid's samples, shape (m, n_dims).
+
+    Parameters
+    ----------
+    paths : sequence of array, shape (n_k, n_dims)
+    pairwise : array, shape (len(paths), len(paths)), optional
+        Their :func:`pairwise_dtw` matrix, when already computed.
+    """
+    reference = paths[dtw_medoid(paths, pairwise)]
+    m = reference.shape[0]
+    total = np.zeros_like(reference, dtype=float)
+    for path in paths:
+        pairs = dtw(path, reference, band=None).path
+        sums = np.zeros_like(total)
+        np.add.at(sums, pairs[:, 1], path[pairs[:, 0]])
+        counts = np.bincount(pairs[:, 1], minlength=m)
+        total += sums / counts[:, None]
+    return total / len(paths)
+
+
+def phase_resample(demo: Demonstration, n_points: int) -> np.ndarray:
+    """Positions at ``n_points`` phases uniform in 0..1 (normalized time), shape (n_points, 3)."""
+    phase = (demo.times - demo.times[0]) / demo.duration
+    grid = np.linspace(0.0, 1.0, n_points)
+    return np.stack([np.interp(grid, phase, demo.positions[:, d]) for d in range(3)], axis=1)
+
+
+class _Normalizer:
+    """Centre, one scalar scale, and the non-constant dimensions of training positions."""
+
+    def __init__(self, stacked: np.ndarray) -> None:
+        self.centre = stacked.mean(axis=0)
+        spread = stacked - self.centre
+        self.scale = float(np.sqrt(np.mean(np.sum(spread * spread, axis=1)))) or 1.0
+        self.varying = np.flatnonzero(spread.std(axis=0) > 1e-9 * self.scale)
+
+    def forward(self, positions: np.ndarray) -> np.ndarray:
+        return (positions[..., self.varying] - self.centre[self.varying]) / self.scale
+
+    def inverse(self, values: np.ndarray) -> np.ndarray:
+        out = np.tile(self.centre, (values.shape[0], 1))
+        out[:, self.varying] += values * self.scale
+        return out
+
+
+def gmr_mean(demos: Sequence[Demonstration], n_out: int, seed: int = 0) -> np.ndarray:
+    """Time-indexed GMR: the conditional mean position given the phase, shape (n_out, 3)."""
+    from gmr import GMM
+
+    resampled = np.stack([phase_resample(d, GMR_POINTS) for d in demos])
+    norm = _Normalizer(resampled.reshape(-1, 3))
+    phase = np.tile(np.linspace(0.0, 1.0, GMR_POINTS), len(demos))[:, None]
+    samples = np.hstack([phase, norm.forward(resampled.reshape(-1, 3))])
+    gmm = GMM(n_components=GMR_COMPONENTS, random_state=seed)
+    gmm.from_samples(samples, init_params="kmeans++")
+    predicted = gmm.predict(np.array([0]), np.linspace(0.0, 1.0, n_out)[:, None])
+    return norm.inverse(predicted)
+
+
+def promp_mean(demos: Sequence[Demonstration], n_out: int) -> np.ndarray:
+    """ProMP mean trajectory over the phase, shape (n_out, 3)."""
+    from movement_primitives.promp import ProMP
+
+    resampled = np.stack([phase_resample(d, PROMP_POINTS) for d in demos])
+    norm = _Normalizer(resampled.reshape(-1, 3))
+    ys = np.stack([norm.forward(r) for r in resampled])
+    promp = ProMP(n_dims=ys.shape[2], n_weights_per_dim=PROMP_WEIGHTS)
+    promp.imitate(np.tile(np.linspace(0.0, 1.0, PROMP_POINTS), (len(demos), 1)), ys)
+    return norm.inverse(promp.mean_trajectory(np.linspace(0.0, 1.0, n_out)))
+
+
+# ---------------------------------------------------------------------------------------------
+# One set.
+
+
+def named_outlier(report: object, train: Sequence[int], demos: Sequence[Demonstration], planted):
+    """Whether the learn report names the planted outlier (None: no such field)."""
+    excluded = next(
+        (getattr(report, f) for f in EXCLUDED_FIELDS if getattr(report, f, None) is not None),
+        None,
+    )
+    if excluded is None:
+        return None
+    named = set()
+    for item in excluded:
+        if isinstance(item, int | np.integer):
+            named.add(train[int(item)])
+        else:
+            named.update(i for i in train if demos[i].name == str(item))
+    return planted in named
+
+
+def run_set(
+    corpus_set: CorpusSet,
+    config: LearnConfig,
+    max_folds: int = 0,
+    log: Callable[[str], None] = lambda _: None,
+) -> dict[str, object]:
+    """Leave-one-out of every method on one set; the per-fold measures and the refusals."""
+    demos = corpus_set.demos
+    paths = [d.positions for d in demos]
+    size = float(corpus_set.params["size_m"])
+    pairwise = pairwise_dtw(paths)
+    held = [i for i in range(len(demos)) if i != corpus_set.outlier]
+    if max_folds:
+        held = held[:max_folds]
+    folds, refusals, crashes, named = [], [], [], []
+    for k in held:
+        train = [i for i in range(len(demos)) if i != k]
+        others = [demos[i] for i in train]
+        row: dict[str, object] = {"held_out": k}
+        start = time.perf_counter()
+        try:
+            skill = learn_skill(others, config)
+        except ValueError as exc:
+            refusals.append(f"fold {k}: {exc}")
+        except Exception as exc:  # a crash, not a refusal: shown with its traceback
+            traceback.print_exc()
+            crashes.append(f"fold {k}: {type(exc).__name__}: {exc}")
+        else:
+            row["skillcell"] = distances_mm(skill.trajectory.positions, paths[k], size)
+            if corpus_set.outlier is not None:
+                named.append(named_outlier(skill.report, train, demos, corpus_set.outlier))
+        row["skillcell_s"] = time.perf_counter() - start
+        n_out = int(np.median([d.n_steps for d in others]))
+        sub = pairwise[np.ix_(train, train)]
+        candidates: dict[str, tuple[Callable[..., np.ndarray], tuple]] = {
+            "dtw-mean": (dtw_aligned_mean, ([paths[i] for i in train], sub)),
+            "gmr": (gmr_mean, (others, n_out)),
+            "promp": (promp_mean, (others, n_out)),
+        }
+        for name, (make, make_args) in candidates.items():
+            start = time.perf_counter()
+            try:
+                trajectory = make(*make_args)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                row[f"{name}_error"] = f"{type(exc).__name__}: {exc}"
+            else:
+                row[name] = distances_mm(trajectory, paths[k], size)
+            row[f"{name}_s"] = time.perf_counter() - start
+        folds.append(row)
+        log(
+            f"{corpus_set.name} fold {k}: "
+            + ", ".join(f"{m} {row[m]['dtw']:.2f}" if m in row else f"{m} -" for m in METHODS)
+            + " mm"
+        )
+    if corpus_set.outlier is None or not named:
+        outlier_named: str | None = None
+    elif any(v is None for v in named):
+        outlier_named = "n/a"
+    else:
+        outlier_named = f"{sum(named)}/{len(named)}"
+    return {
+        "set": corpus_set.name,
+        "family": corpus_set.family,
+        "params": corpus_set.params,
+        "outlier": corpus_set.outlier,
+        "stroke_change": corpus_set.stroke_change,
+        "folds": folds,
+        "refusals": refusals,
+        "crashes": crashes,
+        "outlier_named": outlier_named,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Summary.
+
+
+def summarize(sets: Sequence[dict[str, object]]) -> dict[str, object]:
+    """Means over the folds skillcell learned, refusals, ratios skillcell / best peer."""
+    folds = [f for s in sets for f in s["folds"]]
+    common = [f for f in folds if all(m in f for m in METHODS)]
+    out: dict[str, object] = {
+        "sets": len(sets),
+        "folds": len(folds),
+        "refused_sets": sum(1 for s in sets if s["refusals"] or s["crashes"]),
+        "refused_folds": sum(len(s["refusals"]) for s in sets),
+        "crashed_folds": sum(len(s["crashes"]) for s in sets),
+        "common_folds": len(common),
+        "means": {},
+        "peer_means_all_folds": {},
+        "ratio": {},
+    }
+    for method in METHODS:
+        if common:
+            out["means"][method] = {
+                q: float(np.mean([f[method][q] for f in common])) for q in MEASURES
+            }
+    for peer in PEERS:
+        scored = [f for f in folds if peer in f]
+        if scored:
+            out["peer_means_all_folds"][peer] = {
+                q: float(np.mean([f[peer][q] for f in scored])) for q in MEASURES
+            }
+    if common:
+        for q in MEASURES:
+            best = min(out["means"][p][q] for p in PEERS)
+            out["ratio"][q] = out["means"]["skillcell"][q] / best if best > 0 else float("nan")
+    named = [s["outlier_named"] for s in sets if s["outlier"] is not None]
+    out["outlier_sets"] = len(named)
+    out["outlier_named"] = named
+    return out
+
+
+def print_table(by_family: dict[str, dict[str, object]]) -> None:
+    header = (
+        f"{'family':<8} {'sets':>4} {'refused':>9} {'method':<10} {'DTW mm':>8} {'arc mm':>8} "
+        f"{'start mm':>9} {'end mm':>8} {'DTW %':>7}"
+    )
+    print(header)
+    print("-" * len(header))
+    for family, summary in by_family.items():
+        refused = f"{summary['refused_sets']}s/{summary['refused_folds']}f"
+        lead = f"{family:<8} {summary['sets']:>4} {refused:>9}"
+        means = summary["means"] or summary["peer_means_all_folds"]
+        rows = [(m, means.get(m)) for m in METHODS]
+        rows.append(("ratio s/b", summary["ratio"] or None))
+        for n, (name, values) in enumerate(rows):
+            prefix = lead if n == 0 else " " * len(lead)
+            if values is None:
+                print(f"{prefix} {name:<10} {'—':>8}")
+                continue
+            fmt = ".2f" if name != "ratio s/b" else ".3f"
+            cells = " ".join(
+                f"{values[q]:>{w}{fmt}}" for q, w in zip(MEASURES, (8, 8, 9, 8, 7), strict=True)
+            )
+            print(f"{prefix} {name:<10} {cells}")
+        extra = [f"{summary['common_folds']}/{summary['folds']} folds scored by all"]
+        if not summary["means"]:
+            extra.append("peers shown over all folds")
+        if summary["crashed_folds"]:
+            extra.append(f"{summary['crashed_folds']} folds crashed")
+        if summary["outlier_sets"]:
+            extra.append(
+                "planted outlier named: " + ", ".join(str(v) for v in summary["outlier_named"])
+            )
+        print(" " * len(lead) + " " + "; ".join(extra))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--families", default=",".join(family_names()), help="comma-separated families"
+    )
+    parser.add_argument("--sets-per-family", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--folds", type=int, default=0, help="held-out folds per set (0 = all)")
+    parser.add_argument(
+        "--preset",
+        choices=("painting", "peening"),
+        default="painting",
+        help="skillcell's LearnConfig.for_task preset (painting = `skillcell learn`'s default)",
+    )
+    parser.add_argument("--smoke", action="store_true", help="a tiny run (CI): " + str(SMOKE))
+    args = parser.parse_args()
+    families = tuple(f for f in args.families.split(",") if f)
+    unknown = [f for f in families if f not in family_names()]
+    if unknown or not families:
+        parser.error(f"unknown families {unknown}; expected some of {', '.join(family_names())}")
+    if args.sets_per_family < 1 or args.folds < 0:
+        parser.error("--sets-per-family must be >= 1 and --folds >= 0")
+    sets_per_family, max_folds = args.sets_per_family, args.folds
+    if args.smoke:
+        families = SMOKE["families"]
+        sets_per_family, max_folds = SMOKE["sets_per_family"], SMOKE["folds"]
+    config = LearnConfig.for_task(args.preset, run_hmm=False)
+    start = time.perf_counter()
+
+    def log(message: str) -> None:
+        print(f"[{time.perf_counter() - start:7.1f} s] {message}", file=sys.stderr, flush=True)
+
+    results = []
+    for family in families:
+        for index in range(sets_per_family):
+            corpus_set = generate_set(family, index, seed=args.seed)
+            results.append(run_set(corpus_set, config, max_folds, log))
+    by_family = {f: summarize([r for r in results if r["family"] == f]) for f in families}
+    by_family["overall"] = summarize(results)
+    output = {
+        "seed": args.seed,
+        "families": list(families),
+        "sets_per_family": sets_per_family,
+        "max_folds": max_folds,
+        "config": f"LearnConfig.for_task({args.preset!r}, run_hmm=False)",
+        "summary": by_family,
+        "sets": results,
+        "wall_s": time.perf_counter() - start,
+        "load_average_1min": os.getloadavg()[0],
+    }
+    if args.json:
+        print(json.dumps(output, indent=2, default=str))
+        return 0
+    print(
+        f"corpus seed {args.seed}, {sets_per_family} sets per family, skillcell preset "
+        f"{args.preset}, "
+        f"{max_folds or 'all'} folds per set, "
+        f"{output['wall_s']:.0f} s (load {output['load_average_1min']:.1f})"
+    )
+    print_table(by_family)
+    for r in results:
+        for message in r["refusals"][:1]:
+            print(f"refused {r['set']} ({len(r['refusals'])} folds), e.g. {message}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
