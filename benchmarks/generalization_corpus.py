@@ -25,7 +25,9 @@ promp
     with ``imitate`` on the same phase-normalized demonstrations at 100 points (its EM
     builds dense (n_steps·n_dims)² matrices); the trajectory is ``mean_trajectory``.
 
-BLAS runs on one thread (``OPENBLAS_NUM_THREADS=1`` unless set): see the note at the imports.
+BLAS runs on one thread (``threadpoolctl``) for every method: on the shared 2-core machine
+OpenBLAS's thread pool made gmr's small triangular solves ~20× slower (21.7 s against 1.3 s for
+one fold's fit). skillcell's own fold threads (numba, ``n_jobs``) are not affected.
 GMR and ProMP see positions centred on the training mean and divided by their RMS distance to
 it (one scalar: the shape is kept), dimensions that are constant (planar sets, z = 0) are left
 out and filled with their value. The peers' settings were chosen once, as usual values for
@@ -50,24 +52,19 @@ skillcell / best peer per measure (< 1: skillcell is better).
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
+import sys
+import time
+import traceback
+from collections.abc import Callable, Sequence
 
-# One BLAS thread, set before numpy loads: on the shared 2-core machine OpenBLAS's thread pool made
-# gmr's small triangular solves ~20x slower (21.7 s against 1.3 s for one fold's fit).
-for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_variable, "1")
+import numpy as np
+from threadpoolctl import threadpool_limits
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-import traceback  # noqa: E402
-from collections.abc import Callable, Sequence  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from skillcell.learning import Demonstration, LearnConfig, dtw, learn_skill  # noqa: E402
-from skillcell.learning.corpus import CorpusSet, family_names, generate_set  # noqa: E402
+from skillcell.learning import Demonstration, LearnConfig, dtw, learn_skill
+from skillcell.learning.corpus import CorpusSet, family_names, generate_set
 
 METHODS = ("skillcell", "dtw-mean", "gmr", "promp")
 PEERS = METHODS[1:]
@@ -408,10 +405,11 @@ def main() -> int:
         print(f"[{time.perf_counter() - start:7.1f} s] {message}", file=sys.stderr, flush=True)
 
     results = []
-    for family in families:
-        for index in range(sets_per_family):
-            corpus_set = generate_set(family, index, seed=args.seed)
-            results.append(run_set(corpus_set, config, max_folds, log))
+    with threadpool_limits(limits=1, user_api="blas"):
+        for family in families:
+            for index in range(sets_per_family):
+                corpus_set = generate_set(family, index, seed=args.seed)
+                results.append(run_set(corpus_set, config, max_folds, log))
     by_family = {f: summarize([r for r in results if r["family"] == f]) for f in families}
     by_family["overall"] = summarize(results)
     output = {

@@ -44,7 +44,8 @@ the person's variation
     space, so a skipped stroke does not shift it), a rotation (std 2° about the plane's normal,
     or about a random axis in 3-D), a scale (std 4 %) and an offset (std 2 % of the size).
 placement
-    Sizes log-uniform from 1 cm to 1 m (the extent of the template). Planar families are drawn
+    Sizes log-uniform from 1 cm to 1 m (the largest side of the template's bounding box in its
+    own frame). Planar families are drawn
     on a table, the plane z = 0 of the tracker frame, at a random in-plane angle: their z is
     exactly 0 (no tremor or noise off the surface). 3-D families are drawn in the air at a random
     orientation. The set's centre is within ±0.3 m of the origin (z in [0, 0.3] m in 3-D).
@@ -111,6 +112,9 @@ class DemoVariation:
     speed_factor : float
         Overall speed relative to the nominal (log-uniform in [1/√2, √2]).
     n_pauses, n_hesitations : int
+    path_length_m : float
+        Length of the path the person meant to draw (before the submovements' blending, the
+        tremor and the noise), metres.
     stroke_change : str or None
         ``"skip k"`` or ``"repeat k"`` (stroke index k), or None.
     """
@@ -119,6 +123,7 @@ class DemoVariation:
     speed_factor: float
     n_pauses: int
     n_hesitations: int
+    path_length_m: float
     stroke_change: str | None = None
 
 
@@ -442,9 +447,9 @@ def _one_demo(
     planar: bool,
     deformation: float,
     name: str,
-) -> tuple[Demonstration, int, int, float]:
+) -> tuple[Demonstration, int, int, float, float]:
     """Draw one demonstration of already placed strokes (metres); returns it, pauses,
-    hesitations and the speed factor."""
+    hesitations, the speed factor and the intended path length."""
     # The person's variation of this demonstration: a smooth field, rotation, scale, offset.
     field_ = _SmoothField.draw(rng, deformation * size, 2.0 * size, planar)
     points = np.concatenate(strokes)
@@ -514,7 +519,8 @@ def _one_demo(
     if planar:
         noise[:, 2] = 0.0
     positions += noise
-    return Demonstration(times, positions, name=name), n_pauses, n_hesitations, speed_factor
+    demo = Demonstration(times, positions, name=name)
+    return demo, n_pauses, n_hesitations, speed_factor, float(lengths.sum())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -611,7 +617,7 @@ def generate_set(family: str, index: int = 0, *, seed: int = 0) -> CorpusSet:
             kind = "botched" if alternate else "foreign"
             if alternate:
                 deformation *= _BOTCHED_DEFORMATION
-        demo, pauses, hesitations, speed = _one_demo(
+        demo, pauses, hesitations, speed, length = _one_demo(
             rng,
             _placed(strokes, size, pose),
             size,
@@ -627,7 +633,8 @@ def generate_set(family: str, index: int = 0, *, seed: int = 0) -> CorpusSet:
                 speed,
                 pauses,
                 hesitations,
-                change_text if is_special and not outlier else None,
+                length,
+                change_text if is_special else None,
             )
         )
     params: dict[str, object] = {
