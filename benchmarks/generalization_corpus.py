@@ -48,6 +48,7 @@ skillcell / best peer per measure (< 1: skillcell is better).
 
     python benchmarks/generalization_corpus.py [--json] [--families curve,loop,...]
         [--sets-per-family 3] [--seed 0] [--folds N] [--preset painting|peening] [--smoke]
+    python benchmarks/generalization_corpus.py --table-from run.json
 """
 
 from __future__ import annotations
@@ -336,6 +337,17 @@ def summarize(sets: Sequence[dict[str, object]]) -> dict[str, object]:
     return out
 
 
+def outlier_text(summary: dict[str, object]) -> str:
+    """How often the planted outlier was named: per set "k/n folds", or n/a, or not learned."""
+    values = summary["outlier_named"]
+    parts = [f"named in {v} folds" for v in values if v not in (None, "n/a")]
+    if values.count("n/a"):
+        parts.append(f"n/a in {values.count('n/a')} (the report has no excluded-demos field)")
+    if values.count(None):
+        parts.append(f"no fold learned in {values.count(None)}")
+    return ", ".join(parts)
+
+
 def print_table(by_family: dict[str, dict[str, object]]) -> None:
     header = (
         f"{'family':<8} {'sets':>4} {'refused':>9} {'method':<10} {'DTW mm':>8} {'arc mm':>8} "
@@ -365,9 +377,7 @@ def print_table(by_family: dict[str, dict[str, object]]) -> None:
         if summary["crashed_folds"]:
             extra.append(f"{summary['crashed_folds']} folds crashed")
         if summary["outlier_sets"]:
-            extra.append(
-                "planted outlier named: " + ", ".join(str(v) for v in summary["outlier_named"])
-            )
+            extra.append(f"{summary['outlier_sets']} outlier sets: " + outlier_text(summary))
         print(" " * len(lead) + " " + "; ".join(extra))
 
 
@@ -387,7 +397,14 @@ def main() -> int:
         help="skillcell's LearnConfig.for_task preset (painting = `skillcell learn`'s default)",
     )
     parser.add_argument("--smoke", action="store_true", help="a tiny run (CI): " + str(SMOKE))
+    parser.add_argument(
+        "--table-from", metavar="FILE", help="print the table of a saved --json output and exit"
+    )
     args = parser.parse_args()
+    if args.table_from:
+        with open(args.table_from) as handle:
+            print_table(json.load(handle)["summary"])
+        return 0
     families = tuple(f for f in args.families.split(",") if f)
     unknown = [f for f in families if f not in family_names()]
     if unknown or not families:
