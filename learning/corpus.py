@@ -50,8 +50,10 @@ placement
     exactly 0 (no tremor or noise off the surface). 3-D families are drawn in the air at a random
     orientation. The set's centre is within ±0.3 m of the origin (z in [0, 0.3] m in 3-D).
 set variants (by ``index % 3``)
-    0: one demonstration skips a stroke (a curve piece cut by its chord, or a via point cut
-    short; even ``index // 3``) or repeats one (the stroke retraced back and forth; odd).
+    0: one demonstration skips a stroke (a loop or helix turn cut by its chord, or a via point
+    cut short — for ``curve`` the chord across two arcs; even ``index // 3``) or repeats one
+    (the stroke retraced back and forth; odd). The skip is taken where it shortens the path by
+    10 % or more, else where it shortens it most (an S of two opposite arcs: a few %).
     1: one demonstration is an outlier: another family's shape at the same size and place
     (even ``index // 3``), or a botched one (×5 the deformation, stopped after 60 % of the
     strokes; odd). Its index is :attr:`CorpusSet.outlier`.
