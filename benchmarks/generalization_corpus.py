@@ -62,7 +62,6 @@ import traceback
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from skillcell.learning import Demonstration, LearnConfig, dtw, learn_skill
 from skillcell.learning.corpus import CorpusSet, family_names, generate_set
@@ -152,6 +151,14 @@ def dtw_aligned_mean(paths: Sequence[np.ndarray], pairwise: np.ndarray | None = 
     return total / len(paths)
 
 
+def one_blas_thread() -> object:
+    """A context limiting BLAS to one thread (threadpoolctl, a ``bench`` extra, imported here so
+    the module loads without it: its DTW measures and the DTW mean need only skillcell)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def phase_resample(demo: Demonstration, n_points: int) -> np.ndarray:
     """Positions at ``n_points`` phases uniform in 0..1 (normalized time), shape (n_points, 3)."""
     phase = (demo.times - demo.times[0]) / demo.duration
@@ -186,8 +193,9 @@ def gmr_mean(demos: Sequence[Demonstration], n_out: int, seed: int = 0) -> np.nd
     phase = np.tile(np.linspace(0.0, 1.0, GMR_POINTS), len(demos))[:, None]
     samples = np.hstack([phase, norm.forward(resampled.reshape(-1, 3))])
     gmm = GMM(n_components=GMR_COMPONENTS, random_state=seed)
-    gmm.from_samples(samples, init_params="kmeans++")
-    predicted = gmm.predict(np.array([0]), np.linspace(0.0, 1.0, n_out)[:, None])
+    with one_blas_thread():  # also when called outside main()
+        gmm.from_samples(samples, init_params="kmeans++")
+        predicted = gmm.predict(np.array([0]), np.linspace(0.0, 1.0, n_out)[:, None])
     return norm.inverse(predicted)
 
 
@@ -199,7 +207,8 @@ def promp_mean(demos: Sequence[Demonstration], n_out: int) -> np.ndarray:
     norm = _Normalizer(resampled.reshape(-1, 3))
     ys = np.stack([norm.forward(r) for r in resampled])
     promp = ProMP(n_dims=ys.shape[2], n_weights_per_dim=PROMP_WEIGHTS)
-    promp.imitate(np.tile(np.linspace(0.0, 1.0, PROMP_POINTS), (len(demos), 1)), ys)
+    with one_blas_thread():
+        promp.imitate(np.tile(np.linspace(0.0, 1.0, PROMP_POINTS), (len(demos), 1)), ys)
     return norm.inverse(promp.mean_trajectory(np.linspace(0.0, 1.0, n_out)))
 
 
@@ -422,7 +431,7 @@ def main() -> int:
         print(f"[{time.perf_counter() - start:7.1f} s] {message}", file=sys.stderr, flush=True)
 
     results = []
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         for family in families:
             for index in range(sets_per_family):
                 corpus_set = generate_set(family, index, seed=args.seed)

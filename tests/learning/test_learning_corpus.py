@@ -226,6 +226,7 @@ def test_dtw_medoid_is_the_central_path():
 @pytest.mark.parametrize("peer", ["gmr_mean", "promp_mean"])
 def test_gmr_and_promp_reproduce_one_repeated_trajectory(peer):
     pytest.importorskip("gmr" if peer == "gmr_mean" else "movement_primitives")
+    pytest.importorskip("threadpoolctl")  # the bench extra has all three
     demos = [_curve_demo(noise=1e-5, seed=s, name=f"d{s}") for s in range(5)]
     reproduced = getattr(bench, peer)(demos, 300)
     assert reproduced.shape == (300, 3)
@@ -236,6 +237,7 @@ def test_gmr_and_promp_reproduce_one_repeated_trajectory(peer):
 @pytest.mark.parametrize("peer", ["gmr_mean", "promp_mean"])
 def test_gmr_and_promp_keep_a_planar_set_planar(peer):
     pytest.importorskip("gmr" if peer == "gmr_mean" else "movement_primitives")
+    pytest.importorskip("threadpoolctl")  # the bench extra has all three
     demos = []
     for s in range(4):
         d = _curve_demo(noise=1e-5, seed=s)
