@@ -13,6 +13,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from skillcell.learning._kernels import ChainFlags
+
 
 @dataclass(frozen=True)
 class Topology:
@@ -40,6 +42,11 @@ class Topology:
         if topology == "full":
             return cls(int(n_states), False, int(n_states) - 1, False, False)
         raise ValueError(f"topology must be 'left-right' or 'full', got {topology!r}")
+
+    @property
+    def flags(self) -> ChainFlags:
+        """The topology as the compiled kernels take it."""
+        return ChainFlags(self.banded, self.force_start, self.force_end)
 
     @property
     def n_succ(self) -> int:

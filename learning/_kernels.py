@@ -15,6 +15,14 @@ features (row ``r`` of ``W`` / ``Q``), so one gather per feature builds a step's
 For the HMM the same code runs with ``W = log B`` and ``A = log transmat``: log Z is then the
 log-likelihood and the expected counts are the Baum–Welch sufficient statistics.
 
+Arguments travel in small named tuples, which numba compiles to plain structs:
+:class:`ChainWeights` (``W``, ``C``, ``A``, ``Q``; the expected counts have the same shapes and
+use the same type), :class:`ChainBatch` (the concatenated sequences) and :class:`ChainFlags`
+(topology). One sequence runs through one of three passes: the fused left-right pass (the hot
+path: banded, no observation-dependent transitions), the general scaled pass, and the exact
+log-space pass that takes over when scaled messages underflow. The emission potentials and the
+per-step bookkeeping of marginals and counts are one function each, shared by the passes.
+
 numba rather than vectorized numpy: the recursions are sequential in time, so numpy would pay
 one interpreter round trip per time step (tens of thousands per objective evaluation). The
 kernels release the GIL so several evaluations can run on threads at once.
@@ -22,57 +30,103 @@ kernels release the GIL so several evaluations can run on threads at once.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit, uint64
+
+__all__ = ["ChainBatch", "ChainFlags", "ChainWeights", "chain_expectations", "chain_viterbi"]
 
 # Below this a product of per-feature potentials is recomputed in log space (underflow guard).
 _TINY = 1e-200
 
+# Reassociation and contraction only (no nnan/ninf/afn): sums may be vectorized and FMAs used,
+# which moves results by rounding (~1e-16 relative); exp, log, inf and nan keep their meaning.
+_VECTOR_MATH = {"reassoc", "contract", "nsz", "arcp"}
 
-@njit(cache=True, nogil=True, fastmath=False)
-def chain_expectations(
-    state_w,
-    cont_w,
-    trans_w,
-    obs_trans_w,
-    symbols,
-    continuous,
-    starts,
-    seq_ids,
-    banded,
-    force_start,
-    force_end,
-    state_counts,
-    cont_counts,
-    trans_counts,
-    obs_trans_counts,
-    marginals,
-    want_counts,
-):
-    """Scaled forward–backward over the selected sequences of a concatenated batch.
+# The running product of forward scales is turned into a log only when it leaves this range.
+_SCALE_FLUSH = 1e-200
 
-    Parameters
+
+class ChainWeights(NamedTuple):
+    """Weights of the chain's features, or expected counts of the same shapes.
+
+    Attributes
     ----------
-    state_w : array, shape (n_rows, n_states)
-        Emission weights, one row per (feature, symbol).
-    cont_w : array, shape (n_continuous, n_states)
+    state : array, shape (n_rows, n_states)
+        Emission weights, one row per (feature, symbol) of the stacked table.
+    continuous : array, shape (n_continuous, n_states)
         Weights of continuous state features (``n_continuous`` may be 0).
-    trans_w : array, shape (n_states, n_succ)
+    trans : array, shape (n_states, n_succ)
         Transition weights; ``-inf`` forbids a move.
-    obs_trans_w : array, shape (n_rows or 0, n_states, n_succ)
+    obs_trans : array, shape (n_rows or 0, n_states, n_succ)
         Observation-dependent transition weights (empty: none).
+    """
+
+    state: np.ndarray
+    continuous: np.ndarray
+    trans: np.ndarray
+    obs_trans: np.ndarray
+
+
+class ChainBatch(NamedTuple):
+    """Sequences concatenated into one batch.
+
+    Attributes
+    ----------
     symbols : int32 array, shape (n_total, n_features)
         Stacked-table row of every step's symbol per feature.
     continuous : array, shape (n_total, n_continuous)
     starts : int64 array, shape (n_sequences + 1,)
         Sequence ``n`` occupies rows ``starts[n]:starts[n + 1]``.
+    """
+
+    symbols: np.ndarray
+    continuous: np.ndarray
+    starts: np.ndarray
+
+
+class ChainFlags(NamedTuple):
+    """Topology: left-right successors; start in state 0; end in the last state."""
+
+    banded: bool
+    force_start: bool
+    force_end: bool
+
+
+class _Potentials(NamedTuple):
+    """exp-shifted weights of one call, in the layouts the passes read.
+
+    ``exp_w = exp(W - row_shift)`` per row; transitions in "edge" layout (banded
+    ``(n_succ, n_states)`` with ``[k, i]`` for the move i -> i + k, so the recursions run over
+    contiguous memory; full ``(n_states, n_states)``), ``fwd_trans`` the banded edges by target
+    state, ``edge_obs`` the observation-dependent ones, each with its log shift.
+    """
+
+    exp_w: np.ndarray
+    row_shift: np.ndarray
+    edge_trans: np.ndarray
+    fwd_trans: np.ndarray
+    trans_shift: float
+    edge_obs: np.ndarray
+    obs_shift: np.ndarray
+    valid: np.ndarray
+
+
+@njit(cache=True, nogil=True, fastmath=False)
+def chain_expectations(weights, batch, seq_ids, flags, counts, marginals, want_counts):
+    """Scaled forward–backward over the selected sequences of a concatenated batch.
+
+    Parameters
+    ----------
+    weights : ChainWeights
+    batch : ChainBatch
     seq_ids : int64 array, shape (n_selected,)
         Which sequences to process.
-    banded, force_start, force_end : bool
-        Left-right successors; start in state 0; end in the last state.
-    state_counts, cont_counts, trans_counts, obs_trans_counts : arrays
+    flags : ChainFlags
+    counts : ChainWeights
         Expected feature counts, accumulated (``+=``) when ``want_counts``; same shapes as
-        the weights.
+        ``weights``.
     marginals : array, shape (n_total, n_states) or (0, n_states)
         If not empty, receives p(s_t = j | O) for the selected sequences' rows.
     want_counts : bool
@@ -83,13 +137,82 @@ def chain_expectations(
         Sum of log partition functions; ``nan`` when some sequence has no feasible path,
         in which case the outputs are incomplete.
     """
-    n_rows, n_states = state_w.shape
-    n_succ = trans_w.shape[1]
-    n_obs = obs_trans_w.shape[0]
-    valid = _valid_moves(n_states, n_succ, banded)
+    pot = _potentials(weights, flags.banded)
+    n_states = weights.state.shape[1]
+    n_obs = pot.edge_obs.shape[0]
+    starts = batch.starts
+    fused = flags.banded and n_obs == 0
+    max_steps = 0
+    for n in seq_ids:
+        max_steps = max(max_steps, starts[n + 1] - starts[n])
+    pad = pot.fwd_trans.shape[0] - 1 if fused else 0
+    if fused:
+        psi_buf = np.empty((max_steps, n_states))
+        alpha_buf = np.empty((max_steps, pad + n_states))
+    else:
+        psi_buf = np.empty((0, n_states))
+        alpha_buf = np.empty((0, n_states))
+    work = np.zeros((6, n_states + pad))
+    trans_acc = np.zeros(pot.edge_trans.shape)
 
-    # exp(W - rowmax) once per call: a step's emission potential is then a product over
-    # features instead of n_states exponentials.
+    total = _zeros_like_counts(counts, pot)
+    seq = _zeros_like_counts(counts, pot)
+    # The fused pass accumulates its move terms here; they become counts times the potentials.
+    fused_counts = ChainWeights(seq.state, seq.continuous, trans_acc, seq.obs_trans)
+    log_z_total = 0.0
+    for n in seq_ids:
+        t0 = starts[n]
+        n_steps = starts[n + 1] - t0
+        # Counts go to per-sequence buffers first, so a failed scaled pass leaves no trace.
+        for attempt in range(2):
+            if want_counts:
+                _clear_counts(seq)
+                trans_acc[:] = 0.0
+            if attempt == 0 and fused:
+                log_z = _banded_sequence(
+                    t0, n_steps, pot, weights, batch, flags, psi_buf, alpha_buf, work,
+                    fused_counts, marginals, want_counts,
+                )  # fmt: skip
+                if want_counts:
+                    _multiply_into(seq.trans, pot.edge_trans, trans_acc)
+            elif attempt == 0:
+                log_z = _scaled_sequence(
+                    t0, n_steps, pot, weights, batch, flags, seq, marginals, want_counts
+                )
+            else:
+                # Potentials beyond the double range within one step: redo it in log space.
+                log_z = _log_space_sequence(
+                    t0, n_steps, weights, pot.valid, batch, flags, seq, marginals, want_counts
+                )
+            if not np.isnan(log_z):
+                break
+        if np.isnan(log_z):
+            return np.nan
+        log_z_total += log_z
+        if want_counts:
+            total.state[:] += seq.state
+            total.continuous[:] += seq.continuous
+            total.trans[:] += seq.trans
+            if n_obs > 0:
+                total.obs_trans[:] += seq.obs_trans
+    if want_counts:
+        counts.state[:] += total.state
+        counts.continuous[:] += total.continuous
+        _add_from_edges(counts.trans, total.trans, pot.valid, flags.banded)
+        for r in range(n_obs):
+            _add_from_edges(counts.obs_trans[r], total.obs_trans[r], pot.valid, flags.banded)
+    return log_z_total
+
+
+@njit(cache=True, nogil=True)
+def _potentials(weights, banded):
+    """The :class:`_Potentials` of ``weights``: exp(W - rowmax) once per call, so a step's
+    emission potential is a product over features instead of ``n_states`` exponentials."""
+    state_w = weights.state
+    n_rows, n_states = state_w.shape
+    n_succ = weights.trans.shape[1]
+    n_obs = weights.obs_trans.shape[0]
+    valid = _valid_moves(n_states, n_succ, banded)
     row_shift = np.empty(n_rows)
     exp_w = np.empty((n_rows, n_states))
     for r in range(n_rows):
@@ -99,147 +222,36 @@ def chain_expectations(
         row_shift[r] = m if np.isfinite(m) else 0.0
         for j in range(n_states):
             exp_w[r, j] = np.exp(state_w[r, j] - row_shift[r])
-
-    # Transition potentials in "edge" layout: banded (n_succ, n_states) with [k, i] for the
-    # move i -> i + k, so the recursions run over contiguous memory; full (n_states, n_states).
-    trans_shift = _max_valid(trans_w, valid)
-    edge_trans = _to_edges(trans_w, valid, banded, trans_shift)
+    trans_shift = _max_valid(weights.trans, valid)
+    edge_trans = _to_edges(weights.trans, valid, banded, trans_shift)
     obs_shift = np.zeros(n_obs)
     edge_obs = np.zeros((n_obs, edge_trans.shape[0], edge_trans.shape[1]))
     for r in range(n_obs):
-        obs_shift[r] = _max_valid(obs_trans_w[r], valid)
-        edge_obs[r] = _to_edges(obs_trans_w[r], valid, banded, obs_shift[r])
+        obs_shift[r] = _max_valid(weights.obs_trans[r], valid)
+        edge_obs[r] = _to_edges(weights.obs_trans[r], valid, banded, obs_shift[r])
+    fwd_trans = _shifted_edges(edge_trans) if banded else edge_trans
+    return _Potentials(
+        exp_w, row_shift, edge_trans, fwd_trans, trans_shift, edge_obs, obs_shift, valid
+    )
 
-    # The hot path: left-right moves without observation-dependent transitions.
-    fused = banded and n_obs == 0
-    max_steps = 0
-    for n in seq_ids:
-        max_steps = max(max_steps, starts[n + 1] - starts[n])
-    pad = n_succ - 1
-    if fused:
-        fwd_trans = _shifted_edges(edge_trans)
-        psi_buf = np.empty((max_steps, n_states))
-        alpha_buf = np.empty((max_steps, pad + n_states))
-        work = np.zeros((6, n_states + pad))
-        trans_acc = np.zeros(edge_trans.shape)
-    else:
-        fwd_trans = edge_trans
-        psi_buf = np.empty((0, n_states))
-        alpha_buf = np.empty((0, n_states))
-        work = np.zeros((6, n_states))
-        trans_acc = np.zeros((0, 0))
 
-    total_state = np.zeros(state_counts.shape)
-    total_cont = np.zeros(cont_counts.shape)
-    total_trans = np.zeros(edge_trans.shape)
-    total_obs = np.zeros(edge_obs.shape)
-    seq_state = np.zeros(state_counts.shape)
-    seq_cont = np.zeros(cont_counts.shape)
-    seq_trans = np.zeros(edge_trans.shape)
-    seq_obs = np.zeros(edge_obs.shape)
-    log_z_total = 0.0
-    for n in seq_ids:
-        t0 = starts[n]
-        n_steps = starts[n + 1] - t0
-        # Counts go to per-sequence buffers first, so a failed scaled pass leaves no trace.
-        for attempt in range(2):
-            if want_counts:
-                seq_state[:] = 0.0
-                seq_cont[:] = 0.0
-                seq_trans[:] = 0.0
-                seq_obs[:] = 0.0
-            if attempt == 0 and fused:
-                if want_counts:
-                    trans_acc[:] = 0.0
-                log_z = _banded_sequence(
-                    t0,
-                    n_steps,
-                    exp_w,
-                    row_shift,
-                    state_w,
-                    cont_w,
-                    continuous,
-                    fwd_trans,
-                    edge_trans,
-                    trans_shift,
-                    symbols,
-                    force_start,
-                    force_end,
-                    psi_buf,
-                    alpha_buf,
-                    work,
-                    seq_state,
-                    seq_cont,
-                    trans_acc,
-                    marginals,
-                    want_counts,
-                )
-                if want_counts:
-                    _multiply_into(seq_trans, edge_trans, trans_acc)
-            elif attempt == 0:
-                log_z = _scaled_sequence(
-                    t0,
-                    n_steps,
-                    exp_w,
-                    row_shift,
-                    state_w,
-                    cont_w,
-                    continuous,
-                    edge_trans,
-                    trans_shift,
-                    edge_obs,
-                    obs_shift,
-                    symbols,
-                    banded,
-                    force_start,
-                    force_end,
-                    seq_state,
-                    seq_cont,
-                    seq_trans,
-                    seq_obs,
-                    marginals,
-                    want_counts,
-                )
-            else:
-                # Potentials beyond the double range within one step: redo it in log space.
-                log_z = _log_space_sequence(
-                    t0,
-                    n_steps,
-                    state_w,
-                    cont_w,
-                    trans_w,
-                    obs_trans_w,
-                    valid,
-                    symbols,
-                    continuous,
-                    banded,
-                    force_start,
-                    force_end,
-                    seq_state,
-                    seq_cont,
-                    seq_trans,
-                    seq_obs,
-                    marginals,
-                    want_counts,
-                )
-            if not np.isnan(log_z):
-                break
-        if np.isnan(log_z):
-            return np.nan
-        log_z_total += log_z
-        if want_counts:
-            total_state += seq_state
-            total_cont += seq_cont
-            total_trans += seq_trans
-            if n_obs > 0:
-                total_obs += seq_obs
-    if want_counts:
-        state_counts += total_state
-        cont_counts += total_cont
-        _add_from_edges(trans_counts, total_trans, valid, banded)
-        for r in range(n_obs):
-            _add_from_edges(obs_trans_counts[r], total_obs[r], valid, banded)
-    return log_z_total
+@njit(cache=True, nogil=True)
+def _zeros_like_counts(counts, pot):
+    """Count buffers: state and continuous as ``counts``, transitions in edge layout."""
+    return ChainWeights(
+        np.zeros(counts.state.shape),
+        np.zeros(counts.continuous.shape),
+        np.zeros(pot.edge_trans.shape),
+        np.zeros(pot.edge_obs.shape),
+    )
+
+
+@njit(cache=True, nogil=True)
+def _clear_counts(counts):
+    counts.state[:] = 0.0
+    counts.continuous[:] = 0.0
+    counts.trans[:] = 0.0
+    counts.obs_trans[:] = 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -351,82 +363,108 @@ def _multiply_by(target, values):
             target[a, b] *= values[a, b]
 
 
-@njit(cache=True, nogil=True, fastmath=False)
-def _scaled_sequence(
-    t0,
-    n_steps,
-    exp_w,
-    row_shift,
-    state_w,
-    cont_w,
-    continuous,
-    edge_trans,
-    trans_shift,
-    edge_obs,
-    obs_shift,
-    symbols,
-    banded,
-    force_start,
-    force_end,
-    state_counts,
-    cont_counts,
-    trans_counts,
-    obs_trans_counts,
-    marginals,
-    want_counts,
-):
-    """Forward–backward of one sequence with normalized messages; ``nan`` on underflow.
+# The two per-step helpers below are inlined into each pass (numba IR inlining): the pass's
+# own fastmath flags then apply to them, and the hot loops compile as if written in place.
+@njit(cache=True, nogil=True, inline="always")
+def _emission_potentials(psi, logs, t0, n_steps, pot, weights, batch, log_z):
+    """psi[t, j] ∝ exp(emission score of state j at step t), for the steps of one sequence.
 
-    Transition arrays and counts are in edge layout (see :func:`chain_expectations`).
+    Returns ``log_z`` plus the log shifts taken out, or ``nan`` when a step has no state with
+    a finite score. ``logs`` is scratch of ``n_states``.
     """
+    exp_w, row_shift = pot.exp_w, pot.row_shift
+    state_w, cont_w = weights.state, weights.continuous
+    symbols, continuous = batch.symbols, batch.continuous
     n_states = exp_w.shape[1]
-    n_succ = edge_trans.shape[0] if banded else n_states
     n_features = symbols.shape[1]
     n_cont = cont_w.shape[0]
-    has_obs = edge_obs.shape[0] > 0
-    want_marginals = marginals.shape[0] > 0
-    psi = np.empty((n_steps, n_states))
-    alpha = np.empty((n_steps, n_states))
-    logs = np.empty(n_states)
-    log_z = (n_steps - 1) * trans_shift
-
-    # Emission potentials, with the per-step log shift folded into log Z.
     for t in range(n_steps):
         row = t0 + t
-        shift = 0.0
+        r = symbols[row, 0]
+        shift = row_shift[r]
         for j in range(n_states):
-            psi[t, j] = 1.0
-        for f in range(n_features):
+            psi[t, j] = exp_w[r, j]
+        for f in range(1, n_features):
             r = symbols[row, f]
             shift += row_shift[r]
             for j in range(n_states):
                 psi[t, j] *= exp_w[r, j]
-        peak = 0.0
+        mass = 0.0
         for j in range(n_states):
-            peak = max(peak, psi[t, j])
-        if peak < _TINY:
+            mass += psi[t, j]
+        if mass < _TINY:
             # Features disagree too strongly for the product: redo this step in logs.
-            logs[:] = 0.0
+            for j in range(n_states):
+                logs[j] = 0.0
             for f in range(n_features):
                 r = symbols[row, f]
                 for j in range(n_states):
                     logs[j] += state_w[r, j]
-            shift = logs.max()
+            shift = -np.inf
+            for j in range(n_states):
+                shift = max(shift, logs[j])
             if not np.isfinite(shift):
                 return np.nan
             for j in range(n_states):
                 psi[t, j] = np.exp(logs[j] - shift)
         if n_cont > 0:
-            logs[:] = 0.0
+            for j in range(n_states):
+                logs[j] = 0.0
             for u in range(n_cont):
                 x = continuous[row, u]
                 for j in range(n_states):
                     logs[j] += x * cont_w[u, j]
-            m = logs.max()
+            m = -np.inf
+            for j in range(n_states):
+                m = max(m, logs[j])
             shift += m
             for j in range(n_states):
                 psi[t, j] *= np.exp(logs[j] - m)
         log_z += shift
+    return log_z
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _record_step(counts, marginals, batch, row, gamma, g, want_counts):
+    """Store the marginals ``gamma[g, :n_states]`` of step ``row`` and add its state-feature
+    counts (``gamma`` may be a wider work array)."""
+    n_states = counts.state.shape[1]
+    if marginals.shape[0] > 0:
+        for j in range(n_states):
+            marginals[row, j] = gamma[g, j]
+    if want_counts:
+        for f in range(batch.symbols.shape[1]):
+            r = batch.symbols[row, f]
+            for j in range(n_states):
+                counts.state[r, j] += gamma[g, j]
+        for u in range(counts.continuous.shape[0]):
+            x = batch.continuous[row, u]
+            for j in range(n_states):
+                counts.continuous[u, j] += x * gamma[g, j]
+
+
+@njit(cache=True, nogil=True, fastmath=False)
+def _scaled_sequence(t0, n_steps, pot, weights, batch, flags, counts, marginals, want_counts):
+    """Forward–backward of one sequence with normalized messages; ``nan`` on underflow.
+
+    Any topology, observation-dependent transitions included. Transition arrays and counts
+    are in edge layout (see :class:`_Potentials`).
+    """
+    banded, force_start, force_end = flags
+    edge_trans, edge_obs = pot.edge_trans, pot.edge_obs
+    symbols = batch.symbols
+    n_states = pot.exp_w.shape[1]
+    n_succ = edge_trans.shape[0] if banded else n_states
+    n_features = symbols.shape[1]
+    has_obs = edge_obs.shape[0] > 0
+    want_marginals = marginals.shape[0] > 0
+    psi = np.empty((n_steps, n_states))
+    alpha = np.empty((n_steps, n_states))
+    logs = np.empty(n_states)
+    log_z = (n_steps - 1) * pot.trans_shift
+    log_z = _emission_potentials(psi, logs, t0, n_steps, pot, weights, batch, log_z)
+    if np.isnan(log_z):
+        return np.nan
 
     # Per-step transition potentials when transitions depend on the observation.
     if has_obs:
@@ -436,7 +474,7 @@ def _scaled_sequence(
             step[:, :] = edge_trans
             for f in range(n_features):
                 r = symbols[t0 + t, f]
-                log_z += obs_shift[r]
+                log_z += pot.obs_shift[r]
                 _multiply_by(step, edge_obs[r])
     else:
         trans_t = np.empty((0, edge_trans.shape[0], edge_trans.shape[1]))
@@ -489,7 +527,8 @@ def _scaled_sequence(
     beta = np.zeros(n_states)
     below = np.empty(n_states)
     tmp = np.empty(n_states)
-    gamma = np.empty(n_states)
+    gammas = np.empty((1, n_states))
+    gamma = gammas[0]
     weight = np.empty(n_states)
     pair = np.zeros(edge_trans.shape)
     for j in range(n_states):
@@ -501,18 +540,7 @@ def _scaled_sequence(
     for t in range(last, -1, -1):
         row = t0 + t
         _scale(gamma, 1.0 / norm)
-        if want_marginals:
-            for j in range(n_states):
-                marginals[row, j] = gamma[j]
-        if want_counts:
-            for f in range(n_features):
-                r = symbols[row, f]
-                for j in range(n_states):
-                    state_counts[r, j] += gamma[j]
-            for u in range(n_cont):
-                x = continuous[row, u]
-                for j in range(n_states):
-                    cont_counts[u, j] += x * gamma[j]
+        _record_step(counts, marginals, batch, row, gammas, 0, want_counts)
         if t == 0:
             break
         # beta_{t-1}(i) ∝ sum_k M_t(i, k) psi_t(j) beta_t(j); the pairwise marginal
@@ -555,10 +583,10 @@ def _scaled_sequence(
                 for i in range(n_states):
                     for j in range(n_states):
                         pair[i, j] *= weight[i]
-            _add_to(trans_counts, pair)
+            _add_to(counts.trans, pair)
             if has_obs:
                 for f in range(n_features):
-                    _add_to(obs_trans_counts[symbols[row, f]], pair)
+                    _add_to(counts.obs_trans[symbols[row, f]], pair)
         peak = 0.0
         for i in range(n_states):
             peak = max(peak, below[i])
@@ -568,37 +596,9 @@ def _scaled_sequence(
     return log_z
 
 
-# Reassociation and contraction only (no nnan/ninf/afn): sums may be vectorized and FMAs used,
-# which moves results by rounding (~1e-16 relative); exp, log, inf and nan keep their meaning.
-_VECTOR_MATH = {"reassoc", "contract", "nsz", "arcp"}
-
-# The running product of forward scales is turned into a log only when it leaves this range.
-_SCALE_FLUSH = 1e-200
-
-
 @njit(cache=True, nogil=True, fastmath=_VECTOR_MATH)
 def _banded_sequence(
-    t0,
-    n_steps,
-    exp_w,
-    row_shift,
-    state_w,
-    cont_w,
-    continuous,
-    fwd_trans,
-    bwd_trans,
-    trans_shift,
-    symbols,
-    force_start,
-    force_end,
-    psi,
-    alpha,
-    work,
-    state_counts,
-    cont_counts,
-    trans_acc,
-    marginals,
-    want_counts,
+    t0, n_steps, pot, weights, batch, flags, psi, alpha, work, counts, marginals, want_counts
 ):
     """Left-right forward–backward of one sequence, fused and vectorizable; ``nan`` on underflow.
 
@@ -606,67 +606,27 @@ def _banded_sequence(
     ``bwd_trans[k, i]`` for i → i + k and ``fwd_trans[k, j]`` for j - k → j (0 outside the
     chain), so both recursions are plain loops over states. ``alpha`` rows carry ``n_succ - 1``
     leading zeros for the shifted reads. Alphas are normalized per step (the scales multiply
-    into a running product, logged rarely), betas by their sum. ``trans_acc[k, i]`` receives
+    into a running product, logged rarely), betas by their sum. ``counts.trans[k, i]`` receives
     sum_t alpha_{t-1}(i) psi_t(i+k) beta_t(i+k) / norm_t; the expected move count is that
-    times ``bwd_trans[k, i]`` (the caller's job).
+    times ``bwd_trans[k, i]`` (the caller's job). ``psi``, ``alpha`` and ``work`` are the
+    caller's buffers, at least ``n_steps`` rows long.
     """
-    n_states = exp_w.shape[1]
+    force_start, force_end = flags.force_start, flags.force_end
+    fwd_trans, bwd_trans = pot.fwd_trans, pot.edge_trans
+    trans_acc = counts.trans
+    n_states = pot.exp_w.shape[1]
     n_succ = fwd_trans.shape[0]
     pad = n_succ - 1
-    n_features = symbols.shape[1]
-    n_cont = cont_w.shape[0]
     want_marginals = marginals.shape[0] > 0
     # work rows: 0 logs, 1 psi_t * beta_t (zeros past the last state), 2 below, 3 beta,
     # 4 scaled alpha, 5 gamma. Rows of 2-D arrays are indexed, not sliced: a view per step
     # costs reference counting in the innermost loop.
     for j in range(n_states, work.shape[1]):
         work[1, j] = 0.0
-    log_z = (n_steps - 1) * trans_shift
-
-    # Emission potentials, with the per-step log shift folded into log Z.
-    for t in range(n_steps):
-        row = t0 + t
-        r = symbols[row, 0]
-        shift = row_shift[r]
-        for j in range(n_states):
-            psi[t, j] = exp_w[r, j]
-        for f in range(1, n_features):
-            r = symbols[row, f]
-            shift += row_shift[r]
-            for j in range(n_states):
-                psi[t, j] *= exp_w[r, j]
-        mass = 0.0
-        for j in range(n_states):
-            mass += psi[t, j]
-        if mass < _TINY:
-            # Features disagree too strongly for the product: redo this step in logs.
-            for j in range(n_states):
-                work[0, j] = 0.0
-            for f in range(n_features):
-                r = symbols[row, f]
-                for j in range(n_states):
-                    work[0, j] += state_w[r, j]
-            shift = -np.inf
-            for j in range(n_states):
-                shift = max(shift, work[0, j])
-            if not np.isfinite(shift):
-                return np.nan
-            for j in range(n_states):
-                psi[t, j] = np.exp(work[0, j] - shift)
-        if n_cont > 0:
-            for j in range(n_states):
-                work[0, j] = 0.0
-            for u in range(n_cont):
-                x = continuous[row, u]
-                for j in range(n_states):
-                    work[0, j] += x * cont_w[u, j]
-            m = -np.inf
-            for j in range(n_states):
-                m = max(m, work[0, j])
-            shift += m
-            for j in range(n_states):
-                psi[t, j] *= np.exp(work[0, j] - m)
-        log_z += shift
+    log_z = (n_steps - 1) * pot.trans_shift
+    log_z = _emission_potentials(psi, work[0], t0, n_steps, pot, weights, batch, log_z)
+    if np.isnan(log_z):
+        return np.nan
 
     # Forward pass.
     for t in range(n_steps):
@@ -734,19 +694,7 @@ def _banded_sequence(
     for j in range(n_states):
         work[5, j] *= inv
     for t in range(last, -1, -1):
-        row = t0 + t
-        if want_marginals:
-            for j in range(n_states):
-                marginals[row, j] = work[5, j]
-        if want_counts:
-            for f in range(n_features):
-                r = symbols[row, f]
-                for j in range(n_states):
-                    state_counts[r, j] += work[5, j]
-            for u in range(n_cont):
-                x = continuous[row, u]
-                for j in range(n_states):
-                    cont_counts[u, j] += x * work[5, j]
+        _record_step(counts, marginals, batch, t0 + t, work, 5, want_counts)
         if t == 0:
             break
         for j in range(n_states):
@@ -797,30 +745,16 @@ def _fill_log_moves(log_m, trans_w, obs_trans_w, valid, symbols, row):
 
 
 @njit(cache=True, nogil=True, fastmath=False)
-def _log_space_sequence(
-    t0,
-    n_steps,
-    state_w,
-    cont_w,
-    trans_w,
-    obs_trans_w,
-    valid,
-    symbols,
-    continuous,
-    banded,
-    force_start,
-    force_end,
-    state_counts,
-    cont_counts,
-    trans_counts,
-    obs_trans_counts,
-    marginals,
-    want_counts,
-):
+def _log_space_sequence(t0, n_steps, weights, valid, batch, flags, counts, marginals, want_counts):
     """Log-space forward–backward of one sequence (slow, any weight magnitude).
 
-    The fallback of :func:`_scaled_sequence`; ``nan`` only when no admissible path exists.
+    The fallback of the scaled passes; ``nan`` only when no admissible path exists. Counts in
+    edge layout, as the scaled passes write them.
     """
+    banded, force_start, force_end = flags
+    state_w, cont_w = weights.state, weights.continuous
+    trans_w, obs_trans_w = weights.trans, weights.obs_trans
+    symbols, continuous = batch.symbols, batch.continuous
     n_states = state_w.shape[1]
     n_succ = trans_w.shape[1]
     n_features = symbols.shape[1]
@@ -898,17 +832,12 @@ def _log_space_sequence(
     log_z = m + np.log(s)
     if not (want_counts or want_marginals):
         return log_z
+    gammas = np.empty((1, n_states))
     for t in range(n_steps):
         row = t0 + t
         for j in range(n_states):
-            g = np.exp(log_alpha[t, j] + log_beta[t, j] - log_z)
-            if want_marginals:
-                marginals[row, j] = g
-            if want_counts:
-                for f in range(n_features):
-                    state_counts[symbols[row, f], j] += g
-                for u in range(n_cont):
-                    cont_counts[u, j] += continuous[row, u] * g
+            gammas[0, j] = np.exp(log_alpha[t, j] + log_beta[t, j] - log_z)
+        _record_step(counts, marginals, batch, row, gammas, 0, want_counts)
         if want_counts and t > 0:
             _fill_log_moves(log_m, trans_w, obs_trans_w, valid, symbols, t0 + t)
             for i in range(n_states):
@@ -921,15 +850,15 @@ def _log_space_sequence(
                     )
                     # Counts in edge layout, as the scaled pass writes them.
                     a, b = (k, i) if banded else (i, k)
-                    trans_counts[a, b] += xi
+                    counts.trans[a, b] += xi
                     if has_obs_trans:
                         for f in range(n_features):
-                            obs_trans_counts[symbols[row, f], a, b] += xi
+                            counts.obs_trans[symbols[row, f], a, b] += xi
     return log_z
 
 
 @njit(cache=True, nogil=True, fastmath=False)
-def chain_viterbi(emission, trans_w, obs_trans_w, symbols, banded, force_start, force_end):
+def chain_viterbi(emission, trans_w, obs_trans_w, symbols, flags):
     """Best path of one sequence under additive scores.
 
     Parameters
@@ -941,8 +870,7 @@ def chain_viterbi(emission, trans_w, obs_trans_w, symbols, banded, force_start, 
     obs_trans_w : array, shape (n_rows or 0, n_states, n_succ)
         Observation-dependent transition scores, gathered with ``symbols``.
     symbols : int32 array, shape (n_steps, n_features)
-    banded, force_start, force_end : bool
-        As in :func:`chain_expectations`.
+    flags : ChainFlags
 
     Returns
     -------
@@ -950,6 +878,7 @@ def chain_viterbi(emission, trans_w, obs_trans_w, symbols, banded, force_start, 
     score : float
         Score of the path; ``-inf`` when no feasible path exists (path is then meaningless).
     """
+    banded, force_start, force_end = flags
     n_steps, n_states = emission.shape
     n_succ = trans_w.shape[1]
     n_features = symbols.shape[1]

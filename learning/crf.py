@@ -38,9 +38,14 @@ from skillcell.learning._chain import (
     prepare_chain_data,
     split_balanced,
 )
-from skillcell.learning._kernels import chain_expectations, chain_viterbi
+from skillcell.learning._kernels import (
+    ChainBatch,
+    ChainWeights,
+    chain_expectations,
+    chain_viterbi,
+)
 
-__all__ = ["CurvatureMemory", "LinearChainCRF"]
+__all__ = ["ChainData", "CurvatureMemory", "LinearChainCRF"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,12 @@ class _Layout:
         obs = flat[b:c].reshape(obs_rows, s, k)
         cont = flat[c:].reshape(self.n_continuous, s)
         return state, trans, obs, cont
+
+
+def _as_weights(blocks: tuple[np.ndarray, ...]) -> ChainWeights:
+    """:meth:`_Layout.unpack`'s (state, trans, obs, cont) views as the kernels take them."""
+    state, trans, obs, cont = blocks
+    return ChainWeights(state, cont, trans, obs)
 
 
 @dataclass
@@ -184,8 +195,26 @@ def _minimize_lbfgs(
     return _Minimum(x, float(f), n_iter, n_eval, converged, memory)
 
 
+@dataclass(frozen=True)
+class _Settings:
+    """The estimator's parameters, validated (what one fit runs with)."""
+
+    topology: Topology
+    l2: float
+    max_iter: int
+    tol: float
+    continuous: bool
+    observation_transitions: bool
+    n_jobs: int
+    n_corrections: int
+
+
 class LinearChainCRF:
     """Linear-chain CRF labeling quantized trajectories with left-right states.
+
+    scikit-learn conventions: the constructor only stores its parameters; they are checked,
+    and the derived ``topology_`` built, when a fit starts, so a parameter changed after
+    construction takes effect at the next fit. Inference uses what the last fit saw.
 
     Parameters
     ----------
@@ -223,6 +252,8 @@ class LinearChainCRF:
 
     Attributes
     ----------
+    topology_ : Topology
+        The allowed moves of the last fit.
     coef_ : array, shape (n_weights,)
         All weights, flat.
     state_weights_ : list of array, shape (n_symbols[f], n_states)
@@ -231,6 +262,10 @@ class LinearChainCRF:
     observation_transition_weights_ : list of array, shape (n_symbols[f], n_states, n_states)
         or None
     continuous_weights_ : array, shape (n_continuous, n_states) or None
+    n_symbols_ : tuple of int
+        Symbols per feature seen in the fit.
+    n_continuous_ : int
+        Continuous features seen in the fit (0: none).
     n_iter_ : int
         L-BFGS iterations of the last fit.
     n_evaluations_ : int
@@ -240,6 +275,14 @@ class LinearChainCRF:
         Final regularized negative log-likelihood.
     curvature_ : CurvatureMemory
         The last L-BFGS curvature pairs (a warm start continues from them).
+
+    Notes
+    -----
+    The prepared-data path serves drivers that fit many models on subsets of one data set
+    (leave-one-out): :meth:`prepare` validates and batches the sequences once into a
+    :class:`~skillcell.learning._chain.ChainData`, :meth:`empirical_counts` counts each
+    sequence's features once, and :meth:`fit_prepared`, :meth:`predict_prepared` and
+    :meth:`predict_marginals_prepared` take that batch (and sequence indices) instead of lists.
     """
 
     def __init__(
@@ -259,70 +302,151 @@ class LinearChainCRF:
         n_jobs: int = 1,
         n_corrections: int = 10,
     ) -> None:
-        self.topology_ = Topology.create(n_states, topology, max_jump, force_end)
-        self.n_states = int(n_states)
+        self.n_states = n_states
         self.n_symbols = n_symbols
         self.topology = topology
         self.max_jump = max_jump
         self.force_end = force_end
-        if not (np.isfinite(l2) and l2 >= 0):
-            raise ValueError(f"l2 must be a finite number >= 0, got {l2!r}")
-        self.l2 = float(l2)
-        if int(max_iter) < 1:
-            raise ValueError(f"max_iter must be >= 1, got {max_iter!r}")
-        self.max_iter = int(max_iter)
-        self.tol = float(tol)
-        self.continuous = bool(continuous)
-        self.observation_transitions = bool(observation_transitions)
-        self.warm_start = bool(warm_start)
-        self.n_jobs = max(1, int(n_jobs))
-        self.n_corrections = int(n_corrections)
+        self.l2 = l2
+        self.max_iter = max_iter
+        self.tol = tol
+        self.continuous = continuous
+        self.observation_transitions = observation_transitions
+        self.warm_start = warm_start
+        self.n_jobs = n_jobs
+        self.n_corrections = n_corrections
+
+    # ------------------------------------------------------------------ parameters
+    def _check_params(self) -> _Settings:
+        """Validate the parameters (raises ValueError naming the bad one)."""
+        topology = Topology.create(self.n_states, self.topology, self.max_jump, self.force_end)
+        if not (np.isfinite(self.l2) and self.l2 >= 0):
+            raise ValueError(f"l2 must be a finite number >= 0, got {self.l2!r}")
+        for name in ("max_iter", "n_jobs", "n_corrections"):
+            value = getattr(self, name)
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (np.isfinite(self.tol) and self.tol >= 0):
+            raise ValueError(f"tol must be a finite number >= 0, got {self.tol!r}")
+        return _Settings(
+            topology=topology,
+            l2=float(self.l2),
+            max_iter=int(self.max_iter),
+            tol=float(self.tol),
+            continuous=bool(self.continuous),
+            observation_transitions=bool(self.observation_transitions),
+            n_jobs=int(self.n_jobs),
+            n_corrections=int(self.n_corrections),
+        )
+
+    def _is_fitted(self) -> bool:
+        return hasattr(self, "coef_")
+
+    def _check_fitted(self) -> None:
+        if not self._is_fitted():
+            raise ValueError("this LinearChainCRF is not fitted yet: call fit first")
 
     # ------------------------------------------------------------------ data
+    def prepare(
+        self,
+        symbols: Sequence[np.ndarray],
+        labels: Sequence[np.ndarray] | None = None,
+        continuous: Sequence[np.ndarray] | None = None,
+    ) -> ChainData:
+        """Validate sequences once and batch them for the ``*_prepared`` methods.
+
+        Before a fit the data is checked against the parameters (symbol counts, topology,
+        continuous or not); after one, against what the fit saw.
+
+        Parameters
+        ----------
+        symbols : list of int array, shape (n_steps, n_features)
+        labels : list of int array, shape (n_steps,), optional
+            Needed for :meth:`fit_prepared` and :meth:`empirical_counts`.
+        continuous : list of float array, shape (n_steps, n_continuous), optional
+
+        Returns
+        -------
+        ChainData
+            The sequences concatenated (see :class:`~skillcell.learning._chain.ChainData`).
+
+        Raises
+        ------
+        ValueError
+            Bad parameters, shapes, dtypes, symbol or label out of range, labels that break
+            the topology, sequences too short for it.
+        """
+        if hasattr(self, "layout_"):
+            return self._prepare(
+                self.topology_,
+                self.n_continuous_ > 0,
+                symbols,
+                labels,
+                continuous,
+                n_symbols_fitted=self.n_symbols_,
+                n_continuous=self.n_continuous_,
+            )
+        settings = self._check_params()
+        return self._prepare(settings.topology, settings.continuous, symbols, labels, continuous)
+
     def _prepare(
         self,
+        topology: Topology,
+        uses_continuous: bool,
         symbols: Sequence[np.ndarray],
         labels: Sequence[np.ndarray] | None,
         continuous: Sequence[np.ndarray] | None,
+        *,
+        n_symbols_fitted: tuple[int, ...] | None = None,
+        n_continuous: int | None = None,
     ) -> ChainData:
-        if self.continuous and continuous is None:
+        if uses_continuous and continuous is None:
             raise ValueError("this CRF uses continuous features: pass continuous=[...] arrays")
-        if not self.continuous and continuous is not None:
+        if not uses_continuous and continuous is not None:
             raise ValueError("continuous arrays given but the CRF was built with continuous=False")
-        n_continuous = getattr(self, "n_continuous_", None)
         data = prepare_chain_data(
             symbols,
             self.n_symbols,
             continuous=continuous,
             n_continuous=n_continuous,
-            n_symbols_fitted=getattr(self, "n_symbols_", None),
+            n_symbols_fitted=n_symbols_fitted,
         )
         if labels is not None:
-            data = data.with_labels(check_labels(labels, data, self.topology_))
-        else:
-            self.topology_.check_lengths(data)
+            return data.with_labels(check_labels(labels, data, topology))
+        topology.check_lengths(data)
         return data
 
-    def _layout(self, data: ChainData) -> _Layout:
+    @staticmethod
+    def _layout(data: ChainData, settings: _Settings) -> _Layout:
         return _Layout(
             n_rows=data.n_rows,
-            n_states=self.n_states,
-            n_succ=self.topology_.n_succ,
+            n_states=settings.topology.n_states,
+            n_succ=settings.topology.n_succ,
             n_continuous=data.n_continuous,
-            observation_transitions=self.observation_transitions,
+            observation_transitions=settings.observation_transitions,
         )
 
-    def empirical_counts(self, data: ChainData, layout: _Layout) -> np.ndarray:
+    def empirical_counts(self, data: ChainData) -> np.ndarray:
         """Feature counts of every labeled sequence, shape (n_sequences, n_weights).
 
         A training set's empirical counts are the sum of its rows, so leave-one-out folds
         take the total minus the held-out row.
+
+        Parameters
+        ----------
+        data : ChainData
+            From :meth:`prepare`, with labels.
         """
+        settings = self._check_params()
+        return self._empirical_counts(data, settings.topology, self._layout(data, settings))
+
+    @staticmethod
+    def _empirical_counts(data: ChainData, topology: Topology, layout: _Layout) -> np.ndarray:
         counts = np.zeros((data.n_sequences, layout.size))
         labels = data.labels
         if labels is None:
             raise ValueError("empirical counts need labeled data")
-        one_hot = np.eye(self.n_states)
+        one_hot = np.eye(topology.n_states)
         for n in range(data.n_sequences):
             state, trans, obs, cont = layout.unpack(counts[n])
             lo, hi = data.starts[n], data.starts[n + 1]
@@ -330,7 +454,7 @@ class LinearChainCRF:
             sym = data.symbols[lo:hi]
             np.add.at(state, (sym, lab[:, None]), 1.0)
             prev, nxt = lab[:-1], lab[1:]
-            succ = self.topology_.successor_index(prev, nxt)
+            succ = topology.successor_index(prev, nxt)
             np.add.at(trans, (prev, succ), 1.0)
             if layout.observation_transitions:
                 np.add.at(obs, (sym[1:], prev[:, None], succ[:, None]), 1.0)
@@ -339,10 +463,11 @@ class LinearChainCRF:
         return counts
 
     # ------------------------------------------------------------------ objective
+    @staticmethod
     def _expectations(
-        self,
         flat: np.ndarray,
         layout: _Layout,
+        topology: Topology,
         data: ChainData,
         seq_ids: np.ndarray,
         *,
@@ -352,29 +477,19 @@ class LinearChainCRF:
         groups: list[np.ndarray] | None = None,
     ) -> tuple[float, np.ndarray]:
         """log Z summed over ``seq_ids`` and the expected counts (flat)."""
-        state, trans, obs, cont = layout.unpack(flat)
-        topo = self.topology_
-        no_marginals = np.zeros((0, self.n_states))
+        weights = _as_weights(layout.unpack(flat))
+        batch = ChainBatch(data.symbols, data.continuous, data.starts)
+        flags = topology.flags
+        no_marginals = np.zeros((0, topology.n_states))
 
         def run(ids: np.ndarray) -> tuple[float, np.ndarray]:
             expected = np.zeros(layout.size)
-            e_state, e_trans, e_obs, e_cont = layout.unpack(expected)
             log_z = chain_expectations(
-                state,
-                cont,
-                trans,
-                obs,
-                data.symbols,
-                data.continuous,
-                data.starts,
+                weights,
+                batch,
                 ids,
-                topo.banded,
-                topo.force_start,
-                topo.force_end,
-                e_state,
-                e_cont,
-                e_trans,
-                e_obs,
+                flags,
+                _as_weights(layout.unpack(expected)),
                 no_marginals if marginals is None else marginals,
                 want_counts,
             )
@@ -398,6 +513,7 @@ class LinearChainCRF:
     def _loss(
         self,
         w: np.ndarray,
+        settings: _Settings,
         layout: _Layout,
         data: ChainData,
         seq_ids: np.ndarray,
@@ -406,11 +522,18 @@ class LinearChainCRF:
         groups: list[np.ndarray] | None = None,
     ) -> tuple[float, np.ndarray]:
         log_z, gradient = self._expectations(
-            w, layout, data, seq_ids, want_counts=True, pool=pool, groups=groups
+            w,
+            layout,
+            settings.topology,
+            data,
+            seq_ids,
+            want_counts=True,
+            pool=pool,
+            groups=groups,
         )
-        value = log_z - w @ empirical + 0.5 * self.l2 * (w @ w)
+        value = log_z - w @ empirical + 0.5 * settings.l2 * (w @ w)
         gradient -= empirical
-        gradient += self.l2 * w
+        gradient += settings.l2 * w
         return float(value), gradient
 
     def loss_and_gradient(
@@ -422,6 +545,8 @@ class LinearChainCRF:
     ) -> tuple[float, np.ndarray]:
         """The training objective ``-loglik + l2/2 ||w||²`` and its gradient at ``coef``.
 
+        Evaluated with the current parameters, fitted or not.
+
         Parameters
         ----------
         coef : array, shape (n_weights,)
@@ -432,86 +557,24 @@ class LinearChainCRF:
         loss : float
         gradient : array, shape (n_weights,)
         """
-        data = self._prepare(symbols, labels, continuous)
-        layout = self._layout(data)
+        settings = self._check_params()
+        data = self._prepare(settings.topology, settings.continuous, symbols, labels, continuous)
+        layout = self._layout(data, settings)
         coef = np.asarray(coef, dtype=float)
         if coef.shape != (layout.size,):
             raise ValueError(f"coef must have shape ({layout.size},), got {coef.shape}")
-        empirical = self.empirical_counts(data, layout).sum(axis=0)
-        return self._loss(coef, layout, data, np.arange(data.n_sequences), empirical)
+        empirical = self._empirical_counts(data, settings.topology, layout).sum(axis=0)
+        return self._loss(coef, settings, layout, data, np.arange(data.n_sequences), empirical)
 
     def n_weights(
         self, symbols: Sequence[np.ndarray], continuous: Sequence[np.ndarray] | None = None
     ) -> int:
         """Length of the flat weight vector for data shaped like ``symbols``."""
-        return self._layout(self._prepare(symbols, None, continuous)).size
+        settings = self._check_params()
+        data = self._prepare(settings.topology, settings.continuous, symbols, None, continuous)
+        return self._layout(data, settings).size
 
-    def fit_prepared(
-        self,
-        data: ChainData,
-        seq_ids: np.ndarray,
-        empirical: np.ndarray,
-        x0: np.ndarray | None = None,
-        pool: ThreadPoolExecutor | None = None,
-        memory: CurvatureMemory | None = None,
-    ) -> LinearChainCRF:
-        """Train on already validated data (the leave-one-out driver's entry point).
-
-        Parameters
-        ----------
-        data : ChainData
-            Validated, labeled batch of all sequences.
-        seq_ids : int array, shape (n_train,)
-            The sequences to train on.
-        empirical : array, shape (n_weights,)
-            Their summed empirical feature counts.
-        x0 : array, shape (n_weights,), optional
-            Starting weights (zeros when omitted).
-        pool : ThreadPoolExecutor, optional
-            Threads to split each evaluation over (default: a private pool of ``n_jobs``).
-        memory : CurvatureMemory, optional
-            L-BFGS curvature to start from (e.g. ``curvature_`` of a fit near ``x0``).
-        """
-        layout = self._layout(data)
-        seq_ids = np.asarray(seq_ids, dtype=np.int64)
-        if x0 is None:
-            x0 = np.zeros(layout.size)
-        lengths = np.diff(data.starts)[seq_ids]
-        n_groups = self.n_jobs if pool is None else pool._max_workers
-        groups = split_balanced(seq_ids, lengths, n_groups)
-        own_pool = pool is None and len(groups) > 1
-        if own_pool:
-            pool = ThreadPoolExecutor(len(groups))
-
-        def objective(w: np.ndarray) -> tuple[float, np.ndarray]:
-            return self._loss(w, layout, data, seq_ids, empirical, pool, groups)
-
-        try:
-            result = _minimize_lbfgs(
-                objective,
-                x0,
-                max_iter=self.max_iter,
-                ftol=self.tol,
-                gtol=1e-6,
-                n_corrections=self.n_corrections,
-                memory=memory,
-            )
-        finally:
-            if own_pool:
-                pool.shutdown()
-        self.coef_ = result.x
-        self.curvature_ = result.memory
-        self.layout_ = layout
-        self.n_symbols_ = data.n_symbols
-        self.n_features_ = len(data.n_symbols)
-        self.n_continuous_ = data.n_continuous
-        self.n_iter_ = result.n_iter
-        self.n_evaluations_ = result.n_evaluations
-        self.converged_ = result.converged
-        self.objective_ = result.fun
-        return self
-
-    # ------------------------------------------------------------------ public API
+    # ------------------------------------------------------------------ training
     def fit(
         self,
         symbols: Sequence[np.ndarray],
@@ -533,27 +596,105 @@ class LinearChainCRF:
         -------
         self
         """
-        if not self.warm_start:
-            for name in ("n_symbols_", "n_continuous_"):
-                self.__dict__.pop(name, None)
-        data = self._prepare(symbols, labels, continuous)
-        layout = self._layout(data)
-        empirical = self.empirical_counts(data, layout).sum(axis=0)
-        x0 = memory = None
-        previous = getattr(self, "coef_", None)
-        if self.warm_start and previous is not None and previous.shape == (layout.size,):
-            x0, memory = previous, self.curvature_
-        return self.fit_prepared(data, np.arange(data.n_sequences), empirical, x0, memory=memory)
+        settings = self._check_params()
+        warm = self.warm_start and self._is_fitted()
+        data = self._prepare(
+            settings.topology,
+            settings.continuous,
+            symbols,
+            labels,
+            continuous,
+            n_symbols_fitted=getattr(self, "n_symbols_", None) if warm else None,
+            n_continuous=getattr(self, "n_continuous_", None) if warm else None,
+        )
+        coef_init = curvature_init = None
+        if warm and self.coef_.shape == (self._layout(data, settings).size,):
+            coef_init, curvature_init = self.coef_, getattr(self, "curvature_", None)
+        return self.fit_prepared(data, coef_init=coef_init, curvature_init=curvature_init)
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "coef_"):
-            raise ValueError("this LinearChainCRF is not fitted yet: call fit first")
+    def fit_prepared(
+        self,
+        data: ChainData,
+        seq_ids: np.ndarray | None = None,
+        *,
+        empirical: np.ndarray | None = None,
+        coef_init: np.ndarray | None = None,
+        curvature_init: CurvatureMemory | None = None,
+    ) -> LinearChainCRF:
+        """Train on a prepared batch, or on some of its sequences.
 
-    def _marginals_prepared(self, data: ChainData) -> np.ndarray:
-        marginals = np.zeros((data.n_total, self.n_states))
+        Parameters
+        ----------
+        data : ChainData
+            Labeled, from :meth:`prepare` of an estimator with the same parameters.
+        seq_ids : int array, shape (n_train,), optional
+            The sequences to train on (default: all).
+        empirical : array, shape (n_weights,), optional
+            Their summed empirical feature counts, when the caller has them (rows of
+            :meth:`empirical_counts`); counted here otherwise.
+        coef_init : array, shape (n_weights,), optional
+            Starting weights (zeros when omitted).
+        curvature_init : CurvatureMemory, optional
+            L-BFGS curvature to start from (e.g. ``curvature_`` of a fit near ``coef_init``).
+
+        Returns
+        -------
+        self
+        """
+        settings = self._check_params()
+        if data.labels is None:
+            raise ValueError("fit_prepared needs labeled data: prepare(symbols, labels, ...)")
+        layout = self._layout(data, settings)
+        seq_ids = np.arange(data.n_sequences) if seq_ids is None else np.asarray(seq_ids, np.int64)
+        if empirical is None:
+            per_demo = self._empirical_counts(data, settings.topology, layout)
+            empirical = per_demo[seq_ids].sum(axis=0)
+        x0 = np.zeros(layout.size) if coef_init is None else coef_init
+        lengths = np.diff(data.starts)[seq_ids]
+        groups = split_balanced(seq_ids, lengths, settings.n_jobs)
+        pool = ThreadPoolExecutor(len(groups)) if len(groups) > 1 else None
+
+        def objective(w: np.ndarray) -> tuple[float, np.ndarray]:
+            return self._loss(w, settings, layout, data, seq_ids, empirical, pool, groups)
+
+        try:
+            result = _minimize_lbfgs(
+                objective,
+                x0,
+                max_iter=settings.max_iter,
+                ftol=settings.tol,
+                gtol=1e-6,
+                n_corrections=settings.n_corrections,
+                memory=curvature_init,
+            )
+        finally:
+            if pool is not None:
+                pool.shutdown()
+        self.topology_ = settings.topology
+        self.coef_ = result.x
+        self.curvature_ = result.memory
+        self.layout_ = layout
+        self.n_symbols_ = data.n_symbols
+        self.n_features_ = len(data.n_symbols)
+        self.n_continuous_ = data.n_continuous
+        self.n_iter_ = result.n_iter
+        self.n_evaluations_ = result.n_evaluations
+        self.converged_ = result.converged
+        self.objective_ = result.fun
+        return self
+
+    # ------------------------------------------------------------------ inference
+    def predict_marginals_prepared(self, data: ChainData) -> np.ndarray:
+        """Posterior state marginals of a prepared batch, shape (n_total, n_states).
+
+        ``data.split`` cuts them per sequence.
+        """
+        self._check_fitted()
+        marginals = np.zeros((data.n_total, self.topology_.n_states))
         self._expectations(
             self.coef_,
             self.layout_,
+            self.topology_,
             data,
             np.arange(data.n_sequences),
             want_counts=False,
@@ -572,27 +713,27 @@ class LinearChainCRF:
             Rows sum to one.
         """
         self._check_fitted()
-        data = self._prepare(symbols, None, continuous)
-        return data.split(self._marginals_prepared(data))
+        data = self.prepare(symbols, None, continuous)
+        return data.split(self.predict_marginals_prepared(data))
 
     def predict_prepared(self, data: ChainData, method: str = "marginal") -> list[np.ndarray]:
-        """Labels for already validated data; see :meth:`predict`."""
+        """Labels of a prepared batch, list of int array, shape (n_steps,); see :meth:`predict`."""
+        self._check_fitted()
         topo = self.topology_
+        n_states = topo.n_states
         state, trans, obs, cont = self.layout_.unpack(self.coef_)
         trans_scores = topo.masked(trans)
         if method == "marginal":
-            marginals = data.split(self._marginals_prepared(data))
+            marginals = data.split(self.predict_marginals_prepared(data))
             if not topo.banded:
                 return [m.argmax(axis=1) for m in marginals]
             # Max-expected-accuracy path: the admissible path with the most expected correct
             # labels (plain per-step argmax could step backwards).
-            no_obs = np.zeros((0, self.n_states, topo.n_succ))
+            no_obs = np.zeros((0, n_states, topo.n_succ))
             zero_trans = np.where(np.isfinite(trans_scores), 0.0, -np.inf)
             out = []
             for m, sym in zip(marginals, data.split(data.symbols), strict=True):
-                path, _ = chain_viterbi(
-                    m, zero_trans, no_obs, sym, topo.banded, topo.force_start, topo.force_end
-                )
+                path, _ = chain_viterbi(m, zero_trans, no_obs, sym, topo.flags)
                 out.append(path)
             return out
         if method == "viterbi":
@@ -603,15 +744,7 @@ class LinearChainCRF:
                 emission = state[sym].sum(axis=1)
                 if self.layout_.n_continuous:
                     emission += data.continuous[lo:hi] @ cont
-                path, score = chain_viterbi(
-                    emission,
-                    trans_scores,
-                    obs,
-                    sym,
-                    topo.banded,
-                    topo.force_start,
-                    topo.force_end,
-                )
+                path, score = chain_viterbi(emission, trans_scores, obs, sym, topo.flags)
                 if not np.isfinite(score):
                     raise FloatingPointError(f"sequence {n}: no feasible state path")
                 out.append(path)
@@ -643,7 +776,7 @@ class LinearChainCRF:
         self._check_fitted()
         if method not in ("marginal", "viterbi"):
             raise ValueError(f"method must be 'marginal' or 'viterbi', got {method!r}")
-        return self.predict_prepared(self._prepare(symbols, None, continuous), method)
+        return self.predict_prepared(self.prepare(symbols, None, continuous), method)
 
     def log_likelihood(
         self,
@@ -653,10 +786,15 @@ class LinearChainCRF:
     ) -> float:
         """Sum over sequences of log p(labels | symbols), without the L2 term."""
         self._check_fitted()
-        data = self._prepare(symbols, labels, continuous)
-        empirical = self.empirical_counts(data, self.layout_).sum(axis=0)
+        data = self.prepare(symbols, labels, continuous)
+        empirical = self._empirical_counts(data, self.topology_, self.layout_).sum(axis=0)
         log_z, _ = self._expectations(
-            self.coef_, self.layout_, data, np.arange(data.n_sequences), want_counts=False
+            self.coef_,
+            self.layout_,
+            self.topology_,
+            data,
+            np.arange(data.n_sequences),
+            want_counts=False,
         )
         return float(self.coef_ @ empirical - log_z)
 
@@ -669,7 +807,7 @@ class LinearChainCRF:
     ) -> float:
         """Mean over sequences of the classification rate (paper eq. 14), in 0..1."""
         predicted = self.predict(symbols, continuous, method=method)
-        data = self._prepare(symbols, labels, continuous)
+        data = self.prepare(symbols, labels, continuous)
         truth = data.split(data.labels)
         return float(np.mean([np.mean(p == y) for p, y in zip(predicted, truth, strict=True)]))
 
@@ -688,7 +826,7 @@ class LinearChainCRF:
     @property
     def observation_transition_weights_(self) -> list[np.ndarray] | None:
         self._check_fitted()
-        if not self.observation_transitions:
+        if not self.layout_.observation_transitions:
             return None
         obs = self.layout_.unpack(self.coef_)[2]
         return [

@@ -66,9 +66,7 @@ class Demonstration:
             norms = np.linalg.norm(orientations, axis=1)
             if np.any(norms < 1e-6):
                 bad = int(np.argmax(norms < 1e-6))
-                raise InvalidDemonstrationError(
-                    f"{label}: orientation {bad} is a zero quaternion"
-                )
+                raise InvalidDemonstrationError(f"{label}: orientation {bad} is a zero quaternion")
             orientations = orientations / norms[:, None]
         # Frozen dataclass: store the validated, converted arrays.
         object.__setattr__(self, "times", times)

@@ -25,7 +25,12 @@ from skillcell.learning._chain import (
     feature_bounds,
     prepare_chain_data,
 )
-from skillcell.learning._kernels import chain_expectations, chain_viterbi
+from skillcell.learning._kernels import (
+    ChainBatch,
+    ChainWeights,
+    chain_expectations,
+    chain_viterbi,
+)
 
 __all__ = ["MultidimensionalHMM"]
 
@@ -49,8 +54,13 @@ class MultidimensionalHMM:
     emission_prior, transition_prior : float
         Dirichlet pseudo-counts added to expected counts (also by ``init_from_labeled``).
 
+    The constructor only stores the parameters; :meth:`fit`, :meth:`init_from_labeled` and the
+    parameter setters check them and build ``topology_`` (hmmlearn's ``_check``).
+
     Attributes
     ----------
+    topology_ : Topology
+        The allowed moves (left-right, ``max_jump``, ``force_end``).
     startprob_ : array, shape (n_states,)
     transmat_ : array, shape (n_states, n_states)
     emissionprob_ : list of array, shape (n_states, n_symbols[f])
@@ -74,23 +84,38 @@ class MultidimensionalHMM:
         emission_prior: float = 0.1,
         transition_prior: float = 0.1,
     ) -> None:
-        self.topology_ = Topology.create(n_states, "left-right", max_jump, force_end)
-        self.n_states = int(n_states)
+        self.n_states = n_states
         self.n_symbols = n_symbols
         self.max_jump = max_jump
         self.force_end = force_end
-        self.n_iter = int(n_iter)
-        self.tol = float(tol)
-        for name, value in (
-            ("emission_prior", emission_prior),
-            ("transition_prior", transition_prior),
-        ):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.emission_prior = float(emission_prior)
-        self.transition_prior = float(transition_prior)
+        self.n_iter = n_iter
+        self.tol = tol
+        self.emission_prior = emission_prior
+        self.transition_prior = transition_prior
 
     # ------------------------------------------------------------------ parameters
+    def _check(self) -> Topology:
+        """Validate the parameters and (re)build ``topology_`` from them (as hmmlearn's
+        ``_check``); run when parameters are fitted or set."""
+        topology = Topology.create(self.n_states, "left-right", self.max_jump, self.force_end)
+        for name in ("emission_prior", "transition_prior"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if int(self.n_iter) != self.n_iter or self.n_iter < 0:
+            raise ValueError(f"n_iter must be an integer >= 0, got {self.n_iter!r}")
+        if np.isnan(self.tol):
+            raise ValueError(f"tol must be a number (-inf: never stop early), got {self.tol!r}")
+        fitted = getattr(self, "_log_trans", None)
+        if fitted is not None and fitted.shape != (topology.n_states, topology.n_succ):
+            raise ValueError(
+                f"the parameters were set for {fitted.shape[0]} states and jumps of at most "
+                f"{fitted.shape[1] - 1}; n_states={self.n_states}, max_jump={self.max_jump} now: "
+                "fit a new MultidimensionalHMM"
+            )
+        self.topology_ = topology
+        return topology
+
     def _prepare(self, symbols: Sequence[np.ndarray]) -> ChainData:
         data = prepare_chain_data(
             symbols, self.n_symbols, n_symbols_fitted=getattr(self, "n_symbols_", None)
@@ -103,7 +128,7 @@ class MultidimensionalHMM:
     ) -> None:
         """M-step: normalized counts plus pseudo-counts. state_counts is (n_rows, n_states)."""
         valid = self.topology_.valid_mask()
-        trans = np.where(valid, trans_counts + self.transition_prior, 0.0)
+        trans = np.where(valid, trans_counts + float(self.transition_prior), 0.0)
         totals = trans.sum(axis=1, keepdims=True)
         # A state never visited (and no prior) keeps the uniform admissible moves.
         trans = np.where(
@@ -111,7 +136,7 @@ class MultidimensionalHMM:
             trans / np.where(totals > 0, totals, 1.0),
             valid / valid.sum(axis=1, keepdims=True),
         )
-        emission = state_counts + self.emission_prior
+        emission = state_counts + float(self.emission_prior)
         for a, b in feature_bounds(n_symbols):
             block = emission[a:b]
             totals = block.sum(axis=0, keepdims=True)
@@ -141,7 +166,8 @@ class MultidimensionalHMM:
 
     @property
     def startprob_(self) -> np.ndarray:
-        start = np.zeros(self.n_states)
+        self._check_fitted()
+        start = np.zeros(self.topology_.n_states)
         start[0] = 1.0
         return start
 
@@ -152,8 +178,9 @@ class MultidimensionalHMM:
 
     @transmat_.setter
     def transmat_(self, value: np.ndarray) -> None:
+        self._check()
         square = np.asarray(value, dtype=float)
-        s = self.n_states
+        s = self.topology_.n_states
         if square.shape != (s, s) or not np.isfinite(square).all() or (square < 0).any():
             raise ValueError(f"transmat_ must be a non-negative ({s}, {s}) array")
         band = self.topology_.from_square(square)
@@ -171,9 +198,10 @@ class MultidimensionalHMM:
 
     @emissionprob_.setter
     def emissionprob_(self, value: Sequence[np.ndarray]) -> None:
+        self._check()
         blocks = [np.asarray(b, dtype=float) for b in value]
         for f, b in enumerate(blocks):
-            if b.ndim != 2 or b.shape[0] != self.n_states or (b < 0).any():
+            if b.ndim != 2 or b.shape[0] != self.topology_.n_states or (b < 0).any():
                 raise ValueError(f"emissionprob_[{f}] must be non-negative, shape (n_states, R)")
             if not np.allclose(b.sum(axis=1), 1.0):
                 raise ValueError(f"emissionprob_[{f}] rows must sum to one")
@@ -189,9 +217,9 @@ class MultidimensionalHMM:
 
     # ------------------------------------------------------------------ estimation
     def _counts_from_labels(self, data: ChainData, labels: np.ndarray) -> tuple:
-        state = np.zeros((data.n_rows, self.n_states))
+        state = np.zeros((data.n_rows, self.topology_.n_states))
         np.add.at(state, (data.symbols, labels[:, None]), 1.0)
-        trans = np.zeros((self.n_states, self.topology_.n_succ))
+        trans = np.zeros((self.topology_.n_states, self.topology_.n_succ))
         for lo, hi in zip(data.starts[:-1], data.starts[1:], strict=True):
             prev, nxt = labels[lo : hi - 1], labels[lo + 1 : hi]
             np.add.at(trans, (prev, nxt - prev), 1.0)
@@ -207,6 +235,7 @@ class MultidimensionalHMM:
         symbols : list of int array, shape (n_steps, n_features)
         labels : list of int array, shape (n_steps,)
         """
+        self._check()
         self.__dict__.pop("n_symbols_", None)
         data = self._prepare(symbols)
         y = check_labels(labels, data, self.topology_)
@@ -217,25 +246,16 @@ class MultidimensionalHMM:
         self, data: ChainData, *, want_counts: bool, marginals: np.ndarray | None = None
     ) -> tuple[float, np.ndarray, np.ndarray]:
         topo = self.topology_
-        s, k = self.n_states, topo.n_succ
+        s, k = self.topology_.n_states, topo.n_succ
         state_counts = np.zeros((data.n_rows, s))
         trans_counts = np.zeros((s, k))
+        empty_obs = np.zeros((0, s, k))
         log_z = chain_expectations(
-            self._log_emission,
-            np.zeros((0, s)),
-            self._log_trans,
-            np.zeros((0, s, k)),
-            data.symbols,
-            data.continuous,
-            data.starts,
+            ChainWeights(self._log_emission, np.zeros((0, s)), self._log_trans, empty_obs),
+            ChainBatch(data.symbols, data.continuous, data.starts),
             np.arange(data.n_sequences, dtype=np.int64),
-            topo.banded,
-            topo.force_start,
-            topo.force_end,
-            state_counts,
-            np.zeros((0, s)),
-            trans_counts,
-            np.zeros((0, s, k)),
+            topo.flags,
+            ChainWeights(state_counts, np.zeros((0, s)), trans_counts, empty_obs),
             np.zeros((0, s)) if marginals is None else marginals,
             want_counts,
         )
@@ -259,11 +279,11 @@ class MultidimensionalHMM:
         ValueError
             When no left-right path of ``n_steps`` reaches the last state under ``force_end``.
         """
-        s, jump = self.n_states, self.max_jump
+        s, jump = self.topology_.n_states, self.topology_.max_jump
         if n_steps >= s:
             return (np.arange(n_steps) * s // n_steps).astype(np.int64)
         reach = (n_steps - 1) * jump
-        if self.force_end and reach < s - 1:
+        if self.topology_.force_end and reach < s - 1:
             raise ValueError(
                 f"a sequence of {n_steps} samples cannot cross {s} left-right states with jumps "
                 f"of at most {jump}; it needs at least {self.topology_.min_length()}"
@@ -284,6 +304,7 @@ class MultidimensionalHMM:
         ----------
         symbols : list of int array, shape (n_steps, n_features)
         """
+        self._check()
         data = self._prepare(symbols)
         if not hasattr(self, "_log_trans") or not hasattr(self, "_log_emission"):
             labels = np.concatenate([self._even_split(int(n)) for n in data.lengths])
@@ -292,7 +313,7 @@ class MultidimensionalHMM:
         self.log_likelihoods_: list[float] = []
         self.converged_ = False
         self.n_iter_ = 0
-        for _ in range(self.n_iter):
+        for _ in range(int(self.n_iter)):
             log_z, state_counts, trans_counts = self._expectations(data, want_counts=True)
             objective = log_z + self._log_prior()
             self.log_likelihoods_.append(log_z)
@@ -315,19 +336,11 @@ class MultidimensionalHMM:
         self._check_fitted()
         data = self._prepare(symbols)
         topo = self.topology_
-        no_obs = np.zeros((0, self.n_states, topo.n_succ))
+        no_obs = np.zeros((0, self.topology_.n_states, topo.n_succ))
         out = []
         for n, sym in enumerate(data.split(data.symbols)):
             emission = self._log_emission[sym].sum(axis=1)
-            path, score = chain_viterbi(
-                emission,
-                self._log_trans,
-                no_obs,
-                sym,
-                topo.banded,
-                topo.force_start,
-                topo.force_end,
-            )
+            path, score = chain_viterbi(emission, self._log_trans, no_obs, sym, topo.flags)
             if not np.isfinite(score):
                 raise ValueError(f"symbols[{n}] has probability zero under the HMM")
             out.append(path)
@@ -337,7 +350,7 @@ class MultidimensionalHMM:
         """Posterior state probabilities, list of array shape (n_steps, n_states)."""
         self._check_fitted()
         data = self._prepare(symbols)
-        marginals = np.zeros((data.n_total, self.n_states))
+        marginals = np.zeros((data.n_total, self.topology_.n_states))
         self._expectations(data, want_counts=False, marginals=marginals)
         return data.split(marginals)
 
@@ -362,10 +375,10 @@ class MultidimensionalHMM:
             raise ValueError(f"n_steps must be >= {topo.min_length()} to reach the last state")
         rng = np.random.default_rng(random_state)
         trans = np.exp(self._log_trans)  # (S, K), 0 where forbidden
-        s, k = self.n_states, topo.n_succ
+        s, k = self.topology_.n_states, topo.n_succ
         # reach[t, i] ∝ P(end constraint satisfied | s_t = i), normalized per step.
         reach = np.zeros((n_steps, s))
-        reach[-1] = 1.0 if not self.force_end else np.eye(s)[-1]
+        reach[-1] = 1.0 if not topo.force_end else np.eye(s)[-1]
         padded = np.zeros(s + k)
         for t in range(n_steps - 2, -1, -1):
             padded[:s] = reach[t + 1]

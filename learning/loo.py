@@ -5,8 +5,9 @@ empirical features once (a fold's counts are the total minus the held-out demo's
 CRF on all demonstrations first and starts every fold from those weights and that fit's L-BFGS
 curvature memory (the all-data optimum is one demonstration's influence away from each fold's,
 so folds converge in far fewer L-BFGS iterations; the objective is strictly convex, so the
-optimum is the same as from zeros),
-and runs the folds on a thread pool (the compiled kernels release the GIL).
+optimum is the same as from zeros), and runs the folds on a thread pool (the compiled kernels
+release the GIL). It uses only the CRF's public prepared-data path (``prepare``,
+``empirical_counts``, ``fit_prepared``, ``predict_prepared``, ``predict_marginals_prepared``).
 
 ``hmm_leave_one_out`` follows the paper's HMM protocol: for held-out demo n, initialize from
 one labeled demo m of the others, Baum–Welch on the remaining N-2, Viterbi on n. m is the
@@ -157,27 +158,31 @@ def crf_leave_one_out(
     n_jobs = max(1, int(n_jobs))
     params = {**crf_params, "continuous": continuous is not None}
     template = LinearChainCRF(n_states, n_symbols, **params)  # type: ignore[arg-type]
-    data = template._prepare(symbols, labels, continuous)
-    layout = template._layout(data)
-    per_demo = template.empirical_counts(data, layout)
+    data = template.prepare(symbols, labels, continuous)
+    per_demo = template.empirical_counts(data)
     total = per_demo.sum(axis=0)
     everything = np.arange(n_folds)
 
-    x0 = memory = None
+    coef_init = curvature_init = None
     warm_iter = 0
     if warm_start:
-        with ThreadPoolExecutor(n_jobs) as pool:
-            full = LinearChainCRF(n_states, n_symbols, **params)  # type: ignore[arg-type]
-            full.fit_prepared(data, everything, total, pool=pool if n_jobs > 1 else None)
-        x0, memory = full.coef_, full.curvature_
+        full = LinearChainCRF(n_states, n_symbols, **{**params, "n_jobs": n_jobs})  # type: ignore[arg-type]
+        full.fit_prepared(data, everything, empirical=total)
+        coef_init, curvature_init = full.coef_, full.curvature_
         warm_iter = full.n_iter_
 
     def run_fold(n: int) -> tuple:
         crf = LinearChainCRF(n_states, n_symbols, **{**params, "n_jobs": 1})  # type: ignore[arg-type]
-        crf.fit_prepared(data, np.delete(everything, n), total - per_demo[n], x0, memory=memory)
+        crf.fit_prepared(
+            data,
+            np.delete(everything, n),
+            empirical=total - per_demo[n],
+            coef_init=coef_init,
+            curvature_init=curvature_init,
+        )
         held_out = data.select([n])
         predicted = crf.predict_prepared(held_out, method)[0]
-        marginals = crf._marginals_prepared(held_out) if return_marginals else None
+        marginals = crf.predict_marginals_prepared(held_out) if return_marginals else None
         return predicted, marginals, crf.n_iter_
 
     results = _run_folds(n_folds, run_fold, n_jobs, progress)

@@ -243,10 +243,10 @@ def test_threads_and_warm_start_reach_the_same_optimum():
     threaded = LinearChainCRF(6, 8, tol=1e-10, n_jobs=2)
     coef = np.random.default_rng(0).normal(size=single.coef_.shape)
     a = single.loss_and_gradient(coef, symbols, labels)
-    threaded.n_jobs = 2
-    data = threaded._prepare(symbols, labels, None)
-    layout = threaded._layout(data)
-    emp = threaded.empirical_counts(data, layout).sum(axis=0)
+    data = threaded.prepare(symbols, labels)
+    settings = threaded._check_params()
+    layout = threaded._layout(data, settings)
+    emp = threaded.empirical_counts(data).sum(axis=0)
     from concurrent.futures import ThreadPoolExecutor
 
     from skillcell.learning._chain import split_balanced
@@ -255,7 +255,7 @@ def test_threads_and_warm_start_reach_the_same_optimum():
     with ThreadPoolExecutor(2) as pool:
         groups = split_balanced(ids, data.lengths, 2)
         assert len(groups) == 2
-        b = threaded._loss(coef, layout, data, ids, emp, pool, groups)
+        b = threaded._loss(coef, settings, layout, data, ids, emp, pool, groups)
     assert a[0] == pytest.approx(b[0], rel=1e-12)
     np.testing.assert_allclose(a[1], b[1], rtol=1e-10, atol=1e-10)
     threaded.fit(symbols, labels)
@@ -337,9 +337,11 @@ def test_bad_prediction_input_and_settings():
     with pytest.raises(ValueError, match="continuous=False"):
         crf.predict(symbols, continuous=[np.zeros((12, 1)), np.zeros((10, 1))])
     with pytest.raises(ValueError, match="topology"):
-        LinearChainCRF(4, 3, topology="ring")
+        LinearChainCRF(4, 3, topology="ring").fit(symbols, labels)
     with pytest.raises(ValueError, match="l2"):
-        LinearChainCRF(4, 3, l2=float("nan"))
+        LinearChainCRF(4, 3, l2=float("nan")).fit(symbols, labels)
+    with pytest.raises(ValueError, match="max_iter"):
+        LinearChainCRF(4, 3, max_iter=0).fit(symbols, labels)
     cont = LinearChainCRF(4, 3, continuous=True)
     with pytest.raises(ValueError, match="continuous"):
         cont.fit(symbols, labels)
@@ -374,3 +376,40 @@ def test_optimizer_reaches_the_scipy_minimum():
     cold = LinearChainCRF(6, 8, l2=2.0, tol=1e-13, max_iter=1000).fit(symbols[1:], labels[1:])
     assert fold.objective_ == pytest.approx(cold.objective_, rel=1e-10)
     assert len(fold.curvature_.s) == fold.n_corrections
+
+
+def test_init_only_stores_parameters_and_fit_uses_their_current_values():
+    """scikit-learn's contract: no validation or derived state in __init__, so a parameter set
+    after construction (or a bad one) shows at fit time, and the topology follows it."""
+    symbols, labels = chain_problem(5, (4, 4), (40, 45, 50), seed=4, max_jump=1)
+    crf = LinearChainCRF(5, 4, topology="ring", l2=-1.0)
+    assert not hasattr(crf, "topology_")
+    crf.topology, crf.l2, crf.max_jump = "left-right", 5.0, 1
+    crf.fit(symbols, labels)
+    assert crf.topology_.max_jump == 1 and crf.transition_weights_.shape == (5, 5)
+    assert np.isinf(crf.transition_weights_[0, 2])  # jumps of 2 forbidden by max_jump=1
+    crf.max_jump = 2
+    crf.fit(symbols, labels)
+    assert crf.topology_.max_jump == 2 and np.isfinite(crf.transition_weights_[0, 2])
+
+
+def test_prepared_path_gives_what_the_list_path_gives():
+    symbols, labels = chain_problem(5, (4, 4), (40, 45, 50, 38), seed=6)
+    crf = LinearChainCRF(5, 4, tol=1e-9)
+    data = crf.prepare(symbols, labels)
+    per_seq = crf.empirical_counts(data)
+    assert per_seq.shape == (4, crf.n_weights(symbols))
+    train = np.array([0, 1, 3])
+    crf.fit_prepared(data, train, empirical=per_seq[train].sum(axis=0))
+    listed = LinearChainCRF(5, 4, tol=1e-9).fit(
+        [symbols[i] for i in train], [labels[i] for i in train]
+    )
+    np.testing.assert_allclose(crf.coef_, listed.coef_, rtol=1e-6, atol=1e-8)
+    held_out = data.select([2])
+    np.testing.assert_array_equal(
+        crf.predict_prepared(held_out)[0], listed.predict([symbols[2]])[0]
+    )
+    marginals = crf.predict_marginals_prepared(held_out)
+    np.testing.assert_allclose(marginals, listed.predict_marginals([symbols[2]])[0], atol=1e-8)
+    with pytest.raises(ValueError, match="labeled"):
+        LinearChainCRF(5, 4).fit_prepared(crf.prepare(symbols))

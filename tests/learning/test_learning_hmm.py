@@ -134,7 +134,11 @@ def test_bad_input_raises_clear_value_error():
     with pytest.raises(ValueError, match="no parameters"):
         MultidimensionalHMM(5, (6, 4)).predict([symbols])
     with pytest.raises(ValueError, match="emission_prior"):
-        MultidimensionalHMM(5, 6, emission_prior=-1.0)
+        MultidimensionalHMM(5, 6, emission_prior=-1.0).fit([symbols])
+    changed = true_model()
+    changed.n_states = 4
+    with pytest.raises(ValueError, match="set for 5 states"):
+        changed.fit([symbols])
     with pytest.raises(ValueError, match="transmat_"):
         hmm.transmat_ = np.eye(5)[::-1]
     unseen = true_model()
@@ -149,7 +153,7 @@ def test_even_split_start_is_valid_for_every_feasible_length(max_jump, force_end
     """Sequences shorter than the chain (down to the shortest feasible) start EM validly."""
     n_states = 9
     hmm = MultidimensionalHMM(n_states, (4,), max_jump=max_jump, force_end=force_end)
-    shortest = hmm.topology_.min_length()
+    shortest = hmm._check().min_length()
     assert shortest == (1 + -(-(n_states - 1) // max_jump) if force_end else 1)
     rng = np.random.default_rng(max_jump)
     for n_steps in range(shortest, n_states + 3):
