@@ -20,7 +20,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     __name__,
     submod_attrs={
         "config": ["LearnConfig"],
-        "crf": ["LinearChainCRF"],
+        "crf": ["ChainData", "CurvatureMemory", "LinearChainCRF"],
         "demonstration": ["Demonstration", "InvalidDemonstrationError"],
         "dtw": ["Alignment", "aligned_rms", "dtw"],
         "features": ["FeatureNormalizer", "feature_names", "parse_feature_groups", "velocities"],

@@ -165,11 +165,6 @@ class ChainData:
     def with_labels(self, labels: np.ndarray) -> ChainData:
         return replace(self, labels=labels)
 
-    def local_symbols(self) -> np.ndarray:
-        """Symbols without feature offsets, shape (n_total, n_features)."""
-        offsets = np.cumsum([0, *self.n_symbols[:-1]])
-        return self.symbols - offsets.astype(np.int32)
-
 
 def feature_bounds(n_symbols: Sequence[int]) -> list[tuple[int, int]]:
     """Row range of each feature's block in the stacked per-feature tables."""

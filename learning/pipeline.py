@@ -179,6 +179,22 @@ def classification_rates(predicted: Sequence[np.ndarray], truth: Sequence[np.nda
     return tuple(float(np.mean(p == t)) for p, t in zip(predicted, truth, strict=True))
 
 
+class _StageClock:
+    """Wall time per stage of :func:`learn_skill`, for the report."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self._start = self._last = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.seconds[stage] = now - self._last
+        self._last = now
+
+    def total(self) -> dict[str, float]:
+        return {**self.seconds, "total": time.perf_counter() - self._start}
+
+
 def learn_skill(
     demos: Sequence[Demonstration],
     config: LearnConfig | None = None,
@@ -207,83 +223,37 @@ def learn_skill(
     """
     config = config or LearnConfig()
     report = progress or (lambda _: None)
-    seconds: dict[str, float] = {}
-    start = clock = time.perf_counter()
-
-    def lap(stage: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        seconds[stage] = now - clock
-        clock = now
-
+    clock = _StageClock()
     report(Progress("features", message=f"{len(demos)} demonstrations, features {config.features}"))
     data = prepare(demos, config)
-    lap("preparation")
+    clock.lap("preparation")
     report(
         Progress(
             "keypoints",
             message=f"{data.keypoints.n_keypoints} initial key points, {data.n_states} states",
         )
     )
-    n_folds = len(demos)
-    crf_labels = loo.crf_leave_one_out(
-        data.symbols,
-        data.labels,
-        data.n_states,
-        data.n_symbols,
-        continuous=data.continuous,
-        n_jobs=config.n_jobs,
-        progress=_fold_reporter(report, "crf", n_folds),
-        **crf_options(config),
-    ).labels
-    crf = FeatureSetScore(classification_rates(crf_labels, data.labels))
-    lap("crf")
+    crf_labels, crf = crf_labeling(data, config, report)
+    clock.lap("crf")
     hmm = None
     if config.run_hmm:
-        # The baseline is for comparison only: its failure is reported, not fatal.
-        try:
-            hmm_labels = loo.hmm_leave_one_out(
-                data.plain_symbols,
-                data.labels,
-                data.n_states,
-                data.n_plain_symbols,
-                n_jobs=config.n_jobs,
-                progress=_fold_reporter(report, "hmm", n_folds),
-            ).labels
-            hmm = FeatureSetScore(classification_rates(hmm_labels, data.labels))
-        except (ValueError, FloatingPointError) as exc:
-            data.warnings.append(f"HMM baseline failed: {exc}")
-        lap("hmm")
+        hmm = hmm_baseline(data, config, report)
+        clock.lap("hmm")
     reference = int(np.argmax(crf.per_demo))
     keypoints = [keypoints_from_labels(labels, data.n_states) for labels in crf_labels]
     report(Progress("dtw", message=f"aligning to reference demonstration {reference}"))
-    ref_demo = demos[reference]
-    ref_times = ref_demo.times - ref_demo.times[0]
-    rate = float(np.median([d.sample_rate for d in demos]))
-    reference_times = []
-    for n, features in enumerate(data.alignment_features):
-        if n == reference:
-            reference_times.append(ref_times)
-            continue
-        alignment = dtw(features, data.alignment_features[reference], band=config.dtw_band)
-        index = smooth_warp(
-            alignment.reference_index(features.shape[0]),
-            ref_times.shape[0],
-            sigma=config.warp_smoothing_s * rate,
-        )
-        reference_times.append(np.interp(index, np.arange(ref_times.shape[0]), ref_times))
-    lap("dtw")
+    warped = reference_times(demos, data.alignment_features, reference, config)
+    clock.lap("dtw")
     report(Progress("generalization"))
     trajectory = generalize(
         demos,
         keypoints,
-        reference_times,
+        warped,
         reference,
         points_per_segment=config.points_per_segment,
         rest_at_ends=config.rest_at_ends,
     )
-    lap("generalization")
-    seconds["total"] = time.perf_counter() - start
+    clock.lap("generalization")
     learn_report = LearnReport(
         features=config.features,
         n_demos=len(demos),
@@ -296,11 +266,88 @@ def learn_skill(
             tuple(float(d.times[k] - d.times[0]) for k in kp)
             for d, kp in zip(demos, keypoints, strict=True)
         ),
-        seconds=seconds,
+        seconds=clock.total(),
         warnings=tuple(data.warnings),
     )
     report(Progress("done", message=f"CRF CR {100 * crf.mean:.2f} %"))
     return Skill(trajectory=trajectory, report=learn_report)
+
+
+def crf_labeling(
+    data: PreparedDemos, config: LearnConfig, report: Callable[[Progress], None]
+) -> tuple[list[np.ndarray], FeatureSetScore]:
+    """CRF leave-one-out labels of every demonstration and their CR against ``S_init``."""
+    labels = loo.crf_leave_one_out(
+        data.symbols,
+        data.labels,
+        data.n_states,
+        data.n_symbols,
+        continuous=data.continuous,
+        n_jobs=config.n_jobs,
+        progress=_fold_reporter(report, "crf", len(data.labels)),
+        **crf_options(config),
+    ).labels
+    return labels, FeatureSetScore(classification_rates(labels, data.labels))
+
+
+def hmm_baseline(
+    data: PreparedDemos, config: LearnConfig, report: Callable[[Progress], None]
+) -> FeatureSetScore | None:
+    """The HMM's leave-one-out CR, or None (with a warning in ``data.warnings``) when it fails:
+    the baseline is for comparison only."""
+    try:
+        labels = loo.hmm_leave_one_out(
+            data.plain_symbols,
+            data.labels,
+            data.n_states,
+            data.n_plain_symbols,
+            n_jobs=config.n_jobs,
+            progress=_fold_reporter(report, "hmm", len(data.labels)),
+        ).labels
+    except (ValueError, FloatingPointError) as exc:
+        data.warnings.append(f"HMM baseline failed: {exc}")
+        return None
+    return FeatureSetScore(classification_rates(labels, data.labels))
+
+
+def reference_times(
+    demos: Sequence[Demonstration],
+    features: Sequence[np.ndarray],
+    reference: int,
+    config: LearnConfig,
+) -> list[np.ndarray]:
+    """Each demo's samples placed on the reference demo's time line by DTW.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    features : list of array, shape (n_steps, n_dims)
+        What DTW aligns (normalized position and velocity).
+    reference : int
+    config : LearnConfig
+        ``dtw_band`` and ``warp_smoothing_s``.
+
+    Returns
+    -------
+    list of array, shape (n_steps,)
+        Per demo, the reference time (s from its start) of every sample.
+    """
+    ref_demo = demos[reference]
+    ref_times = ref_demo.times - ref_demo.times[0]
+    rate = float(np.median([d.sample_rate for d in demos]))
+    out = []
+    for n, query in enumerate(features):
+        if n == reference:
+            out.append(ref_times)
+            continue
+        alignment = dtw(query, features[reference], band=config.dtw_band)
+        index = smooth_warp(
+            alignment.reference_index(query.shape[0]),
+            ref_times.shape[0],
+            sigma=config.warp_smoothing_s * rate,
+        )
+        out.append(np.interp(index, np.arange(ref_times.shape[0]), ref_times))
+    return out
 
 
 def crf_options(config: LearnConfig) -> dict[str, object]:
