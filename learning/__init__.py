@@ -30,7 +30,14 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "loo": ["LeaveOneOutResult", "crf_leave_one_out", "hmm_leave_one_out"],
         "pipeline": ["Progress", "learn_skill", "validate_demos"],
         "quantization": ["FeatureQuantizer", "LBGQuantizer"],
-        "skill": ["FeatureSetScore", "GeneralizedTrajectory", "LearnReport", "Skill"],
+        "outliers": ["Screening", "screen_demos"],
+        "skill": [
+            "ExcludedDemo",
+            "FeatureSetScore",
+            "GeneralizedTrajectory",
+            "LearnReport",
+            "Skill",
+        ],
         "synthetic": ["SyntheticTask", "generate", "task_names"],
     },
 )

@@ -19,11 +19,16 @@ class LearnConfig:
         the tool about its own axis), e.g. ``"pos,vel"``; ``"all"`` = ``"pos,vel,orient"``.
     n_symbols : int
         LBG symbols per observed feature (paper: 32 painting, 16 peening).
-    n_keypoint_clusters : int
-        LBG clusters of [x, y, z, vx, vy, vz] for the initial key points (32 painting, 4 peening).
+    n_keypoint_clusters : int or None
+        LBG clusters of [x, y, z, vx, vy, vz] for the initial key points (paper: 32 painting,
+        4 peening); None (default) chooses the count from the data
+        (:class:`~skillcell.learning.keypoints.InitialKeyPoints`).
     min_dwell_s : float
         Cluster-label runs shorter than this are merged into the preceding run before the
         transitions are read off (tracker noise makes labels flicker at cluster borders).
+    screen_outliers : bool
+        Leave out demonstrations that disagree with the others (another task, a botched
+        attempt) and name them in the report (:mod:`skillcell.learning.outliers`).
     keypoint_time_band : float
         Two demos' transition events may only be matched when their normalized times (t / T)
         differ by at most this fraction.
@@ -69,8 +74,9 @@ class LearnConfig:
 
     features: str = "pos,vel"
     n_symbols: int = 32
-    n_keypoint_clusters: int = 32
+    n_keypoint_clusters: int | None = None
     min_dwell_s: float = 0.1
+    screen_outliers: bool = True
     keypoint_time_band: float = 0.15
     velocity_window_s: float = 0.15
     context: int = 0
@@ -100,7 +106,7 @@ class LearnConfig:
         parse_feature_groups(self.features)
         if self.n_symbols < 2:
             raise ValueError(f"n_symbols must be at least 2, got {self.n_symbols}")
-        if self.n_keypoint_clusters < 2:
+        if self.n_keypoint_clusters is not None and self.n_keypoint_clusters < 2:
             raise ValueError(
                 f"n_keypoint_clusters must be at least 2, got {self.n_keypoint_clusters}"
             )
@@ -144,7 +150,7 @@ _FIELD_TYPES: dict[str, str] = {
     "features": "str",
     "decode": "str",
     "n_symbols": "int",
-    "n_keypoint_clusters": "int",
+    "n_keypoint_clusters": "int?",
     "context": "int",
     "context_step": "int",
     "crf_max_iter": "int",
@@ -159,6 +165,7 @@ _FIELD_TYPES: dict[str, str] = {
     "continuous": "bool",
     "observation_transitions": "bool",
     "run_hmm": "bool",
+    "screen_outliers": "bool",
     "rest_at_ends": "bool",
 }
 # Sizes far beyond any use (the paper: 16-32 symbols, 4-32 clusters) that would only exhaust

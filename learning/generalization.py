@@ -27,6 +27,7 @@ from scipy.linalg import eigh
 from scipy.optimize import minimize_scalar
 
 from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.features import velocities
 from skillcell.learning.orientation import (
     align_signs,
     mean_quaternion,
@@ -36,17 +37,22 @@ from skillcell.learning.orientation import (
 )
 from skillcell.learning.skill import GeneralizedTrajectory
 
-# Smallest variance a group is credited with: the tracker's noise (0.5 mm, ~0.1°). Without it
-# a group where demos agree to the micrometre would pin the spline with an unbounded weight.
-POSITION_VARIANCE_FLOOR = (0.5e-3) ** 2
+# Smallest variance a group is credited with: the tracker's noise (0.5 mm, ~0.1°), or for a
+# motion smaller than 10 cm across, 0.5 % of its extent (a 2 cm motion's demos agree to a few
+# tenths of a millimetre, and a 0.5 mm floor would flatten their weights). Without it a group
+# where demos agree to the micrometre would pin the spline with an unbounded weight.
+POSITION_NOISE = 0.5e-3
+POSITION_NOISE_FRACTION = 0.005
 ANGLE_VARIANCE_FLOOR = np.deg2rad(0.1) ** 2
 # Mirrored span at each end for starting and ending at rest: several times the smoothing
 # length GCV picks on tracker-rate demos (a few tenths of a second), so the mirror decides the
 # end slope and nothing else.
 REST_WINDOW_S = 1.0
-# A demo is at rest at an end when its speed there is below 5 cm/s (a stroke cut mid-way moves
-# ~0.4 m/s); the speed from a quadratic fit over 0.3 s of samples.
-REST_SPEED = 0.05
+# A demo is at rest at an end when its speed there is below 10 % of its own typical moving
+# speed (the 90th percentile of its speed), whatever the motion's size: a painting stroke cut
+# mid-way moves at ~0.4 m/s against a few cm/s for a tool coming to rest. The end speed comes
+# from a quadratic fit over 0.3 s of samples.
+REST_FRACTION = 0.1
 REST_PROBE_S = 0.3
 # 10 knots a second: finer than the demonstrated motion (strokes of ~1 s, corners of ~0.25 s;
 # 0.05 s gave the same errors within 0.01 mm) while GCV, not the knots, decides the smoothness.
@@ -208,14 +214,23 @@ def at_rest(demos: Sequence[Demonstration]) -> tuple[bool, bool]:
     speeds = []
     for demo in demos:
         span = max(3, min(demo.n_steps, round(REST_PROBE_S * demo.sample_rate)))
+        typical = np.percentile(np.linalg.norm(velocities(demo.times, demo.positions), axis=1), 90)
         ends = []
         for index in (np.arange(span), np.arange(demo.n_steps - span, demo.n_steps)[::-1]):
             dt = demo.times[index] - demo.times[index[0]]
             slope = np.polynomial.polynomial.polyfit(dt, demo.positions[index], 2)[1]
-            ends.append(np.linalg.norm(slope))
+            ends.append(np.linalg.norm(slope) / max(typical, 1e-300))
         speeds.append(ends)
-    head, tail = np.median(np.asarray(speeds), axis=0) < REST_SPEED
+    head, tail = np.median(np.asarray(speeds), axis=0) < REST_FRACTION
     return bool(head), bool(tail)
+
+
+def position_variance_floor(demos: Sequence[Demonstration]) -> float:
+    """The smallest position variance a pooled group is credited with (m²): the tracker's
+    noise, or 0.5 % of the motion's extent for a motion under 10 cm across."""
+    stacked = np.concatenate([d.positions for d in demos])
+    extent = float(np.max(np.ptp(stacked, axis=0)))
+    return min(POSITION_NOISE, POSITION_NOISE_FRACTION * extent) ** 2 or POSITION_NOISE**2
 
 
 def _evaluate(splines: Sequence[BSpline], at: np.ndarray) -> np.ndarray:
@@ -275,7 +290,7 @@ def generalize(
     ref = demos[reference]
     out_times = ref.times - ref.times[0]
     variance = _variance_at_same_time(
-        [d.positions for d in demos], reference_times, out_times, POSITION_VARIANCE_FLOOR
+        [d.positions for d in demos], reference_times, out_times, position_variance_floor(demos)
     )
     weights = 1.0 / _interp_rows(times, out_times, variance)
     rest_at = at_rest(demos) if rest_at_ends else (False, False)

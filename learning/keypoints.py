@@ -7,18 +7,29 @@
    It moves a genuine transition by less than ``min_dwell`` samples.
 3. Per demo, the transition events: (label before, label after) at the sample where it changes,
    with its normalized time t / (T - 1).
-4. The events common to all demos in the same temporal order: a common subsequence of the N
-   event sequences. Exact multi-sequence LCS is NP-hard in N, so it is built progressively: a
-   consensus starts as one demo's events and is aligned by an LCS dynamic programme with each
-   other demo in turn; only the consensus events matched in that demo survive. Each survivor
-   therefore has one matched event in every demo, so the result is a common subsequence of all
-   demos by construction, with its embedding in each (no second matching step to get wrong).
-   Two events may only match when their normalized times differ by at most ``time_band`` (the
-   same border crossed at the other end of the task is not the same event), and among equally
-   long alignments the DP prefers closer times. The progression is run from every demo as the
-   starting consensus; the longest result wins (ties: the one with closer matched times).
-5. Key points = first sample, the common events, last sample; state k lies between key point k
-   and k + 1 (states 0..K-2, left to right).
+4. The events most demos share in the same temporal order. Each demo in turn is the seed: its
+   events are aligned with every other demo's by an LCS dynamic programme (two events match
+   when their tokens are equal and their normalized times differ by at most ``time_band``;
+   among equally long alignments the closer times win). A seed event is kept when it is
+   matched in all but at most ``max_missing`` demos (real people skip or blur a transition now
+   and then); the seed keeping the most events wins (ties: more matches, then the lower
+   index). Within one demo the matched events of the kept ones are in the seed's order, since
+   each pairwise alignment is monotone.
+5. A kept event a demo lacks is placed there by DTW: the event's sample in every demo that has
+   it is carried onto the demo's own time line through the DTW alignment of the two demos'
+   features, and the median is taken; placements are kept strictly between their neighbours
+   (an event that finds no room is dropped in every demo).
+6. Key points = first sample, the events, last sample; state k lies between key point k and
+   k + 1 (states 0..K-2, left to right). When no event survives (a motion without reproducible
+   cluster transitions), the seed's path is cut at equal fractions of its arc length in the
+   features and the cuts are placed in the other demos as in step 5: learning never fails for
+   want of transitions.
+
+The number of clusters can be chosen from the data (``n_clusters=None``): each of
+``CLUSTER_CANDIDATES`` is tried and the count giving the most consensus events wins (the
+smaller count on ties). Too few clusters see little of the motion; too many split it into
+transitions that no two demos share; the count in between is the one whose transitions the
+demonstrations agree on most.
 """
 
 from __future__ import annotations
@@ -30,6 +41,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from skillcell.learning.dtw import Alignment, dtw
 from skillcell.learning.quantization import LBGQuantizer
 
 
@@ -52,35 +64,64 @@ class TransitionEvents:
     times: np.ndarray
 
 
+CLUSTER_CANDIDATES = (4, 8, 16, 32)
+
+
 class InitialKeyPoints:
     """Automatic initial key points from LBG clusters of position and velocity.
 
     Parameters
     ----------
-    n_clusters : int
-        LBG clusters (paper: 32 painting, 4 peening).
+    n_clusters : int or None
+        LBG clusters (paper: 32 painting, 4 peening); None chooses among
+        ``CLUSTER_CANDIDATES`` the count with the most consensus events (module docstring).
     min_dwell : int
         Debounce: shortest accepted run of one cluster label, in samples.
     time_band : float
         Largest difference of normalized time between two matched events.
+    max_missing : int or None
+        A consensus event may be missing in at most this many demos (placed there by DTW);
+        None: a quarter of the demos, at least one.
+    fallback_segments : int
+        Segments of equal arc length when no event is shared (module docstring, step 6).
+    dtw_band : float or None
+        Sakoe–Chiba band of the placement DTW (fraction of the longer demo).
 
     Attributes
     ----------
+    n_clusters_ : int
+        The cluster count used.
     quantizer_ : LBGQuantizer
     cluster_labels_ : list of array of int, shape (n_steps,)
         Debounced cluster label per sample, per demo.
     common_tokens_ : array of int, shape (n_common,)
-        The common transitions, ``before * n_clusters + after``.
+        The consensus transitions, ``before * n_clusters + after`` (empty for the fallback).
+    placed_ : array of bool, shape (n_demos, n_common)
+        Which events were placed by DTW rather than observed in that demo.
+    fallback_ : bool
+        Whether the key points are the equal-arc-length fallback.
     keypoint_indices_ : list of array of int, shape (n_keypoints,)
-        Per demo, the key points' sample indices (first, common events, last).
+        Per demo, the key points' sample indices (first, events, last), strictly increasing.
     labels_ : list of array of int, shape (n_steps,)
         ``S_init`` per demo.
     """
 
-    def __init__(self, n_clusters: int = 32, *, min_dwell: int = 10, time_band: float = 0.15):
+    def __init__(
+        self,
+        n_clusters: int | None = 32,
+        *,
+        min_dwell: int = 10,
+        time_band: float = 0.15,
+        max_missing: int | None = None,
+        fallback_segments: int = 8,
+        dtw_band: float | None = 0.2,
+    ):
         self.n_clusters = n_clusters
         self.min_dwell = min_dwell
         self.time_band = time_band
+        self.max_missing = max_missing
+        self.fallback_segments = fallback_segments
+        self.dtw_band = dtw_band
 
     @property
     def n_keypoints(self) -> int:
@@ -96,26 +137,154 @@ class InitialKeyPoints:
         Parameters
         ----------
         sequences : list of array, shape (n_steps, n_dims)
-            Normalized [x, y, z, vx, vy, vz] (any dims) per demo, at least 2 demos.
+            Normalized [x, y, z, vx, vy, vz] (any dims) per demo, at least 2 demos, each at
+            least 3 samples.
         """
         if len(sequences) < 2:
             raise ValueError("key points need at least 2 demonstrations")
-        self.quantizer_ = LBGQuantizer(self.n_clusters).fit(np.concatenate(sequences))
-        self.cluster_labels_ = [
-            debounce(self.quantizer_.predict(s), self.min_dwell) for s in sequences
-        ]
-        events = [transition_events(c, self.quantizer_.n_symbols_) for c in self.cluster_labels_]
-        members = common_events(events, self.time_band)
-        self.common_tokens_ = events[0].tokens[members[0]] if members.shape[1] else np.zeros(0, int)
+        if min(len(s) for s in sequences) < 3:
+            raise ValueError("key points need at least 3 samples per demonstration")
+        n = len(sequences)
+        max_missing = max(1, n // 4) if self.max_missing is None else int(self.max_missing)
+        stacked = np.concatenate(sequences)
+        candidates = CLUSTER_CANDIDATES if self.n_clusters is None else (int(self.n_clusters),)
+        best = None
+        for k in candidates:
+            quantizer = LBGQuantizer(k).fit(stacked)
+            labels = [debounce(quantizer.predict(s), self.min_dwell) for s in sequences]
+            events = [transition_events(c, quantizer.n_symbols_) for c in labels]
+            members = common_events(events, self.time_band, max_missing)
+            if best is None or members.shape[1] > best[3].shape[1]:
+                best = (k, quantizer, labels, members, events)
+        k, self.quantizer_, self.cluster_labels_, members, events = best
+        self.n_clusters_ = k
+        present = members >= 0
+        samples = np.where(present, _take(events, members, "samples"), -1)
+        self.fallback_ = members.shape[1] == 0
+        if self.fallback_:
+            seed = int(np.argsort([len(s) for s in sequences])[n // 2])
+            samples = np.full((n, self.fallback_segments - 1), -1)
+            samples[seed] = _arc_length_cuts(sequences[seed], self.fallback_segments)
+            present = samples >= 0
+            self.common_tokens_ = np.zeros(0, dtype=np.int64)
+        else:
+            seed = int(np.argmax(present.all(axis=0).sum() * 0 + present.sum(axis=1)))
+            first = np.flatnonzero(members[:, 0] >= 0)[0]
+            self.common_tokens_ = events[first].tokens[members[first]]
+        samples, keep = place_missing(sequences, samples, self.dtw_band)
+        self.common_tokens_ = (
+            self.common_tokens_[keep] if not self.fallback_ else self.common_tokens_
+        )
+        self.placed_ = ~present[:, keep]
         self.keypoint_indices_ = [
-            np.concatenate([[0], e.samples[m], [len(c) - 1]]).astype(np.intp)
-            for e, m, c in zip(events, members, self.cluster_labels_, strict=True)
+            np.concatenate([[0], row, [len(c) - 1]]).astype(np.intp)
+            for row, c in zip(samples, self.cluster_labels_, strict=True)
         ]
         self.labels_ = [
-            labels_from_keypoints(k, len(c))
-            for k, c in zip(self.keypoint_indices_, self.cluster_labels_, strict=True)
+            labels_from_keypoints(kp, len(c))
+            for kp, c in zip(self.keypoint_indices_, self.cluster_labels_, strict=True)
         ]
         return self
+
+
+def _take(events: Sequence[TransitionEvents], members: np.ndarray, what: str) -> np.ndarray:
+    """``getattr(events[n], what)[members[n, c]]``, 0 where ``members`` is -1."""
+    out = np.zeros(members.shape, dtype=np.int64)
+    for n, (e, row) in enumerate(zip(events, members, strict=True)):
+        ok = row >= 0
+        out[n, ok] = getattr(e, what)[row[ok]]
+    return out
+
+
+def _arc_length_cuts(features: np.ndarray, n_segments: int) -> np.ndarray:
+    """Sample indices cutting a path into ``n_segments`` of equal arc length (in features)."""
+    steps = np.linalg.norm(np.diff(features, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    if arc[-1] <= 0:
+        arc = np.arange(features.shape[0], dtype=float)
+    targets = arc[-1] * np.arange(1, n_segments) / n_segments
+    cuts = np.searchsorted(arc, targets).astype(np.int64)
+    return np.clip(cuts, 1, features.shape[0] - 2)
+
+
+def place_missing(
+    sequences: Sequence[np.ndarray], samples: np.ndarray, band: float | None = 0.2
+) -> tuple[np.ndarray, np.ndarray]:
+    """Place the events a demo lacks by DTW to the demos that have them (module doc, step 5).
+
+    Parameters
+    ----------
+    sequences : list of array, shape (n_steps, n_dims)
+    samples : int array, shape (n_demos, n_events)
+        Each event's sample per demo, -1 where missing; every event present in one demo at
+        least, the present ones increasing along each row.
+    band : float or None
+        Sakoe–Chiba band of the DTW.
+
+    Returns
+    -------
+    samples : int array, shape (n_demos, n_kept)
+        Strictly increasing per row, within ``1 .. n_steps - 1``.
+    keep : bool array, shape (n_events,)
+        The events kept (an event that finds no room between its neighbours in some demo is
+        dropped everywhere).
+    """
+    samples = np.array(samples, dtype=np.int64)
+    n_demos, n_events = samples.shape
+    present = samples >= 0
+    warps: dict[tuple[int, int], np.ndarray] = {}
+    placed = samples.astype(float)
+    for n in range(n_demos):
+        for c in np.flatnonzero(~present[n]):
+            estimates = []
+            for m in np.flatnonzero(present[:, c]):
+                if (n, m) not in warps:
+                    path = dtw(sequences[m], sequences[n], band=band).path
+                    warps[n, m] = Alignment(path, 0.0).reference_index(len(sequences[m]))
+                estimates.append(warps[n, m][samples[m, c]])
+            placed[n, c] = np.median(estimates)
+    keep = np.ones(n_events, dtype=bool)
+    while True:
+        out = np.zeros((n_demos, int(keep.sum())), dtype=np.int64)
+        conflict = -1
+        for n in range(n_demos):
+            row, fixed = placed[n, keep], present[n, keep]
+            ok, values = _fit_between(row, fixed, len(sequences[n]))
+            if not ok:
+                conflict = int(np.flatnonzero(keep)[values])
+                break
+            out[n] = values
+        if conflict < 0:
+            return out, keep
+        keep[conflict] = False
+
+
+def _fit_between(row: np.ndarray, fixed: np.ndarray, n_steps: int) -> tuple[bool, object]:
+    """Round the placed values of one demo and fit each run of them strictly between the
+    observed (``fixed``) events around it, keeping their order; observed events stay.
+
+    Returns (True, values) or (False, index of a placed event that finds no room).
+    """
+    values = np.rint(row).astype(np.int64)
+    c = 0
+    n = values.shape[0]
+    while c < n:
+        if fixed[c]:
+            c += 1
+            continue
+        end = c
+        while end < n and not fixed[end]:
+            end += 1
+        low = values[c - 1] if c > 0 else 0
+        high = values[end] if end < n else n_steps - 1
+        run = np.sort(values[c:end])
+        r = run.shape[0]
+        if high - low - 1 < r:
+            return False, c
+        run = np.clip(run, low + 1 + np.arange(r), high - r + np.arange(r))
+        values[c:end] = np.maximum.accumulate(run - np.arange(r)) + np.arange(r)
+        c = end
+    return True, values
 
 
 def debounce(labels: np.ndarray, min_dwell: int) -> np.ndarray:
@@ -153,41 +322,41 @@ def transition_events(labels: np.ndarray, n_clusters: int) -> TransitionEvents:
     return TransitionEvents(tokens=tokens, samples=samples, times=times)
 
 
-def common_events(events: Sequence[TransitionEvents], time_band: float) -> np.ndarray:
-    """Events common to all sequences in the same order (progressive LCS, see module doc).
+def common_events(
+    events: Sequence[TransitionEvents], time_band: float, max_missing: int = 0
+) -> np.ndarray:
+    """Events shared in the same order by all but at most ``max_missing`` sequences (see the
+    module docstring, step 4).
 
     Returns
     -------
     array of int, shape (n_sequences, n_common)
-        Row n: indices into ``events[n]`` of the common events, increasing.
+        Row n: indices into ``events[n]`` of the consensus events, increasing, -1 where
+        sequence n lacks the event.
     """
     n = len(events)
-    best: np.ndarray | None = None
-    best_key = (-1, -np.inf)
-    for start in range(n):
-        order = [start] + [i for i in range(n) if i != start]
-        members = np.arange(events[start].tokens.shape[0])[None, :]
-        tokens = events[start].tokens
-        times = events[start].times
-        gain = 0.0
-        for step, other in enumerate(order[1:], start=1):
-            pairs_a, pairs_b, gain = _align(
-                tokens, times, events[other].tokens, events[other].times, time_band
+    best = np.zeros((n, 0), dtype=np.intp)
+    best_key = (0, 0)
+    for seed in range(n):
+        count = events[seed].tokens.shape[0]
+        matched = np.full((n, count), -1, dtype=np.intp)
+        matched[seed] = np.arange(count)
+        for other in range(n):
+            if other == seed:
+                continue
+            pairs_a, pairs_b, _ = _align(
+                events[seed].tokens,
+                events[seed].times,
+                events[other].tokens,
+                events[other].times,
+                time_band,
             )
-            members = np.vstack([members[:, pairs_a], pairs_b[None, :]])
-            tokens = tokens[pairs_a]
-            # Consensus time: mean over the members so far.
-            times = (times[pairs_a] * step + events[other].times[pairs_b]) / (step + 1)
-            if tokens.shape[0] < best_key[0] or tokens.shape[0] == 0:
-                break  # cannot beat the best already found (nothing common is the fallback)
-        else:
-            key = (int(tokens.shape[0]), gain)
-            if key > best_key:
-                best_key = key
-                inverse = np.argsort(order)
-                best = members[inverse]
-    if best is None:
-        best = np.zeros((n, 0), dtype=np.intp)
+            matched[other, pairs_a] = pairs_b
+        support = (matched >= 0).sum(axis=0)
+        kept = matched[:, support >= n - max_missing]
+        key = (kept.shape[1], int((kept >= 0).sum()))
+        if key > best_key:
+            best_key, best = key, kept
     return best
 
 

@@ -28,6 +28,7 @@ from skillcell.learning.features import (
 )
 from skillcell.learning.generalization import generalize
 from skillcell.learning.keypoints import InitialKeyPoints, keypoints_from_labels
+from skillcell.learning.outliers import Screening, screen_demos
 from skillcell.learning.quantization import FeatureQuantizer
 from skillcell.learning.skill import FeatureSetScore, LearnReport, Skill
 
@@ -42,8 +43,8 @@ class Progress:
     Attributes
     ----------
     stage : str
-        ``"features"``, ``"keypoints"``, ``"crf"``, ``"hmm"``, ``"dtw"``, ``"generalization"``
-        or ``"done"``.
+        ``"features"``, ``"screening"`` (an outlier excluded), ``"keypoints"``, ``"crf"``,
+        ``"hmm"``, ``"dtw"``, ``"generalization"`` or ``"done"``.
     fold : int
         Leave-one-out folds finished so far in this stage (0 outside ``crf`` / ``hmm``).
     n_folds : int
@@ -136,17 +137,7 @@ def prepare(demos: Sequence[Demonstration], config: LearnConfig) -> PreparedDemo
         alignment = observed
     else:
         alignment, _ = _normalized(demos, ("pos", "vel"), config, [])
-    rate = float(np.median([d.sample_rate for d in demos]))
-    detector = InitialKeyPoints(
-        config.n_keypoint_clusters,
-        min_dwell=max(1, round(config.min_dwell_s * rate)),
-        time_band=config.keypoint_time_band,
-    ).fit(alignment)
-    if detector.n_keypoints < 3:
-        raise ValueError(
-            "no cluster transition occurs in the same order in all demonstrations; the demos "
-            "may show different tasks (or try fewer key-point clusters)"
-        )
+    detector = initial_keypoints(demos, alignment, config, warnings)
     return PreparedDemos(
         symbols=symbols,
         plain_symbols=plain,
@@ -157,6 +148,46 @@ def prepare(demos: Sequence[Demonstration], config: LearnConfig) -> PreparedDemo
         alignment_features=alignment,
         warnings=warnings,
     )
+
+
+def screen(demos: Sequence[Demonstration], config: LearnConfig) -> Screening:
+    """The outlier screening of :mod:`skillcell.learning.outliers` on normalized position and
+    velocity (all kept when ``config.screen_outliers`` is off)."""
+    if not config.screen_outliers:
+        n = len(demos)
+        return Screening(np.zeros((n, n)), 0, tuple(range(n)), ())
+    features, _ = _normalized(demos, ("pos", "vel"), config, [])
+    names = [d.name for d in demos]
+    return screen_demos(features, names, band=config.dtw_band, min_kept=MIN_DEMOS)
+
+
+def initial_keypoints(
+    demos: Sequence[Demonstration],
+    features: Sequence[np.ndarray],
+    config: LearnConfig,
+    warnings: list[str],
+) -> InitialKeyPoints:
+    """``S_init`` from the normalized position and velocity ``features``; never refuses (see
+    :mod:`skillcell.learning.keypoints`), says in ``warnings`` what it had to do."""
+    rate = float(np.median([d.sample_rate for d in demos]))
+    detector = InitialKeyPoints(
+        config.n_keypoint_clusters,
+        min_dwell=max(1, round(config.min_dwell_s * rate)),
+        time_band=config.keypoint_time_band,
+        dtw_band=config.dtw_band,
+    ).fit(features)
+    if detector.fallback_:
+        warnings.append(
+            "no cluster transition recurs in most demonstrations; key points cut the motion "
+            f"into {detector.n_states} segments of equal path length instead"
+        )
+    elif detector.placed_.any():
+        names = [demos[n].name or f"#{n}" for n in np.flatnonzero(detector.placed_.any(axis=1))]
+        warnings.append(
+            f"{int(detector.placed_.sum())} key-point transitions missing in "
+            f"{', '.join(names)} were placed by DTW alignment to the other demonstrations"
+        )
+    return detector
 
 
 def _normalized(
@@ -218,14 +249,21 @@ def learn_skill(
     Raises
     ------
     ValueError
-        Too few demos, too short demos, missing orientations for ``orient``, no common key
-        points.
+        What cannot be learned, named: too few demos, too short demos, missing orientations
+        for ``orient``, no motion at all. Demonstrations that disagree with the others are
+        not an error: they are left out and named in ``report.excluded_demos``.
     """
     config = config or LearnConfig()
     report = progress or (lambda _: None)
     clock = _StageClock()
     report(Progress("features", message=f"{len(demos)} demonstrations, features {config.features}"))
+    validate_demos(demos, config)
+    screening = screen(demos, config)
+    for excluded in screening.excluded:
+        report(Progress("screening", message=f"excluded {excluded.name}: {excluded.reason}"))
+    demos = [demos[i] for i in screening.kept]
     data = prepare(demos, config)
+    data.warnings.extend(f"excluded {e.name}: {e.reason}" for e in screening.excluded)
     clock.lap("preparation")
     report(
         Progress(
@@ -268,6 +306,10 @@ def learn_skill(
         ),
         seconds=clock.total(),
         warnings=tuple(data.warnings),
+        used_demos=screening.kept,
+        excluded_demos=screening.excluded,
+        n_clusters=data.keypoints.n_clusters_,
+        placed_keypoints=int(data.keypoints.placed_.sum()),
     )
     report(Progress("done", message=f"CRF CR {100 * crf.mean:.2f} %"))
     return Skill(trajectory=trajectory, report=learn_report)

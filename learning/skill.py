@@ -65,8 +65,33 @@ class FeatureSetScore:
 
 
 @dataclass(frozen=True)
+class ExcludedDemo:
+    """A demonstration left out of learning because it disagrees with the others.
+
+    Attributes
+    ----------
+    index : int
+        Position in the demonstrations given to :func:`~skillcell.learning.learn_skill`.
+    name : str
+        Its name (``#index`` when it had none).
+    distance : float
+        DTW cost per aligned pair to the medoid demonstration (normalized features).
+    reason : str
+        Why, in words, with the figures.
+    """
+
+    index: int
+    name: str
+    distance: float
+    reason: str
+
+
+@dataclass(frozen=True)
 class LearnReport:
     """How a skill was learned: scores, key points, timings.
+
+    The per-demonstration fields (``crf.per_demo``, ``hmm.per_demo``, ``keypoint_times``,
+    ``reference_demo``) follow the demonstrations learned from, ``used_demos``, in order.
 
     Attributes
     ----------
@@ -83,7 +108,7 @@ class LearnReport:
     hmm : FeatureSetScore or None
         HMM baseline classification rate per demonstration, when it was run.
     reference_demo : int
-        Index of the demonstration used as the DTW reference (highest CRF CR).
+        Which of the used demonstrations is the DTW reference (highest CRF CR).
     keypoint_times : tuple of tuple of float
         Per demonstration, the times (s, own time line) of its CRF key points.
     seconds : dict of str to float
@@ -91,6 +116,15 @@ class LearnReport:
         ``"dtw"``, ``"generalization"``, ``"total"``).
     warnings : tuple of str
         Things the user should know (dropped constant features, slow folds...).
+    used_demos : tuple of int
+        Indices, in the demonstrations given, of those learned from (empty in reports made
+        before the field existed: all of them).
+    excluded_demos : tuple of ExcludedDemo
+        The demonstrations left out as outliers, with the reason.
+    n_clusters : int
+        LBG clusters of the initial key points (chosen from the data unless configured).
+    placed_keypoints : int
+        Initial key points placed by DTW in demonstrations that lacked the transition.
     """
 
     features: str
@@ -103,6 +137,10 @@ class LearnReport:
     keypoint_times: tuple[tuple[float, ...], ...]
     seconds: dict[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    used_demos: tuple[int, ...] = ()
+    excluded_demos: tuple[ExcludedDemo, ...] = ()
+    n_clusters: int = 0
+    placed_keypoints: int = 0
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,7 +28,7 @@ def test_common_transitions_of_a_constructed_example():
     a = plateau_demo([0, 1, 2, 0, 2, 3], [40, 40, 40, 40, 40, 40], rng)
     b = plateau_demo([0, 1, 2, 0, 1, 2, 3, 1], [50, 30, 30, 40, 40, 40, 30, 30], rng, flicker_at=60)
     c = plateau_demo([0, 1, 2, 0, 2, 3], [30, 50, 40, 30, 50, 40], rng)
-    detector = InitialKeyPoints(4, min_dwell=5, time_band=0.3).fit([a, b, c])
+    detector = InitialKeyPoints(4, min_dwell=5, time_band=0.3, max_missing=0).fit([a, b, c])
     q = detector.quantizer_.cluster_centers_[:, 0]
     assert np.allclose(q, LEVELS, atol=0.1)  # clusters = plateaus
     tokens = [(int(t) // 4, int(t) % 4) for t in detector.common_tokens_]
@@ -40,6 +40,37 @@ def test_common_transitions_of_a_constructed_example():
     labels = detector.labels_[0]
     assert labels[0] == 0 and labels[-1] == 4 and np.all(np.diff(labels) >= 0)
     assert labels[39] == 0 and labels[40] == 1
+    # Consensus over most demos (here 2 of 3): A's and C's 0→2 is kept, and placed in B by DTW
+    # where B leaves 0 (B goes 0→1→2 there instead).
+    majority = InitialKeyPoints(4, min_dwell=5, time_band=0.3).fit([a, b, c])
+    tokens = [(int(t) // 4, int(t) % 4) for t in majority.common_tokens_]
+    assert tokens == [(0, 1), (1, 2), (2, 0), (0, 2), (2, 3)]
+    np.testing.assert_array_equal(majority.placed_[1], [False, False, False, True, False])
+    assert not majority.placed_[[0, 2]].any()
+    np.testing.assert_array_equal(majority.keypoint_indices_[1], [0, 50, 80, 110, 150, 230, 289])
+    np.testing.assert_array_equal(majority.keypoint_indices_[2], [0, 30, 80, 120, 150, 200, 239])
+
+
+def test_cluster_count_from_the_data_and_the_fallback_without_transitions():
+    rng = np.random.default_rng(2)
+    demos = [
+        plateau_demo([0, 1, 2, 3, 1], [40 + int(rng.integers(-5, 6)) for _ in range(5)], rng)
+        for _ in range(4)
+    ]
+    detector = InitialKeyPoints(None, min_dwell=5).fit(demos)
+    assert detector.n_clusters_ in (4, 8, 16, 32)
+    tokens = [
+        (int(t) // detector.n_clusters_, int(t) % detector.n_clusters_)
+        for t in detector.common_tokens_
+    ]
+    assert len(tokens) >= 4 and not detector.fallback_
+    # A motion with no recurring transition: equal-arc-length cuts, carried by DTW.
+    ramps = [np.linspace(0, 1, n)[:, None] ** 2 for n in (90, 100, 110)]
+    smooth = InitialKeyPoints(2, min_dwell=200, fallback_segments=4).fit(ramps)
+    assert smooth.fallback_ and smooth.n_keypoints == 5
+    for kp, r in zip(smooth.keypoint_indices_, ramps, strict=True):
+        assert np.all(np.diff(kp) > 0)
+        np.testing.assert_allclose(r[kp[1:-1], 0], [0.25, 0.5, 0.75], atol=0.03)
 
 
 def test_time_band_forbids_matching_distant_events():
