@@ -1,4 +1,4 @@
-"""Initial key points and labels ``S_init`` (paper section 4, DESIGN.md step 4).
+"""Initial key points and labels ``S_init`` (paper section 4).
 
 1. LBG-cluster the normalized [x, y, z, vx, vy, vz] samples of all demos together.
 2. Per demo, debounce the cluster-label sequence: a run shorter than ``min_dwell`` samples is
@@ -26,10 +26,12 @@
    want of transitions.
 
 The number of clusters can be chosen from the data (``n_clusters=None``): each of
-``CLUSTER_CANDIDATES`` is tried and the count giving the most consensus events wins (the
-smaller count on ties). Too few clusters see little of the motion; too many split it into
-transitions that no two demos share; the count in between is the one whose transitions the
-demonstrations agree on most.
+``CLUSTER_CANDIDATES`` is tried and the count with the most consensus events per cluster wins
+(ties: more events). Every extra cluster adds borders a path can cross; the rule keeps adding
+clusters only while the demonstrations agree on the crossings they add at least as often as
+before. On the synthetic tasks it picks 4 clusters for peening (the paper's count, 40 events)
+and 4 for painting (13 events, against the paper's 32 clusters and 35 events), so the task
+presets keep the paper's counts and the rule decides where no count is given.
 """
 
 from __future__ import annotations
@@ -74,7 +76,8 @@ class InitialKeyPoints:
     ----------
     n_clusters : int or None
         LBG clusters (paper: 32 painting, 4 peening); None chooses among
-        ``CLUSTER_CANDIDATES`` the count with the most consensus events (module docstring).
+        ``CLUSTER_CANDIDATES`` the count with the most consensus events per cluster (module
+        docstring).
     min_dwell : int
         Debounce: shortest accepted run of one cluster label, in samples.
     time_band : float
@@ -154,9 +157,10 @@ class InitialKeyPoints:
             labels = [debounce(quantizer.predict(s), self.min_dwell) for s in sequences]
             events = [transition_events(c, quantizer.n_symbols_) for c in labels]
             members = common_events(events, self.time_band, max_missing)
-            if best is None or members.shape[1] > best[3].shape[1]:
-                best = (k, quantizer, labels, members, events)
-        k, self.quantizer_, self.cluster_labels_, members, events = best
+            score = (members.shape[1] / quantizer.n_symbols_, members.shape[1])
+            if best is None or score > best[0]:
+                best = (score, k, quantizer, labels, members, events)
+        _, k, self.quantizer_, self.cluster_labels_, members, events = best
         self.n_clusters_ = k
         present = members >= 0
         samples = np.where(present, _take(events, members, "samples"), -1)

@@ -1,9 +1,12 @@
 """``learn_skill``: demonstrations → generalized trajectory, with the paper's leave-one-out report.
 
-Steps (DESIGN.md "The method, step by step"): features and normalization, LBG symbols per
-feature, initial key points ``S_init`` from LBG clusters of [x, y, z, vx, vy, vz], CRF
-leave-one-out labeling (and the HMM baseline), the reference demo (highest CRF CR), DTW of every
-demo onto it, and the weighted smoothing-spline generalization of the CRF key points.
+Steps, one function each: validation (:func:`validate_demos`: only what cannot be learned is
+refused), outlier screening (:func:`screen`: demonstrations that disagree with the rest are left
+out and named), features and normalization, LBG symbols per feature, initial key points
+``S_init`` from LBG clusters of [x, y, z, vx, vy, vz] (:func:`initial_keypoints`), CRF
+leave-one-out labeling (:func:`crf_labeling`) and the HMM baseline (:func:`hmm_baseline`), the
+reference demo (highest CRF CR), DTW of every demo onto it (:func:`reference_times`), and the
+weighted smoothing-spline generalization of the CRF key points.
 """
 
 from __future__ import annotations
