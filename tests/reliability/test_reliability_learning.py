@@ -136,9 +136,9 @@ def test_wildly_different_lengths_learn_or_are_refused_clearly(painting):
     report_cases("learning.lengths", sum(outcomes.values()), **dict(outcomes))
 
 
-def test_five_hundred_tiny_demos_finish_with_a_clear_error(painting):
-    # 500 noisy 30-sample demos share no key point order: refused after the key-point search,
-    # in seconds (a learnable set of 500 takes ~85 s: docs/reliability.md, "known limits").
+def test_five_hundred_tiny_demos_of_one_path_learn(painting):
+    # 500 noisy 30-sample demos of one path: one task, so learned (key points from the
+    # transitions most demos share, none left out), in about 30 s on the 2-core machine.
     base = Demonstration(
         painting[0].times[:300:10] - painting[0].times[0], painting[0].positions[:300:10]
     )
@@ -151,8 +151,8 @@ def test_five_hundred_tiny_demos_finish_with_a_clear_error(painting):
         n_symbols=4, n_keypoint_clusters=4, crf_max_iter=3, run_hmm=False, min_dwell_s=0.0
     )
     outcome = learn_or_refuse(demos, config)
-    assert outcome.startswith("refused") and "same order" in outcome
-    report_cases("learning.500_demos", 1, outcome="refused")
+    assert outcome == "learned"
+    report_cases("learning.500_demos", 1, outcome=outcome)
 
 
 # ------------------------------------------------------------------------------------ estimators
