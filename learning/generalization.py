@@ -46,17 +46,21 @@ POSITION_NOISE_FRACTION = 0.005
 ANGLE_VARIANCE_FLOOR = np.deg2rad(0.1) ** 2
 # Mirrored span at each end for starting and ending at rest: several times the smoothing
 # length GCV picks on tracker-rate demos (a few tenths of a second), so the mirror decides the
-# end slope and nothing else.
+# end slope and nothing else; at most a quarter of a short motion.
 REST_WINDOW_S = 1.0
+REST_WINDOW_FRACTION = 0.25
 # A demo is at rest at an end when its speed there is below 10 % of its own typical moving
 # speed (the 90th percentile of its speed), whatever the motion's size: a painting stroke cut
 # mid-way moves at ~0.4 m/s against a few cm/s for a tool coming to rest. The end speed comes
-# from a quadratic fit over 0.3 s of samples.
+# from a quadratic fit over 0.3 s of samples (a window in time, so in samples it follows the
+# rate; shorter windows let tracker noise pass for speed).
 REST_FRACTION = 0.1
 REST_PROBE_S = 0.3
 # 10 knots a second: finer than the demonstrated motion (strokes of ~1 s, corners of ~0.25 s;
 # 0.05 s gave the same errors within 0.01 mm) while GCV, not the knots, decides the smoothness.
+# A motion shorter than 5 s still gets 50 knot intervals.
 KNOT_SPACING_S = 0.1
+MIN_KNOT_INTERVALS = 50
 # Third differences of the coefficients (~ the integral of f'''^2): the roughness that matters
 # to the robot's time parametrization is jerk; against second differences (~ f''^2) it cut the
 # jerk p99 by 5-15 % at the same error to the intended path (benchmarks/generalization.py).
@@ -101,7 +105,7 @@ def weighted_smoothing_spline(
     costs O(n_coefficients)). GCV only uses the weights' ratios: a point with a tenth of the
     variance pulls ten times as hard, and the noise level is estimated from the data.
 
-    Why not FITPACK's ``UnivariateSpline(s=n)`` (used before): its condition Σ w·r² ≤ n is met
+    Why not FITPACK's ``UnivariateSpline(s=n)``: its condition Σ w·r² ≤ n is met
     by adding knots where the residual budget is exceeded; where pooled points disagree more than
     their weights admit (demos warped a little apart where the tool is fast) it crowded knots and
     chased them — the 2 cm jump near the painting path's end. Nor scipy's
@@ -115,7 +119,8 @@ def weighted_smoothing_spline(
     weights : array, shape (n_points, n_dims)
         Weights of the squared residuals (inverse variances).
     rest_at : (bool, bool)
-        Start / end at rest: the points within ``REST_WINDOW_S`` of that end are mirrored about
+        Start / end at rest: the points within ``REST_WINDOW_S`` (at most a quarter of the
+        time span) of that end are mirrored about
         it (t → 2·t_end - t), so the fitted spline is (nearly) symmetric there and its slope at
         the end ~0, as for a demonstration that starts or ends with the tool still. False leaves
         that end free.
@@ -131,7 +136,8 @@ def weighted_smoothing_spline(
     values = np.asarray(values, dtype=float)
     weights = np.asarray(weights, dtype=float)
     if any(rest_at):
-        times, values, weights = _mirror_ends(times, values, weights, REST_WINDOW_S, rest_at)
+        window = min(REST_WINDOW_S, REST_WINDOW_FRACTION * float(np.ptp(times)))
+        times, values, weights = _mirror_ends(times, values, weights, window, rest_at)
     start, end = float(times.min()), float(times.max())
     # No more knot intervals than distinct times: between sparse points finer knots only let
     # the spline wander where no data holds it.
@@ -225,6 +231,11 @@ def at_rest(demos: Sequence[Demonstration]) -> tuple[bool, bool]:
     return bool(head), bool(tail)
 
 
+def knot_spacing(out_times: np.ndarray) -> float:
+    """Seconds between spline knots: ``KNOT_SPACING_S``, finer for a motion under 5 s."""
+    return min(KNOT_SPACING_S, float(out_times[-1] - out_times[0]) / MIN_KNOT_INTERVALS)
+
+
 def position_variance_floor(demos: Sequence[Demonstration]) -> float:
     """The smallest position variance a pooled group is credited with (m²): the tracker's
     noise, or 0.5 % of the motion's extent for a motion under 10 cm across."""
@@ -295,7 +306,11 @@ def generalize(
     weights = 1.0 / _interp_rows(times, out_times, variance)
     rest_at = at_rest(demos) if rest_at_ends else (False, False)
     splines = weighted_smoothing_spline(
-        times.ravel(), positions.reshape(-1, 3), weights.reshape(-1, 3), rest_at=rest_at
+        times.ravel(),
+        positions.reshape(-1, 3),
+        weights.reshape(-1, 3),
+        rest_at=rest_at,
+        knot_spacing=knot_spacing(out_times),
     )
     out_positions = _evaluate(splines, out_times)
     out_orientations = None
@@ -334,7 +349,11 @@ def _generalize_orientation(
     variance = _variance_at_same_time(tangents, reference_times, out_times, ANGLE_VARIANCE_FLOOR)
     weights = 1.0 / _interp_rows(times, out_times, variance)
     splines = weighted_smoothing_spline(
-        times.ravel(), pooled.reshape(-1, 3), weights.reshape(-1, 3), rest_at=rest_at
+        times.ravel(),
+        pooled.reshape(-1, 3),
+        weights.reshape(-1, 3),
+        rest_at=rest_at,
+        knot_spacing=knot_spacing(out_times),
     )
     q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines, out_times)))
     return q / np.linalg.norm(q, axis=1, keepdims=True)
