@@ -171,3 +171,37 @@ def test_bad_input_is_still_refused_clearly():
     still = [Demonstration(d.times, np.zeros_like(d.positions) + 0.3) for d in demos]
     with pytest.raises(ValueError, match="constant"):
         learn_skill(still, CONFIG)
+
+
+def test_a_repeated_stroke_and_a_slow_hesitant_demonstration_are_learned_from():
+    demos = demo_set(ZIGZAG, n=6, seed=8)
+    rng = np.random.default_rng(10)
+    repeated = np.insert(ZIGZAG, 3, ZIGZAG[[2, 3]], axis=0)  # strokes 2→3 drawn twice
+    demos[1] = stroke_demo(repeated, scale=0.2, rate=100.0, rng=rng, name="repeater")
+    slow = stroke_demo(ZIGZAG, scale=0.2, rate=100.0, rng=rng, stroke_s=1.2, name="slow")
+    pause = len(slow.times) // 2  # a 0.5 s hesitation half-way
+    positions = np.insert(
+        slow.positions, pause, np.repeat(slow.positions[pause : pause + 1], 50, 0), 0
+    )
+    demos[4] = Demonstration(np.arange(len(positions)) / 100.0, positions, name="slow")
+    skill = learn(demos)
+    assert skill.report.excluded_demos == ()  # human variation, not another task
+    DEMOS_SEEN[:] = [d for i, d in enumerate(demos) if i != 1]
+    assert_learned(skill, ZIGZAG, 0.2, 6)
+
+
+def test_outlier_screening_needs_four_demos_and_keeps_most_of_them():
+    from skillcell.learning.outliers import screen_demos
+
+    rng = np.random.default_rng(11)
+    good = [rng.normal(0, 0.05, (50, 2)) + np.linspace(0, 1, 50)[:, None] for _ in range(6)]
+    odd = [
+        np.column_stack([np.sin(np.linspace(0, 9, 50)), -np.linspace(0, 1, 50)]) for _ in range(3)
+    ]
+    three = screen_demos(good[:2] + odd[:1], ["a", "b", "c"])
+    assert three.excluded == () and three.kept == (0, 1, 2)  # no robust median of 2 distances
+    screening = screen_demos(good + odd, [f"g{i}" for i in range(6)] + ["o0", "o1", "o2"])
+    assert [e.name for e in screening.excluded] == ["o0", "o1", "o2"]  # a third at most
+    assert screening.kept == tuple(range(6)) and screening.medoid < 6
+    crowd = screen_demos(good[:3] + odd, ["g0", "g1", "g2", "o0", "o1", "o2"])
+    assert len(crowd.excluded) <= 2 and len(crowd.kept) >= 4  # never a majority
