@@ -239,7 +239,8 @@ def learn_skill(
     Parameters
     ----------
     demos : sequence of Demonstration
-        At least 3, same task.
+        At least 3 of one task; those that disagree with the rest are left out and named in
+        the report (:func:`screen`).
     config : LearnConfig, optional
     progress : callable, optional
         Called with a :class:`Progress` at each step and after each leave-one-out fold.
