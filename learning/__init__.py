@@ -21,7 +21,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     submod_attrs={
         "config": ["LearnConfig"],
         "corpus": ["CorpusSet", "DemoVariation", "family_names", "generate_corpus", "generate_set"],
-        "crf": ["LinearChainCRF"],
+        "crf": ["ChainData", "CurvatureMemory", "LinearChainCRF"],
         "demonstration": ["Demonstration", "InvalidDemonstrationError"],
         "dtw": ["Alignment", "aligned_rms", "dtw"],
         "features": ["FeatureNormalizer", "feature_names", "parse_feature_groups", "velocities"],
@@ -31,7 +31,14 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "loo": ["LeaveOneOutResult", "crf_leave_one_out", "hmm_leave_one_out"],
         "pipeline": ["Progress", "learn_skill", "validate_demos"],
         "quantization": ["FeatureQuantizer", "LBGQuantizer"],
-        "skill": ["FeatureSetScore", "GeneralizedTrajectory", "LearnReport", "Skill"],
+        "outliers": ["Screening", "screen_demos"],
+        "skill": [
+            "ExcludedDemo",
+            "FeatureSetScore",
+            "GeneralizedTrajectory",
+            "LearnReport",
+            "Skill",
+        ],
         "synthetic": ["SyntheticTask", "generate", "task_names"],
     },
 )

@@ -1,9 +1,12 @@
 """``learn_skill``: demonstrations → generalized trajectory, with the paper's leave-one-out report.
 
-Steps (DESIGN.md "The method, step by step"): features and normalization, LBG symbols per
-feature, initial key points ``S_init`` from LBG clusters of [x, y, z, vx, vy, vz], CRF
-leave-one-out labeling (and the HMM baseline), the reference demo (highest CRF CR), DTW of every
-demo onto it, and the weighted smoothing-spline generalization of the CRF key points.
+Steps, one function each: validation (:func:`validate_demos`: only what cannot be learned is
+refused), outlier screening (:func:`screen`: demonstrations that disagree with the rest are left
+out and named), features and normalization, LBG symbols per feature, initial key points
+``S_init`` from LBG clusters of [x, y, z, vx, vy, vz] (:func:`initial_keypoints`), CRF
+leave-one-out labeling (:func:`crf_labeling`) and the HMM baseline (:func:`hmm_baseline`), the
+reference demo (highest CRF CR), DTW of every demo onto it (:func:`reference_times`), and the
+weighted smoothing-spline generalization of the CRF key points.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from skillcell.learning.features import (
 )
 from skillcell.learning.generalization import generalize
 from skillcell.learning.keypoints import InitialKeyPoints, keypoints_from_labels
+from skillcell.learning.outliers import Screening, screen_demos
 from skillcell.learning.quantization import FeatureQuantizer
 from skillcell.learning.skill import FeatureSetScore, LearnReport, Skill
 
@@ -42,8 +46,8 @@ class Progress:
     Attributes
     ----------
     stage : str
-        ``"features"``, ``"keypoints"``, ``"crf"``, ``"hmm"``, ``"dtw"``, ``"generalization"``
-        or ``"done"``.
+        ``"features"``, ``"screening"`` (an outlier excluded), ``"keypoints"``, ``"crf"``,
+        ``"hmm"``, ``"dtw"``, ``"generalization"`` or ``"done"``.
     fold : int
         Leave-one-out folds finished so far in this stage (0 outside ``crf`` / ``hmm``).
     n_folds : int
@@ -136,17 +140,7 @@ def prepare(demos: Sequence[Demonstration], config: LearnConfig) -> PreparedDemo
         alignment = observed
     else:
         alignment, _ = _normalized(demos, ("pos", "vel"), config, [])
-    rate = float(np.median([d.sample_rate for d in demos]))
-    detector = InitialKeyPoints(
-        config.n_keypoint_clusters,
-        min_dwell=max(1, round(config.min_dwell_s * rate)),
-        time_band=config.keypoint_time_band,
-    ).fit(alignment)
-    if detector.n_keypoints < 3:
-        raise ValueError(
-            "no cluster transition occurs in the same order in all demonstrations; the demos "
-            "may show different tasks (or try fewer key-point clusters)"
-        )
+    detector = initial_keypoints(demos, alignment, config, warnings)
     return PreparedDemos(
         symbols=symbols,
         plain_symbols=plain,
@@ -157,6 +151,46 @@ def prepare(demos: Sequence[Demonstration], config: LearnConfig) -> PreparedDemo
         alignment_features=alignment,
         warnings=warnings,
     )
+
+
+def screen(demos: Sequence[Demonstration], config: LearnConfig) -> Screening:
+    """The outlier screening of :mod:`skillcell.learning.outliers` on normalized position and
+    velocity (all kept when ``config.screen_outliers`` is off)."""
+    if not config.screen_outliers:
+        n = len(demos)
+        return Screening(np.zeros((n, n)), 0, tuple(range(n)), ())
+    features, _ = _normalized(demos, ("pos", "vel"), config, [])
+    names = [d.name for d in demos]
+    return screen_demos(features, names, band=config.dtw_band, min_kept=MIN_DEMOS)
+
+
+def initial_keypoints(
+    demos: Sequence[Demonstration],
+    features: Sequence[np.ndarray],
+    config: LearnConfig,
+    warnings: list[str],
+) -> InitialKeyPoints:
+    """``S_init`` from the normalized position and velocity ``features``; never refuses (see
+    :mod:`skillcell.learning.keypoints`), says in ``warnings`` what it had to do."""
+    rate = float(np.median([d.sample_rate for d in demos]))
+    detector = InitialKeyPoints(
+        config.n_keypoint_clusters,
+        min_dwell=max(1, round(config.min_dwell_s * rate)),
+        time_band=config.keypoint_time_band,
+        dtw_band=config.dtw_band,
+    ).fit(features)
+    if detector.fallback_:
+        warnings.append(
+            "no cluster transition recurs in most demonstrations; key points cut the motion "
+            f"into {detector.n_states} segments of equal path length instead"
+        )
+    elif detector.placed_.any():
+        names = [demos[n].name or f"#{n}" for n in np.flatnonzero(detector.placed_.any(axis=1))]
+        warnings.append(
+            f"{int(detector.placed_.sum())} key-point transitions missing in "
+            f"{', '.join(names)} were placed by DTW alignment to the other demonstrations"
+        )
+    return detector
 
 
 def _normalized(
@@ -179,6 +213,22 @@ def classification_rates(predicted: Sequence[np.ndarray], truth: Sequence[np.nda
     return tuple(float(np.mean(p == t)) for p, t in zip(predicted, truth, strict=True))
 
 
+class _StageClock:
+    """Wall time per stage of :func:`learn_skill`, for the report."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self._start = self._last = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.seconds[stage] = now - self._last
+        self._last = now
+
+    def total(self) -> dict[str, float]:
+        return {**self.seconds, "total": time.perf_counter() - self._start}
+
+
 def learn_skill(
     demos: Sequence[Demonstration],
     config: LearnConfig | None = None,
@@ -189,7 +239,8 @@ def learn_skill(
     Parameters
     ----------
     demos : sequence of Demonstration
-        At least 3, same task.
+        At least 3 of one task; those that disagree with the rest are left out and named in
+        the report (:func:`screen`).
     config : LearnConfig, optional
     progress : callable, optional
         Called with a :class:`Progress` at each step and after each leave-one-out fold.
@@ -202,88 +253,49 @@ def learn_skill(
     Raises
     ------
     ValueError
-        Too few demos, too short demos, missing orientations for ``orient``, no common key
-        points.
+        What cannot be learned, named: too few demos, too short demos, missing orientations
+        for ``orient``, no motion at all. Demonstrations that disagree with the others are
+        not an error: they are left out and named in ``report.excluded_demos``.
     """
     config = config or LearnConfig()
     report = progress or (lambda _: None)
-    seconds: dict[str, float] = {}
-    start = clock = time.perf_counter()
-
-    def lap(stage: str) -> None:
-        nonlocal clock
-        now = time.perf_counter()
-        seconds[stage] = now - clock
-        clock = now
-
+    clock = _StageClock()
     report(Progress("features", message=f"{len(demos)} demonstrations, features {config.features}"))
+    validate_demos(demos, config)
+    screening = screen(demos, config)
+    for excluded in screening.excluded:
+        report(Progress("screening", message=f"excluded {excluded.name}: {excluded.reason}"))
+    demos = [demos[i] for i in screening.kept]
     data = prepare(demos, config)
-    lap("preparation")
+    data.warnings.extend(f"excluded {e.name}: {e.reason}" for e in screening.excluded)
+    clock.lap("preparation")
     report(
         Progress(
             "keypoints",
             message=f"{data.keypoints.n_keypoints} initial key points, {data.n_states} states",
         )
     )
-    n_folds = len(demos)
-    crf_labels = loo.crf_leave_one_out(
-        data.symbols,
-        data.labels,
-        data.n_states,
-        data.n_symbols,
-        continuous=data.continuous,
-        n_jobs=config.n_jobs,
-        progress=_fold_reporter(report, "crf", n_folds),
-        **crf_options(config),
-    ).labels
-    crf = FeatureSetScore(classification_rates(crf_labels, data.labels))
-    lap("crf")
+    crf_labels, crf = crf_labeling(data, config, report)
+    clock.lap("crf")
     hmm = None
     if config.run_hmm:
-        # The baseline is for comparison only: its failure is reported, not fatal.
-        try:
-            hmm_labels = loo.hmm_leave_one_out(
-                data.plain_symbols,
-                data.labels,
-                data.n_states,
-                data.n_plain_symbols,
-                n_jobs=config.n_jobs,
-                progress=_fold_reporter(report, "hmm", n_folds),
-            ).labels
-            hmm = FeatureSetScore(classification_rates(hmm_labels, data.labels))
-        except (ValueError, FloatingPointError) as exc:
-            data.warnings.append(f"HMM baseline failed: {exc}")
-        lap("hmm")
+        hmm = hmm_baseline(data, config, report)
+        clock.lap("hmm")
     reference = int(np.argmax(crf.per_demo))
     keypoints = [keypoints_from_labels(labels, data.n_states) for labels in crf_labels]
     report(Progress("dtw", message=f"aligning to reference demonstration {reference}"))
-    ref_demo = demos[reference]
-    ref_times = ref_demo.times - ref_demo.times[0]
-    rate = float(np.median([d.sample_rate for d in demos]))
-    reference_times = []
-    for n, features in enumerate(data.alignment_features):
-        if n == reference:
-            reference_times.append(ref_times)
-            continue
-        alignment = dtw(features, data.alignment_features[reference], band=config.dtw_band)
-        index = smooth_warp(
-            alignment.reference_index(features.shape[0]),
-            ref_times.shape[0],
-            sigma=config.warp_smoothing_s * rate,
-        )
-        reference_times.append(np.interp(index, np.arange(ref_times.shape[0]), ref_times))
-    lap("dtw")
+    warped = reference_times(demos, data.alignment_features, reference, config)
+    clock.lap("dtw")
     report(Progress("generalization"))
     trajectory = generalize(
         demos,
         keypoints,
-        reference_times,
+        warped,
         reference,
         points_per_segment=config.points_per_segment,
         rest_at_ends=config.rest_at_ends,
     )
-    lap("generalization")
-    seconds["total"] = time.perf_counter() - start
+    clock.lap("generalization")
     learn_report = LearnReport(
         features=config.features,
         n_demos=len(demos),
@@ -296,11 +308,92 @@ def learn_skill(
             tuple(float(d.times[k] - d.times[0]) for k in kp)
             for d, kp in zip(demos, keypoints, strict=True)
         ),
-        seconds=seconds,
+        seconds=clock.total(),
         warnings=tuple(data.warnings),
+        used_demos=screening.kept,
+        excluded_demos=screening.excluded,
+        n_clusters=data.keypoints.n_clusters_,
+        placed_keypoints=int(data.keypoints.placed_.sum()),
     )
     report(Progress("done", message=f"CRF CR {100 * crf.mean:.2f} %"))
     return Skill(trajectory=trajectory, report=learn_report)
+
+
+def crf_labeling(
+    data: PreparedDemos, config: LearnConfig, report: Callable[[Progress], None]
+) -> tuple[list[np.ndarray], FeatureSetScore]:
+    """CRF leave-one-out labels of every demonstration and their CR against ``S_init``."""
+    labels = loo.crf_leave_one_out(
+        data.symbols,
+        data.labels,
+        data.n_states,
+        data.n_symbols,
+        continuous=data.continuous,
+        n_jobs=config.n_jobs,
+        progress=_fold_reporter(report, "crf", len(data.labels)),
+        **crf_options(config),
+    ).labels
+    return labels, FeatureSetScore(classification_rates(labels, data.labels))
+
+
+def hmm_baseline(
+    data: PreparedDemos, config: LearnConfig, report: Callable[[Progress], None]
+) -> FeatureSetScore | None:
+    """The HMM's leave-one-out CR, or None (with a warning in ``data.warnings``) when it fails:
+    the baseline is for comparison only."""
+    try:
+        labels = loo.hmm_leave_one_out(
+            data.plain_symbols,
+            data.labels,
+            data.n_states,
+            data.n_plain_symbols,
+            n_jobs=config.n_jobs,
+            progress=_fold_reporter(report, "hmm", len(data.labels)),
+        ).labels
+    except (ValueError, FloatingPointError) as exc:
+        data.warnings.append(f"HMM baseline failed: {exc}")
+        return None
+    return FeatureSetScore(classification_rates(labels, data.labels))
+
+
+def reference_times(
+    demos: Sequence[Demonstration],
+    features: Sequence[np.ndarray],
+    reference: int,
+    config: LearnConfig,
+) -> list[np.ndarray]:
+    """Each demo's samples placed on the reference demo's time line by DTW.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    features : list of array, shape (n_steps, n_dims)
+        What DTW aligns (normalized position and velocity).
+    reference : int
+    config : LearnConfig
+        ``dtw_band`` and ``warp_smoothing_s``.
+
+    Returns
+    -------
+    list of array, shape (n_steps,)
+        Per demo, the reference time (s from its start) of every sample.
+    """
+    ref_demo = demos[reference]
+    ref_times = ref_demo.times - ref_demo.times[0]
+    rate = float(np.median([d.sample_rate for d in demos]))
+    out = []
+    for n, query in enumerate(features):
+        if n == reference:
+            out.append(ref_times)
+            continue
+        alignment = dtw(query, features[reference], band=config.dtw_band)
+        index = smooth_warp(
+            alignment.reference_index(query.shape[0]),
+            ref_times.shape[0],
+            sigma=config.warp_smoothing_s * rate,
+        )
+        out.append(np.interp(index, np.arange(ref_times.shape[0]), ref_times))
+    return out
 
 
 def crf_options(config: LearnConfig) -> dict[str, object]:
