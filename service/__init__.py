@@ -1,10 +1,12 @@
 """The Zenoh node of a robot cell: config, recorder, SQLite store, skill library, learner, executor.
 
 :func:`.config.load` reads the TOML (``skillcell config --default`` prints every section),
-:class:`Service` runs the node with its components in one Zenoh session, :class:`ServiceClient`
-asks it from another process, and :class:`Store` is the SQLite data folder. The command line is
-``skillcell`` (:mod:`.cli`, one module per command in :mod:`.commands`). docs/service.md has the
-key space.
+:class:`Service` runs the node with the components its caller lists (``skillcell serve``:
+:data:`.components.COMPONENTS`) in one Zenoh session, :class:`ServiceContext` is what those
+components share (the protocol, :class:`Request` and the errors they raise are in
+:mod:`.context`), :class:`ServiceClient` asks the node from another process, and :class:`Store`
+is the SQLite data folder. The command line is ``skillcell`` (:mod:`.cli`, one module per command
+in :mod:`.commands`). docs/service.md has the key space.
 
 Names load on first use (``lazy_loader``), so a client command imports no learning code.
 """
@@ -16,7 +18,16 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     submod_attrs={
         "client": ["ClientError", "ServiceClient", "open_client"],
         "config": ["Config", "ConfigError", "default_toml"],
-        "node": ["Service", "ServiceError", "StartupError"],
+        "context": [
+            "Component",
+            "ComponentFactory",
+            "Request",
+            "ServiceContext",
+            "ServiceError",
+            "bad_request",
+            "not_found",
+        ],
+        "node": ["Service", "StartupError"],
         "store": ["NotFoundError", "Store", "StoreError"],
     },
 )

@@ -1,16 +1,16 @@
-"""The components a service starts, in order (closed in reverse).
+"""The components ``skillcell serve`` starts, in order (closed in reverse).
 
-Each entry is a factory ``() -> Component`` (see the protocol in service/node.py). To add one,
-append ONE line here, e.g. ``COMPONENTS.append(Executor)`` after importing it.
+Each entry is a factory ``() -> Component`` (the protocol is in :mod:`skillcell.service.context`).
+The node imports nothing from here: its caller hands it this list (or another one, as the tests
+do). To add a component, append it here.
 """
 
 from __future__ import annotations
 
+from skillcell.service.context import ComponentFactory
 from skillcell.service.executor import Executor
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
-from skillcell.service.node import ComponentFactory
 from skillcell.service.recorder import Recorder
 
-COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner]
-COMPONENTS.append(Executor)
+COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner, Executor]

@@ -816,7 +816,7 @@ class Executor:
         return reply
 
     def _on_execute(self, request):
-        from skillcell.service.node import bad_request
+        from skillcell.service.context import bad_request
         from skillcell.service.store import NotFoundError
 
         ctx = self._ctx

@@ -25,13 +25,13 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.context import ServiceError, bad_request
 from skillcell.service.cpu_reservation import set_affinity
-from skillcell.service.library import report_message
-from skillcell.service.node import ServiceError, bad_request
+from skillcell.service.messages import report_message
 
 if TYPE_CHECKING:
     from skillcell.learning.config import LearnConfig
-    from skillcell.service.node import Request, ServiceContext
+    from skillcell.service.context import Request, ServiceContext
 
 # ------------------------------------------------------------------------------------ worker
 

@@ -32,13 +32,13 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import InvalidNameError, check_name, check_skill_name
 from skillcell.service import tracker_batch as tb
 from skillcell.service.config import RecorderSection
+from skillcell.service.context import ServiceError, bad_request
 from skillcell.service.events import RateLimiter
-from skillcell.service.library import demo_message
-from skillcell.service.node import ServiceError, bad_request
+from skillcell.service.messages import demo_message
 from skillcell.service.store import SampleBatch, SampleBlock, Store
 
 if TYPE_CHECKING:
-    from skillcell.service.node import Request, ServiceContext
+    from skillcell.service.context import Request, ServiceContext
 
 MAX_GAPS_LISTED = 50
 FIFO_CAPACITY = 1 << 16

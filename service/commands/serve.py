@@ -45,7 +45,10 @@ def handle(args: argparse.Namespace) -> int:
             config.service.cell = args.cell
             config.service.prefix = ""
         config_module.validate(config)
-        service = Service(config, listen=args.listen, connect=args.connect)
+        # Imported here, not at the top: the components load the learning and robot stacks.
+        from skillcell.service.components import COMPONENTS
+
+        service = Service(config, factories=COMPONENTS, listen=args.listen, connect=args.connect)
         service.install_signal_handlers()
 
         def ready(ctx: object) -> None:

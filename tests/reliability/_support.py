@@ -42,7 +42,8 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import Config, ZenohSection
-from skillcell.service.node import ComponentFactory, Service, ServiceContext
+from skillcell.service.context import ComponentFactory, ServiceContext
+from skillcell.service.node import Service
 from skillcell.service.zenoh_config import client_config, free_port
 from watchers import EventLog
 

@@ -21,9 +21,10 @@ from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import Config
+from skillcell.service.context import ServiceContext
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
-from skillcell.service.node import Service, ServiceContext
+from skillcell.service.node import Service
 from skillcell.service.recorder import Recorder
 from skillcell.service.zenoh_config import client_config, free_port
 

@@ -1,0 +1,100 @@
+"""Store records as wire messages: demos, skill summaries, learn reports, trajectories.
+
+The recorder replies with :func:`demo_message`, the learner with :func:`report_message`, the
+library with all of them: the conversions sit below the three components, not in one of them.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from google.protobuf import json_format
+
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.store import DemoRecord, SkillRecord
+
+if TYPE_CHECKING:
+    from skillcell.learning.skill import GeneralizedTrajectory
+
+_STATE_ENUM = {
+    "recording": pb.RECORDING,
+    "complete": pb.COMPLETE,
+    "incomplete": pb.INCOMPLETE,
+    "discarded": pb.DISCARDED,
+}
+
+
+def demo_message(record: DemoRecord) -> pb.Demo:
+    quality = pb.DemoQuality()
+    json_format.ParseDict(record.quality, quality, ignore_unknown_fields=True)
+    return pb.Demo(
+        id=record.id,
+        skill=record.skill,
+        tool=record.tool,
+        state=_STATE_ENUM[record.state],
+        started=record.started,
+        ended=record.ended,
+        n_samples=record.n_samples,
+        duration=record.duration,
+        quality=quality,
+        note=record.note,
+    )
+
+
+def summary_message(record: SkillRecord) -> pb.SkillSummary:
+    return pb.SkillSummary(
+        name=record.name,
+        version=record.version,
+        created=record.created,
+        demo_ids=list(record.demo_ids),
+        features=record.features,
+        crf_mean=record.crf_mean,
+        crf_std=record.crf_std,
+        n_versions=record.n_versions,
+        duration=record.duration,
+        n_keypoints=record.n_keypoints,
+    )
+
+
+def report_message(record: SkillRecord) -> pb.LearnReport:
+    report = record.report
+    message = pb.LearnReport(
+        skill=record.name,
+        version=record.version,
+        features=report.features,
+        n_demos=report.n_demos,
+        n_keypoints=report.n_keypoints,
+        n_states=report.n_states,
+        crf=pb.ClassificationRate(
+            per_demo=list(report.crf.per_demo), mean=report.crf.mean, std=report.crf.std
+        ),
+        reference_demo=report.reference_demo,
+        demo_ids=list(record.demo_ids),
+        warnings=list(report.warnings),
+        task=record.task,
+    )
+    if report.hmm is not None:
+        message.hmm.CopyFrom(
+            pb.ClassificationRate(
+                per_demo=list(report.hmm.per_demo), mean=report.hmm.mean, std=report.hmm.std
+            )
+        )
+    for demo_id, times in zip(record.demo_ids, report.keypoint_times, strict=False):
+        message.keypoints.add(demo_id=demo_id, times=list(times))
+    for step, seconds in report.seconds.items():
+        message.seconds[step] = float(seconds)
+    return message
+
+
+def trajectory_messages(trajectory: GeneralizedTrajectory) -> tuple[pb.Trajectory, pb.KeyPoints]:
+    path = pb.Trajectory(
+        times=trajectory.times.tolist(),
+        positions=trajectory.positions.ravel().tolist(),
+        orientations=[] if trajectory.orientations is None
+        else trajectory.orientations.ravel().tolist(),
+    )
+    keypoints = pb.KeyPoints(
+        times=trajectory.keypoint_times.tolist(),
+        positions=trajectory.keypoint_positions.ravel().tolist(),
+    )
+    return path, keypoints
