@@ -88,7 +88,7 @@ def run_subscriber(
     import zenoh
 
     from skillcell.proto import skillcell_pb2 as pb
-    from skillcell.service.control_loop import enter_realtime
+    from skillcell.service.scheduling import enter_realtime
 
     enter_realtime(realtime_priority())  # before the session: its threads inherit it
 
@@ -150,7 +150,8 @@ def run_bare_publisher(
     import zenoh
 
     from skillcell.proto import skillcell_pb2 as pb
-    from skillcell.service.control_loop import PacedLoop, enter_realtime
+    from skillcell.service.control_loop import PacedLoop
+    from skillcell.service.scheduling import enter_realtime
 
     enter_realtime(realtime_priority())  # as the control process does
     with zenoh.open(loopback_config(connect=connect, mode=mode)) as session:

@@ -36,8 +36,8 @@ from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.service.config import Config
-from skillcell.service.cpu_reservation import CpuReservation
 from skillcell.service.events import EventPublisher
+from skillcell.service.scheduling import CpuReservation
 from skillcell.service.store import Store
 
 log = logging.getLogger("skillcell")

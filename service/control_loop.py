@@ -11,20 +11,18 @@ Two things a 1 kHz loop in CPython needs besides the pacing (measured in
 ``benchmarks/setpoints.py``): the garbage collector must not run inside a cycle (a collection of
 the start-up heap took milliseconds), so :meth:`PacedLoop.run` can keep it off and collect the
 youngest generation between cycles; and on a loaded machine the process needs a real-time
-scheduling class (:func:`enter_realtime`), or a CPU-bound neighbour delays it by a time slice.
+scheduling class (:func:`skillcell.service.scheduling.enter_realtime`), or a CPU-bound neighbour
+delays it by a time slice.
 """
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import gc
-import os
-import re
-import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
+
+from skillcell.service.scheduling import timer_slack
 
 
 @dataclass
@@ -79,122 +77,6 @@ class LoopStats:
         }
 
 
-@dataclass(frozen=True)
-class RealtimeSetup:
-    """What :func:`enter_realtime` could apply to this process.
-
-    Attributes
-    ----------
-    scheduler : str
-        ``"SCHED_FIFO <priority>"``, or ``"SCHED_OTHER"`` when not allowed or not asked for.
-    reason : str
-        Why the real-time class asked for was not applied (empty when it was, or when normal
-        scheduling was asked for).
-    """
-
-    scheduler: str
-    reason: str = ""
-
-    @property
-    def realtime(self) -> bool:
-        return self.scheduler.startswith("SCHED_FIFO")
-
-    @property
-    def label(self) -> str:
-        """The scheduler, and why not real-time where it is not (for status and events)."""
-        return f"{self.scheduler} ({self.reason})" if self.reason else self.scheduler
-
-
-def enter_realtime(priority: int = 40) -> RealtimeSetup:
-    """Put the calling thread (and the threads it starts afterwards) in SCHED_FIFO.
-
-    Call it before opening the Zenoh session, so the session's I/O threads that send the
-    setpoints inherit the class too. Falls back quietly (needs root or CAP_SYS_NICE, Linux);
-    the kernel's RT throttling (``sched_rt_runtime_us``) still leaves other processes CPU time.
-    ``priority`` 0 asks for normal scheduling: nothing changes.
-    """
-    if priority <= 0:
-        return RealtimeSetup("SCHED_OTHER")
-    setter = getattr(os, "sched_setscheduler", None)
-    if setter is None:
-        return RealtimeSetup("SCHED_OTHER", "no sched_setscheduler on this platform")
-    try:
-        setter(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, ValueError) as error:
-        return RealtimeSetup("SCHED_OTHER", f"SCHED_FIFO not allowed: {error}")
-    return RealtimeSetup(f"SCHED_FIFO {priority}")
-
-
-ZENOH_THREAD_NAME = re.compile(r"(rx|tx|acc|net|app)-\d+")  # the Zenoh runtime's thread pools
-
-
-def realtime_zenoh_threads(priority: int) -> RealtimeSetup:
-    """Put this process's Zenoh runtime threads (and only those) in SCHED_FIFO.
-
-    For a process that routes the setpoints but runs ordinary Python too (the service): its
-    Python threads keep normal scheduling, while the threads that carry samples between links
-    wake up on time beside real-time control loops (they were the setpoints' last non-real-time
-    hop). zenoh-python calls Python callbacks on threads of their own, not on these;
-    ``SCHED_RESET_ON_FORK`` makes sure any thread these start is normal. Call it after opening
-    the session, and again now and then: the runtime starts threads as links come up.
-    ``priority`` 0 asks for normal scheduling: nothing changes.
-    """
-    from skillcell.service.cpu_reservation import threads_of
-
-    if priority <= 0:
-        return RealtimeSetup("SCHED_OTHER")
-
-    tids = []
-    for tid in threads_of(os.getpid()):
-        try:
-            with open(f"/proc/self/task/{tid}/comm") as comm:
-                name = comm.read().strip()
-        except OSError:
-            continue
-        if ZENOH_THREAD_NAME.fullmatch(name):
-            tids.append(tid)
-    if not tids:
-        return RealtimeSetup("SCHED_OTHER", "no Zenoh runtime threads found")
-    policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
-    try:
-        for tid in tids:
-            os.sched_setscheduler(tid, policy, os.sched_param(priority))
-    except (OSError, ValueError, AttributeError) as error:
-        return RealtimeSetup("SCHED_OTHER", f"SCHED_FIFO not allowed: {error}")
-    return RealtimeSetup(f"SCHED_FIFO {priority} on {len(tids)} Zenoh threads")
-
-
-_PR_SET_TIMERSLACK = 29
-_PR_GET_TIMERSLACK = 30
-
-
-@contextlib.contextmanager
-def timer_slack(nanoseconds: int) -> Iterator[bool]:
-    """Set the calling thread's timer slack for the block (Linux); yields whether it applied.
-
-    A normal thread's sleeps may end up to 50 us late by default (the kernel coalesces timer
-    wake-ups); with 1 us slack ``time.sleep`` overshoots by ~13 us median instead of ~63 us on
-    the 2-core test machine, so the loop can sleep closer to its deadline and spin less (a spin
-    is CPU time the robot driver and the service lack on a small machine). Real-time threads
-    have no slack anyway.
-    """
-    if not sys.platform.startswith("linux"):
-        yield False
-        return
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        yield False
-        return
-    previous = prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
-    applied = previous >= 0 and prctl(_PR_SET_TIMERSLACK, int(nanoseconds), 0, 0, 0) == 0
-    try:
-        yield applied
-    finally:
-        if applied:
-            prctl(_PR_SET_TIMERSLACK, previous, 0, 0, 0)
-
-
 CycleFunction = Callable[[int], bool]
 """Called once per cycle with the cycle index; returns False to end the loop."""
 
@@ -208,7 +90,7 @@ class PacedLoop:
         Cycles per second.
     spin_s : float
         How long before a deadline to stop sleeping and spin on the clock. The default suits
-        the 1 us timer slack the loop runs with (see :func:`timer_slack`).
+        the 1 us timer slack the loop runs with (see :func:`.scheduling.timer_slack`).
     late_after_s : float, optional
         A cycle starting later than this after its deadline counts as late (default: half a
         period).

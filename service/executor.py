@@ -150,7 +150,7 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     import zenoh
 
     from skillcell.robot.otg import warm_up
-    from skillcell.service.control_loop import enter_realtime
+    from skillcell.service.scheduling import enter_realtime
     from skillcell.service.zenoh_config import worker_config
 
     # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.

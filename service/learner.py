@@ -11,7 +11,6 @@ answered in every case: success, learning error, worker crash, timeout, shutdown
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import multiprocessing
@@ -20,14 +19,13 @@ import queue
 import threading
 import time
 import traceback
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.context import ServiceError, bad_request
-from skillcell.service.cpu_reservation import set_affinity
 from skillcell.service.messages import report_message
+from skillcell.service.scheduling import lower_priority, start_lowered
 
 if TYPE_CHECKING:
     from skillcell.learning.config import LearnConfig
@@ -60,83 +58,6 @@ def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thre
     thread.start()
     return thread
 
-
-def _threads_of_this_process() -> list[int]:
-    """Thread ids of this process (Linux); just this thread (0) elsewhere."""
-    try:
-        return [int(name) for name in os.listdir("/proc/self/task")]
-    except OSError:
-        return [0]
-
-
-def lower_priority(
-    niceness: int, scheduler: str = "idle", threads: Sequence[int] | None = None
-) -> str:
-    """Make threads of this process yield the CPU to the service's.
-
-    Parameters
-    ----------
-    niceness : int
-        Niceness each thread gets at least (absolute, so applying it twice is harmless).
-    scheduler : {"idle", "batch", "normal"}
-        "idle" or "batch": the SCHED_IDLE / SCHED_BATCH class. Under SCHED_IDLE the learner
-        runs only on CPU time no normal task wants: a nice value alone still let it delay the
-        1 kHz control loop's wake-ups by milliseconds on 2 cores (benchmarks/setpoints.py).
-    threads : sequence of int, optional
-        Thread ids; default every thread the process has now. On Linux niceness and class
-        are per-thread and inherited by threads (and processes) started afterwards; a spawned
-        worker already has threads before its target runs (OpenBLAS starts its spinning pool
-        when numpy is imported to unpickle the arguments). ``[0]``: the calling thread only.
-
-    No privilege is needed to lower one's own priority; where the platform lacks a class,
-    niceness alone applies. Returns what was applied, for the logs.
-    """
-    tids = _threads_of_this_process() if threads is None else list(threads)
-    for tid in tids:
-        with contextlib.suppress(ProcessLookupError):  # a thread that just ended
-            if os.getpriority(os.PRIO_PROCESS, tid) < niceness:
-                os.setpriority(os.PRIO_PROCESS, tid, niceness)
-    policy = {"idle": "SCHED_IDLE", "batch": "SCHED_BATCH"}.get(scheduler)
-    if policy is None or not hasattr(os, policy):
-        return f"nice {niceness}"
-    try:
-        for tid in tids:
-            with contextlib.suppress(ProcessLookupError):
-                os.sched_setscheduler(tid, getattr(os, policy), os.sched_param(0))
-    except OSError as error:
-        return f"nice {niceness} ({policy} refused: {error})"
-    return f"nice {niceness}, {policy}"
-
-
-def start_lowered(
-    process: multiprocessing.process.BaseProcess,
-    niceness: int,
-    scheduler: str,
-    cpus: frozenset[int] | None = None,
-) -> None:
-    """``process.start()`` from a short-lived thread that first lowered its own priority.
-
-    A spawned child inherits the starting thread's niceness, class and CPU set (``cpus``, when
-    given), so the interpreter's start-up (imports, numba's cache: about a second of CPU)
-    already runs lowered; the service's own threads keep theirs (raising a priority again
-    needs privileges).
-    """
-    failure: list[BaseException] = []
-
-    def start() -> None:
-        try:
-            lower_priority(niceness, scheduler, threads=[0])
-            if cpus:
-                set_affinity([0], cpus)
-            process.start()
-        except BaseException as error:  # re-raised in the caller's thread
-            failure.append(error)
-
-    starter = threading.Thread(target=start, name="skillcell-learn-start")
-    starter.start()
-    starter.join()
-    if failure:
-        raise failure[0]
 
 
 def learn_worker(

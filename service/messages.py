@@ -90,7 +90,8 @@ def trajectory_messages(trajectory: GeneralizedTrajectory) -> tuple[pb.Trajector
     path = pb.Trajectory(
         times=trajectory.times.tolist(),
         positions=trajectory.positions.ravel().tolist(),
-        orientations=[] if trajectory.orientations is None
+        orientations=[]
+        if trajectory.orientations is None
         else trajectory.orientations.ravel().tolist(),
     )
     keypoints = pb.KeyPoints(

@@ -27,9 +27,8 @@ from google.protobuf.message import Message
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.config import Config
 from skillcell.service.context import Component, ComponentFactory, Handler, Request, ServiceContext
-from skillcell.service.control_loop import realtime_zenoh_threads
-from skillcell.service.cpu_reservation import CpuReservation
 from skillcell.service.events import EventPublisher
+from skillcell.service.scheduling import CpuReservation, realtime_zenoh_threads
 from skillcell.service.store import Store
 from skillcell.service.zenoh_config import endpoints_of, service_config
 

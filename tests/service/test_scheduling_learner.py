@@ -10,7 +10,7 @@ import threading
 import pytest
 
 from skillcell.service.config import ConfigError, load
-from skillcell.service.learner import lower_priority, start_lowered
+from skillcell.service.scheduling import lower_priority, start_lowered
 
 
 def _report(out) -> None:

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from skillcell.service.cpu_reservation import CpuReservation, threads_of
+from skillcell.service.scheduling import CpuReservation, threads_of
 
 # A worker stand-in with a second thread started before and a third one after registering.
 WORKER = """

@@ -13,13 +13,13 @@ import sys
 from pathlib import Path
 
 from scheduling import fifo_allowed
-from skillcell.service.control_loop import ZENOH_THREAD_NAME
+from skillcell.service.scheduling import ZENOH_THREAD_NAME
 
 CHILD = r"""
 import json, os, threading, time
 import zenoh
 from scheduling import thread_policies
-from skillcell.service.control_loop import ZENOH_THREAD_NAME, realtime_zenoh_threads
+from skillcell.service.scheduling import ZENOH_THREAD_NAME, realtime_zenoh_threads
 
 def policy():
     return os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
