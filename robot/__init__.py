@@ -1,5 +1,9 @@
 """The robot layer: model, limits, calibration, IK along a path, ruckig setpoints, preview.
 
+Also what a cell needs around the setpoints whoever runs them: limits derated for streaming
+(:meth:`JointLimits.derated`), the calibration file (:meth:`CellCalibration.load`), the
+jerk-limited stop (:class:`StopPlanner`) and the driver-side :class:`SetpointLimitChecker`.
+
 Pinocchio's model/data split (:meth:`RobotModel.new_data`), frame notation in names
 (``base_T_tracker``, ``flange_T_tcp``), and errors as values: :func:`plan_motion` returns a
 :class:`MotionPlan` or a :class:`PlanError`; :class:`SetpointStream` follows ruckig's per-cycle
@@ -15,6 +19,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     submod_attrs={
         "calibration": ["CalibrationError", "CellCalibration", "Frame"],
         "ik": ["IKOptions", "IKResult", "IKSolver"],
+        "limit_check": ["LimitViolation", "SetpointLimitChecker"],
         "limits": ["JointLimits", "LimitsError"],
         "model": ["RobotModel", "RobotModelError", "RobotPreset"],
         "otg": ["JointReference", "Phase", "Setpoint", "SetpointStream", "TimeScaleLimits"],
@@ -22,6 +27,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "plan": ["MotionPlan", "PlanError", "plan_motion"],
         "preview": ["Preview", "PreviewError", "Workpiece"],
         "resample": ["DensePath", "densify"],
+        "stop": ["StopPlanner", "configure_stop"],
         "timing": ["Slowdown", "TimedReference", "TimingError", "time_parametrize"],
     },
 )

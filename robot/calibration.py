@@ -16,7 +16,9 @@ A taught tool pose ``tracker_T_tool`` becomes the TCP target
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -107,6 +109,23 @@ class CellCalibration:
     def default(cls, robot_name: str = "ur5") -> CellCalibration:
         """Defaults for a robot of example-robot-data (ur5 layout for unknown robots)."""
         return cls(base_T_tracker=DEFAULT_TRACKER.get(robot_name, DEFAULT_TRACKER["ur5"]))
+
+    @classmethod
+    def load(cls, path: str | Path | None, robot_name: str = "ur5") -> CellCalibration:
+        """The calibration in a TOML file (:meth:`to_dict` tables), or the robot's default
+        layout when ``path`` is empty or None.
+
+        Raises
+        ------
+        OSError
+            The file cannot be read.
+        tomllib.TOMLDecodeError, CalibrationError
+            It is not TOML, or not a calibration.
+        """
+        if not path:
+            return cls.default(robot_name)
+        with Path(path).expanduser().open("rb") as handle:
+            return cls.from_dict(tomllib.load(handle), robot_name)
 
     def to_dict(self) -> dict[str, dict[str, list[float]]]:
         return {name: getattr(self, name).to_dict() for name in self.__dataclass_fields__}

@@ -129,6 +129,48 @@ class JointLimits:
             self.planning_fraction,
         )
 
+    def derated(
+        self,
+        *,
+        velocity_scale: float = 1.0,
+        acceleration_scale: float = 1.0,
+        max_acceleration: float = np.inf,
+        max_jerk: float = np.inf,
+        position_margin: float = 0.0,
+    ) -> JointLimits:
+        """Limits for setpoints, never above these: what a cell streams while a driver checks
+        the robot's own limits (``[limits]`` of the service's configuration).
+
+        Parameters
+        ----------
+        velocity_scale, acceleration_scale : float
+            Fractions (0, 1] of the velocity limits and of the (capped) acceleration limits.
+        max_acceleration, max_jerk : float
+            Caps (rad/s², rad/s³) applied to every joint before scaling.
+        position_margin : float
+            Distance (rad) kept from the position limits, at least this limits' margin.
+
+        Returns
+        -------
+        JointLimits
+            Same position limits and planning fraction.
+        """
+        for name, value in (
+            ("velocity_scale", velocity_scale),
+            ("acceleration_scale", acceleration_scale),
+        ):
+            if not 0.0 < value <= 1.0:
+                raise LimitsError(f"{name} must be in (0, 1], got {value!r}")
+        return JointLimits(
+            self.lower,
+            self.upper,
+            self.velocity * velocity_scale,
+            np.minimum(self.acceleration, max_acceleration) * acceleration_scale,
+            np.minimum(self.jerk, max_jerk),
+            position_margin=max(self.position_margin, position_margin),
+            planning_fraction=self.planning_fraction,
+        )
+
     def to_dict(self) -> dict[str, Any]:
         """Plain lists and floats (TOML / JSON friendly)."""
         return {

@@ -30,6 +30,7 @@ import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, RuckigError
 
 from skillcell.robot.limits import JointLimits
+from skillcell.robot.stop import configure_stop
 
 
 class Phase(StrEnum):
@@ -364,21 +365,13 @@ class SetpointStream:
         )
         si.target_position = [self._speed_scale]
 
-    def _configure_velocity_zero(self) -> None:
-        inp = self._inp
-        inp.control_interface = ControlInterface.Velocity
-        inp.minimum_duration = None
-        self._set_limits(self._full)
-        inp.target_velocity = [0.0] * self._n
-        inp.target_acceleration = [0.0] * self._n
-
     def _configure_hold(self) -> None:
-        self._configure_velocity_zero()
+        configure_stop(self._inp, self.limits)
 
     def _configure_stop(self) -> None:
         self._phase = Phase.STOPPING
         self._paused = False
-        self._configure_velocity_zero()
+        configure_stop(self._inp, self.limits)
 
     def _fault(self, reason: str) -> Setpoint:
         """Report this cycle's failure and start a stop from the last good state."""

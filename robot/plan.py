@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError, Trajectory
+from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 
 from skillcell.learning.skill import GeneralizedTrajectory
 from skillcell.robot.calibration import CellCalibration
@@ -23,6 +23,7 @@ from skillcell.robot.model import RobotModel
 from skillcell.robot.otg import JointReference, SetpointStream, TimeScaleLimits
 from skillcell.robot.path_ik import JointPath, PathIKFailure, PathIKOptions, PathIKSolver
 from skillcell.robot.resample import densify
+from skillcell.robot.stop import StopPlanner
 from skillcell.robot.timing import Slowdown, TimedReference, TimingError, time_parametrize
 
 MAX_SPEED_SCALE = 4.0
@@ -380,28 +381,18 @@ def _stop_violation(reference: JointReference, limits: JointLimits, every_s: flo
     seconds of the reference (the braking distance changes slowly along a feasible reference).
     """
     n = limits.n_joints
-    otg = Ruckig(n)
-    inp = InputParameter(n)
-    inp.control_interface = ControlInterface.Velocity
-    inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
-    inp.max_velocity = limits.velocity.tolist()
-    inp.max_acceleration = limits.acceleration.tolist()
-    inp.max_jerk = limits.jerk.tolist()
-    trajectory = Trajectory(n)
+    stop = StopPlanner(limits)
     step = max(1, round(every_s * reference.rate_hz))
     for k in range(0, reference.q.shape[0], step):
         if np.max(np.abs(reference.qd[k])) < 1e-9 and np.max(np.abs(reference.qdd[k])) < 1e-9:
             continue  # at rest: nothing to stop (ruckig leaves the extrema unset then)
-        inp.current_position = reference.q[k].tolist()
-        inp.current_velocity = reference.qd[k].tolist()
-        inp.current_acceleration = reference.qdd[k].tolist()
         try:
-            result = otg.calculate(inp, trajectory)
+            result = stop.plan(reference.q[k], reference.qd[k], reference.qdd[k])
         except RuckigError as error:
             return f"a stop at t = {k / reference.rate_hz:.3f} s cannot be planned: {error}"
         if result not in (Result.Working, Result.Finished):
             return f"a stop at t = {k / reference.rate_hz:.3f} s cannot be planned ({result.name})"
-        low, high = _sampled_range(trajectory)
+        low, high = _sampled_range(stop.trajectory)
         for j in range(n):
             if low[j] < limits.lower[j] or high[j] > limits.upper[j]:
                 return (

@@ -186,10 +186,12 @@ class MotionRun:
         self, execution_id: int, spec: StreamSpec, start: JointFeedback, settings: ControlSettings
     ) -> None:
         from skillcell.robot.otg import SetpointStream
+        from skillcell.robot.stop import StopPlanner
         from skillcell.service.control_loop import PacedLoop
 
         self.execution_id = execution_id
         self.limits = spec.limits
+        self._stop = StopPlanner(spec.limits)  # set up here, not in the cycle that stops
         self.loop = PacedLoop(
             settings.rate_hz,
             spin_s=settings.spin_s,
@@ -236,7 +238,7 @@ class MotionRun:
         """Begin a jerk-limited stop; returns the time to standstill."""
         if self.done:
             return 0.0
-        duration = stop_duration(self.q, self.qd, self.qdd, self.limits)
+        duration = self._stop.duration(self.q, self.qd, self.qdd)
         if not self._stop_reason:
             self._stop_reason = reason
         self.stream.request_stop(reason)
@@ -511,36 +513,6 @@ def resume_key(keys: Keys) -> str:
     return keys.robot_resume
 
 
-def load_calibration(config: Config, calibration_type):
-    """The cell calibration: the configured TOML file, else the robot's default layout."""
-    import tomllib
-    from pathlib import Path
-
-    if not config.robot.calibration:
-        return calibration_type.default(config.robot.name)
-    path = Path(config.robot.calibration).expanduser()
-    with path.open("rb") as handle:
-        return calibration_type.from_dict(tomllib.load(handle), config.robot.name)
-
-
-def executor_limits(robot, config: Config):
-    """The limits setpoints are planned and streamed with: the robot's limits scaled down by
-    the config's ``[limits]`` (never above the robot's, so the driver's check holds)."""
-    from skillcell.robot.limits import JointLimits
-
-    hard = JointLimits.for_robot(robot)
-    section = config.limits
-    return JointLimits(
-        hard.lower,
-        hard.upper,
-        hard.velocity * section.velocity_scale,
-        np.minimum(hard.acceleration, section.max_acceleration) * section.acceleration_scale,
-        np.minimum(hard.jerk, section.max_jerk),
-        position_margin=max(hard.position_margin, section.position_margin_rad),
-        planning_fraction=hard.planning_fraction,
-    )
-
-
 # ------------------------------------------------------------------------------ planning
 
 
@@ -601,27 +573,6 @@ def plan_execution(trajectory, robot, calibration, limits, q_start, speed_scale,
         n_waypoints=int(plan.joint_path.q.shape[0]),
         summary=plan.summary(),
     )
-
-
-def stop_duration(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, limits) -> float:
-    """Seconds a jerk-limited stop from this state takes (ruckig velocity interface)."""
-    import ruckig
-
-    n = q.shape[0]
-    inp = ruckig.InputParameter(n)
-    inp.control_interface = ruckig.ControlInterface.Velocity
-    inp.current_position, inp.current_velocity = q.tolist(), qd.tolist()
-    inp.current_acceleration = qdd.tolist()
-    inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
-    inp.max_velocity = limits.velocity.tolist()
-    inp.max_acceleration = limits.acceleration.tolist()
-    inp.max_jerk = limits.jerk.tolist()
-    trajectory = ruckig.Trajectory(n)
-    try:
-        ruckig.Ruckig(n).calculate(inp, trajectory)
-    except ruckig.RuckigError:
-        return 0.0
-    return float(trajectory.duration)
 
 
 def open_preview(robot, config: Config, events):
@@ -731,14 +682,22 @@ class Executor:
 
     def start(self, ctx) -> None:
         from skillcell.robot.calibration import CellCalibration
+        from skillcell.robot.limits import JointLimits
         from skillcell.robot.model import RobotModel
 
         self._ctx = ctx
         config: Config = ctx.config
         keys = ctx.keys
         self.robot = RobotModel.load(config.robot.name)
-        self.calibration = load_calibration(config, CellCalibration)
-        self.limits = executor_limits(self.robot, config)
+        self.calibration = CellCalibration.load(config.robot.calibration, config.robot.name)
+        section = config.limits
+        self.limits = JointLimits.for_robot(self.robot).derated(
+            velocity_scale=section.velocity_scale,
+            acceleration_scale=section.acceleration_scale,
+            max_acceleration=section.max_acceleration,
+            max_jerk=section.max_jerk,
+            position_margin=section.position_margin_rad,
+        )
         self.monitor = FeedbackMonitor(
             config.robot.stale_feedback_ms / 1e3, n_joints=self.robot.n_joints
         )

@@ -21,13 +21,13 @@ from scheduling import fifo_allowed, thread_policies
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.learning.synthetic import generate
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.robot.limit_check import SetpointLimitChecker
 from skillcell.robot.limits import JointLimits
 from skillcell.robot.model import RobotModel
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import ZenohSection, load
 from skillcell.service.demo import stop_process
 from skillcell.service.scheduling import ZENOH_THREAD_NAME
-from skillcell.service.sim_robot import SetpointLimitChecker
 from skillcell.service.store import Store
 from skillcell.service.zenoh_config import client_config, free_port
 from watchers import StreamWatch

@@ -1,5 +1,6 @@
-"""RobotFeedback on a real Zenoh session: the newest JointState, decoded when asked, with its
-real arrival time; malformed payloads counted, good feedback kept."""
+"""Robot feedback: the monitor's staleness and refusals, and RobotFeedback on a real Zenoh session
+(the newest JointState, decoded when asked, with its real arrival time; malformed payloads
+counted, good feedback kept)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import zenoh
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.config import ZenohSection
 from skillcell.service.executor import decode_joint_state
-from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback
+from skillcell.service.robot_feedback import FeedbackMonitor, JointFeedback, RobotFeedback
 from skillcell.service.zenoh_config import free_port, service_config
 
 KEY = "test/feedback/robot/state"
@@ -62,3 +63,39 @@ def test_poll_gives_the_newest_state_with_its_arrival_time(session, polled):
     finally:
         publisher.undeclare()
         feedback.close()
+
+
+def feedback(q, at, qd=None):
+    q = np.asarray(q, dtype=float)
+    return JointFeedback(
+        q=q, qd=np.zeros_like(q) if qd is None else np.asarray(qd), stamp=at, received_at=at
+    )
+
+
+def test_feedback_is_stale_until_first_report_then_after_timeout():
+    monitor = FeedbackMonitor(stale_after_s=0.1, n_joints=2)
+    assert monitor.is_stale(now=0.0)
+    assert monitor.fresh(now=0.0) is None
+    assert monitor.update(feedback([0.1, 0.2], at=1.0))
+    assert not monitor.is_stale(now=1.05)
+    assert monitor.fresh(now=1.05).q.tolist() == [0.1, 0.2]
+    assert monitor.age(now=1.05) == pytest.approx(0.05)
+    assert monitor.is_stale(now=1.2)
+    assert monitor.fresh(now=1.2) is None
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [0.1, 0.2, 0.3],  # wrong joint count
+        [float("nan"), 0.0],
+        [0.0, float("inf")],
+    ],
+)
+def test_bad_feedback_is_counted_and_does_not_replace_good_feedback(bad):
+    monitor = FeedbackMonitor(stale_after_s=0.1, n_joints=2)
+    monitor.update(feedback([0.1, 0.2], at=1.0))
+    assert not monitor.update(feedback(bad, at=1.01))
+    assert monitor.rejected == 1
+    assert monitor.last_error
+    assert monitor.latest().q.tolist() == [0.1, 0.2]
