@@ -8,7 +8,7 @@ do). To add a component, append it here.
 from __future__ import annotations
 
 from skillcell.service.context import ComponentFactory
-from skillcell.service.executor import Executor
+from skillcell.service.executor.component import Executor
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
 from skillcell.service.recorder import Recorder

@@ -284,8 +284,9 @@ class ServiceContext:
 
         return callback
 
-    def declare_subscriber(self, key: str, callback: Callable[[zenoh.Sample], None]) -> Any:
-        subscriber = self.session.declare_subscriber(key, callback)
+    def declare_subscriber(self, key: str, handler: Any) -> Any:
+        """A subscriber with ``handler`` (callback or zenoh channel), undeclared with the rest."""
+        subscriber = self.session.declare_subscriber(key, handler)
         self._declared.append(subscriber)
         return subscriber
 

@@ -19,9 +19,12 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 import zenoh
+
+from skillcell.proto import skillcell_pb2 as pb
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,12 +128,21 @@ Decoder = Callable[[bytes, float], JointFeedback]
 """Turns a JointState payload and its arrival time into ``JointFeedback`` (raises ValueError)."""
 
 
+class SubscriberDeclarer(Protocol):
+    """What declares the subscriber: a ``zenoh.Session``, or a component's ``ServiceContext``
+    (which undeclares it with the component's other entities)."""
+
+    def declare_subscriber(self, key: str, handler: Any) -> Any: ...
+
+
 class RobotFeedback:
     """The ``<prefix>/robot/state`` subscriber feeding a ``FeedbackMonitor``.
 
     Parameters
     ----------
-    session : zenoh.Session
+    declarer : zenoh.Session or ServiceContext
+        Declares the subscriber. :meth:`close` undeclares it; a ``ServiceContext`` does that
+        itself when the service stops.
     key : str
         The robot state key expression.
     monitor : FeedbackMonitor
@@ -145,7 +157,7 @@ class RobotFeedback:
 
     def __init__(
         self,
-        session: zenoh.Session,
+        declarer: SubscriberDeclarer,
         key: str,
         monitor: FeedbackMonitor,
         decode: Decoder,
@@ -158,9 +170,9 @@ class RobotFeedback:
         self._pending: tuple[zenoh.Sample, float] | None = None
         self._pending_lock = threading.Lock()
         if polled:
-            self._subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+            self._subscriber = declarer.declare_subscriber(key, zenoh.handlers.RingChannel(1))
         else:
-            self._subscriber = session.declare_subscriber(key, self._on_sample)
+            self._subscriber = declarer.declare_subscriber(key, self._on_sample)
 
     def _take(self, sample: zenoh.Sample, now: float) -> None:
         try:
@@ -189,3 +201,24 @@ class RobotFeedback:
 
     def close(self) -> None:
         self._subscriber.undeclare()
+
+
+def decode_joint_state(payload: bytes, received_at: float) -> JointFeedback:
+    """A JointState payload as JointFeedback (raises ValueError when malformed)."""
+    message = pb.JointState()
+    try:
+        message.ParseFromString(payload)
+    except Exception as error:  # protobuf raises its own DecodeError type
+        raise ValueError(str(error)) from error
+    # fromiter: a third of np.array's cost on a repeated field (this runs every control cycle).
+    n = len(message.q)
+    q = np.fromiter(message.q, float, n)
+    n_qd = len(message.qd)
+    qd = np.fromiter(message.qd, float, n_qd) if n_qd else np.zeros(n)
+    return JointFeedback(
+        q=q,
+        qd=qd,
+        stamp=message.time,
+        received_at=received_at,
+        names=tuple(message.joint_names),
+    )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import socket
 from collections.abc import Sequence
@@ -84,8 +85,6 @@ def client_config(
     return conf
 
 
-
-
 def worker_config(
     settings: ZenohSection,
     connect: Sequence[str] | None = None,
@@ -123,3 +122,19 @@ def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
+
+
+def loopback_form(endpoint: str) -> str:
+    """``proto/host:port[...]`` with an unspecified (all-interfaces) host replaced by loopback:
+    a service listening on every interface is reachable on loopback."""
+    proto, sep, rest = endpoint.partition("/")
+    host, colon, tail = rest.rpartition(":")
+    bare = host.strip("[]")
+    try:
+        unspecified = ipaddress.ip_address(bare).is_unspecified
+    except ValueError:
+        return endpoint
+    if not (sep and colon and unspecified):
+        return endpoint
+    loopback = "[::1]" if ":" in bare else "127.0.0.1"
+    return f"{proto}/{loopback}:{tail}"

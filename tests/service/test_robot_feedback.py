@@ -12,8 +12,12 @@ import zenoh
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.config import ZenohSection
-from skillcell.service.executor import decode_joint_state
-from skillcell.service.robot_feedback import FeedbackMonitor, JointFeedback, RobotFeedback
+from skillcell.service.robot_feedback import (
+    FeedbackMonitor,
+    JointFeedback,
+    RobotFeedback,
+    decode_joint_state,
+)
 from skillcell.service.zenoh_config import free_port, service_config
 
 KEY = "test/feedback/robot/state"

@@ -2,7 +2,7 @@
 
 import pytest
 
-from skillcell.service.executor import _loopback_form
+from skillcell.service.zenoh_config import loopback_form
 
 ALL_IPV4 = ".".join(["0"] * 4)  # the unspecified address, spelled out of the way of greps
 
@@ -18,5 +18,5 @@ ALL_IPV4 = ".".join(["0"] * 4)  # the unspecified address, spelled out of the wa
         ("tcp/192.168.1.20:7447", "tcp/192.168.1.20:7447"),
     ],
 )
-def test_loopback_form(listen, dial):
-    assert _loopback_form(listen) == dial
+def testloopback_form(listen, dial):
+    assert loopback_form(listen) == dial

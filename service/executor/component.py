@@ -1,0 +1,603 @@
+"""The executor's service side: the component, its queryables, and the control process it runs.
+
+The non-real-time half of the executor, as ros2_control's executor spins the non-real-time
+side beside the real-time thread: :class:`Executor` answers ``execute``, ``robot/stop``,
+``robot/pause`` and ``robot/resume``, plans in a worker thread (:mod:`.planning`), spawns the
+control process (:mod:`.control`) once at start and talks to it over the pipe
+(:mod:`.messages`), turns its updates into Events, drives the preview (:mod:`.preview`) and
+reports status. Nothing here runs in the control loop; a slow query or plan never delays a
+setpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import logging
+import multiprocessing
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.config import Config
+from skillcell.service.context import Request, ServiceContext, bad_request
+from skillcell.service.executor.control import control_process_main
+from skillcell.service.executor.messages import (
+    CommandAck,
+    ControlSettings,
+    ExecutionState,
+    MotionAction,
+    MotionCommand,
+    MotionUpdate,
+    Outcome,
+    Shutdown,
+    StartMotion,
+    UpdateKind,
+    WorkerFailed,
+    WorkerReady,
+)
+from skillcell.service.executor.planning import PlanFailure, plan_execution
+from skillcell.service.executor.preview import open_preview
+from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
+from skillcell.service.store import NotFoundError
+from skillcell.service.zenoh_config import loopback_form
+
+log = logging.getLogger("skillcell")
+
+SOURCE = "executor"
+
+
+@dataclass
+class Execution:
+    """One execute request, from planning to its outcome."""
+
+    id: int
+    skill: str
+    version: int
+    speed_scale: float
+    state: ExecutionState = ExecutionState.PLANNING
+    cancelled: str = ""  # set by a stop during planning
+    planned_duration: float = 0.0
+    approach_duration: float = 0.0
+    planning_s: float = 0.0
+    progress_time: float = 0.0
+    outcome: Outcome | None = None
+    reason: str = ""
+    details: dict[str, str] = field(default_factory=dict)
+    stats: dict[str, float | int] = field(default_factory=dict)
+    reported_missed: int = 0
+    ended_at: float = 0.0
+
+
+class Executor:
+    """The executor component: queryables, planning, the control process, events, preview."""
+
+    name = "executor"
+    PREVIEW_INTERVAL_S = 0.04  # preview follows the setpoints at <= 25 Hz
+    PROGRESS_EVENT_INTERVAL_S = 1.0
+    CONTROL_START_TIMEOUT_S = 30.0
+    CLOSE_STOP_TIMEOUT_S = 1.2  # for the jerk-limited stop of a motion, within serve's 2 s
+
+    def __init__(self) -> None:
+        self._ctx = None
+        self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._active: Execution | None = None
+        self._last: Execution | None = None
+        self._ids = itertools.count(1)
+        self._tokens = itertools.count(1)
+        self._pending: dict[int, tuple[Any, str, Execution | None]] = {}
+        self._worker_ready = threading.Event()
+        self._worker_error = ""
+        self._scheduler = ""  # the control process's, as it reported when ready
+        self._closing = False
+        self._preview = None
+        self._last_preview = 0.0
+        self._last_progress_event = 0.0
+        self.executions = 0
+
+    # --- life cycle -----------------------------------------------------------------------
+
+    def start(self, ctx: ServiceContext) -> None:
+        from skillcell.robot.calibration import CellCalibration
+        from skillcell.robot.limits import JointLimits
+        from skillcell.robot.model import RobotModel
+
+        self._ctx = ctx
+        config: Config = ctx.config
+        keys = ctx.keys
+        self.robot = RobotModel.load(config.robot.name)
+        self.calibration = CellCalibration.load(config.robot.calibration, config.robot.name)
+        section = config.limits
+        self.limits = JointLimits.for_robot(self.robot).derated(
+            velocity_scale=section.velocity_scale,
+            acceleration_scale=section.acceleration_scale,
+            max_acceleration=section.max_acceleration,
+            max_jerk=section.max_jerk,
+            position_margin=section.position_margin_rad,
+        )
+        self.monitor = FeedbackMonitor(
+            config.robot.stale_feedback_ms / 1e3, n_joints=self.robot.n_joints
+        )
+        # Declared through the context, which undeclares it with the queryables.
+        self.feedback = RobotFeedback(ctx, keys.robot_state, self.monitor, decode_joint_state)
+        settings = ControlSettings(
+            zenoh=config.zenoh,
+            connect=tuple(self._service_endpoints(ctx)),
+            prefix=keys.prefix,
+            rate_hz=config.robot.control_rate_hz,
+            stale_feedback_s=config.robot.stale_feedback_ms / 1e3,
+            joint_names=self.robot.joint_names,
+            limits=self.limits,
+            realtime_priority=config.robot.realtime_priority,
+        )
+        spawn = multiprocessing.get_context("spawn")
+        self._conn, child_conn = spawn.Pipe()
+        self._process = spawn.Process(
+            target=control_process_main,
+            args=(settings, child_conn),
+            name="skillcell-control",
+            daemon=True,
+        )
+        self._process.start()
+        child_conn.close()
+        self._reader = threading.Thread(
+            target=self._read_worker, name="executor-reader", daemon=True
+        )
+        self._reader.start()
+        ctx.declare_queryable(keys.execute_any, self._on_execute, source=SOURCE)
+        ctx.declare_queryable(keys.robot_stop, self._on_stop, source=SOURCE)
+        ctx.declare_queryable(keys.robot_pause, self._on_pause, source=SOURCE)
+        ctx.declare_queryable(keys.robot_resume, self._on_resume, source=SOURCE)
+        if config.preview.enabled:
+            self._preview = open_preview(self.robot, config, ctx.events, SOURCE)
+
+    def _service_endpoints(self, ctx: ServiceContext) -> list[str]:
+        """Where the control process connects: the service's own listeners (loopback form)."""
+        return [loopback_form(endpoint) for endpoint in ctx.listen_endpoints]
+
+    def close(self) -> None:
+        self._closing = True
+        with self._lock:
+            moving = self._active is not None
+        with contextlib.suppress(Exception):
+            self._send(Shutdown())
+        # A motion ends with a jerk-limited stop in the control process: give it time.
+        self._process.join(timeout=self.CLOSE_STOP_TIMEOUT_S if moving else 0.4)
+        if self._process.is_alive():
+            self._process.kill()
+            self._process.join(timeout=0.5)
+        with contextlib.suppress(Exception):
+            self._conn.close()
+        self._reader.join(timeout=0.5)
+        if self._preview is not None:
+            with contextlib.suppress(Exception):
+                self._preview.close()
+
+    def _send(self, message: Any) -> None:
+        with self._send_lock:
+            self._conn.send(message)
+
+    # --- queries --------------------------------------------------------------------------
+
+    def _reject(
+        self, request: Request, reason: str, kind: str = "execution.rejected", **extra: Any
+    ):
+        self._ctx.events.warning(SOURCE, kind, reason, key=request.key)
+        reply = pb.ExecuteReply(accepted=False, reason=reason)
+        for name, value in extra.items():
+            if name == "failing_pose":
+                reply.failing_pose.CopyFrom(value)
+            else:
+                setattr(reply, name, value)
+        return reply
+
+    def _on_execute(self, request: Request):
+        ctx = self._ctx
+        skill = ctx.keys.skill_of_key(request.key, "execute")
+        if skill is None or not request.is_concrete:
+            raise bad_request("execute needs one concrete key <prefix>/skills/<name>/execute")
+        message = request.message(pb.ExecuteRequest)
+        speed = message.speed_scale or ctx.config.robot.speed_scale
+        if not (np.isfinite(speed) and 0.0 < speed <= 1.0):
+            return self._reject(request, f"speed_scale must be in (0, 1], got {speed}")
+        if message.robot and message.robot != self.robot.name:
+            return self._reject(
+                request, f"this cell drives robot {self.robot.name!r}, not {message.robot!r}"
+            )
+        if not self._worker_ready.is_set():
+            return self._reject(
+                request, self._worker_error or "the control loop process is not ready yet"
+            )
+        version = message.version if message.HasField("version") else None
+        with self._lock:
+            if self._active is not None:
+                active = self._active
+                return self._reject(
+                    request,
+                    f"another execution is running (#{active.id}, skill {active.skill!r}, "
+                    f"{active.state})",
+                )
+            self.feedback.poll()
+            start = self.monitor.fresh()
+            if start is None:
+                age = self.monitor.age()
+                when = "never received" if age is None else f"last one {age * 1e3:.0f} ms ago"
+                return self._reject(
+                    request,
+                    f"robot state unknown: no fresh JointState on {ctx.keys.robot_state} ({when})",
+                )
+            try:
+                record, learned = ctx.store.load_skill(skill, version)
+            except NotFoundError as error:
+                return self._reject(request, str(error))
+            execution = Execution(next(self._ids), skill, record.version, speed)
+            self._active = execution
+            self.executions += 1
+        request.defer()
+        threading.Thread(
+            target=self._plan_and_start,
+            args=(request, execution, learned.trajectory, start),
+            name=f"executor-plan-{execution.id}",
+            daemon=True,
+        ).start()
+        return None
+
+    def _plan_and_start(self, request: Request, execution: Execution, trajectory, start) -> None:
+        ctx = self._ctx
+        began = time.perf_counter()
+        try:
+            result = plan_execution(
+                trajectory,
+                self.robot,
+                self.calibration,
+                self.limits,
+                start.q,
+                execution.speed_scale,
+                ctx.config.robot.control_rate_hz,
+            )
+        except Exception as error:  # a planner bug: reject with the reason, keep serving
+            log.exception("planning failed")
+            result = PlanFailure(f"planning error: {type(error).__name__}: {error}")
+        execution.planning_s = time.perf_counter() - began
+        if isinstance(result, PlanFailure):
+            self._finish_without_motion(execution)
+            extra = {}
+            if result.waypoint is not None:
+                extra["failing_waypoint"] = result.waypoint
+                extra["failing_pose"] = result.pose
+            request.reply(self._reject(request, result.reason, **extra))
+            return
+        plan = result
+        execution.planned_duration = plan.duration
+        execution.approach_duration = plan.approach_duration
+        if execution.cancelled:
+            self._finish_without_motion(execution)
+            request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
+            return
+        if self._preview is not None:
+            with contextlib.suppress(Exception):
+                self._preview.show_plan(plan)
+        ctx.events.info(
+            SOURCE,
+            "execution.planned",
+            f"skill {execution.skill!r} v{execution.version}: {plan.duration:.2f} s planned "
+            f"(approach {plan.approach_duration:.2f} s), planning took "
+            f"{execution.planning_s * 1e3:.0f} ms",
+            execution=execution.id,
+            skill=execution.skill,
+            version=execution.version,
+            planned_duration=f"{plan.duration:.4f}",
+            speed_scale=execution.speed_scale,
+            planning_ms=f"{execution.planning_s * 1e3:.1f}",
+            waypoints=plan.n_waypoints,
+            warnings="; ".join(plan.summary.get("warnings", [])),
+        )
+        try:
+            self._send(StartMotion(execution.id, plan.stream))
+        except (OSError, EOFError, ValueError) as error:
+            self._finish_without_motion(execution)
+            request.reply(self._reject(request, f"control loop unavailable: {error}"))
+            return
+        request.reply(
+            pb.ExecuteReply(
+                accepted=True, planned_duration=plan.duration, version=execution.version
+            )
+        )
+
+    def _finish_without_motion(self, execution: Execution) -> None:
+        with self._lock:
+            execution.state = ExecutionState.ENDED
+            execution.outcome = Outcome.REJECTED
+            execution.ended_at = time.time()
+            if self._active is execution:
+                self._active = None
+
+    def _motion_command(
+        self, request: Request, action: MotionAction, reply_type: type, reason: str = ""
+    ) -> Any:
+        with self._lock:
+            active = self._active
+            if active is not None and active.state == ExecutionState.PLANNING:
+                if action == MotionAction.STOP:
+                    active.cancelled = reason or "stop requested"
+                    return reply_type(accepted=True, reason="execution cancelled before motion")
+                return reply_type(accepted=False, reason="the execution is still planning")
+            token = next(self._tokens)
+            request.defer()
+            self._pending[token] = (request, action, active)
+        try:
+            self._send(MotionCommand(action, token, reason))
+        except (OSError, EOFError, ValueError) as error:
+            with self._lock:
+                self._pending.pop(token, None)
+            request.reply(reply_type(accepted=False, reason=f"control loop unavailable: {error}"))
+        return None
+
+    def _on_stop(self, request: Request):
+        message = request.message(pb.StopRequest)
+        if message.robot and message.robot != self.robot.name:
+            return pb.StopReply(accepted=False, reason=f"this cell drives {self.robot.name!r}")
+        return self._motion_command(
+            request, MotionAction.STOP, pb.StopReply, message.reason or "stop requested"
+        )
+
+    def _on_pause(self, request: Request):
+        request.message(pb.StopRequest)  # validates the payload when there is one
+        return self._motion_command(request, MotionAction.PAUSE, pb.StopReply)
+
+    def _on_resume(self, request: Request):
+        request.message(pb.StopRequest)
+        return self._motion_command(request, MotionAction.RESUME, pb.StopReply)
+
+    # --- control process messages ---------------------------------------------------------
+
+    def _read_worker(self) -> None:
+        """Reader thread: the control process's ready message, then its acks and updates.
+
+        The pipe breaking (EOFError; OSError such as ConnectionResetError or BrokenPipeError,
+        or "handle is closed" once :meth:`close` closed our end) ends the thread quietly at
+        shutdown; otherwise it means the control process died, which is reported.
+        """
+        try:
+            if self._wait_for_worker():
+                self._read_messages()
+        except (EOFError, OSError):
+            pass
+        if self._closing:
+            return
+        ready = self._worker_ready.is_set()
+        self._worker_ready.clear()
+        if not ready and self._worker_error:
+            return  # start-up failure, already reported
+        self._worker_error = (
+            "the control loop process exited"
+            if ready
+            else "the control loop process exited before it was ready"
+        )
+        self._ctx.events.error(
+            SOURCE,
+            "executor.control_failed",
+            self._worker_error,
+            exitcode=self._process.exitcode,
+        )
+        with self._lock:
+            active, self._active = self._active, None
+        if active is not None:
+            active.outcome, active.reason = Outcome.FAILED, self._worker_error
+        self._ctx.cpu_reservation.release_all()
+
+    def _wait_for_worker(self) -> bool:
+        """Until WorkerReady (True) or WorkerFailed / no start in time (False, reported)."""
+        ctx = self._ctx
+        deadline = time.monotonic() + self.CONTROL_START_TIMEOUT_S
+        while not self._closing:
+            if not self._conn.poll(0.2):
+                if time.monotonic() > deadline or not self._process.is_alive():
+                    self._worker_error = "the control loop process did not start"
+                    ctx.events.error(SOURCE, "executor.control_failed", self._worker_error)
+                    return False
+                continue
+            first = self._conn.recv()
+            if isinstance(first, WorkerFailed):
+                self._worker_error = first.message
+                ctx.events.error(SOURCE, "executor.control_failed", first.message)
+                return False
+            if isinstance(first, WorkerReady):
+                self._scheduler = first.scheduler
+                self._worker_ready.set()
+                ctx.events.info(
+                    SOURCE,
+                    "executor.ready",
+                    f"control loop process ready (pid {self._process.pid})",
+                    pid=self._process.pid,
+                    zid=first.zid,
+                    scheduler=first.scheduler,
+                    rate_hz=ctx.config.robot.control_rate_hz,
+                )
+                return True
+        return False
+
+    def _read_messages(self) -> None:
+        while True:
+            message = self._conn.recv()  # EOFError / OSError when the pipe closes
+            try:
+                self._dispatch(message)
+            except Exception:  # never lose the reader
+                log.exception("executor: handling %r failed", type(message).__name__)
+
+    def _dispatch(self, message: Any) -> None:
+        if isinstance(message, CommandAck):
+            self._on_ack(message)
+        elif isinstance(message, MotionUpdate):
+            self._on_update(message)
+
+    def _on_ack(self, ack: CommandAck) -> None:
+        with self._lock:
+            pending = self._pending.pop(ack.token, None)
+        if pending is None:
+            return
+        request, action, execution = pending
+        if action == MotionAction.STOP:
+            reason = ack.reason or ("stopping" if execution is not None else "no motion")
+            request.reply(
+                pb.StopReply(accepted=ack.accepted, stop_duration=ack.stop_duration, reason=reason)
+            )
+        else:
+            request.reply(pb.StopReply(accepted=ack.accepted, reason=ack.reason))
+            if ack.accepted and execution is not None:
+                self._ctx.events.info(
+                    SOURCE,
+                    f"execution.{action}d",
+                    f"execution #{execution.id} {action}d",
+                    execution=execution.id,
+                )
+
+    def _execution(self, execution_id: int) -> Execution | None:
+        with self._lock:
+            active = self._active
+        return active if active is not None and active.id == execution_id else None
+
+    def _on_update(self, update: MotionUpdate) -> None:
+        ctx = self._ctx
+        execution = self._execution(update.execution_id)
+        if execution is None:
+            return
+        previous_phase = execution.state
+        execution.state = update.phase
+        execution.progress_time = update.time
+        execution.stats = dict(update.stats)
+        common = {"execution": execution.id, "skill": execution.skill}
+        missed = int(update.stats.get("missed_cycles", 0))
+        if missed > execution.reported_missed:
+            ctx.events.warning(
+                SOURCE,
+                "execution.missed_cycles",
+                f"control loop missed {missed - execution.reported_missed} cycle(s) "
+                f"(total {missed}, max lateness {update.stats.get('max_lateness_ms', 0):.2f} ms)",
+                **common,
+                missed_cycles=missed,
+            )
+            execution.reported_missed = missed
+        if update.q:
+            self._follow(update.q)
+        if update.kind == UpdateKind.STARTED:
+            ctx.cpu_reservation.hold(execution.id)  # learning moves off the reserved CPUs
+            ctx.events.info(
+                SOURCE,
+                "execution.started",
+                f"execution #{execution.id}: approach then skill {execution.skill!r}",
+                **common,
+                planned_duration=f"{execution.planned_duration:.4f}",
+            )
+        elif update.kind == UpdateKind.PROGRESS:
+            if update.phase != previous_phase:
+                ctx.events.info(
+                    SOURCE,
+                    "execution.phase",
+                    f"execution #{execution.id}: {update.phase}",
+                    **common,
+                    phase=update.phase,
+                )
+            now = time.monotonic()
+            if now - self._last_progress_event >= self.PROGRESS_EVENT_INTERVAL_S:
+                self._last_progress_event = now
+                fraction = (
+                    update.time / execution.planned_duration
+                    if (execution.planned_duration > 0)
+                    else 0.0
+                )
+                ctx.events.info(
+                    SOURCE,
+                    "execution.progress",
+                    f"execution #{execution.id}: {update.phase} {update.time:.1f} s / "
+                    f"{execution.planned_duration:.1f} s",
+                    **common,
+                    phase=update.phase,
+                    time=f"{update.time:.3f}",
+                    fraction=f"{min(fraction, 1.0):.3f}",
+                )
+        elif update.kind == UpdateKind.STOPPING:
+            ctx.events.warning(
+                SOURCE,
+                "execution.stopping",
+                f"execution #{execution.id}: jerk-limited stop: {update.reason}",
+                **common,
+                reason=update.reason,
+            )
+        elif update.kind in (UpdateKind.PAUSED, UpdateKind.RESUMED):
+            ctx.events.info(
+                SOURCE,
+                f"execution.{update.kind}",
+                f"execution #{execution.id} {update.kind}",
+                **common,
+            )
+        elif update.kind == UpdateKind.ENDED:
+            ctx.cpu_reservation.release(execution.id)
+            execution.outcome = update.outcome
+            execution.reason = update.reason
+            execution.details = dict(update.details)
+            execution.ended_at = time.time()
+            details = {
+                **common,
+                "outcome": update.outcome,
+                "planned_duration": f"{execution.planned_duration:.4f}",
+                "executed_duration": f"{update.time:.4f}",
+                **update.details,
+                **{k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in update.stats.items()},
+            }
+            text = f"execution #{execution.id} {update.outcome} after {update.time:.2f} s" + (
+                f": {update.reason}" if update.reason else ""
+            )
+            if update.outcome == Outcome.FINISHED:
+                ctx.events.info(SOURCE, "execution.finished", text, **details)
+            elif update.outcome == Outcome.STOPPED:
+                ctx.events.warning(
+                    SOURCE, "execution.stopped", text, reason=update.reason, **details
+                )
+            else:
+                ctx.events.error(SOURCE, "execution.failed", text, reason=update.reason, **details)
+            with self._lock:
+                if self._active is execution:
+                    self._active = None
+                self._last = execution
+
+    def _follow(self, q: tuple[float, ...]) -> None:
+        if self._preview is None:
+            return
+        now = time.monotonic()
+        if now - self._last_preview < self.PREVIEW_INTERVAL_S:
+            return
+        self._last_preview = now
+        with contextlib.suppress(Exception):
+            self._preview.follow(np.asarray(q))
+
+    # --- status ---------------------------------------------------------------------------
+
+    def contribute_status(self, status: pb.ServiceStatus) -> None:
+        component = status.components.add(name=self.name)
+        details = component.details
+        details["robot"] = self.robot.name
+        details["control_rate_hz"] = f"{self._ctx.config.robot.control_rate_hz:g}"
+        details["control_process"] = (
+            f"pid {self._process.pid}"
+            if self._worker_ready.is_set()
+            else (self._worker_error or "starting")
+        )
+        if self._scheduler:
+            details["control_scheduler"] = self._scheduler
+        self.feedback.poll()
+        age = self.monitor.age()
+        details["robot_feedback"] = "never" if age is None else f"{age * 1e3:.0f} ms ago"
+        details["executions"] = str(self.executions)
+        with self._lock:
+            active, last = self._active, self._last
+        details["state"] = "idle" if active is None else f"#{active.id} {active.state}"
+        if last is not None:
+            details["last_outcome"] = f"#{last.id} {last.skill} {last.outcome} {last.reason}"
+        if self._preview is not None:
+            details["preview"] = getattr(self._preview, "url", "")

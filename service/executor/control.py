@@ -1,0 +1,451 @@
+"""The executor's control process: the real-time side (what runs SCHED_FIFO).
+
+Spawned once when the service starts (:func:`control_process_main`), it owns its own Zenoh
+session, the declared setpoint publisher (congestion control BLOCK, express, REAL_TIME priority)
+and a polled robot-state subscriber, and runs ``robot.otg.SetpointStream`` on a
+:class:`~skillcell.service.control_loop.PacedLoop`, one setpoint per cycle, as ros2_control's
+node runs read / update / write on its real-time thread. It talks to the service side
+(:mod:`.component`) over a pipe only: commands in, progress and outcomes out (:mod:`.messages`).
+
+Real-time rules, and where each piece stands:
+
+- **Set-up, not real-time** (before the loop): :func:`control_process_main` (scheduling class,
+  numba warm-up, session, ``gc.freeze``), :class:`ControlWorker` construction, :class:`MotionRun`
+  construction (the ruckig stream and the stop planner are built there), the idle wait between
+  motions.
+- **Real-time, never blocks** (inside a cycle, see ``ControlWorker.run_motion``): ``cycle``,
+  :meth:`MotionRun.update`, :meth:`MotionRun.stop` / ``pause`` / ``resume``,
+  :meth:`ControlWorker.handle_command`, :meth:`ControlWorker.send`. The robot state is read from a
+  one-slot ring channel (``poll``, no Zenoh callback takes the GIL mid-cycle), commands with a
+  non-blocking ``conn.poll()``, the garbage collector runs between cycles only, and the pipe
+  messages sent from a cycle are small (a progress update every 50 ms). Planning, learning,
+  SQLite and queries never run in this process.
+
+Its session is a Zenoh client of the service (``zenoh_config.worker_config``): the service
+routes every setpoint to the driver and every robot state back, and its access control sees them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing.connection
+import signal
+import time
+from typing import Any
+
+import numpy as np
+
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.executor.messages import (
+    CommandAck,
+    ControlSettings,
+    ExecutionState,
+    MotionAction,
+    MotionCommand,
+    MotionUpdate,
+    Outcome,
+    Shutdown,
+    StartMotion,
+    StreamSpec,
+    UpdateKind,
+    WorkerFailed,
+    WorkerReady,
+)
+from skillcell.service.robot_feedback import (
+    FeedbackMonitor,
+    JointFeedback,
+    RobotFeedback,
+    decode_joint_state,
+)
+
+log = logging.getLogger("skillcell")
+
+# ``robot.otg.Phase`` (a StrEnum: its members hash as their values) as the execution's state; a
+# table, as this runs every cycle, and no import of robot.otg in the service process.
+STATE_OF_PHASE = {
+    state.value: state
+    for state in (
+        ExecutionState.APPROACH,
+        ExecutionState.SKILL,
+        ExecutionState.STOPPING,
+        ExecutionState.DONE,
+    )
+}
+
+
+def control_process_main(settings: ControlSettings, conn: multiprocessing.connection.Connection):
+    """Entry point of the spawned control process."""
+    import gc
+
+    import zenoh
+
+    from skillcell.robot.otg import warm_up
+    from skillcell.service.scheduling import enter_realtime
+    from skillcell.service.zenoh_config import worker_config
+
+    # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.
+    scheduler = enter_realtime(settings.realtime_priority).label
+    warm_up()  # numba kernels loaded now, not in the first cycles of a motion
+    try:
+        session = zenoh.open(worker_config(settings.zenoh, list(settings.connect) or None))
+    except Exception as error:  # report instead of dying silently
+        conn.send(WorkerFailed(f"control process cannot open Zenoh: {error}"))
+        return
+    with session:
+        worker = ControlWorker(session, settings, conn, scheduler)
+        gc.freeze()  # the start-up heap is never scanned again (see PacedLoop collect_every)
+        # The service decides when to stop: Ctrl-C to the process group must not kill the
+        # loop mid-motion, and SIGTERM (e.g. to the whole group) ends with a jerk-limited stop.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, worker.request_shutdown)
+        try:
+            worker.serve()
+        finally:
+            worker.close()
+
+
+class MotionRun:
+    """One motion in the control process, around ``robot.otg.SetpointStream``.
+
+    ``update()`` advances one control period and leaves the setpoint in ``q``, ``qd``, ``qdd``;
+    ``phase`` is an :class:`ExecutionState` (approach / skill / stopping / paused / done);
+    ``done`` once at rest for good, with ``outcome`` finished / stopped / failed.
+
+    Construction is set-up (not real-time: it builds the ruckig stream and the stop planner);
+    :meth:`update`, :meth:`stop`, :meth:`pause`, :meth:`resume` and :meth:`fail` are real-time:
+    called inside a cycle, they never block and allocate only the setpoint's arrays.
+    """
+
+    def __init__(
+        self, execution_id: int, spec: StreamSpec, start: JointFeedback, settings: ControlSettings
+    ) -> None:
+        from skillcell.robot.otg import SetpointStream
+        from skillcell.robot.stop import StopPlanner
+        from skillcell.service.control_loop import PacedLoop
+
+        self.execution_id = execution_id
+        self.limits = spec.limits
+        self._stop = StopPlanner(spec.limits)  # set up here, not in the cycle that stops
+        self.loop = PacedLoop(
+            settings.rate_hz,
+            spin_s=settings.spin_s,
+            collect_every=max(1, round(settings.collect_interval_s * settings.rate_hz)),
+        )
+        # The driver's velocity only when it really moves: noise must not shape the approach.
+        qd = start.qd if float(np.max(np.abs(start.qd))) > 1e-3 else None
+        self.stream = SetpointStream(
+            spec.reference, spec.limits, start.q, qd, spec.approach_fraction
+        )
+        self.n_samples = int(spec.reference.q.shape[0])
+        self.q = start.q.copy()
+        self.qd = np.zeros_like(self.q)
+        self.qdd = np.zeros_like(self.q)
+        self.elapsed = 0.0
+        self.progress = 0.0
+        self.done = False
+        self.outcome: Outcome | None = None
+        self.reason = ""
+        self.max_tracking_error = 0.0
+        self.phase = ExecutionState.APPROACH
+        self._stop_reason = ""
+
+    @property
+    def stopping(self) -> bool:
+        return self.phase == ExecutionState.STOPPING or self.done
+
+    def update(self) -> None:
+        setpoint = self.stream.update()
+        self.q, self.qd, self.qdd = setpoint.q, setpoint.qd, setpoint.qdd
+        self.elapsed = setpoint.time
+        self.progress = setpoint.progress
+        self.phase = (
+            ExecutionState.PAUSED
+            if setpoint.paused and setpoint.at_rest
+            else STATE_OF_PHASE[setpoint.phase]
+        )
+        if setpoint.done and not self.done:
+            error = setpoint.error
+            if error:
+                self._end(Outcome.FAILED, error)
+            elif self._stop_reason:
+                self._end(Outcome.STOPPED, self._stop_reason)
+            else:
+                self._end(Outcome.FINISHED)
+
+    def stop(self, reason: str) -> float:
+        """Begin a jerk-limited stop; returns the time to standstill."""
+        if self.done:
+            return 0.0
+        duration = self._stop.duration(self.q, self.qd, self.qdd)
+        if not self._stop_reason:
+            self._stop_reason = reason
+        self.stream.request_stop(reason)
+        self.phase = ExecutionState.STOPPING
+        return duration
+
+    def pause(self) -> tuple[bool, str]:
+        ack = self.stream.pause()
+        return ack.accepted, ack.reason
+
+    def resume(self) -> tuple[bool, str]:
+        ack = self.stream.resume()
+        return ack.accepted, ack.reason
+
+    def fail(self, reason: str) -> None:
+        self._end(Outcome.FAILED, reason)
+
+    def _end(self, outcome: Outcome, reason: str = "") -> None:
+        self.done = True
+        self.outcome = outcome
+        self.reason = reason
+
+    def details(self) -> dict[str, str]:
+        return {
+            "max_tracking_error_rad": f"{self.max_tracking_error:.6f}",
+            "skill_progress": f"{self.progress:.4f}",
+            "skill_samples": str(self.n_samples),
+        }
+
+
+class ControlWorker:
+    """The control process: idle until a StartMotion, then one paced loop per motion.
+
+    Not real-time: construction, :meth:`serve` (the idle wait between motions),
+    :meth:`fresh_start_state` and the set-up at the top of :meth:`run_motion`. Real-time: the
+    ``cycle`` inside :meth:`run_motion`, :meth:`handle_command` and :meth:`send_update` /
+    :meth:`send`, which it calls. A send puts a small message into the pipe that the service's
+    reader thread drains all the time; it would block only if that reader stalled with the pipe
+    buffer full (64 KiB on Linux: seconds of progress updates).
+    """
+
+    IDLE_POLL_S = 0.01
+    SIGNAL_GRACE_S = 1.0
+
+    def __init__(self, session, settings: ControlSettings, conn, scheduler: str = "") -> None:
+        import zenoh
+
+        self.session = session
+        self.settings = settings
+        self.conn = conn
+        keys = Keys(settings.prefix)
+        self.publisher = session.declare_publisher(
+            keys.robot_setpoint,
+            encoding=codec.encoding_for(pb.JointSetpoint),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+        self.monitor = FeedbackMonitor(
+            settings.stale_feedback_s, n_joints=len(settings.joint_names)
+        )
+        self.feedback = RobotFeedback(
+            session, keys.robot_state, self.monitor, decode_joint_state, polled=True
+        )
+        self.message = pb.JointSetpoint(joint_names=settings.joint_names)
+        self.sequence = 0
+        self.origin = time.perf_counter()
+        self.clock_time = 0.0  # setpoint time, continuous across motions
+        self.shutdown_requested = False
+        self.signalled_at = 0.0
+        self.service_gone = False
+        listen = (
+            tuple(str(loc) for loc in session.info.locators())
+            if hasattr(session.info, "locators")
+            else ()
+        )
+        conn.send(WorkerReady(str(session.zid()), listen, scheduler))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.feedback.close()
+            self.publisher.undeclare()
+
+    def send(self, message: Any) -> None:
+        """To the service; once the pipe broke (the service died) nothing more is sent."""
+        if self.service_gone:
+            return
+        try:
+            self.conn.send(message)
+        except (EOFError, OSError):
+            self.service_gone = True
+
+    def request_shutdown(self, *_args: object) -> None:
+        """SIGTERM: a running motion stops jerk-limited; then the process ends, after waiting
+        a moment for the service's own Shutdown (a SIGTERM to the whole process group reaches
+        the service too, and it must not see its control process vanish first)."""
+        self.shutdown_requested = True
+        self.signalled_at = time.monotonic()
+
+    def serve(self) -> None:
+        conn = self.conn
+        while True:
+            if self.shutdown_requested and (
+                time.monotonic() - self.signalled_at > self.SIGNAL_GRACE_S
+            ):
+                return
+            try:
+                if not conn.poll(self.IDLE_POLL_S):
+                    self.feedback.poll()
+                    continue
+                command = conn.recv()
+            except (EOFError, OSError):  # ConnectionResetError, BrokenPipeError...
+                return  # the service went away
+            if isinstance(command, Shutdown):
+                return
+            if isinstance(command, StartMotion):
+                self.run_motion(command)
+                if self.shutdown_requested and not self.signalled_at:
+                    return  # a Shutdown command during the motion
+            elif isinstance(command, MotionCommand):
+                # Nothing moves: stop is trivially done, pause/resume make no sense.
+                accepted = command.action == MotionAction.STOP
+                self.send(CommandAck(command.token, accepted, "" if accepted else "no motion"))
+
+    def fresh_start_state(self) -> JointFeedback | None:
+        """A robot state that arrived after now (the ring holds an old one maybe)."""
+        self.feedback.poll()
+        before = time.perf_counter()
+        deadline = before + self.settings.stale_feedback_s
+        while time.perf_counter() < deadline:
+            self.feedback.poll()
+            latest = self.monitor.latest()
+            if latest is not None and latest.received_at >= before:
+                return latest
+            time.sleep(0.0005)
+        return None
+
+    def send_update(self, run: MotionRun, kind: str, **extra: Any) -> None:
+        self.send(
+            MotionUpdate(
+                execution_id=run.execution_id,
+                kind=kind,
+                phase=run.phase,
+                time=run.elapsed,
+                q=tuple(run.q.tolist()),
+                stats=run.loop.stats.as_dict(),
+                **extra,
+            )
+        )
+
+    def send_failed_start(self, command: StartMotion, reason: str) -> None:
+        """An execution that ended before its first setpoint."""
+        self.send(
+            MotionUpdate(
+                command.execution_id, UpdateKind.ENDED, ExecutionState.APPROACH, 0.0, (), {},
+                outcome=Outcome.FAILED, reason=reason,
+            )
+        )  # fmt: skip
+
+    def run_motion(self, command: StartMotion) -> None:
+        """One motion: set up (not real-time), then the paced loop until the motion is done."""
+        settings = self.settings
+        start = self.fresh_start_state()
+        if start is None:
+            self.send_failed_start(
+                command,
+                "robot state unknown to the control loop: no JointState within "
+                f"{settings.stale_feedback_s * 1e3:.0f} ms",
+            )
+            return
+        try:
+            run = MotionRun(command.execution_id, command.plan, start, settings)
+        except ValueError as error:
+            self.send_failed_start(command, str(error))
+            return
+        self.send_update(run, UpdateKind.STARTED)
+        conn, feedback, monitor, publisher = self.conn, self.feedback, self.monitor, self.publisher
+        message = self.message
+        period = run.loop.period_s
+        progress_every = max(1, round(settings.progress_interval_s * settings.rate_hz))
+        clock = time.perf_counter
+        base_time = self.clock_time
+
+        last_seen = [monitor.latest()]
+        previous_q = [run.q]
+
+        def cycle(index: int) -> bool:
+            # Real-time: read the state, obey commands, one stream update, publish. Never blocks.
+            feedback.poll()
+            latest = monitor.latest()
+            if latest is not last_seen[0] and latest is not None:
+                # Measured vs the setpoint sent one cycle earlier (the driver's latency).
+                last_seen[0] = latest
+                difference = latest.q - previous_q[0]
+                error = max(float(difference.max()), -float(difference.min()))
+                if error > run.max_tracking_error:
+                    run.max_tracking_error = error
+            if not run.stopping and monitor.is_stale(clock()):
+                age = monitor.age(clock())
+                reason = (
+                    f"robot feedback stale ({age * 1e3:.0f} ms > "
+                    f"{settings.stale_feedback_s * 1e3:.0f} ms)"
+                )
+                run.stop(reason)
+                self.send_update(run, UpdateKind.STOPPING, reason=reason)
+            try:
+                while not self.service_gone and conn.poll():
+                    self.handle_command(run, conn.recv())
+            except (EOFError, OSError):  # the service died: stop, nobody to obey any more
+                self.service_gone = True
+                self.shutdown_requested = True
+            if self.shutdown_requested and not run.stopping:
+                run.stop("the service is shutting down")
+            run.update()
+            message.sequence = self.sequence
+            message.time = base_time + index * period
+            message.q[:] = run.q.tolist()
+            message.qd[:] = run.qd.tolist()
+            message.qdd[:] = run.qdd.tolist()
+            publisher.put(message.SerializeToString())
+            previous_q[0] = run.q
+            self.sequence += 1
+            if index % progress_every == 0:
+                self.send_update(run, UpdateKind.PROGRESS)
+            return not run.done
+
+        try:
+            run.loop.run(cycle)
+        except Exception as error:  # a bug must not leave the robot without an outcome
+            log.exception("control loop failed")
+            run.fail(f"control loop error: {type(error).__name__}: {error}")
+        self.clock_time = base_time + (run.loop.stats.cycles + 1) * period
+        self.send_update(
+            run, UpdateKind.ENDED, outcome=run.outcome, reason=run.reason, details=run.details()
+        )
+
+    def handle_command(self, run: MotionRun, command: Any) -> None:
+        """A command that arrived during a motion (real-time: called from the cycle)."""
+        if isinstance(command, MotionCommand):
+            if command.action == MotionAction.STOP:
+                duration = run.stop(command.reason or "stop requested")
+                self.send(CommandAck(command.token, True, stop_duration=duration))
+                self.send_update(run, UpdateKind.STOPPING, reason=run.reason)
+            elif command.action == MotionAction.PAUSE:
+                ok, reason = run.pause()
+                self.send(CommandAck(command.token, ok, reason))
+                if ok:
+                    self.send_update(run, UpdateKind.PAUSED)
+            elif command.action == MotionAction.RESUME:
+                ok, reason = run.resume()
+                self.send(CommandAck(command.token, ok, reason))
+                if ok:
+                    self.send_update(run, UpdateKind.RESUMED)
+        elif isinstance(command, StartMotion):
+            self.send(
+                MotionUpdate(
+                    command.execution_id,
+                    UpdateKind.ENDED,
+                    ExecutionState.APPROACH,
+                    0.0,
+                    (),
+                    {},
+                    outcome=Outcome.FAILED,
+                    reason="another execution is running",
+                )
+            )
+        elif isinstance(command, Shutdown):
+            self.shutdown_requested = True
+            run.stop("the service is shutting down")

@@ -1,0 +1,80 @@
+"""Planning glue of the executor's service side: a stored skill to what the control process runs.
+
+:func:`plan_execution` calls ``robot.plan.plan_motion`` (IK of the whole path, limits and
+continuity verified, the approach) in the service's planning thread and keeps what crosses the
+pipe (:class:`~.messages.StreamSpec`), or says why the skill cannot run (:class:`PlanFailure`,
+with the unreachable pose as a wire message). Not real-time; never runs in the control process.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.executor.messages import StreamSpec
+
+if TYPE_CHECKING:
+    from skillcell.learning.skill import GeneralizedTrajectory
+    from skillcell.robot.calibration import CellCalibration
+    from skillcell.robot.limits import JointLimits
+    from skillcell.robot.model import RobotModel
+
+
+@dataclass(frozen=True)
+class PlanFailure:
+    """Why a skill cannot be executed (and where, for an unreachable waypoint)."""
+
+    reason: str
+    waypoint: int | None = None
+    pose: pb.Pose | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedExecution:
+    stream: StreamSpec
+    duration: float  # approach + skill
+    approach_duration: float
+    n_waypoints: int
+    summary: dict[str, Any]
+
+
+def plan_execution(
+    trajectory: GeneralizedTrajectory,
+    robot: RobotModel,
+    calibration: CellCalibration,
+    limits: JointLimits,
+    q_start: np.ndarray,
+    speed_scale: float,
+    rate_hz: float,
+) -> PlannedExecution | PlanFailure:
+    """``robot.plan.plan_motion`` from ``q_start``: PlannedExecution or PlanFailure."""
+    from skillcell.robot.plan import PlanError, plan_motion
+
+    plan = plan_motion(
+        trajectory,
+        robot,
+        calibration,
+        np.asarray(q_start, dtype=float),
+        speed_scale,
+        limits=limits,
+        rate_hz=rate_hz,
+    )
+    if isinstance(plan, PlanError):
+        pose = None
+        if plan.position is not None:
+            x, y, z = plan.position
+            pose = pb.Pose(position=pb.Vector3(x=x, y=y, z=z))
+            if plan.quaternion is not None:
+                qx, qy, qz, qw = plan.quaternion
+                pose.orientation.CopyFrom(pb.Quaternion(x=qx, y=qy, z=qz, w=qw))
+        return PlanFailure(f"{plan.kind}: {plan.reason}", plan.index, pose)
+    return PlannedExecution(
+        stream=StreamSpec(plan.reference, plan.limits, plan.approach_fraction),
+        duration=plan.duration,
+        approach_duration=plan.approach_duration,
+        n_waypoints=int(plan.joint_path.q.shape[0]),
+        summary=plan.summary(),
+    )
