@@ -39,7 +39,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import Config
-from skillcell.service.sim_tracker import tracker_samples
+from skillcell.service.sim.tracker import tracker_samples
 from skillcell.service.zenoh_config import client_config
 
 BARE_SUBSCRIBER = r"""

@@ -6,7 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from skillcell.service.demo import DemoError, DemoOptions, format_summary, run_demo, summary_json
+from skillcell.service.sim.demo import (
+    DemoError,
+    DemoOptions,
+    format_summary,
+    run_demo,
+    summary_json,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

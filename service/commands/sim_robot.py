@@ -16,7 +16,7 @@ from skillcell.robot.limits import JointLimits
 from skillcell.robot.model import RobotModel, RobotModelError
 from skillcell.service.client import add_client_arguments, load_client_config
 from skillcell.service.scheduling import enter_realtime
-from skillcell.service.sim_robot import SimRobotCore, run_sim_robot
+from skillcell.service.sim.robot import SimRobotCore, run_sim_robot
 from skillcell.service.zenoh_config import client_config
 
 

@@ -6,8 +6,8 @@ import argparse
 import json
 
 from skillcell.proto import codec
-from skillcell.service import sim_tracker
 from skillcell.service.client import add_client_arguments, open_client, run_client_command
+from skillcell.service.sim import tracker as sim_tracker
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -26,8 +26,8 @@ from skillcell.robot.limits import JointLimits
 from skillcell.robot.model import RobotModel
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import ZenohSection, load
-from skillcell.service.demo import stop_process
 from skillcell.service.scheduling import ZENOH_THREAD_NAME
+from skillcell.service.sim.demo import stop_process
 from skillcell.service.store import Store
 from skillcell.service.zenoh_config import client_config, free_port
 from watchers import StreamWatch

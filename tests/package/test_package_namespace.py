@@ -11,7 +11,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ["skillcell.learning", "skillcell.robot", "skillcell.proto", "skillcell.service"]
+PACKAGES = [
+    "skillcell.learning",
+    "skillcell.robot",
+    "skillcell.proto",
+    "skillcell.service",
+    "skillcell.service.executor",
+    "skillcell.service.sim",
+]
 
 
 def python_blocks(markdown: Path) -> list[str]:

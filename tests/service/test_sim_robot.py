@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from skillcell.robot.limits import JointLimits
-from skillcell.service.sim_robot import SimRobotCore
+from skillcell.service.sim.robot import SimRobotCore
 
 LIMITS = JointLimits(
     lower=np.array([-1.0, -2.0]),

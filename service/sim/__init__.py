@@ -1,0 +1,19 @@
+"""Stand-ins for the hardware of a cell, apart from what runs in a real one.
+
+:mod:`.robot` is a robot driver (``skillcell sim-robot``: follows the setpoints, reports joint
+states, flags every limit violation with ``skillcell.robot.limit_check``), :mod:`.tracker` an
+optical tracker that replays demonstrations and drives the recording (``skillcell
+sim-tracker``), and :mod:`.demo` the one-command demo that runs the service with both
+(``skillcell demo``). Nothing in the service's core imports them.
+"""
+
+import lazy_loader as _lazy
+
+__getattr__, __dir__, __all__ = _lazy.attach(
+    __name__,
+    submod_attrs={
+        "demo": ["DemoError", "DemoOptions", "DemoSummary", "run_demo"],
+        "robot": ["SimRobotCore", "SimRobotReport", "run_sim_robot"],
+        "tracker": ["DemoOutcome", "tracker_samples"],
+    },
+)
