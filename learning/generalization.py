@@ -1,6 +1,6 @@
 """The generalized trajectory: a weighted smoothing spline through the warped key points.
 
-Paper section 4 / DESIGN.md step 11. Every demo contributes its key points (and, optionally,
+Paper section 4, the generalization step. Every demo contributes its key points (and, optionally,
 points at fixed fractions between consecutive key points), each mapped onto the reference
 demo's time line by DTW. Each pooled point is weighted by the inverse of the variance across
 the demos at its time stamp (every demo warped onto the reference time line), per coordinate,

@@ -1,4 +1,4 @@
-"""Initial key points and labels ``S_init`` (paper section 4, DESIGN.md step 4).
+"""Initial key points and labels ``S_init`` (paper section 4).
 
 1. LBG-cluster the normalized [x, y, z, vx, vy, vz] samples of all demos together.
 2. Per demo, debounce the cluster-label sequence: a run shorter than ``min_dwell`` samples is

@@ -1,6 +1,6 @@
 """``learn_skill``: demonstrations → generalized trajectory, with the paper's leave-one-out report.
 
-Steps (DESIGN.md "The method, step by step"): features and normalization, LBG symbols per
+Steps (paper section 4, the method step by step): features and normalization, LBG symbols per
 feature, initial key points ``S_init`` from LBG clusters of [x, y, z, vx, vy, vz], CRF
 leave-one-out labeling (and the HMM baseline), the reference demo (highest CRF CR), DTW of every
 demo onto it, and the weighted smoothing-spline generalization of the CRF key points.

@@ -162,7 +162,7 @@ class Learner:
 
     def start(self, ctx: ServiceContext) -> None:
         # Import the learning stack (numba; seconds on a cold cache) now, never inside a query
-        # callback: the first learn request used to stall a Zenoh callback thread for ~6 s.
+        # callback: there the first learn request stalls a Zenoh callback thread for ~6 s.
         from skillcell.learning.pipeline import MIN_DEMOS
 
         self._min_demos = MIN_DEMOS

@@ -35,6 +35,7 @@ from skillcell.service.config import RecorderSection
 from skillcell.service.context import ServiceError, bad_request
 from skillcell.service.events import RateLimiter
 from skillcell.service.messages import demo_message
+from skillcell.service.samples import N_COLUMNS, QUALITY, QW, QX, QY, QZ, T, X, Y, Z
 from skillcell.service.store import SampleBatch, SampleBlock, Store
 
 if TYPE_CHECKING:
@@ -88,11 +89,13 @@ class Recording:
     def duration(self) -> float:
         return 0.0 if self.n_valid == 0 else self.last_time - self.first_time
 
-    def reject(self, reason: str) -> None:
+    def reject(self, code: int, reason: str) -> None:
+        """Count a rejected sample: ``code`` is its tracker_batch reason code, ``reason`` the
+        text Demo.quality lists it under."""
         self.reasons[reason] += 1
-        if reason == "duplicate time stamp":
+        if code == tb.DUPLICATE:
             self.n_duplicate += 1
-        elif reason == "time stamp before the previous sample":
+        elif code == tb.OUT_OF_ORDER:
             self.n_out_of_order += 1
         else:
             self.n_invalid += 1
@@ -100,11 +103,11 @@ class Recording:
     def keep(self, block: np.ndarray, gaps: list[tuple[float, float]]) -> SampleBlock:
         """Count the valid, checked rows ``block`` (shape (n, 9)) and the gaps before them."""
         if self.n_valid == 0:
-            self.first_time = float(block[0, tb.T])
-        self.last_time = float(block[-1, tb.T])
+            self.first_time = float(block[0, T])
+        self.last_time = float(block[-1, T])
         first_seq = self.n_valid
         self.n_valid += block.shape[0]
-        self.n_missing_orientation += int(np.count_nonzero(np.isnan(block[:, tb.QW])))
+        self.n_missing_orientation += int(np.count_nonzero(np.isnan(block[:, QW])))
         for start, gap in gaps:
             self.n_gaps += 1
             self.max_gap = max(self.max_gap, gap)
@@ -153,18 +156,18 @@ class CheckedSamples:
 def _fill_row(row: np.ndarray, sample: pb.TrackerSample) -> int:
     """One decoded message into a batch row; its flags."""
     row[:] = 0.0
-    row[tb.T] = sample.time
+    row[T] = sample.time
     flags = 0
     if sample.HasField("position"):
         p = sample.position
-        row[tb.X], row[tb.Y], row[tb.Z] = p.x, p.y, p.z
+        row[X], row[Y], row[Z] = p.x, p.y, p.z
         flags |= tb.HAS_POSITION
     if sample.HasField("orientation"):
         q = sample.orientation
-        row[tb.QX], row[tb.QY], row[tb.QZ], row[tb.QW] = q.x, q.y, q.z, q.w
+        row[QX], row[QY], row[QZ], row[QW] = q.x, q.y, q.z, q.w
         flags |= tb.HAS_ORIENTATION
     if sample.HasField("quality"):
-        row[tb.QUALITY] = sample.quality
+        row[QUALITY] = sample.quality
         flags |= tb.HAS_QUALITY
     return flags
 
@@ -179,7 +182,7 @@ def check_batch(
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(lengths, out=offsets[1:])
     buffer = np.frombuffer(b"".join(pending.payloads), dtype=np.uint8)
-    values = np.empty((n, tb.N_COLUMNS))
+    values = np.empty((n, N_COLUMNS))
     flags = np.empty(n, dtype=np.uint8)
     tb.decode_samples(buffer, offsets, values, flags)
     errors: dict[int, str] = {}
@@ -224,7 +227,7 @@ def record_batch(
         assert recording is not None
         code = int(checked.reasons[i])
         reason = tb.reason_text(code, limits.max_position_m)
-        recording.reject(reason)
+        recording.reject(code, reason)
         if code == tb.UNDECODED:
             reason = f"{reason}: {checked.errors[i]}"
         rejections.append((recording, reason))
@@ -242,7 +245,7 @@ def record_batch(
             continue
         previous = checked.previous[rows]
         gaps = [
-            (float(previous[j]), float(checked.values[rows[j], tb.T] - previous[j]))
+            (float(previous[j]), float(checked.values[rows[j], T] - previous[j]))
             for j in np.flatnonzero(~np.isnan(previous)).tolist()
         ]
         blocks.append(recording.keep(checked.values[rows], gaps))

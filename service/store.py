@@ -29,6 +29,7 @@ import numpy as np
 
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.service.samples import COLUMNS, N_COLUMNS, T
 
 DEMO_STATES = ("recording", "complete", "incomplete", "discarded")
 
@@ -141,12 +142,10 @@ class SkillRecord:
     n_versions: int = 1
 
 
-# One sample row: (demo_id, seq, t, x, y, z, qx, qy, qz, qw, quality), None for absent values.
+# One sample row: (demo_id, seq, *samples.COLUMNS), None for absent values.
 SampleRow = tuple[int, int, float, float, float, float, Any, Any, Any, Any, Any]
 
 
-# Columns of a packed block: t, x, y, z, qx, qy, qz, qw, quality (NaN: absent).
-BLOCK_COLUMNS = 9
 _BLOCK_DTYPE = np.dtype("<f8")
 
 
@@ -156,7 +155,7 @@ class SampleBlock:
 
     demo_id: int
     first_seq: int
-    data: np.ndarray  # shape (n, BLOCK_COLUMNS), float64, NaN for absent values
+    data: np.ndarray  # shape (n, N_COLUMNS): samples.COLUMNS as float64, NaN for absent values
 
     def __len__(self) -> int:
         return int(self.data.shape[0])
@@ -308,7 +307,7 @@ class Store:
         """Append samples and update the demos' counters, in one transaction."""
         blocks = [
             (
-                b.demo_id, b.first_seq, len(b), float(b.data[0, 0]), float(b.data[-1, 0]),
+                b.demo_id, b.first_seq, len(b), float(b.data[0, T]), float(b.data[-1, T]),
                 np.ascontiguousarray(b.data, dtype=_BLOCK_DTYPE).tobytes(),
             )
             for b in batch.blocks
@@ -317,8 +316,8 @@ class Store:
         with self.transaction() as con:
             if batch.rows:
                 con.executemany(
-                    "INSERT INTO samples (demo_id, seq, t, x, y, z, qx, qy, qz, qw, quality) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    f"INSERT INTO samples (demo_id, seq, {', '.join(COLUMNS)}) "
+                    f"VALUES ({', '.join('?' * (N_COLUMNS + 2))})",
                     batch.rows,
                 )
             if blocks:
@@ -423,12 +422,12 @@ class Store:
 
         Returns
         -------
-        array, shape (n_samples, 9)
-            t, x, y, z, qx, qy, qz, qw, quality; NaN for absent values.
+        array, shape (n_samples, N_COLUMNS)
+            ``samples.COLUMNS`` (t, x, y, z, qx, qy, qz, qw, quality); NaN for absent values.
         """
         con = self.connection()
         rows = con.execute(
-            "SELECT seq, t, x, y, z, qx, qy, qz, qw, quality FROM samples WHERE demo_id = ?",
+            f"SELECT seq, {', '.join(COLUMNS)} FROM samples WHERE demo_id = ?",
             (demo_id,),
         ).fetchall()
         parts: list[tuple[int, np.ndarray]] = []
@@ -441,10 +440,10 @@ class Store:
             "SELECT first_seq, n, data FROM sample_blocks WHERE demo_id = ?", (demo_id,)
         ):
             parts.append(
-                (int(first_seq), np.frombuffer(blob, dtype=_BLOCK_DTYPE).reshape(n, BLOCK_COLUMNS))
+                (int(first_seq), np.frombuffer(blob, dtype=_BLOCK_DTYPE).reshape(n, N_COLUMNS))
             )
         if not parts:
-            return np.empty((0, BLOCK_COLUMNS))
+            return np.empty((0, N_COLUMNS))
         parts.sort(key=lambda part: part[0])
         return np.concatenate([part[1] for part in parts]).astype(float)
 

@@ -21,9 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-# Columns of a sample row.
-T, X, Y, Z, QX, QY, QZ, QW, QUALITY = range(9)
-N_COLUMNS = 9
+from skillcell.service.samples import N_COLUMNS, QUALITY, QW, QX, QY, QZ, T, X, Y, Z
 
 # Flags per sample.
 HAS_POSITION = np.uint8(1)

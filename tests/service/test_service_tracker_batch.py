@@ -21,6 +21,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service import tracker_batch as tb
 from skillcell.service.config import RecorderSection
 from skillcell.service.recorder import PendingSamples, Recording, check_batch, record_batch
+from skillcell.service.samples import N_COLUMNS
 
 LIMITS = RecorderSection()
 PROTOBUF = codec.encoding_for(pb.TrackerSample)
@@ -82,7 +83,7 @@ def payloads(draw) -> bytes:
 
 def decode_one(data: bytes) -> tuple[np.ndarray, int]:
     buffer = np.frombuffer(data, dtype=np.uint8)
-    values = np.full((1, tb.N_COLUMNS), 7.0)
+    values = np.full((1, N_COLUMNS), 7.0)
     flags = np.zeros(1, dtype=np.uint8)
     tb.decode_samples(buffer, np.array([0, len(data)], dtype=np.int64), values, flags)
     return values[0], int(flags[0])
