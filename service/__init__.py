@@ -2,11 +2,13 @@
 
 :func:`.config.load` reads the TOML (``skillcell config --default`` prints every section),
 :class:`Service` runs the node with the components its caller lists (``skillcell serve``:
-:data:`.components.COMPONENTS`) in one Zenoh session, :class:`ServiceContext` is what those
-components share (the protocol, :class:`Request` and the errors they raise are in
-:mod:`.context`), :class:`ServiceClient` asks the node from another process, and :class:`Store`
-is the SQLite data folder. The command line is ``skillcell`` (:mod:`.cli`, one module per command
-in :mod:`.commands`). docs/service.md has the key space.
+:data:`COMPONENTS`, i.e. :class:`Recorder`, :class:`Library`, :class:`Learner`,
+:class:`Executor`) in one Zenoh session, :class:`ServiceContext` is what those components share
+(the protocol, :class:`Request` and the errors they raise are in :mod:`.context`),
+:class:`ServiceClient` asks the node from another process, and :class:`Store` is the SQLite data
+folder. What stands in for hardware (simulated robot and tracker, the demo) is in :mod:`.sim`.
+The command line is ``skillcell`` (:mod:`.cli`, one module per command in :mod:`.commands`);
+docs/service.md has the key space.
 
 Names load on first use (``lazy_loader``), so a client command imports no learning code.
 """
@@ -27,7 +29,12 @@ __getattr__, __dir__, __all__ = _lazy.attach(
             "bad_request",
             "not_found",
         ],
+        "components": ["COMPONENTS"],
+        "executor": ["Executor"],
+        "learner": ["Learner"],
+        "library": ["Library"],
         "node": ["Service", "StartupError"],
+        "recorder": ["Recorder"],
         "store": ["NotFoundError", "Store", "StoreError"],
     },
 )
