@@ -59,7 +59,6 @@ def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thre
     return thread
 
 
-
 def learn_worker(
     db_path: str,
     demo_ids: list[int],

@@ -28,6 +28,7 @@ from skillcell.service.store import DEMO_STATES, NotFoundError, SkillRecord, Sto
 if TYPE_CHECKING:
     from skillcell.service.context import Request, ServiceContext
 
+
 def skill_message(store: Store, record: SkillRecord, with_trajectory: bool) -> pb.Skill:
     message = pb.Skill(summary=summary_message(record), report=report_message(record))
     if with_trajectory:
@@ -70,8 +71,11 @@ class Library:
             if delete is not None:
                 record = self._store.delete_skill(name, delete)
                 self._ctx.events.info(
-                    self.name, "skill.deleted", f"deleted skill {name} version {delete}",
-                    skill=name, version=delete,
+                    self.name,
+                    "skill.deleted",
+                    f"deleted skill {name} version {delete}",
+                    skill=name,
+                    version=delete,
                 )
                 return pb.Skill(summary=summary_message(record))
             record = self._store.get_skill(name, request.integer(PARAM_VER))
@@ -115,7 +119,10 @@ class Library:
         except ValueError as exc:
             raise ServiceError(pb.ErrorReply.BUSY, str(exc)) from exc
         self._ctx.events.info(
-            self.name, "demo.deleted", f"deleted demo {demo_id} of {deleted.skill}",
-            demo_id=demo_id, skill=deleted.skill,
+            self.name,
+            "demo.deleted",
+            f"deleted demo {demo_id} of {deleted.skill}",
+            demo_id=demo_id,
+            skill=deleted.skill,
         )
         return demo_message(deleted)

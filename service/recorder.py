@@ -43,8 +43,8 @@ if TYPE_CHECKING:
 
 MAX_GAPS_LISTED = 50
 FIFO_CAPACITY = 1 << 16
-DRAIN_BURST = 4096       # samples taken from the FIFO per round while it has a backlog
-IDLE_WAIT_S = 0.5        # nothing records: the FIFO (ignored samples) is emptied this often
+DRAIN_BURST = 4096  # samples taken from the FIFO per round while it has a backlog
+IDLE_WAIT_S = 0.5  # nothing records: the FIFO (ignored samples) is emptied this often
 DRAIN_BEFORE_STOP_S = 0.5  # at shutdown
 PROGRESS_INTERVAL_S = 1.0
 _STOP = object()
@@ -147,7 +147,7 @@ class PendingSamples:
 class CheckedSamples:
     """A batch after :func:`check_batch`: per-sample verdicts in arrival order."""
 
-    values: np.ndarray   # shape (n, 9): rows, quaternions normalized, NaN for absent
+    values: np.ndarray  # shape (n, 9): rows, quaternions normalized, NaN for absent
     reasons: np.ndarray  # shape (n,), int8: tracker_batch reason codes, 0 = valid
     previous: np.ndarray  # shape (n,): previous valid time for a sample after a gap, else NaN
     errors: dict[int, str]  # index → decoder message for undecodable payloads
@@ -205,9 +205,15 @@ def check_batch(
     reasons = np.empty(n, dtype=np.int8)
     previous = np.empty(n)
     tb.check_samples(
-        values, flags, np.asarray(pending.slots, dtype=np.int64), last_time, n_valid,
-        float(limits.max_position_m), limits.gap_factor / limits.nominal_rate_hz,
-        reasons, previous,
+        values,
+        flags,
+        np.asarray(pending.slots, dtype=np.int64),
+        last_time,
+        n_valid,
+        float(limits.max_position_m),
+        limits.gap_factor / limits.nominal_rate_hz,
+        reasons,
+        previous,
     )
     return CheckedSamples(values, reasons, previous, errors)
 
@@ -324,7 +330,9 @@ class Recorder:
         except InvalidNameError as exc:
             raise bad_request(str(exc)) from exc
         if message.action not in (
-            pb.RecordRequest.START, pb.RecordRequest.STOP, pb.RecordRequest.DISCARD
+            pb.RecordRequest.START,
+            pb.RecordRequest.STOP,
+            pb.RecordRequest.DISCARD,
         ):
             raise bad_request("RecordRequest.action must be START, STOP or DISCARD")
         self._queue.put((request.defer(), message))
@@ -385,9 +393,7 @@ class Recorder:
         return self._limits.flush_samples * max(1, len(self._recordings))
 
     def _internal_error(self, exc: Exception) -> None:
-        self._ctx.events.error(
-            self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
-        )
+        self._ctx.events.error(self.name, "record.internal_error", f"{type(exc).__name__}: {exc}")
 
     def _shutdown(self) -> None:
         until = time.monotonic() + DRAIN_BEFORE_STOP_S
@@ -462,7 +468,8 @@ class Recorder:
             return
         now = time.monotonic()
         due = [
-            r for r in self._stopping.values()
+            r
+            for r in self._stopping.values()
             if r.stopping is not None
             and (
                 (r.stopping[1].end_time > 0 and r.last_time >= r.stopping[1].end_time)
@@ -501,7 +508,9 @@ class Recorder:
         for demo_id, recording in list(self._dirty.items()):
             if now - recording.progress_written >= PROGRESS_INTERVAL_S:
                 batch.progress[demo_id] = (
-                    recording.n_valid, recording.duration, recording.quality()
+                    recording.n_valid,
+                    recording.duration,
+                    recording.quality(),
                 )
         if not batch.blocks and not batch.progress:
             return True
@@ -565,9 +574,12 @@ class Recorder:
         self._recordings[message.tool] = recording
         self._by_key[zenoh.KeyExpr(self._ctx.keys.tracker_pose(message.tool))] = recording
         self._ctx.events.info(
-            self.name, "record.started",
+            self.name,
+            "record.started",
             f"recording demo {demo_id} of {message.skill} with tool {message.tool}",
-            demo_id=demo_id, skill=message.skill, tool=message.tool,
+            demo_id=demo_id,
+            skill=message.skill,
+            tool=message.tool,
         )
         return pb.RecordReply(
             accepted=True,
@@ -580,9 +592,7 @@ class Recorder:
     def _finish_recording(self, message: pb.RecordRequest) -> pb.RecordReply:
         recording = self._recordings.get(message.tool)
         if recording is None:
-            raise ServiceError(
-                pb.ErrorReply.NOT_FOUND, f"tool {message.tool} is not recording"
-            )
+            raise ServiceError(pb.ErrorReply.NOT_FOUND, f"tool {message.tool} is not recording")
         if recording.stopping is not None and recording.stopping[1] is not message:
             raise ServiceError(
                 pb.ErrorReply.BUSY, f"tool {message.tool}: a stop is already under way"
@@ -617,14 +627,17 @@ class Recorder:
         self._end(recording, state, note)
         demo = self._store.get_demo(recording.demo_id)
         counts = (
-            f"{recording.n_valid} samples, {recording.n_rejected} rejected, "
-            f"{recording.n_gaps} gaps"
+            f"{recording.n_valid} samples, {recording.n_rejected} rejected, {recording.n_gaps} gaps"
         )
         self._ctx.events.info(
-            self.name, f"record.{state}",
+            self.name,
+            f"record.{state}",
             f"demo {recording.demo_id} of {recording.skill} {state}: {counts}",
-            demo_id=recording.demo_id, skill=recording.skill, tool=recording.tool,
-            n_samples=recording.n_valid, n_rejected=recording.n_rejected,
+            demo_id=recording.demo_id,
+            skill=recording.skill,
+            tool=recording.tool,
+            n_samples=recording.n_valid,
+            n_rejected=recording.n_rejected,
             n_gaps=recording.n_gaps,
         )
         return pb.RecordReply(
@@ -639,7 +652,10 @@ class Recorder:
         self._stopping.pop(recording.tool, None)
         self._dirty.pop(recording.demo_id, None)
         self._store.finish_demo(
-            recording.demo_id, state, recording.n_valid, recording.duration,
+            recording.demo_id,
+            state,
+            recording.n_valid,
+            recording.duration,
             recording.quality(note),
         )
         del self._recordings[recording.tool]

@@ -307,7 +307,11 @@ class Store:
         """Append samples and update the demos' counters, in one transaction."""
         blocks = [
             (
-                b.demo_id, b.first_seq, len(b), float(b.data[0, T]), float(b.data[-1, T]),
+                b.demo_id,
+                b.first_seq,
+                len(b),
+                float(b.data[0, T]),
+                float(b.data[-1, T]),
                 np.ascontiguousarray(b.data, dtype=_BLOCK_DTYPE).tobytes(),
             )
             for b in batch.blocks
@@ -432,9 +436,7 @@ class Store:
         ).fetchall()
         parts: list[tuple[int, np.ndarray]] = []
         if rows:
-            table = np.array(
-                [[np.nan if v is None else v for v in r] for r in rows], dtype=float
-            )
+            table = np.array([[np.nan if v is None else v for v in r] for r in rows], dtype=float)
             parts.extend((int(r[0]), r[1:].reshape(1, -1)) for r in table)
         for first_seq, n, blob in con.execute(
             "SELECT first_seq, n, data FROM sample_blocks WHERE demo_id = ?", (demo_id,)
@@ -528,7 +530,8 @@ class Store:
     def list_skills(self, all_versions: bool = False) -> list[SkillRecord]:
         """The latest version of every skill (or every version), by name then version."""
         latest = (
-            "" if all_versions
+            ""
+            if all_versions
             else "WHERE s.version = (SELECT max(version) FROM skills o WHERE o.name = s.name)"
         )
         rows = self.connection().execute(

@@ -27,7 +27,7 @@ from skillcell.service.samples import N_COLUMNS, QUALITY, QW, QX, QY, QZ, T, X, 
 HAS_POSITION = np.uint8(1)
 HAS_ORIENTATION = np.uint8(2)
 HAS_QUALITY = np.uint8(4)
-FALLBACK = np.uint8(8)      # decode this payload with the protobuf runtime
+FALLBACK = np.uint8(8)  # decode this payload with the protobuf runtime
 UNDECODABLE = np.uint8(16)  # the runtime refused it too (set by the caller)
 
 MAX_FIELD_NUMBER = (1 << 29) - 1  # protobuf's; larger ones are malformed
@@ -284,6 +284,13 @@ def warm_up() -> None:
     flags = np.zeros(1, dtype=np.uint8)
     decode_samples(buf, offsets, values, flags)
     check_samples(
-        values, flags, np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int64),
-        100.0, 0.03, np.zeros(1, dtype=np.int8), np.zeros(1),
+        values,
+        flags,
+        np.zeros(1, dtype=np.int64),
+        np.zeros(1),
+        np.zeros(1, dtype=np.int64),
+        100.0,
+        0.03,
+        np.zeros(1, dtype=np.int8),
+        np.zeros(1),
     )

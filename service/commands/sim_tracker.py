@@ -39,12 +39,17 @@ def handle(args: argparse.Namespace) -> int:
     def report(outcome: sim_tracker.DemoOutcome) -> None:
         demo = outcome.stop.demo
         if args.json:
-            print(json.dumps({
-                "index": outcome.index,
-                "published": outcome.published,
-                "seconds": round(outcome.seconds, 3),
-                "reply": codec.to_json_dict(outcome.stop),
-            }), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "index": outcome.index,
+                        "published": outcome.published,
+                        "seconds": round(outcome.seconds, 3),
+                        "reply": codec.to_json_dict(outcome.stop),
+                    }
+                ),
+                flush=True,
+            )
         else:
             print(
                 f"demo {outcome.index + 1}/{len(demos)}: id {demo.id} "

@@ -26,9 +26,23 @@ def test_generated_code_imports_with_the_installed_runtime():
     assert module.DESCRIPTOR.package == "skillcell.v1"
     names = set(module.DESCRIPTOR.message_types_by_name)
     required = {
-        "TrackerSample", "RecordRequest", "RecordReply", "DemoList", "Demo", "SkillList",
-        "Skill", "LearnRequest", "LearnReport", "ExecuteRequest", "ExecuteReply",
-        "StopRequest", "StopReply", "JointSetpoint", "JointState", "Event", "ServiceStatus",
+        "TrackerSample",
+        "RecordRequest",
+        "RecordReply",
+        "DemoList",
+        "Demo",
+        "SkillList",
+        "Skill",
+        "LearnRequest",
+        "LearnReport",
+        "ExecuteRequest",
+        "ExecuteReply",
+        "StopRequest",
+        "StopReply",
+        "JointSetpoint",
+        "JointState",
+        "Event",
+        "ServiceStatus",
         "ErrorReply",
     }
     assert required <= names

@@ -81,7 +81,8 @@ def error_of(reply: zenoh.Reply, fmt: codec.WireFormat = codec.WireFormat.PROTOB
 
 def publish(session: zenoh.Session, key: str, payloads: list[bytes]) -> None:
     publisher = session.declare_publisher(
-        key, congestion_control=zenoh.CongestionControl.BLOCK,
+        key,
+        congestion_control=zenoh.CongestionControl.BLOCK,
         reliability=zenoh.Reliability.RELIABLE,
     )
     for payload in payloads:
@@ -98,14 +99,22 @@ def fake_skill(n: int = 50) -> Skill:
     times = np.linspace(0.0, 2.0, n)
     positions = np.column_stack([times, np.sin(times), np.zeros(n)])
     trajectory = GeneralizedTrajectory(
-        times=times, positions=positions, orientations=None,
+        times=times,
+        positions=positions,
+        orientations=None,
         keypoint_times=np.array([0.0, 1.0, 2.0]),
         keypoint_positions=positions[[0, n // 2, n - 1]],
     )
     report = LearnReport(
-        features="pos,vel", n_demos=3, n_keypoints=3, n_states=2,
-        crf=FeatureSetScore((0.8, 0.9, 1.0)), hmm=None, reference_demo=2,
-        keypoint_times=((0.0, 1.0, 2.0),) * 3, seconds={"total": 1.5},
+        features="pos,vel",
+        n_demos=3,
+        n_keypoints=3,
+        n_states=2,
+        crf=FeatureSetScore((0.8, 0.9, 1.0)),
+        hmm=None,
+        reference_demo=2,
+        keypoint_times=((0.0, 1.0, 2.0),) * 3,
+        seconds={"total": 1.5},
     )
     return Skill(trajectory=trajectory, report=report)
 
@@ -117,12 +126,12 @@ def test_recording_counts_bad_samples_and_gaps_and_keeps_valid_ones(running: Run
     client, keys = running.client, running.ctx.keys
     start = client.record(pb.RecordRequest.START, tool="pen", skill="paint")
     assert start.accepted and start.state == pb.RECORDING
-    payloads = [sample(0.00), sample(0.01), sample(0.01)]           # duplicate
-    payloads += [sample(0.005)]                                     # out of order
-    payloads += [sample(float("nan")), b"\xff\xfe not protobuf"]   # invalid
-    payloads += [sample(0.02, x=1e4)]                               # 10 km: wrong units
-    payloads += [sample(0.03, orientation=pb.Quaternion())]         # zero quaternion
-    payloads += [sample(0.04), sample(0.50), sample(0.51)]          # a 0.46 s gap
+    payloads = [sample(0.00), sample(0.01), sample(0.01)]  # duplicate
+    payloads += [sample(0.005)]  # out of order
+    payloads += [sample(float("nan")), b"\xff\xfe not protobuf"]  # invalid
+    payloads += [sample(0.02, x=1e4)]  # 10 km: wrong units
+    payloads += [sample(0.03, orientation=pb.Quaternion())]  # zero quaternion
+    payloads += [sample(0.04), sample(0.50), sample(0.51)]  # a 0.46 s gap
     publish(running.session, keys.tracker_pose("pen"), payloads)
     stop = client.record(pb.RecordRequest.STOP, tool="pen", end_time=0.51)
     demo = stop.demo

@@ -40,8 +40,13 @@ def tracker_samples(draw, times=floats, coords=floats) -> pb.TrackerSample:
     if draw(st.integers(0, 9)):  # mostly with a position
         sample.position.CopyFrom(pb.Vector3(x=draw(coords), y=draw(coords), z=draw(coords)))
     if draw(st.booleans()):
-        components = draw(st.one_of(st.lists(coords, min_size=4, max_size=4),
-                                    st.just([0.0, 0.0, 0.0, 1.0]), st.just([0.0] * 4)))
+        components = draw(
+            st.one_of(
+                st.lists(coords, min_size=4, max_size=4),
+                st.just([0.0, 0.0, 0.0, 1.0]),
+                st.just([0.0] * 4),
+            )
+        )
         sample.orientation.CopyFrom(pb.Quaternion(**dict(zip("xyzw", components, strict=True))))
     if draw(st.booleans()):
         sample.quality = draw(floats)
@@ -50,15 +55,15 @@ def tracker_samples(draw, times=floats, coords=floats) -> pb.TrackerSample:
 
 
 UNKNOWN_FIELDS = [
-    b"\x38\x05",                         # field 7 varint
-    b"\xa2\x06\x03abc",                  # field 100 length-delimited
-    b"\x3d\x01\x02\x03\x04",             # field 7 fixed32
-    b"\x41" + struct.pack("<d", 1.5),    # field 8 fixed64
-    b"\x1a\x05\x20\x01\x09\x00\x00",     # position with an unknown field, truncated
-    b"\x0a\x01x",                        # time with the wrong wire type
-    b"\x43\x44",                         # a group (wire type 3/4)
-    b"\x00",                             # field number 0
-    b"\xf8\xff\xff\xff\x0f\x01",         # field number beyond 2**29 - 1
+    b"\x38\x05",  # field 7 varint
+    b"\xa2\x06\x03abc",  # field 100 length-delimited
+    b"\x3d\x01\x02\x03\x04",  # field 7 fixed32
+    b"\x41" + struct.pack("<d", 1.5),  # field 8 fixed64
+    b"\x1a\x05\x20\x01\x09\x00\x00",  # position with an unknown field, truncated
+    b"\x0a\x01x",  # time with the wrong wire type
+    b"\x43\x44",  # a group (wire type 3/4)
+    b"\x00",  # field number 0
+    b"\xf8\xff\xff\xff\x0f\x01",  # field number beyond 2**29 - 1
 ]
 
 
@@ -213,9 +218,11 @@ def streams(draw) -> tuple[list[tuple[int, bytes, str]], list[int]]:
         elif kind == 1:
             items.append((tool, codec.encode(sample, codec.WireFormat.JSON)[0], codec.JSON))
         elif kind == 2:
-            encoding = draw(st.sampled_from(
-                ["text/plain", "application/protobuf;skillcell.v1.JointState", "zenoh/bytes"]
-            ))
+            encoding = draw(
+                st.sampled_from(
+                    ["text/plain", "application/protobuf;skillcell.v1.JointState", "zenoh/bytes"]
+                )
+            )
             items.append((tool, sample.SerializeToString(), encoding))
         else:
             items.append((tool, sample.SerializeToString(), PROTOBUF))
@@ -239,8 +246,7 @@ def test_batches_give_the_per_sample_verdicts_rows_and_gaps(stream):
         reference[tool].accept(reference_decode(payload, encoding))
 
     recordings: list[Recording | None] = [
-        Recording(demo_id=10 + i, skill="s", tool=f"t{i}", limits=LIMITS, slot=i)
-        for i in range(3)
+        Recording(demo_id=10 + i, skill="s", tool=f"t{i}", limits=LIMITS, slot=i) for i in range(3)
     ]
     rows: dict[int, list[Any]] = {i: [] for i in range(3)}
     reasons: dict[int, list[str]] = {i: [] for i in range(3)}
@@ -260,8 +266,9 @@ def test_batches_give_the_per_sample_verdicts_rows_and_gaps(stream):
             assert block.first_seq == len(rows[slot])
             rows[slot].extend(block.data.tolist())
         for recording, reason in rejections:
-            reasons[recording.slot].append(reason.split(": ")[0] if reason.startswith(
-                "undecodable payload") else reason)
+            reasons[recording.slot].append(
+                reason.split(": ")[0] if reason.startswith("undecodable payload") else reason
+            )
 
     for i, expected in enumerate(reference):
         recording = recordings[i]
@@ -282,7 +289,8 @@ def test_batches_give_the_per_sample_verdicts_rows_and_gaps(stream):
         assert recording.n_missing_orientation == sum(math.isnan(r[7]) for r in expected.rows)
         if expected.n_valid:
             assert (recording.first_time, recording.last_time) == (
-                expected.first_time, expected.last_time
+                expected.first_time,
+                expected.last_time,
             )
 
 
@@ -292,11 +300,12 @@ def test_state_carries_across_batches_duplicates_and_the_gap_boundary():
     recording = Recording(demo_id=1, skill="s", tool="pen", limits=LIMITS)
     kept: list[list[float]] = []
     batches = [
-        [pb.TrackerSample(time=0.0, position=pb.Vector3(x=0.1),
-                          orientation=pb.Quaternion(w=2.0))],
-        [pb.TrackerSample(time=0.0, position=pb.Vector3(x=0.1)),        # duplicate
-         pb.TrackerSample(time=0.03, position=pb.Vector3(x=0.1)),       # dt == threshold
-         pb.TrackerSample(time=0.0601, position=pb.Vector3(x=0.1))],    # gap
+        [pb.TrackerSample(time=0.0, position=pb.Vector3(x=0.1), orientation=pb.Quaternion(w=2.0))],
+        [
+            pb.TrackerSample(time=0.0, position=pb.Vector3(x=0.1)),  # duplicate
+            pb.TrackerSample(time=0.03, position=pb.Vector3(x=0.1)),  # dt == threshold
+            pb.TrackerSample(time=0.0601, position=pb.Vector3(x=0.1)),
+        ],  # gap
     ]
     for samples in batches:
         pending = PendingSamples(
