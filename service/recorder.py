@@ -32,18 +32,19 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import InvalidNameError, check_name, check_skill_name
 from skillcell.service import tracker_batch as tb
 from skillcell.service.config import RecorderSection
+from skillcell.service.context import ServiceError, bad_request
 from skillcell.service.events import RateLimiter
-from skillcell.service.library import demo_message
-from skillcell.service.node import ServiceError, bad_request
+from skillcell.service.messages import demo_message
+from skillcell.service.samples import N_COLUMNS, QUALITY, QW, QX, QY, QZ, T, X, Y, Z
 from skillcell.service.store import SampleBatch, SampleBlock, Store
 
 if TYPE_CHECKING:
-    from skillcell.service.node import Request, ServiceContext
+    from skillcell.service.context import Request, ServiceContext
 
 MAX_GAPS_LISTED = 50
 FIFO_CAPACITY = 1 << 16
-DRAIN_BURST = 4096       # samples taken from the FIFO per round while it has a backlog
-IDLE_WAIT_S = 0.5        # nothing records: the FIFO (ignored samples) is emptied this often
+DRAIN_BURST = 4096  # samples taken from the FIFO per round while it has a backlog
+IDLE_WAIT_S = 0.5  # nothing records: the FIFO (ignored samples) is emptied this often
 DRAIN_BEFORE_STOP_S = 0.5  # at shutdown
 PROGRESS_INTERVAL_S = 1.0
 _STOP = object()
@@ -88,11 +89,13 @@ class Recording:
     def duration(self) -> float:
         return 0.0 if self.n_valid == 0 else self.last_time - self.first_time
 
-    def reject(self, reason: str) -> None:
+    def reject(self, code: int, reason: str) -> None:
+        """Count a rejected sample: ``code`` is its tracker_batch reason code, ``reason`` the
+        text Demo.quality lists it under."""
         self.reasons[reason] += 1
-        if reason == "duplicate time stamp":
+        if code == tb.DUPLICATE:
             self.n_duplicate += 1
-        elif reason == "time stamp before the previous sample":
+        elif code == tb.OUT_OF_ORDER:
             self.n_out_of_order += 1
         else:
             self.n_invalid += 1
@@ -100,11 +103,11 @@ class Recording:
     def keep(self, block: np.ndarray, gaps: list[tuple[float, float]]) -> SampleBlock:
         """Count the valid, checked rows ``block`` (shape (n, 9)) and the gaps before them."""
         if self.n_valid == 0:
-            self.first_time = float(block[0, tb.T])
-        self.last_time = float(block[-1, tb.T])
+            self.first_time = float(block[0, T])
+        self.last_time = float(block[-1, T])
         first_seq = self.n_valid
         self.n_valid += block.shape[0]
-        self.n_missing_orientation += int(np.count_nonzero(np.isnan(block[:, tb.QW])))
+        self.n_missing_orientation += int(np.count_nonzero(np.isnan(block[:, QW])))
         for start, gap in gaps:
             self.n_gaps += 1
             self.max_gap = max(self.max_gap, gap)
@@ -144,7 +147,7 @@ class PendingSamples:
 class CheckedSamples:
     """A batch after :func:`check_batch`: per-sample verdicts in arrival order."""
 
-    values: np.ndarray   # shape (n, 9): rows, quaternions normalized, NaN for absent
+    values: np.ndarray  # shape (n, 9): rows, quaternions normalized, NaN for absent
     reasons: np.ndarray  # shape (n,), int8: tracker_batch reason codes, 0 = valid
     previous: np.ndarray  # shape (n,): previous valid time for a sample after a gap, else NaN
     errors: dict[int, str]  # index → decoder message for undecodable payloads
@@ -153,18 +156,18 @@ class CheckedSamples:
 def _fill_row(row: np.ndarray, sample: pb.TrackerSample) -> int:
     """One decoded message into a batch row; its flags."""
     row[:] = 0.0
-    row[tb.T] = sample.time
+    row[T] = sample.time
     flags = 0
     if sample.HasField("position"):
         p = sample.position
-        row[tb.X], row[tb.Y], row[tb.Z] = p.x, p.y, p.z
+        row[X], row[Y], row[Z] = p.x, p.y, p.z
         flags |= tb.HAS_POSITION
     if sample.HasField("orientation"):
         q = sample.orientation
-        row[tb.QX], row[tb.QY], row[tb.QZ], row[tb.QW] = q.x, q.y, q.z, q.w
+        row[QX], row[QY], row[QZ], row[QW] = q.x, q.y, q.z, q.w
         flags |= tb.HAS_ORIENTATION
     if sample.HasField("quality"):
-        row[tb.QUALITY] = sample.quality
+        row[QUALITY] = sample.quality
         flags |= tb.HAS_QUALITY
     return flags
 
@@ -179,7 +182,7 @@ def check_batch(
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(lengths, out=offsets[1:])
     buffer = np.frombuffer(b"".join(pending.payloads), dtype=np.uint8)
-    values = np.empty((n, tb.N_COLUMNS))
+    values = np.empty((n, N_COLUMNS))
     flags = np.empty(n, dtype=np.uint8)
     tb.decode_samples(buffer, offsets, values, flags)
     errors: dict[int, str] = {}
@@ -202,9 +205,15 @@ def check_batch(
     reasons = np.empty(n, dtype=np.int8)
     previous = np.empty(n)
     tb.check_samples(
-        values, flags, np.asarray(pending.slots, dtype=np.int64), last_time, n_valid,
-        float(limits.max_position_m), limits.gap_factor / limits.nominal_rate_hz,
-        reasons, previous,
+        values,
+        flags,
+        np.asarray(pending.slots, dtype=np.int64),
+        last_time,
+        n_valid,
+        float(limits.max_position_m),
+        limits.gap_factor / limits.nominal_rate_hz,
+        reasons,
+        previous,
     )
     return CheckedSamples(values, reasons, previous, errors)
 
@@ -224,7 +233,7 @@ def record_batch(
         assert recording is not None
         code = int(checked.reasons[i])
         reason = tb.reason_text(code, limits.max_position_m)
-        recording.reject(reason)
+        recording.reject(code, reason)
         if code == tb.UNDECODED:
             reason = f"{reason}: {checked.errors[i]}"
         rejections.append((recording, reason))
@@ -242,7 +251,7 @@ def record_batch(
             continue
         previous = checked.previous[rows]
         gaps = [
-            (float(previous[j]), float(checked.values[rows[j], tb.T] - previous[j]))
+            (float(previous[j]), float(checked.values[rows[j], T] - previous[j]))
             for j in np.flatnonzero(~np.isnan(previous)).tolist()
         ]
         blocks.append(recording.keep(checked.values[rows], gaps))
@@ -321,7 +330,9 @@ class Recorder:
         except InvalidNameError as exc:
             raise bad_request(str(exc)) from exc
         if message.action not in (
-            pb.RecordRequest.START, pb.RecordRequest.STOP, pb.RecordRequest.DISCARD
+            pb.RecordRequest.START,
+            pb.RecordRequest.STOP,
+            pb.RecordRequest.DISCARD,
         ):
             raise bad_request("RecordRequest.action must be START, STOP or DISCARD")
         self._queue.put((request.defer(), message))
@@ -382,9 +393,7 @@ class Recorder:
         return self._limits.flush_samples * max(1, len(self._recordings))
 
     def _internal_error(self, exc: Exception) -> None:
-        self._ctx.events.error(
-            self.name, "record.internal_error", f"{type(exc).__name__}: {exc}"
-        )
+        self._ctx.events.error(self.name, "record.internal_error", f"{type(exc).__name__}: {exc}")
 
     def _shutdown(self) -> None:
         until = time.monotonic() + DRAIN_BEFORE_STOP_S
@@ -459,7 +468,8 @@ class Recorder:
             return
         now = time.monotonic()
         due = [
-            r for r in self._stopping.values()
+            r
+            for r in self._stopping.values()
             if r.stopping is not None
             and (
                 (r.stopping[1].end_time > 0 and r.last_time >= r.stopping[1].end_time)
@@ -498,7 +508,9 @@ class Recorder:
         for demo_id, recording in list(self._dirty.items()):
             if now - recording.progress_written >= PROGRESS_INTERVAL_S:
                 batch.progress[demo_id] = (
-                    recording.n_valid, recording.duration, recording.quality()
+                    recording.n_valid,
+                    recording.duration,
+                    recording.quality(),
                 )
         if not batch.blocks and not batch.progress:
             return True
@@ -562,9 +574,12 @@ class Recorder:
         self._recordings[message.tool] = recording
         self._by_key[zenoh.KeyExpr(self._ctx.keys.tracker_pose(message.tool))] = recording
         self._ctx.events.info(
-            self.name, "record.started",
+            self.name,
+            "record.started",
             f"recording demo {demo_id} of {message.skill} with tool {message.tool}",
-            demo_id=demo_id, skill=message.skill, tool=message.tool,
+            demo_id=demo_id,
+            skill=message.skill,
+            tool=message.tool,
         )
         return pb.RecordReply(
             accepted=True,
@@ -577,9 +592,7 @@ class Recorder:
     def _finish_recording(self, message: pb.RecordRequest) -> pb.RecordReply:
         recording = self._recordings.get(message.tool)
         if recording is None:
-            raise ServiceError(
-                pb.ErrorReply.NOT_FOUND, f"tool {message.tool} is not recording"
-            )
+            raise ServiceError(pb.ErrorReply.NOT_FOUND, f"tool {message.tool} is not recording")
         if recording.stopping is not None and recording.stopping[1] is not message:
             raise ServiceError(
                 pb.ErrorReply.BUSY, f"tool {message.tool}: a stop is already under way"
@@ -614,14 +627,17 @@ class Recorder:
         self._end(recording, state, note)
         demo = self._store.get_demo(recording.demo_id)
         counts = (
-            f"{recording.n_valid} samples, {recording.n_rejected} rejected, "
-            f"{recording.n_gaps} gaps"
+            f"{recording.n_valid} samples, {recording.n_rejected} rejected, {recording.n_gaps} gaps"
         )
         self._ctx.events.info(
-            self.name, f"record.{state}",
+            self.name,
+            f"record.{state}",
             f"demo {recording.demo_id} of {recording.skill} {state}: {counts}",
-            demo_id=recording.demo_id, skill=recording.skill, tool=recording.tool,
-            n_samples=recording.n_valid, n_rejected=recording.n_rejected,
+            demo_id=recording.demo_id,
+            skill=recording.skill,
+            tool=recording.tool,
+            n_samples=recording.n_valid,
+            n_rejected=recording.n_rejected,
             n_gaps=recording.n_gaps,
         )
         return pb.RecordReply(
@@ -636,7 +652,10 @@ class Recorder:
         self._stopping.pop(recording.tool, None)
         self._dirty.pop(recording.demo_id, None)
         self._store.finish_demo(
-            recording.demo_id, state, recording.n_valid, recording.duration,
+            recording.demo_id,
+            state,
+            recording.n_valid,
+            recording.duration,
             recording.quality(note),
         )
         del self._recordings[recording.tool]

@@ -6,8 +6,8 @@ import argparse
 import json
 
 from skillcell.proto import codec
-from skillcell.service import sim_tracker
 from skillcell.service.client import add_client_arguments, open_client, run_client_command
+from skillcell.service.sim import tracker as sim_tracker
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -39,12 +39,17 @@ def handle(args: argparse.Namespace) -> int:
     def report(outcome: sim_tracker.DemoOutcome) -> None:
         demo = outcome.stop.demo
         if args.json:
-            print(json.dumps({
-                "index": outcome.index,
-                "published": outcome.published,
-                "seconds": round(outcome.seconds, 3),
-                "reply": codec.to_json_dict(outcome.stop),
-            }), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "index": outcome.index,
+                        "published": outcome.published,
+                        "seconds": round(outcome.seconds, 3),
+                        "reply": codec.to_json_dict(outcome.stop),
+                    }
+                ),
+                flush=True,
+            )
         else:
             print(
                 f"demo {outcome.index + 1}/{len(demos)}: id {demo.id} "
