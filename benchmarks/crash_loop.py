@@ -7,7 +7,7 @@ recording, learning, writing a skill, executing, each at a random delay. After e
 restart, the interrupted recording marked incomplete, every served skill whole, no child of the
 killed service alive after 5 s, and (executing) the simulated driver held on the stale stream.
 
-Run: /work/venv/bin/python benchmarks/crash_loop.py --runs 20 [--seed 0] [--json]
+Run: .venv/bin/python benchmarks/crash_loop.py --runs 20 [--seed 0] [--json]
 Prints the figures (runs survived per moment, demos, skills, stale holds, child exit time).
 """
 

@@ -14,7 +14,7 @@ prints:
 4. learn-request latency: record a few painting demos, ask for learning, compare the client's
    wall time with the pipeline's own total (the difference is worker start, loading, storing).
 
-Run: /work/venv/bin/python benchmarks/ingest.py [--tools 200] [--seconds 5] [--repeat 3]
+Run: .venv/bin/python benchmarks/ingest.py [--tools 200] [--seconds 5] [--repeat 3]
      [--learn-demos 5]   (--learn-demos 0 skips part 4)
 """
 

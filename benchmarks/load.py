@@ -8,7 +8,7 @@ queries answered and failed with p50/p99/max latency, the learn outcomes, and wh
 is alive. Same machinery as ``tests/reliability/test_reliability_load.py``
 (``tests/reliability/_support.py:run_load``).
 
-Run: /work/venv/bin/python benchmarks/load.py [--tools 100] [--seconds 10] [--query-threads 8]
+Run: .venv/bin/python benchmarks/load.py [--tools 100] [--seconds 10] [--query-threads 8]
      [--learn-requests 4] [--json]
 """
 

@@ -28,7 +28,7 @@ measured in the same run are fair on a noisy machine.
 With ``--repeat N`` every scenario runs N times, interleaved, and the goals are judged on the
 medians (the floor of this machine moves by 2-3x from run to run).
 
-Run: ``/work/venv/bin/python benchmarks/setpoints.py [--seconds 8] [--repeat 3] [--json]``
+Run: ``.venv/bin/python benchmarks/setpoints.py [--seconds 8] [--repeat 3] [--json]``
 """
 
 from __future__ import annotations
