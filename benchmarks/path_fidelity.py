@@ -30,7 +30,7 @@ import sys
 import time
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
@@ -126,12 +126,24 @@ def peer_plain_ruckig(plan: MotionPlan, trajectory: GeneralizedTrajectory) -> di
         inp.target_position = ref.q[k].tolist()
         inp.target_velocity = ref.qd[k].tolist()
         inp.target_acceleration = ref.qdd[k].tolist()
-        if otg.update(inp, out) not in (Result.Working, Result.Finished):
-            return {"error": "ruckig failed"}
+        try:
+            result = otg.update(inp, out)
+        except RuckigError as error:
+            # Without minimum_duration, ruckig 0.19 rejects some near-zero steps (a target
+            # within ~1e-11 rad of the current state: "error in step 2 ... for t sync"); the
+            # product's stream, which sets it, takes the same input (tests/robot/test_robot_otg).
+            return _peer_failure(k, ref.q.shape[0] - 1, str(error).strip().splitlines()[0])
+        if result not in (Result.Working, Result.Finished):
+            return _peer_failure(k, ref.q.shape[0] - 1, f"ruckig returned {result.name}")
         qs.append(out.new_position)
         out.pass_to_input(inp)
     q = np.array(qs)
     return deviation_mm(plan, trajectory, q, np.arange(1, ref.q.shape[0]) * dt)
+
+
+def _peer_failure(cycle: int, cycles: int, reason: str) -> dict:
+    """The peer's failure as a value: where it stopped and why (it stops the motion there)."""
+    return {"error": reason, "failed_at_cycle": cycle, "cycles": cycles}
 
 
 def main() -> int:

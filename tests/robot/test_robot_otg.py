@@ -11,7 +11,7 @@ from skillcell.learning.synthetic import generate
 from skillcell.robot.calibration import CellCalibration
 from skillcell.robot.limits import JointLimits
 from skillcell.robot.model import RobotModel
-from skillcell.robot.otg import Phase, SetpointStream
+from skillcell.robot.otg import JointReference, Phase, SetpointStream
 from skillcell.robot.plan import MotionPlan, PlanError, plan_motion
 
 
@@ -251,3 +251,55 @@ def test_one_kilohertz_stream_tracks_the_reference_within_limits(ur5):
     # One-cycle targets at 1 kHz drift off by centiradians; the 2 ms horizon keeps it exact.
     assert np.max(np.abs(np.array([sp.q for sp in skill]) - reference)) < 1e-6
     assert setpoints[-1].time == pytest.approx(plan.duration, abs=0.01)
+
+
+# A configuration where ruckig without ``minimum_duration`` raised "error in step 2 in dof: 0
+# for t sync" on a step of 1e-11 rad (benchmarks/path_fidelity.py's plain-ruckig peer).
+NEAR_ZERO_Q = np.array(
+    [0.35723420817, -1.24506340309, 2.38454073816, -2.6992731430, -1.5740749581, -0.0795189627]
+)
+
+
+def _near_zero_reference(kind: str, amplitude: float, rate: float = 500.0) -> np.ndarray:
+    """Positions, shape (n_samples, 6): a dwell, a creep toward rest, or a move with a dwell."""
+    t = np.arange(600) / rate
+    direction = np.array([1.0, -1.0, 0.5, 0.1, 2.0, 1e-5])
+    if kind == "dwell":  # steps of about ``amplitude`` around one configuration
+        jitter = amplitude * np.sin(t * 97.0)[:, None] * direction
+        return NEAR_ZERO_Q + jitter
+    if kind == "creep":  # an exponential settle: velocity and acceleration near zero too
+        return NEAR_ZERO_Q + amplitude * np.exp(-t / 0.05)[:, None] * direction
+    # A smooth 0.05 rad move out, a near-zero dwell, the same move back: the motion resumes.
+    s = np.clip(t / 0.4, 0.0, 1.0)
+    out = 10 * s**3 - 15 * s**4 + 6 * s**5
+    profile = np.concatenate([out, np.ones(200) + amplitude * np.sin(np.arange(200)), out[::-1]])
+    return NEAR_ZERO_Q + 0.05 * profile[:, None] * direction / 2.0
+
+
+@pytest.mark.parametrize(
+    ("kind", "amplitude"),
+    [
+        ("dwell", 0.0),
+        ("dwell", 1e-15),
+        ("dwell", 1e-12),
+        ("creep", 1e-12),
+        ("creep", 1e-9),
+        ("creep", 1e-7),
+        ("move", 1e-13),
+    ],
+)
+@pytest.mark.parametrize("offset", [0.0, 1e-13, 1e-12])
+def test_near_zero_steps_never_stop_the_motion(ur5, kind: str, amplitude: float, offset: float):
+    rate = 500.0
+    q = _near_zero_reference(kind, amplitude, rate)
+    qd = np.gradient(q, 1.0 / rate, axis=0)
+    qdd = np.gradient(qd, 1.0 / rate, axis=0)
+    reference = JointReference(q, qd, qdd, rate)
+    limits = JointLimits.for_robot(ur5)
+    # The robot within ``offset`` of the reference's start: the approach is a near-zero step.
+    stream = SetpointStream(reference, limits, q[0] + offset, qd_current=qd[0] * 0.0)
+    setpoints = _run(stream, max_cycles=5 * len(q))
+    assert all(not sp.error for sp in setpoints), setpoints[-1].error
+    assert stream.stop_reason == "" and setpoints[-1].phase == Phase.DONE
+    assert setpoints[-1].reference_time == pytest.approx(reference.duration)
+    assert np.max(np.abs(setpoints[-1].q - q[-1])) < 1e-6
