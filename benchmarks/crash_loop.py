@@ -1,7 +1,7 @@
 """Crash loop: SIGKILL ``skillcell serve`` at random moments, restart, check the store.
 
 The long variant of ``tests/reliability/test_reliability_crash.py`` (same machinery,
-``tests/reliability/_support.py:CrashLoop``): ``--runs`` kills cycling through the moments
+``tests/harness/crash.py:CrashLoop``): ``--runs`` kills cycling through the moments
 recording, learning, writing a skill, executing, each at a random delay. After every kill:
 ``PRAGMA integrity_check``, every completed demo and every reported skill identical after the
 restart, the interrupted recording marked incomplete, every served skill whole, no child of the
@@ -20,10 +20,16 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "reliability"))
+from skillcell.proto.keys import Keys
+from skillcell.service.client import ServiceClient
 
-from _support import CRASH_MOMENTS, CrashLoop, Keys, ServiceClient, open_client_session  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+# The crash loop and the load run are the reliability tests' machinery (tests/harness/, which
+# also uses tests/watchers.py): pytest finds tests/ through its pythonpath; a script adds it itself.
+sys.path.insert(0, str(ROOT / "tests"))
+
+from harness.crash import CRASH_MOMENTS, CrashLoop  # noqa: E402
+from harness.processes import open_client_session  # noqa: E402
 
 
 def main() -> int:

@@ -6,7 +6,7 @@ skill list, a skill with its trajectory) and sends ``--learn-requests`` learn re
 start (one learns, the rest must be refused BUSY). Prints samples/s recorded and samples lost,
 queries answered and failed with p50/p99/max latency, the learn outcomes, and whether the service
 is alive. Same machinery as ``tests/reliability/test_reliability_load.py``
-(``tests/reliability/_support.py:run_load``).
+(``tests/harness/load.py:run_load``).
 
 Run: .venv/bin/python benchmarks/load.py [--tools 100] [--seconds 10] [--query-threads 8]
      [--learn-requests 4] [--json]
@@ -21,9 +21,11 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "reliability"))
+# The crash loop and the load run are the reliability tests' machinery (tests/harness/, which
+# also uses tests/watchers.py): pytest finds tests/ through its pythonpath; a script adds it itself.
+sys.path.insert(0, str(ROOT / "tests"))
 
-from _support import run_load  # noqa: E402
+from harness.load import run_load  # noqa: E402
 
 
 def main() -> int:
@@ -36,8 +38,11 @@ def main() -> int:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="skillcell-load-") as tmp:
         figures = run_load(
-            Path(tmp), tools=args.tools, seconds=args.seconds,
-            query_threads=args.query_threads, learn_requests=args.learn_requests,
+            Path(tmp),
+            tools=args.tools,
+            seconds=args.seconds,
+            query_threads=args.query_threads,
+            learn_requests=args.learn_requests,
         )
     if args.json:
         print(json.dumps(figures))

@@ -11,12 +11,13 @@ from __future__ import annotations
 import json
 import math
 
-from _support import ODD_TEXT, PROPERTY_SETTINGS, hostile_json, messages, report_cases
 from google.protobuf import json_format
 from google.protobuf.message import Message
 from hypothesis import given
 from hypothesis import strategies as st
 
+from harness.cases import PROPERTY_SETTINGS, report_cases
+from harness.strategies import ODD_TEXT, hostile_json, messages
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 
@@ -25,10 +26,20 @@ MESSAGE_TYPES: list[type[Message]] = sorted(
     key=lambda t: t.DESCRIPTOR.name,
 )
 ENCODINGS = [
-    "", "zenoh/bytes", "application/octet-stream", codec.JSON, "text/json", "application/json5",
-    "text/plain", "application/xml", "APPLICATION/JSON", " application/protobuf ; x ",
+    "",
+    "zenoh/bytes",
+    "application/octet-stream",
+    codec.JSON,
+    "text/json",
+    "application/json5",
+    "text/plain",
+    "application/xml",
+    "APPLICATION/JSON",
+    " application/protobuf ; x ",
     *(codec.encoding_for(t) for t in MESSAGE_TYPES),
 ]
+
+
 def assert_decodes_or_refuses(payload: bytes, encoding: str, message_type: type[Message]) -> bool:
     """True when decoded, False when refused with CodecError; anything else fails the test."""
     try:

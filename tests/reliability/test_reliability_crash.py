@@ -12,15 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from _support import (
-    CRASH_MOMENTS,
-    ClientError,
-    CrashLoop,
-    Keys,
-    ServiceClient,
-    open_client_session,
-    report_cases,
-)
+
+from harness.cases import report_cases
+from harness.crash import CRASH_MOMENTS, CrashLoop
+from harness.processes import open_client_session
+from skillcell.proto.keys import Keys
+from skillcell.service.client import ClientError, ServiceClient
 
 pytestmark = pytest.mark.integration
 

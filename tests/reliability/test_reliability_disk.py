@@ -16,14 +16,10 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from _support import (
-    InProcessService,
-    loopback_config,
-    poll_until,
-    report_cases,
-    skillcell_argv,
-)
 
+from harness.cases import report_cases
+from harness.inprocess import InProcessService, loopback_config
+from harness.processes import poll_until, skillcell_argv
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ClientError
 from skillcell.service.learner import Learner
@@ -122,9 +118,10 @@ def test_serve_on_an_unwritable_data_folder_exits_with_a_clear_error(tmp_path: P
     try:
         mount("-o", "remount,bind,ro", str(folder))
         result = subprocess.run(
-            skillcell_argv("serve", "--data", str(folder / "data"), "--listen",
-                           "tcp/127.0.0.1:0"),
-            capture_output=True, text=True, timeout=60,
+            skillcell_argv("serve", "--data", str(folder / "data"), "--listen", "tcp/127.0.0.1:0"),
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
     finally:
         subprocess.run(["umount", str(folder)], check=False)
@@ -139,7 +136,9 @@ def test_serve_with_a_file_in_place_of_the_data_folder_exits_with_a_clear_error(
     blocker.write_text("not a folder")
     result = subprocess.run(
         skillcell_argv("serve", "--data", str(blocker), "--listen", "tcp/127.0.0.1:0"),
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 2, result.stderr[-2000:]
     assert "Traceback" not in result.stderr

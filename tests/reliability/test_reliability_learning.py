@@ -14,11 +14,11 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from _support import PROPERTY_SETTINGS, report_cases
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from harness.cases import PROPERTY_SETTINGS, report_cases
 from skillcell.learning.config import LearnConfig
 from skillcell.learning.crf import LinearChainCRF
 from skillcell.learning.demonstration import Demonstration, InvalidDemonstrationError
@@ -77,7 +77,7 @@ def assert_sensible(skill: Skill) -> None:
 
 
 def learn_or_refuse(demos: list[Demonstration], config: LearnConfig = CONFIG) -> str:
-    """"learned" (and checked) or "refused: <message>"; any other exception fails the test."""
+    """ "learned" (and checked) or "refused: <message>"; any other exception fails the test."""
     try:
         skill = learn_skill(demos, config)
     except ValueError as exc:
@@ -178,8 +178,11 @@ def test_demonstration_construction_accepts_or_refuses_any_arrays():
     @PROPERTY_SETTINGS
     @given(
         times=timelines(),
-        positions=hnp.arrays(float, st.tuples(st.integers(0, 8), st.sampled_from([3, 3, 2])),
-                             elements=st.floats(-1e3, 1e3)),
+        positions=hnp.arrays(
+            float,
+            st.tuples(st.integers(0, 8), st.sampled_from([3, 3, 2])),
+            elements=st.floats(-1e3, 1e3),
+        ),
         with_orientation=st.booleans(),
         poison=st.sampled_from([None, None, np.nan, np.inf]),
     )
@@ -210,7 +213,8 @@ def test_lbg_fits_any_finite_data_or_refuses():
     @PROPERTY_SETTINGS
     @given(
         data=hnp.arrays(
-            float, st.tuples(st.integers(0, 40), st.integers(1, 3)),
+            float,
+            st.tuples(st.integers(0, 40), st.integers(1, 3)),
             elements=st.floats(-1e6, 1e6) | st.sampled_from([0.0, 1.0, np.nan, np.inf]),
         ),
         n_symbols=st.integers(1, 16),
@@ -240,16 +244,21 @@ def labeled_chains(draw: st.DrawFn) -> tuple[list[np.ndarray], list[np.ndarray],
     symbols, labels = [], []
     for _ in range(draw(st.integers(1, 4))):
         n = draw(st.integers(1, 25))
-        symbols.append(np.array(draw(st.lists(st.integers(0, n_symbols - 1), min_size=n,
-                                              max_size=n))).reshape(n, 1))
+        symbols.append(
+            np.array(draw(st.lists(st.integers(0, n_symbols - 1), min_size=n, max_size=n))).reshape(
+                n, 1
+            )
+        )
         # Mostly left-right label runs, sometimes arbitrary (backward moves, out of range).
         if draw(st.booleans()):
-            cuts = sorted(draw(st.lists(st.integers(0, n), min_size=n_states - 1,
-                                        max_size=n_states - 1)))
+            cuts = sorted(
+                draw(st.lists(st.integers(0, n), min_size=n_states - 1, max_size=n_states - 1))
+            )
             labels.append(np.searchsorted(np.array(cuts), np.arange(n), side="right"))
         else:
-            labels.append(np.array(draw(st.lists(st.integers(-1, n_states), min_size=n,
-                                                 max_size=n))))
+            labels.append(
+                np.array(draw(st.lists(st.integers(-1, n_states), min_size=n, max_size=n)))
+            )
     return symbols, labels, n_states, n_symbols
 
 
@@ -269,7 +278,8 @@ def test_crf_and_hmm_fit_and_predict_any_small_chain_or_refuse():
                 model.fit(symbols, labels) if name == "crf" else model.fit(symbols)
                 predicted = (
                     model.predict(symbols, method="viterbi" if viterbi else "marginal")
-                    if name == "crf" else model.predict(symbols)
+                    if name == "crf"
+                    else model.predict(symbols)
                 )
                 marginals = model.predict_marginals(symbols)
             except ValueError as exc:
@@ -289,12 +299,17 @@ def test_crf_and_hmm_fit_and_predict_any_small_chain_or_refuse():
 
 def test_dtw_aligns_any_finite_pair_or_refuses():
     outcomes = Counter()
-    arrays = hnp.arrays(float, st.tuples(st.integers(0, 30), st.just(2)),
-                        elements=st.floats(-1e3, 1e3))
+    arrays = hnp.arrays(
+        float, st.tuples(st.integers(0, 30), st.just(2)), elements=st.floats(-1e3, 1e3)
+    )
 
     @PROPERTY_SETTINGS
-    @given(query=arrays, reference=arrays, band=st.sampled_from([None, 0.05, 0.2, 1.0]),
-           poison=st.sampled_from([None, np.nan, np.inf]))
+    @given(
+        query=arrays,
+        reference=arrays,
+        band=st.sampled_from([None, 0.05, 0.2, 1.0]),
+        poison=st.sampled_from([None, np.nan, np.inf]),
+    )
     def prop(query: np.ndarray, reference: np.ndarray, band: float | None, poison) -> None:
         if poison is not None and query.size:
             query = query.copy()

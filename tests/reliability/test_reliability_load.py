@@ -10,7 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from _support import report_cases, run_load
+
+from harness.cases import report_cases
+from harness.load import run_load
 
 pytestmark = pytest.mark.integration
 

@@ -17,22 +17,16 @@ from collections.abc import Iterator
 
 import pytest
 import zenoh
-from _support import (
-    ODD_TEXT,
-    PROPERTY_SETTINGS,
-    Answer,
-    InProcessService,
-    hostile_json,
-    loopback_config,
-    messages,
-    report_cases,
-    seed_store,
-    store_snapshot,
-)
 from google.protobuf.message import Message
 from hypothesis import given
 from hypothesis import strategies as st
 
+from harness.answers import Answer
+from harness.cases import PROPERTY_SETTINGS, report_cases
+from harness.inprocess import InProcessService, loopback_config
+from harness.seeding import seed_store
+from harness.snapshots import store_snapshot
+from harness.strategies import ODD_TEXT, hostile_json, messages
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.executor import Executor
@@ -81,9 +75,34 @@ def endpoints(cell: InProcessService) -> dict[str, tuple[str, type[Message] | No
 
 PARAM_NAMES = ["encoding", "version", "trajectory", "all", "delete", "state", "x"]
 PARAM_VALUES = st.sampled_from(
-    ["", "1", "2", "-1", "0", "1e3", "١", "٢", " 1", "1_0", "+1", "99999999999999999999",
-     "2.0", "true", "TRUE", "nope", "json", "protobuf", "xml", "application/json",
-     "complete", "lost", "recording", "%00", "\u202e", "NaN"]
+    [
+        "",
+        "1",
+        "2",
+        "-1",
+        "0",
+        "1e3",
+        "١",
+        "٢",
+        " 1",
+        "1_0",
+        "+1",
+        "99999999999999999999",
+        "2.0",
+        "true",
+        "TRUE",
+        "nope",
+        "json",
+        "protobuf",
+        "xml",
+        "application/json",
+        "complete",
+        "lost",
+        "recording",
+        "%00",
+        "\u202e",
+        "NaN",
+    ]
 ) | ODD_TEXT.filter(lambda s: not any(c in s for c in ";=#"))
 
 
@@ -92,9 +111,7 @@ def parameters(draw: st.DrawFn) -> str:
     """Selector parameters; ``delete`` never names a valid id (that would be a real delete)."""
     names = draw(st.lists(st.sampled_from(PARAM_NAMES), max_size=3))
     hostile_delete = PARAM_VALUES.filter(lambda v: not STRICT_INT.fullmatch(v))
-    return ";".join(
-        f"{n}={draw(hostile_delete if n == 'delete' else PARAM_VALUES)}" for n in names
-    )
+    return ";".join(f"{n}={draw(hostile_delete if n == 'delete' else PARAM_VALUES)}" for n in names)
 
 
 def valid_chunk(text: str) -> bool:
@@ -116,7 +133,12 @@ def violations_of_parameters(name: str, params: dict[str, str], encoded: bool) -
     wrong = []
     encoding = params.get("encoding") if not encoded else None
     if encoding and encoding.strip().lower() not in (
-        "json", "protobuf", codec.JSON, codec.PROTOBUF, "text/json", "application/json5"
+        "json",
+        "protobuf",
+        codec.JSON,
+        codec.PROTOBUF,
+        "text/json",
+        "application/json5",
     ):
         wrong.append("encoding")
     integers = {"skill": ("version", "delete"), "demos": ("delete",), "demos_of": ("delete",)}
@@ -185,8 +207,13 @@ def test_hostile_queries_get_clear_errors_and_leave_the_store_unchanged(
         if payload is not None:
             encoding = data.draw(
                 st.sampled_from(
-                    ["", codec.JSON, codec.encoding_for(target), "text/plain",
-                     codec.encoding_for(pb.Event)]
+                    [
+                        "",
+                        codec.JSON,
+                        codec.encoding_for(target),
+                        "text/plain",
+                        codec.encoding_for(pb.Event),
+                    ]
                 ),
                 label="encoding",
             )
@@ -231,13 +258,30 @@ def test_odd_names_and_wildcards_never_act_and_never_crash(cell: InProcessServic
     digest = {"value": store_snapshot(cell.store_path)}
     events_before = cell.events.mark()
     templates = [
-        "skills/{}", "skills/{}/learn", "skills/{}/execute", "demos/{}",
-        "skills/{}?delete=1", "demos/{}?delete=999", "skills/{}?version=1",
+        "skills/{}",
+        "skills/{}/learn",
+        "skills/{}/execute",
+        "demos/{}",
+        "skills/{}?delete=1",
+        "demos/{}?delete=999",
+        "skills/{}?version=1",
     ]
     wildcards = [
-        "**", "*/record", "skills/*", "skills/**", "skills/*/learn", "skills/*/execute",
-        "demos/*", "demos/**", "skills/pa$*", "robot/*", "*/*/*",
-        "**?delete=1", "skills/*?delete=1", "demos/*?delete=1", "demos?delete=x",
+        "**",
+        "*/record",
+        "skills/*",
+        "skills/**",
+        "skills/*/learn",
+        "skills/*/execute",
+        "demos/*",
+        "demos/**",
+        "skills/pa$*",
+        "robot/*",
+        "*/*/*",
+        "**?delete=1",
+        "skills/*?delete=1",
+        "demos/*?delete=1",
+        "demos?delete=x",
     ]
 
     @PROPERTY_SETTINGS
@@ -315,15 +359,51 @@ def test_seeded_data_is_served_unchanged_after_the_storm(cell: InProcessService)
 
 
 LEARN_FIELDS = [
-    "features", "n_symbols", "n_keypoint_clusters", "min_dwell_s", "keypoint_time_band",
-    "velocity_window_s", "context", "context_step", "continuous", "observation_transitions",
-    "l2", "crf_max_iter", "decode", "run_hmm", "n_jobs", "dtw_band", "points_per_segment",
+    "features",
+    "n_symbols",
+    "n_keypoint_clusters",
+    "min_dwell_s",
+    "keypoint_time_band",
+    "velocity_window_s",
+    "context",
+    "context_step",
+    "continuous",
+    "observation_transitions",
+    "l2",
+    "crf_max_iter",
+    "decode",
+    "run_hmm",
+    "n_jobs",
+    "dtw_band",
+    "points_per_segment",
     "colour",
 ]
-OPTION_TEXT = st.sampled_from(
-    ["5", "null", "2.5", "1e400", "-1", "0", "true", "\"no\"", "[1]", "{}", "NaN", "Infinity",
-     "100000", "1000000000", "\"pos,vel\"", "\"pos,acc\"", "16", "0.5", "\"viterbi\""]
-) | ODD_TEXT
+OPTION_TEXT = (
+    st.sampled_from(
+        [
+            "5",
+            "null",
+            "2.5",
+            "1e400",
+            "-1",
+            "0",
+            "true",
+            '"no"',
+            "[1]",
+            "{}",
+            "NaN",
+            "Infinity",
+            "100000",
+            "1000000000",
+            '"pos,vel"',
+            '"pos,acc"',
+            "16",
+            "0.5",
+            '"viterbi"',
+        ]
+    )
+    | ODD_TEXT
+)
 
 
 def test_learn_options_of_any_type_and_size_are_refused_or_safe(cell: InProcessService):
@@ -360,11 +440,20 @@ def test_learn_options_of_any_type_and_size_are_refused_or_safe(cell: InProcessS
 @pytest.mark.parametrize(
     "options",
     [
-        {"features": "5"}, {"features": "null"}, {"n_symbols": "2.5"}, {"n_symbols": "1e400"},
-        {"n_symbols": "100000000"}, {"crf_max_iter": "-1"}, {"n_jobs": "0"},
-        {"n_jobs": "100000"}, {"points_per_segment": "1000000000"}, {"context": "1000000"},
-        {"velocity_window_s": "-1"}, {"min_dwell_s": "NaN"}, {"l2": "\"x\""},
-        {"run_hmm": "\"no\""},
+        {"features": "5"},
+        {"features": "null"},
+        {"n_symbols": "2.5"},
+        {"n_symbols": "1e400"},
+        {"n_symbols": "100000000"},
+        {"crf_max_iter": "-1"},
+        {"n_jobs": "0"},
+        {"n_jobs": "100000"},
+        {"points_per_segment": "1000000000"},
+        {"context": "1000000"},
+        {"velocity_window_s": "-1"},
+        {"min_dwell_s": "NaN"},
+        {"l2": '"x"'},
+        {"run_hmm": '"no"'},
     ],
 )
 def test_learn_options_that_would_crash_or_exhaust_the_worker_are_bad_requests(

@@ -17,10 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from _support import PROPERTY_SETTINGS, InProcessService, loopback_config, report_cases
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from harness.cases import PROPERTY_SETTINGS, report_cases
+from harness.inprocess import InProcessService, loopback_config
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
@@ -49,8 +50,9 @@ class Expected:
     gaps: int = 0
 
 
-STEPS = st.sampled_from(["normal", "jitter", "gap", "burst", "back", "duplicate", "nan",
-                         "far", "garbage", "zero_quat"])
+STEPS = st.sampled_from(
+    ["normal", "jitter", "gap", "burst", "back", "duplicate", "nan", "far", "garbage", "zero_quat"]
+)
 
 
 @st.composite
