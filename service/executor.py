@@ -147,6 +147,14 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     """Entry point of the spawned control process."""
     import gc
 
+    from skillcell.service.learner import exit_with_parent
+
+    # Until the worker serves (it then sees the service's end on its pipe and stops the robot
+    # itself), a SIGKILLed service must not leave this process behind: the imports, numba's
+    # warm-up and a Zenoh connect timeout take many seconds on a loaded machine.
+    serving = threading.Event()
+    exit_with_parent(multiprocessing.parent_process().pid, until=serving)  # type: ignore[union-attr]
+
     import zenoh
 
     from skillcell.robot.otg import warm_up
@@ -163,6 +171,7 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
         return
     with session:
         worker = ControlWorker(session, settings, conn, scheduler)
+        serving.set()
         gc.freeze()  # the start-up heap is never scanned again (see PacedLoop collect_every)
         # The service decides when to stop: Ctrl-C to the process group must not kill the
         # loop mid-motion, and SIGTERM (e.g. to the whole group) ends with a jerk-limited stop.

@@ -44,8 +44,10 @@ def progress_details(progress: object) -> dict[str, str]:
     return {"message": str(progress)}
 
 
-def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thread:
-    """Exit this process as soon as ``parent_pid`` is no longer its parent.
+def exit_with_parent(
+    parent_pid: int, interval_s: float = 0.2, until: threading.Event | None = None
+) -> threading.Thread:
+    """Exit this process as soon as ``parent_pid`` is no longer its parent (or ``until`` is set).
 
     A SIGKILLed service cannot kill its workers; without this an orphaned worker would learn
     on for minutes (and a crash loop would pile them up on the CPUs).
@@ -53,7 +55,10 @@ def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thre
 
     def watch() -> None:
         while os.getppid() == parent_pid:
-            time.sleep(interval_s)
+            if until is not None and until.wait(interval_s):
+                return  # the caller watches its parent itself from here on
+            if until is None:
+                time.sleep(interval_s)
         os._exit(3)
 
     thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
