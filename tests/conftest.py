@@ -1,0 +1,141 @@
+"""Every test ends every process it starts: a check after each test, on the whole suite.
+
+Our processes carry ``SKILLCELL_TEST_SESSION=<pytest's pid>`` in their environment (set here,
+inherited by every child, grandchild and orphan; read back from ``/proc/<pid>/environ``), so
+the check sees a leaked process even after it has been reparented to init, and never counts
+another pytest run's processes on the same machine. Only processes that run skillcell code
+are counted (a ``skillcell.`` module, the ``skillcell`` console script, a file of this
+repository, a multiprocessing child of one of those): a browser playwright is still closing is
+not ours to judge.
+
+A test whose fixtures are all function-scoped must end every process it started by its own
+end. A test that uses a module-scoped fixture may start processes that fixture owns (a cell's
+robot driver, restarted by one test for the next ones): what it started is checked when the
+module's fixtures have been torn down. A process still alive after a short grace period fails
+that test's teardown with its PID and command line and is killed by PID, so one leak does not
+cascade into the next tests.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import time
+from collections.abc import Generator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+TAG = "SKILLCELL_TEST_SESSION"
+ROOT = Path(__file__).resolve().parents[1]
+GRACE_S = 3.0
+_BEFORE = pytest.StashKey[frozenset["Proc"]]()
+_MODULE_PENDING = pytest.StashKey[set["Proc"]]()
+
+
+@dataclass(frozen=True)
+class Proc:
+    """One process, told apart from a later one with the same PID by its start time."""
+
+    pid: int
+    start: int
+    cmdline: str
+
+
+def _read(path: str) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError:  # gone meanwhile, or not ours to read
+        return b""
+
+
+def _runs_our_code(cmdline: str) -> bool:
+    return "skillcell" in cmdline or str(ROOT) in cmdline or "multiprocessing" in cmdline
+
+
+def our_processes() -> frozenset[Proc]:
+    """The live processes of this pytest run that run skillcell code (pytest itself excluded)."""
+    tag = f"{TAG}={os.getpid()}".encode()
+    found = set()
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        raw = _read(f"/proc/{entry}/cmdline")
+        cmdline = raw.replace(b"\0", b" ").decode(errors="replace").strip()
+        if not cmdline or not _runs_our_code(cmdline):
+            continue  # zombies have an empty command line
+        if tag not in _read(f"/proc/{entry}/environ").split(b"\0"):
+            continue
+        stat = _read(f"/proc/{entry}/stat").decode(errors="replace")
+        fields = stat.rsplit(")", 1)[-1].split()
+        if len(fields) < 20 or fields[0] in ("Z", "X"):
+            continue
+        if int(fields[1]) == os.getpid() and "multiprocessing" in cmdline:
+            continue  # pytest's own resource tracker or forkserver: they end with pytest
+        found.add(Proc(int(entry), int(fields[19]), cmdline))
+    return frozenset(found)
+
+
+def _still_alive(procs: frozenset[Proc]) -> list[Proc]:
+    """``procs`` still running after the grace period (they may be exiting right now)."""
+    deadline = time.monotonic() + GRACE_S
+    while True:
+        alive = sorted(our_processes() & procs, key=lambda p: p.pid)
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.05)
+
+
+def _fail_on_leaks(procs: frozenset[Proc], where: str) -> None:
+    alive = _still_alive(procs)
+    if not alive:
+        return
+    for proc in alive:
+        with contextlib.suppress(ProcessLookupError):  # it ended meanwhile
+            os.kill(proc.pid, signal.SIGKILL)
+    names = "\n".join(f"  pid {p.pid}: {p.cmdline[:300]}" for p in alive)
+    pytest.fail(f"{len(alive)} process(es) outlived {where} (killed now):\n{names}", pytrace=False)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    os.environ[TAG] = str(os.getpid())
+
+
+def _uses_wider_fixtures(item: pytest.Item) -> bool:
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    # Our own fixtures only (pytest's session-scoped tmp_path_factory starts no process).
+    return any(
+        defs[-1].scope != "function" and defs[-1].baseid
+        for defs in info.name2fixturedefs.values()
+        if defs
+    )
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item: pytest.Item) -> Generator[None, None, None]:
+    item.stash[_BEFORE] = our_processes()
+    return (yield)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_teardown(
+    item: pytest.Item, nextitem: pytest.Item | None
+) -> Generator[None, None, None]:
+    result = yield
+    pending = item.session.stash.setdefault(_MODULE_PENDING, set())
+    new = our_processes() - item.stash.get(_BEFORE, frozenset()) - pending
+    if _uses_wider_fixtures(item):
+        pending.update(new)  # perhaps the module fixture's: judged when the module ends
+    else:
+        _fail_on_leaks(frozenset(new), f"the test {item.nodeid}")
+    module_ends = nextitem is None or nextitem.module is not item.module  # type: ignore[attr-defined]
+    if module_ends and pending:
+        procs = frozenset(pending)
+        pending.clear()
+        _fail_on_leaks(procs, f"the module fixtures of {item.nodeid.split('::')[0]}")
+    return result
