@@ -273,6 +273,7 @@ class Preview:
 
 def _start_server(host: str, port: int | None) -> tuple[subprocess.Popen, str, str]:
     args = [sys.executable, "-u", "-m", "skillcell.robot.meshcat_server", "--host", host]
+    args += ["--parent-pid", str(os.getpid())]  # it ends with us, even after a SIGKILL
     if port is not None:
         args += ["--port", str(port)]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
