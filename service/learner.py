@@ -12,11 +12,15 @@ answered in every case: success, learning error, worker crash, timeout, shutdown
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import json
 import multiprocessing
+import multiprocessing.connection
 import os
 import queue
+import signal
+import sys
 import threading
 import time
 import traceback
@@ -64,6 +68,31 @@ def exit_with_parent(
     thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
     thread.start()
     return thread
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """Have the kernel SIGKILL this process when the thread that started it ends (Linux).
+
+    :func:`exit_with_parent` needs CPU time and the GIL: a SCHED_IDLE worker on a machine busy
+    with other work got neither for over 5 s after its service was SIGKILLed (the crash test's
+    "processes outlived the killed service" under load). :func:`start_lowered` keeps the
+    starting thread until the worker ends, so only the service's death sends the signal.
+    Returns whether it is armed.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return False
+    if prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) != 0:
+        return False
+    if os.getppid() != parent_pid:  # the service died before the call
+        os._exit(3)
+    return True
 
 
 def _threads_of_this_process() -> list[int]:
@@ -127,6 +156,7 @@ def start_lowered(
     needs privileges).
     """
     failure: list[BaseException] = []
+    started = threading.Event()
 
     def start() -> None:
         try:
@@ -136,10 +166,16 @@ def start_lowered(
             process.start()
         except BaseException as error:  # re-raised in the caller's thread
             failure.append(error)
+            return
+        finally:
+            started.set()
+        # This thread forked the worker, whose PR_SET_PDEATHSIG (die_with_parent) fires when
+        # this thread ends: it stays until the worker has ended.
+        multiprocessing.connection.wait([process.sentinel])
 
-    starter = threading.Thread(target=start, name="skillcell-learn-start")
+    starter = threading.Thread(target=start, name="skillcell-learn-start", daemon=True)
     starter.start()
-    starter.join()
+    started.wait()
     if failure:
         raise failure[0]
 
@@ -154,6 +190,8 @@ def learn_worker(
     scheduler: str = "idle",
 ) -> None:
     """Worker process body: load demos, learn, send ("progress", dict) … ("result", Skill)."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     try:
         # First: every thread started from here on (the parent watch, numba's) inherits it.
         priority = lower_priority(niceness, scheduler)
