@@ -7,7 +7,7 @@ recording, learning, writing a skill, executing, each at a random delay. After e
 restart, the interrupted recording marked incomplete, every served skill whole, no child of the
 killed service alive after 5 s, and (executing) the simulated driver held on the stale stream.
 
-Run: .venv/bin/python benchmarks/crash_loop.py --runs 20 [--seed 0] [--json]
+Run: .venv/bin/python benchmarks/crash_loop.py --runs 20 [--seed 0] [--json] [--smoke]
 Prints the figures (runs survived per moment, demos, skills, stale holds, child exit time).
 """
 
@@ -37,7 +37,10 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=20, help="kills (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random kill moments")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--smoke", action="store_true", help="a tiny run: one kill")
     args = parser.parse_args()
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.runs = 1
     began = time.monotonic()
     failures: list[str] = []
     with tempfile.TemporaryDirectory(prefix="skillcell-crash-") as tmp:

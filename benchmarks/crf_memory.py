@@ -34,13 +34,13 @@ def _peak_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def child(which: str, task: str) -> dict:
+def child(which: str, task: str, n_demos: int | None = None) -> dict:
     import numpy as np
 
     from benchmarks.crf_vs_crfsuite import L2, task_data
     from skillcell.learning.crf import LinearChainCRF
 
-    data = task_data(task)
+    data = task_data(task, n_demos)
     if which == "skillcell":
         # Load the compiled kernels (numba cache) before measuring.
         LinearChainCRF(2, 2, max_iter=1).fit([np.zeros((3, 1), int)], [np.array([0, 1, 1])])
@@ -79,17 +79,27 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=["painting", "peening"], default="painting")
     parser.add_argument("--json", action="store_true", help="print JSON only")
+    parser.add_argument("--smoke", action="store_true", help="a tiny run: 3 demos")
     parser.add_argument("--child", choices=["skillcell", "crfsuite"], help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    n_demos = 3 if args.smoke else None  # smoke: does the script still work (CI), not figures
     if args.child:
-        print(json.dumps(child(args.child, args.task)))
+        print(json.dumps(child(args.child, args.task, n_demos)))
         return 0
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = {**os.environ, "PYTHONPATH": root + os.pathsep + os.environ.get("PYTHONPATH", "")}
     rows = []
     for which in ("skillcell", "crfsuite"):
         out = subprocess.run(
-            [sys.executable, os.path.abspath(__file__), "--child", which, "--task", args.task],
+            [
+                sys.executable,
+                os.path.abspath(__file__),
+                "--child",
+                which,
+                "--task",
+                args.task,
+                *(["--smoke"] if args.smoke else []),
+            ],
             capture_output=True,
             text=True,
             check=True,

@@ -40,8 +40,8 @@ from skillcell.learning.pipeline import prepare
 L2 = LinearChainCRF(2, 2).l2
 
 
-def task_data(task: str):
-    demos = synthetic.generate(task).demos
+def task_data(task: str, n_demos: int | None = None):
+    demos = synthetic.generate(task, n_demos=n_demos).demos
     return prepare(demos, LearnConfig.for_task(task).plain())
 
 
@@ -116,8 +116,8 @@ def _spread(values: list[float]) -> dict:
     return {"median": float(np.median(values)), "min": min(values), "max": max(values)}
 
 
-def run(task: str, repeat: int) -> dict:
-    data = task_data(task)
+def run(task: str, repeat: int, n_demos: int | None = None) -> dict:
+    data = task_data(task, n_demos)
     # Interleaved repeats, so both sides see the same (shared, noisy) machine.
     ours_runs, peer_runs = [], []
     for _ in range(repeat):
@@ -163,12 +163,12 @@ def run(task: str, repeat: int) -> dict:
     }
 
 
-def pipeline_stages(task: str, repeat: int) -> dict:
+def pipeline_stages(task: str, repeat: int, n_demos: int | None = None) -> dict:
     """Wall seconds per stage of ``learn_skill`` (what ``skillcell reproduce --task T
     --features pos,vel`` runs: the default, richer CRF with continuous features, and the HMM)."""
     from skillcell.learning.pipeline import learn_skill
 
-    demos = synthetic.generate(task).demos
+    demos = synthetic.generate(task, n_demos=n_demos).demos
     config = LearnConfig.for_task(task, features="pos,vel")
     runs = [learn_skill(demos, config).report.seconds for _ in range(repeat)]
     return {stage: _spread([r[stage] for r in runs]) for stage in runs[0]}
@@ -186,11 +186,15 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="instead: wall seconds per stage of the whole learn_skill pipeline (pos,vel)",
     )
+    parser.add_argument("--smoke", action="store_true", help="a tiny run: painting, 3 demos")
     args = parser.parse_args(argv)
     first_call = compile_seconds()
     tasks = ["painting", "peening"] if args.task == "all" else [args.task]
+    n_demos = None
+    if args.smoke:  # does the script still work (CI), not its figures
+        tasks, n_demos, args.repeat = ["painting"], 3, 1
     if args.pipeline:
-        stages = {task: pipeline_stages(task, max(1, args.repeat)) for task in tasks}
+        stages = {task: pipeline_stages(task, max(1, args.repeat), n_demos) for task in tasks}
         if args.json:
             print(json.dumps({"pipeline": stages, "first_call_s": first_call}, indent=2))
             return 0
@@ -199,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             for stage, s in by_stage.items():
                 print(f"  {stage:<15} {s['median']:6.2f}  {s['min']:.2f}..{s['max']:.2f}")
         return 0
-    rows = [run(task, max(1, args.repeat)) for task in tasks]
+    rows = [run(task, max(1, args.repeat), n_demos) for task in tasks]
     if args.json:
         print(json.dumps({"rows": rows, "first_call_s": first_call, "l2": L2}, indent=2))
         return 0

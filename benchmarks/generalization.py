@@ -73,8 +73,10 @@ def planned_skill_duration(trajectory: GeneralizedTrajectory, robot: object) -> 
     return float(plan.skill_duration)
 
 
-def measure(task: str, seed: int, robot: object | None) -> dict[str, object]:
-    synthetic = generate(task, seed=seed)
+def measure(
+    task: str, seed: int, robot: object | None, n_demos: int | None = None
+) -> dict[str, object]:
+    synthetic = generate(task, seed=seed, n_demos=n_demos)
     intended = synthetic.intended
     start = time.perf_counter()
     skill = learn_skill(synthetic.demos, LearnConfig.for_task(task))
@@ -125,6 +127,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--robot", default="ur5")
     parser.add_argument("--no-plan", action="store_true", help="skip the robot's time planning")
+    parser.add_argument("--smoke", action="store_true", help="a tiny run: painting, 3 demos")
     args = parser.parse_args()
     robot = None
     if not args.no_plan:
@@ -132,7 +135,10 @@ def main() -> int:
 
         robot = RobotModel.load(args.robot)
     tasks = ("painting", "peening") if args.task == "all" else (args.task,)
-    rows = [measure(task, args.seed, robot) for task in tasks]
+    n_demos = None
+    if args.smoke:  # does the script still work (CI), not its figures
+        tasks, n_demos = ("painting",), 3
+    rows = [measure(task, args.seed, robot, n_demos) for task in tasks]
     result = {
         "robot": None if args.no_plan else args.robot,
         "rows": rows,

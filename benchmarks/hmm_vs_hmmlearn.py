@@ -71,8 +71,9 @@ class PerFeatureCategoricalHMM(BaseHMM):
         ]
 
 
-def task_data(task: str):
-    return prepare(synthetic.generate(task).demos, LearnConfig.for_task(task).plain())
+def task_data(task: str, n_demos: int | None = None):
+    demos = synthetic.generate(task, n_demos=n_demos).demos
+    return prepare(demos, LearnConfig.for_task(task).plain())
 
 
 def hmmlearn_loo(data, prior: float) -> dict:
@@ -134,8 +135,8 @@ def skillcell_loo(data, prior: float, force_end: bool) -> dict:
     }
 
 
-def run(task: str) -> dict:
-    data = task_data(task)
+def run(task: str, n_demos: int | None = None) -> dict:
+    data = task_data(task, n_demos)
     prior = MultidimensionalHMM(2, 2).emission_prior
     skillcell_loo(data, prior, False)  # numba cache load / compile outside the timing
     ours = skillcell_loo(data, prior, False)
@@ -160,9 +161,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", choices=["painting", "peening", "all"], default="all")
     parser.add_argument("--json", action="store_true", help="print JSON only")
+    parser.add_argument("--smoke", action="store_true", help="a tiny run: painting, 3 demos")
     args = parser.parse_args(argv)
     tasks = ["painting", "peening"] if args.task == "all" else [args.task]
-    rows = [run(task) for task in tasks]
+    n_demos = None
+    if args.smoke:  # does the script still work (CI), not its figures
+        tasks, n_demos = ["painting"], 3
+    rows = [run(task, n_demos) for task in tasks]
     if args.json:
         print(json.dumps({"rows": rows}, indent=2))
         return 0

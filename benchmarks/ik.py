@@ -192,7 +192,10 @@ def main() -> int:
     parser.add_argument("--poses", type=int, default=10_000, help="random poses per robot")
     parser.add_argument("--peer", type=int, default=1000, help="poses for the peer comparison")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--smoke", action="store_true", help="a tiny run: 200 and 50 poses")
     args = parser.parse_args()
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.poses, args.peer = 200, 50
     report: dict = {"load_average_1min": os.getloadavg()[0], "cold": [], "peer": []}
     for name in ("ur5", "panda"):
         robot = RobotModel.load(name)

@@ -9,7 +9,7 @@ is alive. Same machinery as ``tests/reliability/test_reliability_load.py``
 (``tests/harness/load.py:run_load``).
 
 Run: .venv/bin/python benchmarks/load.py [--tools 100] [--seconds 10] [--query-threads 8]
-     [--learn-requests 4] [--json]
+     [--learn-requests 4] [--json] [--smoke]
 """
 
 from __future__ import annotations
@@ -35,7 +35,12 @@ def main() -> int:
     parser.add_argument("--query-threads", type=int, default=8)
     parser.add_argument("--learn-requests", type=int, default=4)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--smoke", action="store_true", help="a tiny run: 5 tools for 1 s, no learning"
+    )
     args = parser.parse_args()
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.tools, args.seconds, args.query_threads, args.learn_requests = 5, 1.0, 2, 0
     with tempfile.TemporaryDirectory(prefix="skillcell-load-") as tmp:
         figures = run_load(
             Path(tmp),

@@ -18,7 +18,7 @@ Peer, same run: ruckig fed the same reference state one cycle ahead *without*
 Goal: ≤ 0.5 mm max deviation at nominal speed, zero limit violations.
 
     python benchmarks/path_fidelity.py [--json] [--source learned|intended] [--robot ur5]
-        [--rate 500] [--speed 1.0]
+        [--rate 500] [--speed 1.0] [--smoke]
 """
 
 from __future__ import annotations
@@ -42,7 +42,9 @@ from skillcell.robot.otg import Phase
 from skillcell.robot.plan import MotionPlan, PlanError, plan_motion
 
 
-def learned_trajectory(source: str) -> tuple[GeneralizedTrajectory, str, float]:
+def learned_trajectory(
+    source: str, n_samples: int | None = None
+) -> tuple[GeneralizedTrajectory, str, float]:
     task = generate("painting")
     t0 = time.perf_counter()
     if source == "learned":
@@ -54,8 +56,8 @@ def learned_trajectory(source: str) -> tuple[GeneralizedTrajectory, str, float]:
             "learning.pipeline.learn_skill (14 synthetic painting demos)",
             (time.perf_counter() - t0),
         )
-    d = task.intended
-    trajectory = GeneralizedTrajectory.from_path(d.times, d.positions, d.orientations)
+    d, n = task.intended, n_samples
+    trajectory = GeneralizedTrajectory.from_path(d.times[:n], d.positions[:n], d.orientations[:n])
     return trajectory, "learning.synthetic intended painting path (noise-free)", 0.0
 
 
@@ -153,9 +155,15 @@ def main() -> int:
     parser.add_argument("--robot", default="ur5")
     parser.add_argument("--rate", type=float, default=500.0, help="control rate, Hz")
     parser.add_argument("--speed", type=float, default=1.0, help="speed scale")
+    parser.add_argument(
+        "--smoke", action="store_true", help="a tiny run: the first 300 intended samples"
+    )
     args = parser.parse_args()
+    n_samples = None
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.source, n_samples = "intended", 300
 
-    trajectory, source, learn_s = learned_trajectory(args.source)
+    trajectory, source, learn_s = learned_trajectory(args.source, n_samples)
     robot = RobotModel.load(args.robot)
     plan_motion(trajectory, robot, rate_hz=args.rate)  # warm numba's caches before timing
     t0 = time.perf_counter()

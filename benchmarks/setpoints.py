@@ -28,7 +28,7 @@ measured in the same run are fair on a noisy machine.
 With ``--repeat N`` every scenario runs N times, interleaved, and the goals are judged on the
 medians (the floor of this machine moves by 2-3x from run to run).
 
-Run: ``.venv/bin/python benchmarks/setpoints.py [--seconds 8] [--repeat 3] [--json]``
+Run: ``.venv/bin/python benchmarks/setpoints.py [--seconds 8] [--repeat 3] [--json] [--smoke]``
 """
 
 from __future__ import annotations
@@ -636,7 +636,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--repeat", type=int, default=1, help="runs of every scenario; goals use the medians"
     )
+    parser.add_argument(
+        "--smoke", action="store_true", help="a tiny run: bare and execute, 1 s at 500 Hz"
+    )
     args = parser.parse_args(argv)
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.seconds, args.rates, args.repeat, args.scenarios = 1.0, "500", 1, "bare,execute"
     if args.role == "subscriber":
         return run_subscriber(
             args.listen,

@@ -1,0 +1,72 @@
+"""Every benchmark still runs: each ``benchmarks/*.py`` with ``--smoke`` (a tiny size).
+
+The figures stay out of CI; what is checked is that the script exits 0 and prints its figures
+(the JSON parsed and its keys checked where it has ``--json``, the result lines otherwise), so a
+moved module or a renamed API cannot break a benchmark silently again (crash_loop.py and load.py
+once failed at import for weeks). Each runs in its own process from the repository root, as
+benchmarks/README.md says to run them, bounded in time.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+BENCHMARKS = sorted(p.stem for p in (ROOT / "benchmarks").glob("*.py"))
+TIMEOUT_S = 300.0
+
+# What each benchmark's figures must hold: JSON keys (with --json), or lines of text.
+EXPECTED: dict[str, dict[str, object]] = {
+    "crash_loop": {"json": ["runs", "by_moment", "integrity_ok", "failures", "wall_s"]},
+    "crf_memory": {"json": ["task", "rows"]},
+    "crf_vs_crfsuite": {"json": ["rows", "first_call_s", "l2"]},
+    "generalization": {"json": ["robot", "rows"]},
+    "hmm_vs_hmmlearn": {"json": ["rows"]},
+    "ik": {"json": ["cold", "peer", "painting", "goals_met"]},
+    "ingest": {"text": ["paced ", "unpaced service samples/s", "cpu ", "learn "]},
+    "load": {"json": ["published", "stored", "lost", "queries", "service_alive"]},
+    "path_fidelity": {"json": ["max_mm", "limit_violations", "peer_plain_ruckig"]},
+    "setpoints": {"json": ["rows", "medians", "costs", "goals"]},
+}
+
+
+def first_json_object(text: str) -> dict:
+    """The first JSON object printed (``--json`` output may be indented, or followed by text)."""
+    start = text.find("{")
+    assert start >= 0, f"no JSON object in the output:\n{text[-2000:]}"
+    value, _ = json.JSONDecoder().raw_decode(text[start:])
+    assert isinstance(value, dict), value
+    return value
+
+
+def test_every_benchmark_has_expectations() -> None:
+    assert sorted(EXPECTED) == BENCHMARKS
+
+
+@pytest.mark.parametrize("name", BENCHMARKS)
+def test_benchmark_runs_in_smoke_mode(name: str) -> None:
+    expected = EXPECTED[name]
+    command = [sys.executable, str(ROOT / "benchmarks" / f"{name}.py"), "--smoke"]
+    if "json" in expected:
+        command.append("--json")
+    began = time.monotonic()
+    out = subprocess.run(
+        command, cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT_S, check=False
+    )
+    seconds = time.monotonic() - began
+    print(f"benchmark smoke {name}: {seconds:.1f} s")
+    assert out.returncode == 0, f"exit {out.returncode}\n{out.stdout[-2000:]}\n{out.stderr[-3000:]}"
+    if "json" in expected:
+        figures = first_json_object(out.stdout)
+        missing = [key for key in expected["json"] if key not in figures]  # type: ignore[union-attr]
+        assert not missing, f"{name} --json lacks {missing}: {sorted(figures)}"
+    else:
+        lines = out.stdout.splitlines()
+        for prefix in expected["text"]:  # type: ignore[union-attr]
+            assert any(line.startswith(prefix) for line in lines), (prefix, out.stdout[-2000:])
