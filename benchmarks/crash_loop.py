@@ -1,13 +1,13 @@
 """Crash loop: SIGKILL ``skillcell serve`` at random moments, restart, check the store.
 
 The long variant of ``tests/reliability/test_reliability_crash.py`` (same machinery,
-``tests/reliability/_support.py:CrashLoop``): ``--runs`` kills cycling through the moments
+``tests/harness/crash.py:CrashLoop``): ``--runs`` kills cycling through the moments
 recording, learning, writing a skill, executing, each at a random delay. After every kill:
 ``PRAGMA integrity_check``, every completed demo and every reported skill identical after the
 restart, the interrupted recording marked incomplete, every served skill whole, no child of the
 killed service alive after 5 s, and (executing) the simulated driver held on the stale stream.
 
-Run: /work/venv/bin/python benchmarks/crash_loop.py --runs 20 [--seed 0] [--json]
+Run: .venv/bin/python benchmarks/crash_loop.py --runs 20 [--seed 0] [--json] [--smoke]
 Prints the figures (runs survived per moment, demos, skills, stale holds, child exit time).
 """
 
@@ -20,10 +20,16 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "reliability"))
+from skillcell.proto.keys import Keys
+from skillcell.service.client import ServiceClient
 
-from _support import CRASH_MOMENTS, CrashLoop, Keys, ServiceClient, open_client_session  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+# The crash loop and the load run are the reliability tests' machinery (tests/harness/, which
+# also uses tests/watchers.py): pytest finds tests/ through its pythonpath; a script adds it itself.
+sys.path.insert(0, str(ROOT / "tests"))
+
+from harness.crash import CRASH_MOMENTS, CrashLoop  # noqa: E402
+from harness.processes import open_client_session  # noqa: E402
 
 
 def main() -> int:
@@ -31,7 +37,10 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=20, help="kills (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random kill moments")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--smoke", action="store_true", help="a tiny run: one kill")
     args = parser.parse_args()
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.runs = 1
     began = time.monotonic()
     failures: list[str] = []
     with tempfile.TemporaryDirectory(prefix="skillcell-crash-") as tmp:

@@ -14,8 +14,8 @@ prints:
 4. learn-request latency: record a few painting demos, ask for learning, compare the client's
    wall time with the pipeline's own total (the difference is worker start, loading, storing).
 
-Run: /work/venv/bin/python benchmarks/ingest.py [--tools 200] [--seconds 5] [--repeat 3]
-     [--learn-demos 5]   (--learn-demos 0 skips part 4)
+Run: .venv/bin/python benchmarks/ingest.py [--tools 200] [--seconds 5] [--repeat 3]
+     [--learn-demos 5] [--smoke]   (--learn-demos 0 skips part 4)
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import socket
 import statistics
@@ -131,7 +132,12 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=5.0)
     parser.add_argument("--repeat", type=int, default=3, help="unpaced rounds")
     parser.add_argument("--learn-demos", type=int, default=5)
+    parser.add_argument(
+        "--smoke", action="store_true", help="a tiny run: 5 tools, 1 s, 1 round, 3 demos"
+    )
     args = parser.parse_args()
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.tools, args.seconds, args.repeat, args.learn_demos = 5, 1.0, 1, 3
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     keys = Keys()
@@ -286,6 +292,7 @@ def main() -> int:
             except subprocess.TimeoutExpired:
                 os.kill(service.pid, signal.SIGKILL)
         log.close()
+        shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 

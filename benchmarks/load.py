@@ -6,10 +6,10 @@ skill list, a skill with its trajectory) and sends ``--learn-requests`` learn re
 start (one learns, the rest must be refused BUSY). Prints samples/s recorded and samples lost,
 queries answered and failed with p50/p99/max latency, the learn outcomes, and whether the service
 is alive. Same machinery as ``tests/reliability/test_reliability_load.py``
-(``tests/reliability/_support.py:run_load``).
+(``tests/harness/load.py:run_load``).
 
-Run: /work/venv/bin/python benchmarks/load.py [--tools 100] [--seconds 10] [--query-threads 8]
-     [--learn-requests 4] [--json]
+Run: .venv/bin/python benchmarks/load.py [--tools 100] [--seconds 10] [--query-threads 8]
+     [--learn-requests 4] [--json] [--smoke]
 """
 
 from __future__ import annotations
@@ -21,9 +21,11 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "reliability"))
+# The crash loop and the load run are the reliability tests' machinery (tests/harness/, which
+# also uses tests/watchers.py): pytest finds tests/ through its pythonpath; a script adds it itself.
+sys.path.insert(0, str(ROOT / "tests"))
 
-from _support import run_load  # noqa: E402
+from harness.load import run_load  # noqa: E402
 
 
 def main() -> int:
@@ -33,11 +35,19 @@ def main() -> int:
     parser.add_argument("--query-threads", type=int, default=8)
     parser.add_argument("--learn-requests", type=int, default=4)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--smoke", action="store_true", help="a tiny run: 5 tools for 1 s, no learning"
+    )
     args = parser.parse_args()
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.tools, args.seconds, args.query_threads, args.learn_requests = 5, 1.0, 2, 0
     with tempfile.TemporaryDirectory(prefix="skillcell-load-") as tmp:
         figures = run_load(
-            Path(tmp), tools=args.tools, seconds=args.seconds,
-            query_threads=args.query_threads, learn_requests=args.learn_requests,
+            Path(tmp),
+            tools=args.tools,
+            seconds=args.seconds,
+            query_threads=args.query_threads,
+            learn_requests=args.learn_requests,
         )
     if args.json:
         print(json.dumps(figures))

@@ -18,7 +18,7 @@ Peer, same run: ruckig fed the same reference state one cycle ahead *without*
 Goal: ≤ 0.5 mm max deviation at nominal speed, zero limit violations.
 
     python benchmarks/path_fidelity.py [--json] [--source learned|intended] [--robot ur5]
-        [--rate 500] [--speed 1.0]
+        [--rate 500] [--speed 1.0] [--smoke]
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import sys
 import time
 
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError
 from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
@@ -42,7 +42,9 @@ from skillcell.robot.otg import Phase
 from skillcell.robot.plan import MotionPlan, PlanError, plan_motion
 
 
-def learned_trajectory(source: str) -> tuple[GeneralizedTrajectory, str, float]:
+def learned_trajectory(
+    source: str, n_samples: int | None = None
+) -> tuple[GeneralizedTrajectory, str, float]:
     task = generate("painting")
     t0 = time.perf_counter()
     if source == "learned":
@@ -54,8 +56,8 @@ def learned_trajectory(source: str) -> tuple[GeneralizedTrajectory, str, float]:
             "learning.pipeline.learn_skill (14 synthetic painting demos)",
             (time.perf_counter() - t0),
         )
-    d = task.intended
-    trajectory = GeneralizedTrajectory.from_path(d.times, d.positions, d.orientations)
+    d, n = task.intended, n_samples
+    trajectory = GeneralizedTrajectory.from_path(d.times[:n], d.positions[:n], d.orientations[:n])
     return trajectory, "learning.synthetic intended painting path (noise-free)", 0.0
 
 
@@ -126,12 +128,24 @@ def peer_plain_ruckig(plan: MotionPlan, trajectory: GeneralizedTrajectory) -> di
         inp.target_position = ref.q[k].tolist()
         inp.target_velocity = ref.qd[k].tolist()
         inp.target_acceleration = ref.qdd[k].tolist()
-        if otg.update(inp, out) not in (Result.Working, Result.Finished):
-            return {"error": "ruckig failed"}
+        try:
+            result = otg.update(inp, out)
+        except RuckigError as error:
+            # Without minimum_duration, ruckig 0.19 rejects some near-zero steps (a target
+            # within ~1e-11 rad of the current state: "error in step 2 ... for t sync"); the
+            # product's stream, which sets it, takes the same input (tests/robot/test_robot_otg).
+            return _peer_failure(k, ref.q.shape[0] - 1, str(error).strip().splitlines()[0])
+        if result not in (Result.Working, Result.Finished):
+            return _peer_failure(k, ref.q.shape[0] - 1, f"ruckig returned {result.name}")
         qs.append(out.new_position)
         out.pass_to_input(inp)
     q = np.array(qs)
     return deviation_mm(plan, trajectory, q, np.arange(1, ref.q.shape[0]) * dt)
+
+
+def _peer_failure(cycle: int, cycles: int, reason: str) -> dict:
+    """The peer's failure as a value: where it stopped and why (it stops the motion there)."""
+    return {"error": reason, "failed_at_cycle": cycle, "cycles": cycles}
 
 
 def main() -> int:
@@ -141,9 +155,15 @@ def main() -> int:
     parser.add_argument("--robot", default="ur5")
     parser.add_argument("--rate", type=float, default=500.0, help="control rate, Hz")
     parser.add_argument("--speed", type=float, default=1.0, help="speed scale")
+    parser.add_argument(
+        "--smoke", action="store_true", help="a tiny run: the first 300 intended samples"
+    )
     args = parser.parse_args()
+    n_samples = None
+    if args.smoke:  # does the script still work (CI), not its figures
+        args.source, n_samples = "intended", 300
 
-    trajectory, source, learn_s = learned_trajectory(args.source)
+    trajectory, source, learn_s = learned_trajectory(args.source, n_samples)
     robot = RobotModel.load(args.robot)
     plan_motion(trajectory, robot, rate_hz=args.rate)  # warm numba's caches before timing
     t0 = time.perf_counter()

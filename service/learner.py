@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.context import ServiceError, bad_request
+from skillcell.service.lifetime import die_with_parent, exit_with_parent
 from skillcell.service.messages import report_message
 from skillcell.service.scheduling import lower_priority, start_lowered
 
@@ -42,23 +43,6 @@ def progress_details(progress: object) -> dict[str, str]:
     return {"message": str(progress)}
 
 
-def exit_with_parent(parent_pid: int, interval_s: float = 0.2) -> threading.Thread:
-    """Exit this process as soon as ``parent_pid`` is no longer its parent.
-
-    A SIGKILLed service cannot kill its workers; without this an orphaned worker would learn
-    on for minutes (and a crash loop would pile them up on the CPUs).
-    """
-
-    def watch() -> None:
-        while os.getppid() == parent_pid:
-            time.sleep(interval_s)
-        os._exit(3)
-
-    thread = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
-    thread.start()
-    return thread
-
-
 def learn_worker(
     db_path: str,
     demo_ids: list[int],
@@ -69,6 +53,8 @@ def learn_worker(
     scheduler: str = "idle",
 ) -> None:
     """Worker process body: load demos, learn, send ("progress", dict) … ("result", Skill)."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     try:
         # First: every thread started from here on (the parent watch, numba's) inherits it.
         priority = lower_priority(niceness, scheduler)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import multiprocessing
+import multiprocessing.connection
 import os
 import re
 import sys
@@ -317,6 +318,7 @@ def start_lowered(
     needs privileges).
     """
     failure: list[BaseException] = []
+    started = threading.Event()
 
     def start() -> None:
         try:
@@ -326,9 +328,15 @@ def start_lowered(
             process.start()
         except BaseException as error:  # re-raised in the caller's thread
             failure.append(error)
+            return
+        finally:
+            started.set()
+        # This thread forked the worker, whose PR_SET_PDEATHSIG (lifetime.die_with_parent)
+        # fires when this thread ends: it stays until the worker has ended.
+        multiprocessing.connection.wait([process.sentinel])
 
-    starter = threading.Thread(target=start, name="skillcell-learn-start")
+    starter = threading.Thread(target=start, name="skillcell-learn-start", daemon=True)
     starter.start()
-    starter.join()
+    started.wait()
     if failure:
         raise failure[0]
