@@ -27,6 +27,7 @@ EXPECTED: dict[str, dict[str, object]] = {
     "crf_memory": {"json": ["task", "rows"]},
     "crf_vs_crfsuite": {"json": ["rows", "first_call_s", "l2"]},
     "generalization": {"json": ["robot", "rows"]},
+    "generalization_corpus": {"json": ["config", "summary", "sets"]},
     "hmm_vs_hmmlearn": {"json": ["rows"]},
     "ik": {"json": ["cold", "peer", "painting", "goals_met"]},
     "ingest": {"text": ["paced ", "unpaced service samples/s", "cpu ", "learn "]},
