@@ -1,0 +1,445 @@
+"""Robot-world / hand-eye calibration: solve ``A_i X = Y B_i`` for both unknowns.
+
+A marker the tracker follows is mounted on the flange. At pose i the robot's forward kinematics
+give ``A_i = base_T_flange`` and the tracker measures ``B_i = tracker_T_marker``; both unknowns are
+rigid and constant:
+
+* ``X = flange_T_marker`` — where the marker sits on the flange;
+* ``Y = base_T_tracker`` — where the tracker sits in the robot base frame;
+
+so that ``base_T_marker = A_i X = Y B_i`` for every pose.
+
+Method:
+
+1. **Closed-form start** (Li, Wang and Wu 2010, "Simultaneous robot-world and hand-eye
+   calibration using dual-quaternions and Kronecker product"): ``R_Ai R_X = R_Y R_Bi`` is linear
+   in ``vec(R_X), vec(R_Y)``: ``[I ⊗ R_Ai, -(R_Biᵀ ⊗ I)] [vec R_X; vec R_Y] = 0``. The right
+   singular vector of the stacked (9N × 18) matrix with the smallest singular value, scaled to a
+   positive determinant and projected onto SO(3), gives both rotations; the translations then
+   solve ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai`` by linear least squares (3N × 6).
+2. **Refinement on SE(3)**: ``X = X0 exp6(ξ_X)``, ``Y = Y0 exp6(ξ_Y)``, with
+   ``scipy.optimize.least_squares`` on the residuals ``log6((Y B_i)⁻¹ A_i X)`` (Pinocchio's
+   ``log6``), the translation part divided by ``translation_scale`` and the rotation part by
+   ``rotation_scale`` so that millimetres and milliradians weigh as the tracker's noise does;
+   an optional robust loss (``soft_l1``, ``huber``, ...) limits the pull of one bad pose.
+3. **Checks**: the residual of every pose (mm, deg) and the worst one; a leave-one-pose-out
+   check (solve without pose i, predict ``B_i = Y⁻¹ A_i X``, compare with the measurement); the
+   pose set must rotate about at least two distinct axes by a usable angle.
+
+Errors are values, as in :mod:`robot.plan`: :func:`solve_handeye` returns a
+:class:`HandEyeResult` or a :class:`HandEyeError` with the reason (too few poses, too little
+rotation, all rotations about one axis, residuals above the threshold, bad input).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+
+MIN_POSES = 3
+
+
+@dataclass(frozen=True)
+class HandEyeOptions:
+    """Solver settings and the acceptance thresholds.
+
+    Attributes
+    ----------
+    min_poses : int
+        Fewer poses are refused (3 is the mathematical minimum; a procedure should use ≥ 12).
+    min_rotation_deg : float
+        The largest rotation between two poses must exceed this (deg).
+    min_axis_spread : float
+        Second singular value (0..1/√2) of the unit rotation axes of the relative rotations
+        (those above ``min_rotation_deg / 2``), normalized by √k: about 0 when every relative
+        rotation is about one axis. Below this the set is degenerate.
+    max_position_residual_mm : float
+        A pose whose residual exceeds this (mm) makes the solution refused.
+    max_rotation_residual_deg : float
+        Likewise for the rotation residual (deg).
+    translation_scale : float
+        Residual translation divided by this (m) in the refinement (≈ the tracker's noise).
+    rotation_scale : float
+        Residual rotation divided by this (rad).
+    loss : str
+        ``scipy.optimize.least_squares`` loss: ``"linear"`` (least squares), ``"soft_l1"``,
+        ``"huber"``, ``"cauchy"``.
+    leave_one_out : bool
+        Compute the leave-one-pose-out prediction check.
+    """
+
+    min_poses: int = MIN_POSES
+    min_rotation_deg: float = 10.0
+    min_axis_spread: float = 0.15
+    max_position_residual_mm: float = 1.0
+    max_rotation_residual_deg: float = 0.5
+    translation_scale: float = 1e-4
+    rotation_scale: float = 1e-3
+    loss: str = "linear"
+    leave_one_out: bool = True
+
+
+@dataclass(frozen=True)
+class HandEyeError:
+    """Why a pose set gives no calibration (a value, not an exception).
+
+    Attributes
+    ----------
+    kind : str
+        ``"invalid_input"``, ``"too_few_poses"``, ``"too_little_rotation"``, ``"degenerate"``,
+        ``"residual"`` (above the threshold) or ``"solver"``.
+    reason : str
+        A sentence for people.
+    pose : int or None
+        The offending pose (worst residual), where there is one.
+    result : HandEyeResult or None
+        For ``"residual"``: the solution that was refused, with its figures.
+    """
+
+    kind: str
+    reason: str
+    pose: int | None = None
+    result: HandEyeResult | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class HandEyeResult:
+    """A solved calibration and its figures.
+
+    Attributes
+    ----------
+    base_T_tracker : pinocchio.SE3
+        ``Y``: the tracker frame in the robot base frame.
+    flange_T_marker : pinocchio.SE3
+        ``X``: the marker frame on the flange.
+    position_residuals_mm : array, shape (n_poses,)
+        ``|t(A_i X) - t(Y B_i)|`` per pose (mm).
+    rotation_residuals_deg : array, shape (n_poses,)
+        Angle of ``R(A_i X)ᵀ R(Y B_i)`` per pose (deg).
+    loo_position_mm, loo_rotation_deg : array, shape (n_poses,) or empty
+        Leave-one-pose-out prediction error of each pose (solved without it).
+    initial_base_T_tracker, initial_flange_T_marker : pinocchio.SE3
+        The closed-form start.
+    axis_spread : float
+        The conditioning figure of the pose set (see :attr:`HandEyeOptions.min_axis_spread`).
+    max_rotation_deg : float
+        The largest rotation between two poses (deg).
+    iterations : int
+        Residual evaluations of the refinement.
+    """
+
+    base_T_tracker: pin.SE3
+    flange_T_marker: pin.SE3
+    position_residuals_mm: np.ndarray
+    rotation_residuals_deg: np.ndarray
+    loo_position_mm: np.ndarray
+    loo_rotation_deg: np.ndarray
+    initial_base_T_tracker: pin.SE3
+    initial_flange_T_marker: pin.SE3
+    axis_spread: float
+    max_rotation_deg: float
+    iterations: int
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def n_poses(self) -> int:
+        return int(self.position_residuals_mm.shape[0])
+
+    @property
+    def worst_pose(self) -> int:
+        """The pose with the largest residual: position and rotation each in units of a typical
+        optical tracker's noise (0.1 mm, 0.05°), the larger of the two."""
+        scaled = np.maximum(self.position_residuals_mm / 0.1, self.rotation_residuals_deg / 0.05)
+        return int(np.argmax(scaled))
+
+    def summary(self) -> dict[str, object]:
+        """Plain figures for replies and reports."""
+        loo = self.loo_position_mm.size > 0
+        return {
+            "poses": self.n_poses,
+            "rms_position_mm": round(float(np.sqrt(np.mean(self.position_residuals_mm**2))), 4),
+            "max_position_mm": round(float(self.position_residuals_mm.max()), 4),
+            "max_rotation_deg": round(float(self.rotation_residuals_deg.max()), 4),
+            "worst_pose": self.worst_pose,
+            "loo_max_position_mm": round(float(self.loo_position_mm.max()), 4) if loo else None,
+            "loo_max_rotation_deg": round(float(self.loo_rotation_deg.max()), 4) if loo else None,
+            "axis_spread": round(self.axis_spread, 4),
+            "pose_set_rotation_deg": round(self.max_rotation_deg, 2),
+        }
+
+
+# ------------------------------------------------------------------------------------ input
+
+
+def _as_se3_list(poses: Sequence[pin.SE3] | np.ndarray, name: str) -> list[pin.SE3] | str:
+    """SE3 objects or (n, 4, 4) homogeneous matrices → list of SE3, or the reason why not."""
+    out = []
+    for i, pose in enumerate(poses):
+        matrix = pose.homogeneous if isinstance(pose, pin.SE3) else np.asarray(pose, dtype=float)
+        if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
+            return f"{name}[{i}] is not a finite 4×4 transform"
+        rotation = matrix[:3, :3]
+        if np.abs(rotation.T @ rotation - np.eye(3)).max() > 1e-6 or np.linalg.det(rotation) < 0:
+            return f"{name}[{i}] has no rotation matrix (not orthonormal)"
+        out.append(pin.SE3(rotation.copy(), matrix[:3, 3].copy()))
+    return out
+
+
+def _rotation_angle(rotation: np.ndarray) -> float:
+    return float(np.linalg.norm(pin.log3(rotation)))
+
+
+def pose_set_conditioning(base_T_flange: Sequence[pin.SE3]) -> tuple[float, float]:
+    """How well a set of flange poses determines the calibration.
+
+    Parameters
+    ----------
+    base_T_flange : sequence of pinocchio.SE3, length n
+
+    Returns
+    -------
+    axis_spread : float
+        Second singular value of the unit axes of the relative rotations
+        ``R_iᵀ R_j`` (i < j, angle above 5°), divided by √k: 0 when all rotations share one axis,
+        up to 1/√3 for axes spread evenly in 3-D.
+    max_rotation_deg : float
+        The largest relative rotation (deg).
+    """
+    axes = []
+    largest = 0.0
+    for i in range(len(base_T_flange)):
+        for j in range(i + 1, len(base_T_flange)):
+            relative = base_T_flange[i].rotation.T @ base_T_flange[j].rotation
+            vector = pin.log3(relative)
+            angle = float(np.linalg.norm(vector))
+            largest = max(largest, angle)
+            if angle > math.radians(5.0):
+                axes.append(vector / angle)
+    if len(axes) < 2:
+        return 0.0, math.degrees(largest)
+    values = np.linalg.svd(np.array(axes) / math.sqrt(len(axes)), compute_uv=False)
+    return float(values[1]), math.degrees(largest)
+
+
+# ------------------------------------------------------------------------------------ solving
+
+
+def _project_rotation(matrix: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(matrix)
+    rotation = u @ vt
+    if np.linalg.det(rotation) < 0:
+        rotation = u @ np.diag([1.0, 1.0, -1.0]) @ vt
+    return rotation
+
+
+def closed_form(
+    base_T_flange: Sequence[pin.SE3], tracker_T_marker: Sequence[pin.SE3]
+) -> tuple[pin.SE3, pin.SE3]:
+    """Li et al. (2010) Kronecker-product rotations, then least-squares translations.
+
+    Parameters
+    ----------
+    base_T_flange, tracker_T_marker : sequence of pinocchio.SE3, length n ≥ 3
+        ``A_i`` and ``B_i``.
+
+    Returns
+    -------
+    flange_T_marker, base_T_tracker : pinocchio.SE3
+        ``X`` and ``Y``.
+    """
+    n = len(base_T_flange)
+    eye = np.eye(3)
+    rows = np.zeros((9 * n, 18))
+    for i, (a, b) in enumerate(zip(base_T_flange, tracker_T_marker, strict=True)):
+        # vec() stacks columns: vec(R_A R_X) = (I ⊗ R_A) vec(R_X),
+        # vec(R_Y R_B) = (R_Bᵀ ⊗ I) vec(R_Y)
+        rows[9 * i : 9 * i + 9, :9] = np.kron(eye, a.rotation)
+        rows[9 * i : 9 * i + 9, 9:] = -np.kron(b.rotation.T, eye)
+    _, _, vt = np.linalg.svd(rows)
+    vector = vt[-1]
+    rx = vector[:9].reshape(3, 3, order="F")
+    ry = vector[9:].reshape(3, 3, order="F")
+    scale = np.cbrt(np.linalg.det(rx))
+    if abs(scale) < 1e-12:
+        scale = np.cbrt(np.linalg.det(ry)) or 1.0
+    rx, ry = _project_rotation(rx / scale), _project_rotation(ry / scale)
+    lhs = np.zeros((3 * n, 6))
+    rhs = np.zeros(3 * n)
+    for i, (a, b) in enumerate(zip(base_T_flange, tracker_T_marker, strict=True)):
+        lhs[3 * i : 3 * i + 3, :3] = a.rotation
+        lhs[3 * i : 3 * i + 3, 3:] = -eye
+        rhs[3 * i : 3 * i + 3] = ry @ b.translation - a.translation
+    solution, *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+    return pin.SE3(rx, solution[:3]), pin.SE3(ry, solution[3:])
+
+
+def _residuals(
+    a_list: Sequence[pin.SE3], b_list: Sequence[pin.SE3], x: pin.SE3, y: pin.SE3
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pose (position m, rotation rad) distance of ``A_i X`` from ``Y B_i``."""
+    positions, rotations = [], []
+    for a, b in zip(a_list, b_list, strict=True):
+        via_robot, via_tracker = a * x, y * b
+        positions.append(np.linalg.norm(via_robot.translation - via_tracker.translation))
+        rotations.append(_rotation_angle(via_robot.rotation.T @ via_tracker.rotation))
+    return np.array(positions), np.array(rotations)
+
+
+def refine(
+    base_T_flange: Sequence[pin.SE3],
+    tracker_T_marker: Sequence[pin.SE3],
+    flange_T_marker: pin.SE3,
+    base_T_tracker: pin.SE3,
+    options: HandEyeOptions | None = None,
+) -> tuple[pin.SE3, pin.SE3, int]:
+    """Nonlinear least squares on SE(3) from a start (see the module docstring).
+
+    Returns
+    -------
+    flange_T_marker, base_T_tracker : pinocchio.SE3
+    evaluations : int
+    """
+    options = options or HandEyeOptions()
+    weights = np.array([1.0 / options.translation_scale] * 3 + [1.0 / options.rotation_scale] * 3)
+    x0, y0 = flange_T_marker, base_T_tracker
+
+    def residual(params: np.ndarray) -> np.ndarray:
+        x = x0 * pin.exp6(params[:6])
+        y = y0 * pin.exp6(params[6:])
+        out = np.empty(6 * len(base_T_flange))
+        for i, (a, b) in enumerate(zip(base_T_flange, tracker_T_marker, strict=True)):
+            out[6 * i : 6 * i + 6] = pin.log6((y * b).actInv(a * x)).vector * weights
+        return out
+
+    fit = least_squares(residual, np.zeros(12), loss=options.loss, x_scale="jac", method="trf")
+    return x0 * pin.exp6(fit.x[:6]), y0 * pin.exp6(fit.x[6:]), int(fit.nfev)
+
+
+def _solve_core(
+    a_list: Sequence[pin.SE3], b_list: Sequence[pin.SE3], options: HandEyeOptions
+) -> tuple[pin.SE3, pin.SE3, pin.SE3, pin.SE3, int]:
+    x0, y0 = closed_form(a_list, b_list)
+    x, y, evaluations = refine(a_list, b_list, x0, y0, options)
+    return x, y, x0, y0, evaluations
+
+
+def solve_handeye(
+    base_T_flange: Sequence[pin.SE3] | np.ndarray,
+    tracker_T_marker: Sequence[pin.SE3] | np.ndarray,
+    options: HandEyeOptions | None = None,
+) -> HandEyeResult | HandEyeError:
+    """Solve ``A_i X = Y B_i`` for ``X = flange_T_marker`` and ``Y = base_T_tracker``.
+
+    Parameters
+    ----------
+    base_T_flange : sequence of pinocchio.SE3 or array, shape (n, 4, 4)
+        ``A_i``, the flange pose in the base frame from forward kinematics.
+    tracker_T_marker : sequence of pinocchio.SE3 or array, shape (n, 4, 4)
+        ``B_i``, the marker pose measured by the tracker, in the tracker frame.
+    options : HandEyeOptions, optional
+
+    Returns
+    -------
+    HandEyeResult or HandEyeError
+        The calibration with residuals per pose and the leave-one-out check, or why not
+        (a degenerate or too small pose set, residuals above the thresholds, bad input).
+    """
+    options = options or HandEyeOptions()
+    a_list = _as_se3_list(base_T_flange, "base_T_flange")
+    if isinstance(a_list, str):
+        return HandEyeError("invalid_input", a_list)
+    b_list = _as_se3_list(tracker_T_marker, "tracker_T_marker")
+    if isinstance(b_list, str):
+        return HandEyeError("invalid_input", b_list)
+    if len(a_list) != len(b_list):
+        return HandEyeError(
+            "invalid_input", f"{len(a_list)} robot poses but {len(b_list)} tracker measurements"
+        )
+    needed = max(MIN_POSES, options.min_poses)
+    if len(a_list) < needed:
+        return HandEyeError("too_few_poses", f"{len(a_list)} poses, at least {needed} needed")
+    spread, largest = pose_set_conditioning(a_list)
+    if largest < options.min_rotation_deg:
+        return HandEyeError(
+            "too_little_rotation",
+            f"the poses rotate by at most {largest:.2f}° between each other, at least "
+            f"{options.min_rotation_deg:g}° needed",
+        )
+    if spread < options.min_axis_spread:
+        return HandEyeError(
+            "degenerate",
+            f"all relative rotations are about (nearly) one axis (axis spread {spread:.3f} < "
+            f"{options.min_axis_spread:g}): the calibration is not determined; rotate the "
+            "flange about at least two different axes",
+        )
+    try:
+        x, y, x0, y0, evaluations = _solve_core(a_list, b_list, options)
+    except (np.linalg.LinAlgError, ValueError) as error:
+        return HandEyeError("solver", f"the solver failed: {error}")
+    positions, rotations = _residuals(a_list, b_list, x, y)
+    loo_p, loo_r = np.zeros(0), np.zeros(0)
+    warnings = []
+    if options.leave_one_out:
+        if len(a_list) - 1 >= MIN_POSES:
+            loo_p, loo_r = _leave_one_out(a_list, b_list, options)
+        else:
+            warnings.append("too few poses for the leave-one-pose-out check")
+    result = HandEyeResult(
+        base_T_tracker=y,
+        flange_T_marker=x,
+        position_residuals_mm=positions * 1e3,
+        rotation_residuals_deg=np.degrees(rotations),
+        loo_position_mm=loo_p * 1e3,
+        loo_rotation_deg=np.degrees(loo_r),
+        initial_base_T_tracker=y0,
+        initial_flange_T_marker=x0,
+        axis_spread=spread,
+        max_rotation_deg=largest,
+        iterations=evaluations,
+        warnings=tuple(warnings),
+    )
+    worst = result.worst_pose
+    p_mm, r_deg = result.position_residuals_mm[worst], result.rotation_residuals_deg[worst]
+    if (
+        result.position_residuals_mm.max() > options.max_position_residual_mm
+        or result.rotation_residuals_deg.max() > options.max_rotation_residual_deg
+    ):
+        return HandEyeError(
+            "residual",
+            f"residuals above the threshold ({options.max_position_residual_mm:g} mm, "
+            f"{options.max_rotation_residual_deg:g}°): worst pose {worst} at {p_mm:.3f} mm, "
+            f"{r_deg:.3f}° (largest {result.position_residuals_mm.max():.3f} mm, "
+            f"{result.rotation_residuals_deg.max():.3f}°); a marker slipped, a pose was measured "
+            "while moving, or the robot model is off",
+            pose=worst,
+            result=result,
+        )
+    return result
+
+
+def _leave_one_out(
+    a_list: Sequence[pin.SE3], b_list: Sequence[pin.SE3], options: HandEyeOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose: solve without it, predict its measurement ``Y⁻¹ A_i X``, the error (m, rad)."""
+    positions, rotations = [], []
+    for i in range(len(a_list)):
+        a_rest = [a for j, a in enumerate(a_list) if j != i]
+        b_rest = [b for j, b in enumerate(b_list) if j != i]
+        x, y, *_ = _solve_core(a_rest, b_rest, options)
+        predicted = y.actInv(a_list[i] * x)
+        positions.append(np.linalg.norm(predicted.translation - b_list[i].translation))
+        rotations.append(_rotation_angle(predicted.rotation.T @ b_list[i].rotation))
+    return np.array(positions), np.array(rotations)
+
+
+def se3_distance(a: pin.SE3, b: pin.SE3) -> tuple[float, float]:
+    """(translation distance m, rotation angle rad) between two poses."""
+    return (
+        float(np.linalg.norm(a.translation - b.translation)),
+        _rotation_angle(a.rotation.T @ b.rotation),
+    )
