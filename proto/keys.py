@@ -169,6 +169,11 @@ class Keys:
         return f"{self.prefix}/robot/resume"
 
     @property
+    def robot_move(self) -> str:
+        """Queryable (executor): MoveRequest -> ExecuteReply, a point-to-point joint move."""
+        return f"{self.prefix}/robot/move"
+
+    @property
     def robot_setpoint(self) -> str:
         """Published stream (executor): JointSetpoint."""
         return f"{self.prefix}/robot/setpoint"
@@ -177,6 +182,17 @@ class Keys:
     def robot_state(self) -> str:
         """Subscribed stream (executor, from the robot driver): JointState."""
         return f"{self.prefix}/robot/state"
+
+    # --- cell calibration ---------------------------------------------------------------
+    @property
+    def calibration(self) -> str:
+        """Queryable (calibration): Calibration, the newest stored one (``?version=N``)."""
+        return f"{self.prefix}/calibration"
+
+    @property
+    def calibration_solve(self) -> str:
+        """Queryable (calibration): CalibrationRequest -> CalibrationReply (solve, store)."""
+        return f"{self.prefix}/calibration/solve"
 
     # --- service ------------------------------------------------------------------------
     @property

@@ -324,20 +324,22 @@ class ExecuteRequest(_message.Message):
     def __init__(self, skill: _Optional[str] = ..., version: _Optional[int] = ..., speed_scale: _Optional[float] = ..., robot: _Optional[str] = ...) -> None: ...
 
 class ExecuteReply(_message.Message):
-    __slots__ = ("accepted", "planned_duration", "reason", "failing_waypoint", "failing_pose", "version")
+    __slots__ = ("accepted", "planned_duration", "reason", "failing_waypoint", "failing_pose", "version", "calibration_version")
     ACCEPTED_FIELD_NUMBER: _ClassVar[int]
     PLANNED_DURATION_FIELD_NUMBER: _ClassVar[int]
     REASON_FIELD_NUMBER: _ClassVar[int]
     FAILING_WAYPOINT_FIELD_NUMBER: _ClassVar[int]
     FAILING_POSE_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
+    CALIBRATION_VERSION_FIELD_NUMBER: _ClassVar[int]
     accepted: bool
     planned_duration: float
     reason: str
     failing_waypoint: int
     failing_pose: Pose
     version: int
-    def __init__(self, accepted: _Optional[bool] = ..., planned_duration: _Optional[float] = ..., reason: _Optional[str] = ..., failing_waypoint: _Optional[int] = ..., failing_pose: _Optional[_Union[Pose, _Mapping]] = ..., version: _Optional[int] = ...) -> None: ...
+    calibration_version: int
+    def __init__(self, accepted: _Optional[bool] = ..., planned_duration: _Optional[float] = ..., reason: _Optional[str] = ..., failing_waypoint: _Optional[int] = ..., failing_pose: _Optional[_Union[Pose, _Mapping]] = ..., version: _Optional[int] = ..., calibration_version: _Optional[int] = ...) -> None: ...
 
 class StopRequest(_message.Message):
     __slots__ = ("reason", "robot")
@@ -386,6 +388,104 @@ class JointState(_message.Message):
     qd: _containers.RepeatedScalarFieldContainer[float]
     sequence: int
     def __init__(self, time: _Optional[float] = ..., joint_names: _Optional[_Iterable[str]] = ..., q: _Optional[_Iterable[float]] = ..., qd: _Optional[_Iterable[float]] = ..., sequence: _Optional[int] = ...) -> None: ...
+
+class MoveRequest(_message.Message):
+    __slots__ = ("q", "speed_fraction", "robot")
+    Q_FIELD_NUMBER: _ClassVar[int]
+    SPEED_FRACTION_FIELD_NUMBER: _ClassVar[int]
+    ROBOT_FIELD_NUMBER: _ClassVar[int]
+    q: _containers.RepeatedScalarFieldContainer[float]
+    speed_fraction: float
+    robot: str
+    def __init__(self, q: _Optional[_Iterable[float]] = ..., speed_fraction: _Optional[float] = ..., robot: _Optional[str] = ...) -> None: ...
+
+class CalibrationPose(_message.Message):
+    __slots__ = ("q", "tracker_T_marker", "n_samples", "spread_mm")
+    Q_FIELD_NUMBER: _ClassVar[int]
+    TRACKER_T_MARKER_FIELD_NUMBER: _ClassVar[int]
+    N_SAMPLES_FIELD_NUMBER: _ClassVar[int]
+    SPREAD_MM_FIELD_NUMBER: _ClassVar[int]
+    q: _containers.RepeatedScalarFieldContainer[float]
+    tracker_T_marker: Pose
+    n_samples: int
+    spread_mm: float
+    def __init__(self, q: _Optional[_Iterable[float]] = ..., tracker_T_marker: _Optional[_Union[Pose, _Mapping]] = ..., n_samples: _Optional[int] = ..., spread_mm: _Optional[float] = ...) -> None: ...
+
+class CalibrationRequest(_message.Message):
+    __slots__ = ("poses", "robot", "marker", "dry_run", "max_position_residual_mm", "max_rotation_residual_deg")
+    POSES_FIELD_NUMBER: _ClassVar[int]
+    ROBOT_FIELD_NUMBER: _ClassVar[int]
+    MARKER_FIELD_NUMBER: _ClassVar[int]
+    DRY_RUN_FIELD_NUMBER: _ClassVar[int]
+    MAX_POSITION_RESIDUAL_MM_FIELD_NUMBER: _ClassVar[int]
+    MAX_ROTATION_RESIDUAL_DEG_FIELD_NUMBER: _ClassVar[int]
+    poses: _containers.RepeatedCompositeFieldContainer[CalibrationPose]
+    robot: str
+    marker: str
+    dry_run: bool
+    max_position_residual_mm: float
+    max_rotation_residual_deg: float
+    def __init__(self, poses: _Optional[_Iterable[_Union[CalibrationPose, _Mapping]]] = ..., robot: _Optional[str] = ..., marker: _Optional[str] = ..., dry_run: _Optional[bool] = ..., max_position_residual_mm: _Optional[float] = ..., max_rotation_residual_deg: _Optional[float] = ...) -> None: ...
+
+class CalibrationResidual(_message.Message):
+    __slots__ = ("position_mm", "rotation_deg", "loo_position_mm", "loo_rotation_deg")
+    POSITION_MM_FIELD_NUMBER: _ClassVar[int]
+    ROTATION_DEG_FIELD_NUMBER: _ClassVar[int]
+    LOO_POSITION_MM_FIELD_NUMBER: _ClassVar[int]
+    LOO_ROTATION_DEG_FIELD_NUMBER: _ClassVar[int]
+    position_mm: float
+    rotation_deg: float
+    loo_position_mm: float
+    loo_rotation_deg: float
+    def __init__(self, position_mm: _Optional[float] = ..., rotation_deg: _Optional[float] = ..., loo_position_mm: _Optional[float] = ..., loo_rotation_deg: _Optional[float] = ...) -> None: ...
+
+class Calibration(_message.Message):
+    __slots__ = ("version", "created", "robot", "marker", "base_T_tracker", "flange_T_marker", "residuals", "worst_pose", "rms_position_mm", "max_position_mm", "max_rotation_deg", "loo_max_position_mm", "loo_max_rotation_deg", "axis_spread", "n_poses")
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    CREATED_FIELD_NUMBER: _ClassVar[int]
+    ROBOT_FIELD_NUMBER: _ClassVar[int]
+    MARKER_FIELD_NUMBER: _ClassVar[int]
+    BASE_T_TRACKER_FIELD_NUMBER: _ClassVar[int]
+    FLANGE_T_MARKER_FIELD_NUMBER: _ClassVar[int]
+    RESIDUALS_FIELD_NUMBER: _ClassVar[int]
+    WORST_POSE_FIELD_NUMBER: _ClassVar[int]
+    RMS_POSITION_MM_FIELD_NUMBER: _ClassVar[int]
+    MAX_POSITION_MM_FIELD_NUMBER: _ClassVar[int]
+    MAX_ROTATION_DEG_FIELD_NUMBER: _ClassVar[int]
+    LOO_MAX_POSITION_MM_FIELD_NUMBER: _ClassVar[int]
+    LOO_MAX_ROTATION_DEG_FIELD_NUMBER: _ClassVar[int]
+    AXIS_SPREAD_FIELD_NUMBER: _ClassVar[int]
+    N_POSES_FIELD_NUMBER: _ClassVar[int]
+    version: int
+    created: float
+    robot: str
+    marker: str
+    base_T_tracker: Pose
+    flange_T_marker: Pose
+    residuals: _containers.RepeatedCompositeFieldContainer[CalibrationResidual]
+    worst_pose: int
+    rms_position_mm: float
+    max_position_mm: float
+    max_rotation_deg: float
+    loo_max_position_mm: float
+    loo_max_rotation_deg: float
+    axis_spread: float
+    n_poses: int
+    def __init__(self, version: _Optional[int] = ..., created: _Optional[float] = ..., robot: _Optional[str] = ..., marker: _Optional[str] = ..., base_T_tracker: _Optional[_Union[Pose, _Mapping]] = ..., flange_T_marker: _Optional[_Union[Pose, _Mapping]] = ..., residuals: _Optional[_Iterable[_Union[CalibrationResidual, _Mapping]]] = ..., worst_pose: _Optional[int] = ..., rms_position_mm: _Optional[float] = ..., max_position_mm: _Optional[float] = ..., max_rotation_deg: _Optional[float] = ..., loo_max_position_mm: _Optional[float] = ..., loo_max_rotation_deg: _Optional[float] = ..., axis_spread: _Optional[float] = ..., n_poses: _Optional[int] = ...) -> None: ...
+
+class CalibrationReply(_message.Message):
+    __slots__ = ("accepted", "reason", "kind", "calibration", "pose")
+    ACCEPTED_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    CALIBRATION_FIELD_NUMBER: _ClassVar[int]
+    POSE_FIELD_NUMBER: _ClassVar[int]
+    accepted: bool
+    reason: str
+    kind: str
+    calibration: Calibration
+    pose: int
+    def __init__(self, accepted: _Optional[bool] = ..., reason: _Optional[str] = ..., kind: _Optional[str] = ..., calibration: _Optional[_Union[Calibration, _Mapping]] = ..., pose: _Optional[int] = ...) -> None: ...
 
 class Event(_message.Message):
     __slots__ = ("time", "level", "source", "kind", "message", "details")

@@ -15,6 +15,7 @@ from skillcell.service import commands
 
 # Command name -> module in service/commands (each has ``register(subparsers)``).
 COMMAND_MODULES: dict[str, str] = {
+    "calibrate": "calibrate",
     "config": "config_cmd",
     "demo": "demo",
     "demos": "demos",

@@ -17,7 +17,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.service import config as config_module
 from skillcell.service.config import Config, ConfigError
-from skillcell.service.zenoh_config import client_config
+from skillcell.service.zenoh_config import client_config, worker_config
 
 M = TypeVar("M", bound=Message)
 
@@ -26,7 +26,7 @@ LEARN_TIMEOUT_S = 600.0
 
 
 NO_QUERYABLE = "no_queryable"  # nothing answers the key (not running, unreachable, starting)
-TIMED_OUT = "timed_out"        # a queryable took the query but did not answer in time
+TIMED_OUT = "timed_out"  # a queryable took the query but did not answer in time
 
 
 class ClientError(RuntimeError):
@@ -108,9 +108,7 @@ class ServiceClient:
             if reply.ok is not None:
                 sample = reply.ok
                 try:
-                    return codec.decode(
-                        sample.payload.to_bytes(), str(sample.encoding), reply_type
-                    )
+                    return codec.decode(sample.payload.to_bytes(), str(sample.encoding), reply_type)
                 except codec.CodecError as exc:
                     raise ClientError(f"unreadable reply from {key}: {exc}") from exc
             raise error_from_reply(reply.err, key, timeout)
@@ -136,9 +134,7 @@ class ServiceClient:
         params = {"all": "true"} if all_versions else None
         return self.query(self.keys.skills, pb.SkillList, params=params)
 
-    def skill(
-        self, name: str, version: int | None = None, trajectory: bool = False
-    ) -> pb.Skill:
+    def skill(self, name: str, version: int | None = None, trajectory: bool = False) -> pb.Skill:
         params: dict[str, object] = {}
         if version is not None:
             params["version"] = version
@@ -163,7 +159,9 @@ class ServiceClient:
         timeout_s: float = LEARN_TIMEOUT_S,
     ) -> pb.LearnReport:
         return self.query(
-            self.keys.learn(name), pb.LearnReport, request or pb.LearnRequest(),
+            self.keys.learn(name),
+            pb.LearnReport,
+            request or pb.LearnRequest(),
             timeout_s=timeout_s,
         )
 
@@ -177,14 +175,14 @@ class ServiceClient:
 def add_client_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="service TOML config (cell, endpoints)")
     parser.add_argument(
-        "--connect", action="append", metavar="EP",
+        "--connect",
+        action="append",
+        metavar="EP",
         help="Zenoh endpoint of the service (default: the config's listen endpoint, "
         "tcp/127.0.0.1:7447)",
     )
     parser.add_argument("--cell", help="cell id (default: the config's, cell1)")
-    parser.add_argument(
-        "--timeout", type=float, default=None, help="query timeout in seconds"
-    )
+    parser.add_argument("--timeout", type=float, default=None, help="query timeout in seconds")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -199,11 +197,17 @@ def load_client_config(args: argparse.Namespace) -> Config:
 
 @contextlib.contextmanager
 def open_client(
-    args: argparse.Namespace, default_timeout_s: float = DEFAULT_TIMEOUT_S
+    args: argparse.Namespace, default_timeout_s: float = DEFAULT_TIMEOUT_S, routed: bool = False
 ) -> Iterator[ServiceClient]:
-    """Session + ServiceClient for a command; raises ClientError when unreachable."""
+    """Session + ServiceClient for a command; raises ClientError when unreachable.
+
+    ``routed``: a Zenoh *client* of the service (``zenoh_config.worker_config``) instead of a
+    peer, for commands that subscribe to streams other peers publish (the robot's JointState,
+    the tracker's samples): a peer forwards them to its clients, not to other peers.
+    """
     config = load_client_config(args)
-    conf = client_config(config.zenoh, connect=getattr(args, "connect", None))
+    make = worker_config if routed else client_config
+    conf = make(config.zenoh, connect=getattr(args, "connect", None))
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 
 from skillcell.proto import codec
 from skillcell.service.client import add_client_arguments, open_client, run_client_command
@@ -16,18 +17,54 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="publish synthetic demonstrations like a tracker, starting/stopping recordings",
         description=sim_tracker.__doc__,
     )
-    parser.add_argument("--task", choices=("painting", "peening"), required=True)
+    parser.add_argument(
+        "--task", choices=("painting", "peening"), help="demonstrations to publish (or --marker)"
+    )
     parser.add_argument("--demos", type=int, default=None, help="how many (default: the task's)")
     parser.add_argument("--skill", default=None, help="skill name (default: the task name)")
     parser.add_argument("--tool", default="tool1", help="tool name (key chunk)")
     parser.add_argument("--speed", type=float, default=1.0, help="publishing speed-up factor")
     parser.add_argument("--seed", type=int, default=0, help="synthetic data seed")
+    marker = parser.add_argument_group(
+        "calibration marker",
+        "with --marker, measure a marker on the simulated robot's flange instead (from its "
+        "JointState, in the tracker frame, with noise and latency) until SIGINT/SIGTERM; the "
+        "ground truth below is the tracker's alone, the service never sees it",
+    )
+    marker.add_argument("--marker", metavar="TOOL", help="the marker's tool name (key chunk)")
+    marker.add_argument("--robot", help="robot model (default: the config's)")
+    marker.add_argument(
+        "--true-base-T-tracker",
+        metavar="X,Y,Z,R,P,Y",
+        help="hidden tracker frame in the robot base, m and deg (default: the robot's default "
+        "layout moved by 23, -17, 12 mm and turned by 1.5, -1, 2 deg)",
+    )
+    marker.add_argument(
+        "--true-flange-T-marker",
+        metavar="X,Y,Z,R,P,Y",
+        default=DEFAULT_FLANGE_T_MARKER,
+        help=f"hidden marker mount on the flange, m and deg (default {DEFAULT_FLANGE_T_MARKER})",
+    )
+    marker.add_argument("--noise-mm", type=float, default=0.1, help="position σ per axis")
+    marker.add_argument("--noise-deg", type=float, default=0.05, help="rotation σ per axis")
+    marker.add_argument("--latency-ms", type=float, default=20.0, help="measurement to publish")
+    marker.add_argument("--rate", type=float, default=100.0, help="tracker rate, Hz")
     add_client_arguments(parser)
     parser.set_defaults(handler=run_client_command(handle))
 
 
+DEFAULT_FLANGE_T_MARKER = "0.03,-0.02,0.06,10,-5,30"
+#: The hidden offset of the tracker from the robot's default layout (m, deg).
+TRUTH_OFFSET = "0.023,-0.017,0.012,1.5,-1.0,2.0"
+
+
 def handle(args: argparse.Namespace) -> int:
     from skillcell.learning.synthetic import generate
+
+    if args.marker is not None:
+        return handle_marker(args)
+    if args.task is None:
+        raise ValueError("give --task (demonstrations) or --marker (calibration)")
 
     if args.speed <= 0:
         raise ValueError("--speed must be positive")
@@ -64,4 +101,46 @@ def handle(args: argparse.Namespace) -> int:
         sim_tracker.run(
             client, demos, skill=skill, tool=args.tool, speed=args.speed, on_outcome=report
         )
+    return 0
+
+
+def handle_marker(args: argparse.Namespace) -> int:
+    """Measure the marker on the flange until SIGINT/SIGTERM."""
+    import signal
+    import sys
+    import threading
+
+    from skillcell.proto.keys import check_name
+    from skillcell.robot.calibration import CellCalibration
+    from skillcell.robot.model import RobotModel
+    from skillcell.service.client import load_client_config
+    from skillcell.service.sim.marker import MarkerTruth, parse_frame, run_marker_tracker
+
+    check_name("tool", args.marker)
+    if args.noise_mm < 0 or args.noise_deg < 0 or args.latency_ms < 0 or not args.rate > 0:
+        raise ValueError("noise and latency must be >= 0, the rate positive")
+    config = load_client_config(args)
+    robot = RobotModel.load(args.robot or config.robot.name)
+    if args.true_base_T_tracker:
+        base_T_tracker = parse_frame(args.true_base_T_tracker)
+    else:
+        layout = CellCalibration.default(robot.name).base_T_tracker.to_se3()
+        base_T_tracker = parse_frame(TRUTH_OFFSET) * layout
+    truth = MarkerTruth(
+        base_T_tracker,
+        parse_frame(args.true_flange_T_marker),
+        args.noise_mm / 1e3,
+        math.radians(args.noise_deg),
+        args.latency_ms / 1e3,
+    )
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    with open_client(args, routed=True) as client:
+        print(f"sim-tracker: measuring marker {args.marker} on {robot.name}", file=sys.stderr)
+        published = run_marker_tracker(
+            client.session, client.keys, robot, truth, args.marker, stop, rate_hz=args.rate,
+            seed=args.seed,
+        )  # fmt: skip
+    print(json.dumps({"marker": args.marker, "published": published}))
     return 0

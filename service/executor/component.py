@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.calibration import current_calibration
 from skillcell.service.config import Config
 from skillcell.service.context import Request, ServiceContext, bad_request
 from skillcell.service.executor.control import control_process_main
@@ -36,6 +37,7 @@ from skillcell.service.executor.messages import (
     Outcome,
     Shutdown,
     StartMotion,
+    StreamSpec,
     UpdateKind,
     WorkerFailed,
     WorkerReady,
@@ -49,6 +51,8 @@ from skillcell.service.zenoh_config import loopback_form
 log = logging.getLogger("skillcell")
 
 SOURCE = "executor"
+MOVE_SKILL = "<move>"  # the Execution.skill of a point-to-point move (robot/move)
+MOVE_FRACTION = 0.3  # default share of the limits a move uses
 
 
 @dataclass
@@ -71,6 +75,7 @@ class Execution:
     stats: dict[str, float | int] = field(default_factory=dict)
     reported_missed: int = 0
     ended_at: float = 0.0
+    calibration_version: int = 0  # the stored cell calibration planned with (0: configured)
 
 
 class Executor:
@@ -153,6 +158,7 @@ class Executor:
         ctx.declare_queryable(keys.robot_stop, self._on_stop, source=SOURCE)
         ctx.declare_queryable(keys.robot_pause, self._on_pause, source=SOURCE)
         ctx.declare_queryable(keys.robot_resume, self._on_resume, source=SOURCE)
+        ctx.declare_queryable(keys.robot_move, self._on_move, source=SOURCE)
         if config.preview.enabled:
             self._preview = open_preview(self.robot, config, ctx.events, SOURCE)
 
@@ -251,10 +257,13 @@ class Executor:
         ctx = self._ctx
         began = time.perf_counter()
         try:
+            calibration, execution.calibration_version = current_calibration(
+                ctx.store, self.calibration
+            )
             result = plan_execution(
                 trajectory,
                 self.robot,
-                self.calibration,
+                calibration,
                 self.limits,
                 start.q,
                 execution.speed_scale,
@@ -296,6 +305,7 @@ class Executor:
             planning_ms=f"{execution.planning_s * 1e3:.1f}",
             waypoints=plan.n_waypoints,
             warnings="; ".join(plan.summary.get("warnings", [])),
+            calibration_version=execution.calibration_version,
         )
         try:
             self._send(StartMotion(execution.id, plan.stream))
@@ -305,9 +315,47 @@ class Executor:
             return
         request.reply(
             pb.ExecuteReply(
-                accepted=True, planned_duration=plan.duration, version=execution.version
+                accepted=True,
+                planned_duration=plan.duration,
+                version=execution.version,
+                calibration_version=execution.calibration_version,
             )
         )
+
+    def _on_move(self, request: Request):
+        """``robot/move``: a point-to-point joint move (:mod:`skillcell.robot.joint_move`), run
+        by the control process like a skill's approach; answered once the motion has started."""
+        from skillcell.robot.joint_move import plan_joint_move
+        from skillcell.robot.plan import PlanError
+
+        message = request.message(pb.MoveRequest)
+        fraction = message.speed_fraction or MOVE_FRACTION
+        if message.robot and message.robot != self.robot.name:
+            return self._reject(request, f"this cell drives robot {self.robot.name!r}")
+        if not self._worker_ready.is_set():
+            return self._reject(request, self._worker_error or "the control loop is not ready")
+        with self._lock:
+            if self._active is not None:
+                return self._reject(request, f"another execution is running (#{self._active.id})")
+            self.feedback.poll()
+            start = self.monitor.fresh()
+            if start is None:
+                return self._reject(request, "robot state unknown: no fresh JointState")
+            rate = self._ctx.config.robot.control_rate_hz
+            move = plan_joint_move(start.q, np.array(message.q), self.limits, fraction, rate)
+            if isinstance(move, PlanError):
+                return self._reject(request, f"{move.kind}: {move.reason}")
+            execution = Execution(next(self._ids), MOVE_SKILL, 0, fraction)
+            execution.planned_duration = move.duration
+            execution.approach_duration = move.duration
+            self._active = execution
+            self.executions += 1
+        try:
+            self._send(StartMotion(execution.id, StreamSpec(move.reference, self.limits, fraction)))
+        except (OSError, EOFError, ValueError) as error:
+            self._finish_without_motion(execution)
+            return self._reject(request, f"control loop unavailable: {error}")
+        return pb.ExecuteReply(accepted=True, planned_duration=move.duration)
 
     def _finish_without_motion(self, execution: Execution) -> None:
         with self._lock:
