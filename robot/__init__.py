@@ -18,7 +18,16 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     __name__,
     submod_attrs={
         "calibration": ["CalibrationError", "CellCalibration", "Frame"],
+        "calibration_poses": [
+            "CalibrationPoses",
+            "PoseGenerationError",
+            "PoseOptions",
+            "WorkingVolume",
+            "generate_calibration_poses",
+        ],
+        "handeye": ["HandEyeError", "HandEyeOptions", "HandEyeResult", "solve_handeye"],
         "ik": ["IKOptions", "IKResult", "IKSolver"],
+        "joint_move": ["JointMove", "plan_joint_move"],
         "limit_check": ["LimitViolation", "SetpointLimitChecker"],
         "limits": ["JointLimits", "LimitsError"],
         "model": ["RobotModel", "RobotModelError", "RobotPreset"],

@@ -1,0 +1,194 @@
+"""Hand-eye / robot-world calibration: exact recovery, accuracy under noise, refusals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from skillcell.robot.calibration import CellCalibration
+from skillcell.robot.calibration_poses import (
+    CalibrationPoses,
+    PoseGenerationError,
+    PoseOptions,
+    WorkingVolume,
+    generate_calibration_poses,
+)
+from skillcell.robot.handeye import (
+    HandEyeError,
+    HandEyeOptions,
+    HandEyeResult,
+    closed_form,
+    pose_set_conditioning,
+    se3_distance,
+    solve_handeye,
+)
+from skillcell.robot.model import RobotModel
+from skillcell.service.sim.marker import MarkerTruth
+
+Y_TRUE = pin.SE3(pin.rpy.rpyToMatrix(0.02, -0.03, 1.6), np.array([0.47, 0.01, -0.24]))
+X_TRUE = pin.SE3(pin.rpy.rpyToMatrix(0.17, -0.09, 0.52), np.array([0.03, -0.02, 0.06]))
+
+
+def flange_poses(n: int, seed: int = 0, tilt_deg: float = 35.0) -> list[pin.SE3]:
+    """Flange poses in front of the robot, tilted about random horizontal axes and twisted."""
+    rng = np.random.default_rng(seed)
+    poses = []
+    for _ in range(n):
+        heading = rng.uniform(0, 2 * math.pi)
+        tilt = pin.exp3(
+            np.array([math.cos(heading), math.sin(heading), 0.0]) * math.radians(tilt_deg)
+        )
+        twist = pin.exp3(np.array([0.0, 0.0, rng.uniform(-1.0, 1.0)]))
+        position = np.array([0.45, 0.0, 0.1]) + rng.uniform(-0.12, 0.12, 3)
+        poses.append(pin.SE3(tilt @ np.diag([1.0, -1.0, -1.0]) @ twist, position))
+    return poses
+
+
+def measurements(
+    a_list: list[pin.SE3], noise_mm: float = 0.0, noise_deg: float = 0.0, seed: int = 1
+) -> list[pin.SE3]:
+    truth = MarkerTruth(Y_TRUE, X_TRUE, noise_mm / 1e3, math.radians(noise_deg))
+    rng = np.random.default_rng(seed) if (noise_mm or noise_deg) else None
+    return [truth.measure(a, rng) for a in a_list]
+
+
+def test_noise_free_data_is_recovered_exactly():
+    a_list = flange_poses(12)
+    result = solve_handeye(a_list, measurements(a_list))
+    assert isinstance(result, HandEyeResult), result
+    for estimate, truth in ((result.base_T_tracker, Y_TRUE), (result.flange_T_marker, X_TRUE)):
+        distance, angle = se3_distance(estimate, truth)
+        assert distance < 1e-9 and angle < 1e-9
+    assert result.position_residuals_mm.max() < 1e-6
+    assert result.loo_position_mm.shape == (12,) and result.loo_position_mm.max() < 1e-6
+
+
+def test_closed_form_alone_is_exact_without_noise():
+    a_list = flange_poses(6, seed=3)
+    x, y = closed_form(a_list, measurements(a_list))
+    assert se3_distance(x, X_TRUE)[0] < 1e-9 and se3_distance(y, Y_TRUE)[1] < 1e-9
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_accuracy_under_tracker_noise(seed):
+    """One 0.1 mm / 0.05° sample per pose, 12 poses: Y within 0.5 mm and 0.1°."""
+    a_list = flange_poses(12, seed=seed)
+    result = solve_handeye(a_list, measurements(a_list, 0.1, 0.05, seed=seed + 10))
+    assert isinstance(result, HandEyeResult), result
+    distance, angle = se3_distance(result.base_T_tracker, Y_TRUE)
+    assert distance < 0.5e-3 and math.degrees(angle) < 0.1
+    # The residuals reflect the noise: about the noise level, not zero, not far above.
+    assert 0.02 < np.sqrt(np.mean(result.position_residuals_mm**2)) < 0.6
+    # Leaving a pose out predicts it worse than fitting it, within a few noise levels.
+    assert np.median(result.loo_position_mm) >= np.median(result.position_residuals_mm)
+    assert result.loo_position_mm.max() < 1.5
+    summary = result.summary()
+    assert summary["worst_pose"] == result.worst_pose and 0 <= result.worst_pose < 12
+
+
+def test_the_leave_one_out_check_finds_a_bad_pose():
+    """A pose whose marker slipped by 3 mm: its residual and its left-out error stand out."""
+    a_list = flange_poses(12, seed=4)
+    b_list = measurements(a_list, 0.1, 0.05, seed=5)
+    b_list[7] = pin.SE3(b_list[7].rotation, b_list[7].translation + np.array([0.003, 0, 0]))
+    refused = solve_handeye(a_list, b_list)
+    assert isinstance(refused, HandEyeError) and refused.kind == "residual"
+    assert refused.pose == 7 and "worst pose 7" in refused.reason
+    assert int(np.argmax(refused.result.loo_position_mm)) == 7
+    assert refused.result.loo_position_mm[7] > 2.0
+
+
+def test_a_robust_loss_limits_the_pull_of_a_bad_pose():
+    a_list = flange_poses(12, seed=4)
+    b_list = measurements(a_list, 0.1, 0.05, seed=5)
+    b_list[7] = pin.SE3(b_list[7].rotation, b_list[7].translation + np.array([0.003, 0, 0]))
+    loose = {"max_position_residual_mm": 10.0, "leave_one_out": False}
+    plain = solve_handeye(a_list, b_list, HandEyeOptions(**loose))
+    robust = solve_handeye(a_list, b_list, HandEyeOptions(loss="soft_l1", **loose))
+    assert isinstance(plain, HandEyeResult) and isinstance(robust, HandEyeResult)
+    assert (
+        se3_distance(robust.base_T_tracker, Y_TRUE)[0]
+        < se3_distance(plain.base_T_tracker, Y_TRUE)[0]
+    )
+
+
+def test_residual_threshold_is_configurable():
+    a_list = flange_poses(12, seed=6)
+    b_list = measurements(a_list, 0.1, 0.05, seed=7)
+    strict = solve_handeye(a_list, b_list, HandEyeOptions(max_position_residual_mm=0.01))
+    assert isinstance(strict, HandEyeError) and strict.kind == "residual"
+    assert "0.01 mm" in strict.reason and strict.result is not None
+    assert isinstance(solve_handeye(a_list, b_list), HandEyeResult)
+
+
+def test_rotations_about_one_axis_are_refused_as_degenerate():
+    rng = np.random.default_rng(8)
+    a_list = [
+        pin.SE3(pin.exp3(np.array([0.0, 0.0, rng.uniform(-1.5, 1.5)])), rng.uniform(-0.3, 0.3, 3))
+        for _ in range(12)
+    ]
+    result = solve_handeye(a_list, measurements(a_list))
+    assert isinstance(result, HandEyeError) and result.kind == "degenerate"
+    assert "one axis" in result.reason
+    spread, largest = pose_set_conditioning(a_list)
+    assert spread < 1e-6 and largest > 10.0
+
+
+def test_too_few_poses_and_too_little_rotation_are_refused():
+    a_list = flange_poses(2)
+    result = solve_handeye(a_list, measurements(a_list))
+    assert isinstance(result, HandEyeError) and result.kind == "too_few_poses"
+    assert "at least 3" in result.reason
+    a_list = flange_poses(12, tilt_deg=2.0)
+    a_list = [pin.SE3(a_list[0].rotation, a.translation) for a in a_list]  # translations only
+    result = solve_handeye(a_list, measurements(a_list))
+    assert isinstance(result, HandEyeError) and result.kind == "too_little_rotation"
+
+
+def test_bad_input_is_an_error_value():
+    a_list = flange_poses(5)
+    assert solve_handeye(a_list, measurements(a_list)[:4]).kind == "invalid_input"
+    matrices = np.array([a.homogeneous for a in a_list])
+    matrices[2, 0, 0] = np.nan
+    result = solve_handeye(matrices, measurements(a_list))
+    assert isinstance(result, HandEyeError) and "base_T_flange[2]" in result.reason
+    matrices = np.array([a.homogeneous for a in a_list])
+    matrices[1, :3, :3] *= 2.0
+    assert "orthonormal" in solve_handeye(matrices, measurements(a_list)).reason
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return RobotModel.load("ur5")
+
+
+def test_generated_poses_are_reachable_in_volume_and_well_conditioned(ur5):
+    prior = CellCalibration.default("ur5").base_T_tracker.to_se3()
+    volume = WorkingVolume((0.0, 0.0, 0.35), 0.15)
+    poses = generate_calibration_poses(ur5, prior, volume, PoseOptions(n_poses=12, seed=1))
+    assert isinstance(poses, CalibrationPoses), poses
+    assert poses.q.shape == (12, 6)
+    assert np.all(poses.q > ur5.lower + 0.1) and np.all(poses.q < ur5.upper - 0.1)
+    assert poses.axis_spread >= 0.3
+    markers = np.array([prior.actInv(m).translation for m in poses.base_T_marker_expected])
+    assert np.all(np.linalg.norm(markers - volume.center, axis=1) <= volume.radius + 1e-9)
+    gaps = np.linalg.norm(markers[:, None] - markers[None], axis=2) + np.eye(12)
+    assert gaps.min() >= 0.06
+    data = ur5.new_data()
+    for q, flange in zip(poses.q, poses.base_T_flange, strict=True):
+        assert se3_distance(ur5.tcp_pose(q, data), flange)[0] < 1e-9
+    # And they calibrate: noisy measurements at these poses give the truth back.
+    result = solve_handeye(poses.base_T_flange, measurements(poses.base_T_flange, 0.1, 0.05))
+    assert isinstance(result, HandEyeResult)
+    assert se3_distance(result.base_T_tracker, Y_TRUE)[0] < 0.5e-3
+
+
+def test_a_volume_out_of_reach_gives_a_reason(ur5):
+    prior = CellCalibration.default("ur5").base_T_tracker.to_se3()
+    far = WorkingVolume((3.0, 0.0, 0.0), 0.1)
+    result = generate_calibration_poses(ur5, prior, far, PoseOptions(max_candidates=30))
+    assert isinstance(result, PoseGenerationError) and result.kind == "unreachable"
+    assert "0 of 12" in result.reason
