@@ -41,6 +41,8 @@ from skillcell.robot.model import RobotModel
 from skillcell.service.calibration import pose_message, pose_se3
 from skillcell.service.client import ClientError, ServiceClient
 
+MOVE_ATTEMPTS = 3
+
 
 class CalibrationRunError(RuntimeError):
     """The procedure cannot go on (no robot state, a move refused, no marker samples)."""
@@ -162,26 +164,14 @@ def move_and_measure(
 ) -> MeasuredPose:
     """One pose: move there, wait at rest, average the marker (see the module docstring)."""
     began = time.monotonic()
-    reply = client.query(
-        client.keys.robot_move,
-        pb.ExecuteReply,
-        pb.MoveRequest(q=q.tolist(), speed_fraction=options.speed_fraction),
-    )
-    if not reply.accepted:
-        raise CalibrationRunError(f"pose {index}: the move was refused: {reply.reason}")
-    deadline = time.monotonic() + 2.0 * reply.planned_duration + 10.0
-    while True:
-        states = sensors.states()
-        if states:
-            last = states[-1]
-            if (
-                np.max(np.abs(np.array(last.q) - q)) < options.rest_tolerance
-                and np.max(np.abs(np.array(last.qd) if last.qd else 0.0)) < 1e-3
-            ):
-                break
-        if time.monotonic() > deadline:
-            raise CalibrationRunError(f"pose {index}: the robot did not come to rest at the target")
-        time.sleep(0.01)
+    for attempt in range(1, MOVE_ATTEMPTS + 1):
+        if move_to(client, sensors, index, q, options):
+            break
+        if attempt == MOVE_ATTEMPTS:
+            raise CalibrationRunError(
+                f"pose {index}: the robot did not come to rest at the target after "
+                f"{MOVE_ATTEMPTS} moves (stopped each time: see the service's events)"
+            )
     move_s = time.monotonic() - began
     time.sleep(options.settle_s)
     sensors.states()
@@ -203,6 +193,38 @@ def move_and_measure(
     )
     message.tracker_T_marker.CopyFrom(pose_message(mean))
     return MeasuredPose(index, message, move_s)
+
+
+def move_to(
+    client: ServiceClient, sensors: Sensors, index: int, q: np.ndarray, options: RunOptions
+) -> bool:
+    """Ask for the move and wait: True once at rest at ``q``; False when the move ended at rest
+    elsewhere (a stop, e.g. robot feedback went stale on a loaded machine), so it can be asked
+    again. CalibrationRunError when the executor refuses it for another reason."""
+    request = pb.MoveRequest(q=q.tolist(), speed_fraction=options.speed_fraction)
+    deadline = time.monotonic() + 10.0
+    while True:
+        reply = client.query(client.keys.robot_move, pb.ExecuteReply, request)
+        if reply.accepted:
+            break
+        # A stop of the previous attempt may still be running: ask again shortly.
+        if "another execution" not in reply.reason or time.monotonic() > deadline:
+            raise CalibrationRunError(f"pose {index}: the move was refused: {reply.reason}")
+        time.sleep(0.2)
+    accepted = time.monotonic()
+    deadline = accepted + 2.0 * reply.planned_duration + 10.0
+    while time.monotonic() < deadline:
+        states = sensors.states()
+        if states:
+            last = states[-1]
+            qd = np.abs(np.array(last.qd)) if last.qd else np.zeros(1)
+            at_rest = float(qd.max()) < 1e-3
+            if at_rest and np.max(np.abs(np.array(last.q) - q)) < options.rest_tolerance:
+                return True
+            if at_rest and time.monotonic() - accepted > reply.planned_duration + 1.0:
+                return False
+        time.sleep(0.01)
+    return False
 
 
 def run_calibration(
