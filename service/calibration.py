@@ -22,6 +22,7 @@ an older skillcell ignores it, and the store's ``user_version`` migrations are u
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -43,6 +44,7 @@ if TYPE_CHECKING:
     from skillcell.service.context import Request, ServiceContext
 
 SOURCE = "calibration"
+MAX_POSES = 200  # a solve with leave-one-out is O(n²): bound what one query can ask
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS cell_calibrations (
@@ -297,9 +299,17 @@ class Calibrator:
     def _on_solve(self, request: Request) -> pb.CalibrationReply:
         from skillcell.robot.handeye import HandEyeError
 
+        if not request.is_concrete:
+            raise bad_request(f"{request.key}: solve needs the concrete key, no wildcards")
         message = request.message(pb.CalibrationRequest)
         if message.robot and message.robot != self.robot.name:
             raise bad_request(f"this cell drives robot {self.robot.name!r}, not {message.robot!r}")
+        for name in ("max_position_residual_mm", "max_rotation_residual_deg"):
+            value = getattr(message, name)
+            if message.HasField(name) and not (math.isfinite(value) and value > 0):
+                raise bad_request(f"{name} must be a positive number, got {value!r}")
+        if len(message.poses) > MAX_POSES:
+            raise bad_request(f"at most {MAX_POSES} poses, got {len(message.poses)}")
         with self._lock:
             result = solve_request(message, self.robot, self.settings)
             if isinstance(result, HandEyeError):
@@ -311,7 +321,7 @@ class Calibrator:
                         calibration_message(result.result, self.robot.name, message.marker)
                     )
                 self._ctx.events.warning(
-                    SOURCE, "calibration.refused", result.reason, kind=result.kind
+                    SOURCE, "calibration.refused", result.reason, refusal=result.kind
                 )
                 return reply
             calibration = calibration_message(result, self.robot.name, message.marker)

@@ -328,6 +328,8 @@ class Executor:
         from skillcell.robot.joint_move import plan_joint_move
         from skillcell.robot.plan import PlanError
 
+        if not request.is_concrete:
+            raise bad_request(f"{request.key}: a move needs the concrete key, no wildcards")
         message = request.message(pb.MoveRequest)
         fraction = message.speed_fraction or MOVE_FRACTION
         if message.robot and message.robot != self.robot.name:

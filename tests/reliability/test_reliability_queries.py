@@ -29,6 +29,7 @@ from harness.snapshots import store_snapshot
 from harness.strategies import ODD_TEXT, hostile_json, messages
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.calibration import Calibrator
 from skillcell.service.executor import Executor
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
@@ -50,7 +51,7 @@ def cell(tmp_path_factory: pytest.TempPathFactory) -> Iterator[InProcessService]
     config = loopback_config(
         data, recorder={"stop_grace_s": 0.05}, robot={"stale_feedback_ms": 100.0}
     )
-    with InProcessService(config, [Recorder, Library, Learner, Executor]) as service:
+    with InProcessService(config, [Recorder, Library, Learner, Calibrator, Executor]) as service:
         service.seeded = seeded  # type: ignore[attr-defined]
         yield service
 
@@ -70,6 +71,9 @@ def endpoints(cell: InProcessService) -> dict[str, tuple[str, type[Message] | No
         "pause": (keys.robot_pause, pb.StopRequest, pb.StopReply),
         "resume": (keys.robot_resume, pb.StopRequest, pb.StopReply),
         "status": (keys.status, None, pb.ServiceStatus),
+        "move": (keys.robot_move, pb.MoveRequest, pb.ExecuteReply),
+        "calibration": (keys.calibration, None, pb.Calibration),
+        "calibration_solve": (keys.calibration_solve, pb.CalibrationRequest, pb.CalibrationReply),
     }
 
 
@@ -141,7 +145,12 @@ def violations_of_parameters(name: str, params: dict[str, str], encoded: bool) -
         "application/json5",
     ):
         wrong.append("encoding")
-    integers = {"skill": ("version", "delete"), "demos": ("delete",), "demos_of": ("delete",)}
+    integers = {
+        "skill": ("version", "delete"),
+        "demos": ("delete",),
+        "demos_of": ("delete",),
+        "calibration": ("version",),
+    }
     flags = {"skills": ("all",), "skill": ("trajectory",)}
     for key in integers.get(name, ()):
         if key in params and params[key] != "" and not STRICT_INT.fullmatch(params[key]):
