@@ -63,7 +63,15 @@ def handle(args: argparse.Namespace) -> int:
             result["outcome"] = codec.to_json_dict(ended[-1])
         print(json.dumps(result))
     elif reply.accepted:
-        print(f"accepted: skill {args.skill} v{reply.version}, {reply.planned_duration:.2f} s")
+        calibration = (
+            f"cell calibration v{reply.calibration_version}"
+            if reply.calibration_version
+            else "the configured calibration"
+        )
+        print(
+            f"accepted: skill {args.skill} v{reply.version}, {reply.planned_duration:.2f} s, "
+            f"planned with {calibration}"
+        )
         if ended:
             print(ended[-1].message)
     else:
