@@ -22,11 +22,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import pinocchio as pin
 import zenoh
-from google.protobuf.message import DecodeError
+from google.protobuf.message import DecodeError, Message
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.robot.calibration import CellCalibration
@@ -42,6 +43,7 @@ from skillcell.service.calibration import pose_message, pose_se3
 from skillcell.service.client import ClientError, ServiceClient
 
 MOVE_ATTEMPTS = 3
+M = TypeVar("M", bound=Message)
 
 
 class CalibrationRunError(RuntimeError):
@@ -118,26 +120,12 @@ class Sensors:
         self._marker.undeclare()
 
     def states(self) -> list[pb.JointState]:
-        out = []
-        while (sample := self._states.handler.try_recv()) is not None:
-            state = pb.JointState()
-            try:
-                state.ParseFromString(sample.payload.to_bytes())
-            except DecodeError:
-                continue
-            out.append(state)
-        return out
+        """The JointStates received since the last call (the ring keeps the newest 64)."""
+        return _drain(self._states, pb.JointState)
 
     def marker_samples(self) -> list[pb.TrackerSample]:
-        out = []
-        while (sample := self._marker.handler.try_recv()) is not None:
-            message = pb.TrackerSample()
-            try:
-                message.ParseFromString(sample.payload.to_bytes())
-            except DecodeError:
-                continue
-            out.append(message)
-        return out
+        """The marker's samples received since the last call."""
+        return _drain(self._marker, pb.TrackerSample)
 
     def latest_state(self, timeout_s: float = 2.0) -> pb.JointState:
         deadline = time.monotonic() + timeout_s
@@ -147,6 +135,19 @@ class Sensors:
                 return states[-1]
             time.sleep(0.01)
         raise CalibrationRunError("no JointState from the robot driver: is the robot up?")
+
+
+def _drain(subscriber: zenoh.Subscriber, message_type: type[M]) -> list[M]:
+    """Every message waiting in a subscriber's channel; undecodable ones are skipped."""
+    out = []
+    while (sample := subscriber.handler.try_recv()) is not None:
+        message = message_type()
+        try:
+            message.ParseFromString(sample.payload.to_bytes())
+        except DecodeError:
+            continue
+        out.append(message)
+    return out
 
 
 def prior_frames(client: ServiceClient, configured: CellCalibration) -> tuple[pin.SE3, pin.SE3]:
