@@ -82,10 +82,18 @@ class CalibrationTable:
     measured poses (a CalibrationRequest) in protobuf's JSON mapping, readable with ``sqlite3``.
     ``AUTOINCREMENT``: a version number is never reused."""
 
-    def __init__(self, store: Store) -> None:
+    def __init__(self, store: Store, create: bool = True) -> None:
         self._store = store
-        with store.transaction() as con:
-            con.execute(_SCHEMA)
+        if create:
+            with store.transaction() as con:
+                con.execute(_SCHEMA)
+
+    def exists(self) -> bool:
+        """Whether the table is there (a read; ``create=False`` tables may lack it)."""
+        row = self._store.connection().execute(
+            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'cell_calibrations'"
+        )
+        return row.fetchone() is not None
 
     def add(self, message: pb.Calibration, poses: pb.CalibrationRequest) -> int:
         """Store ``message`` as the next version; return it."""
@@ -204,7 +212,9 @@ def apply_calibration(configured: CellCalibration, message: pb.Calibration) -> C
 def current_calibration(store: Store, configured: CellCalibration) -> tuple[CellCalibration, int]:
     """What planning uses now: the newest stored calibration over the configured one, and its
     version (0: none stored, the configured calibration as it is)."""
-    table = CalibrationTable(store)
+    table = CalibrationTable(store, create=False)  # planning only reads: no write lock
+    if not table.exists():
+        return configured, 0
     try:
         message = table.get()
     except NotFoundError:
