@@ -73,8 +73,19 @@ class CalibrationSettings:
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> CalibrationSettings:
-        known = ("max_position_residual_mm", "max_rotation_residual_deg")
-        return cls(**{k: float(values[k]) for k in known if k in values})
+        """From the section's values (the command's keys there are ignored); ConfigError for a
+        threshold that is not a positive number."""
+        from skillcell.service.config import ConfigError
+
+        settings = {}
+        for name in ("max_position_residual_mm", "max_rotation_residual_deg"):
+            if name not in values:
+                continue
+            value = values[name]
+            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+                raise ConfigError(f"calibration.{name} must be a positive number, got {value!r}")
+            settings[name] = float(value)
+        return cls(**settings)
 
 
 class CalibrationTable:

@@ -162,3 +162,14 @@ def test_the_simulated_tracker_measures_in_its_own_frame():
     mean, spread = average_pose(noisy)
     assert se3_distance(mean, exact)[0] < 1e-5
     assert spread == pytest.approx(math.sqrt(3) * 1e-4, rel=0.1)
+
+
+def test_thresholds_come_from_the_config_section():
+    from skillcell.service.config import ConfigError
+
+    settings = CalibrationSettings.from_values({"max_position_residual_mm": 2, "marker": "m"})
+    assert settings.max_position_residual_mm == 2.0 and settings.max_rotation_residual_deg == 0.5
+    with pytest.raises(ConfigError, match="max_rotation_residual_deg"):
+        CalibrationSettings.from_values({"max_rotation_residual_deg": "x"})
+    with pytest.raises(ConfigError, match="positive"):
+        CalibrationSettings.from_values({"max_position_residual_mm": -1.0})
