@@ -139,7 +139,10 @@ def test_calibrate_against_a_hidden_truth_then_execute_with_it(tmp_path: Path) -
             )
             assert execute.accepted, execute.reason
             assert execute.calibration_version == 1
-            assert poll_until(lambda: any(e.kind == "execution.finished" for e in events), 60)
+            ends = ("execution.finished", "execution.stopped", "execution.failed")
+            assert poll_until(lambda: any(e.kind in ends for e in events), 60), "no end event"
+            ended = [e for e in events if e.kind in ends]
+            assert ended[-1].kind == "execution.finished", ended[-1].message
             planned = [e for e in events if e.kind == "execution.planned"]
             assert planned and planned[-1].details["calibration_version"] == "1"
         for process in (tracker, robot):
