@@ -17,7 +17,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.service import config as config_module
 from skillcell.service.config import Config, ConfigError
-from skillcell.service.zenoh_config import client_config
+from skillcell.service.zenoh_config import client_config, worker_config
 
 M = TypeVar("M", bound=Message)
 
@@ -199,11 +199,17 @@ def load_client_config(args: argparse.Namespace) -> Config:
 
 @contextlib.contextmanager
 def open_client(
-    args: argparse.Namespace, default_timeout_s: float = DEFAULT_TIMEOUT_S
+    args: argparse.Namespace, default_timeout_s: float = DEFAULT_TIMEOUT_S, routed: bool = False
 ) -> Iterator[ServiceClient]:
-    """Session + ServiceClient for a command; raises ClientError when unreachable."""
+    """Session + ServiceClient for a command; raises ClientError when unreachable.
+
+    ``routed``: a Zenoh *client* of the service (``zenoh_config.worker_config``) instead of a
+    peer, for commands that subscribe to streams other peers publish (the robot's JointState,
+    the tracker's samples): a peer forwards them to its clients, not to other peers.
+    """
     config = load_client_config(args)
-    conf = client_config(config.zenoh, connect=getattr(args, "connect", None))
+    make = worker_config if routed else client_config
+    conf = make(config.zenoh, connect=getattr(args, "connect", None))
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:
