@@ -3,13 +3,22 @@
 The web server runs as a subprocess (:mod:`robot.meshcat_server`) bound to 127.0.0.1 unless
 told otherwise, and is killed by PID on :meth:`Preview.close`. :meth:`Preview.follow` never
 blocks the caller: it drops the configuration into a latest-value slot that a background thread
-draws at most ``follow_rate_hz`` times a second (intermediate values are dropped).
+draws at most ``follow_rate_hz`` times a second (intermediate values are dropped); a redraw that
+fails is counted in ``follow_errors`` and handed to ``on_error`` (default: the log), and the
+thread goes on.
+
+The server keeps the scene (objects, transforms, properties, animations) and sends it whole to
+every browser that connects, so a page opened late shows what was drawn before. The live robot
+is the ``robot`` node that :meth:`Preview.follow` moves; the planned motion of an execution is
+drawn beside it as the TCP path of the planned joints (:meth:`Preview.show_planned_motion`),
+not as an animation of the robot's own nodes, which would fight the live setpoints.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import os
 import queue
 import subprocess
@@ -17,7 +26,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import meshcat
@@ -37,6 +46,9 @@ TRAJECTORY_RED = 0xE0201B
 DEMO_BLUE = 0x4A78B5
 KEYPOINT_YELLOW = 0xF2B705
 WORKPIECE_GREY = 0xB8B8B8
+PLAN_GREEN = 0x2E9E44
+
+log = logging.getLogger("skillcell")
 
 
 class PreviewError(RuntimeError):
@@ -80,6 +92,9 @@ class Preview:
         Web port (default: 7000 or the next free one).
     follow_rate_hz : float
         Most redraws per second of :meth:`follow`.
+    on_error : callable, optional
+        Called from the follow thread with the exception of a redraw that failed (default:
+        logged with its traceback); the thread goes on with the next value.
     """
 
     def __init__(
@@ -89,6 +104,7 @@ class Preview:
         host: str = "127.0.0.1",
         port: int | None = None,
         follow_rate_hz: float = 30.0,
+        on_error: Callable[[BaseException], None] | None = None,
     ) -> None:
         if robot.visual_model is None:
             raise PreviewError(f"robot {robot.name!r} has no visual meshes to show")
@@ -101,6 +117,8 @@ class Preview:
         self._slot: np.ndarray | None = None
         self._period = 1.0 / follow_rate_hz
         self.follow_drawn = 0  # redraws made by follow (for tests and diagnostics)
+        self.follow_errors = 0  # redraws that failed (each handed to on_error)
+        self._on_error = on_error or _log_follow_error
         self._thread: threading.Thread | None = None
         try:  # from here on, any failure must not leave the server process behind
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
@@ -192,6 +210,32 @@ class Preview:
         with self._lock:
             self.viewer.set_animation(animation, play=play, repetitions=1)
 
+    def show_planned_motion(self, q: np.ndarray, radius: float = 0.0015, every: int = 5) -> None:
+        """The TCP path of a planned joint motion (approach and skill) as a thin green tube.
+
+        Parameters
+        ----------
+        q : array, shape (n_samples, n_joints)
+            The planned configurations in time order (e.g. at the control rate).
+        radius : float
+            Tube radius in metres (thinner than the learned path's, which it follows).
+        every : int
+            Draw every ``every``-th configuration (and the last one).
+        """
+        q = np.asarray(q, dtype=float)
+        if q.ndim != 2 or q.shape[1] != self.robot.n_joints or len(q) < 2:
+            raise ValueError(f"q must have shape (n >= 2, {self.robot.n_joints}), got {q.shape}")
+        index = np.unique(np.append(np.arange(0, len(q), max(1, int(every))), len(q) - 1))
+        arm = self.robot.with_tcp(self.calibration.flange_T_tcp.to_se3())
+        points = arm.tcp_positions(q[index])
+        vertices, faces = _tube(points, radius)
+        with self._lock:
+            self.viewer["plan"].delete()
+            self.viewer["plan"]["tcp_path"].set_object(
+                g.TriangularMeshGeometry(vertices, faces),
+                g.MeshLambertMaterial(color=PLAN_GREEN),
+            )
+
     def display(self, q: np.ndarray) -> None:
         """Draw the robot at ``q`` now (blocking, for static scenes)."""
         with self._lock:
@@ -248,8 +292,12 @@ class Preview:
             q, self._slot = self._slot, None  # the latest value; older ones are dropped
             if q is None:
                 continue
-            with contextlib.suppress(Exception):  # a lost viewer must not kill the thread
+            try:
                 self.display(q)
+            except Exception as error:  # a lost viewer must not end the thread: reported
+                self.follow_errors += 1
+                self._on_error(error)
+            else:
                 self.follow_drawn += 1
             next_draw = time.monotonic() + self._period
 
@@ -307,10 +355,16 @@ def _start_server(host: str, port: int | None) -> tuple[subprocess.Popen, str, s
     return process, zmq_url, web_url
 
 
+def _log_follow_error(error: BaseException) -> None:
+    log.error("preview: drawing a live setpoint failed", exc_info=error)
+
+
 def _read_lines(stream, lines: queue.Queue[str]) -> None:  # type: ignore[no-untyped-def]
-    with contextlib.suppress(Exception):
+    try:
         for raw in iter(stream.readline, b""):
             lines.put(raw.decode(errors="replace"))
+    except (OSError, ValueError) as error:  # the pipe closed under us (server killed)
+        log.debug("meshcat server output ended: %s", error)
     lines.put("")  # end of output
 
 

@@ -11,7 +11,6 @@ setpoint.
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import logging
 import multiprocessing
@@ -40,8 +39,12 @@ from skillcell.service.executor.messages import (
     WorkerFailed,
     WorkerReady,
 )
-from skillcell.service.executor.planning import PlanFailure, plan_execution
-from skillcell.service.executor.preview import open_preview
+from skillcell.service.executor.planning import (
+    PlanFailure,
+    plan_execution,
+    planned_joint_motion,
+)
+from skillcell.service.executor.preview import ExecutionPreview, open_preview
 from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
 from skillcell.service.store import NotFoundError
 from skillcell.service.zenoh_config import loopback_form
@@ -95,7 +98,7 @@ class Executor:
         self._worker_error = ""
         self._scheduler = ""  # the control process's, as it reported when ready
         self._closing = False
-        self._preview = None
+        self._preview: ExecutionPreview | None = None
         self._last_preview = 0.0
         self._last_progress_event = 0.0
         self.executions = 0
@@ -154,7 +157,9 @@ class Executor:
         ctx.declare_queryable(keys.robot_pause, self._on_pause, source=SOURCE)
         ctx.declare_queryable(keys.robot_resume, self._on_resume, source=SOURCE)
         if config.preview.enabled:
-            self._preview = open_preview(self.robot, config, ctx.events, SOURCE)
+            self._preview = open_preview(
+                self.robot, config, ctx.events, SOURCE, calibration=self.calibration
+            )
 
     def _service_endpoints(self, ctx: ServiceContext) -> list[str]:
         """Where the control process connects: the service's own listeners (loopback form)."""
@@ -164,19 +169,22 @@ class Executor:
         self._closing = True
         with self._lock:
             moving = self._active is not None
-        with contextlib.suppress(Exception):
+        try:
             self._send(Shutdown())
+        except (OSError, EOFError, ValueError) as error:  # the control process is gone already
+            log.warning("executor: Shutdown not sent to the control process: %s", error)
         # A motion ends with a jerk-limited stop in the control process: give it time.
         self._process.join(timeout=self.CLOSE_STOP_TIMEOUT_S if moving else 0.4)
         if self._process.is_alive():
             self._process.kill()
             self._process.join(timeout=0.5)
-        with contextlib.suppress(Exception):
+        try:
             self._conn.close()
+        except OSError as error:
+            log.warning("executor: closing the pipe failed: %s", error)
         self._reader.join(timeout=0.5)
         if self._preview is not None:
-            with contextlib.suppress(Exception):
-                self._preview.close()
+            self._preview.close()  # reports its own failure
 
     def _send(self, message: Any) -> None:
         with self._send_lock:
@@ -241,13 +249,15 @@ class Executor:
         request.defer()
         threading.Thread(
             target=self._plan_and_start,
-            args=(request, execution, learned.trajectory, start),
+            args=(request, execution, record, learned.trajectory, start),
             name=f"executor-plan-{execution.id}",
             daemon=True,
         ).start()
         return None
 
-    def _plan_and_start(self, request: Request, execution: Execution, trajectory, start) -> None:
+    def _plan_and_start(
+        self, request: Request, execution: Execution, record, trajectory, start
+    ) -> None:
         ctx = self._ctx
         began = time.perf_counter()
         try:
@@ -280,8 +290,7 @@ class Executor:
             request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
             return
         if self._preview is not None:
-            with contextlib.suppress(Exception):
-                self._preview.show_plan(plan)
+            self._show_execution(record, trajectory, plan, start.q)
         ctx.events.info(
             SOURCE,
             "execution.planned",
@@ -308,6 +317,21 @@ class Executor:
                 accepted=True, planned_duration=plan.duration, version=execution.version
             )
         )
+
+    def _show_execution(self, record, trajectory, plan, q_start: np.ndarray) -> None:
+        """The execution's scene in the preview, before its first setpoint (planning thread).
+
+        Loading the demos or computing the planned motion may fail like drawing them: each is
+        reported as a preview failure (log and Event with the traceback), never silently.
+        """
+        preview = self._preview
+        try:
+            demos = [self._ctx.store.load_demonstration(i) for i in record.demo_ids]
+            planned = planned_joint_motion(plan.stream, q_start)
+        except Exception as error:  # optional: the execution goes on, the failure is told
+            preview.failed("preparing the execution's scene", error)
+            return
+        preview.show_execution(record.task, demos, trajectory, planned)
 
     def _finish_without_motion(self, execution: Execution) -> None:
         with self._lock:
@@ -573,8 +597,7 @@ class Executor:
         if now - self._last_preview < self.PREVIEW_INTERVAL_S:
             return
         self._last_preview = now
-        with contextlib.suppress(Exception):
-            self._preview.follow(np.asarray(q))
+        self._preview.follow(np.asarray(q))  # reports its own failures
 
     # --- status ---------------------------------------------------------------------------
 

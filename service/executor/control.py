@@ -27,7 +27,6 @@ routes every setpoint to the driver and every robot state back, and its access c
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import multiprocessing.connection
 import signal
@@ -259,9 +258,18 @@ class ControlWorker:
         conn.send(WorkerReady(str(session.zid()), listen, scheduler))
 
     def close(self) -> None:
-        with contextlib.suppress(Exception):
-            self.feedback.close()
-            self.publisher.undeclare()
+        """Undeclare the subscriber and the publisher; a failure of one is logged with its
+        traceback and the other is still undeclared (the session closes after this anyway)."""
+        import zenoh
+
+        for what, undeclare in (
+            ("the robot-state subscriber", self.feedback.close),
+            ("the setpoint publisher", self.publisher.undeclare),
+        ):
+            try:
+                undeclare()
+            except zenoh.ZError:
+                log.exception("control process: undeclaring %s failed", what)
 
     def send(self, message: Any) -> None:
         """To the service; once the pipe broke (the service died) nothing more is sent."""

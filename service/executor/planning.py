@@ -78,3 +78,27 @@ def plan_execution(
         n_waypoints=int(plan.joint_path.q.shape[0]),
         summary=plan.summary(),
     )
+
+
+def planned_joint_motion(
+    spec: StreamSpec, q_start: np.ndarray, max_approach_s: float = 60.0
+) -> np.ndarray:
+    """The joints the control process will command, approach then skill (for the preview).
+
+    The approach is the one ``robot.otg.SetpointStream`` generates online from ``q_start``
+    (run here until it reaches the skill, at most ``max_approach_s``); the skill is the
+    reference itself. Returns an array of shape (n_samples, n_joints) at the control rate.
+    """
+    from skillcell.robot.otg import Phase, SetpointStream
+
+    stream = SetpointStream(
+        spec.reference, spec.limits, np.asarray(q_start, dtype=float), None,
+        spec.approach_fraction,
+    )  # fmt: skip
+    approach = [np.asarray(q_start, dtype=float)]
+    for _ in range(int(max_approach_s * spec.reference.rate_hz)):
+        setpoint = stream.update()
+        if setpoint.phase != Phase.APPROACH or setpoint.done:
+            break
+        approach.append(setpoint.q)
+    return np.concatenate([np.array(approach), spec.reference.q])
