@@ -80,8 +80,11 @@ class Service:
         self.stop_requested.set()
 
     def install_signal_handlers(self) -> None:
-        signal.signal(signal.SIGINT, self.request_stop)
-        signal.signal(signal.SIGTERM, self.request_stop)
+        """SIGINT, SIGTERM and SIGHUP (a closed terminal) end the service in order: the
+        components close (the executor stops a moving robot jerk-limited and ends the control
+        process, the learner its workers, the preview its server)."""
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(signum, self.request_stop)
 
     def run(self, ready: Callable[[ServiceContext], None] | None = None) -> int:
         """Serve until :meth:`request_stop`; return an exit status."""

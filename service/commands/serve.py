@@ -1,4 +1,4 @@
-"""``skillcell serve``: run the long-lived service until SIGINT/SIGTERM."""
+"""``skillcell serve``: run the long-lived service until SIGINT, SIGTERM or SIGHUP."""
 
 from __future__ import annotations
 
@@ -16,7 +16,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "serve",
         help="run the skillcell service (recording, skill library, learning, execution)",
-        description="Run the skillcell Zenoh service until SIGINT/SIGTERM.",
+        description=(
+            "Run the skillcell Zenoh service until SIGINT, SIGTERM or SIGHUP (each ends its "
+            "control process, learner workers and preview server)."
+        ),
     )
     parser.add_argument("--config", help="TOML config file (see `skillcell config --default`)")
     parser.add_argument("--data", help="data folder (overrides service.data_dir)")
