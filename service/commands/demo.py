@@ -8,9 +8,11 @@ from pathlib import Path
 
 from skillcell.service.sim.demo import (
     DemoError,
+    DemoInterrupted,
     DemoOptions,
     format_summary,
     run_demo,
+    stop_on_signals,
     summary_json,
 )
 
@@ -49,6 +51,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="keep the preview open this long after execution (0: no preview)",
     )
     parser.add_argument("--rate", type=float, default=500.0, help="control rate in Hz")
+    parser.add_argument(
+        "--learn-during-execution",
+        action="store_true",
+        help="learn the skill again while it executes (the control loop beside learning)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.set_defaults(handler=run)
 
@@ -69,12 +76,24 @@ def run(args: argparse.Namespace) -> int:
         browser=not args.no_browser,
         preview_seconds=args.preview_seconds,
         control_rate_hz=args.rate,
+        learn_during_execution=args.learn_during_execution,
     )
     say = (lambda text: print(text, file=sys.stderr)) if args.json else print
     try:
-        summary = run_demo(options, say=say)
+        with stop_on_signals():
+            summary = run_demo(options, say=say)
     except DemoError as error:
         print(f"skillcell demo: {error}", file=sys.stderr)
         return 1
+    except DemoInterrupted as interrupted:
+        left = interrupted.summary
+        robot = (
+            f"sim-robot: {left.limit_violations} limit violations, {left.sequence_gaps} "
+            f"sequence gaps, {left.robot_stale_holds} stale holds"
+            if left is not None and left.limit_violations >= 0
+            else "sim-robot: no report"
+        )
+        print(f"skillcell demo: interrupted by {interrupted}; every process ended ({robot})")
+        return 128 + interrupted.signum
     print(summary_json(summary) if args.json else format_summary(summary))
     return 0 if summary.ok else 1

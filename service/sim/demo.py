@@ -2,15 +2,23 @@
 
 Order: write a config (free loopback ports, the data folder) → ``skillcell serve`` → wait until
 the executor's control loop is ready → ``skillcell sim-robot`` → wait for its feedback to reach
-the service → ``skillcell sim-tracker`` records the demonstrations → learn (the CR table) →
+the service → choose the skill (:func:`choose_skill`) → ``skillcell sim-tracker`` records the
+demonstrations → learn (the CR table) →
 execute and follow the events to the end → keep the preview open → stop sim-robot (its JSON
 report counts limit violations) and the service, by PID → summary.
+
+The children run in process groups of their own, so a Ctrl-C in the terminal reaches the demo
+only, and the demo ends them in order. SIGINT, SIGTERM and SIGHUP to the demo (see
+:func:`stop_on_signals`) end the run the same way wherever it is: the tracker first, then the
+service, whose executor brings a moving robot to rest with a jerk-limited stop while sim-robot
+still follows, then sim-robot (its report says whether the stream ended at rest).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -18,9 +26,10 @@ import sys
 import threading
 import time
 import webbrowser
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import zenoh
 
@@ -29,11 +38,53 @@ from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import Config, ZenohSection
 from skillcell.service.zenoh_config import client_config, free_port
 
+T = TypeVar("T")
+
 EXECUTION_END = ("execution.finished", "execution.stopped", "execution.failed")
 
 
 class DemoError(RuntimeError):
     """A step of the demo failed; the message says which and why."""
+
+
+class DemoInterrupted(BaseException):
+    """A signal asked the demo to end (a BaseException, like KeyboardInterrupt, so that no
+    ``except Exception`` on the way takes it for a failed step)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.summary: DemoSummary | None = None
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+# Python runs a signal handler in the main thread, between bytecodes. The kernel may deliver the
+# signal to any thread (Zenoh's, the subscribers'), which does not wake a main thread blocked in
+# a long wait or in a Zenoh query: so the main thread only ever waits in slices this long, and
+# long client calls run in a helper thread (see :func:`interruptible`).
+WAIT_SLICE_S = 0.2
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """SIGINT, SIGTERM and SIGHUP raise :class:`DemoInterrupted` in the main thread, once.
+
+    Further signals are ignored meanwhile, so that the ordered stop of the children (bounded:
+    SIGINT, then SIGKILL after a timeout) is not cut short; the handlers are restored after.
+    """
+
+    def interrupt(signum: int, _frame: object) -> None:
+        for other in STOP_SIGNALS:
+            signal.signal(other, signal.SIG_IGN)
+        raise DemoInterrupted(signum)
+
+    previous = {signum: signal.signal(signum, interrupt) for signum in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 @dataclass
@@ -48,12 +99,21 @@ class DemoOptions:
     robot: str = "ur5"
     control_rate_hz: float = 500.0
     timeout_s: float = 900.0
+    # Learn the skill again while it executes: the control loop beside a learning worker.
+    learn_during_execution: bool = False
+
+
+# The control loop's goals in the demo (issue 15): no missed cycle with the machine otherwise
+# idle, at most this share of the cycles missed while a learn request runs.
+MISSED_GOAL_IDLE = 0
+MISSED_GOAL_LEARNING = 0.0005
 
 
 @dataclass
 class DemoSummary:
     task: str
     skill: str
+    skill_note: str = ""  # why the skill is not named after the task (a repeated run)
     version: int = 0
     n_demos: int = 0
     crf_per_demo: list[float] = field(default_factory=list)
@@ -70,13 +130,29 @@ class DemoSummary:
     max_tracking_error_rad: float = 0.0
     missed_cycles: int = 0
     late_cycles: int = 0
+    cycles: int = 0  # control cycles the execution ran
+    max_lateness_ms: float = 0.0
+    learned_during_execution: bool = False
+    load_average: tuple[float, float, float] = (0.0, 0.0, 0.0)  # at the execution's end
     setpoints_received: int = 0
     limit_violations: int = -1
     sequence_gaps: int = -1
+    robot_stale_holds: int = -1  # sim-robot held for want of setpoints during motion
     control_scheduler: str = ""  # the control loop's, e.g. "SCHED_FIFO 40"
     preview_url: str = ""
     data_dir: str = ""
     seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def missed_fraction(self) -> float:
+        return self.missed_cycles / self.cycles if self.cycles else 0.0
+
+    @property
+    def cycles_within_goal(self) -> bool:
+        """Missed cycles within the goal of this run's situation (idle, or learning)."""
+        if self.learned_during_execution:
+            return self.missed_fraction <= MISSED_GOAL_LEARNING
+        return self.missed_cycles <= MISSED_GOAL_IDLE
 
     @property
     def ok(self) -> bool:
@@ -113,7 +189,15 @@ def stop_process(process: subprocess.Popen, timeout: float = 10.0) -> str:
 
 
 class Processes:
-    """Child processes started by the demo, stopped by PID (SIGINT, then SIGKILL)."""
+    """Child processes started by the demo, stopped by PID (SIGINT, then SIGKILL).
+
+    Each child leads a process group of its own (a terminal's Ctrl-C reaches the demo only);
+    :meth:`stop_all` ends them in :data:`STOP_ORDER`.
+    """
+
+    # The tracker first; the service before the robot driver: the service's executor stops a
+    # moving robot jerk-limited on shutdown, and sim-robot must still be there to follow.
+    STOP_ORDER = ("sim-tracker", "service", "sim-robot")
 
     def __init__(self, log_dir: Path) -> None:
         self.log_dir = log_dir
@@ -126,6 +210,7 @@ class Processes:
             stdout=subprocess.PIPE if capture else log,
             stderr=log,
             text=True,
+            process_group=0,
         )
         self.children[name] = process
         return process
@@ -135,15 +220,54 @@ class Processes:
         process = self.children.pop(name, None)
         return "" if process is None else stop_process(process, timeout)
 
-    def stop_all(self) -> None:
-        for name in list(self.children)[::-1]:
-            self.stop(name)
+    def stop_all(self) -> dict[str, str]:
+        """Stop every child still running, in :data:`STOP_ORDER`; their captured output."""
+        names = sorted(
+            self.children,
+            key=lambda n: self.STOP_ORDER.index(n) if n in self.STOP_ORDER else -1,
+        )
+        return {name: self.stop(name) for name in names}
 
     def log_tail(self, name: str, lines: int = 15) -> str:
         path = self.log_dir / f"{name}.log"
         if not path.exists():
             return ""
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+
+
+def interruptible(call: Callable[[], T]) -> T:
+    """``call()`` in a helper thread, the main thread joining it in slices (signals stay live).
+
+    On :class:`DemoInterrupted` the helper is left to finish on its own (a daemon thread whose
+    Zenoh query ends with its timeout or its session).
+    """
+    result: list[T] = []
+    failure: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            result.append(call())
+        except BaseException as error:  # re-raised in the main thread
+            failure.append(error)
+
+    helper = threading.Thread(target=run, name="demo-call", daemon=True)
+    helper.start()
+    while helper.is_alive():
+        helper.join(WAIT_SLICE_S)
+    if failure:
+        raise failure[0]
+    return result[0]
+
+
+def wait_event(event: threading.Event, timeout: float) -> bool:
+    """``event.wait(timeout)`` in slices, so that a signal is handled at once."""
+    deadline = time.monotonic() + timeout
+    while not event.is_set():
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        event.wait(min(WAIT_SLICE_S, left))
+    return True
 
 
 def wait_for(what: str, check: Callable[[], bool], timeout: float, alive=None) -> None:
@@ -201,8 +325,10 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
             if summary.preview_url:
                 say(f"preview (live): {summary.preview_url}")
                 if options.browser:
-                    with contextlib.suppress(Exception):
+                    try:
                         webbrowser.open(summary.preview_url)
+                    except webbrowser.Error as error:  # no browser here: the URL is printed
+                        say(f"no browser opened: {error}")
             processes.start("sim-robot", "sim-robot", *common, "--json", capture=True)
             wait_for(
                 "sim-robot feedback",
@@ -214,6 +340,10 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
                 alive=service,
             )
             say("sim-robot connected")
+            skill, summary.skill_note = choose_skill(client, options.task)
+            summary.skill = skill
+            if summary.skill_note:
+                say(summary.skill_note)
             summary.seconds["startup"] = time.perf_counter() - started
             tracker_args = [
                 "sim-tracker",
@@ -222,6 +352,8 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
                 options.task,
                 "--speed",
                 str(options.tracker_speed),
+                "--skill",
+                skill,
             ]
             if options.demos:
                 tracker_args += ["--demos", str(options.demos)]
@@ -241,7 +373,7 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
             summary.seconds["recording"] = time.perf_counter() - t0
             say("learning...")
             t0 = time.perf_counter()
-            report = client.learn(skill, pb.LearnRequest(task=options.task))
+            report = interruptible(lambda: client.learn(skill, pb.LearnRequest(task=options.task)))
             summary.seconds["learning"] = time.perf_counter() - t0
             _take_report(summary, report)
             say(format_cr_table(report))
@@ -249,13 +381,48 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
             summary.preview_url = executor_details(client).get("preview", summary.preview_url)
             if summary.preview_url and options.preview_seconds > 0:
                 say(f"preview: {summary.preview_url} (open for {options.preview_seconds:g} s)")
-                time.sleep(options.preview_seconds)
+                wait_event(threading.Event(), options.preview_seconds)
         robot_report = processes.stop("sim-robot")
         _take_robot_report(summary, robot_report)
+    except DemoInterrupted as interrupted:
+        say(
+            f"interrupted by {interrupted}: stopping the tracker, the service (a moving robot "
+            "stops jerk-limited), then sim-robot"
+        )
+        _take_robot_report(summary, processes.stop_all().get("sim-robot", ""))
+        summary.seconds["total"] = time.perf_counter() - started
+        interrupted.summary = summary
+        raise
     finally:
         processes.stop_all()
     summary.seconds["total"] = time.perf_counter() - started
     return summary
+
+
+def choose_skill(client: ServiceClient, task: str) -> tuple[str, str]:
+    """The skill this run records into and learns, and a note when it is not ``task``.
+
+    The demo records the same seeded synthetic demonstrations every run. Recorded again into a
+    skill that has them already, they would be learned from twice (exact copies inflate the
+    leave-one-out CR): a data folder that already has demonstrations or a skill named ``task``
+    gets a fresh skill ``<task>-2``, ``<task>-3``... and the figures stay those of one run.
+    """
+    used: dict[str, int] = {}
+    for demo in client.demos().demos:
+        used[demo.skill] = used.get(demo.skill, 0) + 1
+    for skill in client.skills().skills:
+        used.setdefault(skill.name, 0)
+    if task not in used:
+        return task, ""
+    number = 2
+    while f"{task}-{number}" in used:
+        number += 1
+    fresh = f"{task}-{number}"
+    return fresh, (
+        f"a fresh skill {fresh!r}: {task!r} in this data folder has {used[task]} demonstrations "
+        "from an earlier run already, the same seeded ones this run records; learned together "
+        "they would count copies"
+    )
 
 
 def _port_open(endpoint: str) -> bool:
@@ -322,15 +489,24 @@ def _execute(client, session, summary: DemoSummary, options: DemoOptions, say) -
     stream = session.declare_subscriber(client.keys.robot_setpoint, on_setpoint)
     try:
         request = pb.ExecuteRequest(skill=summary.skill, speed_scale=options.robot_speed)
-        reply = client.query(
-            client.keys.execute(summary.skill), pb.ExecuteReply, request, timeout_s=60.0
+        reply = interruptible(
+            lambda: client.query(
+                client.keys.execute(summary.skill), pb.ExecuteReply, request, timeout_s=60.0
+            )
         )
         if not reply.accepted:
             raise DemoError(f"execution rejected: {reply.reason}")
         summary.planned_duration = reply.planned_duration
         say(f"executing: {reply.planned_duration:.1f} s planned")
-        if not done.wait(timeout=reply.planned_duration * 3 + 30):
+        if options.learn_during_execution:
+            summary.learned_during_execution = True
+            learner = threading.Thread(
+                target=_learn_again, args=(client, summary.skill, options.task, say), daemon=True
+            )
+            learner.start()
+        if not wait_event(done, reply.planned_duration * 3 + 30):
             raise DemoError("the execution did not end in time")
+        summary.load_average = os.getloadavg()
     finally:
         events.undeclare()
         stream.undeclare()
@@ -342,8 +518,36 @@ def _execute(client, session, summary: DemoSummary, options: DemoOptions, say) -
     summary.max_tracking_error_rad = float(details.get("max_tracking_error_rad", 0.0))
     summary.missed_cycles = int(details.get("missed_cycles", 0))
     summary.late_cycles = int(details.get("late_cycles", 0))
+    summary.cycles = int(details.get("cycles", 0))
+    summary.max_lateness_ms = float(details.get("max_lateness_ms", 0.0))
     summary.setpoints_received = setpoints[0]
     say(event.message)
+
+
+def _learn_again(client: ServiceClient, skill: str, task: str, say) -> None:
+    """A learn request beside the execution (a new version of the skill); its outcome is told."""
+    try:
+        report = client.learn(skill, pb.LearnRequest(task=task))
+    except ClientError as error:
+        say(f"learning during the execution failed: {error}")
+        return
+    say(f"learned {skill!r} v{report.version} during the execution")
+
+
+def format_cycles(summary: DemoSummary) -> str:
+    """Late and missed control cycles against the goal of the run's situation."""
+    if summary.learned_during_execution:
+        goal = f"goal while learning <= {100 * MISSED_GOAL_LEARNING:.2f} %"
+    else:
+        goal = f"goal with the machine idle: {MISSED_GOAL_IDLE}"
+    verdict = "within" if summary.cycles_within_goal else "NOT within"
+    load = ", ".join(f"{v:.2f}" for v in summary.load_average)
+    return (
+        f"control cycles: {summary.cycles}, missed {summary.missed_cycles} "
+        f"({100 * summary.missed_fraction:.3f} %), late {summary.late_cycles}, max lateness "
+        f"{summary.max_lateness_ms:.2f} ms: {verdict} the {goal} (load average {load}; "
+        "a loaded machine misses more)"
+    )
 
 
 def _take_robot_report(summary: DemoSummary, output: str) -> None:
@@ -352,13 +556,15 @@ def _take_robot_report(summary: DemoSummary, output: str) -> None:
             report = json.loads(line)
             summary.limit_violations = int(report["violations"])
             summary.sequence_gaps = int(report["sequence_gaps"])
+            summary.robot_stale_holds = int(report["stale_holds"])
             return
 
 
 def format_summary(summary: DemoSummary) -> str:
     hmm = f", HMM {100 * summary.hmm_mean:.2f} %" if summary.hmm_mean is not None else ""
     lines = [
-        f"skill {summary.skill!r} v{summary.version} from {summary.n_demos} demonstrations",
+        f"skill {summary.skill!r} v{summary.version} from {summary.n_demos} demonstrations"
+        + (f" ({summary.skill_note})" if summary.skill_note else ""),
         f"  CR (CRF, leave-one-out): {100 * summary.crf_mean:.2f} ± "
         f"{100 * summary.crf_std:.2f} %{hmm}",
         f"  key points: {summary.n_keypoints}",
@@ -368,8 +574,9 @@ def format_summary(summary: DemoSummary) -> str:
         + ")",
         f"  max tracking error: {summary.max_tracking_error_rad:.5f} rad",
         f"  setpoints received: {summary.setpoints_received}, sequence gaps: "
-        f"{summary.sequence_gaps}, missed cycles: {summary.missed_cycles} (control loop "
+        f"{summary.sequence_gaps} (control loop "
         f"{summary.control_scheduler or 'scheduler unknown'})",
+        "  " + format_cycles(summary),
         f"  limit violations: {summary.limit_violations}",
         f"  data: {summary.data_dir}"
         + (f", preview {summary.preview_url}" if summary.preview_url else ""),
@@ -381,4 +588,11 @@ def format_summary(summary: DemoSummary) -> str:
 def summary_json(summary: DemoSummary) -> str:
     from dataclasses import asdict
 
-    return json.dumps({**asdict(summary), "ok": summary.ok})
+    return json.dumps(
+        {
+            **asdict(summary),
+            "ok": summary.ok,
+            "missed_fraction": summary.missed_fraction,
+            "cycles_within_goal": summary.cycles_within_goal,
+        }
+    )

@@ -11,6 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from skillcell.service.store import Store
@@ -63,3 +64,36 @@ def processes_naming(text: str) -> list[str]:
             if text in line:
                 found.append(line)
     return found
+
+
+def test_a_second_demo_run_learns_a_fresh_skill_without_copies(tmp_path):
+    """Run twice into one data folder: the second run must not learn the first one's copies."""
+    data = tmp_path / "data"
+    command = [sys.executable, "-m", "skillcell.service.cli", "demo", "--no-browser", "--json"]
+    command += ["--preview-seconds", "0", "--demos", "3", "--speed", "20", "--data", str(data)]
+    summaries = []
+    for _ in range(2):
+        done = subprocess.run(command, capture_output=True, text=True, timeout=400)
+        assert done.returncode == 0, done.stderr[-2000:]
+        summaries.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    first, second = summaries
+    assert first["skill"] == "painting" and first["skill_note"] == ""
+    assert second["skill"] == "painting-2"
+    assert "fresh skill 'painting-2'" in second["skill_note"]
+    assert "has 3 demonstrations from an earlier run" in second["skill_note"]
+    assert first["n_demos"] == second["n_demos"] == 3
+    store = Store(data / "skillcell.sqlite")
+    try:
+        for summary in summaries:
+            record = store.get_skill(summary["skill"])
+            assert len(record.demo_ids) == 3
+            samples = [store.demo_samples(i)[:, 1:4] for i in record.demo_ids]  # x, y, z
+            for i in range(len(samples)):
+                for j in range(i + 1, len(samples)):
+                    same_shape = samples[i].shape == samples[j].shape
+                    assert not (same_shape and np.array_equal(samples[i], samples[j])), (
+                        f"skill {summary['skill']}: demos {record.demo_ids[i]} and "
+                        f"{record.demo_ids[j]} are copies"
+                    )
+    finally:
+        store.close()
