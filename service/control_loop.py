@@ -18,9 +18,12 @@ delays it by a time slice.
 from __future__ import annotations
 
 import gc
+import resource
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+
+import numpy as np
 
 from skillcell.service.scheduling import timer_slack
 
@@ -77,6 +80,17 @@ class LoopStats:
         }
 
 
+TRACE_FIELDS = ("lateness_s", "work_s", "minor_faults", "major_faults", "preempted", "slept")
+"""Columns of a :class:`PacedLoop` trace: the cycle's start delay, its work, and during the cycle
+and the wait before it, this thread's page faults, involuntary context switches (preemptions)
+and voluntary ones (sleeps)."""
+
+
+def new_trace(n_cycles: int) -> np.ndarray:
+    """An empty trace for ``PacedLoop(trace=...)``: NaN rows, shape (n_cycles, 6)."""
+    return np.full((n_cycles, len(TRACE_FIELDS)), np.nan)
+
+
 CycleFunction = Callable[[int], bool]
 """Called once per cycle with the cycle index; returns False to end the loop."""
 
@@ -102,6 +116,10 @@ class PacedLoop:
     clock, sleep : callable
         The monotonic clock and the sleep function; replaceable so the accounting can be tested
         without real time.
+    trace : array, shape (n_cycles, 6), optional
+        For diagnosis (see :func:`new_trace`): row ``k`` receives cycle ``k``'s
+        :data:`TRACE_FIELDS` (two ``getrusage`` calls per cycle, a few microseconds; cycles
+        beyond its length are not traced).
     """
 
     def __init__(
@@ -113,6 +131,7 @@ class PacedLoop:
         collect_every: int | None = None,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
+        trace: np.ndarray | None = None,
     ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
@@ -126,6 +145,7 @@ class PacedLoop:
         self.collect_every = collect_every
         self._clock = clock
         self._sleep = sleep
+        self.trace = trace
         self.stats = LoopStats()
 
     def run(self, cycle: CycleFunction, *, max_cycles: int | None = None) -> LoopStats:
@@ -149,6 +169,10 @@ class PacedLoop:
         clock, sleep, period, spin = self._clock, self._sleep, self.period_s, self.spin_s
         collect_every = self.collect_every or 0
         stats = self.stats
+        trace = self.trace
+        traced = 0 if trace is None else trace.shape[0]
+        usage = _thread_usage
+        before = usage() if traced else (0, 0, 0, 0)
         deadline = clock()
         index = 0
         while max_cycles is None or index < max_cycles:
@@ -173,6 +197,14 @@ class PacedLoop:
                 stats.late_cycles += 1
             keep_going = cycle(index)
             work = clock() - now
+            if index < traced:
+                after = usage()
+                trace[index] = (
+                    lateness,
+                    work,
+                    *(a - b for a, b in zip(after, before, strict=True)),
+                )
+                before = after
             stats.cycles += 1
             stats.total_work_s += work
             if work > stats.max_work_s:
@@ -185,3 +217,9 @@ class PacedLoop:
                 gc.collect(0)
                 stats.collections += 1
         return stats
+
+
+def _thread_usage() -> tuple[int, int, int, int]:
+    """This thread's (minor faults, major faults, involuntary, voluntary context switches)."""
+    usage = resource.getrusage(resource.RUSAGE_THREAD)
+    return usage.ru_minflt, usage.ru_majflt, usage.ru_nivcsw, usage.ru_nvcsw

@@ -14,6 +14,7 @@ from __future__ import annotations
 import itertools
 import logging
 import multiprocessing
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -46,6 +47,7 @@ from skillcell.service.executor.planning import (
 )
 from skillcell.service.executor.preview import ExecutionPreview, open_preview
 from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
+from skillcell.service.scheduling import control_priority
 from skillcell.service.store import NotFoundError
 from skillcell.service.zenoh_config import loopback_form
 
@@ -136,7 +138,8 @@ class Executor:
             stale_feedback_s=config.robot.stale_feedback_ms / 1e3,
             joint_names=self.robot.joint_names,
             limits=self.limits,
-            realtime_priority=config.robot.realtime_priority,
+            realtime_priority=control_priority(config.robot.realtime_priority),
+            trace_dir=os.environ.get("SKILLCELL_CYCLE_TRACE", ""),
         )
         spawn = multiprocessing.get_context("spawn")
         self._conn, child_conn = spawn.Pipe()

@@ -85,9 +85,12 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     from skillcell.service.scheduling import enter_realtime
     from skillcell.service.zenoh_config import worker_config
 
+    # numba kernels loaded now, not in the first cycles of a motion, and before the real-time
+    # class: ~0.2-0.3 s of CPU at SCHED_FIFO would hold off every other real-time loop of the
+    # machine (sim-robot, a driver, another cell's control loop) on its CPU meanwhile.
+    warm_up()
     # Before the session opens, so its I/O threads (they send the setpoints) inherit the class.
     scheduler = enter_realtime(settings.realtime_priority).label
-    warm_up()  # numba kernels loaded now, not in the first cycles of a motion
     try:
         session = zenoh.open(worker_config(settings.zenoh, list(settings.connect) or None))
     except Exception as error:  # report instead of dying silently
@@ -123,15 +126,20 @@ class MotionRun:
     ) -> None:
         from skillcell.robot.otg import SetpointStream
         from skillcell.robot.stop import StopPlanner
-        from skillcell.service.control_loop import PacedLoop
+        from skillcell.service.control_loop import PacedLoop, new_trace
 
         self.execution_id = execution_id
         self.limits = spec.limits
         self._stop = StopPlanner(spec.limits)  # set up here, not in the cycle that stops
+        trace = None
+        if settings.trace_dir:  # diagnosis: every cycle's timing, saved when the motion ends
+            seconds = spec.reference.duration + 60.0  # approach, stops and pauses
+            trace = new_trace(int(seconds * settings.rate_hz))
         self.loop = PacedLoop(
             settings.rate_hz,
             spin_s=settings.spin_s,
             collect_every=max(1, round(settings.collect_interval_s * settings.rate_hz)),
+            trace=trace,
         )
         # The driver's velocity only when it really moves: noise must not shape the approach.
         qd = start.qd if float(np.max(np.abs(start.qd))) > 1e-3 else None
@@ -150,6 +158,7 @@ class MotionRun:
         self.max_tracking_error = 0.0
         self.phase = ExecutionState.APPROACH
         self._stop_reason = ""
+        self.put_trace: np.ndarray | None = None  # diagnosis only (trace_dir)
 
     @property
     def stopping(self) -> bool:
@@ -371,6 +380,8 @@ class ControlWorker:
         clock = time.perf_counter
         base_time = self.clock_time
 
+        put_trace = None if run.loop.trace is None else np.zeros(run.loop.trace.shape[0])
+        run.put_trace = put_trace
         last_seen = [monitor.latest()]
         previous_q = [run.q]
 
@@ -407,7 +418,13 @@ class ControlWorker:
             message.q[:] = run.q.tolist()
             message.qd[:] = run.qd.tolist()
             message.qdd[:] = run.qdd.tolist()
-            publisher.put(message.SerializeToString())
+            if put_trace is None:
+                publisher.put(message.SerializeToString())
+            else:  # diagnosis: how long the put (congestion control BLOCK) takes
+                began = clock()
+                publisher.put(message.SerializeToString())
+                if index < put_trace.shape[0]:
+                    put_trace[index] = clock() - began
             previous_q[0] = run.q
             self.sequence += 1
             if index % progress_every == 0:
@@ -420,9 +437,25 @@ class ControlWorker:
             log.exception("control loop failed")
             run.fail(f"control loop error: {type(error).__name__}: {error}")
         self.clock_time = base_time + (run.loop.stats.cycles + 1) * period
+        if run.loop.trace is not None:
+            self.save_trace(run)
         self.send_update(
             run, UpdateKind.ENDED, outcome=run.outcome, reason=run.reason, details=run.details()
         )
+
+    def save_trace(self, run: MotionRun) -> None:
+        """The motion's cycle trace as ``<trace_dir>/cycles-<pid>-<execution>.npy`` (diagnosis;
+        after the loop, not real-time)."""
+        import os
+        from pathlib import Path
+
+        path = Path(self.settings.trace_dir) / f"cycles-{os.getpid()}-{run.execution_id}.npy"
+        try:
+            cycles = run.loop.stats.cycles
+            trace = run.loop.trace[:cycles]
+            np.save(path, np.column_stack([trace, run.put_trace[:cycles]]))
+        except OSError:
+            log.exception("control process: the cycle trace was not saved to %s", path)
 
     def handle_command(self, run: MotionRun, command: Any) -> None:
         """A command that arrived during a motion (real-time: called from the cycle)."""

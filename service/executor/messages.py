@@ -76,6 +76,8 @@ class ControlSettings:
     # SCHED_FIFO priority where allowed; 0: normal scheduling ([robot] realtime_priority).
     realtime_priority: int = 0
     collect_interval_s: float = 0.02  # young-generation GC between cycles, this often
+    # Diagnosis: a folder where each motion's per-cycle trace is saved (SKILLCELL_CYCLE_TRACE).
+    trace_dir: str = ""
 
 
 # ------------------------------------------------------------------------------ service → control
