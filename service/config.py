@@ -91,8 +91,8 @@ class RobotSection:
     stale_feedback_ms: float = 100.0
     # Default speed scale of an execution (0 < s <= 1).
     speed_scale: float = 0.5
-    # SCHED_FIFO priority (1..99) of sim-robot and the service's Zenoh threads, the control
-    # process one above (scheduling.control_priority), where allowed (root or CAP_SYS_NICE; else normal scheduling, and status says
+    # SCHED_FIFO priority (1..99) of the control process, sim-robot and the service's Zenoh
+    # threads, where allowed (root or CAP_SYS_NICE; else normal scheduling, and status says
     # why); 0: normal scheduling. Below the kernel's threaded interrupts (50), as ros2_control.
     realtime_priority: int = 40
 

@@ -193,18 +193,6 @@ def enter_realtime(priority: int = 40) -> RealtimeSetup:
     return RealtimeSetup(f"SCHED_FIFO {priority}")
 
 
-def control_priority(priority: int) -> int:
-    """The control loop's SCHED_FIFO priority: one above the cell's other real-time tasks.
-
-    ``priority`` is the cell's ``[robot] realtime_priority`` (sim-robot or a driver, the
-    service's Zenoh threads run at it). Between equal SCHED_FIFO priorities nothing preempts:
-    a woken loop waits until a task holding a CPU blocks, which on 2 CPUs with a driver and the
-    routing threads real-time too was a late cycle. One above, the loop preempts them. 0 (normal
-    scheduling) stays 0; at most 99.
-    """
-    return min(99, priority + 1) if priority > 0 else 0
-
-
 ZENOH_THREAD_NAME = re.compile(r"(rx|tx|acc|net|app)-\d+")  # the Zenoh runtime's thread pools
 
 

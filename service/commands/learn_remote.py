@@ -22,20 +22,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--features", default="", help='e.g. "pos,vel" (default: the preset)')
     parser.add_argument("--task", default="", help="painting or peening preset")
     parser.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
+        "--option", action="append", default=[], metavar="KEY=VALUE",
         help="LearnConfig field override, VALUE as JSON (repeatable), e.g. run_hmm=false",
     )
-    parser.add_argument(
-        "--demo",
-        action="append",
-        type=int,
-        default=[],
-        metavar="ID",
-        help="learn from these demo ids only (repeatable)",
-    )
+    parser.add_argument("--demo", action="append", type=int, default=[], metavar="ID",
+                        help="learn from these demo ids only (repeatable)")
     add_client_arguments(parser)
     parser.set_defaults(handler=run_client_command(handle))
 

@@ -64,10 +64,8 @@ def handle_show(args: argparse.Namespace) -> int:
         return 0
     report = skill.report
     print(_summary_line(skill.summary))
-    print(
-        f"  demos {', '.join(map(str, report.demo_ids))}; reference demo index "
-        f"{report.reference_demo}; {report.n_keypoints} key points, {report.n_states} states"
-    )
+    print(f"  demos {', '.join(map(str, report.demo_ids))}; reference demo index "
+          f"{report.reference_demo}; {report.n_keypoints} key points, {report.n_states} states")
     print("  CRF CR per demo: " + " ".join(f"{100 * c:.1f}" for c in report.crf.per_demo))
     if report.HasField("hmm"):
         print(f"  HMM CR {100 * report.hmm.mean:.1f} ± {100 * report.hmm.std:.1f} %")
@@ -77,10 +75,8 @@ def handle_show(args: argparse.Namespace) -> int:
         print(f"  warning: {warning}")
     if args.trajectory:
         n = len(skill.trajectory.times)
-        print(
-            f"  trajectory: {n} samples; key points at "
-            + " ".join(f"{t:.2f}" for t in skill.keypoints.times)
-        )
+        print(f"  trajectory: {n} samples; key points at "
+              + " ".join(f"{t:.2f}" for t in skill.keypoints.times))
     return 0
 
 

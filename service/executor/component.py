@@ -47,7 +47,6 @@ from skillcell.service.executor.planning import (
 )
 from skillcell.service.executor.preview import ExecutionPreview, open_preview
 from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
-from skillcell.service.scheduling import control_priority
 from skillcell.service.store import NotFoundError
 from skillcell.service.zenoh_config import loopback_form
 
@@ -138,7 +137,7 @@ class Executor:
             stale_feedback_s=config.robot.stale_feedback_ms / 1e3,
             joint_names=self.robot.joint_names,
             limits=self.limits,
-            realtime_priority=control_priority(config.robot.realtime_priority),
+            realtime_priority=config.robot.realtime_priority,
             trace_dir=os.environ.get("SKILLCELL_CYCLE_TRACE", ""),
         )
         spawn = multiprocessing.get_context("spawn")

@@ -40,7 +40,7 @@ def test_demo_records_learns_executes_and_leaves_nothing_running(tmp_path):
     )
     assert summary["executed_duration"] == pytest.approx(summary["planned_duration"], abs=0.05)
     scheduler = summary["control_scheduler"]
-    assert scheduler == "SCHED_FIFO 41" or scheduler.startswith("SCHED_OTHER (")
+    assert scheduler == "SCHED_FIFO 40" or scheduler.startswith("SCHED_OTHER (")
     # The learned skill and its demonstrations are in the data folder's store.
     store = Store(data / "skillcell.sqlite")
     try:

@@ -285,7 +285,7 @@ def test_realtime_priority_runs_the_control_loop_and_the_robot_real_time(tmp_pat
         zenoh_threads = {n: p for n, p in service.items() if ZENOH_THREAD_NAME.fullmatch(n)}
         assert zenoh_threads and service["python"] == {os.SCHED_OTHER}  # Python stays normal
         if fifo_allowed():
-            assert scheduler == "SCHED_FIFO 11"  # one above the robot and the routing
+            assert scheduler == "SCHED_FIFO 10"
             assert robot_policy == os.SCHED_FIFO
             assert os.sched_getparam(rt["robot"].pid).sched_priority == 10
             # The service routes the setpoints: its Zenoh threads are real-time too.

@@ -18,20 +18,9 @@ from _demo_support import kill_tree, process_tree, start_demo, wait_for_line
 from PIL import Image
 from playwright.sync_api import sync_playwright
 
-pytestmark = [pytest.mark.integration, pytest.mark.browser]
+from chromium import CHROMIUM, FLAGS
 
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--use-gl=angle",
-    "--use-angle=gl-egl",
-    "--ignore-gpu-blocklist",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+pytestmark = [pytest.mark.integration, pytest.mark.browser]
 
 
 def _pixels(png: bytes) -> np.ndarray:

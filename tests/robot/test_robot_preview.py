@@ -11,23 +11,11 @@ import pytest
 from PIL import Image
 from playwright.sync_api import sync_playwright
 
+from chromium import CHROMIUM, FLAGS
 from skillcell.learning.skill import GeneralizedTrajectory
 from skillcell.learning.synthetic import generate
 from skillcell.robot.model import RobotModel
 from skillcell.robot.preview import Preview
-
-CHROMIUM = "/usr/bin/chromium"
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--use-gl=angle",
-    "--use-angle=gl-egl",
-    "--ignore-gpu-blocklist",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 pytestmark = pytest.mark.browser
 
