@@ -123,7 +123,8 @@ class Preview:
         try:  # from here on, any failure must not leave the server process behind
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
                 self.viewer = meshcat.Visualizer(zmq_url=zmq_url)
-            self._viz = MeshcatVisualizer(robot.model, None, robot.visual_model)
+            self._visual = _renderable_meshes(robot.visual_model)
+            self._viz = MeshcatVisualizer(robot.model, None, self._visual)
             self._viz.initViewer(viewer=self.viewer)
             self._viz.loadViewerModel(rootNodeName="robot")
             self._q = np.array(robot.home)
@@ -192,7 +193,7 @@ class Preview:
         q = np.asarray(q, dtype=float)
         step = max(1, round(rate_hz / fps))
         frames = q[::step]
-        model, visual = self.robot.model, self.robot.visual_model
+        model, visual = self.robot.model, self._visual
         data, geom_data = model.createData(), pin.GeometryData(visual)
         names = [
             self._viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)
@@ -353,6 +354,30 @@ def _start_server(host: str, port: int | None) -> tuple[subprocess.Popen, str, s
             error = errors.read().decode(errors="replace")
             raise PreviewError(f"meshcat server exited ({process.returncode}): {error.strip()}")
     return process, zmq_url, web_url
+
+
+def _renderable_meshes(visual: pin.GeometryModel) -> pin.GeometryModel:
+    """A copy of ``visual`` in which a Collada mesh with an STL twin in the robot's
+    ``collision/`` folder is drawn from the STL.
+
+    meshcat's Collada loading mis-places the parts of Z_UP ``.dae`` files (example-robot-data's
+    UR5: links drawn rotated and scattered, the tool far off the path it follows; pinocchio
+    issue #1475); the STL twins are the same geometry in the link frames and draw right (seen
+    in a headless chromium: the flange 10 cm above the TCP on the path). Colour: a uniform
+    grey, as STL carries none.
+    """
+    copy = visual.copy()
+    for obj in copy.geometryObjects:
+        path = obj.meshPath
+        if path.lower().endswith(".dae") and f"{os.sep}visual{os.sep}" in path:
+            twin = path[: -len(".dae")].replace(
+                f"{os.sep}visual{os.sep}", f"{os.sep}collision{os.sep}"
+            )
+            if os.path.exists(twin + ".stl"):
+                obj.meshPath = twin + ".stl"
+                obj.meshColor = np.array([0.45, 0.47, 0.5, 1.0])
+                obj.overrideMaterial = True
+    return copy
 
 
 def _log_follow_error(error: BaseException) -> None:
