@@ -11,10 +11,10 @@ setpoint.
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import logging
 import multiprocessing
+import os
 import threading
 import time
 from dataclasses import dataclass, field
@@ -42,8 +42,12 @@ from skillcell.service.executor.messages import (
     WorkerFailed,
     WorkerReady,
 )
-from skillcell.service.executor.planning import PlanFailure, plan_execution
-from skillcell.service.executor.preview import open_preview
+from skillcell.service.executor.planning import (
+    PlanFailure,
+    plan_execution,
+    planned_joint_motion,
+)
+from skillcell.service.executor.preview import ExecutionPreview, open_preview
 from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
 from skillcell.service.store import NotFoundError
 from skillcell.service.zenoh_config import loopback_form
@@ -100,7 +104,7 @@ class Executor:
         self._worker_error = ""
         self._scheduler = ""  # the control process's, as it reported when ready
         self._closing = False
-        self._preview = None
+        self._preview: ExecutionPreview | None = None
         self._last_preview = 0.0
         self._last_progress_event = 0.0
         self.executions = 0
@@ -139,6 +143,7 @@ class Executor:
             joint_names=self.robot.joint_names,
             limits=self.limits,
             realtime_priority=config.robot.realtime_priority,
+            trace_dir=os.environ.get("SKILLCELL_CYCLE_TRACE", ""),
         )
         spawn = multiprocessing.get_context("spawn")
         self._conn, child_conn = spawn.Pipe()
@@ -160,7 +165,9 @@ class Executor:
         ctx.declare_queryable(keys.robot_resume, self._on_resume, source=SOURCE)
         ctx.declare_queryable(keys.robot_move, self._on_move, source=SOURCE)
         if config.preview.enabled:
-            self._preview = open_preview(self.robot, config, ctx.events, SOURCE)
+            self._preview = open_preview(
+                self.robot, config, ctx.events, SOURCE, calibration=self.calibration
+            )
 
     def _service_endpoints(self, ctx: ServiceContext) -> list[str]:
         """Where the control process connects: the service's own listeners (loopback form)."""
@@ -170,19 +177,22 @@ class Executor:
         self._closing = True
         with self._lock:
             moving = self._active is not None
-        with contextlib.suppress(Exception):
+        try:
             self._send(Shutdown())
+        except (OSError, EOFError, ValueError) as error:  # the control process is gone already
+            log.warning("executor: Shutdown not sent to the control process: %s", error)
         # A motion ends with a jerk-limited stop in the control process: give it time.
         self._process.join(timeout=self.CLOSE_STOP_TIMEOUT_S if moving else 0.4)
         if self._process.is_alive():
             self._process.kill()
             self._process.join(timeout=0.5)
-        with contextlib.suppress(Exception):
+        try:
             self._conn.close()
+        except OSError as error:
+            log.warning("executor: closing the pipe failed: %s", error)
         self._reader.join(timeout=0.5)
         if self._preview is not None:
-            with contextlib.suppress(Exception):
-                self._preview.close()
+            self._preview.close()  # reports its own failure
 
     def _send(self, message: Any) -> None:
         with self._send_lock:
@@ -247,13 +257,15 @@ class Executor:
         request.defer()
         threading.Thread(
             target=self._plan_and_start,
-            args=(request, execution, learned.trajectory, start),
+            args=(request, execution, record, learned.trajectory, start),
             name=f"executor-plan-{execution.id}",
             daemon=True,
         ).start()
         return None
 
-    def _plan_and_start(self, request: Request, execution: Execution, trajectory, start) -> None:
+    def _plan_and_start(
+        self, request: Request, execution: Execution, record, trajectory, start
+    ) -> None:
         ctx = self._ctx
         began = time.perf_counter()
         try:
@@ -289,8 +301,7 @@ class Executor:
             request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
             return
         if self._preview is not None:
-            with contextlib.suppress(Exception):
-                self._preview.show_plan(plan)
+            self._show_execution(record, trajectory, plan, start.q)
         ctx.events.info(
             SOURCE,
             "execution.planned",
@@ -358,6 +369,21 @@ class Executor:
             self._finish_without_motion(execution)
             return self._reject(request, f"control loop unavailable: {error}")
         return pb.ExecuteReply(accepted=True, planned_duration=move.duration)
+
+    def _show_execution(self, record, trajectory, plan, q_start: np.ndarray) -> None:
+        """The execution's scene in the preview, before its first setpoint (planning thread).
+
+        Loading the demos or computing the planned motion may fail like drawing them: each is
+        reported as a preview failure (log and Event with the traceback), never silently.
+        """
+        preview = self._preview
+        try:
+            demos = [self._ctx.store.load_demonstration(i) for i in record.demo_ids]
+            planned = planned_joint_motion(plan.stream, q_start)
+        except Exception as error:  # optional: the execution goes on, the failure is told
+            preview.failed("preparing the execution's scene", error)
+            return
+        preview.show_execution(record.task, demos, trajectory, planned)
 
     def _finish_without_motion(self, execution: Execution) -> None:
         with self._lock:
@@ -623,8 +649,7 @@ class Executor:
         if now - self._last_preview < self.PREVIEW_INTERVAL_S:
             return
         self._last_preview = now
-        with contextlib.suppress(Exception):
-            self._preview.follow(np.asarray(q))
+        self._preview.follow(np.asarray(q))  # reports its own failures
 
     # --- status ---------------------------------------------------------------------------
 
