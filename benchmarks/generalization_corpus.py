@@ -6,9 +6,9 @@ out and every method learns one trajectory from the others, on the same fold in 
 process:
 
 skillcell
-    ``learn_skill(others, LearnConfig.for_task(preset, run_hmm=False))``; the default preset,
-    painting (32 symbols, 32 key-point clusters), is what ``skillcell learn DIR`` runs; peening
-    (16 symbols, 4 clusters) is the "fewer key-point clusters" its refusal suggests. Without the
+    ``learn_skill(others, LearnConfig(run_hmm=False))`` by default: the library's defaults (the
+    key-point cluster count chosen from the data); ``--preset painting|peening`` runs
+    ``LearnConfig.for_task(preset, run_hmm=False)`` instead (the paper's LBG sizes). Without the
     HMM baseline, which does not change the trajectory. A ``ValueError`` is a refusal (counted,
     with its message); any other exception is a crash, printed with its traceback, counted apart.
 dtw-mean
@@ -47,7 +47,7 @@ methods' means over the folds skillcell learned (the same folds for all), and th
 skillcell / best peer per measure (< 1: skillcell is better).
 
     python benchmarks/generalization_corpus.py [--json] [--families curve,loop,...]
-        [--sets-per-family 3] [--seed 0] [--folds N] [--preset painting|peening] [--smoke]
+        [--sets-per-family 3] [--seed 0] [--folds N] [--preset default|painting|peening] [--smoke]
     python benchmarks/generalization_corpus.py --table-from run.json
 """
 
@@ -226,7 +226,9 @@ def named_outlier(report: object, train: Sequence[int], demos: Sequence[Demonstr
         return None
     named = set()
     for item in excluded:
-        if isinstance(item, int | np.integer):
+        if hasattr(item, "index") and isinstance(item.index, int | np.integer):
+            named.add(train[int(item.index)])  # an ExcludedDemo: index into the training demos
+        elif isinstance(item, int | np.integer):
             named.add(train[int(item)])
         else:
             named.update(i for i in train if demos[i].name == str(item))
@@ -390,6 +392,19 @@ def print_table(by_family: dict[str, dict[str, object]]) -> None:
         print(" " * len(lead) + " " + "; ".join(extra))
 
 
+def learn_config(preset: str) -> LearnConfig:
+    """skillcell's config for the run: ``LearnConfig()`` for ``"default"``, else the preset."""
+    if preset == "default":
+        return LearnConfig(run_hmm=False)
+    return LearnConfig.for_task(preset, run_hmm=False)
+
+
+def config_text(preset: str) -> str:
+    if preset == "default":
+        return "LearnConfig(run_hmm=False)"
+    return f"LearnConfig.for_task({preset!r}, run_hmm=False)"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -401,9 +416,10 @@ def main() -> int:
     parser.add_argument("--folds", type=int, default=0, help="held-out folds per set (0 = all)")
     parser.add_argument(
         "--preset",
-        choices=("painting", "peening"),
-        default="painting",
-        help="skillcell's LearnConfig.for_task preset (painting = `skillcell learn`'s default)",
+        choices=("default", "painting", "peening"),
+        default="default",
+        help="skillcell's config: default = LearnConfig() (cluster count chosen from the data), "
+        "or a LearnConfig.for_task preset",
     )
     parser.add_argument("--smoke", action="store_true", help="a tiny run (CI): " + str(SMOKE))
     parser.add_argument(
@@ -424,7 +440,7 @@ def main() -> int:
     if args.smoke:
         families = SMOKE["families"]
         sets_per_family, max_folds = SMOKE["sets_per_family"], SMOKE["folds"]
-    config = LearnConfig.for_task(args.preset, run_hmm=False)
+    config = learn_config(args.preset)
     start = time.perf_counter()
 
     def log(message: str) -> None:
@@ -443,7 +459,7 @@ def main() -> int:
         "families": list(families),
         "sets_per_family": sets_per_family,
         "max_folds": max_folds,
-        "config": f"LearnConfig.for_task({args.preset!r}, run_hmm=False)",
+        "config": config_text(args.preset),
         "summary": by_family,
         "sets": results,
         "wall_s": time.perf_counter() - start,

@@ -77,25 +77,32 @@ def cpu_seconds(pid: int) -> float:
 
 
 def spread(values: list[float]) -> str:
-    return (f"median {statistics.median(values):,.0f} (min {min(values):,.0f}, "
-            f"max {max(values):,.0f}, n={len(values)})")
+    return (
+        f"median {statistics.median(values):,.0f} (min {min(values):,.0f}, "
+        f"max {max(values):,.0f}, n={len(values)})"
+    )
 
 
 def sample_payloads(tool: str, n: int, t0: float) -> list[bytes]:
     out = []
     for i in range(n):
         sample = pb.TrackerSample(
-            time=t0 + i * 0.01, tool=tool,
+            time=t0 + i * 0.01,
+            tool=tool,
             position=pb.Vector3(x=0.1 + 1e-4 * i, y=0.2, z=0.3),
-            orientation=pb.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0), sequence=i,
+            orientation=pb.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+            sequence=i,
         )
         out.append(sample.SerializeToString())
     return out
 
 
 def record_round(
-    client: ServiceClient, publishers: dict[str, zenoh.Publisher], n_per_tool: int,
-    rate_hz: float | None, round_no: int,
+    client: ServiceClient,
+    publishers: dict[str, zenoh.Publisher],
+    n_per_tool: int,
+    rate_hz: float | None,
+    round_no: int,
 ) -> tuple[int, int, float]:
     """Record every tool at once; (published, recorded, seconds until the last STOP reply)."""
     t0 = 1000.0 * round_no
@@ -131,22 +138,32 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="skillcell-bench-"))
     log = (tmp / "service.log").open("wb")
     service = subprocess.Popen(
-        [sys.executable, "-m", "skillcell.service.cli", "serve", "--data", str(tmp / "data"),
-         "--listen", endpoint, "--quiet"],
-        stdout=log, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "skillcell.service.cli",
+            "serve",
+            "--data",
+            str(tmp / "data"),
+            "--listen",
+            endpoint,
+            "--quiet",
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
     )
     # The peer: a bare subscriber process this one connects to directly (peers do not relay).
     bare_endpoint = f"tcp/127.0.0.1:{free_port()}"
     bare = subprocess.Popen(
         [sys.executable, "-c", BARE_SUBSCRIBER, bare_endpoint, keys.tracker_pose_all],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
     )
     try:
         assert bare.stdout is not None and bare.stdin is not None
         assert bare.stdout.readline().strip() == "ready"
-        conf = client_config(
-            Config().zenoh, connect=[endpoint, bare_endpoint], timeout_s=20.0
-        )
+        conf = client_config(Config().zenoh, connect=[endpoint, bare_endpoint], timeout_s=20.0)
         with zenoh.open(conf) as session:
             client = ServiceClient(session, keys, timeout_s=30.0)
             deadline = time.monotonic() + 30
@@ -161,7 +178,8 @@ def main() -> int:
             tools = [f"t{i:03d}" for i in range(args.tools)]
             publishers = {
                 tool: session.declare_publisher(
-                    keys.tracker_pose(tool), encoding=codec.encoding_for(pb.TrackerSample),
+                    keys.tracker_pose(tool),
+                    encoding=codec.encoding_for(pb.TrackerSample),
                     congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE,
                 )
@@ -171,9 +189,11 @@ def main() -> int:
             print(f"service pid {service.pid}, {args.tools} tools, {n_per_tool} samples each")
 
             published, recorded, seconds = record_round(client, publishers, n_per_tool, 100.0, 1)
-            print(f"paced   {args.tools} tools x 100 Hz: offered {published / args.seconds:,.0f} "
-                  f"samples/s for {args.seconds:g} s; recorded {recorded}/{published} "
-                  f"(lost {published - recorded}); last STOP reply after {seconds:.2f} s")
+            print(
+                f"paced   {args.tools} tools x 100 Hz: offered {published / args.seconds:,.0f} "
+                f"samples/s for {args.seconds:g} s; recorded {recorded}/{published} "
+                f"(lost {published - recorded}); last STOP reply after {seconds:.2f} s"
+            )
 
             rates, peer_rates, ratios = [], [], []
             for round_no in range(2, 2 + args.repeat):
@@ -187,21 +207,25 @@ def main() -> int:
                 bare.stdin.flush()
                 peer = json.loads(bare.stdout.readline())
                 rate = recorded / seconds
-                peer_rate = (
-                    peer["n"] / peer["seconds"] if peer["seconds"] > 0 else float("nan")
-                )
+                peer_rate = peer["n"] / peer["seconds"] if peer["seconds"] > 0 else float("nan")
                 rates.append(rate)
                 peer_rates.append(peer_rate)
                 ratios.append(rate / peer_rate)
-                print(f"unpaced round {round_no - 1}: recorded {recorded}/{published} (lost "
-                      f"{published - recorded}) in {seconds:.2f} s -> {rate:,.0f} samples/s "
-                      f"committed to SQLite; peer received {peer['n']} at {peer_rate:,.0f}/s; "
-                      f"service/peer = {rate / peer_rate:.2f}")
+                print(
+                    f"unpaced round {round_no - 1}: recorded {recorded}/{published} (lost "
+                    f"{published - recorded}) in {seconds:.2f} s -> {rate:,.0f} samples/s "
+                    f"committed to SQLite; peer received {peer['n']} at {peer_rate:,.0f}/s; "
+                    f"service/peer = {rate / peer_rate:.2f}"
+                )
             print(f"unpaced service samples/s: {spread(rates)}")
-            print(f"peer    bare Zenoh subscriber process on the same stream, samples/s: "
-                  f"{spread(peer_rates)}")
-            print(f"ratio   service/peer: median {statistics.median(ratios):.2f} "
-                  f"(min {min(ratios):.2f}, max {max(ratios):.2f})")
+            print(
+                f"peer    bare Zenoh subscriber process on the same stream, samples/s: "
+                f"{spread(peer_rates)}"
+            )
+            print(
+                f"ratio   service/peer: median {statistics.median(ratios):.2f} "
+                f"(min {min(ratios):.2f}, max {max(ratios):.2f})"
+            )
 
             # CPU while idle, and while samples stream that nobody records.
             before, t0 = cpu_seconds(service.pid), time.monotonic()
@@ -216,8 +240,10 @@ def main() -> int:
                 if delay > 0:
                     time.sleep(delay)
             ignored = (cpu_seconds(service.pid) - before) / (time.monotonic() - t0)
-            print(f"cpu     service idle: {100 * idle:.1f} % of a core; with {args.tools} tools "
-                  f"x 100 Hz not recorded: {100 * ignored:.1f} %")
+            print(
+                f"cpu     service idle: {100 * idle:.1f} % of a core; with {args.tools} tools "
+                f"x 100 Hz not recorded: {100 * ignored:.1f} %"
+            )
             for publisher in publishers.values():
                 publisher.undeclare()
 
@@ -228,7 +254,8 @@ def main() -> int:
 
             demos = generate("painting", n_demos=args.learn_demos, seed=1).demos
             learn_pub = session.declare_publisher(
-                keys.tracker_pose("pen"), congestion_control=zenoh.CongestionControl.BLOCK,
+                keys.tracker_pose("pen"),
+                congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE,
             )
             clock = 0.0
@@ -244,9 +271,11 @@ def main() -> int:
             report = client.learn("latency", request, timeout_s=600)
             latency = time.monotonic() - t0
             total = report.seconds.get("total", float("nan"))
-            print(f"learn   {args.learn_demos} painting demos: request latency {latency:.2f} s, "
-                  f"pipeline total {total:.2f} s, service overhead (worker start, load, store) "
-                  f"{latency - total:.2f} s; CR {100 * report.crf.mean:.1f} %")
+            print(
+                f"learn   {args.learn_demos} painting demos: request latency {latency:.2f} s, "
+                f"pipeline total {total:.2f} s, service overhead (worker start, load, store) "
+                f"{latency - total:.2f} s; CR {100 * report.crf.mean:.1f} %"
+            )
     finally:
         if bare is not None and bare.poll() is None:
             os.kill(bare.pid, signal.SIGKILL)

@@ -36,8 +36,11 @@ def main() -> int:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="skillcell-load-") as tmp:
         figures = run_load(
-            Path(tmp), tools=args.tools, seconds=args.seconds,
-            query_threads=args.query_threads, learn_requests=args.learn_requests,
+            Path(tmp),
+            tools=args.tools,
+            seconds=args.seconds,
+            query_threads=args.query_threads,
+            learn_requests=args.learn_requests,
         )
     if args.json:
         print(json.dumps(figures))

@@ -62,14 +62,22 @@ class LearnConfig:
     dtw_band : float or None
         Sakoe–Chiba band as a fraction of the longer sequence; None = unconstrained.
     warp_smoothing_s : float
-        Gaussian smoothing (s) of each DTW warp before key points are placed on the reference
-        time line (:func:`learning.dtw.smooth_warp`); 0 keeps DTW's staircase.
+        Gaussian smoothing (s) of the averaged time line (``"barycenter"``), or of each DTW
+        warp before key points are placed on the reference time line (``"paper"``;
+        :func:`learning.dtw.smooth_warp`); 0 keeps DTW's staircase.
     rest_at_ends : bool
         The generalized trajectory starts and ends at rest, as the demonstrations do.
+    generalization : {"barycenter", "paper"}
+        ``"barycenter"`` (default): every sample of every demo averaged by key-point-anchored
+        DBA from the DTW medoid, on the demos' median timing, then the weighted smoothing
+        spline (:mod:`skillcell.learning.generalization`); ``"paper"``: the paper's spline
+        through the key points (and ``points_per_segment`` points between them) warped onto
+        the highest-CR demo's time line.
     points_per_segment : int
-        Extra points between consecutive key points pooled into the spline (0 = key points only,
-        as in the paper). They are taken at the same fraction of each demo's key-point segment, so
-        they correspond across demos, and are weighted by their own inverse variance.
+        With ``generalization="paper"``: extra points between consecutive key points pooled
+        into the spline (0 = key points only, as in the paper). They are taken at the same
+        fraction of each demo's key-point segment, so they correspond across demos, and are
+        weighted by their own inverse variance.
     """
 
     features: str = "pos,vel"
@@ -91,6 +99,7 @@ class LearnConfig:
     dtw_band: float | None = 0.2
     warp_smoothing_s: float = 0.1
     rest_at_ends: bool = True
+    generalization: str = "barycenter"
     points_per_segment: int = 8
 
     def __post_init__(self) -> None:
@@ -118,6 +127,10 @@ class LearnConfig:
             raise ValueError("keypoint_time_band must be in (0, 1]")
         if self.dtw_band is not None and not 0.0 < self.dtw_band <= 1.0:
             raise ValueError("dtw_band must be in (0, 1] or None")
+        if self.generalization not in ("barycenter", "paper"):
+            raise ValueError(
+                f"generalization must be 'barycenter' or 'paper', got {self.generalization!r}"
+            )
         if self.points_per_segment < 0:
             raise ValueError("points_per_segment must be >= 0")
 
@@ -149,6 +162,7 @@ class LearnConfig:
 _FIELD_TYPES: dict[str, str] = {
     "features": "str",
     "decode": "str",
+    "generalization": "str",
     "n_symbols": "int",
     "n_keypoint_clusters": "int?",
     "context": "int",

@@ -3,7 +3,9 @@
 The O(n·m) dynamic programme is compiled with numba: its cell-to-cell dependency leaves no
 vectorizable axis in numpy (an anti-diagonal sweep would be O(n + m) Python steps of unequal
 length). An optional Sakoe–Chiba band restricts the search to |j - i·(m-1)/(n-1)| <= w cells,
-which makes it O(n·w) and keeps the alignment from wandering far off the diagonal.
+which makes it O(n·w) and keeps the alignment from wandering far off the diagonal. One kernel
+takes a column window per row, so the band and the key-point-anchored alignment
+(:func:`anchored_dtw`, each segment between corresponding key points in its own band) share it.
 """
 
 from __future__ import annotations
@@ -79,6 +81,71 @@ def dtw(query: np.ndarray, reference: np.ndarray, *, band: float | None = None) 
     -------
     Alignment
     """
+    a, b = _checked(query, reference)
+    lo, hi = _band_window(0, a.shape[0], 0, b.shape[0] - 1, band)
+    path, cost = _dtw_kernel(a, b, lo, hi)
+    return Alignment(path=path, cost=float(cost))
+
+
+def anchored_dtw(
+    query: np.ndarray,
+    reference: np.ndarray,
+    query_anchors: np.ndarray,
+    reference_anchors: np.ndarray,
+    *,
+    band: float | None = None,
+) -> Alignment:
+    """DTW forced through corresponding anchors (key points), each segment in its own band.
+
+    The path passes through every anchor pair (query_anchors[k], reference_anchors[k]), and the
+    query samples between anchors k and k + 1 are only matched to reference samples between
+    the same anchors: a key point is never mapped across another. Within a segment the
+    Sakoe–Chiba band follows the segment's own diagonal. Anchor pairs that do not increase
+    strictly on both sides (a skipped state puts two key points on one sample) are dropped;
+    the first and last samples are always anchors.
+
+    Parameters
+    ----------
+    query : array, shape (n, n_dims) or (n,)
+    reference : array, shape (m, n_dims) or (m,)
+    query_anchors, reference_anchors : array of int, shape (n_anchors,)
+        Corresponding sample indices, non-decreasing.
+    band : float, optional
+        Half-width per segment as a fraction of the segment's longer side; None = the whole
+        segment.
+
+    Returns
+    -------
+    Alignment
+    """
+    a, b = _checked(query, reference)
+    n, m = a.shape[0], b.shape[0]
+    qa = np.asarray(query_anchors, dtype=np.intp)
+    ra = np.asarray(reference_anchors, dtype=np.intp)
+    if qa.shape != ra.shape or qa.ndim != 1:
+        raise ValueError(f"anchor counts differ: query {qa.shape}, reference {ra.shape}")
+    if qa.size and (qa.min() < 0 or qa.max() >= n or ra.min() < 0 or ra.max() >= m):
+        raise ValueError("anchors must be sample indices of their sequences")
+    q, r = [0], [0]
+    for i, j in zip(qa, ra, strict=True):
+        if q[-1] < i < n - 1 and r[-1] < j < m - 1:
+            q.append(int(i))
+            r.append(int(j))
+    q.append(n - 1)
+    r.append(m - 1)
+    lo = np.empty(n, dtype=np.intp)
+    hi = np.empty(n, dtype=np.intp)
+    for k in range(len(q) - 1):
+        # Rows q[k] .. q[k+1]-1 (the last segment also its last row): row q[k+1] starts the
+        # next segment at column r[k+1], so the path goes through that anchor pair.
+        end = q[k + 1] + int(k == len(q) - 2)
+        window = _band_window(q[k], q[k + 1] + 1, r[k], r[k + 1], band)
+        lo[q[k] : end], hi[q[k] : end] = window[:, : end - q[k]]
+    path, cost = _dtw_kernel(a, b, lo, hi)
+    return Alignment(path=path, cost=float(cost))
+
+
+def _checked(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = _as_2d(query)
     b = _as_2d(reference)
     if a.shape[1] != b.shape[1]:
@@ -88,14 +155,28 @@ def dtw(query: np.ndarray, reference: np.ndarray, *, band: float | None = None) 
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         # NaN costs compare false: the kernel would return an arbitrary path, not an error.
         raise ValueError("DTW needs finite values (NaN or inf in a sequence)")
-    n, m = a.shape[0], b.shape[0]
+    return a, b
+
+
+def _band_window(
+    row_start: int, row_end: int, col_start: int, col_end: int, band: float | None
+) -> np.ndarray:
+    """Column window [lo, hi] per row of rows row_start..row_end-1 (shape (2, n_rows)): a
+    Sakoe–Chiba band about the line from (row_start, col_start) to (row_end-1, col_end),
+    clipped to [col_start, col_end]."""
+    n, m = row_end - row_start, col_end - col_start + 1
     if band is None:
         width = max(n, m)
     else:
         # Wide enough that neighbouring rows' windows connect, whatever the length ratio.
         width = max(int(np.ceil(band * max(n, m))), int(np.ceil(max(n, m) / min(n, m))) + 1)
-    path, cost = _dtw_kernel(a, b, width)
-    return Alignment(path=path, cost=float(cost))
+    slope = (m - 1) / (n - 1) if n > 1 else 0.0
+    centre = np.arange(n) * slope
+    lo = np.clip(np.floor(centre - width), 0, m - 1).astype(np.intp) + col_start
+    hi = np.clip(np.ceil(centre + width), 0, m - 1).astype(np.intp) + col_start
+    if n == 1:
+        lo[:], hi[:] = col_start, col_end
+    return np.stack([lo, hi])
 
 
 def _as_2d(x: np.ndarray) -> np.ndarray:
@@ -104,15 +185,11 @@ def _as_2d(x: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _dtw_kernel(a, b, width):  # pragma: no cover - compiled
+def _dtw_kernel(a, b, lo, hi):  # pragma: no cover - compiled
     n, m = a.shape[0], b.shape[0]
-    slope = (m - 1) / (n - 1) if n > 1 else 0.0
     acc = np.full((n, m), np.inf)
     for i in range(n):
-        centre = i * slope
-        lo = max(0, int(np.floor(centre - width)))
-        hi = min(m - 1, int(np.ceil(centre + width)))
-        for j in range(lo, hi + 1):
+        for j in range(lo[i], hi[i] + 1):
             d = 0.0
             for k in range(a.shape[1]):
                 diff = a[i, k] - b[j, k]

@@ -26,6 +26,7 @@ from scipy.interpolate import BSpline
 from scipy.linalg import eigh
 from scipy.optimize import minimize_scalar
 
+from skillcell.learning.barycenter import N_ROUNDS, Barycenter, anchored_barycenter
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.features import velocities
 from skillcell.learning.orientation import (
@@ -248,7 +249,7 @@ def _evaluate(splines: Sequence[BSpline], at: np.ndarray) -> np.ndarray:
     return np.column_stack([spline(at) for spline in splines])
 
 
-def generalize(
+def generalize_keypoints(
     demos: Sequence[Demonstration],
     keypoints: Sequence[np.ndarray],
     reference_times: Sequence[np.ndarray],
@@ -257,7 +258,8 @@ def generalize(
     points_per_segment: int = 8,
     rest_at_ends: bool = True,
 ) -> GeneralizedTrajectory:
-    """Generalize demonstrations into one trajectory on the reference time line.
+    """The paper's generalization: a spline through the warped key points, on the reference
+    demo's time line.
 
     Parameters
     ----------
@@ -326,6 +328,122 @@ def generalize(
         orientations=out_orientations,
         keypoint_times=keypoint_times,
         keypoint_positions=keypoint_positions,
+    )
+
+
+def generalize(
+    demos: Sequence[Demonstration],
+    keypoints: Sequence[np.ndarray],
+    reference: int,
+    *,
+    band: float | None = None,
+    n_rounds: int = N_ROUNDS,
+    time_smoothing_s: float = 0.1,
+    rest_at_ends: bool = True,
+) -> GeneralizedTrajectory:
+    """Generalize demonstrations into one trajectory: anchored DBA, then the weighted spline.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    keypoints : sequence of array of int, shape (n_keypoints,)
+        Corresponding key points' sample indices per demo (the CRF's), the same count in every
+        demo.
+    reference : int
+        The demo the average starts from (the DTW medoid).
+    band : float or None
+        Sakoe–Chiba band within each key-point segment (None: the whole segment, which the
+        anchors already confine).
+    n_rounds : int
+        DBA rounds.
+    time_smoothing_s : float
+        Gaussian smoothing (s) of the average time line.
+    rest_at_ends : bool
+        Start / end at rest where the demonstrations do (:func:`at_rest`).
+
+    Returns
+    -------
+    GeneralizedTrajectory
+        Sampled uniformly at the demos' median rate over the average duration.
+    """
+    if len({len(k) for k in keypoints}) != 1:
+        raise ValueError("every demo needs the same number of key points")
+    rate = float(np.median([d.sample_rate for d in demos]))
+    with_orientation = all(d.orientations is not None for d in demos)
+    values = [d.positions for d in demos]
+    if with_orientation:
+        signed = [align_signs(d.orientations) for d in demos]
+        mean = mean_quaternion(np.concatenate(signed))
+        values = [
+            np.hstack([p, relative_rotvec(q, mean)]) for p, q in zip(values, signed, strict=True)
+        ]
+    barycenter = anchored_barycenter(
+        scaled_positions(demos),
+        values,
+        [d.times - d.times[0] for d in demos],
+        keypoints,
+        reference,
+        band=band,
+        n_rounds=n_rounds,
+        time_smoothing=time_smoothing_s * rate,
+    )
+    duration = float(barycenter.times[-1])
+    out_times = np.linspace(0.0, duration, max(2, round(duration * rate) + 1))
+    rest_at = at_rest(demos) if rest_at_ends else (False, False)
+    floors = [position_variance_floor(demos)] + [ANGLE_VARIANCE_FLOOR] * with_orientation
+    splines = [
+        _barycenter_spline(barycenter, slice(3 * g, 3 * g + 3), floor, rest_at, out_times)
+        for g, floor in enumerate(floors)
+    ]
+    out_orientations = None
+    if with_orientation:
+        q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines[1], out_times)))
+        out_orientations = q / np.linalg.norm(q, axis=1, keepdims=True)
+    keypoint_times = barycenter.times[barycenter.keypoints]
+    return GeneralizedTrajectory(
+        times=out_times,
+        positions=_evaluate(splines[0], out_times),
+        orientations=out_orientations,
+        keypoint_times=keypoint_times,
+        keypoint_positions=_evaluate(splines[0], keypoint_times),
+    )
+
+
+def scaled_positions(demos: Sequence[Demonstration]) -> list[np.ndarray]:
+    """Positions centred on their common mean and divided by one scalar, their RMS distance
+    to it: what the averaging aligns, with the geometry kept (per-axis normalization would
+    stretch a flat shape's thin axis).
+
+    Returns
+    -------
+    list of array, shape (n_steps, 3)
+    """
+    stacked = np.concatenate([d.positions for d in demos])
+    centre = stacked.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((stacked - centre) ** 2, axis=1)))) or 1.0
+    return [(d.positions - centre) / scale for d in demos]
+
+
+def _barycenter_spline(
+    barycenter: Barycenter,
+    columns: slice,
+    floor: float,
+    rest_at: tuple[bool, bool],
+    out_times: np.ndarray,
+) -> list[BSpline]:
+    """The weighted smoothing spline through every demo's matched values of ``columns``:
+    each point weighted by its demo's consistency over the cross-demo variance there."""
+    values = barycenter.values[:, :, columns]  # (n_demos, m, 3)
+    w = barycenter.weights[:, None, None]
+    mean = np.sum(w * values, axis=0) / w.sum()
+    variance = np.sum(w * (values - mean) ** 2, axis=0) / w.sum() + floor  # (m, 3)
+    n_demos = values.shape[0]
+    return weighted_smoothing_spline(
+        np.tile(barycenter.times, n_demos),
+        values.reshape(-1, 3),
+        (w / variance[None]).reshape(-1, 3),
+        rest_at=rest_at,
+        knot_spacing=knot_spacing(out_times),
     )
 
 

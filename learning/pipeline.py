@@ -29,9 +29,9 @@ from skillcell.learning.features import (
     parse_feature_groups,
     raw_features,
 )
-from skillcell.learning.generalization import generalize
+from skillcell.learning.generalization import generalize, generalize_keypoints
 from skillcell.learning.keypoints import InitialKeyPoints, keypoints_from_labels
-from skillcell.learning.outliers import Screening, screen_demos
+from skillcell.learning.outliers import Screening, pairwise_distances, screen_demos
 from skillcell.learning.quantization import FeatureQuantizer
 from skillcell.learning.skill import FeatureSetScore, LearnReport, Skill
 
@@ -156,10 +156,12 @@ def prepare(demos: Sequence[Demonstration], config: LearnConfig) -> PreparedDemo
 def screen(demos: Sequence[Demonstration], config: LearnConfig) -> Screening:
     """The outlier screening of :mod:`skillcell.learning.outliers` on normalized position and
     velocity (all kept when ``config.screen_outliers`` is off)."""
-    if not config.screen_outliers:
-        n = len(demos)
-        return Screening(np.zeros((n, n)), 0, tuple(range(n)), ())
     features, _ = _normalized(demos, ("pos", "vel"), config, [])
+    if not config.screen_outliers:
+        # The distances still choose the generalization's reference (the medoid).
+        distances = pairwise_distances(features, band=config.dtw_band)
+        medoid = int(np.argmin(distances.sum(axis=1)))
+        return Screening(distances, medoid, tuple(range(len(demos))), ())
     names = [d.name for d in demos]
     return screen_demos(features, names, band=config.dtw_band, min_kept=MIN_DEMOS)
 
@@ -281,20 +283,32 @@ def learn_skill(
     if config.run_hmm:
         hmm = hmm_baseline(data, config, report)
         clock.lap("hmm")
-    reference = int(np.argmax(crf.per_demo))
     keypoints = [keypoints_from_labels(labels, data.n_states) for labels in crf_labels]
-    report(Progress("dtw", message=f"aligning to reference demonstration {reference}"))
-    warped = reference_times(demos, data.alignment_features, reference, config)
-    clock.lap("dtw")
-    report(Progress("generalization"))
-    trajectory = generalize(
-        demos,
-        keypoints,
-        warped,
-        reference,
-        points_per_segment=config.points_per_segment,
-        rest_at_ends=config.rest_at_ends,
-    )
+    if config.generalization == "paper":
+        reference = int(np.argmax(crf.per_demo))
+        report(Progress("dtw", message=f"aligning to reference demonstration {reference}"))
+        warped = reference_times(demos, data.alignment_features, reference, config)
+        clock.lap("dtw")
+        report(Progress("generalization"))
+        trajectory = generalize_keypoints(
+            demos,
+            keypoints,
+            warped,
+            reference,
+            points_per_segment=config.points_per_segment,
+            rest_at_ends=config.rest_at_ends,
+        )
+    else:
+        kept = np.asarray(screening.kept)
+        reference = int(np.argmin(screening.distances[np.ix_(kept, kept)].sum(axis=1)))
+        report(Progress("generalization", message=f"averaging from medoid demo {reference}"))
+        trajectory = generalize(
+            demos,
+            keypoints,
+            reference,
+            time_smoothing_s=config.warp_smoothing_s,
+            rest_at_ends=config.rest_at_ends,
+        )
     clock.lap("generalization")
     learn_report = LearnReport(
         features=config.features,

@@ -1,0 +1,158 @@
+"""Key-point-anchored DTW barycenter averaging: every demo's samples on one average time line.
+
+DBA (Petitjean, Ketterlin & Gançarski 2011) refines an average sequence by aligning every
+sequence to it and replacing each average sample by the mean of the samples matched to it. Here
+each alignment is forced through the demos' corresponding CRF key points
+(:func:`skillcell.learning.dtw.anchored_dtw`): the key points are what a plain average lacks,
+and anchoring on them removes the singular warps plain DTW makes where one demo hesitates or
+pauses (a whole pause matched to one sample of the others, or one sample of the pause matched
+to a whole stroke).
+
+1. The average starts as the reference demo (the DTW medoid: the least biased start).
+2. Each round, every demo is aligned to the average, anchored on key points; per average sample
+   and demo, the matched samples' features, values and times are averaged. The new average is
+   the demo-weighted mean of those; each demo's weight is the inverse of its mean squared
+   residual to the average (its consistency), clipped to a tenth .. ten times the median
+   weight (no demo silenced outright, none dominating) and normalized to mean 1.
+3. The time line is the median over the demos of their matched times (a pointwise median of
+   non-decreasing functions is non-decreasing), lightly smoothed: a pause or hesitation in
+   one demo shifts only that demo's times, so it does not appear in the average, which keeps
+   a human speed profile.
+
+The average keeps the reference's sample count and key-point indices; the caller fits the
+smoothing spline to the per-demo matched values (:mod:`skillcell.learning.generalization`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from skillcell.learning.dtw import anchored_dtw, smooth_warp
+
+# Rounds of DBA: the change of the average after the second round is under a tenth of the
+# first's on the corpus; each round is one anchored DTW per demo.
+N_ROUNDS = 3
+# A demo's weight stays within this factor of the median weight.
+WEIGHT_RANGE = 10.0
+
+
+@dataclass(frozen=True, eq=False)
+class Barycenter:
+    """The average of the demos and every demo's samples matched to it.
+
+    Attributes
+    ----------
+    times : array, shape (m,)
+        The average time line (s from the start), strictly increasing.
+    features : array, shape (m, n_features)
+        The average of the alignment features.
+    values : array, shape (n_demos, m, n_values)
+        Per demo, the mean of its values matched to each average sample.
+    weights : array, shape (n_demos,)
+        Each demo's consistency weight (mean 1).
+    keypoints : array of int, shape (n_keypoints,)
+        The average's key points (the reference's).
+    """
+
+    times: np.ndarray
+    features: np.ndarray
+    values: np.ndarray
+    weights: np.ndarray
+    keypoints: np.ndarray
+
+    def mean(self) -> np.ndarray:
+        """The weighted mean of ``values`` over the demos, shape (m, n_values)."""
+        return np.tensordot(self.weights, self.values, axes=1) / self.weights.sum()
+
+
+def anchored_barycenter(
+    features: Sequence[np.ndarray],
+    values: Sequence[np.ndarray],
+    times: Sequence[np.ndarray],
+    keypoints: Sequence[np.ndarray],
+    reference: int,
+    *,
+    band: float | None = 0.2,
+    n_rounds: int = N_ROUNDS,
+    time_smoothing: float = 0.0,
+) -> Barycenter:
+    """The key-point-anchored DBA of the demos (module docstring).
+
+    Parameters
+    ----------
+    features : sequence of array, shape (n_steps, n_features)
+        What DTW aligns, per demo (normalized position and velocity).
+    values : sequence of array, shape (n_steps, n_values)
+        What is averaged, per demo (positions, orientation tangents).
+    times : sequence of array, shape (n_steps,)
+        Sample times per demo (s, from its start).
+    keypoints : sequence of array of int, shape (n_keypoints,)
+        Corresponding key points per demo, the same count in every demo.
+    reference : int
+        The demo the average starts from.
+    band : float or None
+        Sakoe–Chiba band within each key-point segment.
+    n_rounds : int
+    time_smoothing : float
+        Gaussian smoothing of the time line, in average samples.
+
+    Returns
+    -------
+    Barycenter
+    """
+    n_demos = len(features)
+    if not n_demos == len(values) == len(times) == len(keypoints):
+        raise ValueError("features, values, times and keypoints need one entry per demo")
+    if len({len(k) for k in keypoints}) != 1:
+        raise ValueError("every demo needs the same number of key points")
+    if n_rounds < 1:
+        raise ValueError(f"n_rounds must be at least 1, got {n_rounds}")
+    average = np.asarray(features[reference], dtype=float)
+    anchors = np.asarray(keypoints[reference])
+    m = average.shape[0]
+    weights = np.ones(n_demos)
+    for _ in range(n_rounds):
+        matched = [
+            _matched_means(
+                anchored_dtw(f, average, k, anchors, band=band).path,
+                m,
+                np.column_stack([f, v, t]),
+            )
+            for f, v, t, k in zip(features, values, times, keypoints, strict=True)
+        ]
+        stacked = np.stack(matched)  # (n_demos, m, n_features + n_values + 1)
+        n_features = average.shape[1]
+        demo_features = stacked[:, :, :n_features]
+        average = np.tensordot(weights, demo_features, axes=1) / weights.sum()
+        residual = np.mean(np.sum((demo_features - average) ** 2, axis=2), axis=1)
+        weights = _consistency_weights(residual)
+    timeline = np.median(stacked[:, :, -1], axis=0)
+    duration = float(timeline[-1] - timeline[0])
+    # smooth_warp to [0, 1]: monotone, strictly increasing, ends pinned.
+    timeline = duration * smooth_warp(timeline, 2, sigma=time_smoothing)
+    return Barycenter(
+        times=timeline,
+        features=average,
+        values=stacked[:, :, n_features:-1],
+        weights=weights,
+        keypoints=anchors,
+    )
+
+
+def _matched_means(path: np.ndarray, m: int, rows: np.ndarray) -> np.ndarray:
+    """Per reference index 0..m-1, the mean of the query rows matched to it, shape (m, k)."""
+    counts = np.bincount(path[:, 1], minlength=m)
+    sums = np.zeros((m, rows.shape[1]))
+    np.add.at(sums, path[:, 1], rows[path[:, 0]])
+    return sums / counts[:, None]
+
+
+def _consistency_weights(residual: np.ndarray) -> np.ndarray:
+    """Inverse residuals within ``WEIGHT_RANGE`` of their median, normalized to mean 1."""
+    inverse = 1.0 / np.maximum(residual, 1e-12 * max(float(residual.max()), 1e-300))
+    median = float(np.median(inverse))
+    inverse = np.clip(inverse, median / WEIGHT_RANGE, median * WEIGHT_RANGE)
+    return inverse / inverse.mean()
