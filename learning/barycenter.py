@@ -12,7 +12,7 @@ to a whole stroke).
 2. Each round, every demo is aligned to the average, anchored on key points; per average sample
    and demo, the matched samples' features, values and times are averaged. The new average is
    the demo-weighted mean of those; each demo's weight is the inverse of its mean squared
-   residual to the average (its consistency), clipped to a tenth .. ten times the median
+   residual to the average (its consistency), clipped to a third .. three times the median
    weight (no demo silenced outright, none dominating) and normalized to mean 1.
 3. The time line is the median over the demos of their matched times (a pointwise median of
    non-decreasing functions is non-decreasing), lightly smoothed: a pause or hesitation in
@@ -32,11 +32,13 @@ import numpy as np
 
 from skillcell.learning.dtw import anchored_dtw, smooth_warp
 
-# Rounds of DBA: the change of the average after the second round is under a tenth of the
-# first's on the corpus; each round is one anchored DTW per demo.
-N_ROUNDS = 3
-# A demo's weight stays within this factor of the median weight.
-WEIGHT_RANGE = 10.0
+# Rounds of DBA: the second round moved the corpus figures by under 1 %, a third by nothing
+# measurable; each round is one DTW per demo.
+N_ROUNDS = 2
+# A demo's weight stays within this factor of the median weight: unclipped, the reference
+# (the average's start) has the least residual and the weights reinforce it (0.05-4.5 on
+# a curve set); 1 (uniform) lost 1 % against 3, 10 no better than 3.
+WEIGHT_RANGE = 3.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -73,6 +73,10 @@ class LearnConfig:
         spline (:mod:`skillcell.learning.generalization`); ``"paper"``: the paper's spline
         through the key points (and ``points_per_segment`` points between them) warped onto
         the highest-CR demo's time line.
+    anchor_keypoints : bool
+        With ``generalization="barycenter"``: force the averaging's alignments through the
+        demos' corresponding CRF key points. Off: on the corpus the CRF key points are not
+        exact enough and anchoring on them lost (benchmarks/README.md).
     points_per_segment : int
         With ``generalization="paper"``: extra points between consecutive key points pooled
         into the spline (0 = key points only, as in the paper). They are taken at the same
@@ -100,6 +104,7 @@ class LearnConfig:
     warp_smoothing_s: float = 0.1
     rest_at_ends: bool = True
     generalization: str = "barycenter"
+    anchor_keypoints: bool = False
     points_per_segment: int = 8
 
     def __post_init__(self) -> None:
@@ -180,6 +185,7 @@ _FIELD_TYPES: dict[str, str] = {
     "observation_transitions": "bool",
     "run_hmm": "bool",
     "screen_outliers": "bool",
+    "anchor_keypoints": "bool",
     "rest_at_ends": "bool",
 }
 # Sizes far beyond any use (the paper: 16-32 symbols, 4-32 clusters) that would only exhaust

@@ -36,6 +36,7 @@ from skillcell.learning.orientation import (
     relative_rotvec,
     rotvec_to_quaternion,
 )
+from skillcell.learning.outliers import pairwise_distances
 from skillcell.learning.skill import GeneralizedTrajectory
 
 # Smallest variance a group is credited with: the tracker's noise (0.5 mm, ~0.1°), or for a
@@ -336,12 +337,12 @@ def generalize(
     keypoints: Sequence[np.ndarray],
     reference: int,
     *,
-    band: float | None = None,
+    anchor_keypoints: bool = False,
     n_rounds: int = N_ROUNDS,
     time_smoothing_s: float = 0.1,
     rest_at_ends: bool = True,
 ) -> GeneralizedTrajectory:
-    """Generalize demonstrations into one trajectory: anchored DBA, then the weighted spline.
+    """Generalize demonstrations into one trajectory: DBA of every sample, then the spline.
 
     Parameters
     ----------
@@ -350,10 +351,12 @@ def generalize(
         Corresponding key points' sample indices per demo (the CRF's), the same count in every
         demo.
     reference : int
-        The demo the average starts from (the DTW medoid).
-    band : float or None
-        Sakoe–Chiba band within each key-point segment (None: the whole segment, which the
-        anchors already confine).
+        The demo the average starts from (:func:`position_medoid`).
+    anchor_keypoints : bool
+        Force the alignments through the corresponding key points
+        (:func:`skillcell.learning.dtw.anchored_dtw`); off by default (module docstring: the
+        CRF key points of the corpus are not exact enough, and anchoring on them cost up to
+        36 % on the zig-zags).
     n_rounds : int
         DBA rounds.
     time_smoothing_s : float
@@ -364,7 +367,8 @@ def generalize(
     Returns
     -------
     GeneralizedTrajectory
-        Sampled uniformly at the demos' median rate over the average duration.
+        One sample per average sample (the reference's count), at the demos' median time;
+        key points at the reference's key points.
     """
     if len({len(k) for k in keypoints}) != 1:
         raise ValueError("every demo needs the same number of key points")
@@ -377,18 +381,18 @@ def generalize(
         values = [
             np.hstack([p, relative_rotvec(q, mean)]) for p, q in zip(values, signed, strict=True)
         ]
+    anchors = keypoints if anchor_keypoints else [np.array([0, d.n_steps - 1]) for d in demos]
     barycenter = anchored_barycenter(
         scaled_positions(demos),
         values,
         [d.times - d.times[0] for d in demos],
-        keypoints,
+        anchors,
         reference,
-        band=band,
+        band=None,
         n_rounds=n_rounds,
         time_smoothing=time_smoothing_s * rate,
     )
-    duration = float(barycenter.times[-1])
-    out_times = np.linspace(0.0, duration, max(2, round(duration * rate) + 1))
+    out_times = barycenter.times
     rest_at = at_rest(demos) if rest_at_ends else (False, False)
     floors = [position_variance_floor(demos)] + [ANGLE_VARIANCE_FLOOR] * with_orientation
     splines = [
@@ -399,7 +403,7 @@ def generalize(
     if with_orientation:
         q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines[1], out_times)))
         out_orientations = q / np.linalg.norm(q, axis=1, keepdims=True)
-    keypoint_times = barycenter.times[barycenter.keypoints]
+    keypoint_times = out_times[np.asarray(keypoints[reference])]
     return GeneralizedTrajectory(
         times=out_times,
         positions=_evaluate(splines[0], out_times),
@@ -407,6 +411,12 @@ def generalize(
         keypoint_times=keypoint_times,
         keypoint_positions=_evaluate(splines[0], keypoint_times),
     )
+
+
+def position_medoid(demos: Sequence[Demonstration]) -> int:
+    """The demo with the least summed DTW distance (cost per aligned pair, on
+    :func:`scaled_positions`, each demo decimated to at most 400 samples) to the others."""
+    return int(np.argmin(pairwise_distances(scaled_positions(demos), band=None).sum(axis=1)))
 
 
 def scaled_positions(demos: Sequence[Demonstration]) -> list[np.ndarray]:

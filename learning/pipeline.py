@@ -29,9 +29,9 @@ from skillcell.learning.features import (
     parse_feature_groups,
     raw_features,
 )
-from skillcell.learning.generalization import generalize, generalize_keypoints
+from skillcell.learning.generalization import generalize, generalize_keypoints, position_medoid
 from skillcell.learning.keypoints import InitialKeyPoints, keypoints_from_labels
-from skillcell.learning.outliers import Screening, pairwise_distances, screen_demos
+from skillcell.learning.outliers import Screening, screen_demos
 from skillcell.learning.quantization import FeatureQuantizer
 from skillcell.learning.skill import FeatureSetScore, LearnReport, Skill
 
@@ -156,12 +156,10 @@ def prepare(demos: Sequence[Demonstration], config: LearnConfig) -> PreparedDemo
 def screen(demos: Sequence[Demonstration], config: LearnConfig) -> Screening:
     """The outlier screening of :mod:`skillcell.learning.outliers` on normalized position and
     velocity (all kept when ``config.screen_outliers`` is off)."""
-    features, _ = _normalized(demos, ("pos", "vel"), config, [])
     if not config.screen_outliers:
-        # The distances still choose the generalization's reference (the medoid).
-        distances = pairwise_distances(features, band=config.dtw_band)
-        medoid = int(np.argmin(distances.sum(axis=1)))
-        return Screening(distances, medoid, tuple(range(len(demos))), ())
+        n = len(demos)
+        return Screening(np.zeros((n, n)), 0, tuple(range(n)), ())
+    features, _ = _normalized(demos, ("pos", "vel"), config, [])
     names = [d.name for d in demos]
     return screen_demos(features, names, band=config.dtw_band, min_kept=MIN_DEMOS)
 
@@ -299,13 +297,13 @@ def learn_skill(
             rest_at_ends=config.rest_at_ends,
         )
     else:
-        kept = np.asarray(screening.kept)
-        reference = int(np.argmin(screening.distances[np.ix_(kept, kept)].sum(axis=1)))
+        reference = position_medoid(demos)
         report(Progress("generalization", message=f"averaging from medoid demo {reference}"))
         trajectory = generalize(
             demos,
             keypoints,
             reference,
+            anchor_keypoints=config.anchor_keypoints,
             time_smoothing_s=config.warp_smoothing_s,
             rest_at_ends=config.rest_at_ends,
         )
