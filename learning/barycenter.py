@@ -14,10 +14,10 @@ to a whole stroke).
    the demo-weighted mean of those; each demo's weight is the inverse of its mean squared
    residual to the average (its consistency), clipped to a third .. three times the median
    weight (no demo silenced outright, none dominating) and normalized to mean 1.
-3. The time line is the median over the demos of their matched times (a pointwise median of
-   non-decreasing functions is non-decreasing), lightly smoothed: a pause or hesitation in
-   one demo shifts only that demo's times, so it does not appear in the average, which keeps
-   a human speed profile.
+3. The time line accumulates the median over the demos of their time steps between
+   consecutive average samples (:func:`median_timeline`): a pause or hesitation in one demo
+   advances only that demo's time, so it does not appear in the average, which keeps a human
+   speed profile.
 
 The average keeps the reference's sample count and key-point indices; the caller fits the
 smoothing spline to the per-demo matched values (:mod:`skillcell.learning.generalization`).
@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from skillcell.learning.dtw import anchored_dtw, smooth_warp
 
@@ -131,17 +132,45 @@ def anchored_barycenter(
         average = np.tensordot(weights, demo_features, axes=1) / weights.sum()
         residual = np.mean(np.sum((demo_features - average) ** 2, axis=2), axis=1)
         weights = _consistency_weights(residual)
-    timeline = np.median(stacked[:, :, -1], axis=0)
-    duration = float(timeline[-1] - timeline[0])
-    # smooth_warp to [0, 1]: monotone, strictly increasing, ends pinned.
-    timeline = duration * smooth_warp(timeline, 2, sigma=time_smoothing)
     return Barycenter(
-        times=timeline,
+        times=median_timeline(
+            stacked[:, :, -1], float(np.median([t[-1] - t[0] for t in times])), time_smoothing
+        ),
         features=average,
         values=stacked[:, :, n_features:-1],
         weights=weights,
         keypoints=anchors,
     )
+
+
+def median_timeline(times: np.ndarray, duration: float, smoothing: float) -> np.ndarray:
+    """The demos' typical timing on the average's samples, where a pause in one is ignored.
+
+    Each demo's matched times are smoothed (Gaussian, ``smoothing`` samples), their steps
+    from one average sample to the next are taken, and the median step over the demos is
+    accumulated, scaled to ``duration`` (the demos' median). Where one demo pauses it alone
+    advances in time and the median step is the others' (the median of the times themselves
+    would follow the pausing demo through the middle ranks: with 4 demos it stopped the tool
+    for 0.3 s).
+
+    Parameters
+    ----------
+    times : array, shape (n_demos, m)
+        Per demo, the mean time of its samples matched to each average sample.
+    duration : float
+    smoothing : float
+
+    Returns
+    -------
+    array, shape (m,)
+        From 0, strictly increasing.
+    """
+    smooth = gaussian_filter1d(times, smoothing, axis=1, mode="nearest") if smoothing > 0 else times
+    steps = np.median(np.diff(smooth, axis=1), axis=0)
+    cumulative = np.concatenate([[0.0], np.cumsum(np.maximum(steps, 0.0))])
+    # smooth_warp to [0, 1]: the median switches between demos, which leaves kinks; then
+    # strictly increasing, ends pinned.
+    return duration * smooth_warp(cumulative, 2, sigma=smoothing)
 
 
 def _matched_means(path: np.ndarray, m: int, rows: np.ndarray) -> np.ndarray:

@@ -136,11 +136,13 @@ def anchored_dtw(
     lo = np.empty(n, dtype=np.intp)
     hi = np.empty(n, dtype=np.intp)
     for k in range(len(q) - 1):
-        # Rows q[k] .. q[k+1]-1 (the last segment also its last row): row q[k+1] starts the
-        # next segment at column r[k+1], so the path goes through that anchor pair.
+        # Rows q[k] .. q[k+1]-1 (the last segment also its last row), columns r[k] .. r[k+1].
         end = q[k + 1] + int(k == len(q) - 2)
         window = _band_window(q[k], q[k + 1] + 1, r[k], r[k + 1], band)
         lo[q[k] : end], hi[q[k] : end] = window[:, : end - q[k]]
+    # An anchor row matches its anchor column only: entered diagonally from the row before,
+    # the path could otherwise step past the anchor to the next column.
+    lo[q[1:-1]] = hi[q[1:-1]] = r[1:-1]
     path, cost = _dtw_kernel(a, b, lo, hi)
     return Alignment(path=path, cost=float(cost))
 
@@ -165,12 +167,16 @@ def _band_window(
     Sakoe–Chiba band about the line from (row_start, col_start) to (row_end-1, col_end),
     clipped to [col_start, col_end]."""
     n, m = row_end - row_start, col_end - col_start + 1
+    slope = (m - 1) / (n - 1) if n > 1 else 0.0
     if band is None:
         width = max(n, m)
     else:
         # Wide enough that neighbouring rows' windows connect, whatever the length ratio.
-        width = max(int(np.ceil(band * max(n, m))), int(np.ceil(max(n, m) / min(n, m))) + 1)
-    slope = (m - 1) / (n - 1) if n > 1 else 0.0
+        width = max(
+            int(np.ceil(band * max(n, m))),
+            int(np.ceil(max(n, m) / min(n, m))) + 1,
+            int(np.ceil(slope)) + 1,
+        )
     centre = np.arange(n) * slope
     lo = np.clip(np.floor(centre - width), 0, m - 1).astype(np.intp) + col_start
     hi = np.clip(np.ceil(centre + width), 0, m - 1).astype(np.intp) + col_start

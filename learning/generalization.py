@@ -367,8 +367,8 @@ def generalize(
     Returns
     -------
     GeneralizedTrajectory
-        One sample per average sample (the reference's count), at the demos' median time;
-        key points at the reference's key points.
+        Sampled uniformly at the demos' median rate over the median duration; key points at
+        the reference's key points on the average time line.
     """
     if len({len(k) for k in keypoints}) != 1:
         raise ValueError("every demo needs the same number of key points")
@@ -392,18 +392,20 @@ def generalize(
         n_rounds=n_rounds,
         time_smoothing=time_smoothing_s * rate,
     )
-    out_times = barycenter.times
+    # Uniform samples at the demos' rate: the robot's planner interpolates between samples,
+    # and the average's own, uneven samples made that interpolation jerky.
+    duration = float(barycenter.times[-1])
+    out_times = np.linspace(0.0, duration, max(2, round(duration * rate) + 1))
     rest_at = at_rest(demos) if rest_at_ends else (False, False)
-    floors = [position_variance_floor(demos)] + [ANGLE_VARIANCE_FLOOR] * with_orientation
     splines = [
-        _barycenter_spline(barycenter, slice(3 * g, 3 * g + 3), floor, rest_at, out_times)
-        for g, floor in enumerate(floors)
+        _barycenter_spline(barycenter, slice(3 * g, 3 * g + 3), rest_at, out_times)
+        for g in range(1 + with_orientation)
     ]
     out_orientations = None
     if with_orientation:
         q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines[1], out_times)))
         out_orientations = q / np.linalg.norm(q, axis=1, keepdims=True)
-    keypoint_times = out_times[np.asarray(keypoints[reference])]
+    keypoint_times = barycenter.times[np.asarray(keypoints[reference])]
     return GeneralizedTrajectory(
         times=out_times,
         positions=_evaluate(splines[0], out_times),
@@ -437,21 +439,19 @@ def scaled_positions(demos: Sequence[Demonstration]) -> list[np.ndarray]:
 def _barycenter_spline(
     barycenter: Barycenter,
     columns: slice,
-    floor: float,
     rest_at: tuple[bool, bool],
     out_times: np.ndarray,
 ) -> list[BSpline]:
-    """The weighted smoothing spline through every demo's matched values of ``columns``:
-    each point weighted by its demo's consistency over the cross-demo variance there."""
+    """The smoothing spline (GCV) through every demo's matched values of ``columns``, each
+    point weighted alike. The paper's inverse-variance point weights (and the demos'
+    consistency weights) made GCV follow the low-variance stretches closely: jerk p99 25x
+    (demo weights alone 6x) the unweighted fit's on the rest-to-rest test demos."""
     values = barycenter.values[:, :, columns]  # (n_demos, m, 3)
-    w = barycenter.weights[:, None, None]
-    mean = np.sum(w * values, axis=0) / w.sum()
-    variance = np.sum(w * (values - mean) ** 2, axis=0) / w.sum() + floor  # (m, 3)
     n_demos = values.shape[0]
     return weighted_smoothing_spline(
         np.tile(barycenter.times, n_demos),
         values.reshape(-1, 3),
-        (w / variance[None]).reshape(-1, 3),
+        np.ones((values.shape[0] * values.shape[1], 3)),
         rest_at=rest_at,
         knot_spacing=knot_spacing(out_times),
     )

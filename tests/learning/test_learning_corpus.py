@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter1d
 
-from skillcell.learning import Demonstration, dtw
+from skillcell.learning import Demonstration, LearnConfig, dtw, learn_skill
 from skillcell.learning.corpus import (
     DEMO_COUNT_RANGE,
     SAMPLE_RATES_HZ,
@@ -256,6 +256,9 @@ def test_named_outlier_reads_the_report_field_when_there_is_one():
     assert bench.named_outlier(SimpleNamespace(excluded_demos=(2,)), train, demos, 3) is True
     assert bench.named_outlier(SimpleNamespace(excluded_demos=(0,)), train, demos, 3) is False
     assert bench.named_outlier(SimpleNamespace(excluded_demos=("d3",)), train, demos, 3) is True
+    # learn_skill's ExcludedDemo: an index into the training demos.
+    excluded = SimpleNamespace(index=2, name="d3")
+    assert bench.named_outlier(SimpleNamespace(excluded_demos=(excluded,)), train, demos, 3)
 
 
 def test_dtw_distance_is_the_mean_cost_per_pair():
@@ -263,3 +266,19 @@ def test_dtw_distance_is_the_mean_cost_per_pair():
     b = _curve_demo(90).positions + 1e-3
     alignment = dtw(a, b)
     assert bench.dtw_distance(a, b) == pytest.approx(alignment.cost / alignment.path.shape[0])
+
+
+@pytest.mark.parametrize(("family", "index"), [("letter", 0), ("helix", 0)])
+def test_leave_one_out_skillcell_is_closer_than_the_dtw_aligned_mean(family, index):
+    # The first three folds of two small sets (seed 0); measured 0.87 and 0.90 of the mean.
+    corpus_set = generate_set(family, index, seed=0)
+    demos = corpus_set.demos
+    ours, mean = [], []
+    for k in range(3):
+        others = [d for i, d in enumerate(demos) if i != k]
+        skill = learn_skill(others, LearnConfig(run_hmm=False, n_jobs=1))
+        held = demos[k].positions
+        ours.append(bench.dtw_distance(skill.trajectory.positions, held))
+        peer = bench.dtw_aligned_mean([d.positions for d in others])
+        mean.append(bench.dtw_distance(peer, held))
+    assert np.mean(ours) < 0.95 * np.mean(mean)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from skillcell.learning.dtw import dtw, smooth_warp
+from skillcell.learning.dtw import anchored_dtw, dtw, smooth_warp
 
 
 def warped_pair(n_ref=400, n_query=300):
@@ -98,3 +98,38 @@ def test_smooth_warp_is_strictly_increasing_with_pinned_ends():
     assert np.abs(np.diff(warp)).max() < 0.25 * np.abs(np.diff(staircase)).max()
     # Still the same warp at large: within a few samples of the staircase away from the ends.
     assert np.abs(warp[20:-20] - staircase[20:-20]).max() < 6.0
+
+
+def test_anchored_dtw_goes_through_every_anchor_and_never_maps_a_key_point_across_another():
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        n, m = rng.integers(30, 120, size=2)
+        a, b = rng.standard_normal((n, 2)), rng.standard_normal((m, 2))
+        k = int(rng.integers(1, 6))
+        qa = np.r_[0, np.sort(rng.choice(np.arange(1, n - 1), k, replace=False)), n - 1]
+        ra = np.r_[0, np.sort(rng.choice(np.arange(1, m - 1), k, replace=False)), m - 1]
+        path = anchored_dtw(a, b, qa, ra, band=0.3).path
+        pairs = {tuple(p) for p in path}
+        assert all((i, j) in pairs for i, j in zip(qa, ra, strict=True))
+        # Every match lies in the same key-point segment on both sides.
+        seg_q = np.searchsorted(qa, path[:, 0], side="right")
+        seg_r = np.searchsorted(ra, path[:, 1], side="right")
+        on_anchor = np.isin(path[:, 0], qa) | np.isin(path[:, 1], ra)
+        assert np.all((seg_q == seg_r) | on_anchor)
+        steps = np.diff(path, axis=0)
+        assert np.all((steps >= 0) & (steps <= 1)) and np.all(steps.sum(axis=1) >= 1)
+
+
+def test_anchored_dtw_without_inner_anchors_is_plain_dtw_and_drops_unordered_anchors():
+    rng = np.random.default_rng(5)
+    a, b = rng.standard_normal((40, 3)), rng.standard_normal((55, 3))
+    plain = dtw(a, b, band=None)
+    anchored = anchored_dtw(a, b, [0, 39], [0, 54], band=None)
+    assert anchored.cost == pytest.approx(plain.cost)
+    # A skipped state puts two key points on one sample: that pair is dropped, not an error.
+    path = anchored_dtw(a, b, [0, 10, 10, 39], [0, 20, 30, 54]).path
+    assert (10, 20) in {tuple(p) for p in path}
+    with pytest.raises(ValueError, match="anchor"):
+        anchored_dtw(a, b, [0, 10], [0])
+    with pytest.raises(ValueError, match="anchor"):
+        anchored_dtw(a, b, [0, 99], [0, 1])

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.dtw import aligned_rms
@@ -6,6 +7,8 @@ from skillcell.learning.generalization import (
     anchor_points,
     at_rest,
     generalize,
+    generalize_keypoints,
+    position_medoid,
     weighted_smoothing_spline,
 )
 from skillcell.learning.orientation import quaternion_to_rotvec, rotvec_to_quaternion
@@ -60,7 +63,7 @@ def make_demo(n, warp, offset, rng, name):
     return Demonstration(np.arange(n) / 100.0, positions, q, name=name), tau
 
 
-def test_generalize_recovers_the_common_path_on_the_reference_time_line():
+def test_paper_generalization_recovers_the_common_path_on_the_reference_time_line():
     rng = np.random.default_rng(2)
     demos, taus = [], []
     for i, (n, warp) in enumerate([(300, 0.0), (260, 0.1), (340, -0.1), (310, 0.05)]):
@@ -74,7 +77,7 @@ def test_generalize_recovers_the_common_path_on_the_reference_time_line():
     reference_times = [np.interp(tau, ref_tau, demos[0].times) for tau in taus]
     keypoints = [np.searchsorted(tau, np.linspace(0, 1, 8)).clip(0, len(tau) - 1) for tau in taus]
     keypoints = [np.r_[0, k[1:-1], len(t) - 1] for k, t in zip(keypoints, taus, strict=True)]
-    out = generalize(demos, keypoints, reference_times, reference, points_per_segment=6)
+    out = generalize_keypoints(demos, keypoints, reference_times, reference, points_per_segment=6)
     assert out.times.shape == (300,) and out.positions.shape == (300, 3)
     truth = np.column_stack([np.cos(2 * ref_tau), np.sin(3 * ref_tau), 0.1 * ref_tau])
     mean_offset = np.mean([d.positions[0] - truth[0] for d in demos], axis=0)
@@ -112,10 +115,10 @@ def _rest_to_rest_demos(rng):
     return demos, keypoints, reference_times, intended
 
 
-def test_generalized_path_is_smooth_at_rest_at_the_ends_and_closer_than_the_demos():
+def test_paper_generalization_is_smooth_at_rest_at_the_ends_and_closer_than_the_demos():
     demos, keypoints, reference_times, intended = _rest_to_rest_demos(np.random.default_rng(5))
     assert at_rest(demos) == (True, True)
-    out = generalize(demos, keypoints, reference_times, 0, points_per_segment=8)
+    out = generalize_keypoints(demos, keypoints, reference_times, 0, points_per_segment=8)
     times = out.times
     # No jump: no step much beyond the intended path's largest step.
     steps = np.linalg.norm(np.diff(out.positions, axis=0), axis=1)
@@ -160,3 +163,59 @@ def test_a_trajectory_from_a_path_keeps_it_and_has_its_ends_as_key_points():
     assert trajectory.orientations is None
     np.testing.assert_array_equal(trajectory.keypoint_times, [0.5, 0.7])
     np.testing.assert_array_equal(trajectory.keypoint_positions, [positions[0], positions[-1]])
+
+
+def _uniform_speed(times, positions, rate=100.0):
+    """Speed of a trajectory resampled uniformly in time (its samples need not be uniform)."""
+    grid = np.arange(times[0], times[-1], 1.0 / rate)
+    resampled = np.column_stack([np.interp(grid, times, positions[:, c]) for c in range(3)])
+    return grid[:-1], np.linalg.norm(np.diff(resampled, axis=0), axis=1) * rate
+
+
+def test_barycenter_generalization_is_smooth_at_rest_and_closer_than_the_demos():
+    demos, keypoints, _, intended = _rest_to_rest_demos(np.random.default_rng(5))
+    out = generalize(demos, keypoints, position_medoid(demos))
+    assert np.all(np.diff(out.times) > 0)
+    _, speed = _uniform_speed(out.times, out.positions)
+    # Tracker noise averaged out, not turned into jerk; at rest at both ends.
+    dt = 0.01
+    grid = np.arange(out.times[0], out.times[-1], dt)
+    path = np.column_stack([np.interp(grid, out.times, out.positions[:, c]) for c in range(3)])
+    jerk = np.linalg.norm(np.diff(path, n=3, axis=0), axis=1) / dt**3
+    assert np.percentile(jerk, 99) < 3 * np.percentile(_jerk(demos[0].times, intended), 99)
+    assert max(speed[0], speed[-1]) < 0.05 * speed.max()
+    # Closer to the intended path (shape) than the demos are.
+    mean_offset = np.mean([d.positions[0] - intended[0] for d in demos], axis=0)
+    error = aligned_rms(out.positions, intended + mean_offset)
+    assert error < 0.5 * np.mean([aligned_rms(d.positions, intended) for d in demos])
+    assert out.keypoint_times[0] == 0.0 and np.all(np.diff(out.keypoint_times) > 0)
+    assert out.keypoint_times[-1] == pytest.approx(out.times[-1])
+
+
+def _with_pause(demo: Demonstration, at: float, seconds: float) -> Demonstration:
+    """The demo holding still for ``seconds`` at fraction ``at`` of its samples (tracker noise
+    on the held position)."""
+    k = int(at * demo.n_steps)
+    rate = demo.sample_rate
+    n_pause = int(seconds * rate)
+    held = demo.positions[k] + 1e-3 * np.random.default_rng(9).standard_normal((n_pause, 3))
+    positions = np.concatenate([demo.positions[:k], held, demo.positions[k:]])
+    return Demonstration(np.arange(positions.shape[0]) / rate, positions, None, name=demo.name)
+
+
+def test_a_pause_in_one_demo_does_not_appear_in_the_generalized_trajectory():
+    demos, keypoints, _, _ = _rest_to_rest_demos(np.random.default_rng(7))
+    durations = [d.duration for d in demos]
+    paused = 1
+    demos[paused] = _with_pause(demos[paused], 0.5, 2.0)
+    keypoints[paused] = np.r_[keypoints[paused][:-1], demos[paused].n_steps - 1]
+    # From the medoid, as learn_skill does. (Started from the paused demo itself, the average
+    # keeps its samples through the pause and the tool still slows to a few % of its speed.)
+    out = generalize(demos, keypoints, position_medoid(demos))
+    times, speed = _uniform_speed(out.times, out.positions)
+    inner = (times > 0.2 * times[-1]) & (times < 0.8 * times[-1])
+    # The tool never stops mid-way (the paused demo stands still for 2 s there) ...
+    assert speed[inner].min() > 0.25 * np.median(speed[inner])
+    # ... and the duration is the others' (a mean of the timings would add 0.5 s).
+    assert out.times[-1] < max(durations) + 0.1
+    assert out.times[-1] < np.mean([d.duration for d in demos]) - 0.2

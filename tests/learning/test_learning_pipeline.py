@@ -4,6 +4,7 @@ import pytest
 from skillcell.learning.config import LearnConfig
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.dtw import aligned_rms
+from skillcell.learning.generalization import position_medoid
 from skillcell.learning.pipeline import Progress, learn_skill, prepare
 from skillcell.learning.synthetic import generate
 
@@ -37,20 +38,23 @@ def test_report_is_consistent(learned, short_peening):
     assert len(report.crf.per_demo) == 4 and len(report.hmm.per_demo) == 4
     assert all(0.0 <= cr <= 1.0 for cr in report.crf.per_demo + report.hmm.per_demo)
     assert report.crf.mean > 0.8  # a short waving task is easy to label
-    assert report.reference_demo == int(np.argmax(report.crf.per_demo))
+    assert report.reference_demo == position_medoid(short_peening)
     for demo, times in zip(short_peening, report.keypoint_times, strict=True):
         assert len(times) == report.n_keypoints
         assert times[0] == 0.0 and times[-1] == pytest.approx(demo.duration)
         assert np.all(np.diff(times) >= 0)
-    assert set(report.seconds) >= {"preparation", "crf", "hmm", "dtw", "generalization", "total"}
+    assert set(report.seconds) >= {"preparation", "crf", "hmm", "generalization", "total"}
     assert any("vy" in w for w in report.warnings)
 
 
-def test_trajectory_on_the_reference_time_line_and_close_to_the_demos(learned, short_peening):
+def test_trajectory_on_the_median_timing_and_close_to_the_demos(learned, short_peening):
     skill, _ = learned
     trajectory = skill.trajectory
     reference = short_peening[skill.report.reference_demo]
-    np.testing.assert_allclose(trajectory.times, reference.times - reference.times[0])
+    # One sample per sample of the medoid, at the demos' median timing.
+    assert trajectory.times[0] == 0.0 and np.all(np.diff(trajectory.times) > 0)
+    durations = sorted(d.duration for d in short_peening)
+    assert durations[0] <= trajectory.times[-1] <= durations[-1]
     assert trajectory.positions.shape == (reference.n_steps, 3)
     np.testing.assert_allclose(np.linalg.norm(trajectory.orientations, axis=1), 1.0)
     # The generalization sits among the demos: nearer to each than the demos are to each other.
