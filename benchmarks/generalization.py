@@ -19,7 +19,7 @@ Goals (docs in ``learning/config.py``): error below the demos' own deviation, je
 ~2× the intended path's, no jump, planned duration within ~1.3× of the demonstrated.
 
     python benchmarks/generalization.py [--json] [--task painting|peening|all] [--seed 0]
-        [--robot ur5] [--no-plan]
+        [--robot ur5] [--no-plan] [--generalization barycenter|paper]
 """
 
 from __future__ import annotations
@@ -73,11 +73,13 @@ def planned_skill_duration(trajectory: GeneralizedTrajectory, robot: object) -> 
     return float(plan.skill_duration)
 
 
-def measure(task: str, seed: int, robot: object | None) -> dict[str, object]:
+def measure(
+    task: str, seed: int, robot: object | None, generalization: str = "barycenter"
+) -> dict[str, object]:
     synthetic = generate(task, seed=seed)
     intended = synthetic.intended
     start = time.perf_counter()
-    skill = learn_skill(synthetic.demos, LearnConfig.for_task(task))
+    skill = learn_skill(synthetic.demos, LearnConfig.for_task(task, generalization=generalization))
     learn_s = time.perf_counter() - start
     trajectory = skill.trajectory
     rms, worst = aligned_errors_mm(trajectory.positions, intended.positions)
@@ -125,6 +127,12 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--robot", default="ur5")
     parser.add_argument("--no-plan", action="store_true", help="skip the robot's time planning")
+    parser.add_argument(
+        "--generalization",
+        choices=("barycenter", "paper"),
+        default="barycenter",
+        help="LearnConfig.generalization (paper = the spline through the key points)",
+    )
     args = parser.parse_args()
     robot = None
     if not args.no_plan:
@@ -132,7 +140,7 @@ def main() -> int:
 
         robot = RobotModel.load(args.robot)
     tasks = ("painting", "peening") if args.task == "all" else (args.task,)
-    rows = [measure(task, args.seed, robot) for task in tasks]
+    rows = [measure(task, args.seed, robot, args.generalization) for task in tasks]
     result = {
         "robot": None if args.no_plan else args.robot,
         "rows": rows,

@@ -1,19 +1,37 @@
-"""The generalized trajectory: a weighted smoothing spline through the warped key points.
+"""The generalized trajectory: every demo's samples averaged, then a smoothing spline.
 
-Paper section 4. Every demo contributes its key points (and, optionally,
-points at fixed fractions between consecutive key points), each mapped onto the reference
-demo's time line by DTW. Each pooled point is weighted by the inverse of the variance across
-the demos at its time stamp (every demo warped onto the reference time line), per coordinate,
-so the spline follows what the demonstrator did consistently and smooths over what varied.
-One smoothing cubic spline per coordinate, its smoothing chosen by generalized
-cross-validation (see :func:`weighted_smoothing_spline`), is fitted to all pooled points and
-sampled at the reference demo's sample times. The DTW warps are smoothed first
-(:func:`learning.dtw.smooth_warp`), and the path starts and ends at rest like the demos.
+The paper (section 4) maps each demo's CRF key points onto the highest-CR demo's time line by
+DTW and fits a spline weighted by inverse cross-demo variance through those points only
+(:func:`generalize_keypoints`, kept as ``LearnConfig(generalization="paper")``). Between key
+points that loses shape, and a plain DTW-aligned mean of the demos beat it on the corpus of
+:mod:`skillcell.learning.corpus` (benchmarks/README.md).
 
-Orientation is splined in a tangent space: each quaternion q becomes log(q̄⁻¹ ⊗ q), a
-rotation vector relative to the Markley mean q̄ of all of them, and back by the exponential.
-That is sound while the orientations stay well within a half-turn of their mean (a hand-held
-tool's do); raw quaternion components are never averaged or splined.
+Ours (:func:`generalize`, the default), each step with what it measured on the corpus (one set
+per family, three folds, DTW distance to the held-out demo relative to the DTW-aligned mean):
+
+1. Reference = the demos' DTW medoid on positions (:func:`position_medoid`), not the highest-CR
+   demo: the average starts least biased.
+2. Every sample of every demo is averaged by DTW barycenter averaging
+   (:mod:`skillcell.learning.barycenter`, 2 rounds) on positions scaled by one scalar
+   (normalized position and velocity: 1.058 of the mean; positions alone 0.957 — a ×2 speed
+   change doubles the velocity features), demos weighted by their consistency within 3× of
+   the median (uniform weights lost ~1 %; unclipped they reinforced the reference).
+   Anchoring the alignments on the CRF key points (``anchor_keypoints``) is available but
+   off: the CRF key points of human-like demos are not exact enough, and forcing DTW through
+   them cost up to 36 % on the zig-zags.
+3. The time line is the demos' median time step (:func:`~skillcell.learning.barycenter.
+   median_timeline`): a pause or hesitation in one demo does not appear, the speed profile
+   stays human, the duration is the demos' median.
+4. One smoothing cubic spline per coordinate through all the matched samples, its smoothing
+   chosen by generalized cross-validation (:func:`weighted_smoothing_spline`), sampled
+   uniformly at the demos' rate, at rest at the ends where the demos are. The points weigh
+   alike: the paper's inverse-variance weights made GCV follow the low-variance stretches
+   and raised the jerk p99 25× on the rest-to-rest test demos.
+
+Orientation is averaged on the same alignment and splined in a tangent space: each quaternion
+q becomes log(q̄⁻¹ ⊗ q), a rotation vector relative to the Markley mean q̄ of all of them, and
+back by the exponential. That is sound while the orientations stay well within a half-turn of
+their mean (a hand-held tool's do); raw quaternion components are never averaged or splined.
 """
 
 from __future__ import annotations

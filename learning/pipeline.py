@@ -4,9 +4,12 @@ Steps, one function each: validation (:func:`validate_demos`: only what cannot b
 refused), outlier screening (:func:`screen`: demonstrations that disagree with the rest are left
 out and named), features and normalization, LBG symbols per feature, initial key points
 ``S_init`` from LBG clusters of [x, y, z, vx, vy, vz] (:func:`initial_keypoints`), CRF
-leave-one-out labeling (:func:`crf_labeling`) and the HMM baseline (:func:`hmm_baseline`), the
-reference demo (highest CRF CR), DTW of every demo onto it (:func:`reference_times`), and the
-weighted smoothing-spline generalization of the CRF key points.
+leave-one-out labeling (:func:`crf_labeling`) and the HMM baseline (:func:`hmm_baseline`), then
+the generalization: by default every sample of every demo averaged by DTW barycenter averaging
+from the demos' DTW medoid, on their median timing, and smoothed by a GCV spline
+(:func:`skillcell.learning.generalization.generalize`); with ``generalization="paper"`` the
+paper's weighted spline through the CRF key points warped onto the highest-CR demo
+(:func:`reference_times`, :func:`~skillcell.learning.generalization.generalize_keypoints`).
 """
 
 from __future__ import annotations

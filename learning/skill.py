@@ -108,7 +108,8 @@ class LearnReport:
     hmm : FeatureSetScore or None
         HMM baseline classification rate per demonstration, when it was run.
     reference_demo : int
-        Which of the used demonstrations is the DTW reference (highest CRF CR).
+        Which of the used demonstrations the generalization starts from: the DTW medoid on
+        positions (``generalization="paper"``: the highest CRF CR).
     keypoint_times : tuple of tuple of float
         Per demonstration, the times (s, own time line) of its CRF key points.
     seconds : dict of str to float
