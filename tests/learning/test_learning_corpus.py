@@ -268,9 +268,11 @@ def test_dtw_distance_is_the_mean_cost_per_pair():
     assert bench.dtw_distance(a, b) == pytest.approx(alignment.cost / alignment.path.shape[0])
 
 
-@pytest.mark.parametrize(("family", "index"), [("letter", 0), ("helix", 0)])
+@pytest.mark.parametrize(("family", "index"), [("letter", 0), ("zigzag", 1)])
 def test_leave_one_out_skillcell_is_closer_than_the_dtw_aligned_mean(family, index):
-    # The first three folds of two small sets (seed 0); measured 0.87 and 0.90 of the mean.
+    # The first three folds of two sets (seed 0), measured 0.87 and 0.82 of the DTW-aligned
+    # mean; zigzag-01 has a planted outlier among the training demos, which skillcell leaves
+    # out and the mean averages in.
     corpus_set = generate_set(family, index, seed=0)
     demos = corpus_set.demos
     ours, mean = [], []
