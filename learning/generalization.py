@@ -1,19 +1,37 @@
-"""The generalized trajectory: a weighted smoothing spline through the warped key points.
+"""The generalized trajectory: every demo's samples averaged, then a smoothing spline.
 
-Paper section 4. Every demo contributes its key points (and, optionally,
-points at fixed fractions between consecutive key points), each mapped onto the reference
-demo's time line by DTW. Each pooled point is weighted by the inverse of the variance across
-the demos at its time stamp (every demo warped onto the reference time line), per coordinate,
-so the spline follows what the demonstrator did consistently and smooths over what varied.
-One smoothing cubic spline per coordinate, its smoothing chosen by generalized
-cross-validation (see :func:`weighted_smoothing_spline`), is fitted to all pooled points and
-sampled at the reference demo's sample times. The DTW warps are smoothed first
-(:func:`learning.dtw.smooth_warp`), and the path starts and ends at rest like the demos.
+The paper (section 4) maps each demo's CRF key points onto the highest-CR demo's time line by
+DTW and fits a spline weighted by inverse cross-demo variance through those points only
+(:func:`generalize_keypoints`, kept as ``LearnConfig(generalization="paper")``). Between key
+points that loses shape, and a plain DTW-aligned mean of the demos beat it on the corpus of
+:mod:`skillcell.learning.corpus` (benchmarks/README.md).
 
-Orientation is splined in a tangent space: each quaternion q becomes log(q̄⁻¹ ⊗ q), a
-rotation vector relative to the Markley mean q̄ of all of them, and back by the exponential.
-That is sound while the orientations stay well within a half-turn of their mean (a hand-held
-tool's do); raw quaternion components are never averaged or splined.
+Ours (:func:`generalize`, the default), each step with what it measured on the corpus (one set
+per family, three folds, DTW distance to the held-out demo relative to the DTW-aligned mean):
+
+1. Reference = the demos' DTW medoid on positions (:func:`position_medoid`), not the highest-CR
+   demo: the average starts least biased.
+2. Every sample of every demo is averaged by DTW barycenter averaging
+   (:mod:`skillcell.learning.barycenter`, 2 rounds) on positions scaled by one scalar
+   (normalized position and velocity: 1.058 of the mean; positions alone 0.957 — a ×2 speed
+   change doubles the velocity features), demos weighted by their consistency within 3× of
+   the median (uniform weights lost ~1 %; unclipped they reinforced the reference).
+   Anchoring the alignments on the CRF key points (``anchor_keypoints``) is available but
+   off: the CRF key points of human-like demos are not exact enough, and forcing DTW through
+   them cost up to 36 % on the zig-zags.
+3. The time line is the demos' median time step (:func:`~skillcell.learning.barycenter.
+   median_timeline`): a pause or hesitation in one demo does not appear, the speed profile
+   stays human, the duration is the demos' median.
+4. One smoothing cubic spline per coordinate through all the matched samples, its smoothing
+   chosen by generalized cross-validation (:func:`weighted_smoothing_spline`), sampled
+   uniformly at the demos' rate, at rest at the ends where the demos are. The points weigh
+   alike: the paper's inverse-variance weights made GCV follow the low-variance stretches
+   and raised the jerk p99 25× on the rest-to-rest test demos.
+
+Orientation is averaged on the same alignment and splined in a tangent space: each quaternion
+q becomes log(q̄⁻¹ ⊗ q), a rotation vector relative to the Markley mean q̄ of all of them, and
+back by the exponential. That is sound while the orientations stay well within a half-turn of
+their mean (a hand-held tool's do); raw quaternion components are never averaged or splined.
 """
 
 from __future__ import annotations
@@ -26,6 +44,7 @@ from scipy.interpolate import BSpline
 from scipy.linalg import eigh
 from scipy.optimize import minimize_scalar
 
+from skillcell.learning.barycenter import N_ROUNDS, Barycenter, anchored_barycenter
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.features import velocities
 from skillcell.learning.orientation import (
@@ -35,6 +54,7 @@ from skillcell.learning.orientation import (
     relative_rotvec,
     rotvec_to_quaternion,
 )
+from skillcell.learning.outliers import pairwise_distances
 from skillcell.learning.skill import GeneralizedTrajectory
 
 # Smallest variance a group is credited with: the tracker's noise (0.5 mm, ~0.1°), or for a
@@ -248,7 +268,7 @@ def _evaluate(splines: Sequence[BSpline], at: np.ndarray) -> np.ndarray:
     return np.column_stack([spline(at) for spline in splines])
 
 
-def generalize(
+def generalize_keypoints(
     demos: Sequence[Demonstration],
     keypoints: Sequence[np.ndarray],
     reference_times: Sequence[np.ndarray],
@@ -257,7 +277,8 @@ def generalize(
     points_per_segment: int = 8,
     rest_at_ends: bool = True,
 ) -> GeneralizedTrajectory:
-    """Generalize demonstrations into one trajectory on the reference time line.
+    """The paper's generalization: a spline through the warped key points, on the reference
+    demo's time line.
 
     Parameters
     ----------
@@ -326,6 +347,131 @@ def generalize(
         orientations=out_orientations,
         keypoint_times=keypoint_times,
         keypoint_positions=keypoint_positions,
+    )
+
+
+def generalize(
+    demos: Sequence[Demonstration],
+    keypoints: Sequence[np.ndarray],
+    reference: int,
+    *,
+    anchor_keypoints: bool = False,
+    n_rounds: int = N_ROUNDS,
+    time_smoothing_s: float = 0.1,
+    rest_at_ends: bool = True,
+) -> GeneralizedTrajectory:
+    """Generalize demonstrations into one trajectory: DBA of every sample, then the spline.
+
+    Parameters
+    ----------
+    demos : sequence of Demonstration
+    keypoints : sequence of array of int, shape (n_keypoints,)
+        Corresponding key points' sample indices per demo (the CRF's), the same count in every
+        demo.
+    reference : int
+        The demo the average starts from (:func:`position_medoid`).
+    anchor_keypoints : bool
+        Force the alignments through the corresponding key points
+        (:func:`skillcell.learning.dtw.anchored_dtw`); off by default (module docstring: the
+        CRF key points of the corpus are not exact enough, and anchoring on them cost up to
+        36 % on the zig-zags).
+    n_rounds : int
+        DBA rounds.
+    time_smoothing_s : float
+        Gaussian smoothing (s) of the average time line.
+    rest_at_ends : bool
+        Start / end at rest where the demonstrations do (:func:`at_rest`).
+
+    Returns
+    -------
+    GeneralizedTrajectory
+        Sampled uniformly at the demos' median rate over the median duration; key points at
+        the reference's key points on the average time line.
+    """
+    if len({len(k) for k in keypoints}) != 1:
+        raise ValueError("every demo needs the same number of key points")
+    rate = float(np.median([d.sample_rate for d in demos]))
+    with_orientation = all(d.orientations is not None for d in demos)
+    values = [d.positions for d in demos]
+    if with_orientation:
+        signed = [align_signs(d.orientations) for d in demos]
+        mean = mean_quaternion(np.concatenate(signed))
+        values = [
+            np.hstack([p, relative_rotvec(q, mean)]) for p, q in zip(values, signed, strict=True)
+        ]
+    anchors = keypoints if anchor_keypoints else [np.array([0, d.n_steps - 1]) for d in demos]
+    barycenter = anchored_barycenter(
+        scaled_positions(demos),
+        values,
+        [d.times - d.times[0] for d in demos],
+        anchors,
+        reference,
+        band=None,
+        n_rounds=n_rounds,
+        time_smoothing=time_smoothing_s * rate,
+    )
+    # Uniform samples at the demos' rate: the robot's planner interpolates between samples,
+    # and the average's own, uneven samples made that interpolation jerky.
+    duration = float(barycenter.times[-1])
+    out_times = np.linspace(0.0, duration, max(2, round(duration * rate) + 1))
+    rest_at = at_rest(demos) if rest_at_ends else (False, False)
+    splines = [
+        _barycenter_spline(barycenter, slice(3 * g, 3 * g + 3), rest_at, out_times)
+        for g in range(1 + with_orientation)
+    ]
+    out_orientations = None
+    if with_orientation:
+        q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines[1], out_times)))
+        out_orientations = q / np.linalg.norm(q, axis=1, keepdims=True)
+    keypoint_times = barycenter.times[np.asarray(keypoints[reference])]
+    return GeneralizedTrajectory(
+        times=out_times,
+        positions=_evaluate(splines[0], out_times),
+        orientations=out_orientations,
+        keypoint_times=keypoint_times,
+        keypoint_positions=_evaluate(splines[0], keypoint_times),
+    )
+
+
+def position_medoid(demos: Sequence[Demonstration]) -> int:
+    """The demo with the least summed DTW distance (cost per aligned pair, on
+    :func:`scaled_positions`, each demo decimated to at most 400 samples) to the others."""
+    return int(np.argmin(pairwise_distances(scaled_positions(demos), band=None).sum(axis=1)))
+
+
+def scaled_positions(demos: Sequence[Demonstration]) -> list[np.ndarray]:
+    """Positions centred on their common mean and divided by one scalar, their RMS distance
+    to it: what the averaging aligns, with the geometry kept (per-axis normalization would
+    stretch a flat shape's thin axis).
+
+    Returns
+    -------
+    list of array, shape (n_steps, 3)
+    """
+    stacked = np.concatenate([d.positions for d in demos])
+    centre = stacked.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((stacked - centre) ** 2, axis=1)))) or 1.0
+    return [(d.positions - centre) / scale for d in demos]
+
+
+def _barycenter_spline(
+    barycenter: Barycenter,
+    columns: slice,
+    rest_at: tuple[bool, bool],
+    out_times: np.ndarray,
+) -> list[BSpline]:
+    """The smoothing spline (GCV) through every demo's matched values of ``columns``, each
+    point weighted alike. The paper's inverse-variance point weights (and the demos'
+    consistency weights) made GCV follow the low-variance stretches closely: jerk p99 25x
+    (demo weights alone 6x) the unweighted fit's on the rest-to-rest test demos."""
+    values = barycenter.values[:, :, columns]  # (n_demos, m, 3)
+    n_demos = values.shape[0]
+    return weighted_smoothing_spline(
+        np.tile(barycenter.times, n_demos),
+        values.reshape(-1, 3),
+        np.ones((values.shape[0] * values.shape[1], 3)),
+        rest_at=rest_at,
+        knot_spacing=knot_spacing(out_times),
     )
 
 

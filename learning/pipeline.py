@@ -4,9 +4,12 @@ Steps, one function each: validation (:func:`validate_demos`: only what cannot b
 refused), outlier screening (:func:`screen`: demonstrations that disagree with the rest are left
 out and named), features and normalization, LBG symbols per feature, initial key points
 ``S_init`` from LBG clusters of [x, y, z, vx, vy, vz] (:func:`initial_keypoints`), CRF
-leave-one-out labeling (:func:`crf_labeling`) and the HMM baseline (:func:`hmm_baseline`), the
-reference demo (highest CRF CR), DTW of every demo onto it (:func:`reference_times`), and the
-weighted smoothing-spline generalization of the CRF key points.
+leave-one-out labeling (:func:`crf_labeling`) and the HMM baseline (:func:`hmm_baseline`), then
+the generalization: by default every sample of every demo averaged by DTW barycenter averaging
+from the demos' DTW medoid, on their median timing, and smoothed by a GCV spline
+(:func:`skillcell.learning.generalization.generalize`); with ``generalization="paper"`` the
+paper's weighted spline through the CRF key points warped onto the highest-CR demo
+(:func:`reference_times`, :func:`~skillcell.learning.generalization.generalize_keypoints`).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from skillcell.learning.features import (
     parse_feature_groups,
     raw_features,
 )
-from skillcell.learning.generalization import generalize
+from skillcell.learning.generalization import generalize, generalize_keypoints, position_medoid
 from skillcell.learning.keypoints import InitialKeyPoints, keypoints_from_labels
 from skillcell.learning.outliers import Screening, screen_demos
 from skillcell.learning.quantization import FeatureQuantizer
@@ -281,20 +284,32 @@ def learn_skill(
     if config.run_hmm:
         hmm = hmm_baseline(data, config, report)
         clock.lap("hmm")
-    reference = int(np.argmax(crf.per_demo))
     keypoints = [keypoints_from_labels(labels, data.n_states) for labels in crf_labels]
-    report(Progress("dtw", message=f"aligning to reference demonstration {reference}"))
-    warped = reference_times(demos, data.alignment_features, reference, config)
-    clock.lap("dtw")
-    report(Progress("generalization"))
-    trajectory = generalize(
-        demos,
-        keypoints,
-        warped,
-        reference,
-        points_per_segment=config.points_per_segment,
-        rest_at_ends=config.rest_at_ends,
-    )
+    if config.generalization == "paper":
+        reference = int(np.argmax(crf.per_demo))
+        report(Progress("dtw", message=f"aligning to reference demonstration {reference}"))
+        warped = reference_times(demos, data.alignment_features, reference, config)
+        clock.lap("dtw")
+        report(Progress("generalization"))
+        trajectory = generalize_keypoints(
+            demos,
+            keypoints,
+            warped,
+            reference,
+            points_per_segment=config.points_per_segment,
+            rest_at_ends=config.rest_at_ends,
+        )
+    else:
+        reference = position_medoid(demos)
+        report(Progress("generalization", message=f"averaging from medoid demo {reference}"))
+        trajectory = generalize(
+            demos,
+            keypoints,
+            reference,
+            anchor_keypoints=config.anchor_keypoints,
+            time_smoothing_s=config.warp_smoothing_s,
+            rest_at_ends=config.rest_at_ends,
+        )
     clock.lap("generalization")
     learn_report = LearnReport(
         features=config.features,
