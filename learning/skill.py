@@ -142,6 +142,11 @@ class LearnReport:
     n_clusters: int = 0
     placed_keypoints: int = 0
 
+    @property
+    def learned_from(self) -> tuple[int, ...]:
+        """``used_demos``, or all ``n_demos`` for a report made before that field existed."""
+        return self.used_demos or tuple(range(self.n_demos))
+
 
 @dataclass(frozen=True, eq=False)
 class Skill:

@@ -228,8 +228,20 @@ class LearnRequest(_message.Message):
     demo_ids: _containers.RepeatedScalarFieldContainer[int]
     def __init__(self, features: _Optional[str] = ..., task: _Optional[str] = ..., options: _Optional[_Mapping[str, str]] = ..., demo_ids: _Optional[_Iterable[int]] = ...) -> None: ...
 
+class ExcludedDemo(_message.Message):
+    __slots__ = ("demo_id", "name", "distance", "reason")
+    DEMO_ID_FIELD_NUMBER: _ClassVar[int]
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    DISTANCE_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    demo_id: int
+    name: str
+    distance: float
+    reason: str
+    def __init__(self, demo_id: _Optional[int] = ..., name: _Optional[str] = ..., distance: _Optional[float] = ..., reason: _Optional[str] = ...) -> None: ...
+
 class LearnReport(_message.Message):
-    __slots__ = ("skill", "version", "features", "n_demos", "n_keypoints", "n_states", "crf", "hmm", "reference_demo", "demo_ids", "keypoints", "seconds", "warnings", "elapsed", "task")
+    __slots__ = ("skill", "version", "features", "n_demos", "n_keypoints", "n_states", "crf", "hmm", "reference_demo", "demo_ids", "keypoints", "seconds", "warnings", "elapsed", "task", "used_demo_ids", "excluded_demos", "n_clusters", "placed_keypoints", "reference_demo_id")
     class SecondsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -252,6 +264,11 @@ class LearnReport(_message.Message):
     WARNINGS_FIELD_NUMBER: _ClassVar[int]
     ELAPSED_FIELD_NUMBER: _ClassVar[int]
     TASK_FIELD_NUMBER: _ClassVar[int]
+    USED_DEMO_IDS_FIELD_NUMBER: _ClassVar[int]
+    EXCLUDED_DEMOS_FIELD_NUMBER: _ClassVar[int]
+    N_CLUSTERS_FIELD_NUMBER: _ClassVar[int]
+    PLACED_KEYPOINTS_FIELD_NUMBER: _ClassVar[int]
+    REFERENCE_DEMO_ID_FIELD_NUMBER: _ClassVar[int]
     skill: str
     version: int
     features: str
@@ -267,7 +284,12 @@ class LearnReport(_message.Message):
     warnings: _containers.RepeatedScalarFieldContainer[str]
     elapsed: float
     task: str
-    def __init__(self, skill: _Optional[str] = ..., version: _Optional[int] = ..., features: _Optional[str] = ..., n_demos: _Optional[int] = ..., n_keypoints: _Optional[int] = ..., n_states: _Optional[int] = ..., crf: _Optional[_Union[ClassificationRate, _Mapping]] = ..., hmm: _Optional[_Union[ClassificationRate, _Mapping]] = ..., reference_demo: _Optional[int] = ..., demo_ids: _Optional[_Iterable[int]] = ..., keypoints: _Optional[_Iterable[_Union[DemoKeyPoints, _Mapping]]] = ..., seconds: _Optional[_Mapping[str, float]] = ..., warnings: _Optional[_Iterable[str]] = ..., elapsed: _Optional[float] = ..., task: _Optional[str] = ...) -> None: ...
+    used_demo_ids: _containers.RepeatedScalarFieldContainer[int]
+    excluded_demos: _containers.RepeatedCompositeFieldContainer[ExcludedDemo]
+    n_clusters: int
+    placed_keypoints: int
+    reference_demo_id: int
+    def __init__(self, skill: _Optional[str] = ..., version: _Optional[int] = ..., features: _Optional[str] = ..., n_demos: _Optional[int] = ..., n_keypoints: _Optional[int] = ..., n_states: _Optional[int] = ..., crf: _Optional[_Union[ClassificationRate, _Mapping]] = ..., hmm: _Optional[_Union[ClassificationRate, _Mapping]] = ..., reference_demo: _Optional[int] = ..., demo_ids: _Optional[_Iterable[int]] = ..., keypoints: _Optional[_Iterable[_Union[DemoKeyPoints, _Mapping]]] = ..., seconds: _Optional[_Mapping[str, float]] = ..., warnings: _Optional[_Iterable[str]] = ..., elapsed: _Optional[float] = ..., task: _Optional[str] = ..., used_demo_ids: _Optional[_Iterable[int]] = ..., excluded_demos: _Optional[_Iterable[_Union[ExcludedDemo, _Mapping]]] = ..., n_clusters: _Optional[int] = ..., placed_keypoints: _Optional[int] = ..., reference_demo_id: _Optional[int] = ...) -> None: ...
 
 class SkillSummary(_message.Message):
     __slots__ = ("name", "version", "created", "demo_ids", "features", "crf_mean", "crf_std", "n_versions", "duration", "n_keypoints")

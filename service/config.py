@@ -65,8 +65,9 @@ LEARNER_SCHEDULERS = ("idle", "batch", "normal")
 
 @dataclass
 class LearnerSection:
-    # LearnConfig preset used when a LearnRequest names no task.
-    task: str = "painting"
+    # LearnConfig preset ("painting", "peening") used when a LearnRequest names no task; empty:
+    # LearnConfig() itself, whose key-point cluster count is chosen from the data.
+    task: str = ""
     # Niceness added to the learning worker process (0 = same priority as the service).
     nice: int = 10
     # Linux scheduling class of the worker: "idle" (SCHED_IDLE: runs only on CPU time nothing
@@ -80,6 +81,12 @@ class LearnerSection:
     # Learning jobs that may run at once (each one a worker process).
     max_jobs: int = 1
     start_method: str = "spawn"
+    # Keep a worker process between requests (imports done, numba's kernels loaded): a worker
+    # started per request paid ~10 s of start, imports and cache load before learning.
+    keep_worker: bool = True
+    # Start and warm a worker when the service starts (compiles the kernels into numba's cache
+    # on a fresh install, at idle priority, while demonstrations are recorded).
+    warm_up: bool = True
 
 
 @dataclass
@@ -267,6 +274,10 @@ def validate(config: Config) -> Config:
         raise ConfigError("learner.nice must be in 0..19")
     if config.learner.reserved_cpus < 0:
         raise ConfigError(f"learner.reserved_cpus must be >= 0, got {config.learner.reserved_cpus}")
+    if config.learner.task not in ("", "painting", "peening"):
+        raise ConfigError(
+            f"learner.task must be painting, peening or empty, got {config.learner.task!r}"
+        )
     if config.learner.scheduler not in LEARNER_SCHEDULERS:
         raise ConfigError(
             f"learner.scheduler must be one of {', '.join(LEARNER_SCHEDULERS)}, "

@@ -72,18 +72,41 @@ def report_message(record: SkillRecord) -> pb.LearnReport:
         demo_ids=list(record.demo_ids),
         warnings=list(report.warnings),
         task=record.task,
+        n_clusters=report.n_clusters,
+        placed_keypoints=report.placed_keypoints,
     )
+    # Report indices count the demos given (record.demo_ids, when the record has them all).
+    ids = record.demo_ids
+    used_ids = [ids[i] for i in report.learned_from if i < len(ids)]
+    message.used_demo_ids.extend(used_ids)
+    if report.reference_demo < len(used_ids):
+        message.reference_demo_id = used_ids[report.reference_demo]
+    for excluded in report.excluded_demos:
+        message.excluded_demos.add(
+            demo_id=ids[excluded.index] if excluded.index < len(ids) else 0,
+            name=excluded.name,
+            distance=excluded.distance,
+            reason=excluded.reason,
+        )
     if report.hmm is not None:
         message.hmm.CopyFrom(
             pb.ClassificationRate(
                 per_demo=list(report.hmm.per_demo), mean=report.hmm.mean, std=report.hmm.std
             )
         )
-    for demo_id, times in zip(record.demo_ids, report.keypoint_times, strict=False):
+    # Per-demo fields follow the demos learned from, not every demo given.
+    for demo_id, times in zip(used_ids, report.keypoint_times, strict=False):
         message.keypoints.add(demo_id=demo_id, times=list(times))
     for step, seconds in report.seconds.items():
         message.seconds[step] = float(seconds)
     return message
+
+
+def excluded_summary(report: pb.LearnReport) -> str:
+    """The excluded demos for people: ``demo 5 (id 5): why; ...``."""
+    return "; ".join(
+        f"{e.name or 'demo'} (id {e.demo_id}): {e.reason}" for e in report.excluded_demos
+    )
 
 
 def trajectory_messages(trajectory: GeneralizedTrajectory) -> tuple[pb.Trajectory, pb.KeyPoints]:

@@ -30,6 +30,7 @@ def plot_skill(
     Parameters
     ----------
     demos : sequence of Demonstration
+        The demonstrations given to learning (those it excluded are drawn grey).
     skill : Skill
     path : Path
         Output image (format from the suffix, e.g. ``.png``, ``.svg``).
@@ -45,13 +46,16 @@ def plot_skill(
     sample = figure.add_subplot(1, 2, 1, projection="3d")
     overview = figure.add_subplot(1, 2, 2, projection="3d")
     report = skill.report
-    first = demos[report.reference_demo]
+    used = [demos[i] for i in report.learned_from]  # the per-demo fields follow these
+    first = used[report.reference_demo]
     keypoint_times = np.asarray(report.keypoint_times[report.reference_demo])
     sample.plot(*first.positions.T, color="tab:blue", linewidth=0.8)
     kp = _positions_at(first, keypoint_times)
     sample.scatter(*kp.T, color="black", s=12, depthshade=False, label="key points")
     sample.set_title(f"reference demo {first.name or report.reference_demo} and its key points")
-    for demo, times in zip(demos, report.keypoint_times, strict=True):
+    for excluded in report.excluded_demos:
+        overview.plot(*demos[excluded.index].positions.T, color="grey", linewidth=0.4, alpha=0.5)
+    for demo, times in zip(used, report.keypoint_times, strict=True):
         overview.plot(*demo.positions.T, color="tab:blue", linewidth=0.4, alpha=0.6)
         overview.scatter(
             *_positions_at(demo, np.asarray(times)).T, color="black", s=3, depthshade=False

@@ -28,7 +28,13 @@ from typing import Any
 import numpy as np
 
 from skillcell.learning.demonstration import Demonstration
-from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.learning.skill import (
+    ExcludedDemo,
+    FeatureSetScore,
+    GeneralizedTrajectory,
+    LearnReport,
+    Skill,
+)
 from skillcell.service.samples import COLUMNS, N_COLUMNS, T
 
 DEMO_STATES = ("recording", "complete", "incomplete", "discarded")
@@ -189,11 +195,14 @@ def report_to_json(report: LearnReport) -> str:
 
 
 def report_from_json(text: str) -> LearnReport:
+    """A stored report; fields added since default as for a report that learned from all its
+    demos and screened none out (no migration: the report is JSON)."""
     data = json.loads(text)
     hmm = data.get("hmm")
+    n_demos = int(data["n_demos"])
     return LearnReport(
         features=data["features"],
-        n_demos=int(data["n_demos"]),
+        n_demos=n_demos,
         n_keypoints=int(data["n_keypoints"]),
         n_states=int(data["n_states"]),
         crf=FeatureSetScore(tuple(data["crf"]["per_demo"])),
@@ -202,6 +211,13 @@ def report_from_json(text: str) -> LearnReport:
         keypoint_times=tuple(tuple(times) for times in data["keypoint_times"]),
         seconds=dict(data.get("seconds", {})),
         warnings=tuple(data.get("warnings", ())),
+        used_demos=tuple(int(i) for i in data.get("used_demos", ())),  # (): all (learned_from)
+        excluded_demos=tuple(
+            ExcludedDemo(int(e["index"]), str(e["name"]), float(e["distance"]), str(e["reason"]))
+            for e in data.get("excluded_demos", ())
+        ),
+        n_clusters=int(data.get("n_clusters", 0)),
+        placed_keypoints=int(data.get("placed_keypoints", 0)),
     )
 
 

@@ -9,6 +9,7 @@ names the file and line.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -40,7 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--task-preset",
         choices=("painting", "peening"),
-        help="the paper's LBG sizes for the task (default: painting's)",
+        help="the paper's LBG sizes for the task (default: none, the key-point cluster count "
+        "is chosen from the data)",
     )
     parser.add_argument("--no-hmm", action="store_true", help="skip the HMM baseline")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -60,12 +62,15 @@ def handle(args: argparse.Namespace) -> int:
     if args.features:
         options["features"] = args.features
     try:
-        config = LearnConfig.for_task(args.task_preset or "painting", **options)
+        if args.task_preset:
+            config = LearnConfig.for_task(args.task_preset, **options)
+        else:
+            config = LearnConfig(**options)
         skill = learn_skill(demos, config, progress=_show_progress)
     except ValueError as exc:
         return _fail(str(exc))
-    write_skill(skill, out)
-    summary = report_dict(skill)
+    write_skill(skill, out, [demo.name for demo in demos])
+    summary = report_dict(skill, [demo.name for demo in demos])
     summary["out"] = str(out)
     if args.plot:
         from skillcell.service.plotting import plot_skill
@@ -80,19 +85,37 @@ def handle(args: argparse.Namespace) -> int:
             f"learned from {summary['n_demos']} demos ({summary['features']}): "
             f"{summary['n_keypoints']} key points, CRF CR {summary['crf_cr_mean']:.2f} %"
             + ("" if hmm is None else f", HMM CR {hmm:.2f} %")
-            + f", reference demo {summary['reference_demo']} -> {out}"
+            + f", {summary['n_clusters']} key-point clusters"
+            + f", reference demo {summary['reference_demo_name']} -> {out}"
         )
+        for excluded in summary["excluded_demos"]:
+            print(
+                f"excluded {excluded['name']} (distance {excluded['distance']:.3g}): "
+                f"{excluded['reason']}"
+            )
         for warning in summary["warnings"]:
-            print(f"note: {warning}")
+            if not warning.startswith("excluded "):  # printed above
+                print(f"note: {warning}")
     return 0
 
 
-def report_dict(skill: Skill) -> dict[str, object]:
-    """The learn report as plain JSON-able values (CR in percent)."""
+def report_dict(skill: Skill, names: list[str] | None = None) -> dict[str, object]:
+    """The learn report as plain JSON-able values (CR in percent).
+
+    ``names``: of the demonstrations given, for the used and excluded ones (the per-demo lists
+    follow ``used_demos``, indices into the demonstrations given).
+    """
     report = skill.report
+    used = list(report.learned_from)
+    names = names or [f"#{i}" for i in range(max(used, default=-1) + 1)]
     return {
         "features": report.features,
         "n_demos": report.n_demos,
+        "used_demos": used,
+        "used_demo_names": [names[i] for i in used],
+        "excluded_demos": [dataclasses.asdict(e) for e in report.excluded_demos],
+        "n_clusters": report.n_clusters,
+        "placed_keypoints": report.placed_keypoints,
         "n_keypoints": report.n_keypoints,
         "n_states": report.n_states,
         "crf_cr": [100 * x for x in report.crf.per_demo],
@@ -100,12 +123,13 @@ def report_dict(skill: Skill) -> dict[str, object]:
         "hmm_cr": None if report.hmm is None else [100 * x for x in report.hmm.per_demo],
         "hmm_cr_mean": None if report.hmm is None else 100 * report.hmm.mean,
         "reference_demo": report.reference_demo,
+        "reference_demo_name": names[used[report.reference_demo]],
         "seconds": report.seconds,
         "warnings": list(report.warnings),
     }
 
 
-def write_skill(skill: Skill, path: Path) -> None:
+def write_skill(skill: Skill, path: Path, names: list[str] | None = None) -> None:
     """Save the trajectory, key points and CRs as ``.npz`` or ``.json``."""
     trajectory = skill.trajectory
     report = skill.report
@@ -122,10 +146,10 @@ def write_skill(skill: Skill, path: Path) -> None:
     if report.hmm is not None:
         arrays["hmm_cr"] = np.asarray(report.hmm.per_demo)
     if path.suffix.lower() == ".npz":
-        np.savez(path, report=np.array(json.dumps(report_dict(skill))), **arrays)
+        np.savez(path, report=np.array(json.dumps(report_dict(skill, names))), **arrays)
     else:
         data = {name: value.tolist() for name, value in arrays.items()}
-        data["report"] = report_dict(skill)
+        data["report"] = report_dict(skill, names)
         path.write_text(json.dumps(data))
 
 

@@ -12,6 +12,7 @@ from skillcell.service.client import (
     print_json,
     run_client_command,
 )
+from skillcell.service.commands.skills import print_exclusions, print_warnings
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -20,13 +21,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("name", help="skill name")
     parser.add_argument("--features", default="", help='e.g. "pos,vel" (default: the preset)')
-    parser.add_argument("--task", default="", help="painting or peening preset")
     parser.add_argument(
-        "--option", action="append", default=[], metavar="KEY=VALUE",
+        "--task",
+        default="",
+        help="painting or peening preset (default: the service's [learner] task; none: the "
+        "key-point cluster count is chosen from the data)",
+    )
+    parser.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="LearnConfig field override, VALUE as JSON (repeatable), e.g. run_hmm=false",
     )
-    parser.add_argument("--demo", action="append", type=int, default=[], metavar="ID",
-                        help="learn from these demo ids only (repeatable)")
+    parser.add_argument(
+        "--demo",
+        action="append",
+        type=int,
+        default=[],
+        metavar="ID",
+        help="learn from these demo ids only (repeatable)",
+    )
     add_client_arguments(parser)
     parser.set_defaults(handler=run_client_command(handle))
 
@@ -44,13 +59,13 @@ def handle(args: argparse.Namespace) -> int:
         print_json(report)
         return 0
     print(
-        f"learned {report.skill} version {report.version} from {report.n_demos} demos "
-        f"({report.features}) in {report.elapsed:.1f} s"
+        f"learned {report.skill} version {report.version} from {len(report.used_demo_ids)} of "
+        f"{len(report.demo_ids)} demos ({report.features}) in {report.elapsed:.1f} s"
     )
+    print_exclusions(report)
     print(f"  CRF CR {100 * report.crf.mean:.2f} ± {100 * report.crf.std:.2f} %", end="")
     if report.HasField("hmm"):
         print(f"; HMM CR {100 * report.hmm.mean:.2f} ± {100 * report.hmm.std:.2f} %", end="")
     print(f"; {report.n_keypoints} key points")
-    for warning in report.warnings:
-        print(f"  warning: {warning}")
+    print_warnings(report)
     return 0

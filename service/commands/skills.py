@@ -43,6 +43,22 @@ def _summary_line(summary: pb.SkillSummary) -> str:
     )
 
 
+def print_exclusions(report: pb.LearnReport) -> None:
+    """One line per demo left out of learning, with the reason."""
+    for excluded in report.excluded_demos:
+        print(
+            f"  excluded demo {excluded.demo_id} ({excluded.name}, distance "
+            f"{excluded.distance:.3g}): {excluded.reason}"
+        )
+
+
+def print_warnings(report: pb.LearnReport) -> None:
+    """The report's warnings but the exclusions (:func:`print_exclusions` names those)."""
+    for warning in report.warnings:
+        if not (report.excluded_demos and warning.startswith("excluded ")):
+            print(f"  warning: {warning}")
+
+
 def handle_list(args: argparse.Namespace) -> int:
     with open_client(args) as client:
         skills = client.skills(all_versions=args.all)
@@ -64,19 +80,31 @@ def handle_show(args: argparse.Namespace) -> int:
         return 0
     report = skill.report
     print(_summary_line(skill.summary))
-    print(f"  demos {', '.join(map(str, report.demo_ids))}; reference demo index "
-          f"{report.reference_demo}; {report.n_keypoints} key points, {report.n_states} states")
-    print("  CRF CR per demo: " + " ".join(f"{100 * c:.1f}" for c in report.crf.per_demo))
+    print(
+        f"  demos {', '.join(map(str, report.demo_ids))}; learned from "
+        f"{', '.join(map(str, report.used_demo_ids))}; reference demo "
+        f"{report.reference_demo_id}; {report.n_keypoints} key points, {report.n_states} "
+        f"states, {report.n_clusters} key-point clusters, {report.placed_keypoints} placed"
+    )
+    print_exclusions(report)
+    print(
+        "  CRF CR per demo: "
+        + " ".join(
+            f"{demo_id}: {100 * c:.1f}"
+            for demo_id, c in zip(report.used_demo_ids, report.crf.per_demo, strict=False)
+        )
+    )
     if report.HasField("hmm"):
         print(f"  HMM CR {100 * report.hmm.mean:.1f} ± {100 * report.hmm.std:.1f} %")
     if report.seconds:
         print("  seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in report.seconds.items()))
-    for warning in report.warnings:
-        print(f"  warning: {warning}")
+    print_warnings(report)
     if args.trajectory:
         n = len(skill.trajectory.times)
-        print(f"  trajectory: {n} samples; key points at "
-              + " ".join(f"{t:.2f}" for t in skill.keypoints.times))
+        print(
+            f"  trajectory: {n} samples; key points at "
+            + " ".join(f"{t:.2f}" for t in skill.keypoints.times)
+        )
     return 0
 
 

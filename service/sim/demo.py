@@ -284,7 +284,7 @@ def format_cr_table(report: pb.LearnReport) -> str:
         f"classification rate (leave-one-out, features {report.features}):",
         f"  {'demo':>6}  {'CRF %':>7}" + (f"  {'HMM %':>7}" if has_hmm else ""),
     ]
-    for i, demo_id in enumerate(report.demo_ids):
+    for i, demo_id in enumerate(report.used_demo_ids):
         row = f"  {demo_id:>6}  {100 * report.crf.per_demo[i]:7.2f}"
         if has_hmm:
             row += f"  {100 * report.hmm.per_demo[i]:7.2f}"
@@ -298,8 +298,9 @@ def format_cr_table(report: pb.LearnReport) -> str:
         std += f"  {100 * report.hmm.std:7.2f}"
     lines.append(std)
     lines.append(
-        f"  key points: {report.n_keypoints}, reference demo index {report.reference_demo}"
+        f"  key points: {report.n_keypoints}, reference demo {report.reference_demo_id}"
     )
+    lines.extend(f"  excluded demo {e.demo_id}: {e.reason}" for e in report.excluded_demos)
     return "\n".join(lines)
 
 
