@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pytest
 
+from skillcell.learning.corpus import generate_set
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.synthetic import generate
 from skillcell.service.cli import main
@@ -114,3 +115,25 @@ def test_bad_output_suffix_and_missing_folder_exit_2(tmp_path, capsys):
     assert main(["learn", str(tmp_path / "nope"), "--out", str(tmp_path / "s.npz")]) == 2
     err = capsys.readouterr().err
     assert ".npz or .json" in err and "not a folder" in err
+
+
+def test_learn_without_a_preset_names_a_foreign_demo_and_plots(tmp_path, capsys):
+    planted = generate_set("curve", 1)  # 9 demos, number 5 another family's shape
+    folder = tmp_path / "demos"
+    folder.mkdir()
+    for demo in planted.demos:
+        save_demo_file(demo, folder / f"{demo.name}.csv")
+    out, plot = tmp_path / "skill.json", tmp_path / "skill.png"
+    argv = ["learn", str(folder), "--out", str(out), "--no-hmm", "--plot", str(plot)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    outlier = planted.demos[planted.outlier].name
+    assert f"excluded {outlier}.csv" in printed and "medoid" in printed
+    assert plot.stat().st_size > 10_000
+    report = json.loads(out.read_text())["report"]
+    assert [e["index"] for e in report["excluded_demos"]] == [planted.outlier]
+    used = [i for i in range(len(planted.demos)) if i != planted.outlier]
+    assert report["used_demos"] == used
+    assert report["n_clusters"] in (4, 8, 16, 32)  # chosen from the data
+    assert len(report["crf_cr"]) == len(used)
+    assert report["reference_demo_name"] in report["used_demo_names"]
