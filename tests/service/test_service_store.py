@@ -199,3 +199,56 @@ def test_a_version_1_database_is_migrated_and_its_samples_stay_readable(tmp_path
     demonstration = store.load_demonstration(1)
     np.testing.assert_allclose(demonstration.times, 0.01 * np.arange(7))
     assert demonstration.orientations is not None
+
+
+def test_a_report_stored_before_outlier_screening_reads_as_learned_from_all():
+    old = (
+        '{"features": "pos,vel", "n_demos": 3, "n_keypoints": 3, "n_states": 2, '
+        '"crf": {"per_demo": [0.9, 0.8, 0.7]}, "hmm": null, "reference_demo": 0, '
+        '"keypoint_times": [[0, 1, 2], [0, 1, 2], [0, 1, 2]], "seconds": {}, "warnings": []}'
+    )
+    report = store_module.report_from_json(old)
+    assert report.used_demos == () and report.learned_from == (0, 1, 2)
+    assert report.excluded_demos == () and report.n_clusters == 0
+    assert report.placed_keypoints == 0
+
+
+def test_excluded_and_used_demos_round_trip_through_the_store(tmp_path):
+    from skillcell.learning.skill import ExcludedDemo
+    from skillcell.service.messages import report_message
+
+    store = store_module.Store(tmp_path / "s.sqlite")
+    times = np.linspace(0.0, 1.0, 5)
+    trajectory = GeneralizedTrajectory(
+        times, np.zeros((5, 3)), None, times[[0, -1]], np.zeros((2, 3))
+    )
+    report = LearnReport(
+        features="pos",
+        n_demos=3,
+        n_keypoints=2,
+        n_states=1,
+        crf=FeatureSetScore((0.9, 0.8, 0.7)),
+        hmm=None,
+        reference_demo=2,
+        keypoint_times=((0.0, 1.0), (0.0, 1.5), (0.0, 2.5)),
+        used_demos=(0, 2, 3),
+        excluded_demos=(ExcludedDemo(1, "demo 11", 4.5, "far from the medoid"),),
+        n_clusters=8,
+        placed_keypoints=3,
+    )
+    store.store_skill("s", Skill(trajectory, report), demo_ids=[10, 11, 12, 13], task="")
+    record = store.get_skill("s")
+    assert record.report == report
+    message = report_message(record)
+    assert list(message.used_demo_ids) == [10, 12, 13]
+    assert [(e.demo_id, e.name, e.distance) for e in message.excluded_demos] == [
+        (11, "demo 11", 4.5)
+    ]
+    assert [(k.demo_id, k.times[-1]) for k in message.keypoints] == [
+        (10, 1.0),
+        (12, 1.5),
+        (13, 2.5),
+    ]
+    assert message.reference_demo_id == 13
+    assert (message.n_clusters, message.placed_keypoints) == (8, 3)
+    store.close()
