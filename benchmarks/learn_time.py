@@ -19,14 +19,17 @@ only. Then it asks the service to learn the skill ``--warm + 1`` times, as the d
 
 ``--wait-warmup`` waits for the service's warm-up (``learn.warmup`` event) before the first
 request, as a first learn after the demo's recording would; by default the first request is sent
-as soon as the service answers, the worst case of a fresh install.
+as soon as the service answers, the worst case of a fresh install; ``--after S`` sends it S
+seconds after the service started, as the demo does after its recording (~24 s at ×10, plus
+its start-up).
 
 ``--per-request`` runs the learner as before this benchmark existed (a new worker process per
 request, no warm-up) for comparison; ``--scheduler batch`` the worker in SCHED_BATCH instead of
 SCHED_IDLE.
 
 Run: .venv/bin/python benchmarks/learn_time.py [--smoke] [--demos 14] [--warm 3] [--no-robot]
-     [--keep-cache DIR] [--wait-warmup] [--per-request] [--scheduler idle|batch] [--json]
+     [--keep-cache DIR] [--wait-warmup] [--after S] [--per-request] [--scheduler idle|batch]
+     [--json]
 (``--smoke``: 4 demos, 1 warm learn, HMM and half the CRF iterations off — a quick check that
 the benchmark runs.)
 """
@@ -156,8 +159,10 @@ def run(args: argparse.Namespace) -> dict[str, object]:
                     start(["sim-robot", "--config", str(config)], work / "robot.log", env)
                 )
                 time.sleep(2.0)
+            time.sleep(max(0.0, args.after - (time.perf_counter() - t_start)))
             if args.wait_warmup and not warmed.wait(timeout=300):
                 print("note: no learn.warmup event within 300 s", file=sys.stderr)
+            first_after_s = time.perf_counter() - t_start
             options = {"run_hmm": "false", "crf_max_iter": "100"} if args.smoke else {}
             for run_index in range(args.warm + 1):
                 request = pb.LearnRequest(task="painting", options=options)
@@ -188,6 +193,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         "scheduler": args.scheduler,
         "robot": not args.no_robot,
         "ready_s": round(ready_s, 2),
+        "first_request_after_s": round(first_after_s, 2),
         "warmup": warmup,
         "numba_cache": str(cache),
         "cpus": len(os.sched_getaffinity(0)),
@@ -214,6 +220,14 @@ def main() -> None:
     parser.add_argument("--keep-cache", metavar="DIR", help="numba cache folder to (re)use")
     parser.add_argument("--wait-warmup", action="store_true", help="wait for learn.warmup")
     parser.add_argument(
+        "--after",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="send the first request S s after the service started (the demo records 14 "
+        "painting demos for ~24 s at tracker speed x10 before it learns)",
+    )
+    parser.add_argument(
         "--per-request",
         action="store_true",
         help="a new worker per request, no warm-up (learner.keep_worker = warm_up = false)",
@@ -231,7 +245,8 @@ def main() -> None:
         f"{result['demos']} painting demos, sim-robot {'on' if result['robot'] else 'off'}, "
         f"{'a worker per request' if result['per_request'] else 'kept worker'}, "
         f"scheduler {result['scheduler']}, "
-        f"{result['cpus']} CPUs; service ready after {result['ready_s']:.1f} s"
+        f"{result['cpus']} CPUs; service ready after {result['ready_s']:.1f} s, first request "
+        f"at {result['first_request_after_s']:.1f} s"
         + (f"; warm-up {result['warmup']}" if result["warmup"] else "")
     )
     for row in result["rows"]:
