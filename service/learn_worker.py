@@ -84,7 +84,7 @@ def learn_job(db_path: str, demo_ids: list[int], config: LearnConfig, results: A
         from skillcell.learning.pipeline import learn_skill
         from skillcell.service.store import Store
 
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         store = Store(db_path)
         try:
             demos = [store.load_demonstration(demo_id) for demo_id in demo_ids]
@@ -95,7 +95,9 @@ def learn_job(db_path: str, demo_ids: list[int], config: LearnConfig, results: A
         skill = learn_skill(
             demos, config, progress=lambda p: results.put(("progress", progress_details(p)))
         )
-        results.put(("result", with_seconds(skill, load=load_s)))
+        # CPU seconds of every thread of the worker over the job: comparable on a loaded machine.
+        cpu_s = time.process_time() - cpu0
+        results.put(("result", with_seconds(skill, load=load_s, cpu=cpu_s)))
     except ValueError as exc:  # too few demos, bad settings: the user's problem
         results.put(("error", str(exc)))
     except Exception as exc:  # a bug in learning: say where
@@ -144,7 +146,11 @@ def worker_main(
             )
         )
         return
-    ready = {"imports": imports_s, "warmup": time.perf_counter() - t0 - imports_s}
+    ready = {
+        "imports": imports_s,
+        "warmup": time.perf_counter() - t0 - imports_s,
+        "start_cpu": time.process_time(),
+    }
     results.put(("ready", {**ready, "priority": priority}))
     while True:
         job = jobs.get()

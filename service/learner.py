@@ -408,7 +408,11 @@ class Learner:
                     continue
                 if kind == "ready":
                     if waited_for_start:
-                        seconds.update(imports=value["imports"], warmup=value["warmup"])
+                        seconds.update(
+                            imports=value["imports"],
+                            warmup=value["warmup"],
+                            start_cpu=value["start_cpu"],
+                        )
                     continue
                 if kind == "started":
                     seconds["worker_start"] = time.monotonic() - submitted
