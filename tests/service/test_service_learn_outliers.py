@@ -49,27 +49,32 @@ def record(cell: Running, demos) -> list[int]:
 
 
 def test_a_foreign_demo_is_named_in_the_reply_events_store_and_skills_show(
-    running: Running,
+    running: Running,  # noqa: F811  (the fixture imported above)
     corpus_set,
-    capsys,  # noqa: F811
+    capsys,
 ):
     ids = record(running, corpus_set.demos)
     outlier_id = ids[corpus_set.outlier]
     used_ids = [i for i in ids if i != outlier_id]
     events: list[pb.Event] = []
     lock = threading.Lock()
+    finished = threading.Event()
 
     def on_event(sample: zenoh.Sample) -> None:
         event = pb.Event()
         event.ParseFromString(sample.payload.to_bytes())
         with lock:
             events.append(event)
+        if event.kind == "learn.finished":
+            finished.set()
 
     subscriber = running.session.declare_subscriber(running.ctx.keys.events, on_event)
     try:
         reply = running.client.learn(
             SKILL, pb.LearnRequest(options={"run_hmm": "false"}), timeout_s=300
         )
+        # Events travel apart from the reply; learn.excluded is published before this one.
+        assert finished.wait(timeout=10), "no learn.finished Event"
     finally:
         subscriber.undeclare()
 
@@ -97,9 +102,9 @@ def test_a_foreign_demo_is_named_in_the_reply_events_store_and_skills_show(
     assert warning.level == pb.Event.WARNING
     assert warning.details["excluded_demo_ids"] == str(outlier_id)
     assert f"demo {outlier_id}" in warning.message and "medoid" in warning.message
-    finished = by_kind["learn.finished"]
-    assert finished.details["excluded_demo_ids"] == str(outlier_id)
-    assert finished.details["used_demo_ids"] == ",".join(map(str, used_ids))
+    done = by_kind["learn.finished"]
+    assert done.details["excluded_demo_ids"] == str(outlier_id)
+    assert done.details["used_demo_ids"] == ",".join(map(str, used_ids))
 
     # The stored skill: its report has the exclusion, as the library serves it.
     record_ = running.ctx.store.get_skill(SKILL)
