@@ -297,9 +297,7 @@ def format_cr_table(report: pb.LearnReport) -> str:
     if has_hmm:
         std += f"  {100 * report.hmm.std:7.2f}"
     lines.append(std)
-    lines.append(
-        f"  key points: {report.n_keypoints}, reference demo {report.reference_demo_id}"
-    )
+    lines.append(f"  key points: {report.n_keypoints}, reference demo {report.reference_demo_id}")
     lines.extend(f"  excluded demo {e.demo_id}: {e.reason}" for e in report.excluded_demos)
     return "\n".join(lines)
 
