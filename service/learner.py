@@ -151,6 +151,8 @@ class Worker:
             except (OSError, ValueError, EOFError):  # the queue was closed: stopping
                 return
             kind, value = message
+            if self._stopping.is_set():
+                return  # killed on purpose: nothing to announce
             if kind == "ready":
                 self.ready = value
                 self._on_ready(self, value)
