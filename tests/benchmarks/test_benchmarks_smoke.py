@@ -33,6 +33,7 @@ EXPECTED: dict[str, dict[str, object]] = {
     "hmm_vs_hmmlearn": {"json": ["rows"]},
     "ik": {"json": ["cold", "peer", "painting", "goals_met"]},
     "ingest": {"text": ["paced ", "unpaced service samples/s", "cpu ", "learn "]},
+    "learn_time": {"json": ["demos", "rows", "ready_s", "warmup"]},
     "load": {"json": ["published", "stored", "lost", "queries", "service_alive"]},
     "path_fidelity": {"json": ["max_mm", "limit_violations", "peer_plain_ruckig"]},
     "setpoints": {"json": ["rows", "medians", "costs", "goals"]},
