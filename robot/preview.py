@@ -130,7 +130,7 @@ class Preview:
             self._q = np.array(robot.home)
             self._viz.display(self._q)
             self._frame_camera()
-        except Exception:
+        except BaseException:  # cleanup, then re-raised
             self.close()
             raise
         self._thread = threading.Thread(

@@ -283,7 +283,11 @@ def test_realtime_priority_runs_the_control_loop_and_the_robot_real_time(tmp_pat
         robot_policy = os.sched_getscheduler(rt["robot"].pid)
         service = thread_policies(rt["service"].pid)
         zenoh_threads = {n: p for n, p in service.items() if ZENOH_THREAD_NAME.fullmatch(n)}
-        assert zenoh_threads and service["python"] == {os.SCHED_OTHER}  # Python stays normal
+        # Python threads stay out of the real-time class: normal, and SCHED_IDLE for the
+        # learner's starter thread (it lowered itself to spawn the kept worker and stays its
+        # parent thread, which PR_SET_PDEATHSIG needs).
+        assert zenoh_threads and service["python"] <= {os.SCHED_OTHER, os.SCHED_IDLE}
+        assert os.SCHED_OTHER in service["python"]
         if fifo_allowed():
             assert scheduler == "SCHED_FIFO 10"
             assert robot_policy == os.SCHED_FIFO
