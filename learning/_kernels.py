@@ -190,14 +190,14 @@ def chain_expectations(weights, batch, seq_ids, flags, counts, marginals, want_c
             return np.nan
         log_z_total += log_z
         if want_counts:
-            total.state[:] += seq.state
-            total.continuous[:] += seq.continuous
-            total.trans[:] += seq.trans
-            if n_obs > 0:
-                total.obs_trans[:] += seq.obs_trans
+            _add_to(total.state, seq.state)
+            _add_to(total.continuous, seq.continuous)
+            _add_to(total.trans, seq.trans)
+            for r in range(n_obs):
+                _add_to(total.obs_trans[r], seq.obs_trans[r])
     if want_counts:
-        counts.state[:] += total.state
-        counts.continuous[:] += total.continuous
+        _add_to(counts.state, total.state)
+        _add_to(counts.continuous, total.continuous)
         _add_from_edges(counts.trans, total.trans, pot.valid, flags.banded)
         for r in range(n_obs):
             _add_from_edges(counts.obs_trans[r], total.obs_trans[r], pot.valid, flags.banded)
@@ -223,12 +223,14 @@ def _potentials(weights, banded):
         for j in range(n_states):
             exp_w[r, j] = np.exp(state_w[r, j] - row_shift[r])
     trans_shift = _max_valid(weights.trans, valid)
-    edge_trans = _to_edges(weights.trans, valid, banded, trans_shift)
+    edge_shape = (n_succ, n_states) if banded else (n_states, n_succ)
+    edge_trans = np.zeros(edge_shape)
+    _to_edges(weights.trans, valid, banded, trans_shift, edge_trans)
     obs_shift = np.zeros(n_obs)
-    edge_obs = np.zeros((n_obs, edge_trans.shape[0], edge_trans.shape[1]))
+    edge_obs = np.zeros((n_obs, edge_shape[0], edge_shape[1]))
     for r in range(n_obs):
         obs_shift[r] = _max_valid(weights.obs_trans[r], valid)
-        edge_obs[r] = _to_edges(weights.obs_trans[r], valid, banded, obs_shift[r])
+        _to_edges(weights.obs_trans[r], valid, banded, obs_shift[r], edge_obs[r])
     fwd_trans = _shifted_edges(edge_trans) if banded else edge_trans
     return _Potentials(
         exp_w, row_shift, edge_trans, fwd_trans, trans_shift, edge_obs, obs_shift, valid
@@ -274,10 +276,13 @@ def _max_valid(weights, valid):
 
 
 @njit(cache=True, nogil=True)
-def _to_edges(weights, valid, banded, shift):
-    """exp(weights - shift) in edge layout (0 for forbidden moves)."""
+def _to_edges(weights, valid, banded, shift, out):
+    """Write exp(weights - shift) into ``out`` (zeros) in edge layout; forbidden moves stay 0.
+
+    Filling a given array rather than returning one that the caller assigns to a slice: the
+    slice assignment's shape check compiled numba's error-message formatting (~4 CPU s).
+    """
     n_states, n_succ = weights.shape
-    out = np.zeros((n_succ, n_states)) if banded else np.zeros((n_states, n_succ))
     for i in range(n_states):
         for k in range(n_succ):
             if valid[i, k]:
@@ -286,7 +291,6 @@ def _to_edges(weights, valid, banded, shift):
                     out[k, i] = v
                 else:
                     out[i, k] = v
-    return out
 
 
 @njit(cache=True, nogil=True)
@@ -347,6 +351,15 @@ def _mul_sum(a, b, out):
 def _scale(a, factor):
     for j in range(a.shape[0]):
         a[j] *= factor
+
+
+@njit(cache=True, nogil=True)
+def _copy_into(target, values):
+    # A loop, not ``target[:, :] = values``: an array-to-slice assignment's shape check
+    # compiles numba's error-message formatting (~4 CPU s on a fresh cache).
+    for a in range(target.shape[0]):
+        for b in range(target.shape[1]):
+            target[a, b] = values[a, b]
 
 
 @njit(cache=True, nogil=True)
@@ -471,7 +484,7 @@ def _scaled_sequence(t0, n_steps, pot, weights, batch, flags, counts, marginals,
         trans_t = np.empty((n_steps, edge_trans.shape[0], edge_trans.shape[1]))
         for t in range(1, n_steps):
             step = trans_t[t]
-            step[:, :] = edge_trans
+            _copy_into(step, edge_trans)
             for f in range(n_features):
                 r = symbols[t0 + t, f]
                 log_z += pot.obs_shift[r]
