@@ -29,9 +29,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
-from skillcell.learning.dtw import anchored_dtw, smooth_warp
+from skillcell.learning.dtw import anchored_dtw, smooth_increments, smooth_warp
 
 # Rounds of DBA: the second round moved the corpus figures by under 1 %, a third by nothing
 # measurable; each round is one DTW per demo.
@@ -165,7 +164,7 @@ def median_timeline(times: np.ndarray, duration: float, smoothing: float) -> np.
     array, shape (m,)
         From 0, strictly increasing.
     """
-    smooth = gaussian_filter1d(times, smoothing, axis=1, mode="nearest") if smoothing > 0 else times
+    smooth = smooth_increments(times, smoothing, axis=1) if smoothing > 0 else times
     steps = np.median(np.diff(smooth, axis=1), axis=0)
     cumulative = np.concatenate([[0.0], np.cumsum(np.maximum(steps, 0.0))])
     # smooth_warp to [0, 1]: the median switches between demos, which leaves kinks; then

@@ -288,7 +288,7 @@ def smooth_warp(index: np.ndarray, n_reference: int, sigma: float) -> np.ndarray
     index = np.asarray(index, dtype=float)
     if index.shape[0] < 2:
         return np.zeros_like(index)
-    smooth = gaussian_filter1d(index, sigma, mode="nearest") if sigma > 0 else index.copy()
+    smooth = smooth_increments(index, sigma) if sigma > 0 else index.copy()
     span = smooth[-1] - smooth[0]
     unit = (smooth - smooth[0]) / span if span > 0 else np.zeros_like(smooth)
     line = np.linspace(0.0, 1.0, index.shape[0])
@@ -296,3 +296,33 @@ def smooth_warp(index: np.ndarray, n_reference: int, sigma: float) -> np.ndarray
 
 
 _STRICTNESS = 1e-3
+
+
+def smooth_increments(values: np.ndarray, sigma: float, axis: int = -1) -> np.ndarray:
+    """A Gaussian smoothing of a sequence's steps, accumulated from its first value.
+
+    Smoothing the values themselves with edge padding (``mode="nearest"``) bends a steady
+    ramp flat at both ends: on a time line it halved the time steps over the first and last
+    ~3σ samples, so a generalized trajectory ran out of its rest at the start three times as
+    fast as the demos (jerk p99 7× the intended path's on the peening demos). Smoothing the
+    steps keeps a ramp a ramp, and non-negative steps stay non-negative (monotone stays
+    monotone). The steps are padded by reflection: a DTW staircase's steps are mostly 0 with
+    a jump now and then, and edge padding would repeat whichever of the two comes last.
+
+    Parameters
+    ----------
+    values : array, shape (..., n, ...)
+    sigma : float
+        Gaussian standard deviation in samples, > 0.
+    axis : int
+
+    Returns
+    -------
+    array, the shape of ``values``
+    """
+    values = np.moveaxis(np.asarray(values, dtype=float), axis, -1)
+    steps = gaussian_filter1d(np.diff(values, axis=-1), sigma, axis=-1, mode="reflect")
+    smooth = values[..., :1] + np.concatenate(
+        [np.zeros((*values.shape[:-1], 1)), np.cumsum(steps, axis=-1)], axis=-1
+    )
+    return np.moveaxis(smooth, -1, axis)

@@ -36,7 +36,7 @@ their mean (a hand-held tool's do); raw quaternion components are never averaged
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy import sparse
@@ -158,6 +158,84 @@ def weighted_smoothing_spline(
     if any(rest_at):
         window = min(REST_WINDOW_S, REST_WINDOW_FRACTION * float(np.ptp(times)))
         times, values, weights = _mirror_ends(times, values, weights, window, rest_at)
+    knots, basis, penalty = _penalized_basis(times, knot_spacing)
+    return [
+        BSpline(knots, _gcv_coefficients(basis, values[:, d], weights[:, d], penalty), 3)
+        for d in range(values.shape[1])
+    ]
+
+
+def replicate_smoothing_spline(
+    times: np.ndarray,
+    curves: np.ndarray,
+    *,
+    rest_at: tuple[bool, bool] = (False, False),
+    knot_spacing: float = KNOT_SPACING_S,
+) -> list[BSpline]:
+    """One smoothing cubic spline per column through the mean of replicated curves, its
+    smoothing chosen by leave-one-curve-out cross-validation.
+
+    The spline is the P-spline of :func:`weighted_smoothing_spline` through every curve's
+    points (weighed alike), but λ minimizes how far the fit to all curves but one lies from
+    the one left out, summed over the curves (Rice & Silverman 1991): the error of predicting
+    a new curve, which is what a generalized demonstration is for. GCV treats every point's
+    residual as independent noise; a demo's deviation from the others is smooth along the
+    path (a wider loop, a later corner, tremor of its own), so GCV mistook the averaged
+    deviations for shape on some curves and shape for noise on others. With every curve on
+    the same time points the fit to any subset is the fit to the subset's mean, so one
+    generalized eigenproblem serves every fold, column and λ.
+
+    Parameters
+    ----------
+    times : array, shape (n_points,)
+    curves : array, shape (n_curves, n_points, n_dims)
+        Every curve's values at ``times``; at least two curves.
+    rest_at : (bool, bool)
+        As for :func:`weighted_smoothing_spline`.
+    knot_spacing : float
+        Seconds between knots.
+
+    Returns
+    -------
+    list of scipy.interpolate.BSpline, one per column
+    """
+    times = np.asarray(times, dtype=float)
+    curves = np.asarray(curves, dtype=float)
+    n_curves, _, n_dims = curves.shape
+    if n_curves < 2:
+        raise ValueError("leave-one-curve-out needs at least two curves")
+    if any(rest_at):
+        window = min(REST_WINDOW_S, REST_WINDOW_FRACTION * float(np.ptp(times)))
+        index = _mirrored_index(times, window, rest_at)
+        times, curves = _mirrored_times(times, window, rest_at), curves[:, index]
+    knots, basis, penalty = _penalized_basis(times, knot_spacing)
+    gram = (basis.T @ basis).toarray()
+    gram[np.diag_indices_from(gram)] += 1e-9 * np.trace(gram) / gram.shape[0]
+    eigenvalues, vectors = eigh(penalty, gram)
+    eigenvalues = np.clip(eigenvalues, 0.0, None)
+    # u[k, :, d]: curve k's column d in the Demmler–Reinsch basis (Vᵀ Bᵀ y). A fit
+    # c = V (I + λS)⁻¹ z leaves ‖Bc - y‖² = yᵀy - 2 Σ shrink·z·u + Σ shrink²·z², as VᵀBᵀBV = I.
+    projected = np.stack([vectors.T @ (basis.T @ curves[k]) for k in range(n_curves)])
+    others = (projected.sum(axis=0) - projected) / (n_curves - 1)  # each fold's mean
+    splines = []
+    for d in range(n_dims):
+        z, u = others[:, :, d], projected[:, :, d]
+        square, cross = np.sum(z * z, axis=0), np.sum(z * u, axis=0)
+
+        def score(log_lam: float, square=square, cross=cross) -> float:
+            shrink = 1.0 / (1.0 + np.exp(log_lam) * eigenvalues)
+            return float(np.sum(shrink * shrink * square) - 2.0 * np.sum(shrink * cross))
+
+        shrink = 1.0 / (1.0 + np.exp(_best_log_lambda(score, eigenvalues)) * eigenvalues)
+        splines.append(BSpline(knots, vectors @ (shrink * projected[:, :, d].mean(axis=0)), 3))
+    return splines
+
+
+def _penalized_basis(
+    times: np.ndarray, knot_spacing: float
+) -> tuple[np.ndarray, sparse.csr_array, np.ndarray]:
+    """Knots, the cubic B-spline design matrix at ``times`` (sparse, (n_points,
+    n_coefficients)) and the third-difference penalty matrix of the coefficients."""
     start, end = float(times.min()), float(times.max())
     # No more knot intervals than distinct times: between sparse points finer knots only let
     # the spline wander where no data holds it.
@@ -165,14 +243,20 @@ def weighted_smoothing_spline(
     n_inner = max(1, min(int(np.ceil((end - start) / knot_spacing)), n_distinct - 1))
     inner = np.linspace(start, end, n_inner + 1)
     knots = np.concatenate([[start] * 3, inner, [end] * 3])
-    basis = BSpline.design_matrix(times, knots, 3).tocsr()  # sparse (n_points, n_coefficients)
-    n_coef = basis.shape[1]
-    difference = np.diff(np.eye(n_coef), n=PENALTY_ORDER, axis=0)
-    penalty = difference.T @ difference
-    return [
-        BSpline(knots, _gcv_coefficients(basis, values[:, d], weights[:, d], penalty), 3)
-        for d in range(values.shape[1])
-    ]
+    basis = BSpline.design_matrix(times, knots, 3).tocsr()
+    difference = np.diff(np.eye(basis.shape[1]), n=PENALTY_ORDER, axis=0)
+    return knots, basis, difference.T @ difference
+
+
+def _best_log_lambda(score: Callable[[float], float], eigenvalues: np.ndarray) -> float:
+    """The log λ minimizing ``score``: a grid over 50 e-folds around the penalty's typical
+    eigenvalue, then a bounded search between the best grid point's neighbours."""
+    positive = eigenvalues[eigenvalues > 1e-12 * eigenvalues.max()]
+    centre = -np.log(np.median(positive))
+    grid = centre + np.linspace(-25.0, 25.0, 101)
+    best = int(np.argmin([score(g) for g in grid]))
+    low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.shape[0] - 1)]
+    return float(minimize_scalar(score, bounds=(low, high), method="bounded").x)
 
 
 def _gcv_coefficients(
@@ -199,14 +283,7 @@ def _gcv_coefficients(
         dof = float(np.sum(shrink))
         return n * rss / max(n - dof, 1.0) ** 2
 
-    positive = eigenvalues[eigenvalues > 1e-12 * eigenvalues.max()]
-    centre = -np.log(np.median(positive))
-    grid = centre + np.linspace(-25.0, 25.0, 101)
-    scores = np.array([gcv(g) for g in grid])
-    best = int(np.argmin(scores))
-    low, high = grid[max(best - 1, 0)], grid[min(best + 1, grid.shape[0] - 1)]
-    log_lam = minimize_scalar(gcv, bounds=(low, high), method="bounded").x
-    shrink = 1.0 / (1.0 + np.exp(log_lam) * eigenvalues)
+    shrink = 1.0 / (1.0 + np.exp(_best_log_lambda(gcv, eigenvalues)) * eigenvalues)
     return vectors @ (shrink * z)
 
 
@@ -218,15 +295,32 @@ def _mirror_ends(
     ends: tuple[bool, bool],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The points plus their mirror images about the chosen ends (those within ``window``)."""
+    index = _mirrored_index(times, window, ends)
+    return _mirrored_times(times, window, ends), values[index], weights[index]
+
+
+def _mirror_masks(
+    times: np.ndarray, window: float, ends: tuple[bool, bool]
+) -> tuple[np.ndarray, np.ndarray]:
     start, end = times.min(), times.max()
     window = min(window, 0.5 * (end - start))
     head = (times > start) & (times <= start + window) & ends[0]
     tail = (times < end) & (times >= end - window) & ends[1]
-    return (
-        np.concatenate([2 * start - times[head], times, 2 * end - times[tail]]),
-        np.concatenate([values[head], values, values[tail]]),
-        np.concatenate([weights[head], weights, weights[tail]]),
-    )
+    return head, tail
+
+
+def _mirrored_index(times: np.ndarray, window: float, ends: tuple[bool, bool]) -> np.ndarray:
+    """Indices into ``times`` of the points with their mirror images (see ``_mirror_ends``)."""
+    head, tail = _mirror_masks(times, window, ends)
+    everything = np.arange(times.shape[0])
+    return np.concatenate([everything[head], everything, everything[tail]])
+
+
+def _mirrored_times(times: np.ndarray, window: float, ends: tuple[bool, bool]) -> np.ndarray:
+    """``times`` with the mirror images about the chosen ends, in ``_mirrored_index`` order."""
+    head, tail = _mirror_masks(times, window, ends)
+    start, end = times.min(), times.max()
+    return np.concatenate([2 * start - times[head], times, 2 * end - times[tail]])
 
 
 def at_rest(demos: Sequence[Demonstration]) -> tuple[bool, bool]:
@@ -460,18 +554,26 @@ def _barycenter_spline(
     rest_at: tuple[bool, bool],
     out_times: np.ndarray,
 ) -> list[BSpline]:
-    """The smoothing spline (GCV) through every demo's matched values of ``columns``, each
-    point weighted alike. The paper's inverse-variance point weights (and the demos'
-    consistency weights) made GCV follow the low-variance stretches closely: jerk p99 25x
-    (demo weights alone 6x) the unweighted fit's on the rest-to-rest test demos."""
+    """The smoothing spline through every demo's matched values of ``columns``, its smoothing
+    chosen by leave-one-demo-out cross-validation (:func:`replicate_smoothing_spline`), each
+    demo weighed alike. GCV through the same points (:func:`weighted_smoothing_spline`) left
+    the peening demos' averaged tremor in: jerk p99 4.7× the intended path's against 2.1×,
+    at 3.95 against 4.05 mm RMS; on painting CV was closer (1.45 against 1.59 mm RMS) at a
+    jerk p99 of 1.37× against 1.18× (benchmarks/generalization.py). The paper's inverse-
+    variance point weights (and the demos' consistency weights) made the fit follow the
+    low-variance stretches closely: jerk p99 25× (demo weights alone 6×) on the rest-to-rest
+    test demos."""
     values = barycenter.values[:, :, columns]  # (n_demos, m, 3)
-    n_demos = values.shape[0]
-    return weighted_smoothing_spline(
-        np.tile(barycenter.times, n_demos),
-        values.reshape(-1, 3),
-        np.ones((values.shape[0] * values.shape[1], 3)),
-        rest_at=rest_at,
-        knot_spacing=knot_spacing(out_times),
+    if values.shape[0] < 2:
+        return weighted_smoothing_spline(
+            barycenter.times,
+            values[0],
+            np.ones(values.shape[1:]),
+            rest_at=rest_at,
+            knot_spacing=knot_spacing(out_times),
+        )
+    return replicate_smoothing_spline(
+        barycenter.times, values, rest_at=rest_at, knot_spacing=knot_spacing(out_times)
     )
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from skillcell.learning.dtw import anchored_dtw, dtw, smooth_warp
+from skillcell.learning.dtw import anchored_dtw, dtw, smooth_increments, smooth_warp
 
 
 def warped_pair(n_ref=400, n_query=300):
@@ -133,3 +133,15 @@ def test_anchored_dtw_without_inner_anchors_is_plain_dtw_and_drops_unordered_anc
         anchored_dtw(a, b, [0, 10], [0])
     with pytest.raises(ValueError, match="anchor"):
         anchored_dtw(a, b, [0, 99], [0, 1])
+
+
+def test_smooth_increments_keep_a_ramp_and_monotony():
+    ramp = np.arange(50) * 0.01
+    np.testing.assert_allclose(smooth_increments(ramp, 5.0), ramp, atol=1e-12)
+    rng = np.random.default_rng(0)
+    stairs = np.cumsum(rng.integers(0, 3, size=(3, 80)), axis=1).astype(float)
+    smooth = smooth_increments(stairs, 4.0, axis=1)
+    assert np.all(np.diff(smooth, axis=1) >= 0)
+    np.testing.assert_allclose(smooth[:, 0], stairs[:, 0])
+    # Within a step or two of the staircase, not bent towards the edge values at the ends.
+    assert np.abs(smooth - stairs).max() < 4.0

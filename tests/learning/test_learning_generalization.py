@@ -9,6 +9,7 @@ from skillcell.learning.generalization import (
     generalize,
     generalize_keypoints,
     position_medoid,
+    replicate_smoothing_spline,
     weighted_smoothing_spline,
 )
 from skillcell.learning.orientation import quaternion_to_rotvec, rotvec_to_quaternion
@@ -219,3 +220,58 @@ def test_a_pause_in_one_demo_does_not_appear_in_the_generalized_trajectory():
     # ... and the duration is the others' (a mean of the timings would add 0.5 s).
     assert out.times[-1] < max(durations) + 0.1
     assert out.times[-1] < np.mean([d.duration for d in demos]) - 0.2
+
+
+def test_the_generalized_trajectory_leaves_its_rest_as_slowly_as_the_demos():
+    # The average's time line once ran three times too fast over the first and last ~0.3 s
+    # (edge-padded smoothing of the times): the tool shot out of its rest.
+    demos, keypoints, _, _ = _rest_to_rest_demos(np.random.default_rng(11))
+    out = generalize(demos, keypoints, position_medoid(demos))
+
+    def time_to_half_speed(times, positions):
+        t, speed = _uniform_speed(times, positions)
+        smooth = np.convolve(speed, np.ones(9) / 9, mode="same")  # tracker noise off the demos
+        head = t[np.argmax(smooth >= 0.5 * smooth.max())] - t[0]
+        tail = t[-1] - t[len(smooth) - 1 - np.argmax(smooth[::-1] >= 0.5 * smooth.max())]
+        return head, tail
+
+    demo_head, demo_tail = np.median([time_to_half_speed(d.times, d.positions) for d in demos], 0)
+    head, tail = time_to_half_speed(out.times, out.positions)
+    assert head > 0.8 * demo_head
+    assert tail > 0.8 * demo_tail
+
+
+def _tremor_curves(rng, n_curves=6, amplitude=1e-3):
+    """Curves of one smooth shape (1 cm bump of 0.3 s on a slow sine), each with a tremor of
+    its own (9 Hz, random phase) and 0.1 mm noise, sampled at 100 Hz."""
+    times = np.arange(0.0, 4.0, 0.01)
+    shape = 0.05 * np.sin(0.8 * times) + 0.01 * np.exp(-0.5 * ((times - 2.0) / 0.1) ** 2)
+    phases = rng.uniform(0, 2 * np.pi, n_curves)
+    tremor = amplitude * np.sin(2 * np.pi * 9.0 * times[None, :] + phases[:, None])
+    curves = shape[None, :] + tremor + 1e-4 * rng.standard_normal((n_curves, times.size))
+    return times, curves[:, :, None], shape
+
+
+def test_replicate_spline_smooths_away_each_curves_own_tremor_and_keeps_the_shape():
+    times, curves, shape = _tremor_curves(np.random.default_rng(3))
+    spline = replicate_smoothing_spline(times, curves)[0]
+    n_curves, n_points, _ = curves.shape
+    gcv = weighted_smoothing_spline(
+        np.tile(times, n_curves), curves.reshape(-1, 1), np.ones((n_curves * n_points, 1))
+    )[0]
+    inner = (times > 0.2) & (times < times[-1] - 0.2)  # free ends follow the last samples more
+    mean_error = np.abs(curves[:, :, 0].mean(axis=0) - shape)[inner].max()
+    assert mean_error > 2e-4  # the averaged tremor is there to be removed
+    error = np.abs(spline(times) - shape)[inner].max()
+    # GCV takes the tremor left in the mean for shape; cross-validation over curves does not.
+    assert error < 0.6 * mean_error
+    assert error < 0.8 * np.abs(gcv(times) - shape)[inner].max()
+    bump = np.abs(times - 2.0) < 0.1
+    assert np.abs(spline(times) - shape)[bump].max() < 2e-4  # the 1 cm bump is kept
+
+
+def test_replicate_spline_needs_two_curves():
+    times, curves, _ = _tremor_curves(np.random.default_rng(4), n_curves=2)
+    assert len(replicate_smoothing_spline(times, curves)) == 1
+    with pytest.raises(ValueError, match="two curves"):
+        replicate_smoothing_spline(times, curves[:1])
