@@ -23,10 +23,12 @@ per family, three folds, DTW distance to the held-out demo relative to the DTW-a
    median_timeline`): a pause or hesitation in one demo does not appear, the speed profile
    stays human, the duration is the demos' median.
 4. One smoothing cubic spline per coordinate through all the matched samples, its smoothing
-   chosen by generalized cross-validation (:func:`weighted_smoothing_spline`), sampled
-   uniformly at the demos' rate, at rest at the ends where the demos are. The points weigh
-   alike: the paper's inverse-variance weights made GCV follow the low-variance stretches
-   and raised the jerk p99 25× on the rest-to-rest test demos.
+   chosen by leave-one-demo-out cross-validation (:func:`replicate_smoothing_spline`: the
+   smoothing that best predicts a demo from the others; GCV, which takes every residual for
+   independent noise, left the peening demos' averaged tremor in, jerk p99 4.7× against
+   1.8×), sampled uniformly at the demos' rate, at rest at the ends where the demos are. The
+   points weigh alike: the paper's inverse-variance weights made the fit follow the
+   low-variance stretches and raised the jerk p99 25× on the rest-to-rest test demos.
 
 Orientation is averaged on the same alignment and splined in a tangent space: each quaternion
 q becomes log(q̄⁻¹ ⊗ q), a rotation vector relative to the Markley mean q̄ of all of them, and

@@ -6,7 +6,7 @@ out and named), features and normalization, LBG symbols per feature, initial key
 ``S_init`` from LBG clusters of [x, y, z, vx, vy, vz] (:func:`initial_keypoints`), CRF
 leave-one-out labeling (:func:`crf_labeling`) and the HMM baseline (:func:`hmm_baseline`), then
 the generalization: by default every sample of every demo averaged by DTW barycenter averaging
-from the demos' DTW medoid, on their median timing, and smoothed by a GCV spline
+from the demos' DTW medoid, on their median timing, and smoothed by a cross-validated spline
 (:func:`skillcell.learning.generalization.generalize`); with ``generalization="paper"`` the
 paper's weighted spline through the CRF key points warped onto the highest-CR demo
 (:func:`reference_times`, :func:`~skillcell.learning.generalization.generalize_keypoints`).
