@@ -45,6 +45,12 @@ def split_encoding(encoding: str | None) -> tuple[str, str]:
     return mime.strip().lower(), schema.strip()
 
 
+def is_unspecified(encoding: str | None) -> bool:
+    """Whether an encoding names no format (none, ``zenoh/bytes``, ``application/octet-stream``):
+    what generic Zenoh tools send."""
+    return split_encoding(encoding)[0] in _DEFAULT_ENCODINGS
+
+
 def wire_format(encoding: str | None) -> WireFormat:
     """Which format an encoding string names; raise CodecError for anything else."""
     mime, _ = split_encoding(encoding)

@@ -194,6 +194,13 @@ class Keys:
         """Queryable (calibration): CalibrationRequest -> CalibrationReply (solve, store)."""
         return f"{self.prefix}/calibration/solve"
 
+    # --- recordings ---------------------------------------------------------------------
+    @property
+    def export(self) -> str:
+        """Queryable (exporter): an MCAP file of demos, a skill or an execution (selector
+        parameters; docs/recording.md), reply encoding ``application/mcap``."""
+        return f"{self.prefix}/export"
+
     # --- service ------------------------------------------------------------------------
     @property
     def events(self) -> str:

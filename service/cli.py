@@ -20,6 +20,8 @@ COMMAND_MODULES: dict[str, str] = {
     "demo": "demo",
     "demos": "demos",
     "execute": "execute",
+    "export": "export",
+    "import": "import_cmd",
     "learn": "learn",
     "learn-remote": "learn_remote",
     "reproduce": "reproduce",

@@ -26,7 +26,7 @@ LEARN_TIMEOUT_S = 600.0
 
 
 NO_QUERYABLE = "no_queryable"  # nothing answers the key (not running, unreachable, starting)
-TIMED_OUT = "timed_out"        # a queryable took the query but did not answer in time
+TIMED_OUT = "timed_out"  # a queryable took the query but did not answer in time
 
 
 class ClientError(RuntimeError):
@@ -92,6 +92,21 @@ class ServiceClient:
         timeout_s: float | None = None,
     ) -> M:
         """One query, one reply of ``reply_type``; ClientError for errors or silence."""
+        sample = self.get(key, request, params=params, timeout_s=timeout_s)
+        try:
+            return codec.decode(sample.payload.to_bytes(), str(sample.encoding), reply_type)
+        except codec.CodecError as exc:
+            raise ClientError(f"unreadable reply from {key}: {exc}") from exc
+
+    def get(
+        self,
+        key: str,
+        request: Message | None = None,
+        *,
+        params: Mapping[str, object] | None = None,
+        timeout_s: float | None = None,
+    ) -> zenoh.Sample:
+        """One query, its one reply sample as it came; ClientError for errors or silence."""
         selector = key
         parameters = {k: str(v) for k, v in (params or {}).items()}
         if request is None and self.fmt is codec.WireFormat.JSON:
@@ -106,13 +121,7 @@ class ServiceClient:
         replies = self.session.get(selector, timeout=timeout, **kwargs)
         for reply in replies:
             if reply.ok is not None:
-                sample = reply.ok
-                try:
-                    return codec.decode(
-                        sample.payload.to_bytes(), str(sample.encoding), reply_type
-                    )
-                except codec.CodecError as exc:
-                    raise ClientError(f"unreadable reply from {key}: {exc}") from exc
+                return reply.ok
             raise error_from_reply(reply.err, key, timeout)
         # Zenoh ends a query at once when no queryable matches (a timeout is an error reply).
         raise ClientError(
@@ -136,9 +145,7 @@ class ServiceClient:
         params = {"all": "true"} if all_versions else None
         return self.query(self.keys.skills, pb.SkillList, params=params)
 
-    def skill(
-        self, name: str, version: int | None = None, trajectory: bool = False
-    ) -> pb.Skill:
+    def skill(self, name: str, version: int | None = None, trajectory: bool = False) -> pb.Skill:
         params: dict[str, object] = {}
         if version is not None:
             params["version"] = version
@@ -163,7 +170,9 @@ class ServiceClient:
         timeout_s: float = LEARN_TIMEOUT_S,
     ) -> pb.LearnReport:
         return self.query(
-            self.keys.learn(name), pb.LearnReport, request or pb.LearnRequest(),
+            self.keys.learn(name),
+            pb.LearnReport,
+            request or pb.LearnRequest(),
             timeout_s=timeout_s,
         )
 
@@ -177,14 +186,14 @@ class ServiceClient:
 def add_client_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="service TOML config (cell, endpoints)")
     parser.add_argument(
-        "--connect", action="append", metavar="EP",
+        "--connect",
+        action="append",
+        metavar="EP",
         help="Zenoh endpoint of the service (default: the config's listen endpoint, "
         "tcp/127.0.0.1:7447)",
     )
     parser.add_argument("--cell", help="cell id (default: the config's, cell1)")
-    parser.add_argument(
-        "--timeout", type=float, default=None, help="query timeout in seconds"
-    )
+    parser.add_argument("--timeout", type=float, default=None, help="query timeout in seconds")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 

@@ -10,8 +10,9 @@ from __future__ import annotations
 from skillcell.service.calibration import Calibrator
 from skillcell.service.context import ComponentFactory
 from skillcell.service.executor.component import Executor
+from skillcell.service.exporter import Exporter
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
 from skillcell.service.recorder import Recorder
 
-COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner, Calibrator, Executor]
+COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner, Calibrator, Executor, Exporter]

@@ -123,6 +123,23 @@ class PreviewSection:
 
 
 @dataclass
+class RecordingSection:
+    # Record every skill execution to an MCAP file in <data_dir>/<folder> (docs/recording.md).
+    enabled: bool = True
+    folder: str = "recordings"
+    # Retention, at start and after each recording: files older than max_age_days go, then
+    # the oldest until the folder holds at most max_total_mb.
+    max_total_mb: float = 2048.0
+    max_age_days: float = 30.0
+    # One recording takes no more messages beyond this size (its metadata counts them).
+    max_file_mb: float = 512.0
+    # After an execution ends, messages still in flight are taken this long.
+    linger_s: float = 0.3
+    # `skillcell export --remote`: a file larger than this is refused with its size.
+    max_export_mb: float = 64.0
+
+
+@dataclass
 class Config:
     service: ServiceSection = field(default_factory=ServiceSection)
     zenoh: ZenohSection = field(default_factory=ZenohSection)
@@ -131,6 +148,7 @@ class Config:
     robot: RobotSection = field(default_factory=RobotSection)
     limits: LimitsSection = field(default_factory=LimitsSection)
     preview: PreviewSection = field(default_factory=PreviewSection)
+    recording: RecordingSection = field(default_factory=RecordingSection)
     # Sections this module does not know, as parsed.
     extra: dict[str, Any] = field(default_factory=dict)
     # Where the file came from (for messages); None for defaults.
@@ -163,6 +181,7 @@ _SECTION_TYPES: dict[str, type] = {
     "robot": RobotSection,
     "limits": LimitsSection,
     "preview": PreviewSection,
+    "recording": RecordingSection,
 }
 
 
@@ -256,6 +275,10 @@ def validate(config: Config) -> Config:
         "robot.stale_feedback_ms": config.robot.stale_feedback_ms,
         "limits.max_acceleration": config.limits.max_acceleration,
         "limits.max_jerk": config.limits.max_jerk,
+        "recording.max_total_mb": config.recording.max_total_mb,
+        "recording.max_age_days": config.recording.max_age_days,
+        "recording.max_file_mb": config.recording.max_file_mb,
+        "recording.max_export_mb": config.recording.max_export_mb,
     }
     for label, value in positive.items():
         if not (math.isfinite(value) and value > 0):
@@ -287,6 +310,13 @@ def validate(config: Config) -> Config:
         raise ConfigError(
             f"robot.realtime_priority must be in 0..99, got {config.robot.realtime_priority}"
         )
+    if not (math.isfinite(config.recording.linger_s) and config.recording.linger_s >= 0):
+        raise ConfigError(f"recording.linger_s must be >= 0, got {config.recording.linger_s!r}")
+    folder = config.recording.folder
+    if not folder or Path(folder).is_absolute() or ".." in Path(folder).parts:
+        raise ConfigError(
+            f"recording.folder must be a folder name inside the data folder, got {folder!r}"
+        )
     if not 0 < config.preview.port < 65536:
         raise ConfigError(f"preview.port must be a TCP port, got {config.preview.port}")
     return config
@@ -305,6 +335,7 @@ _COMMENTS = {
     "robot": "Robot and execution (read by the executor).",
     "limits": "Joint limits applied to setpoints (read by the executor).",
     "preview": "meshcat preview; binds loopback unless host says otherwise.",
+    "recording": "MCAP recordings of executions, their retention, remote export size.",
 }
 
 

@@ -87,9 +87,12 @@ class Request:
     """One query, as handlers see it: parsed selector, request payload, reply helpers.
 
     The reply goes out in the request's encoding: the payload's encoding when the query has one,
-    else the ``?encoding=json|protobuf`` selector parameter, else protobuf. ``reply`` and
-    ``error`` send the single reply and finalize the query; a handler that answers later (from
-    another thread) calls :meth:`defer` first and keeps the Request.
+    else the ``?encoding=json|protobuf`` selector parameter, else protobuf. A payload without
+    an encoding (what generic tools such as zenoh-cli send) is read in the selector's format
+    when it names one (``?encoding=json``), else as protobuf; an error to a request that names
+    no encoding at all goes out as JSON, readable as text. ``reply`` and ``error`` send the
+    single reply and finalize the query; a handler that answers later (from another thread)
+    calls :meth:`defer` first and keeps the Request.
     """
 
     def __init__(self, query: zenoh.Query) -> None:
@@ -110,6 +113,12 @@ class Request:
         except codec.CodecError as exc:
             self.format = codec.WireFormat.JSON
             self.format_error = exc
+        # No payload encoding and no selector parameter: a generic tool that reads text.
+        self.error_format = (
+            codec.WireFormat.JSON
+            if codec.is_unspecified(self.encoding) and "encoding" not in self.parameters
+            else self.format
+        )
 
     def _reply_format(self) -> codec.WireFormat:
         mime, _ = codec.split_encoding(self.encoding)
@@ -127,8 +136,11 @@ class Request:
         """The payload as ``message_type`` (default message when empty)."""
         if self.format_error is not None:
             raise self.format_error
+        encoding = self.encoding
+        if codec.is_unspecified(encoding) and self.format is codec.WireFormat.JSON:
+            encoding = codec.JSON  # an encoding-less payload, ?encoding=json
         try:
-            return codec.decode(self.payload, self.encoding, message_type)
+            return codec.decode(self.payload, encoding, message_type)
         except codec.CodecError as exc:
             raise bad_request(str(exc)) from exc
 
@@ -172,11 +184,15 @@ class Request:
         payload, encoding = codec.encode(message, self.format)
         self._send(lambda: self._query.reply(self.key, payload, encoding=encoding))
 
+    def reply_bytes(self, payload: bytes, encoding: str) -> None:
+        """A reply that is no message (an exported file), with its own encoding."""
+        self._send(lambda: self._query.reply(self.key, payload, encoding=encoding))
+
     def error(self, code: int, message: str, **details: object) -> None:
         err = pb.ErrorReply(code=code, message=message, key=self.key)
         for k, v in details.items():
             err.details[k] = str(v)
-        payload, encoding = codec.encode(err, self.format)
+        payload, encoding = codec.encode(err, self.error_format)
         self._send(lambda: self._query.reply_err(payload, encoding=encoding))
 
     def ignore(self) -> None:

@@ -26,6 +26,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.calibration import current_calibration
 from skillcell.service.config import Config
 from skillcell.service.context import Request, ServiceContext, bad_request
+from skillcell.service.execution_recording import ExecutionRecorder
 from skillcell.service.executor.control import control_process_main
 from skillcell.service.executor.messages import (
     CommandAck,
@@ -107,6 +108,7 @@ class Executor:
         self._preview: ExecutionPreview | None = None
         self._last_preview = 0.0
         self._last_progress_event = 0.0
+        self._recording: ExecutionRecorder | None = None
         self.executions = 0
 
     # --- life cycle -----------------------------------------------------------------------
@@ -159,6 +161,9 @@ class Executor:
             target=self._read_worker, name="executor-reader", daemon=True
         )
         self._reader.start()
+        if config.recording.enabled:  # MCAP files of the executions (execution_recording.py)
+            self._recording = ExecutionRecorder(ctx, config.recording)
+            self._recording.start()
         ctx.declare_queryable(keys.execute_any, self._on_execute, source=SOURCE)
         ctx.declare_queryable(keys.robot_stop, self._on_stop, source=SOURCE)
         ctx.declare_queryable(keys.robot_pause, self._on_pause, source=SOURCE)
@@ -191,6 +196,8 @@ class Executor:
         except OSError as error:
             log.warning("executor: closing the pipe failed: %s", error)
         self._reader.join(timeout=0.5)
+        if self._recording is not None:
+            self._recording.close()
         if self._preview is not None:
             self._preview.close()  # reports its own failure
 
@@ -302,6 +309,13 @@ class Executor:
             return
         if self._preview is not None:
             self._show_execution(record, trajectory, plan, start.q)
+        if self._recording is not None:
+            self._recording.begin(
+                execution.id,
+                execution.skill,
+                execution.version,
+                {"planned_duration": plan.duration, "speed_scale": execution.speed_scale},
+            )
         ctx.events.info(
             SOURCE,
             "execution.planned",
@@ -392,6 +406,16 @@ class Executor:
             execution.ended_at = time.time()
             if self._active is execution:
                 self._active = None
+        self._record_end(execution)
+
+    def _record_end(self, execution: Execution) -> None:
+        """Tell the recorder the outcome (it ignores executions it does not record)."""
+        if self._recording is not None:
+            self._recording.end(
+                execution.id,
+                {"outcome": str(execution.outcome), "reason": execution.reason,
+                 "stats": execution.stats, "details": execution.details},
+            )  # fmt: skip
 
     def _motion_command(
         self, request: Request, action: MotionAction, reply_type: type, reason: str = ""
@@ -465,6 +489,7 @@ class Executor:
             active, self._active = self._active, None
         if active is not None:
             active.outcome, active.reason = Outcome.FAILED, self._worker_error
+            self._record_end(active)
         self._ctx.cpu_reservation.release_all()
 
     def _wait_for_worker(self) -> bool:
@@ -641,6 +666,7 @@ class Executor:
                 if self._active is execution:
                     self._active = None
                 self._last = execution
+            self._record_end(execution)
 
     def _follow(self, q: tuple[float, ...]) -> None:
         if self._preview is None:
@@ -676,3 +702,5 @@ class Executor:
             details["last_outcome"] = f"#{last.id} {last.skill} {last.outcome} {last.reason}"
         if self._preview is not None:
             details["preview"] = getattr(self._preview, "url", "")
+        if self._recording is not None:
+            self._recording.contribute_status(details)
