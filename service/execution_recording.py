@@ -123,6 +123,7 @@ class _Open:
     writer: mw.ProtobufMcapWriter
     info: dict[str, Any]
     counts: collections.Counter[str] = field(default_factory=collections.Counter)
+    started_ns: int = 0  # begin() time, Unix ns
     n_over_size: int = 0
     finish_at: float = 0.0  # monotonic; 0 while the execution runs
 
@@ -247,7 +248,7 @@ class ExecutionRecorder:
         name = f"{stamp}-e{execution}-{skill}"
         part = self.folder / f"{name}{SUFFIX}{PART}"
         writer = mw.ProtobufMcapWriter(part)
-        current = _Open(execution, name, part, writer, info)
+        current = _Open(execution, name, part, writer, info, started_ns=round(started * 1e9))
         current.info.update(
             {"execution": execution, "skill": skill, "version": version, "started": started}
         )
@@ -268,10 +269,14 @@ class ExecutionRecorder:
             mw.TOPIC_STATE: pb.JointState,
             mw.TOPIC_EVENTS: pb.Event,
         }
+        if current is None:
+            if not self._capturing:
+                samples.clear()  # late ones after a recording's end: nobody's
+            return  # else captured since begin(), for the file its command opens
         while samples:
             arrived, topic, payload = samples.popleft()
-            if current is None:
-                continue  # captured after a recording's end: nobody's
+            if arrived < current.started_ns:
+                continue  # before this execution's begin(): a previous one's late samples
             if current.writer.bytes_written > limit:
                 current.n_over_size += 1
                 continue
