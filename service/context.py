@@ -142,7 +142,10 @@ class Request:
         try:
             return codec.decode(self.payload, encoding, message_type)
         except codec.CodecError as exc:
-            raise bad_request(str(exc)) from exc
+            hint = ""
+            if codec.is_unspecified(encoding) and self.payload.lstrip()[:1] in (b"{", b"["):
+                hint = " (a JSON payload needs the encoding application/json or ?encoding=json)"
+            raise bad_request(f"{exc}{hint}") from exc
 
     def flag(self, name: str) -> bool:
         """A boolean selector parameter (``?trajectory``, ``?trajectory=true``)."""

@@ -40,7 +40,8 @@ from typing import TYPE_CHECKING, Any
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service import mcap_writer as mw
-from skillcell.service.mcap_export import ExportError, ExportSummary, write_skill
+from skillcell.service.mcap_export import ExportSummary, write_skill
+from skillcell.service.recordings import PART, SUFFIX, apply_retention
 
 if TYPE_CHECKING:
     from skillcell.service.config import RecordingSection
@@ -49,68 +50,10 @@ if TYPE_CHECKING:
 log = logging.getLogger("skillcell")
 
 SOURCE = "recording"
-SUFFIX = ".mcap"
-PART = ".part"
 INCOMPLETE = "-incomplete"
 MAX_QUEUED = 1 << 17  # samples waiting for the writer (~2 min of a 500 Hz robot, both ways)
 WRITE_INTERVAL_S = 0.05
 _STOP = object()
-
-
-@dataclass(frozen=True)
-class RecordingInfo:
-    name: str  # file name without .mcap
-    path: Path
-    size: int  # bytes
-    modified: float  # Unix time
-
-
-def list_recordings(folder: Path) -> list[RecordingInfo]:
-    """The finished recordings in ``folder``, oldest first (names start with the UTC time)."""
-    if not folder.is_dir():
-        return []
-    found = []
-    for path in folder.glob(f"*{SUFFIX}"):
-        stat = path.stat()
-        found.append(RecordingInfo(path.name[: -len(SUFFIX)], path, stat.st_size, stat.st_mtime))
-    return sorted(found, key=lambda info: (info.name, info.modified))
-
-
-def find_recording(folder: Path, name: str) -> Path:
-    """A recording by name (``.mcap`` optional) or ``latest``; ExportError when absent."""
-    recordings = list_recordings(folder)
-    if name == "latest":
-        if not recordings:
-            raise ExportError(f"no execution recordings in {folder}")
-        return recordings[-1].path
-    stem = name[: -len(SUFFIX)] if name.endswith(SUFFIX) else name
-    for info in recordings:
-        if info.name == stem:
-            return info.path
-    known = ", ".join(info.name for info in recordings[-5:]) or "none"
-    raise ExportError(f"no execution recording {name!r} in {folder} (latest: {known})")
-
-
-def apply_retention(folder: Path, max_total_bytes: float, max_age_s: float) -> list[str]:
-    """Delete recordings older than ``max_age_s``, then the oldest beyond
-    ``max_total_bytes``; the names deleted."""
-    deleted = []
-    now = time.time()
-    kept = []
-    for info in list_recordings(folder):
-        if now - info.modified > max_age_s:
-            info.path.unlink(missing_ok=True)
-            deleted.append(info.name)
-        else:
-            kept.append(info)
-    total = sum(info.size for info in kept)
-    for info in kept:
-        if total <= max_total_bytes:
-            break
-        info.path.unlink(missing_ok=True)
-        total -= info.size
-        deleted.append(info.name)
-    return deleted
 
 
 @dataclass

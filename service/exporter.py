@@ -23,6 +23,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import InvalidNameError, check_skill_name
 from skillcell.service.context import ServiceError, bad_request, not_found
 from skillcell.service.mcap_export import MEDIA_TYPE, ExportError, ExportRequest, export_bytes
+from skillcell.service.recordings import RecordingNotFound, find_recording
 from skillcell.service.store import DEMO_STATES, NotFoundError
 
 if TYPE_CHECKING:
@@ -101,7 +102,10 @@ class Exporter:
 
     def _answer(self, request: Request, what: ExportRequest) -> None:
         try:
-            data, _ = export_bytes(self._ctx.store, what, self._recordings)
+            if what.execution:
+                data = find_recording(self._recordings, what.execution).read_bytes()
+            else:
+                data, _ = export_bytes(self._ctx.store, what)
             if len(data) > self._limit:
                 raise ServiceError(
                     pb.ErrorReply.FAILED,
@@ -118,7 +122,7 @@ class Exporter:
             error = not_found(str(error))
             request.error(error.code, error.message)
             return
-        except ExportError as error:
+        except (ExportError, RecordingNotFound) as error:
             request.error(pb.ErrorReply.FAILED, str(error))
             return
         except Exception as error:  # a bug: answer, and say so with the traceback

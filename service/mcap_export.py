@@ -11,7 +11,8 @@ What goes in (docs/recording.md has the table):
   ``/skills/<name>/trajectory`` and the key points likewise on ``/skills/<name>/keypoints``,
   log time = the trajectory's own time line (seconds from its start), and by default the
   demonstrations it was learned from;
-- an execution: the MCAP file :mod:`.execution_recording` wrote while it ran, as it is.
+- an execution: no export, the MCAP file :mod:`.execution_recording` wrote while it ran
+  (:mod:`.recordings`).
 
 The store holds samples as rows of floats (:mod:`.samples`); :func:`sample_message` is the one
 place that turns a row into a ``TrackerSample`` (a column added to the rows is added there).
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import io
 import math
-import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -160,23 +160,13 @@ class ExportRequest:
         return "demos " + ", ".join(str(i) for i in self.demo_ids)
 
 
-def export(
-    store: Store, request: ExportRequest, output: str | Path | IO[bytes], recordings: Path
-) -> ExportSummary:
+def export(store: Store, request: ExportRequest, output: str | Path | IO[bytes]) -> ExportSummary:
     """Write the MCAP file ``request`` asks for; ExportError / NotFoundError when impossible.
 
-    ``recordings`` is the folder of the executor's recordings (``--execution``).
+    An execution is no export: its recording is the file (:func:`.recordings.find_recording`).
     """
     if request.execution:
-        from skillcell.service.execution_recording import find_recording
-
-        path = find_recording(recordings, request.execution)
-        if isinstance(output, str | Path):
-            shutil.copyfile(path, output)
-        else:
-            with path.open("rb") as source:
-                shutil.copyfileobj(source, output)
-        return ExportSummary(topics={}, notes=[f"recording {path.name}"])
+        raise ExportError("an execution's recording is a file of its own: see recordings.py")
     summary = ExportSummary()
     writer = mw.ProtobufMcapWriter(output)
     try:
@@ -215,10 +205,8 @@ def export(
     return summary
 
 
-def export_bytes(
-    store: Store, request: ExportRequest, recordings: Path
-) -> tuple[bytes, ExportSummary]:
+def export_bytes(store: Store, request: ExportRequest) -> tuple[bytes, ExportSummary]:
     """The file as bytes (for the remote export)."""
     buffer = io.BytesIO()
-    summary = export(store, request, buffer, recordings)
+    summary = export(store, request, buffer)
     return buffer.getvalue(), summary

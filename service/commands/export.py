@@ -121,8 +121,12 @@ def handle(args: argparse.Namespace) -> int:
             sample = client.get(client.keys.export, params=_parameters(args))
             out.write_bytes(sample.payload.to_bytes())
         notes: list[str] = []
+    elif args.execution:
+        from skillcell.service.recordings import copy_recording
+
+        notes = [f"recording {copy_recording(recordings, args.execution, out)}"]
     else:
-        notes = _export_local(config, _request(args), out, recordings)
+        notes = _export_local(config, _request(args), out)
     result = {**file_summary(out), "notes": notes}
     if args.json:
         print(json.dumps(result, indent=2))
@@ -137,7 +141,7 @@ def handle(args: argparse.Namespace) -> int:
     return 0
 
 
-def _export_local(config, request, out: Path, recordings: Path) -> list[str]:
+def _export_local(config, request, out: Path) -> list[str]:
     from skillcell.service.mcap_export import ExportError, export
     from skillcell.service.store import NotFoundError, Store
 
@@ -146,7 +150,7 @@ def _export_local(config, request, out: Path, recordings: Path) -> list[str]:
         raise ValueError(f"no skillcell data in {config.data_dir} (no {database.name})")
     store = Store(database)
     try:
-        summary = export(store, request, out, recordings)
+        summary = export(store, request, out)
     except (ExportError, NotFoundError) as error:
         out.unlink(missing_ok=True)
         raise ValueError(str(error)) from error
@@ -156,7 +160,7 @@ def _export_local(config, request, out: Path, recordings: Path) -> list[str]:
 
 
 def _list(recordings: Path, as_json: bool) -> int:
-    from skillcell.service.execution_recording import list_recordings
+    from skillcell.service.recordings import list_recordings
 
     found = list_recordings(recordings)
     if as_json:

@@ -14,13 +14,13 @@ from mcap.reader import make_reader
 from harness.processes import poll_until
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.config import Config, ConfigError, RecordingSection, from_dict
-from skillcell.service.execution_recording import (
-    ExecutionRecorder,
+from skillcell.service.execution_recording import ExecutionRecorder
+from skillcell.service.recordings import (
+    RecordingNotFound,
     apply_retention,
     find_recording,
     list_recordings,
 )
-from skillcell.service.mcap_export import ExportError
 from skillcell.service.store import Store
 
 
@@ -49,13 +49,13 @@ def test_retention_deletes_old_files_then_the_oldest_beyond_the_size(tmp_path):
 
 
 def test_recordings_are_found_by_name_or_as_the_latest(tmp_path):
-    with pytest.raises(ExportError, match="no execution recordings"):
+    with pytest.raises(RecordingNotFound, match="no execution recordings"):
         find_recording(tmp_path, "latest")
     old = make(tmp_path, "20261210T000000Z-e1-paint", 10, age_s=0)
     new = make(tmp_path, "20261211T000000Z-e1-paint", 10, age_s=5)  # older mtime, newer name
     assert find_recording(tmp_path, "latest") == new
     assert find_recording(tmp_path, old.stem) == old == find_recording(tmp_path, old.name)
-    with pytest.raises(ExportError, match=r"no execution recording '../x'.*latest: 2026"):
+    with pytest.raises(RecordingNotFound, match=r"no execution recording '../x'.*latest: 2026"):
         find_recording(tmp_path, "../x")
 
 

@@ -111,7 +111,7 @@ def test_a_demonstration_exports_every_sample_on_its_tracker_clock(store, tmp_pa
     rows = demo_rows(250, t0=12.5)
     demo_id = add_demo(store, "paint", rows)
     out = tmp_path / "demo.mcap"
-    summary = export(store, ExportRequest(demo_ids=(demo_id,)), out, tmp_path / "rec")
+    summary = export(store, ExportRequest(demo_ids=(demo_id,)), out)
     got = messages(out)
     assert set(got) == {f"/demos/{demo_id}", f"/demos/{demo_id}/pose"}
     assert summary.topics == {f"/demos/{demo_id}": 1, f"/demos/{demo_id}/pose": 250}
@@ -134,7 +134,7 @@ def test_negative_tracker_times_are_shifted_and_said_so(store, tmp_path):
     rows = demo_rows(20, t0=-0.1, orientation=False)
     demo_id = add_demo(store, "paint", rows)
     out = tmp_path / "neg.mcap"
-    summary = export(store, ExportRequest(demo_ids=(demo_id,)), out, tmp_path)
+    summary = export(store, ExportRequest(demo_ids=(demo_id,)), out)
     assert "shifted by +0.1 s" in summary.notes[0]
     got = messages(out)[f"/demos/{demo_id}/pose"]
     assert got[0][0] == 0 and got[-1][0] == round((rows[-1, T] + 0.1) * 1e9)
@@ -149,7 +149,7 @@ def test_a_skill_exports_trajectory_key_points_and_its_demos(store, tmp_path):
     skill = a_skill()
     store.store_skill("paint", skill, demo_ids=ids, task="painting")
     out = tmp_path / "skill.mcap"
-    export(store, ExportRequest(skill="paint"), out, tmp_path)
+    export(store, ExportRequest(skill="paint"), out)
     got = messages(out)
     assert set(got) == {
         "/skills/paint", "/skills/paint/trajectory", "/skills/paint/keypoints",
@@ -173,23 +173,21 @@ def test_a_skill_exports_trajectory_key_points_and_its_demos(store, tmp_path):
     assert_samples_equal(got[f"/demos/{ids[0]}/pose"], first, "pen")
     assert_samples_equal(got[f"/demos/{ids[1]}/pose"], second, "gun")
     # Without its demos; a skill's demos as a set.
-    export(store, ExportRequest(skill="paint", with_demos=False), out, tmp_path)
+    export(store, ExportRequest(skill="paint", with_demos=False), out)
     assert set(messages(out)) == {
         "/skills/paint",
         "/skills/paint/trajectory",
         "/skills/paint/keypoints",
     }
-    export(store, ExportRequest(demos_of="paint"), out, tmp_path)
+    export(store, ExportRequest(demos_of="paint"), out)
     assert len([t for t in messages(out) if t.endswith("/pose")]) == 3
 
 
 def test_nothing_to_export_is_a_clear_error(store, tmp_path):
     with pytest.raises(ExportError, match="no complete demos"):
-        export(store, ExportRequest(demos_of="nope"), io.BytesIO(), tmp_path)
+        export(store, ExportRequest(demos_of="nope"), io.BytesIO())
     with pytest.raises(KeyError, match="no demo with id 4"):
-        export(store, ExportRequest(demo_ids=(4,)), io.BytesIO(), tmp_path)
-    with pytest.raises(ExportError, match="no execution recordings"):
-        export(store, ExportRequest(execution="latest"), io.BytesIO(), tmp_path)
+        export(store, ExportRequest(demo_ids=(4,)), io.BytesIO())
 
 
 # ------------------------------------------------------------------------------------ import
@@ -199,7 +197,7 @@ def test_export_then_import_round_trips_a_demonstration(store, tmp_path):
     rows = demo_rows(300, t0=5.0, seed=3)
     source = add_demo(store, "paint", rows)
     out = tmp_path / "demo.mcap"
-    export(store, ExportRequest(demo_ids=(source,)), out, tmp_path)
+    export(store, ExportRequest(demo_ids=(source,)), out)
     other = Store(tmp_path / "other.sqlite")
     (imported,) = import_file(other, out, LIMITS)
     assert (imported.skill, imported.tool, imported.n_samples) == ("paint", "pen", 300)
@@ -224,7 +222,7 @@ def test_a_skill_file_imports_its_demos_not_its_trajectory(store, tmp_path):
     ids = [add_demo(store, "paint", demo_rows(40, 0.0, seed=s)) for s in (4, 5)]
     store.store_skill("paint", a_skill(), demo_ids=ids, task="painting")
     out = tmp_path / "skill.mcap"
-    export(store, ExportRequest(skill="paint"), out, tmp_path)
+    export(store, ExportRequest(skill="paint"), out)
     imported = import_file(store, out, LIMITS, skill="again")
     assert [d.topic for d in imported] == [f"/demos/{i}/pose" for i in ids]
     assert [store.get_demo(d.demo_id).skill for d in imported] == ["again", "again"]
@@ -382,7 +380,7 @@ def test_unreadable_files_and_missing_channels_are_clear_errors(store, tmp_path)
         import_file(store, tmp_path / "absent.mcap", LIMITS, skill="paint")
     demo_id = add_demo(store, "paint", demo_rows(5, 0.0))
     out = tmp_path / "d.mcap"
-    export(store, ExportRequest(demo_ids=(demo_id,)), out, tmp_path)
+    export(store, ExportRequest(demo_ids=(demo_id,)), out)
     with pytest.raises(McapImportError, match=r"no pose channel /nope; channels: .*/demos/1/pose"):
         import_file(store, out, LIMITS, topics=["/nope"])
     truncated = tmp_path / "cut.mcap"
