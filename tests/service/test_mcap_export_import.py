@@ -235,60 +235,33 @@ def test_a_skill_file_imports_its_demos_not_its_trajectory(store, tmp_path):
     assert trajectory.skill == "paint" and trajectory.n_samples == 30  # the skill as its name
 
 
-POSE_STAMPED = """std_msgs/Header header
-Pose pose
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Pose
-Point position
-Quaternion orientation
-================================================================================
-MSG: geometry_msgs/Point
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x 0
-float64 y 0
-float64 z 0
-float64 w 1
-"""
+# ROS 2 message definitions as rosbag2 writes them: the type, then each dependency after a
+# line of '=' and "MSG: <type>".
+ROS_DEFINITIONS = {
+    "std_msgs/Header": "builtin_interfaces/Time stamp\nstring frame_id",
+    "builtin_interfaces/Time": "int32 sec\nuint32 nanosec",
+    "geometry_msgs/Pose": "Point position\nQuaternion orientation",
+    "geometry_msgs/Point": "float64 x\nfloat64 y\nfloat64 z",
+    "geometry_msgs/Transform": "Vector3 translation\nQuaternion rotation",
+    "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z",
+    "geometry_msgs/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1",
+}
 
-TRANSFORM_STAMPED = """std_msgs/Header header
-string child_frame_id
-Transform transform
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Transform
-Vector3 translation
-Quaternion rotation
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x 0
-float64 y 0
-float64 z 0
-float64 w 1
-"""
+
+def msgdef(fields: str, dependencies: list[str]) -> str:
+    parts = [fields] + [f"MSG: {name}\n{ROS_DEFINITIONS[name]}" for name in dependencies]
+    return ("\n" + "=" * 80 + "\n").join(parts) + "\n"
+
+
+HEAD = ["std_msgs/Header", "builtin_interfaces/Time"]
+POSE_STAMPED = msgdef(
+    "std_msgs/Header header\nPose pose",
+    [*HEAD, "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion"],
+)
+TRANSFORM_STAMPED = msgdef(
+    "std_msgs/Header header\nstring child_frame_id\nTransform transform",
+    [*HEAD, "geometry_msgs/Transform", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"],
+)
 
 
 def ros_stamp(t: float) -> dict:
