@@ -98,11 +98,17 @@ class ExecutionRecorder:
 
     # --- life cycle (service side) ---------------------------------------------------------
     def start(self) -> None:
-        self.folder.mkdir(parents=True, exist_ok=True)
-        for part in self.folder.glob(f"*{PART}"):  # left by a crash: readable, no summary
-            stem = part.name[: -len(SUFFIX + PART)]
-            part.rename(part.with_name(f"{stem}{INCOMPLETE}{SUFFIX}"))
-        self._retention()
+        """Prepare the folder and subscribe; a folder that cannot be used disables recording
+        (error Event and status say why), it does not stop the service."""
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            for part in self.folder.glob(f"*{PART}"):  # left by a crash: readable, no summary
+                stem = part.name[: -len(SUFFIX + PART)]
+                part.rename(part.with_name(f"{stem}{INCOMPLETE}{SUFFIX}"))
+            self._retention()
+        except OSError as error:
+            self._failed(f"execution recording disabled: cannot use {self.folder}", error)
+            return
         keys = self._ctx.keys
         for key, topic in (
             (keys.robot_setpoint, mw.TOPIC_SETPOINT),
@@ -137,12 +143,16 @@ class ExecutionRecorder:
     # --- the executor's calls ---------------------------------------------------------------
     def begin(self, execution: int, skill: str, version: int, info: dict[str, Any]) -> None:
         """An execution is planned: start a file (capture starts now)."""
+        if self._thread is None:
+            return  # disabled (see start) or closed
         self._capturing = True
         self._commands.put(("begin", execution, skill, version, dict(info), time.time()))
 
     def end(self, execution: int, info: dict[str, Any]) -> None:
         """The execution ended (``info``: outcome, reason, stats): finish its file after the
         messages still in flight (``linger_s``)."""
+        if self._thread is None:
+            return
         self._commands.put(("end", execution, dict(info)))
 
     # --- writer thread ----------------------------------------------------------------------

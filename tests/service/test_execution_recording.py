@@ -134,3 +134,18 @@ def test_a_recording_holds_what_arrived_between_begin_and_end(tmp_path):
     assert len(got["/events"]) == 1 and len(got["/skills/paint/trajectory"]) == 11
     assert metadata.metadata["outcome"] == "finished" and metadata.metadata["dropped"] == "0"
     store.close()
+
+
+def test_an_unusable_folder_disables_recording_with_the_reason(tmp_path):
+    ctx, callbacks, errors = fake_context(tmp_path)
+    ctx.config.data_dir.parent.mkdir(parents=True, exist_ok=True)
+    ctx.config.data_dir.write_text("a file where the data folder should be")
+    recorder = ExecutionRecorder(ctx, RecordingSection())
+    recorder.start()
+    assert callbacks == {} and len(errors) == 1
+    assert "execution recording disabled: cannot use" in errors[0][2]
+    recorder.begin(1, "paint", 1, {})  # no thread, no file: nothing happens
+    recorder.close()
+    details: dict[str, str] = {}
+    recorder.contribute_status(details)
+    assert "last error" in details["recording"]
