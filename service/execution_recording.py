@@ -226,15 +226,21 @@ class ExecutionRecorder:
             if not self._capturing:
                 samples.clear()  # late ones after a recording's end: nobody's
             return  # else captured since begin(), for the file its command opens
+        writer, counts, started = current.writer, current.counts, current.started_ns
+        over = writer.bytes_written > limit
+        n = 0
         while samples:
             arrived, topic, payload = samples.popleft()
-            if arrived < current.started_ns:
+            if arrived < started:
                 continue  # before this execution's begin(): a previous one's late samples
-            if current.writer.bytes_written > limit:
+            if over:
                 current.n_over_size += 1
                 continue
-            current.writer.write(topic, payload, arrived, message_type=types[topic])
-            current.counts[topic] += 1
+            writer.write(topic, payload, arrived, message_type=types[topic])
+            counts[topic] += 1
+            n += 1
+            if n % 1024 == 0:
+                over = writer.bytes_written > limit
 
     def _finish(self, interrupted: bool = False) -> None:
         current, self._open = self._open, None

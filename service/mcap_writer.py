@@ -87,6 +87,7 @@ class ProtobufMcapWriter:
         self._schemas: dict[str, int] = {}  # message full name -> schema id
         self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, message name)
         self._sequence: dict[str, int] = {}
+        self._types: dict[str, tuple[int, type[Message]]] = {}  # topic -> (channel id, type)
         self.n_messages = 0
         self._finished = False
 
@@ -125,7 +126,12 @@ class ProtobufMcapWriter:
         else:
             message_type = type(message)
             data = message.SerializeToString()
-        channel_id = self.channel(topic, message_type)
+        known = self._types.get(topic)
+        if known is not None and known[1] is message_type:
+            channel_id = known[0]  # the common case, per message: no descriptor lookups
+        else:
+            channel_id = self.channel(topic, message_type)
+            self._types[topic] = (channel_id, message_type)
         sequence = self._sequence[topic]
         self._sequence[topic] = sequence + 1
         self._writer.add_message(
