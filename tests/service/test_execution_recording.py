@@ -149,3 +149,23 @@ def test_an_unusable_folder_disables_recording_with_the_reason(tmp_path):
     details: dict[str, str] = {}
     recorder.contribute_status(details)
     assert "last error" in details["recording"]
+
+
+def test_a_recording_takes_no_more_messages_beyond_its_size(tmp_path):
+    ctx, callbacks, errors = fake_context(tmp_path)
+    recorder = ExecutionRecorder(ctx, RecordingSection(linger_s=0.0, max_file_mb=1e-6))
+    recorder.start()
+    recorder.begin(1, "paint", 1, {})  # no store: the trajectory is left out, with an error
+    setpoint = callbacks[ctx.keys.robot_setpoint]
+    for i in range(50):
+        setpoint(FakeSample(pb.JointSetpoint(sequence=i).SerializeToString()))
+    recorder.end(1, {"outcome": "finished"})
+    folder = ctx.config.data_dir / "recordings"
+    assert poll_until(lambda: list_recordings(folder), 5.0)
+    recorder.close()
+    with find_recording(folder, "latest").open("rb") as handle:
+        reader = make_reader(handle)
+        assert list(reader.iter_messages()) == []
+        (metadata,) = list(reader.iter_metadata())
+    assert metadata.metadata["over_size"] == "50"
+    assert len(errors) == 1 and "trajectory is not in it" in errors[0][2]
