@@ -25,12 +25,18 @@ class Demonstration:
         Tool orientations as unit quaternions (x, y, z, w), tracker frame.
     name : str
         A label for messages (file name, database id).
+    process_on : array, shape (n_steps,), optional
+        The tool's process state per sample, 1 (on) or 0 (off); None: not recorded.
+    process_level : array, shape (n_steps,), optional
+        The process's analog level per sample, 0..1 (flow, pressure); needs ``process_on``.
     """
 
     times: np.ndarray
     positions: np.ndarray
     orientations: np.ndarray | None = None
     name: str = ""
+    process_on: np.ndarray | None = None
+    process_level: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         label = f"demonstration {self.name!r}" if self.name else "demonstration"
@@ -68,6 +74,11 @@ class Demonstration:
                 bad = int(np.argmax(norms < 1e-6))
                 raise InvalidDemonstrationError(f"{label}: orientation {bad} is a zero quaternion")
             orientations = orientations / norms[:, None]
+        process_on, process_level = _checked_process(
+            label, n_steps, self.process_on, self.process_level
+        )
+        object.__setattr__(self, "process_on", process_on)
+        object.__setattr__(self, "process_level", process_level)
         # Frozen dataclass: store the validated, converted arrays.
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "positions", positions)
@@ -84,6 +95,11 @@ class Demonstration:
         return float(self.times[-1] - self.times[0])
 
     @property
+    def has_process(self) -> bool:
+        """Whether the process signal was recorded."""
+        return self.process_on is not None
+
+    @property
     def sample_rate(self) -> float:
         """Median sampling rate in Hz."""
         return float(1.0 / np.median(np.diff(self.times)))
@@ -94,3 +110,39 @@ def _require_finite(label: str, what: str, values: np.ndarray) -> None:
     if not finite.all():
         row = int(np.argmax(~finite.reshape(finite.shape[0], -1).all(axis=1)))
         raise InvalidDemonstrationError(f"{label}: {what} has a non-finite value at sample {row}")
+
+
+def _checked_process(
+    label: str, n_steps: int, on: np.ndarray | None, level: np.ndarray | None
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The process signal as float arrays (on: 0/1, level: 0..1), or a clear error."""
+    if on is None:
+        if level is not None:
+            raise InvalidDemonstrationError(f"{label}: process_level needs process_on")
+        return None, None
+    on = np.asarray(on, dtype=float)
+    if on.shape != (n_steps,):
+        raise InvalidDemonstrationError(
+            f"{label}: process_on must have shape ({n_steps},), got {on.shape}"
+        )
+    bad = ~np.isin(on, (0.0, 1.0))
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise InvalidDemonstrationError(
+            f"{label}: process_on must be 0 or 1, got {on[row]!r} at sample {row}"
+        )
+    if level is None:
+        return on, None
+    level = np.asarray(level, dtype=float)
+    if level.shape != (n_steps,):
+        raise InvalidDemonstrationError(
+            f"{label}: process_level must have shape ({n_steps},), got {level.shape}"
+        )
+    _require_finite(label, "process_level", level)
+    outside = (level < 0.0) | (level > 1.0)
+    if outside.any():
+        row = int(np.argmax(outside))
+        raise InvalidDemonstrationError(
+            f"{label}: process_level must be within 0..1, got {level[row]!r} at sample {row}"
+        )
+    return on, level

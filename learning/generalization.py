@@ -32,6 +32,9 @@ Orientation is averaged on the same alignment and splined in a tangent space: ea
 q becomes log(q̄⁻¹ ⊗ q), a rotation vector relative to the Markley mean q̄ of all of them, and
 back by the exponential. That is sound while the orientations stay well within a half-turn of
 their mean (a hand-held tool's do); raw quaternion components are never averaged or splined.
+
+The tool's process signal (on/off and level), where the demos carry one, rides on the same
+alignment and becomes consensus switching points (:mod:`skillcell.learning.process`).
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ from skillcell.learning.orientation import (
     rotvec_to_quaternion,
 )
 from skillcell.learning.outliers import pairwise_distances
+from skillcell.learning.process import ProcessSignalGeneralizer
 from skillcell.learning.skill import GeneralizedTrajectory
 
 # Smallest variance a group is credited with: the tracker's noise (0.5 mm, ~0.1°), or for a
@@ -399,6 +403,9 @@ def generalize(
         values = [
             np.hstack([p, relative_rotvec(q, mean)]) for p, q in zip(values, signed, strict=True)
         ]
+    with_process = any(d.has_process for d in demos)
+    if with_process:  # carried along by the same alignment, behind the spline's columns
+        values = [np.hstack([v, process_columns(d)]) for v, d in zip(values, demos, strict=True)]
     anchors = keypoints if anchor_keypoints else [np.array([0, d.n_steps - 1]) for d in demos]
     barycenter = anchored_barycenter(
         scaled_positions(demos),
@@ -424,13 +431,34 @@ def generalize(
         q = quaternion_multiply(mean, rotvec_to_quaternion(_evaluate(splines[1], out_times)))
         out_orientations = q / np.linalg.norm(q, axis=1, keepdims=True)
     keypoint_times = barycenter.times[np.asarray(keypoints[reference])]
+    out_positions = _evaluate(splines[0], out_times)
+    process = None
+    if with_process:
+        steps = np.linalg.norm(np.diff(out_positions, axis=0), axis=1)
+        path = np.interp(barycenter.times, out_times, np.concatenate([[0.0], np.cumsum(steps)]))
+        matched = barycenter.values[:, :, -2:]  # (n_demos, m, [on, level])
+        process = (
+            ProcessSignalGeneralizer()
+            .fit(matched[:, :, 0], barycenter.times, path, matched[:, :, 1])
+            .profile(out_times)
+        )
     return GeneralizedTrajectory(
         times=out_times,
-        positions=_evaluate(splines[0], out_times),
+        positions=out_positions,
         orientations=out_orientations,
         keypoint_times=keypoint_times,
         keypoint_positions=_evaluate(splines[0], keypoint_times),
+        process=process,
     )
+
+
+def process_columns(demo: Demonstration) -> np.ndarray:
+    """The demo's process signal as columns [on, level], shape (n_steps, 2): NaN where not
+    recorded (a level absent with the state recorded reads as 1 while on)."""
+    if demo.process_on is None:
+        return np.full((demo.n_steps, 2), np.nan)
+    level = demo.process_on if demo.process_level is None else demo.process_level
+    return np.column_stack([demo.process_on, level])
 
 
 def position_medoid(demos: Sequence[Demonstration]) -> int:

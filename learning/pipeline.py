@@ -36,7 +36,13 @@ from skillcell.learning.generalization import generalize, generalize_keypoints, 
 from skillcell.learning.keypoints import InitialKeyPoints, keypoints_from_labels
 from skillcell.learning.outliers import Screening, screen_demos
 from skillcell.learning.quantization import FeatureQuantizer
-from skillcell.learning.skill import FeatureSetScore, LearnReport, Skill
+from skillcell.learning.skill import (
+    FeatureSetScore,
+    LearnReport,
+    ProcessProfile,
+    ProcessSwitch,
+    Skill,
+)
 
 MIN_DEMOS = 3
 MIN_SAMPLES = 20
@@ -311,6 +317,12 @@ def learn_skill(
             rest_at_ends=config.rest_at_ends,
         )
     clock.lap("generalization")
+    if config.generalization == "paper" and any(d.has_process for d in demos):
+        data.warnings.append(
+            "the process signal is generalized only with generalization='barycenter'; "
+            "learned without it"
+        )
+    process = trajectory.process
     learn_report = LearnReport(
         features=config.features,
         n_demos=len(demos),
@@ -329,9 +341,32 @@ def learn_skill(
         excluded_demos=screening.excluded,
         n_clusters=data.keypoints.n_clusters_,
         placed_keypoints=int(data.keypoints.placed_.sum()),
+        process_switches=() if process is None else process_switches(process),
+        process_demos=0 if process is None else process.n_signal_demos,
     )
     report(Progress("done", message=f"CRF CR {100 * crf.mean:.2f} %"))
     return Skill(trajectory=trajectory, report=learn_report)
+
+
+def process_switches(process: ProcessProfile) -> tuple[ProcessSwitch, ...]:
+    """The report's view of a learned process signal (mm along the path)."""
+    return tuple(
+        ProcessSwitch(
+            on=bool(on),
+            time=float(t),
+            path_mm=float(s * 1e3),
+            spread_mm=float(spread * 1e3),
+            n_demos=int(n),
+        )
+        for on, t, s, spread, n in zip(
+            process.switch_on,
+            process.switch_times,
+            process.switch_path,
+            process.spread,
+            process.n_demos,
+            strict=True,
+        )
+    )
 
 
 def crf_labeling(

@@ -2,9 +2,78 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class ProcessProfile:
+    """The learned process signal along a trajectory (:mod:`skillcell.learning.process`).
+
+    Parameters
+    ----------
+    switch_times : array, shape (n_switches,)
+        Switching times on the trajectory's time line (s), increasing, alternating on / off.
+    switch_on : array of bool, shape (n_switches,)
+        True where the process switches on.
+    level : array, shape (n_steps,)
+        The level (0..1) at each trajectory sample; 0 where off.
+    switch_path : array, shape (n_switches,)
+        The switches' distances along the path from its start (m).
+    spread : array, shape (n_switches,)
+        Standard deviation across demonstrations of each switch along the path (m).
+    n_demos : array of int, shape (n_switches,)
+        Demonstrations that have each switch.
+    n_signal_demos : int
+        Demonstrations that carried a process signal.
+    """
+
+    switch_times: np.ndarray
+    switch_on: np.ndarray
+    level: np.ndarray
+    switch_path: np.ndarray
+    spread: np.ndarray
+    n_demos: np.ndarray
+    n_signal_demos: int
+
+    def on_at(self, times: np.ndarray) -> np.ndarray:
+        """The process state (bool) at ``times`` (any shape): the last switch before each.
+
+        Before the first switch the state is the opposite of that switch (off before an "on").
+        """
+        times = np.asarray(times, dtype=float)
+        if not self.switch_times.size:
+            return np.zeros(times.shape, dtype=bool)
+        k = np.searchsorted(self.switch_times, times, side="right") - 1
+        initial = not bool(self.switch_on[0])
+        return np.where(k < 0, initial, self.switch_on[np.maximum(k, 0)])
+
+    def as_arrays(self) -> dict[str, np.ndarray]:
+        """Named arrays (for an ``.npz`` and the store)."""
+        return {
+            "switch_times": self.switch_times,
+            "switch_on": self.switch_on.astype(bool),
+            "level": self.level,
+            "switch_path": self.switch_path,
+            "spread": self.spread,
+            "n_demos": self.n_demos.astype(np.int64),
+            "n_signal_demos": np.array(self.n_signal_demos, dtype=np.int64),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> ProcessProfile:
+        """The inverse of :meth:`as_arrays`."""
+        return cls(
+            switch_times=np.asarray(arrays["switch_times"], dtype=float),
+            switch_on=np.asarray(arrays["switch_on"], dtype=bool),
+            level=np.asarray(arrays["level"], dtype=float),
+            switch_path=np.asarray(arrays["switch_path"], dtype=float),
+            spread=np.asarray(arrays["spread"], dtype=float),
+            n_demos=np.asarray(arrays["n_demos"], dtype=int),
+            n_signal_demos=int(arrays["n_signal_demos"]),
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -23,6 +92,8 @@ class GeneralizedTrajectory:
         Times of the generalized key points (mean warped time per key point).
     keypoint_positions : array, shape (n_keypoints, 3)
         The generalized trajectory evaluated at the key-point times.
+    process : ProcessProfile or None
+        The learned process signal, when the demonstrations carried one.
     """
 
     times: np.ndarray
@@ -30,6 +101,12 @@ class GeneralizedTrajectory:
     orientations: np.ndarray | None
     keypoint_times: np.ndarray
     keypoint_positions: np.ndarray
+    process: ProcessProfile | None = None
+
+    def path_length(self) -> np.ndarray:
+        """Distance along the path from its start at each sample (m), shape (n_steps,)."""
+        steps = np.linalg.norm(np.diff(np.asarray(self.positions, dtype=float), axis=0), axis=1)
+        return np.concatenate([[0.0], np.cumsum(steps)])
 
     @classmethod
     def from_path(
@@ -87,6 +164,31 @@ class ExcludedDemo:
 
 
 @dataclass(frozen=True)
+class ProcessSwitch:
+    """One consensus switching point of the process signal, in a :class:`LearnReport`.
+
+    Attributes
+    ----------
+    on : bool
+        Switches on (True) or off.
+    time : float
+        Seconds on the trajectory's time line.
+    path_mm : float
+        Millimetres along the generalized path from its start.
+    spread_mm : float
+        Standard deviation across demonstrations of their switch along the path (mm).
+    n_demos : int
+        Demonstrations that have this switch.
+    """
+
+    on: bool
+    time: float
+    path_mm: float
+    spread_mm: float
+    n_demos: int
+
+
+@dataclass(frozen=True)
 class LearnReport:
     """How a skill was learned: scores, key points, timings.
 
@@ -126,6 +228,10 @@ class LearnReport:
         LBG clusters of the initial key points (chosen from the data unless configured).
     placed_keypoints : int
         Initial key points placed by DTW in demonstrations that lacked the transition.
+    process_switches : tuple of ProcessSwitch
+        The learned process signal's switching points (empty: learned without one).
+    process_demos : int
+        Demonstrations that carried a process signal.
     """
 
     features: str
@@ -142,6 +248,13 @@ class LearnReport:
     excluded_demos: tuple[ExcludedDemo, ...] = ()
     n_clusters: int = 0
     placed_keypoints: int = 0
+    process_switches: tuple[ProcessSwitch, ...] = ()
+    process_demos: int = 0
+
+    @property
+    def process_spread_mm(self) -> float:
+        """The largest switch spread across demonstrations (mm; 0 without a signal)."""
+        return max((s.spread_mm for s in self.process_switches), default=0.0)
 
     @property
     def learned_from(self) -> tuple[int, ...]:

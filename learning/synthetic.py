@@ -7,7 +7,9 @@ variability per demonstration, seeded and deterministic per seed:
 * smooth monotone time warping (speeding up and slowing down along the path),
 * smooth spatial deviations of a few millimetres and a small per-demo offset,
 * a small smooth wobble of the tool orientation,
-* tracker noise: 0.5 mm per axis on positions, 0.1° per axis on orientations.
+* tracker noise: 0.5 mm per axis on positions, 0.1° per axis on orientations,
+* painting only: the spray trigger (on along each stroke, off at the turns) with a human's
+  timing variation, and the flow level (:func:`_painting_trigger`).
 
 Sampling is 100 Hz, times start at 0. Coordinates are metres in the tracker frame.
 
@@ -70,6 +72,10 @@ class _TaskSpec:
     pose: Callable[[np.ndarray, np.random.Generator | None], tuple[np.ndarray, np.ndarray]]
     deviation_mm: float  # std per axis of the smooth spatial deviation
     warp_strength: float  # amplitude of the time-warp modulation (fraction of speed)
+    # The tool's process signal (on, level) over the path parameter, or None: not recorded.
+    trigger: (
+        Callable[[np.ndarray, np.random.Generator | None], tuple[np.ndarray, np.ndarray]] | None
+    ) = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -147,6 +153,49 @@ def _build_painting_path() -> tuple[np.ndarray, np.ndarray]:
 
 _PAINT_TAU, _PAINT_XYZ = _build_painting_path()
 
+# The spray trigger: on along each stroke (the contour's four sides, the five raster passes),
+# off through the turns and the moves between strokes. A painter pulls the trigger once the
+# gun is moving along the stroke and lets go before the turn: here 0.12 s (of the ~20 s
+# nominal time law) after a stroke starts and before it ends, each switch of each demo late or
+# early by a human reaction time (std 30 ms, plus 15 ms per demo), at a flow level of 0.8
+# (± 0.05 per demo, ± 0.02 along the stroke).
+_PAINT_STROKES = (0, 1, 2, 3, 5, 7, 9, 11, 13)  # segments of _painting_waypoints()
+_PAINT_TRIGGER_MARGIN_S = 0.12
+_PAINT_TRIGGER_JITTER_S = 0.030
+_PAINT_TRIGGER_BIAS_S = 0.015
+_PAINT_LEVEL = 0.8
+
+
+def _painting_trigger_intervals() -> np.ndarray:
+    """The intended (on, off) path parameters of each stroke, shape (n_strokes, 2)."""
+    waypoints = _painting_waypoints()
+    lengths = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    durations = lengths / 0.27 + _PAINT_TURN_TIME
+    bounds = np.concatenate([[0.0], np.cumsum(durations)])
+    margin = _PAINT_TRIGGER_MARGIN_S
+    intervals = np.array([(bounds[k] + margin, bounds[k + 1] - margin) for k in _PAINT_STROKES])
+    return intervals / bounds[-1]
+
+
+_PAINT_TRIGGER = _painting_trigger_intervals()
+
+
+def _painting_trigger(
+    tau: np.ndarray, rng: np.random.Generator | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The trigger (0/1) and flow level at path parameters ``tau`` (one demo's, or intended)."""
+    intervals = _PAINT_TRIGGER
+    level = np.full(tau.shape, _PAINT_LEVEL)
+    if rng is not None:
+        total_s = 0.5 * sum(_TASKS["painting"].duration_range)
+        jitter = rng.normal(0.0, _PAINT_TRIGGER_JITTER_S, intervals.shape)
+        jitter += rng.normal(0.0, _PAINT_TRIGGER_BIAS_S)
+        intervals = intervals + jitter / total_s
+        level = level + rng.normal(0.0, 0.05) + _smooth_noise(tau.shape[0], 1, 0.02, 0.5, rng)[:, 0]
+    inside = (tau[:, None] >= intervals[:, 0]) & (tau[:, None] < intervals[:, 1])
+    on = inside.any(axis=1).astype(float)
+    return on, np.clip(level, 0.0, 1.0) * on
+
 
 def _painting_path(tau: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(tau, _PAINT_TAU, _PAINT_XYZ[:, d]) for d in range(3)], axis=1)
@@ -192,7 +241,7 @@ def _peening_pose(
 
 _TASKS: dict[str, _TaskSpec] = {
     # 1393–2073 samples at 100 Hz.
-    "painting": _TaskSpec(14, (13.92, 20.72), _painting_pose, 3.0, 0.15),
+    "painting": _TaskSpec(14, (13.92, 20.72), _painting_pose, 3.0, 0.15, _painting_trigger),
     # 2438–2655 samples at 100 Hz.
     "peening": _TaskSpec(7, (24.37, 26.54), _peening_pose, 5.0, 0.10),
 }
@@ -232,13 +281,23 @@ def generate(task: str, *, n_demos: int | None = None, seed: int = 0) -> Synthet
     rng = np.random.default_rng([seed, sum(map(ord, task))])
     nominal = 0.5 * (spec.duration_range[0] + spec.duration_range[1])
     intended_times = np.arange(int(nominal * SAMPLE_RATE) + 1) / SAMPLE_RATE
-    positions, orientations = spec.pose(intended_times / intended_times[-1], None)
-    intended = Demonstration(intended_times, positions, orientations, name=f"{task}-intended")
-    demos = [_one_demo(spec, rng, f"{task}-{i:02d}") for i in range(n)]
+    tau = intended_times / intended_times[-1]
+    positions, orientations = spec.pose(tau, None)
+    on, level = spec.trigger(tau, None) if spec.trigger else (None, None)
+    intended = Demonstration(intended_times, positions, orientations, f"{task}-intended", on, level)
+    # The trigger's variability has its own generators: the poses stay those of before.
+    demos = [
+        _one_demo(
+            spec, rng, f"{task}-{i:02d}", np.random.default_rng([seed, sum(map(ord, task)), 1, i])
+        )
+        for i in range(n)
+    ]
     return SyntheticTask(task=task, demos=demos, intended=intended)
 
 
-def _one_demo(spec: _TaskSpec, rng: np.random.Generator, name: str) -> Demonstration:
+def _one_demo(
+    spec: _TaskSpec, rng: np.random.Generator, name: str, trigger_rng: np.random.Generator
+) -> Demonstration:
     duration = rng.uniform(*spec.duration_range)
     n_steps = int(duration * SAMPLE_RATE) + 1
     times = np.arange(n_steps) / SAMPLE_RATE
@@ -253,7 +312,8 @@ def _one_demo(spec: _TaskSpec, rng: np.random.Generator, name: str) -> Demonstra
     wobble = _smooth_noise(n_steps, 3, _WOBBLE_RAD, 0.4, rng)
     wobble += _TRACKER_NOISE_RAD * rng.standard_normal((n_steps, 3))
     orientations = quaternion_multiply(orientations, rotvec_to_quaternion(wobble))
-    return Demonstration(times, positions, orientations, name=name)
+    on, level = spec.trigger(tau, trigger_rng) if spec.trigger else (None, None)
+    return Demonstration(times, positions, orientations, name, on, level)
 
 
 def _time_warp(x: np.ndarray, strength: float, rng: np.random.Generator) -> np.ndarray:

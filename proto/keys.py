@@ -20,12 +20,12 @@ _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}$")
 RESERVED_DEMO_CHUNKS = frozenset({"record"})
 
 # Selector parameters understood by the library queryables (documented in docs/service.md).
-PARAM_ENCODING = "encoding"        # "json" | "protobuf": reply encoding for payload-less gets
-PARAM_VERSION = "version"          # skills/<name>: which version (default latest)
-PARAM_TRAJECTORY = "trajectory"    # skills/<name>: "true" adds trajectory and key points
-PARAM_ALL_VERSIONS = "all"         # skills: "true" lists every version, not only the latest
-PARAM_DELETE = "delete"            # skills/<name>?delete=<version>, demos?delete=<demo id>
-PARAM_STATE = "state"              # demos: filter by state name (complete, incomplete, ...)
+PARAM_ENCODING = "encoding"  # "json" | "protobuf": reply encoding for payload-less gets
+PARAM_VERSION = "version"  # skills/<name>: which version (default latest)
+PARAM_TRAJECTORY = "trajectory"  # skills/<name>: "true" adds trajectory and key points
+PARAM_ALL_VERSIONS = "all"  # skills: "true" lists every version, not only the latest
+PARAM_DELETE = "delete"  # skills/<name>?delete=<version>, demos?delete=<demo id>
+PARAM_STATE = "state"  # demos: filter by state name (complete, incomplete, ...)
 
 
 class InvalidNameError(ValueError):
@@ -177,6 +177,11 @@ class Keys:
     def robot_setpoint(self) -> str:
         """Published stream (executor): JointSetpoint."""
         return f"{self.prefix}/robot/setpoint"
+
+    @property
+    def robot_io(self) -> str:
+        """Published stream (executor, to the tool's I/O): ProcessCommand."""
+        return f"{self.prefix}/robot/io"
 
     @property
     def robot_state(self) -> str:

@@ -51,20 +51,24 @@ class Pose(_message.Message):
     def __init__(self, position: _Optional[_Union[Vector3, _Mapping]] = ..., orientation: _Optional[_Union[Quaternion, _Mapping]] = ...) -> None: ...
 
 class TrackerSample(_message.Message):
-    __slots__ = ("time", "tool", "position", "orientation", "quality", "sequence")
+    __slots__ = ("time", "tool", "position", "orientation", "quality", "sequence", "process_on", "process_level")
     TIME_FIELD_NUMBER: _ClassVar[int]
     TOOL_FIELD_NUMBER: _ClassVar[int]
     POSITION_FIELD_NUMBER: _ClassVar[int]
     ORIENTATION_FIELD_NUMBER: _ClassVar[int]
     QUALITY_FIELD_NUMBER: _ClassVar[int]
     SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    PROCESS_ON_FIELD_NUMBER: _ClassVar[int]
+    PROCESS_LEVEL_FIELD_NUMBER: _ClassVar[int]
     time: float
     tool: str
     position: Vector3
     orientation: Quaternion
     quality: float
     sequence: int
-    def __init__(self, time: _Optional[float] = ..., tool: _Optional[str] = ..., position: _Optional[_Union[Vector3, _Mapping]] = ..., orientation: _Optional[_Union[Quaternion, _Mapping]] = ..., quality: _Optional[float] = ..., sequence: _Optional[int] = ...) -> None: ...
+    process_on: bool
+    process_level: float
+    def __init__(self, time: _Optional[float] = ..., tool: _Optional[str] = ..., position: _Optional[_Union[Vector3, _Mapping]] = ..., orientation: _Optional[_Union[Quaternion, _Mapping]] = ..., quality: _Optional[float] = ..., sequence: _Optional[int] = ..., process_on: _Optional[bool] = ..., process_level: _Optional[float] = ...) -> None: ...
 
 class RecordRequest(_message.Message):
     __slots__ = ("action", "skill", "tool", "note", "end_time")
@@ -191,6 +195,20 @@ class KeyPoints(_message.Message):
     positions: _containers.RepeatedScalarFieldContainer[float]
     def __init__(self, times: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ...) -> None: ...
 
+class ProcessSwitch(_message.Message):
+    __slots__ = ("on", "time", "path_mm", "spread_mm", "n_demos")
+    ON_FIELD_NUMBER: _ClassVar[int]
+    TIME_FIELD_NUMBER: _ClassVar[int]
+    PATH_MM_FIELD_NUMBER: _ClassVar[int]
+    SPREAD_MM_FIELD_NUMBER: _ClassVar[int]
+    N_DEMOS_FIELD_NUMBER: _ClassVar[int]
+    on: bool
+    time: float
+    path_mm: float
+    spread_mm: float
+    n_demos: int
+    def __init__(self, on: _Optional[bool] = ..., time: _Optional[float] = ..., path_mm: _Optional[float] = ..., spread_mm: _Optional[float] = ..., n_demos: _Optional[int] = ...) -> None: ...
+
 class DemoKeyPoints(_message.Message):
     __slots__ = ("demo_id", "times")
     DEMO_ID_FIELD_NUMBER: _ClassVar[int]
@@ -241,7 +259,7 @@ class ExcludedDemo(_message.Message):
     def __init__(self, demo_id: _Optional[int] = ..., name: _Optional[str] = ..., distance: _Optional[float] = ..., reason: _Optional[str] = ...) -> None: ...
 
 class LearnReport(_message.Message):
-    __slots__ = ("skill", "version", "features", "n_demos", "n_keypoints", "n_states", "crf", "hmm", "reference_demo", "demo_ids", "keypoints", "seconds", "warnings", "elapsed", "task", "used_demo_ids", "excluded_demos", "n_clusters", "placed_keypoints", "reference_demo_id")
+    __slots__ = ("skill", "version", "features", "n_demos", "n_keypoints", "n_states", "crf", "hmm", "reference_demo", "demo_ids", "keypoints", "seconds", "warnings", "elapsed", "task", "used_demo_ids", "excluded_demos", "n_clusters", "placed_keypoints", "reference_demo_id", "process_switches", "process_demos", "process_spread_mm")
     class SecondsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -269,6 +287,9 @@ class LearnReport(_message.Message):
     N_CLUSTERS_FIELD_NUMBER: _ClassVar[int]
     PLACED_KEYPOINTS_FIELD_NUMBER: _ClassVar[int]
     REFERENCE_DEMO_ID_FIELD_NUMBER: _ClassVar[int]
+    PROCESS_SWITCHES_FIELD_NUMBER: _ClassVar[int]
+    PROCESS_DEMOS_FIELD_NUMBER: _ClassVar[int]
+    PROCESS_SPREAD_MM_FIELD_NUMBER: _ClassVar[int]
     skill: str
     version: int
     features: str
@@ -289,7 +310,10 @@ class LearnReport(_message.Message):
     n_clusters: int
     placed_keypoints: int
     reference_demo_id: int
-    def __init__(self, skill: _Optional[str] = ..., version: _Optional[int] = ..., features: _Optional[str] = ..., n_demos: _Optional[int] = ..., n_keypoints: _Optional[int] = ..., n_states: _Optional[int] = ..., crf: _Optional[_Union[ClassificationRate, _Mapping]] = ..., hmm: _Optional[_Union[ClassificationRate, _Mapping]] = ..., reference_demo: _Optional[int] = ..., demo_ids: _Optional[_Iterable[int]] = ..., keypoints: _Optional[_Iterable[_Union[DemoKeyPoints, _Mapping]]] = ..., seconds: _Optional[_Mapping[str, float]] = ..., warnings: _Optional[_Iterable[str]] = ..., elapsed: _Optional[float] = ..., task: _Optional[str] = ..., used_demo_ids: _Optional[_Iterable[int]] = ..., excluded_demos: _Optional[_Iterable[_Union[ExcludedDemo, _Mapping]]] = ..., n_clusters: _Optional[int] = ..., placed_keypoints: _Optional[int] = ..., reference_demo_id: _Optional[int] = ...) -> None: ...
+    process_switches: _containers.RepeatedCompositeFieldContainer[ProcessSwitch]
+    process_demos: int
+    process_spread_mm: float
+    def __init__(self, skill: _Optional[str] = ..., version: _Optional[int] = ..., features: _Optional[str] = ..., n_demos: _Optional[int] = ..., n_keypoints: _Optional[int] = ..., n_states: _Optional[int] = ..., crf: _Optional[_Union[ClassificationRate, _Mapping]] = ..., hmm: _Optional[_Union[ClassificationRate, _Mapping]] = ..., reference_demo: _Optional[int] = ..., demo_ids: _Optional[_Iterable[int]] = ..., keypoints: _Optional[_Iterable[_Union[DemoKeyPoints, _Mapping]]] = ..., seconds: _Optional[_Mapping[str, float]] = ..., warnings: _Optional[_Iterable[str]] = ..., elapsed: _Optional[float] = ..., task: _Optional[str] = ..., used_demo_ids: _Optional[_Iterable[int]] = ..., excluded_demos: _Optional[_Iterable[_Union[ExcludedDemo, _Mapping]]] = ..., n_clusters: _Optional[int] = ..., placed_keypoints: _Optional[int] = ..., reference_demo_id: _Optional[int] = ..., process_switches: _Optional[_Iterable[_Union[ProcessSwitch, _Mapping]]] = ..., process_demos: _Optional[int] = ..., process_spread_mm: _Optional[float] = ...) -> None: ...
 
 class SkillSummary(_message.Message):
     __slots__ = ("name", "version", "created", "demo_ids", "features", "crf_mean", "crf_std", "n_versions", "duration", "n_keypoints")
@@ -396,6 +420,24 @@ class JointSetpoint(_message.Message):
     qd: _containers.RepeatedScalarFieldContainer[float]
     qdd: _containers.RepeatedScalarFieldContainer[float]
     def __init__(self, sequence: _Optional[int] = ..., time: _Optional[float] = ..., joint_names: _Optional[_Iterable[str]] = ..., q: _Optional[_Iterable[float]] = ..., qd: _Optional[_Iterable[float]] = ..., qdd: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class ProcessCommand(_message.Message):
+    __slots__ = ("sequence", "time", "on", "level", "lead_time", "skill_start_sequence", "reason")
+    SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    TIME_FIELD_NUMBER: _ClassVar[int]
+    ON_FIELD_NUMBER: _ClassVar[int]
+    LEVEL_FIELD_NUMBER: _ClassVar[int]
+    LEAD_TIME_FIELD_NUMBER: _ClassVar[int]
+    SKILL_START_SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    sequence: int
+    time: float
+    on: bool
+    level: float
+    lead_time: float
+    skill_start_sequence: int
+    reason: str
+    def __init__(self, sequence: _Optional[int] = ..., time: _Optional[float] = ..., on: _Optional[bool] = ..., level: _Optional[float] = ..., lead_time: _Optional[float] = ..., skill_start_sequence: _Optional[int] = ..., reason: _Optional[str] = ...) -> None: ...
 
 class JointState(_message.Message):
     __slots__ = ("time", "joint_names", "q", "qd", "sequence")

@@ -35,7 +35,20 @@ from skillcell.service.config import RecorderSection
 from skillcell.service.context import ServiceError, bad_request
 from skillcell.service.events import RateLimiter
 from skillcell.service.messages import demo_message
-from skillcell.service.samples import N_COLUMNS, QUALITY, QW, QX, QY, QZ, T, X, Y, Z
+from skillcell.service.samples import (
+    N_COLUMNS,
+    PROCESS_LEVEL,
+    PROCESS_ON,
+    QUALITY,
+    QW,
+    QX,
+    QY,
+    QZ,
+    T,
+    X,
+    Y,
+    Z,
+)
 from skillcell.service.store import SampleBatch, SampleBlock, Store
 
 if TYPE_CHECKING:
@@ -48,6 +61,7 @@ IDLE_WAIT_S = 0.5  # nothing records: the FIFO (ignored samples) is emptied this
 DRAIN_BEFORE_STOP_S = 0.5  # at shutdown
 PROGRESS_INTERVAL_S = 1.0
 _STOP = object()
+_PROCESS_REASONS = frozenset(tb.REASONS[tb.BAD_PROCESS_LEVEL : tb.PROCESS_LEVEL_RANGE + 1])
 # Payload encodings read as protobuf TrackerSample without looking at the text.
 _FAST_ENCODINGS = (
     zenoh.Encoding(codec.encoding_for(pb.TrackerSample)),
@@ -101,7 +115,8 @@ class Recording:
             self.n_invalid += 1
 
     def keep(self, block: np.ndarray, gaps: list[tuple[float, float]]) -> SampleBlock:
-        """Count the valid, checked rows ``block`` (shape (n, 9)) and the gaps before them."""
+        """Count the valid, checked rows ``block`` (shape (n, N_COLUMNS)) and the gaps before
+        them."""
         if self.n_valid == 0:
             self.first_time = float(block[0, T])
         self.last_time = float(block[-1, T])
@@ -147,7 +162,7 @@ class PendingSamples:
 class CheckedSamples:
     """A batch after :func:`check_batch`: per-sample verdicts in arrival order."""
 
-    values: np.ndarray  # shape (n, 9): rows, quaternions normalized, NaN for absent
+    values: np.ndarray  # shape (n, N_COLUMNS): rows, quaternions normalized, NaN for absent
     reasons: np.ndarray  # shape (n,), int8: tracker_batch reason codes, 0 = valid
     previous: np.ndarray  # shape (n,): previous valid time for a sample after a gap, else NaN
     errors: dict[int, str]  # index → decoder message for undecodable payloads
@@ -169,6 +184,12 @@ def _fill_row(row: np.ndarray, sample: pb.TrackerSample) -> int:
     if sample.HasField("quality"):
         row[QUALITY] = sample.quality
         flags |= tb.HAS_QUALITY
+    if sample.HasField("process_on"):
+        row[PROCESS_ON] = 1.0 if sample.process_on else 0.0
+        flags |= tb.HAS_PROCESS_ON
+    if sample.HasField("process_level"):
+        row[PROCESS_LEVEL] = sample.process_level
+        flags |= tb.HAS_PROCESS_LEVEL
     return flags
 
 
@@ -484,7 +505,10 @@ class Recorder:
     def _warn_rejected(self, recording: Recording, reason: str) -> None:
         allowed, held = self._rate.allow(f"reject/{recording.tool}")
         if allowed:
-            self._ctx.events.warning(
+            # A bad process level is an error of the tool's I/O wiring or scaling, not tracker
+            # noise: said as an error (the sample is rejected, like any invalid value).
+            process = reason in _PROCESS_REASONS
+            (self._ctx.events.error if process else self._ctx.events.warning)(
                 self.name,
                 "record.sample_rejected",
                 f"tool {recording.tool}: sample rejected: {reason}",

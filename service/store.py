@@ -35,7 +35,7 @@ from skillcell.learning.skill import (
     LearnReport,
     Skill,
 )
-from skillcell.service.samples import COLUMNS, N_COLUMNS, T
+from skillcell.service.samples import COLUMNS, N_COLUMNS, PROCESS_LEVEL, PROCESS_ON, T
 
 DEMO_STATES = ("recording", "complete", "incomplete", "discarded")
 
@@ -103,6 +103,14 @@ _MIGRATIONS: tuple[str, ...] = (
         PRIMARY KEY (demo_id, first_seq)
     ) WITHOUT ROWID;
     """,
+    # The tool's process signal: two more sample columns (NULL / NaN = not recorded), blocks
+    # say how many columns they pack (the old ones 9), a skill's trajectory its process profile.
+    """
+    ALTER TABLE samples ADD COLUMN process_on REAL;
+    ALTER TABLE samples ADD COLUMN process_level REAL;
+    ALTER TABLE sample_blocks ADD COLUMN n_columns INTEGER NOT NULL DEFAULT 9;
+    ALTER TABLE trajectories ADD COLUMN process BLOB;
+    """,
 )
 SCHEMA_VERSION = len(_MIGRATIONS)
 
@@ -149,7 +157,7 @@ class SkillRecord:
 
 
 # One sample row: (demo_id, seq, *samples.COLUMNS), None for absent values.
-SampleRow = tuple[int, int, float, float, float, float, Any, Any, Any, Any, Any]
+SampleRow = tuple[int, int, float, float, float, float, Any, Any, Any, Any, Any, Any, Any]
 
 
 _BLOCK_DTYPE = np.dtype("<f8")
@@ -342,8 +350,8 @@ class Store:
                 )
             if blocks:
                 con.executemany(
-                    "INSERT INTO sample_blocks (demo_id, first_seq, n, t_first, t_last, data) "
-                    "VALUES (?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO sample_blocks (demo_id, first_seq, n, t_first, t_last, data, "
+                    f"n_columns) VALUES (?, ?, ?, ?, ?, ?, {N_COLUMNS})",
                     blocks,
                 )
             for demo_id, (n_samples, duration, quality) in batch.progress.items():
@@ -423,11 +431,16 @@ class Store:
     def load_demonstration(self, demo_id: int) -> Demonstration:
         """The demo's samples as a Demonstration, times from 0.
 
-        Orientations are kept only when every sample has one.
+        Orientations are kept only when every sample has one; the process signal (on/off,
+        level) likewise only when every sample has it ("not recorded" otherwise).
         """
-        data = self.demo_samples(demo_id)[:, :8]
+        samples = self.demo_samples(demo_id)
+        data = samples[:, :8]
         orientations = data[:, 4:8]
         has_orientation = data.shape[0] > 0 and bool(np.isfinite(orientations).all())
+        on, level = samples[:, PROCESS_ON], samples[:, PROCESS_LEVEL]
+        has_on = data.shape[0] > 0 and bool(np.isfinite(on).all())
+        has_level = has_on and bool(np.isfinite(level).all())
         # Learning works on each demo's own time line, from 0 at its first sample.
         times = data[:, 0] - data[0, 0] if data.shape[0] else data[:, 0]
         return Demonstration(
@@ -435,6 +448,8 @@ class Store:
             positions=data[:, 1:4],
             orientations=orientations if has_orientation else None,
             name=f"demo {demo_id}",
+            process_on=on if has_on else None,
+            process_level=level if has_level else None,
         )
 
     def demo_samples(self, demo_id: int) -> np.ndarray:
@@ -443,7 +458,8 @@ class Store:
         Returns
         -------
         array, shape (n_samples, N_COLUMNS)
-            ``samples.COLUMNS`` (t, x, y, z, qx, qy, qz, qw, quality); NaN for absent values.
+            ``samples.COLUMNS`` (t, x, y, z, qx, qy, qz, qw, quality, process_on,
+            process_level); NaN for absent values.
         """
         con = self.connection()
         rows = con.execute(
@@ -454,12 +470,14 @@ class Store:
         if rows:
             table = np.array([[np.nan if v is None else v for v in r] for r in rows], dtype=float)
             parts.extend((int(r[0]), r[1:].reshape(1, -1)) for r in table)
-        for first_seq, n, blob in con.execute(
-            "SELECT first_seq, n, data FROM sample_blocks WHERE demo_id = ?", (demo_id,)
+        for first_seq, n, n_columns, blob in con.execute(
+            "SELECT first_seq, n, n_columns, data FROM sample_blocks WHERE demo_id = ?",
+            (demo_id,),
         ):
-            parts.append(
-                (int(first_seq), np.frombuffer(blob, dtype=_BLOCK_DTYPE).reshape(n, N_COLUMNS))
-            )
+            block = np.frombuffer(blob, dtype=_BLOCK_DTYPE).reshape(n, n_columns)
+            if n_columns < N_COLUMNS:  # recorded before the later columns: NaN, not recorded
+                block = np.hstack([block, np.full((n, N_COLUMNS - n_columns), np.nan)])
+            parts.append((int(first_seq), block[:, :N_COLUMNS]))
         if not parts:
             return np.empty((0, N_COLUMNS))
         parts.sort(key=lambda part: part[0])

@@ -21,7 +21,20 @@ import math
 import numpy as np
 from numba import njit
 
-from skillcell.service.samples import N_COLUMNS, QUALITY, QW, QX, QY, QZ, T, X, Y, Z
+from skillcell.service.samples import (
+    N_COLUMNS,
+    PROCESS_LEVEL,
+    PROCESS_ON,
+    QUALITY,
+    QW,
+    QX,
+    QY,
+    QZ,
+    T,
+    X,
+    Y,
+    Z,
+)
 
 # Flags per sample.
 HAS_POSITION = np.uint8(1)
@@ -29,6 +42,8 @@ HAS_ORIENTATION = np.uint8(2)
 HAS_QUALITY = np.uint8(4)
 FALLBACK = np.uint8(8)  # decode this payload with the protobuf runtime
 UNDECODABLE = np.uint8(16)  # the runtime refused it too (set by the caller)
+HAS_PROCESS_ON = np.uint8(32)
+HAS_PROCESS_LEVEL = np.uint8(64)
 
 MAX_FIELD_NUMBER = (1 << 29) - 1  # protobuf's; larger ones are malformed
 
@@ -44,9 +59,12 @@ REASONS = (
     "duplicate time stamp",
     "time stamp before the previous sample",
     "undecodable payload",
+    "non-finite process level",
+    "process level outside 0..1",
 )
 VALID, BAD_TIME, NO_POSITION, BAD_POSITION, FAR_POSITION = 0, 1, 2, 3, 4
 BAD_ORIENTATION, ZERO_QUATERNION, DUPLICATE, OUT_OF_ORDER, UNDECODED = 5, 6, 7, 8, 9
+BAD_PROCESS_LEVEL, PROCESS_LEVEL_RANGE = 10, 11
 
 
 def reason_text(code: int, max_position_m: float) -> str:
@@ -133,14 +151,17 @@ def _decode_one(buf, pos, end, row):
             return FALLBACK
         field = np.int64(tag >> np.uint64(3))
         wire_type = np.int64(tag & np.uint64(7))
-        if field == 1 or field == 5:  # time, quality: double
+        if field == 1 or field == 5 or field == 8:  # time, quality, process level: double
             if wire_type != 1 or pos + 8 > end:
                 return FALLBACK
             if field == 1:
                 row[T] = _double(buf, pos)
-            else:
+            elif field == 5:
                 row[QUALITY] = _double(buf, pos)
                 flags |= HAS_QUALITY
+            else:
+                row[PROCESS_LEVEL] = _double(buf, pos)
+                flags |= HAS_PROCESS_LEVEL
             pos += 8
         elif 2 <= field <= 4:  # tool (string), position, orientation (messages)
             if wire_type != 2:
@@ -162,12 +183,15 @@ def _decode_one(buf, pos, end, row):
                     return FALLBACK
                 flags |= HAS_ORIENTATION
             pos = stop
-        elif field == 6:  # sequence: uint64, informative
+        elif field == 6 or field == 7:  # sequence (uint64, informative), process on (bool)
             if wire_type != 0:
                 return FALLBACK
-            _, pos = _varint(buf, pos, end)
+            value, pos = _varint(buf, pos, end)
             if pos < 0:
                 return FALLBACK
+            if field == 7:
+                row[PROCESS_ON] = 1.0 if value != np.uint64(0) else 0.0
+                flags |= HAS_PROCESS_ON
         elif field == 0 or field > MAX_FIELD_NUMBER:
             return FALLBACK
         else:
@@ -187,10 +211,11 @@ def decode_samples(buf, offsets, values, flags):
         The payloads, back to back.
     offsets : array, shape (n_samples + 1,), int64
         Payload i is ``buf[offsets[i]:offsets[i + 1]]``.
-    values : array, shape (n_samples, 9), float64
-        Output rows (t, x, y, z, qx, qy, qz, qw, quality); absent fields are 0.
+    values : array, shape (n_samples, N_COLUMNS), float64
+        Output rows (``samples.COLUMNS``); absent fields are 0.
     flags : array, shape (n_samples,), uint8
-        Output: HAS_POSITION | HAS_ORIENTATION | HAS_QUALITY, or FALLBACK.
+        Output: HAS_POSITION | HAS_ORIENTATION | HAS_QUALITY | HAS_PROCESS_ON |
+        HAS_PROCESS_LEVEL, or FALLBACK.
     """
     for i in range(offsets.shape[0] - 1):
         row = values[i]
@@ -206,9 +231,10 @@ def check_samples(
 
     Parameters
     ----------
-    values : array, shape (n_samples, 9), float64
+    values : array, shape (n_samples, N_COLUMNS), float64
         Decoded rows; for valid rows the quaternion is normalized in place, and set to NaN
-        when the sample has none (the store's "absent"); absent quality becomes NaN.
+        when the sample has none (the store's "absent"); absent quality and process fields
+        become NaN.
     flags : array, shape (n_samples,), uint8
         From :func:`decode_samples` (UNDECODABLE rows are rejected as undecodable).
     slots : array, shape (n_samples,), int64
@@ -239,6 +265,10 @@ def check_samples(
         n_valid[slot] += 1
         if not flag & HAS_QUALITY:
             row[QUALITY] = np.nan
+        if not flag & HAS_PROCESS_ON:
+            row[PROCESS_ON] = np.nan
+        if not flag & HAS_PROCESS_LEVEL:
+            row[PROCESS_LEVEL] = np.nan
 
 
 @njit(cache=True, nogil=True)
@@ -263,6 +293,12 @@ def _check_one(row, flag, last_time, n_valid, slot, max_position):
             return BAD_ORIENTATION
         if norm < 1e-3:
             return ZERO_QUATERNION
+    if flag & HAS_PROCESS_LEVEL:
+        level = row[PROCESS_LEVEL]
+        if not math.isfinite(level):
+            return BAD_PROCESS_LEVEL
+        if level < 0.0 or level > 1.0:
+            return PROCESS_LEVEL_RANGE
     if n_valid[slot]:
         dt = t - last_time[slot]
         if dt == 0:
