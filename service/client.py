@@ -26,7 +26,7 @@ LEARN_TIMEOUT_S = 600.0
 
 
 NO_QUERYABLE = "no_queryable"  # nothing answers the key (not running, unreachable, starting)
-TIMED_OUT = "timed_out"        # a queryable took the query but did not answer in time
+TIMED_OUT = "timed_out"  # a queryable took the query but did not answer in time
 
 
 class ClientError(RuntimeError):
@@ -108,9 +108,7 @@ class ServiceClient:
             if reply.ok is not None:
                 sample = reply.ok
                 try:
-                    return codec.decode(
-                        sample.payload.to_bytes(), str(sample.encoding), reply_type
-                    )
+                    return codec.decode(sample.payload.to_bytes(), str(sample.encoding), reply_type)
                 except codec.CodecError as exc:
                     raise ClientError(f"unreadable reply from {key}: {exc}") from exc
             raise error_from_reply(reply.err, key, timeout)
@@ -136,9 +134,7 @@ class ServiceClient:
         params = {"all": "true"} if all_versions else None
         return self.query(self.keys.skills, pb.SkillList, params=params)
 
-    def skill(
-        self, name: str, version: int | None = None, trajectory: bool = False
-    ) -> pb.Skill:
+    def skill(self, name: str, version: int | None = None, trajectory: bool = False) -> pb.Skill:
         params: dict[str, object] = {}
         if version is not None:
             params["version"] = version
@@ -163,7 +159,9 @@ class ServiceClient:
         timeout_s: float = LEARN_TIMEOUT_S,
     ) -> pb.LearnReport:
         return self.query(
-            self.keys.learn(name), pb.LearnReport, request or pb.LearnRequest(),
+            self.keys.learn(name),
+            pb.LearnReport,
+            request or pb.LearnRequest(),
             timeout_s=timeout_s,
         )
 
@@ -177,14 +175,14 @@ class ServiceClient:
 def add_client_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="service TOML config (cell, endpoints)")
     parser.add_argument(
-        "--connect", action="append", metavar="EP",
+        "--connect",
+        action="append",
+        metavar="EP",
         help="Zenoh endpoint of the service (default: the config's listen endpoint, "
         "tcp/127.0.0.1:7447)",
     )
     parser.add_argument("--cell", help="cell id (default: the config's, cell1)")
-    parser.add_argument(
-        "--timeout", type=float, default=None, help="query timeout in seconds"
-    )
+    parser.add_argument("--timeout", type=float, default=None, help="query timeout in seconds")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 

@@ -72,19 +72,31 @@ class EventPublisher:
         return event
 
     def info(
-        self, source: str, kind: str, message: str, details: Mapping[str, object] | None = None,
+        self,
+        source: str,
+        kind: str,
+        message: str,
+        details: Mapping[str, object] | None = None,
         **more: object,
     ) -> pb.Event:
         return self.publish(pb.Event.INFO, source, kind, message, details, **more)
 
     def warning(
-        self, source: str, kind: str, message: str, details: Mapping[str, object] | None = None,
+        self,
+        source: str,
+        kind: str,
+        message: str,
+        details: Mapping[str, object] | None = None,
         **more: object,
     ) -> pb.Event:
         return self.publish(pb.Event.WARNING, source, kind, message, details, **more)
 
     def error(
-        self, source: str, kind: str, message: str, details: Mapping[str, object] | None = None,
+        self,
+        source: str,
+        kind: str,
+        message: str,
+        details: Mapping[str, object] | None = None,
         **more: object,
     ) -> pb.Event:
         return self.publish(pb.Event.ERROR, source, kind, message, details, **more)

@@ -74,7 +74,17 @@ def report_message(record: SkillRecord) -> pb.LearnReport:
         task=record.task,
         n_clusters=report.n_clusters,
         placed_keypoints=report.placed_keypoints,
+        process_demos=report.process_demos,
+        process_spread_mm=report.process_spread_mm,
     )
+    for switch in report.process_switches:
+        message.process_switches.add(
+            on=switch.on,
+            time=switch.time,
+            path_mm=switch.path_mm,
+            spread_mm=switch.spread_mm,
+            n_demos=switch.n_demos,
+        )
     # Report indices count the demos given (record.demo_ids, when the record has them all).
     ids = record.demo_ids
     used_ids = [ids[i] for i in report.learned_from if i < len(ids)]
@@ -122,3 +132,15 @@ def trajectory_messages(trajectory: GeneralizedTrajectory) -> tuple[pb.Trajector
         positions=trajectory.keypoint_positions.ravel().tolist(),
     )
     return path, keypoints
+
+
+def process_summary(report: pb.LearnReport) -> str:
+    """The learned process signal for people (empty without one)."""
+    if not report.process_switches:
+        return ""
+    n_on = sum(1 for s in report.process_switches if s.on)
+    return (
+        f"process signal from {report.process_demos} demos: {n_on} strokes "
+        f"({len(report.process_switches)} switches), spread across demos up to "
+        f"{report.process_spread_mm:.1f} mm along the path"
+    )

@@ -33,6 +33,8 @@ from skillcell.learning.skill import (
     FeatureSetScore,
     GeneralizedTrajectory,
     LearnReport,
+    ProcessProfile,
+    ProcessSwitch,
     Skill,
 )
 from skillcell.service.samples import COLUMNS, N_COLUMNS, PROCESS_LEVEL, PROCESS_ON, T
@@ -198,6 +200,17 @@ def blob_to_array(blob: bytes) -> np.ndarray:
     return np.load(io.BytesIO(blob), allow_pickle=False)
 
 
+def arrays_to_blob(arrays: dict[str, np.ndarray]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, allow_pickle=False, **arrays)
+    return buffer.getvalue()
+
+
+def blob_to_arrays(blob: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(blob), allow_pickle=False) as archive:
+        return {name: archive[name] for name in archive.files}
+
+
 def report_to_json(report: LearnReport) -> str:
     return json.dumps(asdict(report))
 
@@ -226,6 +239,17 @@ def report_from_json(text: str) -> LearnReport:
         ),
         n_clusters=int(data.get("n_clusters", 0)),
         placed_keypoints=int(data.get("placed_keypoints", 0)),
+        process_switches=tuple(
+            ProcessSwitch(
+                bool(e["on"]),
+                float(e["time"]),
+                float(e["path_mm"]),
+                float(e["spread_mm"]),
+                int(e["n_demos"]),
+            )
+            for e in data.get("process_switches", ())
+        ),
+        process_demos=int(data.get("process_demos", 0)),
     )
 
 
@@ -346,7 +370,8 @@ class Store:
                 con.executemany(
                     f"INSERT INTO samples (demo_id, seq, {', '.join(COLUMNS)}) "
                     f"VALUES ({', '.join('?' * (N_COLUMNS + 2))})",
-                    batch.rows,
+                    # Rows without the later columns (the process signal): not recorded.
+                    [tuple(r) + (None,) * (N_COLUMNS + 2 - len(r)) for r in batch.rows],
                 )
             if blocks:
                 con.executemany(
@@ -524,9 +549,10 @@ class Store:
                 ),
             )
             orientations = trajectory.orientations
+            process = trajectory.process
             con.execute(
                 "INSERT INTO trajectories (skill_id, times, positions, orientations, "
-                "keypoint_times, keypoint_positions) VALUES (?, ?, ?, ?, ?, ?)",
+                "keypoint_times, keypoint_positions, process) VALUES (?, ?, ?, ?, ?, ?, ?)",
                 (
                     cursor.lastrowid,
                     array_to_blob(times),
@@ -534,6 +560,7 @@ class Store:
                     None if orientations is None else array_to_blob(np.asarray(orientations)),
                     array_to_blob(np.asarray(trajectory.keypoint_times, dtype=float)),
                     array_to_blob(np.asarray(trajectory.keypoint_positions, dtype=float)),
+                    None if process is None else arrays_to_blob(process.as_arrays()),
                 ),
             )
         return version
@@ -609,7 +636,8 @@ class Store:
             self.connection()
             .execute(
                 "SELECT t.times, t.positions, t.orientations, t.keypoint_times, "
-                "t.keypoint_positions FROM trajectories t JOIN skills s ON s.id = t.skill_id "
+                "t.keypoint_positions, t.process FROM trajectories t "
+                "JOIN skills s ON s.id = t.skill_id "
                 "WHERE s.name = ? AND s.version = ?",
                 (name, version),
             )
@@ -623,6 +651,7 @@ class Store:
             orientations=None if row[2] is None else blob_to_array(row[2]),
             keypoint_times=blob_to_array(row[3]),
             keypoint_positions=blob_to_array(row[4]),
+            process=None if row[5] is None else ProcessProfile.from_arrays(blob_to_arrays(row[5])),
         )
 
     def load_skill(self, name: str, version: int | None = None) -> tuple[SkillRecord, Skill]:

@@ -12,6 +12,7 @@ from skillcell.service.client import (
     print_json,
     run_client_command,
 )
+from skillcell.service.messages import process_summary
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -87,6 +88,8 @@ def handle_show(args: argparse.Namespace) -> int:
         f"states, {report.n_clusters} key-point clusters, {report.placed_keypoints} placed"
     )
     print_exclusions(report)
+    if report.process_switches:
+        print(f"  {process_summary(report)}")
     print(
         "  CRF CR per demo: "
         + " ".join(

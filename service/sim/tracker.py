@@ -34,7 +34,8 @@ class DemoOutcome:
 def tracker_samples(
     demo: Demonstration, tool: str, time_offset: float = 0.0, first_sequence: int = 0
 ) -> list[pb.TrackerSample]:
-    """The demonstration as TrackerSample messages (time stamps shifted by ``time_offset``)."""
+    """The demonstration as TrackerSample messages (time stamps shifted by ``time_offset``),
+    with the process signal where the demo has one."""
     samples = []
     for i in range(demo.n_steps):
         x, y, z = demo.positions[i]
@@ -49,6 +50,10 @@ def tracker_samples(
             sample.orientation.CopyFrom(
                 pb.Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw))
             )
+        if demo.process_on is not None:
+            sample.process_on = bool(demo.process_on[i])
+        if demo.process_level is not None:
+            sample.process_level = float(demo.process_level[i])
         samples.append(sample)
     return samples
 

@@ -12,6 +12,7 @@ from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, Lea
 from skillcell.service import config as config_module
 from skillcell.service import store as store_module
 from skillcell.service.config import ConfigError
+from skillcell.service.samples import N_COLUMNS
 from skillcell.service.store import (
     SCHEMA_VERSION,
     NotFoundError,
@@ -149,7 +150,7 @@ def test_default_config_round_trips_and_typos_are_errors(tmp_path):
 
 def block(demo_id: int, first_seq: int, n: int, t0: float = 0.0) -> SampleBlock:
     times = t0 + 0.01 * (first_seq + np.arange(n))
-    data = np.full((n, 9), np.nan)
+    data = np.full((n, N_COLUMNS), np.nan)
     data[:, 0], data[:, 1], data[:, 2], data[:, 3] = times, 0.1 * times, 0.0, 1.0
     data[:, 4:8] = [0.0, 0.0, 0.0, 1.0]
     return SampleBlock(demo_id, first_seq, data)
@@ -195,7 +196,7 @@ def test_a_version_1_database_is_migrated_and_its_samples_stay_readable(tmp_path
     raw.commit()
     raw.close()
     store = Store(path)
-    assert store.schema_version == SCHEMA_VERSION == 2
+    assert store.schema_version == SCHEMA_VERSION == 3
     demonstration = store.load_demonstration(1)
     np.testing.assert_allclose(demonstration.times, 0.01 * np.arange(7))
     assert demonstration.orientations is not None

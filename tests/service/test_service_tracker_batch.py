@@ -50,15 +50,21 @@ def tracker_samples(draw, times=floats, coords=floats) -> pb.TrackerSample:
         sample.orientation.CopyFrom(pb.Quaternion(**dict(zip("xyzw", components, strict=True))))
     if draw(st.booleans()):
         sample.quality = draw(floats)
+    if draw(st.booleans()):
+        sample.process_on = draw(st.booleans())
+    if draw(st.booleans()):
+        sample.process_level = draw(st.one_of(st.sampled_from([0.0, 0.5, 1.0, 1.5]), floats))
     sample.sequence = draw(st.integers(0, 2**64 - 1))
     return sample
 
 
 UNKNOWN_FIELDS = [
-    b"\x38\x05",  # field 7 varint
+    b"\x38\x05",  # field 7 (process_on) varint 5: true
+    b"\x48\x05",  # field 9 varint
     b"\xa2\x06\x03abc",  # field 100 length-delimited
-    b"\x3d\x01\x02\x03\x04",  # field 7 fixed32
-    b"\x41" + struct.pack("<d", 1.5),  # field 8 fixed64
+    b"\x3d\x01\x02\x03\x04",  # field 7 fixed32: the wrong wire type
+    b"\x41" + struct.pack("<d", 1.5),  # field 8 (process_level) fixed64
+    b"\x4d\x01\x02\x03\x04",  # field 9 fixed32
     b"\x1a\x05\x20\x01\x09\x00\x00",  # position with an unknown field, truncated
     b"\x0a\x01x",  # time with the wrong wire type
     b"\x43\x44",  # a group (wire type 3/4)
@@ -116,8 +122,11 @@ def test_decoder_reads_what_protobuf_reads_or_falls_back(data: bytes):
     assert bool(flags & tb.HAS_POSITION) == message.HasField("position")
     assert bool(flags & tb.HAS_ORIENTATION) == message.HasField("orientation")
     assert bool(flags & tb.HAS_QUALITY) == message.HasField("quality")
+    assert bool(flags & tb.HAS_PROCESS_ON) == message.HasField("process_on")
+    assert bool(flags & tb.HAS_PROCESS_LEVEL) == message.HasField("process_level")
     p, q = message.position, message.orientation
     expected = [message.time, p.x, p.y, p.z, q.x, q.y, q.z, q.w, message.quality]
+    expected += [float(message.process_on), message.process_level]
     for column, value in enumerate(expected):
         assert same_float(values[column], value), (column, values[column], value, data)
 
@@ -187,6 +196,12 @@ class ReferenceRecording:
             if norm < 1e-3:
                 return "zero quaternion", []
             quat = [q.x / norm, q.y / norm, q.z / norm, q.w / norm]
+        level = sample.process_level if sample.HasField("process_level") else math.nan
+        if sample.HasField("process_level"):
+            if not math.isfinite(level):
+                return "non-finite process level", []
+            if not 0.0 <= level <= 1.0:
+                return "process level outside 0..1", []
         if self.n_valid:
             dt = t - self.last_time
             if dt == 0:
@@ -194,7 +209,8 @@ class ReferenceRecording:
             if dt < 0:
                 return "time stamp before the previous sample", []
         quality = sample.quality if sample.HasField("quality") else math.nan
-        return "", [t, x, y, z, *quat, quality]
+        on = float(sample.process_on) if sample.HasField("process_on") else math.nan
+        return "", [t, x, y, z, *quat, quality, on, level]
 
 
 stream_times = st.one_of(
