@@ -227,6 +227,11 @@ class SetpointStream:
     def speed_scale(self) -> float:
         return self._speed_scale
 
+    @property
+    def time_scale(self) -> float:
+        """σ of the last cycle: reference seconds per real second (1 = as planned)."""
+        return self._sigma
+
     def request_stop(self, reason: str = "stop requested") -> Ack:
         """A controlled jerk-limited stop from the current state (ends ``done``, at rest)."""
         if self._phase == Phase.DONE:
@@ -313,6 +318,7 @@ class SetpointStream:
         self._sigma_otg.update(self._sigma_inp, so)
         so.pass_to_input(self._sigma_inp)
         sigma = max(0.0, so.new_position[0])
+        self._sigma = sigma
         self._tau = min(self._duration, self._tau + sigma * self.dt)
         ref = self.reference
         q, qd, qdd = self._target_q, self._target_qd, self._target_qdd

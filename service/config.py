@@ -102,6 +102,9 @@ class RobotSection:
     # threads, where allowed (root or CAP_SYS_NICE; else normal scheduling, and status says
     # why); 0: normal scheduling. Below the kernel's threaded interrupts (50), as ros2_control.
     realtime_priority: int = 40
+    # The process signal's switches go out on <prefix>/robot/io this much ahead of their point
+    # on the path (a spray gun's opening time, e.g. 40); 0: with the setpoint of that point.
+    process_lead_ms: float = 0.0
 
 
 @dataclass
@@ -283,6 +286,9 @@ def validate(config: Config) -> Config:
             f"learner.scheduler must be one of {', '.join(LEARNER_SCHEDULERS)}, "
             f"got {config.learner.scheduler!r}"
         )
+    lead = config.robot.process_lead_ms
+    if not (math.isfinite(lead) and 0 <= lead <= 1000):
+        raise ConfigError(f"robot.process_lead_ms must be in 0..1000, got {lead!r}")
     if not 0 <= config.robot.realtime_priority <= 99:
         raise ConfigError(
             f"robot.realtime_priority must be in 0..99, got {config.robot.realtime_priority}"

@@ -12,6 +12,7 @@ import threading
 import numpy as np
 import zenoh
 
+from skillcell.robot.calibration import CalibrationError, CellCalibration
 from skillcell.robot.limits import JointLimits
 from skillcell.robot.model import RobotModel, RobotModelError
 from skillcell.service.client import add_client_arguments, load_client_config
@@ -48,6 +49,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--home", help="start configuration, comma-separated joint values (rad)")
     parser.add_argument(
+        "--process-response-ms",
+        type=float,
+        default=0.0,
+        help="the simulated tool's response to a process command on <prefix>/robot/io (a spray "
+        "gun's opening time; the executor's [robot] process_lead_ms covers it); the report "
+        "says where on the path (mm) each switch acted (default 0)",
+    )
+    parser.add_argument(
         "--realtime-priority",
         type=int,
         help="SCHED_FIFO priority 1..99 where allowed, 0: normal scheduling (default: the "
@@ -68,17 +77,23 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--home needs {model.n_joints} values, got {home.shape[0]}")
         if args.lag_ms < 0 or not args.stale_ms > 0:
             raise ValueError("--lag-ms must be >= 0 and --stale-ms > 0")
+        if not 0 <= args.process_response_ms <= 1000:
+            raise ValueError("--process-response-ms must be in 0..1000")
         rate = args.rate or config.robot.control_rate_hz
         if not rate > 0:
             raise ValueError("--rate must be positive")
         limits = JointLimits.for_robot(model)
+        # Path positions in the report: the TCP of the configured calibration file (a calibration
+        # stored by the service since may move the TCP a little; rarely how far it travels).
+        calibration = CellCalibration.load(config.robot.calibration or None, model.name)
+        tcp = model.with_tcp(calibration.flange_T_tcp.to_se3())
         conf = client_config(config.zenoh, connect=args.connect)
         priority = config.robot.realtime_priority
         if args.realtime_priority is not None:
             priority = args.realtime_priority
         if not 0 <= priority <= 99:
             raise ValueError(f"--realtime-priority must be in 0..99, got {priority}")
-    except (ValueError, RobotModelError) as error:
+    except (ValueError, OSError, RobotModelError, CalibrationError) as error:
         print(f"skillcell sim-robot: {error}", file=sys.stderr)
         return 2
     # Before the session opens: its I/O threads, which carry the states, inherit the class.
@@ -107,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
             ready=lambda: print(
                 f"sim-robot {model.name}: {model.n_joints} joints at {rate:g} Hz", file=sys.stderr
             ),
+            tcp_positions=tcp.tcp_positions,
+            process_response_s=args.process_response_ms / 1e3,
         )
     summary = dataclasses.asdict(report)
     if args.json:
@@ -119,4 +136,10 @@ def run(args: argparse.Namespace) -> int:
         )
         for line in report.first_violations:
             print(f"  {line}")
+        for switch in report.process_switches:
+            print(
+                f"  process {'on ' if switch['on'] else 'off'} at {switch['path_mm']} mm "
+                f"(setpoint {switch['sequence']} at {switch['planned_path_mm']} mm, lead "
+                f"{switch['lead_measured_s']} s) {switch['reason']}".rstrip()
+            )
     return 0

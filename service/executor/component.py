@@ -280,6 +280,7 @@ class Executor:
                 start.q,
                 execution.speed_scale,
                 ctx.config.robot.control_rate_hz,
+                ctx.config.robot.process_lead_ms / 1e3,
             )
         except Exception as error:  # a planner bug: reject with the reason, keep serving
             log.exception("planning failed")

@@ -54,6 +54,7 @@ from skillcell.service.executor.messages import (
     WorkerFailed,
     WorkerReady,
 )
+from skillcell.service.executor.process_io import ProcessOutput
 from skillcell.service.robot_feedback import (
     FeedbackMonitor,
     JointFeedback,
@@ -167,6 +168,7 @@ class MotionRun:
         self.reason = ""
         self.max_tracking_error = 0.0
         self.phase = ExecutionState.APPROACH
+        self.reference_time = 0.0
         self._stop_reason = ""
         self.put_trace: np.ndarray | None = None  # diagnosis only (trace_dir)
 
@@ -179,6 +181,7 @@ class MotionRun:
         self.q, self.qd, self.qdd = setpoint.q, setpoint.qd, setpoint.qdd
         self.elapsed = setpoint.time
         self.progress = setpoint.progress
+        self.reference_time = setpoint.reference_time
         self.phase = (
             ExecutionState.PAUSED
             if setpoint.paused and setpoint.at_rest
@@ -203,6 +206,17 @@ class MotionRun:
         self.stream.request_stop(reason)
         self.phase = ExecutionState.STOPPING
         return duration
+
+    def process_off_reason(self) -> str:
+        """Why the process must be off now whatever the schedule says (real-time): a stop or
+        a pause under way; empty otherwise."""
+        if self._stop_reason:
+            return self._stop_reason
+        if self.done and self.outcome == Outcome.FAILED:
+            return self.reason or "failed"
+        if self.stream.paused:
+            return "paused"
+        return ""
 
     def pause(self) -> tuple[bool, str]:
         ack = self.stream.pause()
@@ -262,6 +276,14 @@ class ControlWorker:
         self.feedback = RobotFeedback(
             session, keys.robot_state, self.monitor, decode_joint_state, polled=True
         )
+        # The tool's process command (spray gun, valve), from the same cycle as the setpoints.
+        self.io_publisher = session.declare_publisher(
+            keys.robot_io,
+            encoding=codec.encoding_for(pb.ProcessCommand),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
         self.message = pb.JointSetpoint(joint_names=settings.joint_names)
         self.sequence = 0
         self.origin = time.perf_counter()
@@ -284,6 +306,7 @@ class ControlWorker:
         for what, undeclare in (
             ("the robot-state subscriber", self.feedback.close),
             ("the setpoint publisher", self.publisher.undeclare),
+            ("the process publisher", self.io_publisher.undeclare),
         ):
             try:
                 undeclare()
@@ -384,6 +407,8 @@ class ControlWorker:
             return
         self.send_update(run, UpdateKind.STARTED)
         conn, feedback, monitor, publisher = self.conn, self.feedback, self.monitor, self.publisher
+        process = ProcessOutput(command.plan.process, self.io_publisher, settings.rate_hz)
+        stream = run.stream
         message = self.message
         period = run.loop.period_s
         progress_every = max(1, round(settings.progress_interval_s * settings.rate_hz))
@@ -423,6 +448,15 @@ class ControlWorker:
             if self.shutdown_requested and not run.stopping:
                 run.stop("the service is shutting down")
             run.update()
+            if process.schedule is not None:  # the process first: "off" goes before the stop
+                process.update(
+                    in_skill=run.phase == ExecutionState.SKILL,
+                    off_reason=run.process_off_reason(),
+                    tau=run.reference_time,
+                    sigma=stream.time_scale,
+                    sequence=self.sequence,
+                    time_s=base_time + index * period,
+                )
             message.sequence = self.sequence
             message.time = base_time + index * period
             message.q[:] = run.q.tolist()
@@ -446,6 +480,15 @@ class ControlWorker:
         except Exception as error:  # a bug must not leave the robot without an outcome
             log.exception("control loop failed")
             run.fail(f"control loop error: {type(error).__name__}: {error}")
+        if process.on:  # whatever ended the motion, the process ends off
+            process.update(
+                in_skill=False,
+                off_reason=run.process_off_reason() or "motion ended",
+                tau=run.reference_time,
+                sigma=0.0,
+                sequence=self.sequence,
+                time_s=base_time + run.loop.stats.cycles * period,
+            )
         self.clock_time = base_time + (run.loop.stats.cycles + 1) * period
         if run.loop.trace is not None:
             self.save_trace(run)

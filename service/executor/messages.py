@@ -51,6 +51,28 @@ class UpdateKind(StrEnum):
 
 
 @dataclass(frozen=True, eq=False)
+class ProcessSchedule:
+    """The skill's process signal on the reference time line (what the control loop publishes
+    on ``<prefix>/robot/io``), built by :func:`.planning.process_schedule`.
+
+    Attributes
+    ----------
+    switch_times : array, shape (n_switches,)
+        Reference times (s) of the switches, increasing.
+    switch_on : array of bool, shape (n_switches,)
+    level : array, shape (n_samples,)
+        The level at each reference sample (the control rate); 0 where off.
+    lead_s : float
+        Each switch is published this much (real time) ahead of its point.
+    """
+
+    switch_times: Any  # numpy arrays; Any: no numpy import on this side of the pipe types
+    switch_on: Any
+    level: Any
+    lead_s: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
 class StreamSpec:
     """What the control process needs to build ``robot.otg.SetpointStream`` (small, picklable:
     the MotionPlan itself holds Pinocchio models)."""
@@ -58,6 +80,7 @@ class StreamSpec:
     reference: Any  # robot.otg.JointReference
     limits: Any  # robot.limits.JointLimits
     approach_fraction: float
+    process: ProcessSchedule | None = None  # the skill's process signal, when it has one
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.executor.messages import StreamSpec
+from skillcell.service.executor.messages import ProcessSchedule, StreamSpec
 
 if TYPE_CHECKING:
-    from skillcell.learning.skill import GeneralizedTrajectory
+    from skillcell.learning.skill import GeneralizedTrajectory, ProcessProfile
     from skillcell.robot.calibration import CellCalibration
     from skillcell.robot.limits import JointLimits
     from skillcell.robot.model import RobotModel
@@ -49,8 +49,10 @@ def plan_execution(
     q_start: np.ndarray,
     speed_scale: float,
     rate_hz: float,
+    process_lead_s: float = 0.0,
 ) -> PlannedExecution | PlanFailure:
-    """``robot.plan.plan_motion`` from ``q_start``: PlannedExecution or PlanFailure."""
+    """``robot.plan.plan_motion`` from ``q_start``: PlannedExecution or PlanFailure; with the
+    trajectory's process signal on the reference time line (:func:`process_schedule`)."""
     from skillcell.robot.plan import PlanError, plan_motion
 
     plan = plan_motion(
@@ -71,8 +73,19 @@ def plan_execution(
                 qx, qy, qz, qw = plan.quaternion
                 pose.orientation.CopyFrom(pb.Quaternion(x=qx, y=qy, z=qz, w=qw))
         return PlanFailure(f"{plan.kind}: {plan.reason}", plan.index, pose)
+    schedule = None
+    if trajectory.process is not None:
+        schedule = process_schedule(
+            trajectory.process,
+            trajectory.times,
+            plan.waypoint_times,
+            plan.timing.waypoint_times,
+            plan.reference.q.shape[0],
+            rate_hz,
+            process_lead_s,
+        )
     return PlannedExecution(
-        stream=StreamSpec(plan.reference, plan.limits, plan.approach_fraction),
+        stream=StreamSpec(plan.reference, plan.limits, plan.approach_fraction, schedule),
         duration=plan.duration,
         approach_duration=plan.approach_duration,
         n_waypoints=int(plan.joint_path.q.shape[0]),
@@ -102,3 +115,32 @@ def planned_joint_motion(
             break
         approach.append(setpoint.q)
     return np.concatenate([np.array(approach), spec.reference.q])
+
+
+def process_schedule(
+    process: ProcessProfile,
+    trajectory_times: np.ndarray,
+    waypoint_times: np.ndarray,
+    reference_waypoint_times: np.ndarray,
+    n_samples: int,
+    rate_hz: float,
+    lead_s: float,
+) -> ProcessSchedule:
+    """The learned process signal moved from the trajectory's time line onto the reference's.
+
+    The time parametrization maps each IK waypoint's trajectory time (``waypoint_times``) to
+    the real time it is reached (``reference_waypoint_times``), slowdowns included; the switch
+    times follow that map, and the level is sampled at each of the ``n_samples`` reference
+    samples (``rate_hz``).
+    """
+    switch = np.interp(process.switch_times, waypoint_times, reference_waypoint_times)
+    reference_t = np.arange(n_samples) / rate_hz
+    at = np.interp(reference_t, reference_waypoint_times, waypoint_times)
+    level = np.interp(at, trajectory_times, process.level)
+    on = process.on_at(at)
+    return ProcessSchedule(
+        switch_times=switch,
+        switch_on=np.asarray(process.switch_on, dtype=bool),
+        level=np.where(on, level, 0.0),
+        lead_s=float(lead_s),
+    )

@@ -23,6 +23,7 @@ from skillcell.robot.limit_check import QUANTITIES, LimitViolation, SetpointLimi
 from skillcell.robot.limits import JointLimits
 from skillcell.service.control_loop import PacedLoop
 from skillcell.service.events import EventPublisher, RateLimiter
+from skillcell.service.sim.process_log import ProcessLog
 
 # ------------------------------------------------------------------------------ the robot
 
@@ -45,6 +46,10 @@ class SimRobotReport:
     max_tracking_error: float = 0.0
     max_limit_ratio: dict[str, float] = field(default_factory=dict)
     last_error: str = ""
+    # The process commands received on <prefix>/robot/io, each with where on the path it acted
+    # (service.sim.process_log).
+    process_commands: int = 0
+    process_switches: list[dict] = field(default_factory=list)
 
 
 class SimRobotCore:
@@ -169,14 +174,21 @@ def run_sim_robot(
     stop: threading.Event,
     *,
     ready: Callable[[], None] | None = None,
+    tcp_positions: Callable[[np.ndarray], np.ndarray] | None = None,
+    process_response_s: float = 0.0,
 ) -> SimRobotReport:
     """Serve as the robot driver until ``stop`` is set; returns what was seen.
 
-    Every cycle: take every setpoint received since the last one (a FIFO channel, read here so
-    no Zenoh thread competes for the GIL mid-cycle), step the joints, publish the JointState.
+    Every cycle: take every setpoint and process command received since the last one (FIFO
+    channels, read here so no Zenoh thread competes for the GIL mid-cycle), step the joints,
+    publish the JointState. ``tcp_positions`` (joints to TCP positions) lets the report say
+    where on the path each process command acted, ``process_response_s`` after it arrived.
     """
     events = EventPublisher(session, keys.events)
     setpoints = session.declare_subscriber(keys.robot_setpoint, zenoh.handlers.FifoChannel(8192))
+    io = session.declare_subscriber(keys.robot_io, zenoh.handlers.FifoChannel(1024))
+    process_log = ProcessLog()
+    command = pb.ProcessCommand()
     state_publisher = session.declare_publisher(
         keys.robot_state,
         encoding=codec.encoding_for(pb.JointState),
@@ -210,6 +222,8 @@ def run_sim_robot(
         found = core.take_setpoint(
             received.sequence, received.time, np.array(received.q), np.array(received.qd), now
         )
+        if report.rejected_setpoints == rejected:
+            process_log.take_setpoint(received.sequence, now, list(received.q))
         if found:
             allowed, held = limiter.allow("violation")
             if allowed:
@@ -234,6 +248,14 @@ def run_sim_robot(
         now = clock()
         while (sample := setpoints.handler.try_recv()) is not None:
             take(sample, now)
+        while (sample := io.handler.try_recv()) is not None:
+            try:
+                command.ParseFromString(sample.payload.to_bytes())
+            except DecodeError as error:
+                report.last_error = f"undecodable process command: {error}"
+                continue
+            process_log.take_command(command, now)
+            report.process_commands += 1
         if core.step(now):
             events.warning(
                 "sim_robot",
@@ -261,6 +283,7 @@ def run_sim_robot(
         PacedLoop(rate_hz).run(cycle)
     finally:
         report.max_limit_ratio = dict(core.checker.max_ratio)
+        report.process_switches = process_log.switches(tcp_positions, process_response_s, origin)
         events.info(
             "sim_robot",
             "sim_robot.stopped",
@@ -272,5 +295,6 @@ def run_sim_robot(
         token.undeclare()
         state_publisher.undeclare()
         setpoints.undeclare()
+        io.undeclare()
         events.close()
     return report

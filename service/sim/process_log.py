@@ -1,0 +1,104 @@
+"""What the simulated robot's tool saw of the process signal, and where on the path it acted.
+
+The stand-in for the tool's I/O (a spray gun's valve): :class:`ProcessLog` records every
+``ProcessCommand`` from ``<prefix>/robot/io`` with its arrival time and every setpoint's
+arrival time and joints. Its :meth:`~ProcessLog.switches` then says, per command, where the TCP
+was along the executed path (mm from the skill's first setpoint, by forward kinematics of the
+setpoints) when the tool acted on it: on arrival plus the tool's own response time
+(``response_s``, the gun's opening time that the executor's lead time is meant to cover); the
+path position of the setpoint the command belongs to; and the lead measured, from the
+command's arrival to that setpoint's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from skillcell.proto import skillcell_pb2 as pb
+
+
+class ProcessLog:
+    """Arrivals of setpoints and process commands (cheap appends in the driver's cycle)."""
+
+    def __init__(self) -> None:
+        self.setpoint_sequences: list[int] = []
+        self.setpoint_times: list[float] = []
+        self.setpoint_q: list[list[float]] = []
+        self.commands: list[tuple[float, int, bool, float, int, int, float, str]] = []
+
+    def take_setpoint(self, sequence: int, now: float, q: list[float]) -> None:
+        self.setpoint_sequences.append(sequence)
+        self.setpoint_times.append(now)
+        self.setpoint_q.append(q)
+
+    def take_command(self, command: pb.ProcessCommand, now: float) -> None:
+        last = self.setpoint_sequences[-1] if self.setpoint_sequences else -1
+        self.commands.append(
+            (
+                now,
+                last,
+                command.on,
+                command.level,
+                command.sequence,
+                command.skill_start_sequence,
+                command.lead_time,
+                command.reason,
+            )
+        )
+
+    def switches(
+        self,
+        tcp_positions: Callable[[np.ndarray], np.ndarray] | None,
+        response_s: float = 0.0,
+        origin: float = 0.0,
+    ) -> list[dict[str, Any]]:
+        """One entry per command received (after the run; not real-time).
+
+        Parameters
+        ----------
+        tcp_positions : callable, optional
+            Joints (n, n_joints) to TCP positions (n, 3), metres; None: no path positions.
+        response_s : float
+            The tool's response time: it acts this long after a command arrives.
+        origin : float
+            Clock value reported as 0 in ``received_s``.
+        """
+        if not self.commands:
+            return []
+        seqs = np.asarray(self.setpoint_sequences, dtype=np.int64)
+        times = np.asarray(self.setpoint_times, dtype=float)
+        arc = None
+        if tcp_positions is not None and seqs.size:
+            tcp = tcp_positions(np.asarray(self.setpoint_q, dtype=float))
+            steps = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
+            arc = np.concatenate([[0.0], np.cumsum(steps)])
+        out = []
+        for now, last, on, level, sequence, start, lead, reason in self.commands:
+            entry: dict[str, Any] = {
+                "on": bool(on),
+                "level": round(float(level), 4),
+                "sequence": int(sequence),
+                "received_s": round(now - origin, 6),
+                "last_setpoint_before": int(last),
+                "lead_time_s": float(lead),
+                "reason": reason,
+                "lead_measured_s": None,
+                "path_mm": None,
+                "planned_path_mm": None,
+            }
+            at = np.flatnonzero(seqs == sequence)
+            if at.size:
+                entry["lead_measured_s"] = round(float(times[at[0]] - now), 6)
+            if arc is not None:
+                first = np.flatnonzero(seqs >= start)
+                base = arc[first[0]] if first.size else 0.0
+                acted = now + response_s
+                # Where the TCP was when the tool acted: the setpoints' arrivals, interpolated.
+                entry["path_mm"] = round(float(np.interp(acted, times, arc) - base) * 1e3, 3)
+                if at.size:
+                    entry["planned_path_mm"] = round(float(arc[at[0]] - base) * 1e3, 3)
+            out.append(entry)
+        return out
