@@ -36,6 +36,7 @@ import zenoh
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import Config, ZenohSection
+from skillcell.service.sim.process_log import switching_errors
 from skillcell.service.zenoh_config import client_config, free_port
 
 T = TypeVar("T")
@@ -101,6 +102,9 @@ class DemoOptions:
     timeout_s: float = 900.0
     # Learn the skill again while it executes: the control loop beside a learning worker.
     learn_during_execution: bool = False
+    # The spray gun's opening time: the executor publishes each switch this much ahead, and
+    # sim-robot's simulated gun acts this long after a command arrives.
+    process_lead_ms: float = 40.0
 
 
 # The control loop's goals in the demo (issue 15): no missed cycle with the machine otherwise
@@ -135,6 +139,12 @@ class DemoSummary:
     learned_during_execution: bool = False
     load_average: tuple[float, float, float] = (0.0, 0.0, 0.0)  # at the execution's end
     setpoints_received: int = 0
+    # The process signal: the learned switches (on, mm along the path, spread across demos in
+    # mm), the error along the path of each executed one (mm; None: not executed), the leads
+    # measured at sim-robot (s).
+    process_switches: list[tuple[bool, float, float]] = field(default_factory=list)
+    switching_errors_mm: list[float | None] = field(default_factory=list)
+    process_leads_s: list[float] = field(default_factory=list)
     limit_violations: int = -1
     sequence_gaps: int = -1
     robot_stale_holds: int = -1  # sim-robot held for want of setpoints during motion
@@ -170,7 +180,7 @@ def write_config(options: DemoOptions, endpoint: str, preview_port: int) -> Path
         f'[zenoh]\nlisten = ["{endpoint}"]\n\n'
         f'[learner]\ntask = "{options.task}"\n\n'
         f'[robot]\nname = "{options.robot}"\ncontrol_rate_hz = {options.control_rate_hz!r}\n'
-        f"speed_scale = {options.robot_speed!r}\n\n"
+        f"speed_scale = {options.robot_speed!r}\nprocess_lead_ms = {options.process_lead_ms!r}\n\n"
         f"[preview]\nenabled = {'true' if preview else 'false'}\nport = {preview_port}\n"
     )
     return path
@@ -329,7 +339,15 @@ def run_demo(options: DemoOptions, say: Callable[[str], None] = print) -> DemoSu
                         webbrowser.open(summary.preview_url)
                     except webbrowser.Error as error:  # no browser here: the URL is printed
                         say(f"no browser opened: {error}")
-            processes.start("sim-robot", "sim-robot", *common, "--json", capture=True)
+            processes.start(
+                "sim-robot",
+                "sim-robot",
+                *common,
+                "--json",
+                "--process-response-ms",
+                str(options.process_lead_ms),
+                capture=True,
+            )
             wait_for(
                 "sim-robot feedback",
                 lambda: (
@@ -442,6 +460,7 @@ def _take_report(summary: DemoSummary, report: pb.LearnReport) -> None:
         summary.hmm_per_demo = list(report.hmm.per_demo)
         summary.hmm_mean = report.hmm.mean
     summary.learn_seconds = report.seconds.get("total", report.elapsed)
+    summary.process_switches = [(s.on, s.path_mm, s.spread_mm) for s in report.process_switches]
 
 
 def format_cr_table(report: pb.LearnReport) -> str:
@@ -556,6 +575,15 @@ def _take_robot_report(summary: DemoSummary, output: str) -> None:
             summary.limit_violations = int(report["violations"])
             summary.sequence_gaps = int(report["sequence_gaps"])
             summary.robot_stale_holds = int(report["stale_holds"])
+            executed = report.get("process_switches", [])
+            summary.switching_errors_mm = switching_errors(
+                [(on, mm) for on, mm, _ in summary.process_switches], executed
+            )
+            summary.process_leads_s = [
+                e["lead_measured_s"]
+                for e in executed
+                if not e["reason"] and e["lead_measured_s"] is not None
+            ]
             return
 
 
@@ -577,11 +605,45 @@ def format_summary(summary: DemoSummary) -> str:
         f"{summary.control_scheduler or 'scheduler unknown'})",
         "  " + format_cycles(summary),
         f"  limit violations: {summary.limit_violations}",
+        *format_switching(summary),
         f"  data: {summary.data_dir}"
         + (f", preview {summary.preview_url}" if summary.preview_url else ""),
         "  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in summary.seconds.items()),
     ]
     return "\n".join(lines)
+
+
+def format_switching(summary: DemoSummary) -> list[str]:
+    """The process signal's lines of the summary (none without one)."""
+    if not summary.process_switches:
+        return []
+    errors = [e for e in summary.switching_errors_mm if e is not None]
+    missing = len(summary.switching_errors_mm) - len(errors)
+    spread = max(s for _, _, s in summary.process_switches)
+    lines = [
+        f"  process signal: {len(summary.process_switches)} switches learned (spread across "
+        f"demos up to {spread:.1f} mm along the path)"
+    ]
+    if errors:
+        worst = max(errors, key=abs)
+        mean = sum(abs(e) for e in errors) / len(errors)
+        lines.append(
+            f"  switching error along the path: mean |e| {mean:.2f} mm, worst {worst:+.2f} mm "
+            f"over {len(errors)} executed switches"
+            + (f", {missing} not executed" if missing else "")
+        )
+        lines.append(
+            "    per switch (mm): "
+            + " ".join(f"{e:+.1f}" if e is not None else "--" for e in summary.switching_errors_mm)
+        )
+    elif summary.switching_errors_mm:
+        lines.append("  switching error: no switch was executed")
+    if summary.process_leads_s:
+        lines.append(
+            f"  lead at sim-robot: {1e3 * min(summary.process_leads_s):.1f}–"
+            f"{1e3 * max(summary.process_leads_s):.1f} ms"
+        )
+    return lines
 
 
 def summary_json(summary: DemoSummary) -> str:

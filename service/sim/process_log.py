@@ -102,3 +102,26 @@ class ProcessLog:
                     entry["planned_path_mm"] = round(float(arc[at[0]] - base) * 1e3, 3)
             out.append(entry)
         return out
+
+
+def switching_errors(
+    intended: list[tuple[bool, float]], executed: list[dict[str, Any]]
+) -> list[float | None]:
+    """Per intended switch (on, mm along the path), the executed one's error along the path
+    (mm, executed minus intended), None where none was executed.
+
+    The executed switches are the commands that changed the state along the path (no off
+    ``reason``), from :meth:`ProcessLog.switches`; each intended switch takes the nearest
+    executed one of the same direction.
+    """
+    changes = []
+    state = False
+    for entry in executed:
+        if entry["on"] != state and not entry["reason"] and entry["path_mm"] is not None:
+            changes.append((entry["on"], float(entry["path_mm"])))
+        state = entry["on"]
+    errors: list[float | None] = []
+    for on, path_mm in intended:
+        same = [mm - path_mm for direction, mm in changes if direction == on]
+        errors.append(min(same, key=abs) if same else None)
+    return errors
