@@ -85,9 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     learning = [r for r in results if r["learning"]]
     verdict = {
         "idle_zero_missed": all(r["missed"] == 0 for r in idle),
-        "learning_within_0.05%": all(
-            r["missed"] <= GOAL_LEARNING * r["cycles"] for r in learning
-        ),
+        "learning_within_0.05%": all(r["missed"] <= GOAL_LEARNING * r["cycles"] for r in learning),
         "all_finished": all(r["outcome"] == "finished" for r in results),
     }
     if args.json:

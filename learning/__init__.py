@@ -8,7 +8,8 @@ The steps, each an estimator or a function of its own module: :class:`Demonstrat
 features and :class:`FeatureNormalizer`, LBG vector quantization (:class:`FeatureQuantizer`),
 initial key points (:class:`InitialKeyPoints`), :class:`LinearChainCRF` with leave-one-out
 training (:func:`crf_leave_one_out`), the :class:`MultidimensionalHMM` baseline, multidimensional
-:func:`dtw`, and the weighted smoothing-spline :func:`generalize`. :func:`learn_skill` runs them all
+:func:`dtw`, the weighted smoothing-spline :func:`generalize`, and the process signal's
+consensus switching points (:class:`ProcessSignalGeneralizer`). :func:`learn_skill` runs them all
 and returns a :class:`Skill`. numpy, scipy and numba only: no Zenoh, no robot, no files.
 
 Names load on first use (``lazy_loader``), so importing one part does not compile the others.
@@ -30,6 +31,7 @@ __getattr__, __dir__, __all__ = _lazy.attach(
         "keypoints": ["InitialKeyPoints", "keypoints_from_labels", "labels_from_keypoints"],
         "loo": ["LeaveOneOutResult", "crf_leave_one_out", "hmm_leave_one_out"],
         "pipeline": ["Progress", "learn_skill", "validate_demos"],
+        "process": ["ProcessSignalGeneralizer", "demonstration_profile"],
         "quantization": ["FeatureQuantizer", "LBGQuantizer"],
         "outliers": ["Screening", "screen_demos"],
         "skill": [
@@ -37,6 +39,8 @@ __getattr__, __dir__, __all__ = _lazy.attach(
             "FeatureSetScore",
             "GeneralizedTrajectory",
             "LearnReport",
+            "ProcessProfile",
+            "ProcessSwitch",
             "Skill",
         ],
         "synthetic": ["SyntheticTask", "generate", "task_names"],

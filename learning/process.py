@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.skill import ProcessProfile
 
 
@@ -229,3 +230,36 @@ def _switches(row: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarra
     above = (row > 0.5).astype(float)
     index, rising = _edges(above)
     return np.array([_crossing(row, times, i) for i in index]), rising
+
+
+def demonstration_profile(demo: Demonstration) -> ProcessProfile:
+    """One demonstration's own process signal as a profile (a synthetic task's intended one, a
+    single demo replayed): each switch at its demo's first sample in the new state.
+
+    Parameters
+    ----------
+    demo : Demonstration
+        With ``process_on`` (and optionally ``process_level``).
+
+    Returns
+    -------
+    ProcessProfile
+        Times from the demo's first sample; spread 0, one demo per switch.
+    """
+    if demo.process_on is None:
+        raise ValueError(f"{demo.name or 'the demonstration'} has no process signal")
+    on = demo.process_on > 0.5
+    change = np.flatnonzero(np.diff(on.astype(int))) + 1
+    times = demo.times - demo.times[0]
+    steps = np.linalg.norm(np.diff(demo.positions, axis=0), axis=1)
+    path = np.concatenate([[0.0], np.cumsum(steps)])
+    level = on.astype(float) if demo.process_level is None else demo.process_level
+    return ProcessProfile(
+        switch_times=times[change],
+        switch_on=on[change],
+        level=np.where(on, level, 0.0),
+        switch_path=path[change],
+        spread=np.zeros(change.size),
+        n_demos=np.ones(change.size, dtype=int),
+        n_signal_demos=1,
+    )

@@ -136,7 +136,10 @@ def process_schedule(
     switch = np.interp(process.switch_times, waypoint_times, reference_waypoint_times)
     reference_t = np.arange(n_samples) / rate_hz
     at = np.interp(reference_t, reference_waypoint_times, waypoint_times)
-    level = np.interp(at, trajectory_times, process.level)
+    # The level of the trajectory sample at or before (held, not interpolated: across a switch
+    # an interpolated level would publish a half level for a cycle).
+    sample = np.clip(np.searchsorted(trajectory_times, at, side="right") - 1, 0, None)
+    level = np.asarray(process.level)[np.minimum(sample, len(process.level) - 1)]
     on = process.on_at(at)
     return ProcessSchedule(
         switch_times=switch,

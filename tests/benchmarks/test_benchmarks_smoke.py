@@ -36,6 +36,7 @@ EXPECTED: dict[str, dict[str, object]] = {
     "learn_time": {"json": ["demos", "rows", "ready_s", "warmup"]},
     "load": {"json": ["published", "stored", "lost", "queries", "service_alive"]},
     "path_fidelity": {"json": ["max_mm", "limit_violations", "peer_plain_ruckig"]},
+    "process_signal": {"json": ["rows", "cycle_ms", "goals", "goals_met"]},
     "setpoints": {"json": ["rows", "medians", "costs", "goals"]},
 }
 
