@@ -169,11 +169,15 @@ def run_scenario(skill: Skill, lead_ms: float, response_ms: float, tmp: Path) ->
                     raise RuntimeError(f"service not ready: {details}")
                 time.sleep(0.3)
             time.sleep(1.0)
-            reply = client.query(
-                keys.execute("paint"),
-                pb.ExecuteReply,
-                pb.ExecuteRequest(skill="paint", speed_scale=1.0),
-            )
+            for _ in range(10):  # a loaded machine may starve sim-robot's states a moment
+                reply = client.query(
+                    keys.execute("paint"),
+                    pb.ExecuteReply,
+                    pb.ExecuteRequest(skill="paint", speed_scale=1.0),
+                )
+                if reply.accepted or "robot state unknown" not in reply.reason:
+                    break
+                time.sleep(1.0)
             if not reply.accepted:
                 raise RuntimeError(f"execution refused: {reply.reason}")
             end = time.monotonic() + reply.planned_duration + 60

@@ -17,7 +17,7 @@ PATH = 0.1 * TIMES  # 0.1 m/s
 def square(on_times: list[tuple[float, float]]) -> np.ndarray:
     row = np.zeros(TIMES.size)
     for start, end in on_times:
-        row[(TIMES >= start) & (TIMES < end)] = 1.0
+        row[(start <= TIMES) & (end > TIMES)] = 1.0
     return row
 
 
@@ -72,7 +72,7 @@ def test_bad_input_is_refused_with_a_reason():
 
 def test_demonstrations_refuse_a_bad_process_signal():
     times, positions = TIMES[:5], np.zeros((5, 3))
-    with pytest.raises(InvalidDemonstrationError, match="within 0..1"):
+    with pytest.raises(InvalidDemonstrationError, match=r"within 0\.\.1"):
         Demonstration(times, positions, process_on=np.ones(5), process_level=np.full(5, 1.2))
     with pytest.raises(InvalidDemonstrationError, match="non-finite"):
         Demonstration(
