@@ -1,7 +1,9 @@
-"""A folder of CSV demonstrations, one file per demo: ``t,x,y,z[,qx,qy,qz,qw]``.
+"""A folder of CSV demonstrations, one file per demo:
+``t,x,y,z[,qx,qy,qz,qw][,process_on[,process_level]]``.
 
-Times in seconds, positions in metres, orientations as quaternions (x, y, z, w). Every problem
-is reported as a :class:`DemoFileError` naming the file and, where it applies, the line.
+Times in seconds, positions in metres, orientations as quaternions (x, y, z, w), the tool's
+process state 0/1 and its level 0..1. Every problem is reported as a :class:`DemoFileError`
+naming the file and, where it applies, the line.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from skillcell.learning.demonstration import Demonstration, InvalidDemonstration
 
 POSITION_COLUMNS = ("t", "x", "y", "z")
 ORIENTATION_COLUMNS = ("qx", "qy", "qz", "qw")
+PROCESS_COLUMNS = ("process_on", "process_level")
 MIN_ROWS = 20
 
 
@@ -38,11 +41,14 @@ def load_demo_file(path: Path) -> Demonstration:
         raise DemoFileError(
             f"{path}: line 1: header must start with t,x,y,z, got {','.join(rows[0])!r}"
         )
-    if len(header) not in (4, 8) or (len(header) == 8 and tuple(header[4:]) != ORIENTATION_COLUMNS):
+    with_orientation = tuple(header[4:8]) == ORIENTATION_COLUMNS
+    rest = tuple(header[8 if with_orientation else 4 :])
+    if rest not in ((), PROCESS_COLUMNS[:1], PROCESS_COLUMNS):
         raise DemoFileError(
-            f"{path}: line 1: after t,x,y,z the only columns allowed are qx,qy,qz,qw, "
-            f"got {','.join(rows[0])!r}"
+            f"{path}: line 1: after t,x,y,z the only columns allowed are qx,qy,qz,qw then "
+            f"process_on[,process_level], got {','.join(rows[0])!r}"
         )
+    process_at = 8 if with_orientation else 4
     width = len(header)
     values = []
     for line, row in enumerate(rows[1:], start=2):
@@ -74,8 +80,10 @@ def load_demo_file(path: Path) -> Demonstration:
         return Demonstration(
             times=data[:, 0],
             positions=data[:, 1:4],
-            orientations=data[:, 4:8] if width == 8 else None,
+            orientations=data[:, 4:8] if with_orientation else None,
             name=path.name,
+            process_on=data[:, process_at] if rest else None,
+            process_level=data[:, process_at + 1] if len(rest) == 2 else None,
         )
     except InvalidDemonstrationError as exc:
         raise DemoFileError(f"{path}: {exc}") from exc
@@ -109,6 +117,12 @@ def save_demo_file(demo: Demonstration, path: Path) -> None:
     if demo.orientations is not None:
         columns.append(demo.orientations)
         header += list(ORIENTATION_COLUMNS)
+    if demo.process_on is not None:
+        columns.append(demo.process_on[:, None])
+        header.append(PROCESS_COLUMNS[0])
+        if demo.process_level is not None:
+            columns.append(demo.process_level[:, None])
+            header.append(PROCESS_COLUMNS[1])
     np.savetxt(
         path, np.hstack(columns), delimiter=",", header=",".join(header), comments="", fmt="%.9g"
     )

@@ -1,4 +1,9 @@
-"""Figures like the paper's Fig. 2/3: demos thin, key points as dots, the generalized path red."""
+"""Figures like the paper's Fig. 2/3: demos thin, key points as dots, the generalized path red.
+
+With a learned process signal the generalized path is drawn thick where the process is on, its
+switching points marked, and a third panel shows the level along the path with each switch's
+spread across the demonstrations.
+"""
 
 from __future__ import annotations
 
@@ -42,9 +47,11 @@ def plot_skill(
     -------
     Path
     """
-    figure = plt.figure(figsize=(12, 5.5))
-    sample = figure.add_subplot(1, 2, 1, projection="3d")
-    overview = figure.add_subplot(1, 2, 2, projection="3d")
+    process = skill.trajectory.process
+    columns = 2 if process is None else 3
+    figure = plt.figure(figsize=(6 * columns, 5.5))
+    sample = figure.add_subplot(1, columns, 1, projection="3d")
+    overview = figure.add_subplot(1, columns, 2, projection="3d")
     report = skill.report
     used = [demos[i] for i in report.learned_from]  # the per-demo fields follow these
     first = used[report.reference_demo]
@@ -62,8 +69,11 @@ def plot_skill(
         )
     if intended is not None:
         overview.plot(*intended.positions.T, color="tab:green", linewidth=1.0, linestyle="--")
-    overview.plot(*skill.trajectory.positions.T, color="red", linewidth=2.5)
-    overview.set_title("demonstrations (blue) and the generalized trajectory (red)")
+    if process is None:
+        overview.plot(*skill.trajectory.positions.T, color="red", linewidth=2.5)
+        overview.set_title("demonstrations (blue) and the generalized trajectory (red)")
+    else:
+        _plot_process(figure.add_subplot(1, columns, 3), overview, skill)
     everything = np.concatenate([d.positions for d in demos])
     for axes in (sample, overview):
         _true_scale(axes, everything)
@@ -78,6 +88,48 @@ def plot_skill(
     figure.savefig(path, dpi=120)
     plt.close(figure)
     return path
+
+
+def _plot_process(panel: plt.Axes, overview: plt.Axes, skill: Skill) -> None:
+    """The generalized path thick where on, thin where off, switches marked; the level along
+    the path with the switches' spread across the demonstrations."""
+    trajectory = skill.trajectory
+    process = trajectory.process
+    assert process is not None
+    positions = trajectory.positions
+    on = process.on_at(trajectory.times)
+    overview.plot(*positions.T, color="red", linewidth=0.6)
+    spells = np.split(np.arange(on.size), np.flatnonzero(np.diff(on.astype(int))) + 1)
+    for spell in spells:
+        if on[spell[0]]:
+            overview.plot(*positions[spell].T, color="red", linewidth=2.5)
+    at = np.column_stack(
+        [np.interp(process.switch_times, trajectory.times, positions[:, c]) for c in range(3)]
+    )
+    for mask, marker in ((process.switch_on, "^"), (~process.switch_on, "v")):
+        overview.scatter(*at[mask].T, marker=marker, color="black", s=18, depthshade=False)
+    overview.set_title("generalized trajectory: thick where the process is on")
+    path_mm = trajectory.path_length() * 1e3
+    panel.plot(path_mm, process.level, color="red", linewidth=1.2, label="level")
+    panel.errorbar(
+        process.switch_path * 1e3,
+        np.where(process.switch_on, 1.05, -0.05),
+        xerr=process.spread * 1e3,
+        fmt="o",
+        color="black",
+        markersize=3,
+        capsize=2,
+        label="switch ± spread across demos",
+    )
+    panel.set_xlabel("along the path [mm]")
+    panel.set_ylabel("process level")
+    panel.set_ylim(-0.15, 1.15)
+    worst = float(process.spread.max() * 1e3) if process.spread.size else 0.0
+    panel.set_title(
+        f"process signal: {len(process.switch_times)} switches from {process.n_signal_demos} "
+        f"demos, spread up to {worst:.1f} mm"
+    )
+    panel.legend(loc="lower right", fontsize=8)
 
 
 def _positions_at(demo: Demonstration, times: np.ndarray) -> np.ndarray:

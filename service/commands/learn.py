@@ -93,6 +93,13 @@ def handle(args: argparse.Namespace) -> int:
                 f"excluded {excluded['name']} (distance {excluded['distance']:.3g}): "
                 f"{excluded['reason']}"
             )
+        if report_has_process := summary["process_switches"]:
+            n_on = sum(1 for switch in report_has_process if switch["on"])
+            print(
+                f"process signal from {summary['process_demos']} demos: {n_on} strokes, "
+                f"switch spread across demos up to {summary['process_spread_mm']:.1f} mm "
+                "along the path"
+            )
         for warning in summary["warnings"]:
             if not warning.startswith("excluded "):  # printed above
                 print(f"note: {warning}")
@@ -126,6 +133,9 @@ def report_dict(skill: Skill, names: list[str] | None = None) -> dict[str, objec
         "reference_demo_name": names[used[report.reference_demo]],
         "seconds": report.seconds,
         "warnings": list(report.warnings),
+        "process_demos": report.process_demos,
+        "process_switches": [dataclasses.asdict(s) for s in report.process_switches],
+        "process_spread_mm": report.process_spread_mm,
     }
 
 
@@ -145,6 +155,10 @@ def write_skill(skill: Skill, path: Path, names: list[str] | None = None) -> Non
         arrays["orientation"] = trajectory.orientations
     if report.hmm is not None:
         arrays["hmm_cr"] = np.asarray(report.hmm.per_demo)
+    if trajectory.process is not None:
+        arrays["process_switch_t"] = trajectory.process.switch_times
+        arrays["process_switch_on"] = trajectory.process.switch_on
+        arrays["process_level"] = trajectory.process.level
     if path.suffix.lower() == ".npz":
         np.savez(path, report=np.array(json.dumps(report_dict(skill, names))), **arrays)
     else:
