@@ -91,6 +91,7 @@ class Watch:
     def __init__(self) -> None:
         self.lock = threading.Lock()
         self.last_setpoint = -1
+        self.setpoint_time: dict[int, float] = {}
         self.commands: list[tuple[int, pb.ProcessCommand]] = []
 
     def on_setpoint(self, sample: zenoh.Sample) -> None:
@@ -98,6 +99,7 @@ class Watch:
         message.ParseFromString(sample.payload.to_bytes())
         with self.lock:
             self.last_setpoint = max(self.last_setpoint, message.sequence)
+            self.setpoint_time[message.sequence] = message.time
 
     def on_io(self, sample: zenoh.Sample) -> None:
         message = pb.ProcessCommand()
@@ -184,11 +186,16 @@ def command(client: ServiceClient, key: str) -> None:
     client.query(key, pb.StopReply, pb.StopRequest(reason="test"))
 
 
-def assert_off_first(seen_before: int, off: pb.ProcessCommand, reason: str) -> None:
+def assert_off_first(watch: Watch, seen_before: int, off: pb.ProcessCommand, reason: str) -> None:
     assert reason in off.reason, off.reason
     assert off.level == 0.0
-    # Published in the cycle the stop or pause began, before that cycle's setpoint.
-    assert seen_before < off.sequence, (seen_before, off.sequence)
+    # Published in the cycle the stop or pause began, with (before, in the code) that cycle's
+    # setpoint: the same executor time stamp. The order in which two subscribers' callbacks
+    # see them is Zenoh's (measured: the setpoint's sometimes first), hence no strict order
+    # here, but the off left with its cycle, not cycles later.
+    assert poll_until(lambda: off.sequence in watch.setpoint_time, 2)
+    assert watch.setpoint_time[off.sequence] == pytest.approx(off.time, abs=1e-9)
+    assert seen_before <= off.sequence + 2, (seen_before, off.sequence)
 
 
 def test_pause_and_stop_switch_the_process_off_first(cell):
@@ -200,14 +207,14 @@ def test_pause_and_stop_switch_the_process_off_first(cell):
     since = watch.count()
     command(client, client.keys.robot_pause)
     seen, off = watch.wait(since, False, 5)
-    assert_off_first(seen, off, "paused")
+    assert_off_first(watch, seen, off, "paused")
     since = watch.count()
     command(client, client.keys.robot_resume)
     watch.wait(since, True, 10)  # the stroke goes on: the process with it
     since = watch.count()
     command(client, client.keys.robot_stop)
     seen, off = watch.wait(since, False, 5)
-    assert_off_first(seen, off, "test")
+    assert_off_first(watch, seen, off, "test")
 
 
 def test_lost_feedback_switches_the_process_off_first(cell):
@@ -221,7 +228,7 @@ def test_lost_feedback_switches_the_process_off_first(cell):
         seen, off = watch.wait(since, False, 5)
     finally:
         os.kill(robot.pid, signal.SIGCONT)
-    assert_off_first(seen, off, "robot feedback stale")
+    assert_off_first(watch, seen, off, "robot feedback stale")
 
 
 def test_a_bad_process_level_is_rejected_with_an_error_event(cell):
