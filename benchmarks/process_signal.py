@@ -35,46 +35,18 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from skillcell.learning.process import demonstration_profile
-from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-from skillcell.learning.synthetic import generate
+from skillcell.learning.skill import Skill
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import ZenohSection, load
 from skillcell.service.sim.demo import stop_process
+from skillcell.service.sim.intended import intended_skill
 from skillcell.service.sim.process_log import switching_errors
 from skillcell.service.store import Store
 from skillcell.service.zenoh_config import client_config, free_port
 
 RATE_HZ = 500.0
 ENDED = ("execution.finished", "execution.stopped", "execution.failed")
-
-
-def painting_skill(n_samples: int | None) -> Skill:
-    """The intended painting path (first ``n_samples``) with its exact trigger."""
-    intended = generate("painting", n_demos=1).intended
-    n = n_samples or intended.n_steps
-    from skillcell.learning.demonstration import Demonstration
-
-    cut = Demonstration(
-        intended.times[:n],
-        intended.positions[:n],
-        intended.orientations[:n],
-        intended.name,
-        intended.process_on[:n],
-        intended.process_level[:n],
-    )
-    base = GeneralizedTrajectory.from_path(cut.times, cut.positions, cut.orientations)
-    trajectory = GeneralizedTrajectory(
-        base.times,
-        base.positions,
-        base.orientations,
-        base.keypoint_times,
-        base.keypoint_positions,
-        demonstration_profile(cut),
-    )
-    report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
-    return Skill(trajectory, report)
 
 
 class Watch:
@@ -136,17 +108,9 @@ def run_scenario(skill: Skill, lead_ms: float, response_ms: float, tmp: Path) ->
     )  # fmt: skip
     watch = Watch()
     try:
-        conf = client_config(ZenohSection(listen=[endpoint]), timeout_s=30.0)
         deadline = time.monotonic() + 90
-        session = None
-        while session is None:
-            try:
-                session = zenoh.open(conf)
-            except zenoh.ZError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.3)
-        with session:
+        # The connect timeout waits for the service's listener.
+        with zenoh.open(client_config(ZenohSection(listen=[endpoint]), timeout_s=60.0)) as session:
             keys = load(config).keys
             session.declare_subscriber(keys.robot_setpoint, watch.on_setpoint)
             session.declare_subscriber(keys.robot_io, watch.on_io)
@@ -241,7 +205,7 @@ def main() -> int:
     parser.add_argument("--smoke", action="store_true", help="the first 5 s of the path only")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    skill = painting_skill(500 if args.smoke else None)
+    skill = intended_skill("painting", 500 if args.smoke else None)
     cycle_ms = 1e3 / RATE_HZ
     with tempfile.TemporaryDirectory(prefix="skillcell-process-") as tmp:
         rows = [run_scenario(skill, args.lead, args.response, Path(tmp))]

@@ -13,6 +13,7 @@ from skillcell.service.client import (
     run_client_command,
 )
 from skillcell.service.commands.skills import print_exclusions, print_warnings
+from skillcell.service.messages import process_summary
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -67,5 +68,7 @@ def handle(args: argparse.Namespace) -> int:
     if report.HasField("hmm"):
         print(f"; HMM CR {100 * report.hmm.mean:.2f} ± {100 * report.hmm.std:.2f} %", end="")
     print(f"; {report.n_keypoints} key points")
+    if report.process_switches:
+        print(f"  {process_summary(report)}")
     print_warnings(report)
     return 0

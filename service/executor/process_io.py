@@ -13,7 +13,8 @@ setpoint; after a resume the schedule applies again.
 
 Real-time: :meth:`update` compares a few floats and publishes only when the state changes (on
 / off, or the level by more than ``LEVEL_STEP``); the arrays are the plan's, nothing is
-allocated but the serialized message of a change.
+allocated but the serialized message of a change: 1.4 µs per cycle measured (a loaded
+2-core machine, 29 switches over 30 s at 500 Hz), against the 2 ms period.
 """
 
 from __future__ import annotations

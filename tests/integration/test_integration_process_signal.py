@@ -27,13 +27,10 @@ from harness.processes import (
     skillcell_argv,
     write_service_config,
 )
-from skillcell.learning.demonstration import Demonstration
-from skillcell.learning.process import demonstration_profile
-from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-from skillcell.learning.synthetic import generate
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import Config
+from skillcell.service.sim.intended import intended_skill
 from skillcell.service.store import Store
 from skillcell.service.zenoh_config import free_port
 
@@ -67,22 +64,6 @@ def test_demo_records_learns_and_replays_the_trigger_within_millimetres(tmp_path
         store.close()
     assert skill.trajectory.process is not None and len(skill.report.process_switches) == 18
     assert demo.process_on is not None and demo.process_level is not None  # recorded with it
-
-
-def intended_skill() -> Skill:
-    intended = generate("painting", n_demos=1).intended
-    n = 900  # the contour's first side and a half: strokes from ~0.1 s on
-    cut = Demonstration(
-        intended.times[:n], intended.positions[:n], intended.orientations[:n], "intended",
-        intended.process_on[:n], intended.process_level[:n],
-    )  # fmt: skip
-    base = GeneralizedTrajectory.from_path(cut.times, cut.positions, cut.orientations)
-    trajectory = GeneralizedTrajectory(
-        base.times, base.positions, base.orientations, base.keypoint_times,
-        base.keypoint_positions, demonstration_profile(cut),
-    )  # fmt: skip
-    report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
-    return Skill(trajectory, report)
 
 
 class Watch:
@@ -128,7 +109,8 @@ def cell(tmp_path):
     data = tmp_path / "data"
     data.mkdir()
     store = Store(data / "skillcell.sqlite")
-    store.store_skill("paint", intended_skill(), demo_ids=[], task="painting")
+    # The contour's first side and a half: strokes from ~0.1 s on.
+    store.store_skill("paint", intended_skill("painting", 900), demo_ids=[], task="painting")
     store.close()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     config = write_service_config(
