@@ -14,7 +14,9 @@ Real-time rules, and where each piece stands:
   construction (the ruckig stream and the stop planner are built there), the idle wait between
   motions.
 - **Real-time, never blocks** (inside a cycle, see ``ControlWorker.run_motion``): ``cycle``,
-  :meth:`MotionRun.update`, :meth:`MotionRun.stop` / ``pause`` / ``resume``,
+  :meth:`MotionRun.update`, :meth:`MotionRun.stop` / ``pause`` / ``resume``, the process
+  command (:meth:`.process_io.ProcessOutput.update`: ``<prefix>/robot/io``, off first on a stop
+  or a pause),
   :meth:`ControlWorker.handle_command`, :meth:`ControlWorker.send`. The robot state is read from a
   one-slot ring channel (``poll``, no Zenoh callback takes the GIL mid-cycle), commands with a
   non-blocking ``conn.poll()``, the garbage collector runs between cycles only, and the pipe
