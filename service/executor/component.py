@@ -318,6 +318,10 @@ class Executor:
             waypoints=plan.n_waypoints,
             warnings="; ".join(plan.summary.get("warnings", [])),
             calibration_version=execution.calibration_version,
+            process_switches=0
+            if plan.stream.process is None
+            else len(plan.stream.process.switch_times),
+            process_lead_ms=ctx.config.robot.process_lead_ms,
         )
         try:
             self._send(StartMotion(execution.id, plan.stream))
