@@ -8,7 +8,7 @@ a fraction where a switch falls inside a matched stretch). :class:`ProcessSignal
 takes those matched states:
 
 1. Each demo's switching points are the crossings of 0.5 by its matched on-state, linearly
-   interpolated on the average time line.
+   interpolated on the average time line (and an "on" at the first sample when it starts on).
 2. The consensus on-state is the majority over the demos that carry a signal (fraction > 0.5);
    on or off spells shorter than ``min_spell_s`` are merged into their neighbours (a demo's
    stutter on the trigger does not become a switch). Its crossings are the consensus switches.
@@ -102,6 +102,10 @@ class ProcessSignalGeneralizer:
         consensus = self._merge_short_spells(on.mean(axis=0) > 0.5, times)
         index, rising = _edges(consensus.astype(float))
         candidates = np.array([_crossing(on.mean(axis=0), times, i) for i in index])
+        if consensus[0]:  # on from the start: a switch on at the first sample
+            index = np.concatenate([[-1], index])
+            rising = np.concatenate([[True], rising])
+            candidates = np.concatenate([[times[0]], candidates])
         demo_switches = [_switches(row, times) for row in on]
         matched = np.full((on.shape[0], len(index)), np.nan)
         for k, (t_k, up) in enumerate(zip(candidates, rising, strict=True)):
@@ -229,7 +233,10 @@ def _switches(row: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """One demo's switches: crossing times of 0.5 and whether each rises."""
     above = (row > 0.5).astype(float)
     index, rising = _edges(above)
-    return np.array([_crossing(row, times, i) for i in index]), rising
+    crossings = np.array([_crossing(row, times, i) for i in index])
+    if above[0]:  # on from its first sample
+        return np.concatenate([[times[0]], crossings]), np.concatenate([[True], rising])
+    return crossings, rising
 
 
 def demonstration_profile(demo: Demonstration) -> ProcessProfile:

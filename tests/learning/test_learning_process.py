@@ -45,6 +45,17 @@ def test_demos_without_a_signal_and_a_missing_switch_do_not_count():
     np.testing.assert_array_equal(model.n_demos_, [4, 3, 3, 4])
 
 
+def test_a_process_on_from_the_start_switches_on_at_the_first_sample():
+    rows = [square([(0.0, 5.0 + d)]) for d in (0.0, 0.02, 0.04)]
+    model = ProcessSignalGeneralizer().fit(np.stack(rows), TIMES, PATH)
+    np.testing.assert_array_equal(model.switch_on_, [True, False])
+    assert model.switch_times_[0] == 0.0 and model.n_demos_[0] == 3
+    profile = model.profile(TIMES)
+    np.testing.assert_array_equal(profile.on_at(np.array([0.0, 1.0, 6.0])), [True, True, False])
+    never = ProcessSignalGeneralizer().fit(np.zeros((2, TIMES.size)), TIMES, PATH)
+    assert never.switch_times_.size == 0 and not never.profile(TIMES).on_at(1.0)
+
+
 def test_a_stutter_shorter_than_the_minimum_spell_is_merged():
     rows = [square([(2.0, 4.0), (4.02, 6.0)]) for _ in range(3)]  # 20 ms release
     model = ProcessSignalGeneralizer(min_spell_s=0.05).fit(np.stack(rows), TIMES, PATH)
