@@ -21,21 +21,30 @@ from skillcell.proto import skillcell_pb2 as pb
 
 
 class ProcessLog:
-    """Arrivals of setpoints and process commands (cheap appends in the driver's cycle)."""
+    """Arrivals of setpoints and process commands, in the driver's cycle: each setpoint is
+    written into preallocated arrays (grown by doubling), so no Python object per setpoint
+    piles up for the garbage collector to walk while the driver runs."""
 
-    def __init__(self) -> None:
-        self.setpoint_sequences: list[int] = []
-        self.setpoint_times: list[float] = []
-        self.setpoint_q: list[list[float]] = []
+    def __init__(self, n_joints: int, capacity: int = 1 << 15) -> None:
+        self._sequences = np.zeros(capacity, dtype=np.int64)
+        self._times = np.zeros(capacity)
+        self._q = np.zeros((capacity, n_joints))
+        self.n = 0
         self.commands: list[tuple[float, int, bool, float, int, int, float, str]] = []
 
-    def take_setpoint(self, sequence: int, now: float, q: list[float]) -> None:
-        self.setpoint_sequences.append(sequence)
-        self.setpoint_times.append(now)
-        self.setpoint_q.append(q)
+    def take_setpoint(self, sequence: int, now: float, q: np.ndarray) -> None:
+        if self.n == self._times.shape[0]:
+            self._sequences = np.concatenate([self._sequences, np.zeros_like(self._sequences)])
+            self._times = np.concatenate([self._times, np.zeros_like(self._times)])
+            self._q = np.concatenate([self._q, np.zeros_like(self._q)])
+        n = self.n
+        self._sequences[n] = sequence
+        self._times[n] = now
+        self._q[n] = q
+        self.n = n + 1
 
     def take_command(self, command: pb.ProcessCommand, now: float) -> None:
-        last = self.setpoint_sequences[-1] if self.setpoint_sequences else -1
+        last = int(self._sequences[self.n - 1]) if self.n else -1
         self.commands.append(
             (
                 now,
@@ -68,11 +77,11 @@ class ProcessLog:
         """
         if not self.commands:
             return []
-        seqs = np.asarray(self.setpoint_sequences, dtype=np.int64)
-        times = np.asarray(self.setpoint_times, dtype=float)
+        seqs = self._sequences[: self.n]
+        times = self._times[: self.n]
         arc = None
         if tcp_positions is not None and seqs.size:
-            tcp = tcp_positions(np.asarray(self.setpoint_q, dtype=float))
+            tcp = tcp_positions(self._q[: self.n])
             steps = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
             arc = np.concatenate([[0.0], np.cumsum(steps)])
         out = []

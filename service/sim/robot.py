@@ -187,7 +187,7 @@ def run_sim_robot(
     events = EventPublisher(session, keys.events)
     setpoints = session.declare_subscriber(keys.robot_setpoint, zenoh.handlers.FifoChannel(8192))
     io = session.declare_subscriber(keys.robot_io, zenoh.handlers.FifoChannel(1024))
-    process_log = ProcessLog()
+    process_log = ProcessLog(core.q.shape[0])
     command = pb.ProcessCommand()
     state_publisher = session.declare_publisher(
         keys.robot_state,
@@ -219,11 +219,10 @@ def run_sim_robot(
             )
             return
         rejected = report.rejected_setpoints
-        found = core.take_setpoint(
-            received.sequence, received.time, np.array(received.q), np.array(received.qd), now
-        )
+        q = np.array(received.q)
+        found = core.take_setpoint(received.sequence, received.time, q, np.array(received.qd), now)
         if report.rejected_setpoints == rejected:
-            process_log.take_setpoint(received.sequence, now, list(received.q))
+            process_log.take_setpoint(received.sequence, now, q)
         if found:
             allowed, held = limiter.allow("violation")
             if allowed:

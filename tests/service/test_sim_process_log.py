@@ -1,0 +1,28 @@
+"""sim-robot's record of the process commands: where on the path each acted, and the errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.sim.process_log import ProcessLog, switching_errors
+
+
+def test_commands_are_placed_on_the_path_at_arrival_plus_the_response():
+    log = ProcessLog(n_joints=1, capacity=4)  # grows past its first capacity
+    for k in range(200):  # the "TCP" moves 1 mm per 2 ms setpoint, from sequence 10 on
+        log.take_setpoint(k, 0.002 * k, np.array([0.001 * max(0, k - 10)]))
+        if k == 50:
+            log.take_command(pb.ProcessCommand(sequence=70, on=True, skill_start_sequence=10), 0.1)
+        if k == 120:
+            log.take_command(pb.ProcessCommand(sequence=120, on=False, reason="paused"), 0.24)
+    entries = log.switches(lambda q: np.column_stack([q[:, 0], 0 * q, 0 * q]), 0.04)
+    on, off = entries
+    assert on["path_mm"] == pytest.approx(60.0)  # at 0.14 s: setpoint 70, 60 mm from the start
+    assert on["planned_path_mm"] == pytest.approx(60.0)
+    assert on["lead_measured_s"] == pytest.approx(0.04)
+    assert on["last_setpoint_before"] == 50 and off["reason"] == "paused"
+    errors = switching_errors([(True, 58.0), (False, 100.0)], entries)
+    assert errors[0] == pytest.approx(2.0)
+    assert errors[1] is None  # the only off was a pause's, not a switch along the path
