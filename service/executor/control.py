@@ -483,14 +483,17 @@ class ControlWorker:
             log.exception("control loop failed")
             run.fail(f"control loop error: {type(error).__name__}: {error}")
         if process.on:  # whatever ended the motion, the process ends off
-            process.update(
-                in_skill=False,
-                off_reason=run.process_off_reason() or "motion ended",
-                tau=run.reference_time,
-                sigma=0.0,
-                sequence=self.sequence,
-                time_s=base_time + run.loop.stats.cycles * period,
-            )
+            try:
+                process.update(
+                    in_skill=False,
+                    off_reason=run.process_off_reason() or "motion ended",
+                    tau=run.reference_time,
+                    sigma=0.0,
+                    sequence=self.sequence,
+                    time_s=base_time + run.loop.stats.cycles * period,
+                )
+            except Exception:  # the outcome must still reach the service
+                log.exception("control process: the final process off was not published")
         self.clock_time = base_time + (run.loop.stats.cycles + 1) * period
         if run.loop.trace is not None:
             self.save_trace(run)
