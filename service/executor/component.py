@@ -287,6 +287,7 @@ class Executor:
                 start.q,
                 execution.speed_scale,
                 ctx.config.robot.control_rate_hz,
+                ctx.config.robot.process_lead_ms / 1e3,
             )
         except Exception as error:  # a planner bug: reject with the reason, keep serving
             log.exception("planning failed")
@@ -331,6 +332,10 @@ class Executor:
             waypoints=plan.n_waypoints,
             warnings="; ".join(plan.summary.get("warnings", [])),
             calibration_version=execution.calibration_version,
+            process_switches=0
+            if plan.stream.process is None
+            else len(plan.stream.process.switch_times),
+            process_lead_ms=ctx.config.robot.process_lead_ms,
         )
         try:
             self._send(StartMotion(execution.id, plan.stream))
