@@ -34,7 +34,17 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service import mcap_writer as mw
 from skillcell.service.library import skill_message
 from skillcell.service.messages import demo_message
-from skillcell.service.samples import QUALITY, QW, QX, T, X, Z
+from skillcell.service.samples import (
+    N_COLUMNS,
+    PROCESS_LEVEL,
+    PROCESS_ON,
+    QUALITY,
+    QW,
+    QX,
+    T,
+    X,
+    Z,
+)
 from skillcell.service.store import NotFoundError, Store
 
 MEDIA_TYPE = "application/mcap"  # the Zenoh encoding of an export reply
@@ -66,6 +76,11 @@ def sample_message(row: np.ndarray, tool: str, sequence: int) -> pb.TrackerSampl
         o.x, o.y, o.z, o.w = (float(v) for v in quaternion)
     if math.isfinite(row[QUALITY]):
         message.quality = float(row[QUALITY])
+    # The process signal, where it was recorded (absent: "not recorded", as in the store).
+    if math.isfinite(row[PROCESS_ON]):
+        message.process_on = bool(row[PROCESS_ON])
+    if math.isfinite(row[PROCESS_LEVEL]):
+        message.process_level = float(row[PROCESS_LEVEL])
     return message
 
 
@@ -117,12 +132,15 @@ def write_skill(
     times = np.asarray(trajectory.times, dtype=float)
     positions = np.asarray(trajectory.positions, dtype=float)
     orientations = trajectory.orientations
-    rows = np.full((times.shape[0], QUALITY + 1), np.nan)
+    rows = np.full((times.shape[0], N_COLUMNS), np.nan)
     rows[:, T], rows[:, X : Z + 1] = times, positions
     if orientations is not None:
         rows[:, QX : QW + 1] = orientations
+    if trajectory.process is not None:  # the learned signal rides on the trajectory's samples
+        rows[:, PROCESS_ON] = trajectory.process.on_at(times)
+        rows[:, PROCESS_LEVEL] = trajectory.process.level
     _write_rows(writer, mw.TOPIC_SKILL_TRAJECTORY.format(name=name), rows, name, origin_ns, summary)
-    keypoints = np.full((len(trajectory.keypoint_times), QUALITY + 1), np.nan)
+    keypoints = np.full((len(trajectory.keypoint_times), N_COLUMNS), np.nan)
     keypoints[:, T] = trajectory.keypoint_times
     keypoints[:, X : Z + 1] = trajectory.keypoint_positions
     _write_rows(

@@ -8,6 +8,7 @@ import io
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -16,12 +17,28 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.writer import Writer as Ros2Writer
 
-from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from skillcell.learning.skill import (
+    FeatureSetScore,
+    GeneralizedTrajectory,
+    LearnReport,
+    ProcessProfile,
+    Skill,
+)
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.config import RecorderSection
 from skillcell.service.mcap_export import ExportError, ExportRequest, export
 from skillcell.service.mcap_import import McapImportError, import_file
-from skillcell.service.samples import N_COLUMNS, QUALITY, QW, QX, T, X, Z
+from skillcell.service.samples import (
+    N_COLUMNS,
+    PROCESS_LEVEL,
+    PROCESS_ON,
+    QUALITY,
+    QW,
+    QX,
+    T,
+    X,
+    Z,
+)
 from skillcell.service.store import SampleBatch, SampleBlock, Store
 
 LIMITS = RecorderSection()
@@ -183,6 +200,25 @@ def test_a_skill_exports_trajectory_key_points_and_its_demos(store, tmp_path):
     assert len([t for t in messages(out) if t.endswith("/pose")]) == 3
 
 
+def test_a_skills_learned_process_signal_rides_on_its_trajectory(store, tmp_path):
+    skill = a_skill()
+    times = skill.trajectory.times
+    level = np.where((times >= 0.5) & (times < 1.0), 0.8, 0.0)
+    profile = ProcessProfile(
+        switch_times=np.array([0.5, 1.0]), switch_on=np.array([True, False]), level=level,
+        switch_path=np.array([0.6, 1.2]), spread=np.array([0.002, 0.003]),
+        n_demos=np.array([2, 2]), n_signal_demos=2,
+    )  # fmt: skip
+    skill = Skill(trajectory=replace(skill.trajectory, process=profile), report=skill.report)
+    demo_ids = [add_demo(store, "paint", demo_rows(10, 0.0))]
+    store.store_skill("paint", skill, demo_ids=demo_ids, task="painting")
+    out = tmp_path / "skill.mcap"
+    export(store, ExportRequest(skill="paint", with_demos=False), out)
+    samples = [m for _, _, m in messages(out)["/skills/paint/trajectory"]]
+    assert [m.process_on for m in samples] == profile.on_at(times).tolist()
+    assert [m.process_level for m in samples] == level.tolist()
+
+
 def test_nothing_to_export_is_a_clear_error(store, tmp_path):
     with pytest.raises(ExportError, match="no complete demos"):
         export(store, ExportRequest(demos_of="nope"), io.BytesIO())
@@ -215,6 +251,26 @@ def test_export_then_import_round_trips_a_demonstration(store, tmp_path):
     a, b = other.load_demonstration(imported.demo_id), store.load_demonstration(source)
     np.testing.assert_array_equal(a.times, b.times)
     np.testing.assert_array_equal(a.positions, b.positions)
+    other.close()
+
+
+def test_the_process_signal_round_trips_where_recorded(store, tmp_path):
+    rows = demo_rows(120, t0=0.0, seed=4)
+    rows[:60, PROCESS_ON], rows[60:, PROCESS_ON] = 0.0, 1.0
+    rows[60:, PROCESS_LEVEL] = np.linspace(0.2, 0.9, 60)  # the level only while on
+    source = add_demo(store, "paint", rows)
+    out = tmp_path / "process.mcap"
+    export(store, ExportRequest(demo_ids=(source,)), out)
+    (samples,) = [v for k, v in messages(out).items() if k.endswith("/pose")]
+    assert [m.HasField("process_on") for _, _, m in samples] == [True] * 120
+    assert [m.process_on for _, _, m in samples] == [False] * 60 + [True] * 60
+    assert [m.HasField("process_level") for _, _, m in samples] == [False] * 60 + [True] * 60
+    other = Store(tmp_path / "other.sqlite")
+    (imported,) = import_file(other, out, LIMITS)
+    got = other.demo_samples(imported.demo_id)
+    np.testing.assert_array_equal(got[:, PROCESS_ON], rows[:, PROCESS_ON])
+    # NaN (not recorded) where it was not recorded.
+    np.testing.assert_array_equal(got[:, PROCESS_LEVEL], rows[:, PROCESS_LEVEL])
     other.close()
 
 
