@@ -13,5 +13,7 @@ from skillcell.service.executor.component import Executor
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
 from skillcell.service.recorder import Recorder
+from skillcell.service.ros2.bridge import Ros2Bridge
 
-COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner, Calibrator, Executor]
+# Ros2Bridge does nothing unless [ros2] enabled; it starts after the recorder it feeds.
+COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner, Calibrator, Executor, Ros2Bridge]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,6 +124,30 @@ class PreviewSection:
 
 
 @dataclass
+class Ros2Section:
+    # The ROS 2 bridge over rmw_zenoh (docs/ros2.md): off unless enabled.
+    enabled: bool = False
+    # ROS_DOMAIN_ID of the ROS 2 side (0..232).
+    domain_id: int = 0
+    # The bridge's ROS 2 node: name and namespace ("" or "/a/b"); topics not starting with "/"
+    # are in that namespace.
+    node_name: str = "skillcell"
+    namespace: str = ""
+    # sensor_msgs/msg/JointState: the executor's setpoints and the robot's executed states.
+    setpoint_topic: str = "joint_setpoints"
+    state_topic: str = "joint_states"
+    # geometry_msgs/msg/PoseStamped in: recorded as tracker samples of pose_tool.
+    pose_topic: str = "tracker_pose"
+    pose_tool: str = "tool"
+    # ROS names of the robot's joints, in the executor's order; empty: the executor's names.
+    joint_names: list[str] = field(default_factory=list)
+    # QoS of the bridge's publishers and subscription: "reliable" or "best_effort", KEEP_LAST
+    # with this depth, VOLATILE.
+    reliability: str = "reliable"
+    depth: int = 10
+
+
+@dataclass
 class Config:
     service: ServiceSection = field(default_factory=ServiceSection)
     zenoh: ZenohSection = field(default_factory=ZenohSection)
@@ -131,6 +156,7 @@ class Config:
     robot: RobotSection = field(default_factory=RobotSection)
     limits: LimitsSection = field(default_factory=LimitsSection)
     preview: PreviewSection = field(default_factory=PreviewSection)
+    ros2: Ros2Section = field(default_factory=Ros2Section)
     # Sections this module does not know, as parsed.
     extra: dict[str, Any] = field(default_factory=dict)
     # Where the file came from (for messages); None for defaults.
@@ -163,6 +189,7 @@ _SECTION_TYPES: dict[str, type] = {
     "robot": RobotSection,
     "limits": LimitsSection,
     "preview": PreviewSection,
+    "ros2": Ros2Section,
 }
 
 
@@ -289,7 +316,52 @@ def validate(config: Config) -> Config:
         )
     if not 0 < config.preview.port < 65536:
         raise ConfigError(f"preview.port must be a TCP port, got {config.preview.port}")
+    _validate_ros2(config.ros2)
     return config
+
+
+# A ROS 2 name: tokens of letters, digits and '_' (not starting with a digit) joined by '/'.
+_ROS_TOKEN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+ROS2_RELIABILITY = ("reliable", "best_effort")
+
+
+def _ros_name(label: str, name: str, *, absolute: bool | None = None) -> None:
+    """``name`` is a ROS 2 topic or namespace name (``absolute``: must / must not start with
+    '/'; None: either); ConfigError naming ``label`` otherwise."""
+    body = name[1:] if name.startswith("/") else name
+    if absolute is True and not name.startswith("/"):
+        raise ConfigError(f"{label} must start with '/', got {name!r}")
+    if absolute is False and name.startswith("/"):
+        raise ConfigError(f"{label} must not start with '/', got {name!r}")
+    if not body or not all(_ROS_TOKEN.match(token) for token in body.split("/")):
+        raise ConfigError(
+            f"{label} must be a ROS 2 name (letters, digits, '_' between '/'), got {name!r}"
+        )
+
+
+def _validate_ros2(section: Ros2Section) -> None:
+    if not 0 <= section.domain_id <= 232:
+        raise ConfigError(f"ros2.domain_id must be in 0..232, got {section.domain_id}")
+    if not _ROS_TOKEN.match(section.node_name):
+        raise ConfigError(f"ros2.node_name must be a ROS 2 node name, got {section.node_name!r}")
+    if section.namespace:
+        _ros_name("ros2.namespace", section.namespace, absolute=True)
+    for label in ("setpoint_topic", "state_topic", "pose_topic"):
+        _ros_name(f"ros2.{label}", getattr(section, label))
+    try:
+        check_name("tool", section.pose_tool)
+    except ValueError as exc:
+        raise ConfigError(f"ros2.pose_tool: {exc}") from exc
+    if any(not name for name in section.joint_names):
+        raise ConfigError("ros2.joint_names must not hold empty names")
+    if len(set(section.joint_names)) != len(section.joint_names):
+        raise ConfigError(f"ros2.joint_names repeats a name: {section.joint_names}")
+    if section.reliability not in ROS2_RELIABILITY:
+        raise ConfigError(
+            f"ros2.reliability must be reliable or best_effort, got {section.reliability!r}"
+        )
+    if section.depth < 1:
+        raise ConfigError(f"ros2.depth must be >= 1, got {section.depth}")
 
 
 def default_toml() -> str:
@@ -305,6 +377,7 @@ _COMMENTS = {
     "robot": "Robot and execution (read by the executor).",
     "limits": "Joint limits applied to setpoints (read by the executor).",
     "preview": "meshcat preview; binds loopback unless host says otherwise.",
+    "ros2": "ROS 2 bridge over rmw_zenoh (docs/ros2.md); needs the ros2 extra.",
 }
 
 
