@@ -18,6 +18,7 @@ samples; it never holds up the routing), the pose channel a FIFO like the record
 
 from __future__ import annotations
 
+import importlib
 import logging
 import threading
 import time
@@ -85,7 +86,8 @@ class Ros2Bridge:
         if not section.enabled:
             return
         try:  # the ros2 extra: rosbags, xxhash
-            from skillcell.service.ros2 import messages, rmw_zenoh
+            messages = importlib.import_module("skillcell.service.ros2.messages")
+            rmw_zenoh = importlib.import_module("skillcell.service.ros2.rmw_zenoh")
         except ImportError as exc:
             raise ConfigError(
                 f"[ros2] enabled needs the ros2 extra (pip install 'skillcell[ros2]'): {exc}"
