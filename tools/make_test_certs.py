@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 # The devices of one cell, named as docs/security.md and configs/security/ name them.
-DEFAULT_DEVICES = ("service", "tracker1", "robot-driver", "operator1", "viewer1")
+DEFAULT_DEVICES = ("service", "tracker1", "robot-driver", "operator1", "viewer1", "ros2-router")
 DEFAULT_SANS = ("DNS:localhost", "IP:127.0.0.1")
 OPENSSL = shutil.which("openssl") or "/usr/bin/openssl"
 

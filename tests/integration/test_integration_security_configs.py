@@ -27,13 +27,14 @@ from _security_support import (
 from _security_support import talker as talker_argv
 
 from skillcell.proto.keys import Keys
+from skillcell.service.ros2.messages import POSE_STAMPED, type_hash
 from skillcell.service.zenoh_config import free_port
 
 pytestmark = pytest.mark.integration
 
 KEYS = Keys.for_cell("cell1")
 SKILL = "paint"
-DEVICES = ("tracker1", "robot-driver", "operator1", "viewer1")
+DEVICES = ("tracker1", "robot-driver", "operator1", "viewer1", "ros2-router")
 SERVICE_CONFIGS = {"mtls": "service-mtls-acl.json5", "usrpwd": "service-usrpwd-acl.json5"}
 
 
@@ -51,6 +52,12 @@ def as_control_process(deployment: Deployment) -> dict[str, object]:
         "access_control/enabled": False,
     }
 
+
+# The ROS 2 bridge's keys with [ros2]'s defaults (domain 0, no namespace), as the ACLs name them.
+ROS2_JOINTS = f"sensor_msgs::msg::dds_::JointState_/{type_hash('sensor_msgs/msg/JointState')}"
+ROS2_POSE = f"0/tracker_pose/geometry_msgs::msg::dds_::PoseStamped_/{type_hash(POSE_STAMPED)}"
+ROS2_GRAPH = "@ros2_lv/0/**"
+ROS2_NODE = "@ros2_lv/0/5c7a08a574941765bd55f477647a8282/0/0/NN/%/%/skillcell"
 
 # What a device tries, as (name, talker action). Puts carry the device name as payload.
 QUERIES = {
@@ -71,11 +78,14 @@ PUTS = {
     "setpoint": KEYS.robot_setpoint,
     "event": KEYS.events,
     "pose as service": KEYS.alive_service,
+    "ros2 pose": ROS2_POSE,
 }
 SUBSCRIPTIONS = {
     "setpoints": KEYS.robot_setpoint,
     "robot states": KEYS.robot_state,
     "events": KEYS.events,
+    "ros2 joint setpoints": f"0/joint_setpoints/{ROS2_JOINTS}",
+    "ros2 joint states": f"0/joint_states/{ROS2_JOINTS}",
 }
 
 # The rights each role has in service-*-acl.json5; everything else must be denied.
@@ -93,8 +103,10 @@ ALLOWED = {
     # The executor's control process: a Zenoh client of the service with the service's own
     # config and identity; it streams setpoints and follows the robot state.
     "service": {"setpoint", "robot states", "events", "alive"},
+    # The ROS 2 side of the bridge: its topics and its graph, nothing of skillcell's keys.
+    "ros2-router": {"ros2 pose", "ros2 joint setpoints", "ros2 joint states", "ros2 graph"},
 }
-EVERYTHING = {*QUERIES, *PUTS, *SUBSCRIPTIONS, "alive", "announce"}
+EVERYTHING = {*QUERIES, *PUTS, *SUBSCRIPTIONS, "alive", "announce", "ros2 graph", "ros2 announce"}
 
 
 @pytest.fixture(scope="module")
@@ -117,6 +129,7 @@ def service_side(config: Path, seconds: float = 40.0) -> list[str]:
             KEYS.robot_setpoint,
             KEYS.events,
             KEYS.alive_service,
+            ROS2_POSE,
         ],
         queryables=[
             KEYS.skills,
@@ -130,11 +143,20 @@ def service_side(config: Path, seconds: float = 40.0) -> list[str]:
             KEYS.robot_stop,
         ],
         # What the service sends out: setpoints, events, and the driver's states it routes.
-        publish=(KEYS.robot_setpoint, KEYS.robot_state, KEYS.events),
-        tokens=(KEYS.alive_service,),
-        alive_subs=(f"{KEYS.prefix}/alive/**",),
+        publish=(KEYS.robot_setpoint, KEYS.robot_state, KEYS.events, *ros2_joint_keys()),
+        tokens=(KEYS.alive_service, ROS2_NODE),
+        alive_subs=(f"{KEYS.prefix}/alive/**", ROS2_GRAPH),
         seconds=seconds,
     )
+
+
+def ros2_joint_keys() -> list[str]:
+    return [key for name, key in SUBSCRIPTIONS.items() if name.startswith("ros2 ")]
+
+
+def ros2_token(device: str) -> str:
+    """A ROS 2 node token a device could declare (the bridge needs none: denied)."""
+    return f"@ros2_lv/0/{device.encode().hex()}/0/0/NN/%/%/node"
 
 
 def device_actions(device: str) -> list[str]:
@@ -146,8 +168,9 @@ def device_actions(device: str) -> list[str]:
     actions += [f"put:{key}={tag}" for key in PUTS.values()]
     actions += [f"get:{selector}" for selector in QUERIES.values()]
     # Ask who is alive before declaring tokens of our own (a session sees its own tokens).
-    actions += [f"alive:{KEYS.prefix}/alive/**"]
-    actions += [f"token:{KEYS.alive(device)}", f"token:{KEYS.alive_service}", "sleep:1.0"]
+    actions += [f"alive:{KEYS.prefix}/alive/**", f"alive:{ROS2_GRAPH}"]
+    actions += [f"token:{KEYS.alive(device)}", f"token:{KEYS.alive_service}"]
+    actions += [f"token:{ros2_token(device)}", "sleep:1.0"]
     return actions
 
 
@@ -164,13 +187,18 @@ def what_got_through(service: Probe, device: Probe, device_name: str) -> set[str
     # A session's own puts reach its own subscribers: count only what came from the service.
     received = {e["key"] for e in device.named("sample") if e["payload"] != tag}
     done |= {name for name, key in SUBSCRIPTIONS.items() if key in received}
-    if any(e["tokens"] > 0 for e in device.named("alive")):
+    seen = {e["key"] for e in device.named("alive") if e["tokens"] > 0}
+    if f"{KEYS.prefix}/alive/**" in seen:
         done.add("alive")
+    if ROS2_GRAPH in seen:
+        done.add("ros2 graph")
     stored = {e["key"] for e in service.named("sample") if e["payload"] == tag}
     done |= {name for name, key in PUTS.items() if key in stored}
     tokens = {e["key"] for e in service.named("token") if e["kind"] == "put"}
     if KEYS.alive(device_name) in tokens:
         done.add("announce")
+    if ros2_token(device_name) in tokens:
+        done.add("ros2 announce")
     return done
 
 
