@@ -17,6 +17,7 @@ PACKAGES = [
     "skillcell.proto",
     "skillcell.service",
     "skillcell.service.executor",
+    "skillcell.service.ros2",
     "skillcell.service.sim",
 ]
 
