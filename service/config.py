@@ -145,6 +145,9 @@ class Ros2Section:
     # with this depth, VOLATILE.
     reliability: str = "reliable"
     depth: int = 10
+    # JointState samples per topic and second at most (the 500 Hz streams are thinned to it);
+    # 0: every sample.
+    max_rate_hz: float = 100.0
 
 
 @dataclass
@@ -362,6 +365,8 @@ def _validate_ros2(section: Ros2Section) -> None:
         )
     if section.depth < 1:
         raise ConfigError(f"ros2.depth must be >= 1, got {section.depth}")
+    if not (math.isfinite(section.max_rate_hz) and section.max_rate_hz >= 0):
+        raise ConfigError(f"ros2.max_rate_hz must be >= 0, got {section.max_rate_hz}")
 
 
 def default_toml() -> str:

@@ -13,7 +13,10 @@ It only subscribes to keys that exist anyway and republishes, so the executor's 
 untouched. Every subscriber hands its samples to a Zenoh channel drained by one bridge thread
 per stream: no Python runs on Zenoh's threads, which also route the setpoints to the robot
 driver. The setpoint and state channels are rings (the bridge falling behind drops its oldest
-samples; it never holds up the routing), the pose channel a FIFO like the recorder's.
+samples; it never holds up the routing), the pose channel a FIFO like the recorder's. The 500 Hz
+joint streams are thinned to ``max_rate_hz`` (100) per topic before any decoding: every bridged
+JointState costs the service process ~85 us of Python and a Zenoh put, and at 1 kHz in all
+the executions under test load were stopped for stale robot feedback more often (docs/ros2.md).
 """
 
 from __future__ import annotations
@@ -53,6 +56,8 @@ class RosPublisher:
     publisher: Any = None
     sequence: int = 0
     n_published: int = 0
+    n_skipped: int = 0
+    next_due: float = 0.0  # monotonic time before which samples are skipped (max_rate_hz)
 
 
 @dataclass
@@ -213,6 +218,7 @@ class Ros2Bridge:
         for role, entry in self.publishers.items():
             component.details[f"{role}_topic"] = entry.topic
             component.details[f"{role}_published"] = str(entry.n_published)
+            component.details[f"{role}_skipped"] = str(entry.n_skipped)
         component.details["pose_topic"] = self.pose_topic
         component.details["poses_received"] = str(self.n_poses)
         component.details["poses_rejected"] = str(self.n_poses_rejected)
@@ -249,14 +255,31 @@ class Ros2Bridge:
 
     # --- out: JointState --------------------------------------------------------------------
     def _on_setpoint(self, sample: zenoh.Sample) -> None:
-        message = self._parse(sample, pb.JointSetpoint)
-        if message is not None:
-            self._publish("setpoint", message.joint_names, message.q, message.qd)
+        if self._due("setpoint"):
+            message = self._parse(sample, pb.JointSetpoint)
+            if message is not None:
+                self._publish("setpoint", message.joint_names, message.q, message.qd)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        message = self._parse(sample, pb.JointState)
-        if message is not None:
-            self._publish("state", message.joint_names, message.q, message.qd)
+        if self._due("state"):
+            message = self._parse(sample, pb.JointState)
+            if message is not None:
+                self._publish("state", message.joint_names, message.q, message.qd)
+
+    def _due(self, role: str) -> bool:
+        """Whether this sample is republished (at most ``max_rate_hz`` per topic)."""
+        assert self.section is not None
+        entry = self.publishers[role]
+        if self.section.max_rate_hz <= 0:
+            return True
+        now = time.monotonic()
+        if now < entry.next_due:
+            entry.n_skipped += 1
+            return False
+        period = 1.0 / self.section.max_rate_hz
+        # The next slot on the period's grid (no drift); after a pause, from now.
+        entry.next_due = max(entry.next_due + period, now + period * 0.5)
+        return True
 
     def _parse(self, sample: zenoh.Sample, message_type: type) -> Any:
         try:

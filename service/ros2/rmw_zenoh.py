@@ -129,7 +129,7 @@ class Node:
     """The identity every token of one ROS 2 node shares."""
 
     domain_id: int
-    session_id: str  # the Zenoh session id, as zenoh prints it (32 hex digits)
+    session_id: str  # the Zenoh session id as zenoh prints it (hex, leading zeros dropped)
     node_id: int
     name: str
     namespace: str = ""

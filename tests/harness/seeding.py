@@ -84,3 +84,26 @@ def seed_crash_store(db: Path) -> None:
         store.store_skill("move", Skill(trajectory, report), demo_ids=[], task="painting")
     finally:
         store.close()
+
+
+def store_painting_skill(
+    store_path: Path, name: str, n_samples: int, offset: tuple[float, float, float] = (0, 0, 0)
+) -> None:
+    """A noise-free segment of the painting path (its first ``n_samples``, moved by ``offset``
+    metres) stored as skill ``name``: an executable skill without learning."""
+    import numpy as np
+
+    from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+    from skillcell.learning.synthetic import generate
+    from skillcell.service.store import Store
+
+    intended = generate("painting", n_demos=1).intended
+    times = intended.times[:n_samples] - intended.times[0]
+    positions = intended.positions[:n_samples] + np.asarray(offset)
+    trajectory = GeneralizedTrajectory.from_path(times, positions)
+    report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
+    store = Store(store_path)
+    try:
+        store.store_skill(name, Skill(trajectory, report), demo_ids=[], task="painting")
+    finally:
+        store.close()

@@ -12,7 +12,6 @@ from __future__ import annotations
 import struct
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,8 +27,7 @@ from harness.processes import (
     skillcell_argv,
     write_service_config,
 )
-from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
-from skillcell.learning.synthetic import generate
+from harness.seeding import store_painting_skill
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ServiceClient
 from skillcell.service.config import load
@@ -52,7 +50,6 @@ ATTACHMENT = struct.Struct("<qqB16s")
 OUR_GID = bytes(range(16))
 EXTRA = f"""[robot]
 speed_scale = 1.0
-realtime_priority = 0
 [ros2]
 enabled = true
 domain_id = {DOMAIN}
@@ -81,26 +78,12 @@ class Received:
             return list(self.items)
 
 
-def store_paint_skill(data: Path) -> None:
-    """A short noise-free painting segment as a stored skill (no learning needed)."""
-    intended = generate("painting", n_demos=1).intended
-    trajectory = GeneralizedTrajectory.from_path(
-        intended.times[:250] - intended.times[0], intended.positions[:250]
-    )
-    report = LearnReport("pos,vel", 1, 2, 1, FeatureSetScore((1.0,)), None, 0, ((0.0,),))
-    store = Store(data / "skillcell.sqlite")
-    try:
-        store.store_skill("paint", Skill(trajectory, report), demo_ids=[], task="painting")
-    finally:
-        store.close()
-
-
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ros2")
     data = tmp / "data"
     data.mkdir()
-    store_paint_skill(data)
+    store_painting_skill(data / "skillcell.sqlite", "paint", 250)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     config = write_service_config(tmp / "cell.toml", data, endpoint, EXTRA)
     group = ProcessGroup()
@@ -136,8 +119,7 @@ def liveliness_tokens(session: zenoh.Session) -> list[str]:
 
 def test_bridge_announces_its_node_and_entities_as_rmw_zenoh_does(cell):
     tokens = liveliness_tokens(cell["session"])
-    zid = next(t.split("/")[2] for t in tokens)
-    assert len(zid) == 32 and int(zid, 16) >= 0  # the service's Zenoh session id
+    zid = cell["client"].status().zid  # the service's Zenoh session id, as zenoh prints it
     qos = "::,10:,:,:,,"  # KEEP_LAST 10, RELIABLE, VOLATILE: only the depth is not rmw_zenoh's
     head = f"@ros2_lv/{DOMAIN}/{zid}/0"
     assert tokens == sorted(
@@ -177,8 +159,11 @@ def test_joint_states_reach_a_ros2_subscriber_during_an_execution(cell):
     ours = watch.setpoints.since(since_setpoints)
     bridged = setpoints.snapshot()
     assert len(ours) > 100
-    # Every setpoint of the execution was bridged (the ring drops only when the bridge lags).
-    assert len(bridged) >= len(ours)
+    # The executor's own stream is untouched by the bridge: gap-free, one setpoint per cycle.
+    assert np.all(np.diff([s[0] for s in ours]) == 1)
+    assert int(ended.details["cycles"]) == len(ours)
+    # The 500 Hz setpoints thinned to max_rate_hz (100 by default): about a fifth of them.
+    assert 0.5 * len(ours) / 5 <= len(bridged) <= 1.1 * len(ours) / 5 + 2
     tokens = liveliness_tokens(session)
     setpoint_token = next(t for t in tokens if "/MP/" in t and "joint_setpoints" in t)
     gid = xxhash.xxh3_128_intdigest(setpoint_token.encode()).to_bytes(16, "little")
@@ -190,11 +175,17 @@ def test_joint_states_reach_a_ros2_subscriber_during_an_execution(cell):
         assert header.sec * 10**9 + header.nanosec == stamp_ns
         assert list(message.name) == JOINTS
         assert message.position.shape == (6,) and message.velocity.shape == (6,)
-    # The execution's positions, in order, as the ROS 2 side got them.
-    positions = np.array([m.position for _, m in bridged])
-    expected = np.array([s[2] for s in ours])
-    start = next(i for i, p in enumerate(positions) if np.array_equal(p, expected[0]))
-    np.testing.assert_array_equal(positions[start : start + len(expected)], expected)
+    # The JointStates are a subsequence of the execution's setpoints: each one exactly (q, qd),
+    # in the executor's order.
+    k = 0
+    for n, (_, message) in enumerate(bridged):
+        while k < len(ours) and not (
+            np.array_equal(message.position, ours[k][2])
+            and np.array_equal(message.velocity, ours[k][3])
+        ):
+            k += 1
+        assert k < len(ours), f"JointState {n} is no later setpoint of the execution"
+        k += 1
     names = {tuple(m.name) for _, m in states.snapshot()}
     assert names == {tuple(JOINTS)}
 

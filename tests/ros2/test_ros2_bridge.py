@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import sys
 import threading
 import time
@@ -49,7 +50,9 @@ def test_enabled_without_the_ros2_extra_is_a_config_error(monkeypatch):
 
 
 def test_bad_joint_messages_give_events_and_the_bridge_goes_on(tmp_path):
-    config = loopback_config(tmp_path, ros2={"enabled": True, "joint_names": ["j1", "j2"]})
+    config = loopback_config(
+        tmp_path, ros2={"enabled": True, "joint_names": ["j1", "j2"], "max_rate_hz": 0.0}
+    )
     with InProcessService(config, [Recorder, Ros2Bridge]) as service:
         received: list[object] = []
         service.session.declare_subscriber(
@@ -80,3 +83,24 @@ def test_bad_joint_messages_give_events_and_the_bridge_goes_on(tmp_path):
 
 def bridge_threads() -> set[str]:
     return {t.name for t in threading.enumerate() if t.name.startswith("ros2-")}
+
+
+def test_joint_streams_are_thinned_to_max_rate_hz(tmp_path):
+    config = loopback_config(tmp_path, ros2={"enabled": True, "max_rate_hz": 20.0})
+    with InProcessService(config, [Recorder, Ros2Bridge]) as service:
+        received: list[float] = []
+        service.session.declare_subscriber(STATES, lambda s: received.append(time.monotonic()))
+        assert poll_until(lambda: len(tokens(service.session)) == 4, 5.0)
+        time.sleep(0.3)
+        started = time.monotonic()
+        for i in range(200):  # 200 states at ~500 Hz: 0.4 s
+            state = pb.JointState(time=i * 0.002, joint_names=["a"], q=[0.001 * i])
+            service.session.put(service.keys.robot_state, state.SerializeToString())
+            time.sleep(0.002)
+        elapsed = time.monotonic() - started
+        time.sleep(0.3)
+        assert 2 <= len(received) <= elapsed * 20 + 2
+        assert all(b - a > 0.025 for a, b in itertools.pairwise(received))
+        published = details(service)
+        assert int(published["state_published"]) == len(received)
+        assert int(published["state_skipped"]) == 200 - len(received)
