@@ -351,6 +351,10 @@ def _validate_ros2(section: Ros2Section) -> None:
         _ros_name("ros2.namespace", section.namespace, absolute=True)
     for label in ("setpoint_topic", "state_topic", "pose_topic"):
         _ros_name(f"ros2.{label}", getattr(section, label))
+    if section.setpoint_topic == section.state_topic:
+        raise ConfigError(
+            f"ros2.setpoint_topic and ros2.state_topic are both {section.state_topic!r}"
+        )
     try:
         check_name("tool", section.pose_tool)
     except ValueError as exc:

@@ -26,7 +26,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import zenoh
@@ -66,7 +66,6 @@ class _Stream:
 
     subscriber: Any
     thread: threading.Thread
-    counters: dict[str, int] = field(default_factory=dict)
 
 
 class Ros2Bridge:
@@ -222,6 +221,7 @@ class Ros2Bridge:
         component.details["pose_topic"] = self.pose_topic
         component.details["poses_received"] = str(self.n_poses)
         component.details["poses_rejected"] = str(self.n_poses_rejected)
+        component.details["joint_errors"] = str(self.n_joint_errors)
 
     # --- streams ----------------------------------------------------------------------------
     def _stream(
@@ -235,10 +235,13 @@ class Ros2Bridge:
         thread.start()
 
     def _pump(self, subscriber: Any, handler: Callable[[zenoh.Sample], None]) -> None:
+        # recv() on the channel, not on the subscriber: close() undeclares the subscriber from
+        # another thread, which a blocked subscriber.recv() would refuse ("Already borrowed").
+        channel = subscriber.handler
         while True:
             try:
-                sample = subscriber.recv()
-            except zenoh.ZError:  # undeclared: the bridge closes
+                sample = channel.recv()
+            except zenoh.ZError:  # undeclared: the channel is closed, the bridge closes
                 return
             try:
                 handler(sample)
@@ -276,9 +279,7 @@ class Ros2Bridge:
         if now < entry.next_due:
             entry.n_skipped += 1
             return False
-        period = 1.0 / self.section.max_rate_hz
-        # The next slot on the period's grid (no drift); after a pause, from now.
-        entry.next_due = max(entry.next_due + period, now + period * 0.5)
+        entry.next_due = now + 1.0 / self.section.max_rate_hz  # never two within a period
         return True
 
     def _parse(self, sample: zenoh.Sample, message_type: type) -> Any:

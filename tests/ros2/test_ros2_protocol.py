@@ -197,6 +197,8 @@ def test_ros2_section_is_off_by_default_and_validated():
         {"joint_names": ["a", "a"]},
         {"reliability": "sometimes"},
         {"depth": 0},
+        {"max_rate_hz": -1.0},
+        {"setpoint_topic": "joint_states"},
         {"colour": "red"},
     ):
         with pytest.raises(ConfigError):
