@@ -14,5 +14,15 @@ from skillcell.service.exporter import Exporter
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
 from skillcell.service.recorder import Recorder
+from skillcell.service.ros2.bridge import Ros2Bridge
 
-COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner, Calibrator, Executor, Exporter]
+# Ros2Bridge does nothing unless [ros2] enabled; it starts after the recorder it feeds.
+COMPONENTS: list[ComponentFactory] = [
+    Recorder,
+    Library,
+    Learner,
+    Calibrator,
+    Executor,
+    Exporter,
+    Ros2Bridge,
+]
