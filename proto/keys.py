@@ -28,6 +28,23 @@ PARAM_DELETE = "delete"            # skills/<name>?delete=<version>, demos?delet
 PARAM_STATE = "state"              # demos: filter by state name (complete, incomplete, ...)
 
 
+# ``--cell '*'``: every cell. Fleet-wide keys replace the cell chunk with this wildcard.
+ALL_CELLS = "*"
+
+
+def fleet_key(suffix: str) -> str:
+    """``skillcell/*/<suffix>``: the same key on every cell (``skills``, ``status``...)."""
+    return f"{ROOT}/{ALL_CELLS}/{suffix}"
+
+
+def cell_of_key(key: str) -> str | None:
+    """The cell chunk of a concrete ``skillcell/<cell>/...`` key, or None."""
+    chunks = key.split("/")
+    if len(chunks) < 2 or chunks[0] != ROOT or not _NAME.match(chunks[1]):
+        return None
+    return chunks[1]
+
+
 class InvalidNameError(ValueError):
     """A cell, tool or skill name that cannot be one key-expression chunk."""
 
@@ -123,6 +140,14 @@ class Keys:
     @property
     def learn_any(self) -> str:
         return f"{self.prefix}/skills/*/learn"
+
+    def copy(self, name: str) -> str:
+        """Queryable (skill copy): SkillCopyRequest -> SkillCopyReply, on the target cell."""
+        return f"{self.prefix}/skills/{check_skill_name(name)}/copy"
+
+    @property
+    def copy_any(self) -> str:
+        return f"{self.prefix}/skills/*/copy"
 
     def execute(self, name: str) -> str:
         """Queryable (executor): ExecuteRequest -> ExecuteReply."""

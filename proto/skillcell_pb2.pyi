@@ -292,7 +292,7 @@ class LearnReport(_message.Message):
     def __init__(self, skill: _Optional[str] = ..., version: _Optional[int] = ..., features: _Optional[str] = ..., n_demos: _Optional[int] = ..., n_keypoints: _Optional[int] = ..., n_states: _Optional[int] = ..., crf: _Optional[_Union[ClassificationRate, _Mapping]] = ..., hmm: _Optional[_Union[ClassificationRate, _Mapping]] = ..., reference_demo: _Optional[int] = ..., demo_ids: _Optional[_Iterable[int]] = ..., keypoints: _Optional[_Iterable[_Union[DemoKeyPoints, _Mapping]]] = ..., seconds: _Optional[_Mapping[str, float]] = ..., warnings: _Optional[_Iterable[str]] = ..., elapsed: _Optional[float] = ..., task: _Optional[str] = ..., used_demo_ids: _Optional[_Iterable[int]] = ..., excluded_demos: _Optional[_Iterable[_Union[ExcludedDemo, _Mapping]]] = ..., n_clusters: _Optional[int] = ..., placed_keypoints: _Optional[int] = ..., reference_demo_id: _Optional[int] = ...) -> None: ...
 
 class SkillSummary(_message.Message):
-    __slots__ = ("name", "version", "created", "demo_ids", "features", "crf_mean", "crf_std", "n_versions", "duration", "n_keypoints")
+    __slots__ = ("name", "version", "created", "demo_ids", "features", "crf_mean", "crf_std", "n_versions", "duration", "n_keypoints", "copied_from")
     NAME_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
     CREATED_FIELD_NUMBER: _ClassVar[int]
@@ -303,6 +303,7 @@ class SkillSummary(_message.Message):
     N_VERSIONS_FIELD_NUMBER: _ClassVar[int]
     DURATION_FIELD_NUMBER: _ClassVar[int]
     N_KEYPOINTS_FIELD_NUMBER: _ClassVar[int]
+    COPIED_FROM_FIELD_NUMBER: _ClassVar[int]
     name: str
     version: int
     created: float
@@ -313,7 +314,8 @@ class SkillSummary(_message.Message):
     n_versions: int
     duration: float
     n_keypoints: int
-    def __init__(self, name: _Optional[str] = ..., version: _Optional[int] = ..., created: _Optional[float] = ..., demo_ids: _Optional[_Iterable[int]] = ..., features: _Optional[str] = ..., crf_mean: _Optional[float] = ..., crf_std: _Optional[float] = ..., n_versions: _Optional[int] = ..., duration: _Optional[float] = ..., n_keypoints: _Optional[int] = ...) -> None: ...
+    copied_from: str
+    def __init__(self, name: _Optional[str] = ..., version: _Optional[int] = ..., created: _Optional[float] = ..., demo_ids: _Optional[_Iterable[int]] = ..., features: _Optional[str] = ..., crf_mean: _Optional[float] = ..., crf_std: _Optional[float] = ..., n_versions: _Optional[int] = ..., duration: _Optional[float] = ..., n_keypoints: _Optional[int] = ..., copied_from: _Optional[str] = ...) -> None: ...
 
 class SkillList(_message.Message):
     __slots__ = ("skills",)
@@ -322,16 +324,68 @@ class SkillList(_message.Message):
     def __init__(self, skills: _Optional[_Iterable[_Union[SkillSummary, _Mapping]]] = ...) -> None: ...
 
 class Skill(_message.Message):
-    __slots__ = ("summary", "report", "trajectory", "keypoints")
+    __slots__ = ("summary", "report", "trajectory", "keypoints", "provenance")
     SUMMARY_FIELD_NUMBER: _ClassVar[int]
     REPORT_FIELD_NUMBER: _ClassVar[int]
     TRAJECTORY_FIELD_NUMBER: _ClassVar[int]
     KEYPOINTS_FIELD_NUMBER: _ClassVar[int]
+    PROVENANCE_FIELD_NUMBER: _ClassVar[int]
     summary: SkillSummary
     report: LearnReport
     trajectory: Trajectory
     keypoints: KeyPoints
-    def __init__(self, summary: _Optional[_Union[SkillSummary, _Mapping]] = ..., report: _Optional[_Union[LearnReport, _Mapping]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., keypoints: _Optional[_Union[KeyPoints, _Mapping]] = ...) -> None: ...
+    provenance: SkillProvenance
+    def __init__(self, summary: _Optional[_Union[SkillSummary, _Mapping]] = ..., report: _Optional[_Union[LearnReport, _Mapping]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., keypoints: _Optional[_Union[KeyPoints, _Mapping]] = ..., provenance: _Optional[_Union[SkillProvenance, _Mapping]] = ...) -> None: ...
+
+class SkillProvenance(_message.Message):
+    __slots__ = ("source_cell", "source_name", "source_version", "source_created", "source_calibration_version", "source_base_T_tracker", "copied")
+    SOURCE_CELL_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_NAME_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_VERSION_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_CREATED_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_CALIBRATION_VERSION_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_BASE_T_TRACKER_FIELD_NUMBER: _ClassVar[int]
+    COPIED_FIELD_NUMBER: _ClassVar[int]
+    source_cell: str
+    source_name: str
+    source_version: int
+    source_created: float
+    source_calibration_version: int
+    source_base_T_tracker: Pose
+    copied: float
+    def __init__(self, source_cell: _Optional[str] = ..., source_name: _Optional[str] = ..., source_version: _Optional[int] = ..., source_created: _Optional[float] = ..., source_calibration_version: _Optional[int] = ..., source_base_T_tracker: _Optional[_Union[Pose, _Mapping]] = ..., copied: _Optional[float] = ...) -> None: ...
+
+class SkillCopyRequest(_message.Message):
+    __slots__ = ("skill", "provenance", "dry_run")
+    SKILL_FIELD_NUMBER: _ClassVar[int]
+    PROVENANCE_FIELD_NUMBER: _ClassVar[int]
+    DRY_RUN_FIELD_NUMBER: _ClassVar[int]
+    skill: Skill
+    provenance: SkillProvenance
+    dry_run: bool
+    def __init__(self, skill: _Optional[_Union[Skill, _Mapping]] = ..., provenance: _Optional[_Union[SkillProvenance, _Mapping]] = ..., dry_run: _Optional[bool] = ...) -> None: ...
+
+class SkillCopyReply(_message.Message):
+    __slots__ = ("accepted", "reason", "version", "failing_waypoint", "failing_pose", "failing_time", "failing_segment", "calibration_version", "planned_duration")
+    ACCEPTED_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    VERSION_FIELD_NUMBER: _ClassVar[int]
+    FAILING_WAYPOINT_FIELD_NUMBER: _ClassVar[int]
+    FAILING_POSE_FIELD_NUMBER: _ClassVar[int]
+    FAILING_TIME_FIELD_NUMBER: _ClassVar[int]
+    FAILING_SEGMENT_FIELD_NUMBER: _ClassVar[int]
+    CALIBRATION_VERSION_FIELD_NUMBER: _ClassVar[int]
+    PLANNED_DURATION_FIELD_NUMBER: _ClassVar[int]
+    accepted: bool
+    reason: str
+    version: int
+    failing_waypoint: int
+    failing_pose: Pose
+    failing_time: float
+    failing_segment: str
+    calibration_version: int
+    planned_duration: float
+    def __init__(self, accepted: _Optional[bool] = ..., reason: _Optional[str] = ..., version: _Optional[int] = ..., failing_waypoint: _Optional[int] = ..., failing_pose: _Optional[_Union[Pose, _Mapping]] = ..., failing_time: _Optional[float] = ..., failing_segment: _Optional[str] = ..., calibration_version: _Optional[int] = ..., planned_duration: _Optional[float] = ...) -> None: ...
 
 class ExecuteRequest(_message.Message):
     __slots__ = ("skill", "version", "speed_scale", "robot")

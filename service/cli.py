@@ -23,6 +23,7 @@ COMMAND_MODULES: dict[str, str] = {
     "learn": "learn",
     "learn-remote": "learn_remote",
     "reproduce": "reproduce",
+    "router": "router",
     "serve": "serve",
     "sim-robot": "sim_robot",
     "sim-tracker": "sim_tracker",

@@ -14,7 +14,7 @@ from google.protobuf.message import Message
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.proto.keys import Keys
+from skillcell.proto.keys import ALL_CELLS, Keys, cell_of_key, fleet_key
 from skillcell.service import config as config_module
 from skillcell.service.config import Config, ConfigError
 from skillcell.service.zenoh_config import client_config, worker_config
@@ -26,7 +26,7 @@ LEARN_TIMEOUT_S = 600.0
 
 
 NO_QUERYABLE = "no_queryable"  # nothing answers the key (not running, unreachable, starting)
-TIMED_OUT = "timed_out"        # a queryable took the query but did not answer in time
+TIMED_OUT = "timed_out"  # a queryable took the query but did not answer in time
 
 
 class ClientError(RuntimeError):
@@ -108,9 +108,7 @@ class ServiceClient:
             if reply.ok is not None:
                 sample = reply.ok
                 try:
-                    return codec.decode(
-                        sample.payload.to_bytes(), str(sample.encoding), reply_type
-                    )
+                    return codec.decode(sample.payload.to_bytes(), str(sample.encoding), reply_type)
                 except codec.CodecError as exc:
                     raise ClientError(f"unreadable reply from {key}: {exc}") from exc
             raise error_from_reply(reply.err, key, timeout)
@@ -122,6 +120,58 @@ class ServiceClient:
             pb.ErrorReply.UNAVAILABLE,
             NO_QUERYABLE,
         )
+
+    def query_cells(
+        self,
+        suffix: str,
+        reply_type: type[M],
+        *,
+        params: Mapping[str, object] | None = None,
+        timeout_s: float | None = None,
+    ) -> dict[str, M | ClientError]:
+        """One query on ``skillcell/*/<suffix>``: every cell's reply (or error) by cell name.
+
+        Each cell answers on its own key (``skillcell/<cell>/<suffix>``), no consolidation: the
+        query ends when every matching queryable has answered or ``timeout_s`` passed.
+        """
+        key = fleet_key(suffix)
+        parameters = {k: str(v) for k, v in (params or {}).items()}
+        if self.fmt is codec.WireFormat.JSON:
+            parameters.setdefault("encoding", "json")
+        selector = key + (
+            "?" + ";".join(f"{k}={v}" for k, v in parameters.items()) if parameters else ""
+        )
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        found: dict[str, M | ClientError] = {}
+        replies = self.session.get(
+            selector, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE
+        )
+        for number, reply in enumerate(replies):
+            if reply.ok is not None:
+                sample = reply.ok
+                cell = cell_of_key(str(sample.key_expr)) or f"?{number}"
+                try:
+                    found[cell] = codec.decode(
+                        sample.payload.to_bytes(), str(sample.encoding), reply_type
+                    )
+                except codec.CodecError as exc:
+                    found[cell] = ClientError(f"unreadable reply from {sample.key_expr}: {exc}")
+                continue
+            error = error_from_reply(reply.err, key, timeout)
+            # An error reply carries no key expression; ErrorReply.key names the query's.
+            found[f"?{number}"] = error
+        return found
+
+    def alive_cells(self, timeout_s: float | None = None) -> list[str]:
+        """The cells whose service liveliness token is declared (``skillcell/*/alive/service``)."""
+        timeout = self.timeout_s if timeout_s is None else timeout_s
+        cells = []
+        for reply in self.session.liveliness().get(fleet_key("alive/service"), timeout=timeout):
+            if reply.ok is not None:
+                cell = cell_of_key(str(reply.ok.key_expr))
+                if cell is not None:
+                    cells.append(cell)
+        return sorted(set(cells))
 
     # --- typed helpers ----------------------------------------------------------------------
     def record(
@@ -136,9 +186,7 @@ class ServiceClient:
         params = {"all": "true"} if all_versions else None
         return self.query(self.keys.skills, pb.SkillList, params=params)
 
-    def skill(
-        self, name: str, version: int | None = None, trajectory: bool = False
-    ) -> pb.Skill:
+    def skill(self, name: str, version: int | None = None, trajectory: bool = False) -> pb.Skill:
         params: dict[str, object] = {}
         if version is not None:
             params["version"] = version
@@ -163,12 +211,25 @@ class ServiceClient:
         timeout_s: float = LEARN_TIMEOUT_S,
     ) -> pb.LearnReport:
         return self.query(
-            self.keys.learn(name), pb.LearnReport, request or pb.LearnRequest(),
+            self.keys.learn(name),
+            pb.LearnReport,
+            request or pb.LearnRequest(),
             timeout_s=timeout_s,
         )
 
     def status(self) -> pb.ServiceStatus:
         return self.query(self.keys.status, pb.ServiceStatus)
+
+    def copy_skill(
+        self, name: str, request: pb.SkillCopyRequest, timeout_s: float | None = None
+    ) -> pb.SkillCopyReply:
+        return self.query(self.keys.copy(name), pb.SkillCopyReply, request, timeout_s=timeout_s)
+
+    def for_cell(self, cell: str) -> ServiceClient:
+        """A client of another cell over the same session (through the router)."""
+        return ServiceClient(
+            self.session, Keys.for_cell(cell), fmt=self.fmt, timeout_s=self.timeout_s
+        )
 
 
 # ------------------------------------------------------------------------------------ CLI glue
@@ -177,19 +238,42 @@ class ServiceClient:
 def add_client_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="service TOML config (cell, endpoints)")
     parser.add_argument(
-        "--connect", action="append", metavar="EP",
+        "--connect",
+        action="append",
+        metavar="EP",
         help="Zenoh endpoint of the service (default: the config's listen endpoint, "
         "tcp/127.0.0.1:7447)",
     )
-    parser.add_argument("--cell", help="cell id (default: the config's, cell1)")
     parser.add_argument(
-        "--timeout", type=float, default=None, help="query timeout in seconds"
+        "--router",
+        action="append",
+        metavar="EP",
+        help="connect through the plant's Zenoh router at EP (as a Zenoh client) instead of to "
+        "one cell; any cell is then reachable by --cell",
     )
+    parser.add_argument(
+        "--cell",
+        help="cell id (default: the config's, cell1); '*' for every cell where the command "
+        "takes it (skills list, status)",
+    )
+    parser.add_argument("--timeout", type=float, default=None, help="query timeout in seconds")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
-def load_client_config(args: argparse.Namespace) -> Config:
+def all_cells(args: argparse.Namespace) -> bool:
+    """Whether the command was given ``--cell '*'`` (every cell)."""
+    return getattr(args, "cell", None) == ALL_CELLS
+
+
+def load_client_config(args: argparse.Namespace, fleet_wide: bool = False) -> Config:
+    """The config with ``--cell`` applied; ``--cell '*'`` only where ``fleet_wide``."""
     config = config_module.load(getattr(args, "config", None))
+    if all_cells(args):
+        if not fleet_wide:
+            raise ConfigError(
+                "--cell '*' is for skills list and status; name one cell for this command"
+            )
+        return config
     if getattr(args, "cell", None):
         config.service.cell = args.cell
         config.service.prefix = ""
@@ -199,17 +283,26 @@ def load_client_config(args: argparse.Namespace) -> Config:
 
 @contextlib.contextmanager
 def open_client(
-    args: argparse.Namespace, default_timeout_s: float = DEFAULT_TIMEOUT_S, routed: bool = False
+    args: argparse.Namespace,
+    default_timeout_s: float = DEFAULT_TIMEOUT_S,
+    routed: bool = False,
+    fleet_wide: bool = False,
 ) -> Iterator[ServiceClient]:
     """Session + ServiceClient for a command; raises ClientError when unreachable.
 
     ``routed``: a Zenoh *client* of the service (``zenoh_config.worker_config``) instead of a
     peer, for commands that subscribe to streams other peers publish (the robot's JointState,
     the tracker's samples): a peer forwards them to its clients, not to other peers.
+    ``--router EP`` makes it a Zenoh client of the router: a router routes between its clients
+    and the cells (peers), not between two peers (docs/deployment.md). ``fleet_wide``: the
+    command takes ``--cell '*'``.
     """
-    config = load_client_config(args)
-    make = worker_config if routed else client_config
-    conf = make(config.zenoh, connect=getattr(args, "connect", None))
+    config = load_client_config(args, fleet_wide=fleet_wide)
+    router = getattr(args, "router", None)
+    if router and getattr(args, "connect", None):
+        raise ConfigError("give --router or --connect, not both")
+    make = worker_config if (routed or router) else client_config
+    conf = make(config.zenoh, connect=router or getattr(args, "connect", None))
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:

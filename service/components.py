@@ -13,5 +13,13 @@ from skillcell.service.executor.component import Executor
 from skillcell.service.learner import Learner
 from skillcell.service.library import Library
 from skillcell.service.recorder import Recorder
+from skillcell.service.skill_copy import SkillCopier
 
-COMPONENTS: list[ComponentFactory] = [Recorder, Library, Learner, Calibrator, Executor]
+COMPONENTS: list[ComponentFactory] = [
+    Recorder,
+    Library,
+    Learner,
+    Calibrator,
+    Executor,
+    SkillCopier,
+]

@@ -92,9 +92,13 @@ class Request:
     another thread) calls :meth:`defer` first and keeps the Request.
     """
 
-    def __init__(self, query: zenoh.Query) -> None:
+    def __init__(self, query: zenoh.Query, reply_key: str | None = None) -> None:
         self._query = query
         self.key = str(query.key_expr)
+        # Replies go out on the queryable's own key when it is concrete: a fleet-wide query
+        # (``skillcell/*/skills``) then gets one reply per cell, each on its cell's key (on the
+        # query's wildcard key, Zenoh's consolidation would keep one of them).
+        self.reply_key = reply_key or self.key
         self.parameters: dict[str, str] = {k: v for k, v in query.parameters}
         payload = query.payload
         self.payload: bytes = payload.to_bytes() if payload is not None else b""
@@ -170,7 +174,7 @@ class Request:
         if self.format_error is not None:
             raise self.format_error
         payload, encoding = codec.encode(message, self.format)
-        self._send(lambda: self._query.reply(self.key, payload, encoding=encoding))
+        self._send(lambda: self._query.reply(self.reply_key, payload, encoding=encoding))
 
     def error(self, code: int, message: str, **details: object) -> None:
         err = pb.ErrorReply(code=code, message=message, key=self.key)
@@ -245,18 +249,21 @@ class ServiceContext:
         itself; it raises :class:`ServiceError` for a clear error reply. Any other exception
         becomes an INTERNAL error reply and an error Event.
         """
-        guarded = self.guard(handler, source=source)
+        concrete = "*" not in key and "$" not in key
+        guarded = self.guard(handler, source=source, reply_key=key if concrete else None)
         queryable = self.session.declare_queryable(key, guarded)
         self._declared.append(queryable)
         return queryable
 
-    def guard(self, handler: Handler, *, source: str) -> Callable[[zenoh.Query], None]:
+    def guard(
+        self, handler: Handler, *, source: str, reply_key: str | None = None
+    ) -> Callable[[zenoh.Query], None]:
         def callback(query: zenoh.Query) -> None:
             request: Request | None = None
             key = "?"
             try:
                 key = str(query.key_expr)
-                request = Request(query)
+                request = Request(query, reply_key)
                 if self.shutting_down.is_set():
                     raise ServiceError(pb.ErrorReply.UNAVAILABLE, "the service is shutting down")
                 result = handler(request)

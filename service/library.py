@@ -23,6 +23,7 @@ from skillcell.service.messages import (
     summary_message,
     trajectory_messages,
 )
+from skillcell.service.provenance import ProvenanceTable, copied_from
 from skillcell.service.store import DEMO_STATES, NotFoundError, SkillRecord, Store
 
 if TYPE_CHECKING:
@@ -31,6 +32,10 @@ if TYPE_CHECKING:
 
 def skill_message(store: Store, record: SkillRecord, with_trajectory: bool) -> pb.Skill:
     message = pb.Skill(summary=summary_message(record), report=report_message(record))
+    provenance = ProvenanceTable(store, create=False).get(record.name, record.version)
+    if provenance is not None:
+        message.provenance.CopyFrom(provenance)
+        message.summary.copied_from = copied_from(provenance)
     if with_trajectory:
         path, keypoints = trajectory_messages(store.get_trajectory(record.name, record.version))
         message.trajectory.CopyFrom(path)
@@ -58,7 +63,13 @@ class Library:
     # --- skills -----------------------------------------------------------------------------
     def _on_skills(self, request: Request) -> pb.SkillList:
         records = self._store.list_skills(all_versions=request.flag(PARAM_ALL_VERSIONS))
-        return pb.SkillList(skills=[summary_message(r) for r in records])
+        reply = pb.SkillList(skills=[summary_message(r) for r in records])
+        copies = ProvenanceTable(self._store, create=False).all()
+        for summary in reply.skills:
+            provenance = copies.get((summary.name, summary.version))
+            if provenance is not None:
+                summary.copied_from = copied_from(provenance)
+        return reply
 
     def _on_skill(self, request: Request) -> pb.Skill | None:
         name = self._ctx.keys.skill_of_key(request.key)

@@ -14,7 +14,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.store import DemoRecord, SkillRecord
 
 if TYPE_CHECKING:
-    from skillcell.learning.skill import GeneralizedTrajectory
+    from skillcell.learning.skill import GeneralizedTrajectory, LearnReport
 
 _STATE_ENUM = {
     "recording": pb.RECORDING,
@@ -122,3 +122,70 @@ def trajectory_messages(trajectory: GeneralizedTrajectory) -> tuple[pb.Trajector
         positions=trajectory.keypoint_positions.ravel().tolist(),
     )
     return path, keypoints
+
+
+def report_from_message(message: pb.LearnReport) -> tuple[LearnReport, list[int]]:
+    """A wire report back as the learning report and the demo ids it indexes (for a skill
+    copied from another cell; the inverse of :func:`report_message`)."""
+    from skillcell.learning.skill import ExcludedDemo, FeatureSetScore, LearnReport
+
+    demo_ids = [int(i) for i in message.demo_ids]
+    position = {demo_id: i for i, demo_id in enumerate(demo_ids)}
+    used = tuple(position[i] for i in message.used_demo_ids if i in position)
+    report = LearnReport(
+        features=message.features,
+        n_demos=int(message.n_demos),
+        n_keypoints=int(message.n_keypoints),
+        n_states=int(message.n_states),
+        crf=FeatureSetScore(tuple(message.crf.per_demo)),
+        hmm=FeatureSetScore(tuple(message.hmm.per_demo)) if message.HasField("hmm") else None,
+        reference_demo=int(message.reference_demo),
+        keypoint_times=tuple(tuple(k.times) for k in message.keypoints),
+        seconds=dict(message.seconds),
+        warnings=tuple(message.warnings),
+        used_demos=used,
+        excluded_demos=tuple(
+            ExcludedDemo(position.get(e.demo_id, 0), e.name, e.distance, e.reason)
+            for e in message.excluded_demos
+        ),
+        n_clusters=int(message.n_clusters),
+        placed_keypoints=int(message.placed_keypoints),
+    )
+    return report, demo_ids
+
+
+def trajectory_from_messages(path: pb.Trajectory, keypoints: pb.KeyPoints) -> GeneralizedTrajectory:
+    """The inverse of :func:`trajectory_messages`; ValueError for inconsistent lengths or
+    values that are not finite."""
+    import numpy as np
+
+    from skillcell.learning.skill import GeneralizedTrajectory
+
+    times = np.asarray(path.times, dtype=float)
+    n = times.size
+    positions = np.asarray(path.positions, dtype=float)
+    orientations = np.asarray(path.orientations, dtype=float)
+    kp_times = np.asarray(keypoints.times, dtype=float)
+    kp_positions = np.asarray(keypoints.positions, dtype=float)
+    if n < 2 or positions.size != 3 * n or orientations.size not in (0, 4 * n):
+        raise ValueError(
+            f"a trajectory needs at least 2 samples with 3 position (and 0 or 4 orientation) "
+            f"values each: {n} times, {positions.size} positions, {orientations.size} "
+            "orientation values"
+        )
+    if kp_positions.size != 3 * kp_times.size:
+        raise ValueError(
+            f"key points: {kp_times.size} times but {kp_positions.size} position values"
+        )
+    arrays = (times, positions, orientations, kp_times, kp_positions)
+    if not all(np.all(np.isfinite(a)) for a in arrays):
+        raise ValueError("the trajectory has values that are not finite")
+    if np.any(np.diff(times) <= 0):
+        raise ValueError("the trajectory's times do not increase")
+    return GeneralizedTrajectory(
+        times=times,
+        positions=positions.reshape(n, 3),
+        orientations=orientations.reshape(n, 4) if orientations.size else None,
+        keypoint_times=kp_times,
+        keypoint_positions=kp_positions.reshape(-1, 3),
+    )

@@ -20,7 +20,7 @@ import json
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -473,8 +473,12 @@ class Store:
         *,
         demo_ids: Sequence[int],
         task: str,
+        also: Callable[[sqlite3.Connection, int], None] | None = None,
     ) -> int:
-        """Store a new version of ``name``; return its version number (never reused)."""
+        """Store a new version of ``name``; return its version number (never reused).
+
+        ``also(connection, version)`` runs in the same transaction (a copy's provenance).
+        """
         trajectory, report = skill.trajectory, skill.report
         times = np.asarray(trajectory.times, dtype=float)
         with self.transaction() as con:
@@ -518,6 +522,8 @@ class Store:
                     array_to_blob(np.asarray(trajectory.keypoint_positions, dtype=float)),
                 ),
             )
+            if also is not None:
+                also(con, version)
         return version
 
     _SKILL_COLUMNS = (

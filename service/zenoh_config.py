@@ -57,6 +57,26 @@ def service_config(
     return conf
 
 
+def router_config(settings: ZenohSection, *, listen: Sequence[str] | None = None) -> zenoh.Config:
+    """The plant router's session (``skillcell router``): mode router on the listen endpoints.
+
+    Built like :func:`service_config` (the same ``config_file`` for TLS, mutual TLS, user/password
+    and access control; ``listen`` from the command line over the section); ``mode`` is always
+    router, and a router opens no connect endpoints unless the file or ``settings.connect`` names
+    them (another router: a plant of several sites). zenoh-python loads no plugins: the router
+    routes, it stores nothing (docs/deployment.md).
+    """
+    conf = _base(settings)
+    _insert(conf, "mode", "router")
+    from_file = bool(settings.config_file)
+    listen_eps = list(listen) if listen else (None if from_file else settings.listen)
+    if listen_eps is not None:
+        _insert(conf, "listen/endpoints", listen_eps)
+    if not from_file:
+        _insert(conf, "connect/endpoints", list(settings.connect))
+    return conf
+
+
 def client_config(
     settings: ZenohSection,
     *,

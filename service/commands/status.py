@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
+from skillcell.proto import codec
+from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import (
+    ClientError,
     add_client_arguments,
+    all_cells,
     open_client,
     print_json,
     run_client_command,
@@ -14,12 +19,67 @@ from skillcell.service.client import (
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("status", help="show the running service's status")
+    parser = subparsers.add_parser(
+        "status", help="show the running service's status; --cell '*': every cell alive"
+    )
     add_client_arguments(parser)
     parser.set_defaults(handler=run_client_command(handle))
 
 
+def activity(status: pb.ServiceStatus) -> str:
+    """What a cell is doing, in one line: recording, learning, executing, or idle."""
+    doing = [f"recording {r.skill} (demo {r.demo_id}, tool {r.tool})" for r in status.recordings]
+    doing += [f"learning {job.skill} ({job.stage or 'started'})" for job in status.learning]
+    for component in status.components:
+        if component.name == "executor":
+            state = component.details.get("state", "idle")
+            if state != "idle":
+                doing.append(f"executing {state}")
+    return "; ".join(doing) or "idle"
+
+
+def _fleet(args: argparse.Namespace) -> int:
+    """``--cell '*'``: the cells alive (liveliness tokens) and one status query on all."""
+    with open_client(args, fleet_wide=True) as client:
+        alive = client.alive_cells()
+        replies = client.query_cells("status", pb.ServiceStatus)
+    statuses = {c: r for c, r in replies.items() if isinstance(r, pb.ServiceStatus)}
+    errors = {c: str(r) for c, r in replies.items() if isinstance(r, ClientError)}
+    cells = sorted(set(alive) | set(statuses))
+    if args.json:
+        out = {
+            "cells": [
+                {
+                    "cell": cell,
+                    "alive": cell in alive,
+                    "activity": activity(statuses[cell]) if cell in statuses else "",
+                    "status": codec.to_json_dict(statuses[cell]) if cell in statuses else None,
+                }
+                for cell in cells
+            ],
+            "errors": errors,
+        }
+        print(json.dumps(out, indent=2))
+        return 1 if errors else 0
+    if not cells:
+        print("no cell alive")
+    for cell in cells:
+        status = statuses.get(cell)
+        if status is None:
+            print(f"{cell:<12} alive, no status reply")
+            continue
+        print(
+            f"{cell:<12} {'alive' if cell in alive else 'no token'}  up {status.uptime:6.0f} s  "
+            f"{status.n_skills} skills  {status.n_demos} demos  {activity(status)}"
+        )
+    for cell, error in sorted(errors.items()):
+        print(f"{cell:<12} error: {error}")
+    return 1 if errors else 0
+
+
 def handle(args: argparse.Namespace) -> int:
+    if all_cells(args):
+        return _fleet(args)
     with open_client(args) as client:
         status = client.status()
     if args.json:

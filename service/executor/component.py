@@ -44,6 +44,7 @@ from skillcell.service.executor.messages import (
 )
 from skillcell.service.executor.planning import (
     PlanFailure,
+    configured_limits,
     plan_execution,
     planned_joint_motion,
 )
@@ -113,7 +114,6 @@ class Executor:
 
     def start(self, ctx: ServiceContext) -> None:
         from skillcell.robot.calibration import CellCalibration
-        from skillcell.robot.limits import JointLimits
         from skillcell.robot.model import RobotModel
 
         self._ctx = ctx
@@ -121,14 +121,7 @@ class Executor:
         keys = ctx.keys
         self.robot = RobotModel.load(config.robot.name)
         self.calibration = CellCalibration.load(config.robot.calibration, config.robot.name)
-        section = config.limits
-        self.limits = JointLimits.for_robot(self.robot).derated(
-            velocity_scale=section.velocity_scale,
-            acceleration_scale=section.acceleration_scale,
-            max_acceleration=section.max_acceleration,
-            max_jerk=section.max_jerk,
-            position_margin=section.position_margin_rad,
-        )
+        self.limits = configured_limits(self.robot, config.limits)
         self.monitor = FeedbackMonitor(
             config.robot.stale_feedback_ms / 1e3, n_joints=self.robot.n_joints
         )
@@ -671,7 +664,9 @@ class Executor:
         details["executions"] = str(self.executions)
         with self._lock:
             active, last = self._active, self._last
-        details["state"] = "idle" if active is None else f"#{active.id} {active.state}"
+        details["state"] = (
+            "idle" if active is None else f"#{active.id} {active.skill} {active.state}"
+        )
         if last is not None:
             details["last_outcome"] = f"#{last.id} {last.skill} {last.outcome} {last.reason}"
         if self._preview is not None:

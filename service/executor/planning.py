@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from skillcell.robot.calibration import CellCalibration
     from skillcell.robot.limits import JointLimits
     from skillcell.robot.model import RobotModel
+    from skillcell.service.config import LimitsSection
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,19 @@ class PlannedExecution:
     approach_duration: float
     n_waypoints: int
     summary: dict[str, Any]
+
+
+def configured_limits(robot: RobotModel, section: LimitsSection) -> JointLimits:
+    """The robot's joint limits derated by the ``[limits]`` section: what setpoints may use."""
+    from skillcell.robot.limits import JointLimits
+
+    return JointLimits.for_robot(robot).derated(
+        velocity_scale=section.velocity_scale,
+        acceleration_scale=section.acceleration_scale,
+        max_acceleration=section.max_acceleration,
+        max_jerk=section.max_jerk,
+        position_margin=section.position_margin_rad,
+    )
 
 
 def plan_execution(
