@@ -38,6 +38,7 @@ from skillcell.service.store import Store  # noqa: E402
 from skillcell.service.zenoh_config import free_port, worker_config  # noqa: E402
 
 SKILLS_PER_CELL = 3
+WARMUP_QUERIES = 5
 
 
 def library_cell_main(config_path: str) -> int:
@@ -89,6 +90,8 @@ def measure(endpoint: str, n_cells: int, queries: int, timeout_s: float = 120.0)
                 raise SystemExit(f"only {len(ok)} of {n_cells} cells answer after {timeout_s} s")
             time.sleep(0.2)
         ready_s = time.monotonic() - began
+        for _ in range(WARMUP_QUERIES):  # routes and links settle after the first answers
+            client.query_cells("skills", pb.SkillList)
         latencies, complete = [], 0
         for _ in range(queries):
             t0 = time.perf_counter()

@@ -82,7 +82,7 @@ class Plant:
         for skill in skills:
             store_painting_skill(store, skill)
         store.close()
-        robot_section = "[robot]\nspeed_scale = 1.0\nrealtime_priority = 0\n"
+        robot_section = "[robot]\nspeed_scale = 1.0\n"
         if calibration is not None:
             frame = folder / "calibration.toml"
             s = float(np.sin(np.pi / 4))

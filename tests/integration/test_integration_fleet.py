@@ -9,6 +9,7 @@ import json
 import os
 import signal
 import subprocess
+import time
 
 import pytest
 
@@ -100,23 +101,42 @@ def test_copy_refused_where_the_workpiece_is_out_of_reach(plant: Plant) -> None:
     assert listing.get("skills", []) == []
 
 
+def _direct(cell: str, endpoint: str, *args: str, timeout: float = 60.0):
+    """A client command connected to the cell itself, not to the router."""
+    return subprocess.run(
+        skillcell_argv(*args, "--connect", endpoint, "--cell", cell),
+        capture_output=True, text=True, timeout=timeout, check=False,
+    )  # fmt: skip
+
+
 def test_a_cell_keeps_working_while_the_router_is_down_and_comes_back(plant: Plant) -> None:
     router = plant.router
     assert router is not None
     os.kill(router.pid, signal.SIGTERM)
     router.wait(timeout=10)
-    # cellA on its own: a client of the cell itself is answered while the router is down.
+    down = plant.client("skills", "list", "--cell", "*", timeout=30)
+    assert down.returncode != 0 or '"cellA"' not in down.stdout
+    # cellA on its own: it records (a demo from its tracker) and executes (on its robot).
     endpoint = plant.cells["cellA"].endpoint
-    alone = subprocess.run(
-        skillcell_argv("skills", "list", "--connect", endpoint, "--cell", "cellA", "--json"),
-        capture_output=True, text=True, timeout=30, check=False,
+    recorded = _direct(
+        "cellA", endpoint, "sim-tracker", "--task", "painting", "--demos", "1", "--skill",
+        "solo", "--speed", "4", timeout=120,
     )  # fmt: skip
-    assert alone.returncode == 0 and '"paint"' in alone.stdout, alone.stderr
+    assert recorded.returncode == 0, recorded.stderr[-2000:]
+    demos = _direct("cellA", endpoint, "demos", "list", "--json")
+    assert demos.returncode == 0, demos.stderr
+    states = [d["state"] for d in json.loads(demos.stdout).get("demos", [])]
+    assert states == ["COMPLETE"], states
+    executed = _direct("cellA", endpoint, "execute", "paint", "--wait", "--json", timeout=120)
+    outcome = json.loads(executed.stdout)
+    assert outcome["outcome"]["kind"] == "execution.finished", outcome
     # The router back on the same endpoint: every cell rejoins by itself.
+    began = time.monotonic()
     plant.start_router(plant.router_endpoint)
 
     def three_cells() -> bool:
         status = plant.client_json("status", "--cell", "*", timeout=30)
         return sum(c["alive"] for c in status["cells"]) == 3
 
-    assert poll_until(three_cells, 30.0, 0.5)
+    assert poll_until(three_cells, 30.0, 0.2)
+    print(f"fleet back {time.monotonic() - began:.1f} s after the router restarted")
