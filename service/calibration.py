@@ -101,10 +101,7 @@ class CalibrationTable:
 
     def exists(self) -> bool:
         """Whether the table is there (a read; ``create=False`` tables may lack it)."""
-        row = self._store.connection().execute(
-            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'cell_calibrations'"
-        )
-        return row.fetchone() is not None
+        return self._store.has_table("cell_calibrations")
 
     def add(self, message: pb.Calibration, poses: pb.CalibrationRequest) -> int:
         """Store ``message`` as the next version; return it."""

@@ -40,10 +40,7 @@ class ProvenanceTable:
                 con.execute(_SCHEMA)
 
     def exists(self) -> bool:
-        row = self._store.connection().execute(
-            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'skill_provenance'"
-        )
-        return row.fetchone() is not None
+        return self._store.has_table("skill_provenance")
 
     @staticmethod
     def insert(

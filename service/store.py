@@ -258,6 +258,13 @@ class Store:
             raise
         con.execute("COMMIT")
 
+    def has_table(self, name: str) -> bool:
+        """Whether a table exists (the tables components add beside the schema)."""
+        row = self.connection().execute(
+            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)
+        )
+        return row.fetchone() is not None
+
     def close(self) -> None:
         with self._all_lock:
             for con in self._all:
