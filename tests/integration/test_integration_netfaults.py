@@ -1,0 +1,209 @@
+"""The service and its robot driver on two hosts (network namespaces, one veth link the test makes),
+Zenoh over that link, with delay, jitter, loss and link-down between them.
+
+- 5 ms ± 2 ms delay (tests/harness/delay_relay.py, both directions) and 1 % TCP packet loss
+  (nftables, both directions): an execution finishes, the driver sees no limit violation.
+- link down mid-motion: the driver holds on the stale setpoint stream, the service stops the motion
+  (jerk-limited) within the stale-feedback timeout; when the link returns nothing jumps (the driver
+  checks every setpoint against the limits), and the next execution runs.
+
+Root only (skipped elsewhere, with the reason); every process is ended by PID and both namespaces
+are deleted, also on failure.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+import pytest
+
+from harness import netns
+from harness.plant import store_painting_skill
+from harness.processes import skillcell_argv
+from skillcell.service.sim.demo import stop_process
+from skillcell.service.store import Store
+
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(bool(netns.available()), reason=netns.available() or "available"),
+]
+
+RELAY = Path(__file__).resolve().parents[1] / "harness" / "delay_relay.py"
+STALE_MS = 100.0
+SERVICE_PORT = 7447
+RELAY_PORT = 7500
+RELAY_PRIORITY = 45
+
+
+def _cell(lab: netns.NetLab, tmp: Path) -> Path:
+    data = tmp / "data"
+    data.mkdir()
+    store = Store(data / "skillcell.sqlite")
+    store_painting_skill(store, "paint", n_samples=250)
+    store_painting_skill(store, "paint_long", n_samples=900)
+    store.close()
+    config = tmp / "cell.toml"
+    config.write_text(
+        f'[service]\ncell = "cellN"\ndata_dir = "{data.as_posix()}"\n'
+        f'[zenoh]\nlisten = ["tcp/{lab.service_ip}:{SERVICE_PORT}"]\nmulticast_scouting = false\n'
+        f"connect_timeout_s = 20.0\n[robot]\nspeed_scale = 1.0\nstale_feedback_ms = {STALE_MS}\n"
+        "[preview]\nenabled = false\n[learner]\nwarm_up = false\n"
+    )
+    return config
+
+
+def _client(lab: netns.NetLab, config: Path, *args: str, timeout: float = 60.0) -> dict:
+    """A client command on the service's host, its JSON output."""
+    out = lab.run(
+        lab.service_ns,
+        skillcell_argv(*args, "--config", str(config), "--json"),
+        timeout=timeout,
+    )
+    assert out.stdout.strip(), f"exit {out.returncode}: {out.stderr[-2000:]}"
+    return json.loads(out.stdout)
+
+
+def _wait_feedback(lab: netns.NetLab, config: Path, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    details: dict = {}
+    while time.monotonic() < deadline:
+        out = lab.run(lab.service_ns, skillcell_argv("status", "--config", str(config), "--json"))
+        if out.returncode == 0:
+            status = json.loads(out.stdout)
+            details = next(
+                (
+                    c.get("details", {})
+                    for c in status.get("components", [])
+                    if c["name"] == "executor"
+                ),
+                {},
+            )
+            feedback = details.get("robot_feedback", "never")
+            if feedback.endswith("ms ago") and float(feedback.split()[0]) < STALE_MS:
+                return
+        time.sleep(0.5)
+    raise AssertionError(f"no fresh robot feedback in {timeout} s: {details}")
+
+
+def _start(lab: netns.NetLab, config: Path, relay_args: list[str]):
+    service = lab.start(
+        lab.service_ns, skillcell_argv("serve", "--config", str(config), "--quiet"), "service.log"
+    )
+    relay = lab.start(
+        lab.driver_ns,
+        [
+            # The relay stands in for the wire: SCHED_FIFO above the loops (40), so that CPU load
+            # from other processes does not show as network stalls.
+            "chrt", "-f", str(RELAY_PRIORITY), sys.executable, str(RELAY),
+            "--listen", f"127.0.0.1:{RELAY_PORT}",
+            "--target", f"{lab.service_ip}:{SERVICE_PORT}", *relay_args,
+        ],
+        "relay.log",
+    )  # fmt: skip
+    robot = lab.start(
+        lab.driver_ns,
+        skillcell_argv(
+            "sim-robot", "--config", str(config), "--json",
+            "--connect", f"tcp/127.0.0.1:{RELAY_PORT}",
+        ),
+        "robot.log",
+    )  # fmt: skip
+    return service, relay, robot
+
+
+def _robot_report(lab: netns.NetLab, robot) -> dict:
+    stop_process(robot, timeout=20)
+    return json.loads((lab.root / "robot.log").read_text().strip().splitlines()[-1])
+
+
+def _logged_at(log: Path, kind: str) -> float:
+    """Unix time of the first service log line naming ``kind`` (logging's local asctime)."""
+    for line in log.read_text().splitlines():
+        if f" {kind}:" in line:
+            stamp = datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f")
+            return stamp.timestamp()
+    raise AssertionError(f"no {kind} in {log}")
+
+
+@pytest.fixture
+def lab(tmp_path: Path):
+    with netns.NetLab(tmp_path) as opened:
+        yield opened
+
+
+def _delay_and_loss(lab: netns.NetLab, tmp_path: Path, loss_percent: int) -> None:
+    """5 ms ± 2 ms each way and ``loss_percent`` % TCP loss each way: the execution finishes,
+    the driver sees no limit violation."""
+    config = _cell(lab, tmp_path)
+    service, relay, robot = _start(lab, config, ["--delay-ms", "5", "--jitter-ms", "2"])
+    try:
+        _wait_feedback(lab, config)
+        lab.loss(loss_percent)
+        result = _client(lab, config, "execute", "paint", "--wait", timeout=120)
+        dropped = lab.dropped()
+    finally:
+        report = _robot_report(lab, robot)
+        stop_process(service, timeout=20)
+        stop_process(relay, timeout=10)
+    relay_stats = json.loads((lab.root / "relay.log").read_text().strip().splitlines()[-1])
+    print(f"netfaults delay+loss: dropped {dropped} packets, relay {relay_stats}, robot {report}")
+    assert result["reply"]["accepted"] is True, result
+    assert result["outcome"]["kind"] == "execution.finished", result["outcome"]
+    assert report["violations"] == 0, report
+    assert dropped > 0 or loss_percent == 0, "the loss rule dropped nothing: no loss was tested"
+    assert relay_stats["delay_ms_min"] >= 3.0 and relay_stats["delay_ms_max"] >= 5.0, relay_stats
+
+
+def test_delay_and_jitter_between_service_and_driver(lab: netns.NetLab, tmp_path: Path) -> None:
+    _delay_and_loss(lab, tmp_path, loss_percent=0)
+
+
+def test_delay_jitter_and_loss_between_service_and_driver(
+    lab: netns.NetLab, tmp_path: Path
+) -> None:
+    _delay_and_loss(lab, tmp_path, loss_percent=1)
+
+
+def test_link_down_stops_the_motion_and_nothing_jumps_when_it_returns(
+    lab: netns.NetLab, tmp_path: Path
+) -> None:
+    config = _cell(lab, tmp_path)
+    service, relay, robot = _start(lab, config, ["--delay-ms", "0", "--jitter-ms", "0"])
+    try:
+        _wait_feedback(lab, config)
+        execute = lab.start(
+            lab.service_ns,
+            skillcell_argv("execute", "paint_long", "--wait", "--json", "--config", str(config)),
+            "execute.log",
+        )
+        time.sleep(4.0)  # approach done, well into the skill
+        down_at = time.time()
+        lab.link(up=False)
+        execute.wait(timeout=60)
+        time.sleep(1.0)
+        lab.link(up=True)
+        _wait_feedback(lab, config)
+        again = _client(lab, config, "execute", "paint", "--wait", timeout=120)
+    finally:
+        lab.link(up=True)
+        report = _robot_report(lab, robot)
+        stop_process(service, timeout=20)
+        stop_process(relay, timeout=10)
+    outcome = json.loads((lab.root / "execute.log").read_text().strip().splitlines()[-1])
+    event = outcome["outcome"]
+    assert event["kind"] == "execution.stopped", event
+    assert "stale" in event["details"]["reason"], event
+    stopping = _logged_at(lab.root / "service.log", "execution.stopping")
+    reacted_ms = (stopping - down_at) * 1e3
+    print(f"netfaults link-down: stop began {reacted_ms:.0f} ms after link down; {event}")
+    print(f"netfaults link-down: robot {report}")
+    # The stop begins when the newest feedback is STALE_MS old (plus one check period and the
+    # log line): within the stale-feedback timeout of the last state that crossed the link.
+    assert 0.0 < reacted_ms < STALE_MS + 100.0, reacted_ms
+    assert report["stale_holds"] >= 1, report
+    assert report["violations"] == 0, report
+    assert again["outcome"]["kind"] == "execution.finished", again
