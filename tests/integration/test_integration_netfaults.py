@@ -207,3 +207,62 @@ def test_link_down_stops_the_motion_and_nothing_jumps_when_it_returns(
     assert report["stale_holds"] >= 1, report
     assert report["violations"] == 0, report
     assert again["outcome"]["kind"] == "execution.finished", again
+
+
+def _wait_status(lab: netns.NetLab, config: Path, what: str, timeout: float = 90.0) -> None:
+    """Until the service answers status (``what`` = "ready") or reports a recording."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        out = lab.run(lab.service_ns, skillcell_argv("status", "--config", str(config), "--json"))
+        if out.returncode == 0 and (what == "ready" or json.loads(out.stdout).get("recordings")):
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"service not {what} in {timeout} s")
+
+
+def test_tracker_link_drop_mid_demonstration_loses_nothing(
+    lab: netns.NetLab, tmp_path: Path
+) -> None:
+    """The tracker on the other host; its link down for 2 s mid-demonstration: every sample is
+    recorded (late), or the missing ones are inside a reported gap, never silently dropped."""
+    config = _cell(lab, tmp_path)
+    service = lab.start(
+        lab.service_ns, skillcell_argv("serve", "--config", str(config), "--quiet"), "service.log"
+    )
+    tracker = None
+    try:
+        _wait_status(lab, config, "ready")
+        tracker = lab.start(
+            lab.driver_ns,
+            skillcell_argv(
+                "sim-tracker", "--task", "painting", "--demos", "1", "--skill", "dropped",
+                "--config", str(config), "--connect", f"tcp/{lab.service_ip}:{SERVICE_PORT}",
+                "--json", "--timeout", "30",
+            ),
+            "tracker.log",
+        )  # fmt: skip
+        _wait_status(lab, config, "recording")
+        time.sleep(1.0)
+        lab.link(up=False)
+        time.sleep(2.0)
+        lab.link(up=True)
+        assert tracker.wait(timeout=120) == 0, (lab.root / "tracker.log").read_text()[-2000:]
+    finally:
+        lab.link(up=True)
+        if tracker is not None and tracker.poll() is None:
+            stop_process(tracker)
+        stop_process(service, timeout=20)
+    line = [
+        json.loads(text)
+        for text in (lab.root / "tracker.log").read_text().splitlines()
+        if text.startswith("{")
+    ][-1]
+    demo = line["reply"]["demo"]
+    quality = demo.get("quality", {})
+    published, stored = int(line["published"]), int(demo["n_samples"])
+    gaps = quality.get("gaps", [])
+    in_gaps = sum(float(g["duration"]) for g in gaps) * 100.0  # the tracker's 100 Hz
+    print(f"netfaults tracker drop: {stored}/{published} samples stored, gaps {gaps}, {quality}")
+    assert line["reply"]["state"] == "COMPLETE", line
+    missing = published - stored
+    assert missing == 0 or (gaps and in_gaps >= missing), (missing, gaps)
