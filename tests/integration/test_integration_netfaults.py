@@ -83,10 +83,12 @@ def _wait_feedback(lab: netns.NetLab, config: Path, timeout: float = 90.0) -> No
                 {},
             )
             feedback = details.get("robot_feedback", "never")
-            if feedback.endswith("ms ago") and float(feedback.split()[0]) < STALE_MS:
+            control = details.get("control_process", "")
+            fresh = feedback.endswith("ms ago") and float(feedback.split()[0]) < STALE_MS
+            if fresh and control.startswith("pid"):
                 return
         time.sleep(0.5)
-    raise AssertionError(f"no fresh robot feedback in {timeout} s: {details}")
+    raise AssertionError(f"no control process or fresh robot feedback in {timeout} s: {details}")
 
 
 def _start(lab: netns.NetLab, config: Path, relay_args: list[str]):
