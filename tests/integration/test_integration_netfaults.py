@@ -67,11 +67,20 @@ def _client(lab: netns.NetLab, config: Path, *args: str, timeout: float = 60.0) 
     return json.loads(out.stdout)
 
 
-def _wait_feedback(lab: netns.NetLab, config: Path, timeout: float = 90.0) -> None:
+def _wait_feedback(
+    lab: netns.NetLab,
+    config: Path,
+    timeout: float = 90.0,
+    ns: str | None = None,
+    connect: tuple[str, ...] = (),
+) -> None:
+    """Until the executor's control process runs and the robot's feedback is fresh (status
+    asked on the service's host, ``ns``: the lab's service namespace by default)."""
     deadline = time.monotonic() + timeout
     details: dict = {}
     while time.monotonic() < deadline:
-        out = lab.run(lab.service_ns, skillcell_argv("status", "--config", str(config), "--json"))
+        argv = skillcell_argv("status", "--config", str(config), "--json", *connect)
+        out = lab.run(ns or lab.service_ns, argv)
         if out.returncode == 0:
             status = json.loads(out.stdout)
             details = next(
@@ -268,3 +277,78 @@ def test_tracker_link_drop_mid_demonstration_loses_nothing(
     assert line["reply"]["state"] == "COMPLETE", line
     missing = published - stored
     assert missing == 0 or (gaps and in_gaps >= missing), (missing, gaps)
+
+
+def test_cell_router_link_down_longer_than_the_lease(lab: netns.NetLab, tmp_path: Path) -> None:
+    """The router on one host (the lab's first namespace), a cell with its sim-robot on the other.
+    The link down for longer than Zenoh's lease (10 s): the cell executes on its own meanwhile,
+    and is back in the fleet by itself when the link returns."""
+    router_ns, cell_ns = lab.service_ns, lab.driver_ns
+    router_ep = f"tcp/{lab.service_ip}:7446"
+    cell_ep = f"tcp/{lab.driver_ip}:{SERVICE_PORT}"
+    router_config = tmp_path / "router.toml"
+    router_config.write_text(f'[zenoh]\nlisten = ["{router_ep}"]\nmulticast_scouting = false\n')
+    config = _cell(lab, tmp_path)
+    text = config.read_text().replace(
+        f'listen = ["tcp/{lab.service_ip}:{SERVICE_PORT}"]',
+        f'listen = ["{cell_ep}"]\nconnect = ["{router_ep}"]',
+    )
+    config.write_text(text)
+    router = lab.start(router_ns, skillcell_argv("router", "--config", str(router_config)), "r.log")
+    service = lab.start(
+        cell_ns, skillcell_argv("serve", "--config", str(config), "--quiet"), "service.log"
+    )
+    robot = lab.start(
+        cell_ns,
+        skillcell_argv("sim-robot", "--config", str(config), "--json", "--connect", cell_ep),
+        "robot.log",
+    )
+
+    def fleet() -> list[str]:
+        argv = ["status", "--cell", "*", "--router", router_ep, "--json", "--timeout", "3"]
+        out = lab.run(router_ns, skillcell_argv(*argv), timeout=30)
+        if not out.stdout.strip():
+            return []
+        return [c["cell"] for c in json.loads(out.stdout)["cells"] if c["alive"]]
+
+    def local(*args: str, timeout: float = 60.0) -> dict:
+        # --connect: to the cell itself (the config's connect endpoint is the router).
+        argv = skillcell_argv(*args, "--config", str(config), "--connect", cell_ep, "--json")
+        out = lab.run(cell_ns, argv, timeout)
+        assert out.stdout.strip(), out.stderr[-2000:]
+        return json.loads(out.stdout)
+
+    try:
+        deadline = time.monotonic() + 90
+        while fleet() != ["cellN"]:
+            assert time.monotonic() < deadline, "the cell never joined the fleet"
+            time.sleep(0.5)
+        _wait_feedback(lab, config, ns=cell_ns, connect=("--connect", cell_ep))
+        lab.link(up=False)
+        down_at, down_wall = time.monotonic(), time.time()
+        executed = local("execute", "paint_long", "--wait", timeout=120)
+        while time.monotonic() - down_at < 12.0:  # past the 10 s lease
+            time.sleep(0.5)
+        gone = fleet()
+        lab.link(up=True)
+        up_at = time.monotonic()
+        while fleet() != ["cellN"]:
+            assert time.monotonic() - up_at < 60, "the cell did not rejoin within 60 s"
+            time.sleep(0.2)
+        rejoined_s = time.monotonic() - up_at
+    finally:
+        lab.link(up=True)
+        report = _robot_report(lab, robot)
+        stop_process(service, timeout=20)
+        stop_process(router, timeout=10)
+    print(
+        f"netfaults cell-router: fleet while down {gone}, rejoined {rejoined_s:.1f} s after link up"
+    )
+    if executed["outcome"]["kind"] != "execution.finished":
+        stopping = _logged_at(lab.root / "service.log", "execution.stopping")
+        print(
+            f"netfaults cell-router: stopped {stopping - down_wall:.2f} s after the link went down"
+        )
+    assert executed["outcome"]["kind"] == "execution.finished", executed
+    assert gone == [], gone
+    assert report["violations"] == 0, report
