@@ -6,6 +6,9 @@ Zenoh over that link, with delay, jitter, loss and link-down between them.
 - link down mid-motion: the driver holds on the stale setpoint stream, the service stops the motion
   (jerk-limited) within the stale-feedback timeout; when the link returns nothing jumps (the driver
   checks every setpoint against the limits), and the next execution runs.
+- the tracker's link down for 2 s mid-demonstration: every sample stored, or inside a reported gap.
+- the cell-router link down longer than Zenoh's lease: the cell executes on its own and rejoins
+  the fleet by itself.
 
 Root only (skipped elsewhere, with the reason); every process is ended by PID and both namespaces
 are deleted, also on failure.
