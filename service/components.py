@@ -15,6 +15,7 @@ from skillcell.service.learner import Learner
 from skillcell.service.library import Library
 from skillcell.service.recorder import Recorder
 from skillcell.service.ros2.bridge import Ros2Bridge
+from skillcell.service.skill_copy import SkillCopier
 
 # Ros2Bridge does nothing unless [ros2] enabled; it starts after the recorder it feeds.
 COMPONENTS: list[ComponentFactory] = [
@@ -25,4 +26,5 @@ COMPONENTS: list[ComponentFactory] = [
     Executor,
     Exporter,
     Ros2Bridge,
+    SkillCopier,
 ]

@@ -20,7 +20,7 @@ import json
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -290,6 +290,13 @@ class Store:
             raise
         con.execute("COMMIT")
 
+    def has_table(self, name: str) -> bool:
+        """Whether a table exists (the tables components add beside the schema)."""
+        row = self.connection().execute(
+            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?", (name,)
+        )
+        return row.fetchone() is not None
+
     def close(self) -> None:
         with self._all_lock:
             for con in self._all:
@@ -516,8 +523,12 @@ class Store:
         *,
         demo_ids: Sequence[int],
         task: str,
+        also: Callable[[sqlite3.Connection, int], None] | None = None,
     ) -> int:
-        """Store a new version of ``name``; return its version number (never reused)."""
+        """Store a new version of ``name``; return its version number (never reused).
+
+        ``also(connection, version)`` runs in the same transaction (a copy's provenance).
+        """
         trajectory, report = skill.trajectory, skill.report
         times = np.asarray(trajectory.times, dtype=float)
         with self.transaction() as con:
@@ -563,6 +574,8 @@ class Store:
                     None if process is None else arrays_to_blob(process.as_arrays()),
                 ),
             )
+            if also is not None:
+                also(con, version)
         return version
 
     _SKILL_COLUMNS = (
