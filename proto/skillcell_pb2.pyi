@@ -178,14 +178,16 @@ class DemoList(_message.Message):
     def __init__(self, demos: _Optional[_Iterable[_Union[Demo, _Mapping]]] = ...) -> None: ...
 
 class Trajectory(_message.Message):
-    __slots__ = ("times", "positions", "orientations")
+    __slots__ = ("times", "positions", "orientations", "process_level")
     TIMES_FIELD_NUMBER: _ClassVar[int]
     POSITIONS_FIELD_NUMBER: _ClassVar[int]
     ORIENTATIONS_FIELD_NUMBER: _ClassVar[int]
+    PROCESS_LEVEL_FIELD_NUMBER: _ClassVar[int]
     times: _containers.RepeatedScalarFieldContainer[float]
     positions: _containers.RepeatedScalarFieldContainer[float]
     orientations: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, times: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ..., orientations: _Optional[_Iterable[float]] = ...) -> None: ...
+    process_level: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, times: _Optional[_Iterable[float]] = ..., positions: _Optional[_Iterable[float]] = ..., orientations: _Optional[_Iterable[float]] = ..., process_level: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class KeyPoints(_message.Message):
     __slots__ = ("times", "positions")

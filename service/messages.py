@@ -14,7 +14,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.store import DemoRecord, SkillRecord
 
 if TYPE_CHECKING:
-    from skillcell.learning.skill import GeneralizedTrajectory, LearnReport
+    from skillcell.learning.skill import GeneralizedTrajectory, LearnReport, ProcessProfile
 
 _STATE_ENUM = {
     "recording": pb.RECORDING,
@@ -126,6 +126,7 @@ def trajectory_messages(trajectory: GeneralizedTrajectory) -> tuple[pb.Trajector
         orientations=[]
         if trajectory.orientations is None
         else trajectory.orientations.ravel().tolist(),
+        process_level=[] if trajectory.process is None else trajectory.process.level.tolist(),
     )
     keypoints = pb.KeyPoints(
         times=trajectory.keypoint_times.tolist(),
@@ -149,7 +150,7 @@ def process_summary(report: pb.LearnReport) -> str:
 def report_from_message(message: pb.LearnReport) -> tuple[LearnReport, list[int]]:
     """A wire report back as the learning report and the demo ids it indexes (for a skill
     copied from another cell; the inverse of :func:`report_message`)."""
-    from skillcell.learning.skill import ExcludedDemo, FeatureSetScore, LearnReport
+    from skillcell.learning.skill import ExcludedDemo, FeatureSetScore, LearnReport, ProcessSwitch
 
     demo_ids = [int(i) for i in message.demo_ids]
     position = {demo_id: i for i, demo_id in enumerate(demo_ids)}
@@ -172,13 +173,21 @@ def report_from_message(message: pb.LearnReport) -> tuple[LearnReport, list[int]
         ),
         n_clusters=int(message.n_clusters),
         placed_keypoints=int(message.placed_keypoints),
+        process_switches=tuple(
+            ProcessSwitch(bool(s.on), s.time, s.path_mm, s.spread_mm, int(s.n_demos))
+            for s in message.process_switches
+        ),
+        process_demos=int(message.process_demos),
     )
     return report, demo_ids
 
 
-def trajectory_from_messages(path: pb.Trajectory, keypoints: pb.KeyPoints) -> GeneralizedTrajectory:
-    """The inverse of :func:`trajectory_messages`; ValueError for inconsistent lengths or
-    values that are not finite."""
+def trajectory_from_messages(
+    path: pb.Trajectory, keypoints: pb.KeyPoints, report: pb.LearnReport | None = None
+) -> GeneralizedTrajectory:
+    """The inverse of :func:`trajectory_messages`, the process signal from ``path``'s levels
+    and ``report``'s switching points; ValueError for inconsistent lengths or values that are
+    not finite."""
     import numpy as np
 
     from skillcell.learning.skill import GeneralizedTrajectory
@@ -210,4 +219,39 @@ def trajectory_from_messages(path: pb.Trajectory, keypoints: pb.KeyPoints) -> Ge
         orientations=orientations.reshape(n, 4) if orientations.size else None,
         keypoint_times=kp_times,
         keypoint_positions=kp_positions.reshape(-1, 3),
+        process=_process_from_messages(path, report, n),
+    )
+
+
+def _process_from_messages(
+    path: pb.Trajectory, report: pb.LearnReport | None, n: int
+) -> ProcessProfile | None:
+    """The learned process signal of a wire skill (None without one); ValueError when the
+    levels and the switching points do not go together."""
+    import numpy as np
+
+    from skillcell.learning.skill import ProcessProfile
+
+    level = np.asarray(path.process_level, dtype=float)
+    switches = list(report.process_switches) if report is not None else []
+    if not level.size and not switches:
+        return None
+    if level.size != n or not switches:
+        raise ValueError(
+            f"the process signal needs a level per trajectory sample and its switching points: "
+            f"{level.size} levels for {n} samples, {len(switches)} switches"
+        )
+    times = np.array([s.time for s in switches])
+    if not (np.all(np.isfinite(level)) and np.all((level >= 0) & (level <= 1))):
+        raise ValueError("the process levels must be within 0..1")
+    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise ValueError("the process switching times must be finite and increasing")
+    return ProcessProfile(
+        switch_times=times,
+        switch_on=np.array([bool(s.on) for s in switches]),
+        level=level,
+        switch_path=np.array([s.path_mm for s in switches]) / 1e3,
+        spread=np.array([s.spread_mm for s in switches]) / 1e3,
+        n_demos=np.array([int(s.n_demos) for s in switches]),
+        n_signal_demos=int(report.process_demos),
     )

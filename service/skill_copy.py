@@ -113,7 +113,9 @@ class SkillCopier:
         if provenance.source_cell == self._ctx.config.service.cell:
             raise bad_request(f"the skill is already in cell {provenance.source_cell}")
         try:
-            trajectory = trajectory_from_messages(message.skill.trajectory, message.skill.keypoints)
+            trajectory = trajectory_from_messages(
+                message.skill.trajectory, message.skill.keypoints, message.skill.report
+            )
             report, demo_ids = report_from_message(message.skill.report)
         except ValueError as error:
             raise bad_request(f"skill {name}: {error}") from error

@@ -4,6 +4,7 @@ back from the wire, and naming the unreachable part of a refused copy."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,8 @@ from skillcell.learning.skill import (
     FeatureSetScore,
     GeneralizedTrajectory,
     LearnReport,
+    ProcessProfile,
+    ProcessSwitch,
 )
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import cell_of_key, fleet_key
@@ -66,6 +69,7 @@ def _record() -> SkillRecord:
         "pos,vel", 4, 5, 4, FeatureSetScore((0.9, 0.8, 0.95)), FeatureSetScore((0.7, 0.6, 0.8)),
         1, ((0.1, 0.5), (0.2, 0.6), (0.3, 0.7)), {"total": 1.5}, ("a warning",), (0, 2, 3),
         (ExcludedDemo(1, "demo 8", 4.2, "too far"),), 8, 1,
+        (ProcessSwitch(True, 0.25, 10.0, 1.5, 3), ProcessSwitch(False, 0.75, 40.0, 2.0, 3)), 3,
     )  # fmt: skip
     return SkillRecord(
         name="paint", version=3, created=1.0, task="painting", features="pos,vel",
@@ -100,6 +104,29 @@ def test_a_trajectory_survives_the_wire_and_bad_ones_are_refused() -> None:
     path.times[1] = 0.0
     with pytest.raises(ValueError, match="increase"):
         trajectory_from_messages(path, keypoints)
+
+
+def test_a_process_signal_survives_the_wire_and_a_broken_one_is_refused() -> None:
+    times = np.linspace(0.0, 1.0, 5)
+    positions = np.column_stack([times, times**2, np.zeros(5)])
+    level = np.array([0.0, 0.8, 0.8, 0.0, 0.0])
+    profile = ProcessProfile(
+        switch_times=np.array([0.25, 0.75]), switch_on=np.array([True, False]), level=level,
+        switch_path=np.array([0.01, 0.04]), spread=np.array([0.0015, 0.002]),
+        n_demos=np.array([3, 3]), n_signal_demos=3,
+    )  # fmt: skip
+    trajectory = replace(GeneralizedTrajectory.from_path(times, positions), process=profile)
+    wire_report = report_message(_record())  # its switches are the profile's
+    back = trajectory_from_messages(*trajectory_messages(trajectory), wire_report)
+    for name in ("switch_times", "switch_on", "level", "switch_path", "spread", "n_demos"):
+        np.testing.assert_allclose(getattr(back.process, name), getattr(profile, name))
+    assert back.process.n_signal_demos == 3
+    path, keypoints = trajectory_messages(trajectory)
+    with pytest.raises(ValueError, match="switching points"):
+        trajectory_from_messages(path, keypoints)  # levels without the report's switches
+    del path.process_level[-1]
+    with pytest.raises(ValueError, match="4 levels for 5 samples"):
+        trajectory_from_messages(path, keypoints, wire_report)
 
 
 def test_a_refusal_names_the_unreachable_part() -> None:
