@@ -113,6 +113,7 @@ class ExecutionRecorder:
         for key, topic in (
             (keys.robot_setpoint, mw.TOPIC_SETPOINT),
             (keys.robot_state, mw.TOPIC_STATE),
+            (keys.robot_io, mw.TOPIC_PROCESS),
             (keys.events, mw.TOPIC_EVENTS),
         ):
             self._ctx.declare_subscriber(key, self._callback(topic))
@@ -220,6 +221,7 @@ class ExecutionRecorder:
         types = {
             mw.TOPIC_SETPOINT: pb.JointSetpoint,
             mw.TOPIC_STATE: pb.JointState,
+            mw.TOPIC_PROCESS: pb.ProcessCommand,
             mw.TOPIC_EVENTS: pb.Event,
         }
         if current is None:

@@ -41,6 +41,7 @@ TOPIC_SKILL_TRAJECTORY = "/skills/{name}/trajectory"  # TrackerSample per trajec
 TOPIC_SKILL_KEYPOINTS = "/skills/{name}/keypoints"  # TrackerSample per key point
 TOPIC_SETPOINT = "/robot/setpoint"  # JointSetpoint, as the control process published it
 TOPIC_STATE = "/robot/state"  # JointState, as the robot driver published it
+TOPIC_PROCESS = "/robot/io"  # ProcessCommand, the process signal as the control loop switched it
 TOPIC_EVENTS = "/events"  # Event
 
 METADATA_NAME = "skillcell"  # the file's metadata record: what it holds, from which service

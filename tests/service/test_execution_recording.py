@@ -112,6 +112,9 @@ def test_a_recording_holds_what_arrived_between_begin_and_end(tmp_path):
     for i in range(100):
         setpoint(FakeSample(pb.JointSetpoint(sequence=i, time=i * 0.002).SerializeToString()))
         callbacks[keys.robot_state](FakeSample(pb.JointState(sequence=i).SerializeToString()))
+    for sequence, on in ((10, True), (60, False)):
+        command = pb.ProcessCommand(sequence=sequence, on=on, level=0.8 * on, lead_time=0.04)
+        callbacks[keys.robot_io](FakeSample(command.SerializeToString()))
     callbacks[keys.events](FakeSample(pb.Event(kind="execution.finished").SerializeToString()))
     recorder.end(1, {"outcome": "finished"})
     assert poll_until(lambda: len(list_recordings(folder)) == 2, 5.0)
@@ -131,6 +134,8 @@ def test_a_recording_holds_what_arrived_between_begin_and_end(tmp_path):
     assert [pb.JointState.FromString(m.data).sequence for m in got["/robot/state"]] == list(
         range(100)
     )
+    switches = [pb.ProcessCommand.FromString(m.data) for m in got["/robot/io"]]
+    assert [(c.sequence, c.on, c.level) for c in switches] == [(10, True, 0.8), (60, False, 0.0)]
     assert len(got["/events"]) == 1 and len(got["/skills/paint/trajectory"]) == 11
     assert metadata.metadata["outcome"] == "finished" and metadata.metadata["dropped"] == "0"
     store.close()
