@@ -37,7 +37,14 @@ from skillcell.learning.skill import (
     ProcessSwitch,
     Skill,
 )
-from skillcell.service.samples import COLUMNS, N_COLUMNS, PROCESS_LEVEL, PROCESS_ON, T
+from skillcell.service.samples import (
+    COLUMNS,
+    LEGACY_N_COLUMNS,
+    N_COLUMNS,
+    PROCESS_LEVEL,
+    PROCESS_ON,
+    T,
+)
 
 DEMO_STATES = ("recording", "complete", "incomplete", "discarded")
 
@@ -359,7 +366,19 @@ class Store:
             return int(cursor.lastrowid)
 
     def write_batch(self, batch: SampleBatch) -> None:
-        """Append samples and update the demos' counters, in one transaction."""
+        """Append samples and update the demos' counters, in one transaction.
+
+        A block has the sample columns of ``samples.COLUMNS`` or the first
+        ``LEGACY_N_COLUMNS`` of them (no process signal: read back as "not recorded"); its
+        width is stored with it. Any other width is a ValueError and nothing is written.
+        """
+        for b in batch.blocks:
+            if b.data.ndim != 2 or b.data.shape[1] not in (LEGACY_N_COLUMNS, N_COLUMNS):
+                raise ValueError(
+                    f"demo {b.demo_id}: a sample block needs {N_COLUMNS} columns "
+                    f"({', '.join(COLUMNS)}) or the first {LEGACY_N_COLUMNS}, got shape "
+                    f"{b.data.shape}"
+                )
         blocks = [
             (
                 b.demo_id,
@@ -368,6 +387,7 @@ class Store:
                 float(b.data[0, T]),
                 float(b.data[-1, T]),
                 np.ascontiguousarray(b.data, dtype=_BLOCK_DTYPE).tobytes(),
+                b.data.shape[1],
             )
             for b in batch.blocks
             if len(b)
@@ -383,7 +403,7 @@ class Store:
             if blocks:
                 con.executemany(
                     "INSERT INTO sample_blocks (demo_id, first_seq, n, t_first, t_last, data, "
-                    f"n_columns) VALUES (?, ?, ?, ?, ?, ?, {N_COLUMNS})",
+                    "n_columns) VALUES (?, ?, ?, ?, ?, ?, ?)",
                     blocks,
                 )
             for demo_id, (n_samples, duration, quality) in batch.progress.items():

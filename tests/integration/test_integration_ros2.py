@@ -31,6 +31,7 @@ from harness.seeding import store_painting_skill
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ServiceClient
 from skillcell.service.config import load
+from skillcell.service.samples import N_COLUMNS, PROCESS_ON
 from skillcell.service.store import Store
 from skillcell.service.zenoh_config import free_port
 from watchers import StreamWatch
@@ -250,7 +251,8 @@ def test_a_pose_stamped_stream_is_recorded_as_a_demonstration(cell):
         samples = store.demo_samples(demo.id)
     finally:
         store.close()
-    assert samples.shape == (n, 9)
+    assert samples.shape == (n, N_COLUMNS)
+    assert np.isnan(samples[:, PROCESS_ON]).all()  # a PoseStamped has no process signal
     expected = np.array([[s * 1e-9, *p, *q] for s, p, q in poses])
     np.testing.assert_allclose(samples[:, 0], expected[:, 0], rtol=0, atol=1e-6)
     np.testing.assert_allclose(samples[:, 1:8], expected[:, 1:8], rtol=0, atol=1e-12)

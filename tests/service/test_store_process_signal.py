@@ -116,3 +116,21 @@ def test_a_skill_keeps_its_process_profile_and_report(tmp_path):
     assert skill.report.process_spread_mm == pytest.approx(3.5)
     _, plain = store.load_skill("without")
     assert plain.trajectory.process is None and plain.report.process_switches == ()
+
+
+def test_a_block_keeps_its_width_and_a_wrong_width_is_refused(tmp_path):
+    # A caller's block without the process columns is stored as such (read back: not
+    # recorded); it was once stored as full width and became unreadable.
+    store = Store(tmp_path / "db.sqlite")
+    demo = store.create_demo("p", "t")
+    legacy = np.zeros((3, LEGACY_N_COLUMNS))
+    legacy[:, 0] = [0.0, 0.01, 0.02]
+    store.write_batch(SampleBatch(blocks=[SampleBlock(demo, 0, legacy)]))
+    loaded = store.demo_samples(demo)
+    assert loaded.shape == (3, N_COLUMNS)
+    np.testing.assert_array_equal(loaded[:, :LEGACY_N_COLUMNS], legacy)
+    assert np.isnan(loaded[:, PROCESS_ON]).all() and np.isnan(loaded[:, PROCESS_LEVEL]).all()
+    with pytest.raises(ValueError, match="needs 11 columns"):
+        store.write_batch(SampleBatch(blocks=[SampleBlock(demo, 3, np.zeros((2, 5)))]))
+    assert store.demo_samples(demo).shape == (3, N_COLUMNS)  # nothing written
+    store.close()
