@@ -113,7 +113,6 @@ class _Potentials(NamedTuple):
     valid: np.ndarray
 
 
-@njit(cache=True, nogil=True, fastmath=False)
 def chain_expectations(weights, batch, seq_ids, flags, counts, marginals, want_counts):
     """Scaled forward–backward over the selected sequences of a concatenated batch.
 
@@ -136,46 +135,98 @@ def chain_expectations(weights, batch, seq_ids, flags, counts, marginals, want_c
     log_z : float
         Sum of log partition functions; ``nan`` when some sequence has no feasible path,
         in which case the outputs are incomplete.
+
+    Notes
+    -----
+    Two compiled kernels, chosen here rather than inside one: the left-right chain without
+    observation-dependent transitions (every CRF and HMM the pipeline fits) runs the fused pass
+    only, and a sequence whose scaled messages underflow is redone by the general kernel in log
+    space. numba compiles a kernel on its first call, so a fresh install compiles only what a
+    learn uses: the general kernel (the scaled and the log-space passes, ~8 of the ~18 CPU
+    seconds the one kernel took) only for another topology or an underflow.
     """
+    if flags.banded and weights.obs_trans.shape[0] == 0:
+        failed = np.zeros(seq_ids.shape[0], dtype=np.bool_)
+        log_z = _fused_expectations(
+            weights, batch, seq_ids, flags, counts, marginals, want_counts, failed
+        )
+        if failed.any():
+            log_z += _general_expectations(
+                weights, batch, seq_ids[failed], flags, counts, marginals, want_counts, True
+            )
+        return log_z
+    return _general_expectations(
+        weights, batch, seq_ids, flags, counts, marginals, want_counts, False
+    )
+
+
+@njit(cache=True, nogil=True, fastmath=False)
+def _fused_expectations(weights, batch, seq_ids, flags, counts, marginals, want_counts, failed):
+    """:func:`chain_expectations` by the fused left-right pass; ``failed[i]`` set (and
+    nothing of it counted) for each selected sequence whose scaled pass underflowed."""
     pot = _potentials(weights, flags.banded)
     n_states = weights.state.shape[1]
-    n_obs = pot.edge_obs.shape[0]
     starts = batch.starts
-    fused = flags.banded and n_obs == 0
     max_steps = 0
     for n in seq_ids:
         max_steps = max(max_steps, starts[n + 1] - starts[n])
-    pad = pot.fwd_trans.shape[0] - 1 if fused else 0
-    if fused:
-        psi_buf = np.empty((max_steps, n_states))
-        alpha_buf = np.empty((max_steps, pad + n_states))
-    else:
-        psi_buf = np.empty((0, n_states))
-        alpha_buf = np.empty((0, n_states))
+    pad = pot.fwd_trans.shape[0] - 1
+    psi_buf = np.empty((max_steps, n_states))
+    alpha_buf = np.empty((max_steps, pad + n_states))
     work = np.zeros((6, n_states + pad))
     trans_acc = np.zeros(pot.edge_trans.shape)
-
     total = _zeros_like_counts(counts, pot)
     seq = _zeros_like_counts(counts, pot)
     # The fused pass accumulates its move terms here; they become counts times the potentials.
     fused_counts = ChainWeights(seq.state, seq.continuous, trans_acc, seq.obs_trans)
     log_z_total = 0.0
+    for i in range(seq_ids.shape[0]):
+        n = seq_ids[i]
+        t0 = starts[n]
+        # Counts go to per-sequence buffers first, so a failed pass leaves no trace.
+        if want_counts:
+            _clear_counts(seq)
+            trans_acc[:] = 0.0
+        log_z = _banded_sequence(
+            t0, starts[n + 1] - t0, pot, weights, batch, flags, psi_buf, alpha_buf, work,
+            fused_counts, marginals, want_counts,
+        )  # fmt: skip
+        if np.isnan(log_z):
+            failed[i] = True
+            continue
+        log_z_total += log_z
+        if want_counts:
+            _multiply_into(seq.trans, pot.edge_trans, trans_acc)
+            _add_to(total.state, seq.state)
+            _add_to(total.continuous, seq.continuous)
+            _add_to(total.trans, seq.trans)
+    if want_counts:
+        _finish_counts(counts, total, pot, 0, flags.banded)
+    return log_z_total
+
+
+@njit(cache=True, nogil=True, fastmath=False)
+def _general_expectations(
+    weights, batch, seq_ids, flags, counts, marginals, want_counts, log_space_only
+):
+    """:func:`chain_expectations` by the general scaled pass, redone in log space where it
+    underflows (``log_space_only``: in log space from the start, for the fused kernel's
+    failures)."""
+    pot = _potentials(weights, flags.banded)
+    n_obs = pot.edge_obs.shape[0]
+    starts = batch.starts
+    total = _zeros_like_counts(counts, pot)
+    seq = _zeros_like_counts(counts, pot)
+    log_z_total = 0.0
     for n in seq_ids:
         t0 = starts[n]
         n_steps = starts[n + 1] - t0
+        log_z = np.nan
         # Counts go to per-sequence buffers first, so a failed scaled pass leaves no trace.
-        for attempt in range(2):
+        for attempt in range(1 if log_space_only else 0, 2):
             if want_counts:
                 _clear_counts(seq)
-                trans_acc[:] = 0.0
-            if attempt == 0 and fused:
-                log_z = _banded_sequence(
-                    t0, n_steps, pot, weights, batch, flags, psi_buf, alpha_buf, work,
-                    fused_counts, marginals, want_counts,
-                )  # fmt: skip
-                if want_counts:
-                    _multiply_into(seq.trans, pot.edge_trans, trans_acc)
-            elif attempt == 0:
+            if attempt == 0:
                 log_z = _scaled_sequence(
                     t0, n_steps, pot, weights, batch, flags, seq, marginals, want_counts
                 )
@@ -196,12 +247,18 @@ def chain_expectations(weights, batch, seq_ids, flags, counts, marginals, want_c
             for r in range(n_obs):
                 _add_to(total.obs_trans[r], seq.obs_trans[r])
     if want_counts:
-        _add_to(counts.state, total.state)
-        _add_to(counts.continuous, total.continuous)
-        _add_from_edges(counts.trans, total.trans, pot.valid, flags.banded)
-        for r in range(n_obs):
-            _add_from_edges(counts.obs_trans[r], total.obs_trans[r], pot.valid, flags.banded)
+        _finish_counts(counts, total, pot, n_obs, flags.banded)
     return log_z_total
+
+
+@njit(cache=True, nogil=True)
+def _finish_counts(counts, total, pot, n_obs, banded):
+    """Add the accumulated counts (transitions in edge layout) to ``counts``."""
+    _add_to(counts.state, total.state)
+    _add_to(counts.continuous, total.continuous)
+    _add_from_edges(counts.trans, total.trans, pot.valid, banded)
+    for r in range(n_obs):
+        _add_from_edges(counts.obs_trans[r], total.obs_trans[r], pot.valid, banded)
 
 
 @njit(cache=True, nogil=True)
