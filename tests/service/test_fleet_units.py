@@ -47,14 +47,14 @@ def test_router_config_is_a_router_on_its_listen_endpoints() -> None:
 def test_router_config_takes_a_zenoh_file_like_the_service(tmp_path: Path) -> None:
     conf = router_config(ZenohSection(config_file=str(ROOT / "configs/fleet/zenohd-router.json5")))
     assert json.loads(conf.get_json("mode")) == "router"
-    assert endpoints_of(conf, "listen") == ["tcp/0.0.0.0:7446"]
+    assert endpoints_of(conf, "listen") == ["tcp/10.10.0.1:7446"]
     with pytest.raises(ValueError, match="not found"):
         router_config(ZenohSection(config_file=str(tmp_path / "missing.json5")))
 
 
 def test_example_configs_load() -> None:
     assert load(ROOT / "configs/fleet/cell.toml").zenoh.connect == ["tcp/router.plant:7446"]
-    assert load(ROOT / "configs/fleet/router.toml").zenoh.listen == ["tcp/0.0.0.0:7446"]
+    assert load(ROOT / "configs/fleet/router.toml").zenoh.listen == ["tcp/10.10.0.1:7446"]
 
 
 def test_fleet_keys() -> None:
