@@ -83,3 +83,14 @@ def test_readme_python_example_runs_as_written(tmp_path: Path) -> None:
     cr, shape = out.stdout.split(maxsplit=1)
     assert 0.5 < float(cr) <= 1.0
     assert shape.strip().endswith(", 3)")
+
+
+def test_the_component_list_in_the_docs_is_the_services():
+    # docs/service.md shows service/components.py's list; it went stale twice.
+    from skillcell.service.components import COMPONENTS
+
+    text = (ROOT / "docs" / "service.md").read_text()
+    shown = re.search(r"COMPONENTS: list\[ComponentFactory\] = \[(.*?)\]", text, flags=re.S)
+    assert shown, "docs/service.md no longer shows the component list"
+    names = [name.strip() for name in shown.group(1).split(",") if name.strip()]
+    assert names == [factory.__name__ for factory in COMPONENTS]
