@@ -212,8 +212,8 @@ def replicate_smoothing_spline(
         raise ValueError("leave-one-curve-out needs at least two curves")
     if any(rest_at):
         window = min(REST_WINDOW_S, REST_WINDOW_FRACTION * float(np.ptp(times)))
-        index = _mirrored_index(times, window, rest_at)
-        times, curves = _mirrored_times(times, window, rest_at), curves[:, index]
+        times, index = _mirror(times, window, rest_at)
+        curves = curves[:, index]
     knots, basis, penalty = _penalized_basis(times, knot_spacing)
     gram = (basis.T @ basis).toarray()
     gram[np.diag_indices_from(gram)] += 1e-9 * np.trace(gram) / gram.shape[0]
@@ -301,32 +301,23 @@ def _mirror_ends(
     ends: tuple[bool, bool],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The points plus their mirror images about the chosen ends (those within ``window``)."""
-    index = _mirrored_index(times, window, ends)
-    return _mirrored_times(times, window, ends), values[index], weights[index]
+    mirrored, index = _mirror(times, window, ends)
+    return mirrored, values[index], weights[index]
 
 
-def _mirror_masks(
+def _mirror(
     times: np.ndarray, window: float, ends: tuple[bool, bool]
 ) -> tuple[np.ndarray, np.ndarray]:
+    """``times`` with their mirror images about the chosen ends (those within ``window``),
+    and the index into ``times`` of each, for taking the values that go with them."""
     start, end = times.min(), times.max()
     window = min(window, 0.5 * (end - start))
     head = (times > start) & (times <= start + window) & ends[0]
     tail = (times < end) & (times >= end - window) & ends[1]
-    return head, tail
-
-
-def _mirrored_index(times: np.ndarray, window: float, ends: tuple[bool, bool]) -> np.ndarray:
-    """Indices into ``times`` of the points with their mirror images (see ``_mirror_ends``)."""
-    head, tail = _mirror_masks(times, window, ends)
     everything = np.arange(times.shape[0])
-    return np.concatenate([everything[head], everything, everything[tail]])
-
-
-def _mirrored_times(times: np.ndarray, window: float, ends: tuple[bool, bool]) -> np.ndarray:
-    """``times`` with the mirror images about the chosen ends, in ``_mirrored_index`` order."""
-    head, tail = _mirror_masks(times, window, ends)
-    start, end = times.min(), times.max()
-    return np.concatenate([2 * start - times[head], times, 2 * end - times[tail]])
+    index = np.concatenate([everything[head], everything, everything[tail]])
+    mirrored = np.concatenate([2 * start - times[head], times, 2 * end - times[tail]])
+    return mirrored, index
 
 
 def at_rest(demos: Sequence[Demonstration]) -> tuple[bool, bool]:
