@@ -141,10 +141,12 @@ class DemoSummary:
     setpoints_received: int = 0
     # The process signal: the learned switches (on, mm along the path, spread across demos in
     # mm), the error along the path of each executed one (mm; None: not executed), the leads
-    # measured at sim-robot (s).
+    # measured at sim-robot (s) and each one's bounds (s, s: the window its two arrivals'
+    # polls leave it, wider than a cycle where a sim-robot cycle ran late).
     process_switches: list[tuple[bool, float, float]] = field(default_factory=list)
     switching_errors_mm: list[float | None] = field(default_factory=list)
     process_leads_s: list[float] = field(default_factory=list)
+    process_lead_bounds_s: list[tuple[float, float]] = field(default_factory=list)
     limit_violations: int = -1
     sequence_gaps: int = -1
     robot_stale_holds: int = -1  # sim-robot held for want of setpoints during motion
@@ -579,11 +581,9 @@ def _take_robot_report(summary: DemoSummary, output: str) -> None:
             summary.switching_errors_mm = switching_errors(
                 [(on, mm) for on, mm, _ in summary.process_switches], executed
             )
-            summary.process_leads_s = [
-                e["lead_measured_s"]
-                for e in executed
-                if not e["reason"] and e["lead_measured_s"] is not None
-            ]
+            measured = [e for e in executed if not e["reason"] and e["lead_measured_s"] is not None]
+            summary.process_leads_s = [e["lead_measured_s"] for e in measured]
+            summary.process_lead_bounds_s = [tuple(e["lead_bounds_s"]) for e in measured]
             return
 
 

@@ -8,6 +8,11 @@ setpoints) when the tool acted on it: on arrival plus the tool's own response ti
 (``response_s``, the gun's opening time that the executor's lead time is meant to cover); the
 path position of the setpoint the command belongs to; and the lead measured, from the
 command's arrival to that setpoint's.
+
+The driver reads its channels once per cycle, so an arrival is known only to lie between the
+previous poll and this one: a late driver cycle batches what arrived meanwhile. Each lead is
+therefore reported with its bounds (``lead_bounds_s``), the window that the two arrivals'
+polls leave it; a lead is exact to the bounds' width, not to the cycle period.
 """
 
 from __future__ import annotations
@@ -28,26 +33,37 @@ class ProcessLog:
     def __init__(self, n_joints: int, capacity: int = 1 << 15) -> None:
         self._sequences = np.zeros(capacity, dtype=np.int64)
         self._times = np.zeros(capacity)
+        self._since = np.zeros(capacity)
         self._q = np.zeros((capacity, n_joints))
         self.n = 0
-        self.commands: list[tuple[float, int, bool, float, int, int, float, str]] = []
+        self.commands: list[tuple[float, float, int, bool, float, int, int, float, str]] = []
 
-    def take_setpoint(self, sequence: int, now: float, q: np.ndarray) -> None:
+    def take_setpoint(
+        self, sequence: int, now: float, q: np.ndarray, since: float | None = None
+    ) -> None:
+        """A setpoint polled at ``now`` that arrived after ``since`` (the previous poll; None:
+        at ``now`` exactly)."""
         if self.n == self._times.shape[0]:
-            self._sequences = np.concatenate([self._sequences, np.zeros_like(self._sequences)])
-            self._times = np.concatenate([self._times, np.zeros_like(self._times)])
-            self._q = np.concatenate([self._q, np.zeros_like(self._q)])
+            grow = [self._sequences, self._times, self._since, self._q]
+            self._sequences, self._times, self._since, self._q = (
+                np.concatenate([a, np.zeros_like(a)]) for a in grow
+            )
         n = self.n
         self._sequences[n] = sequence
         self._times[n] = now
+        self._since[n] = now if since is None else since
         self._q[n] = q
         self.n = n + 1
 
-    def take_command(self, command: pb.ProcessCommand, now: float) -> None:
+    def take_command(
+        self, command: pb.ProcessCommand, now: float, since: float | None = None
+    ) -> None:
+        """A command polled at ``now`` that arrived after ``since`` (as for setpoints)."""
         last = int(self._sequences[self.n - 1]) if self.n else -1
         self.commands.append(
             (
                 now,
+                now if since is None else since,
                 last,
                 command.on,
                 command.level,
@@ -85,7 +101,7 @@ class ProcessLog:
             steps = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
             arc = np.concatenate([[0.0], np.cumsum(steps)])
         out = []
-        for now, last, on, level, sequence, start, lead, reason in self.commands:
+        for now, since, last, on, level, sequence, start, lead, reason in self.commands:
             entry: dict[str, Any] = {
                 "on": bool(on),
                 "level": round(float(level), 4),
@@ -95,12 +111,17 @@ class ProcessLog:
                 "lead_time_s": float(lead),
                 "reason": reason,
                 "lead_measured_s": None,
+                "lead_bounds_s": None,
                 "path_mm": None,
                 "planned_path_mm": None,
             }
             at = np.flatnonzero(seqs == sequence)
             if at.size:
                 entry["lead_measured_s"] = round(float(times[at[0]] - now), 6)
+                entry["lead_bounds_s"] = [
+                    round(float(self._since[at[0]] - now), 6),
+                    round(float(times[at[0]] - since), 6),
+                ]
             if arc is not None:
                 first = np.flatnonzero(seqs >= start)
                 base = arc[first[0]] if first.size else 0.0

@@ -204,7 +204,7 @@ def run_sim_robot(
     clock = time.perf_counter
     origin = clock()
 
-    def take(sample: zenoh.Sample, now: float) -> None:
+    def take(sample: zenoh.Sample, now: float, since: float) -> None:
         try:
             received.ParseFromString(sample.payload.to_bytes())
         except DecodeError as error:
@@ -222,7 +222,7 @@ def run_sim_robot(
         q = np.array(received.q)
         found = core.take_setpoint(received.sequence, received.time, q, np.array(received.qd), now)
         if report.rejected_setpoints == rejected:
-            process_log.take_setpoint(received.sequence, now, q)
+            process_log.take_setpoint(received.sequence, now, q, since)
         if found:
             allowed, held = limiter.allow("violation")
             if allowed:
@@ -243,17 +243,20 @@ def run_sim_robot(
                     total=report.rejected_setpoints,
                 )
 
+    polled = [origin]  # the previous cycle's poll: what is read now arrived after it
+
     def cycle(index: int) -> bool:
         now = clock()
+        since, polled[0] = polled[0], now
         while (sample := setpoints.handler.try_recv()) is not None:
-            take(sample, now)
+            take(sample, now, since)
         while (sample := io.handler.try_recv()) is not None:
             try:
                 command.ParseFromString(sample.payload.to_bytes())
             except DecodeError as error:
                 report.last_error = f"undecodable process command: {error}"
                 continue
-            process_log.take_command(command, now)
+            process_log.take_command(command, now, since)
             report.process_commands += 1
         if core.step(now):
             events.warning(

@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 import zenoh
 
@@ -52,10 +53,15 @@ def test_demo_records_learns_and_replays_the_trigger_within_millimetres(tmp_path
     errors = summary["switching_errors_mm"]
     assert len(errors) == 18 and None not in errors
     assert max(abs(e) for e in errors) < 5.0, errors
-    # The lead at sim-robot: the configured 40 ms within a control cycle (2 ms at 500 Hz)
-    # plus sim-robot's own cycle, which stamps arrivals.
-    leads = summary["process_leads_s"]
-    assert leads and all(abs(lead - LEAD_MS / 1e3) <= 0.004 for lead in leads), leads
+    # The lead at sim-robot: sim-robot polls its channels once a cycle, so each arrival is
+    # known to the window since its previous poll (a late cycle widens it). The configured
+    # 40 ms lies in every lead's window, give or take 1 ms of loopback delivery between the
+    # two streams, and the typical lead is 40 ms to within one control cycle (2 ms).
+    leads, bounds = summary["process_leads_s"], summary["process_lead_bounds_s"]
+    assert len(leads) == len(bounds) >= 18  # every command along the path, switches or levels
+    lead_s = LEAD_MS / 1e3
+    assert all(lo - 0.001 <= lead_s <= hi + 0.001 for lo, hi in bounds), bounds
+    assert abs(float(np.median(leads)) - lead_s) <= 0.002, leads
     store = Store(data / "skillcell.sqlite")
     try:
         _, skill = store.load_skill("painting")

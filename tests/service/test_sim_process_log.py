@@ -22,7 +22,18 @@ def test_commands_are_placed_on_the_path_at_arrival_plus_the_response():
     assert on["path_mm"] == pytest.approx(60.0)  # at 0.14 s: setpoint 70, 60 mm from the start
     assert on["planned_path_mm"] == pytest.approx(60.0)
     assert on["lead_measured_s"] == pytest.approx(0.04)
+    assert on["lead_bounds_s"] == pytest.approx([0.04, 0.04])  # polled exactly at arrival
     assert on["last_setpoint_before"] == 50 and off["reason"] == "paused"
     errors = switching_errors([(True, 58.0), (False, 100.0)], entries)
     assert errors[0] == pytest.approx(2.0)
     assert errors[1] is None  # the only off was a pause's, not a switch along the path
+
+
+def test_a_late_poll_widens_the_lead_bounds_to_what_it_batched():
+    log = ProcessLog(n_joints=1)
+    log.take_command(pb.ProcessCommand(sequence=20, on=True), now=0.002, since=0.0)
+    # The driver's cycle that read setpoint 20 ran 6 ms late: it arrived after the 0.040 poll.
+    log.take_setpoint(20, 0.046, np.zeros(1), since=0.040)
+    (entry,) = log.switches(None)
+    assert entry["lead_measured_s"] == pytest.approx(0.044)
+    assert entry["lead_bounds_s"] == pytest.approx([0.038, 0.046])
