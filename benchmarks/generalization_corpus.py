@@ -34,6 +34,15 @@ out and filled with their value. The peers' settings were chosen once, as usual 
 shapes of up to ~15 strokes, and are not tuned on the corpus. GMR and ProMP are evaluated at
 the median length of the training demonstrations.
 
+Every method's trajectory is measured at one sample count, the training demonstrations' median
+length (where GMR and ProMP are evaluated): skillcell's and the DTW mean's are resampled to it,
+uniformly over their own samples (both are uniform in their own time). The DTW measure's mean
+cost per aligned pair falls as the candidate's samples get denser: the same skillcell spline
+evaluated at 2× / 4× its samples scored 0.991 / 0.959 (loop-00) and 0.910 / 0.815 (zigzag-00) of
+the DTW mean, against 1.029 and 1.018 at 1×; and the DTW mean's own samples are its medoid's, which
+is often a long demonstration (55 samples against a median of 37 on loop-00). ``dtw_native``
+gives the measure on each method's own samples.
+
 Measured against the held-out demonstration (all in mm): ``dtw`` the mean cost per aligned pair
 of an unconstrained multidimensional DTW on positions; ``arc`` the mean distance after resampling
 both by arc length to 200 points; ``start`` / ``end`` the distance of the first / last samples;
@@ -68,7 +77,7 @@ from skillcell.learning.corpus import CorpusSet, family_names, generate_set
 
 METHODS = ("skillcell", "dtw-mean", "gmr", "promp")
 PEERS = METHODS[1:]
-MEASURES = ("dtw", "arc", "start", "end", "dtw_pct")
+MEASURES = ("dtw", "arc", "start", "end", "dtw_pct", "dtw_native")
 ARC_POINTS = 200
 GMR_COMPONENTS, GMR_POINTS = 20, 200
 PROMP_WEIGHTS, PROMP_POINTS = 30, 100
@@ -96,9 +105,24 @@ def arc_resample(positions: np.ndarray, n_points: int = ARC_POINTS) -> np.ndarra
     return np.stack([np.interp(target, s, positions[:, d]) for d in range(positions.shape[1])], 1)
 
 
-def distances_mm(candidate: np.ndarray, held_out: np.ndarray, size: float) -> dict[str, float]:
-    """The measures of a generalized path (n, 3) against a held-out demonstration (m, 3)."""
-    dtw_m = dtw_distance(candidate, held_out)
+def uniform_resample(positions: np.ndarray, n_points: int) -> np.ndarray:
+    """``n_points`` points uniform over a path's own samples (linear), shape (n_points, n_dims)."""
+    at = np.linspace(0.0, positions.shape[0] - 1.0, n_points)
+    index = np.arange(positions.shape[0])
+    return np.stack([np.interp(at, index, positions[:, d]) for d in range(positions.shape[1])], 1)
+
+
+def distances_mm(
+    candidate: np.ndarray, held_out: np.ndarray, size: float, n_points: int | None = None
+) -> dict[str, float]:
+    """The measures of a generalized path (n, 3) against a held-out demonstration (m, 3), the
+    path resampled to ``n_points`` (None: as it is) for all but ``dtw_native``."""
+    native = dtw_distance(candidate, held_out)
+    if n_points is not None and n_points != candidate.shape[0]:
+        candidate = uniform_resample(candidate, n_points)
+        dtw_m = dtw_distance(candidate, held_out)
+    else:
+        dtw_m = native
     arc = np.linalg.norm(arc_resample(candidate) - arc_resample(held_out), axis=1).mean()
     return {
         "dtw": 1e3 * dtw_m,
@@ -106,6 +130,7 @@ def distances_mm(candidate: np.ndarray, held_out: np.ndarray, size: float) -> di
         "start": 1e3 * float(np.linalg.norm(candidate[0] - held_out[0])),
         "end": 1e3 * float(np.linalg.norm(candidate[-1] - held_out[-1])),
         "dtw_pct": 100.0 * dtw_m / size,
+        "dtw_native": 1e3 * native,
     }
 
 
@@ -254,6 +279,7 @@ def run_set(
         train = [i for i in range(len(demos)) if i != k]
         others = [demos[i] for i in train]
         row: dict[str, object] = {"held_out": k}
+        n_out = int(np.median([d.n_steps for d in others]))  # every method's sample count
         start = time.perf_counter()
         try:
             skill = learn_skill(others, config)
@@ -263,11 +289,10 @@ def run_set(
             traceback.print_exc()
             crashes.append(f"fold {k}: {type(exc).__name__}: {exc}")
         else:
-            row["skillcell"] = distances_mm(skill.trajectory.positions, paths[k], size)
+            row["skillcell"] = distances_mm(skill.trajectory.positions, paths[k], size, n_out)
             if corpus_set.outlier is not None:
                 named.append(named_outlier(skill.report, train, demos, corpus_set.outlier))
         row["skillcell_s"] = time.perf_counter() - start
-        n_out = int(np.median([d.n_steps for d in others]))
         sub = pairwise[np.ix_(train, train)]
         candidates: dict[str, tuple[Callable[..., np.ndarray], tuple]] = {
             "dtw-mean": (dtw_aligned_mean, ([paths[i] for i in train], sub)),
@@ -281,7 +306,7 @@ def run_set(
             except (ValueError, np.linalg.LinAlgError) as exc:
                 row[f"{name}_error"] = f"{type(exc).__name__}: {exc}"
             else:
-                row[name] = distances_mm(trajectory, paths[k], size)
+                row[name] = distances_mm(trajectory, paths[k], size, n_out)
             row[f"{name}_s"] = time.perf_counter() - start
         folds.append(row)
         log(
@@ -362,7 +387,7 @@ def outlier_text(summary: dict[str, object]) -> str:
 def print_table(by_family: dict[str, dict[str, object]]) -> None:
     header = (
         f"{'family':<8} {'sets':>4} {'refused':>9} {'method':<10} {'DTW mm':>8} {'arc mm':>8} "
-        f"{'start mm':>9} {'end mm':>8} {'DTW %':>7}"
+        f"{'start mm':>9} {'end mm':>8} {'DTW %':>7} {'own DTW':>8}"
     )
     print(header)
     print("-" * len(header))
@@ -379,7 +404,7 @@ def print_table(by_family: dict[str, dict[str, object]]) -> None:
                 continue
             fmt = ".2f" if name != "ratio s/b" else ".3f"
             cells = " ".join(
-                f"{values[q]:>{w}{fmt}}" for q, w in zip(MEASURES, (8, 8, 9, 8, 7), strict=True)
+                f"{values[q]:>{w}{fmt}}" for q, w in zip(MEASURES, (8, 8, 9, 8, 7, 8), strict=True)
             )
             print(f"{prefix} {name:<10} {cells}")
         extra = [f"{summary['common_folds']}/{summary['folds']} folds scored by all"]

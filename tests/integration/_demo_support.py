@@ -9,6 +9,7 @@ ends what is left of such a tree by pid (the tests' clean-up, never by name).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import signal
@@ -17,6 +18,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 # A tree node: (pid, start time in clock ticks since boot, the command line).
 Node = tuple[int, int, str]
@@ -116,3 +118,25 @@ def kill_tree(tree: list[Node]) -> None:
     for pid, _start, _line in survivors(tree):
         with contextlib.suppress(ProcessLookupError):  # ended meanwhile
             os.kill(pid, signal.SIGKILL)
+
+
+# A first run shared by the tests that check a finished demo (tests/integration/conftest.py).
+DEMOS = 5
+DEMO_OPTIONS = ("--no-browser", "--json", "--preview-seconds", "0", "--demos", str(DEMOS))
+DEMO_OPTIONS += ("--speed", "20")
+
+
+@dataclass(frozen=True)
+class FinishedDemo:
+    data: Path
+    summary: dict[str, Any]
+
+
+def run_demo(data: Path, timeout_s: float = 400.0) -> dict[str, Any]:
+    """``skillcell demo`` with :data:`DEMO_OPTIONS` into ``data``; its JSON summary."""
+    command = [sys.executable, "-m", "skillcell.service.cli", "demo", *DEMO_OPTIONS]
+    done = subprocess.run(
+        [*command, "--data", str(data)], capture_output=True, text=True, timeout=timeout_s
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])

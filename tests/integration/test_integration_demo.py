@@ -1,4 +1,5 @@
-"""The main job, ``skillcell demo``, end to end as a user runs it (shorter: 5 demos, tracker x20).
+"""The main job, ``skillcell demo``, end to end as a user runs it (shorter: 5 demos, tracker x20;
+one run shared with the process-signal test, tests/integration/conftest.py).
 
 Real processes (service, sim-tracker, sim-robot, the control process) over Zenoh on loopback,
 SQLite in a temporary data folder, no browser and no preview hold.
@@ -6,13 +7,12 @@ SQLite in a temporary data folder, no browser and no preview hold.
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _demo_support import DEMOS, run_demo
 
 from skillcell.service.store import Store
 
@@ -21,17 +21,12 @@ pytestmark = pytest.mark.integration
 RATE_HZ = 500.0  # the default control rate
 
 
-def test_demo_records_learns_executes_and_leaves_nothing_running(tmp_path):
-    data = tmp_path / "data"
-    command = [sys.executable, "-m", "skillcell.service.cli", "demo", "--no-browser", "--json"]
-    command += ["--preview-seconds", "0", "--demos", "5", "--speed", "20", "--data", str(data)]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=400)
-    assert done.returncode == 0, done.stderr[-2000:]
-    summary = json.loads(done.stdout.strip().splitlines()[-1])
+def test_demo_records_learns_executes_and_leaves_nothing_running(finished_demo):
+    data, summary = finished_demo.data, finished_demo.summary
     assert summary["ok"] is True
     assert summary["outcome"] == "finished", summary["outcome_reason"]
     assert summary["limit_violations"] == 0 and summary["sequence_gaps"] == 0
-    assert summary["n_demos"] == 5 and len(summary["crf_per_demo"]) == 5
+    assert summary["n_demos"] == DEMOS and len(summary["crf_per_demo"]) == DEMOS
     assert summary["crf_mean"] > summary["hmm_mean"]  # the method beats its baseline
     assert summary["n_keypoints"] > 0
     # Every setpoint of the planned motion reached the demo's subscriber, none lost.
@@ -45,7 +40,7 @@ def test_demo_records_learns_executes_and_leaves_nothing_running(tmp_path):
     store = Store(data / "skillcell.sqlite")
     try:
         assert store.get_skill("painting").version == summary["version"] == 1
-        assert store.counts()[0] == 5
+        assert store.counts()[0] == DEMOS
     finally:
         store.close()
     # No process of the demo outlives it (they all name the demo's config).
@@ -66,27 +61,23 @@ def processes_naming(text: str) -> list[str]:
     return found
 
 
-def test_a_second_demo_run_learns_a_fresh_skill_without_copies(tmp_path):
-    """Run twice into one data folder: the second run must not learn the first one's copies."""
+def test_a_second_demo_run_learns_a_fresh_skill_without_copies(finished_demo, tmp_path):
+    """Run again into the first run's data folder (a copy): the second run must not learn the
+    first one's copies."""
     data = tmp_path / "data"
-    command = [sys.executable, "-m", "skillcell.service.cli", "demo", "--no-browser", "--json"]
-    command += ["--preview-seconds", "0", "--demos", "3", "--speed", "20", "--data", str(data)]
-    summaries = []
-    for _ in range(2):
-        done = subprocess.run(command, capture_output=True, text=True, timeout=400)
-        assert done.returncode == 0, done.stderr[-2000:]
-        summaries.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    shutil.copytree(finished_demo.data, data)
+    summaries = [finished_demo.summary, run_demo(data)]
     first, second = summaries
     assert first["skill"] == "painting" and first["skill_note"] == ""
     assert second["skill"] == "painting-2"
     assert "fresh skill 'painting-2'" in second["skill_note"]
-    assert "has 3 demonstrations from an earlier run" in second["skill_note"]
-    assert first["n_demos"] == second["n_demos"] == 3
+    assert f"has {DEMOS} demonstrations from an earlier run" in second["skill_note"]
+    assert first["n_demos"] == second["n_demos"] == DEMOS
     store = Store(data / "skillcell.sqlite")
     try:
         for summary in summaries:
             record = store.get_skill(summary["skill"])
-            assert len(record.demo_ids) == 3
+            assert len(record.demo_ids) == DEMOS
             samples = [store.demo_samples(i)[:, 1:4] for i in record.demo_ids]  # x, y, z
             for i in range(len(samples)):
                 for j in range(i + 1, len(samples)):

@@ -8,11 +8,8 @@ each switch the process off first, with the reason, before that cycle's setpoint
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -40,15 +37,10 @@ pytestmark = pytest.mark.integration
 LEAD_MS = 40.0
 
 
-def test_demo_records_learns_and_replays_the_trigger_within_millimetres(tmp_path):
-    data = tmp_path / "data"
-    command = [sys.executable, "-m", "skillcell.service.cli", "demo", "--no-browser", "--json"]
-    command += ["--preview-seconds", "0", "--demos", "4", "--speed", "20", "--data", str(data)]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=500)
-    assert done.returncode == 0, done.stderr[-2000:]
-    summary = json.loads(done.stdout.strip().splitlines()[-1])
+def test_demo_records_learns_and_replays_the_trigger_within_millimetres(finished_demo):
+    data, summary = finished_demo.data, finished_demo.summary  # the demo test's run
     assert summary["outcome"] == "finished", summary["outcome_reason"]
-    # 9 strokes: 18 switches learned from the 4 demos' triggers, each executed.
+    # 9 strokes: 18 switches learned from the demos' triggers, each executed.
     assert len(summary["process_switches"]) == 18
     errors = summary["switching_errors_mm"]
     assert len(errors) == 18 and None not in errors
