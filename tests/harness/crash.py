@@ -96,7 +96,12 @@ class CrashLoop:
             workdir / "cell.toml",
             self.data,
             self.endpoint,
-            "[learner]\nnice = 0\n[robot]\nspeed_scale = 1.0\nstale_feedback_ms = 100.0\n",
+            # The learner at normal priority (SCHED_BATCH, nice 0), not the default SCHED_IDLE:
+            # this loop checks what a kill leaves behind, and a SCHED_IDLE worker gets no CPU
+            # at all while other work saturates both cores, so its learn could outlast the
+            # loop's waits (a flake seen in full-suite runs). Scheduling has its own tests.
+            '[learner]\nnice = 0\nscheduler = "batch"\n'
+            "[robot]\nspeed_scale = 1.0\nstale_feedback_ms = 100.0\n",
         )
         self.group = ProcessGroup()
         self.service = ServiceProcess(
