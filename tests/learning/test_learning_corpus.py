@@ -203,6 +203,20 @@ def test_distances_of_a_path_to_itself_and_to_a_shifted_copy():
     assert shifted["dtw_pct"] == pytest.approx(shifted["dtw"] / 1e3 / 0.1 * 100.0)
 
 
+def test_a_candidate_is_measured_at_the_given_sample_count():
+    """The DTW measure's cost per aligned pair falls with a candidate's density; measured at one
+    count, a sparse and a dense sampling of the same curve score alike."""
+    held_out = _curve_demo(200, noise=2e-4).positions
+    sparse, dense = _curve_demo(40).positions, _curve_demo(400).positions
+    own = [bench.distances_mm(c, held_out, size=0.1)["dtw"] for c in (sparse, dense)]
+    assert own[1] < 0.8 * own[0]  # denser samples, a lower mean cost per aligned pair
+    equal = [bench.distances_mm(c, held_out, size=0.1, n_points=200) for c in (sparse, dense)]
+    assert equal[0]["dtw"] == pytest.approx(equal[1]["dtw"], rel=0.1)
+    assert equal[0]["dtw_native"] == pytest.approx(own[0])  # the measure on its own samples
+    line = np.column_stack([np.linspace(0.0, 1.0, 5), np.zeros(5), np.zeros(5)])
+    np.testing.assert_allclose(bench.uniform_resample(line, 9)[:, 0], np.linspace(0.0, 1.0, 9))
+
+
 def test_dtw_aligned_mean_of_identical_demos_is_the_demo():
     path = _curve_demo().positions
     np.testing.assert_allclose(bench.dtw_aligned_mean([path, path.copy(), path.copy()]), path)
