@@ -35,6 +35,15 @@ from skillcell.learning.dtw import anchored_dtw, smooth_increments, smooth_warp
 # Rounds of DBA: the second round moved the corpus figures by under 1 %, a third by nothing
 # measurable; each round is one DTW per demo.
 N_ROUNDS = 2
+# A demo's matched sample is pulled to within this many robust standard deviations (1.4826 x
+# the median distance of the demos to their per-sample median) of that median
+# (:func:`winsorized_values`). On the corpus sets where one demo skips or repeats a stroke
+# (four folds each) 2 took the DTW measure from 1.022-1.152 of the DTW-aligned mean to
+# 0.970-1.027 (3: 0.986-1.073) and left the clean sets within 0.5 %.
+CLIP_SCALES = 2.0
+# The robust scale at a sample is at least this fraction of its median along the path: where
+# every demo agrees (a common rest) it would otherwise clip ordinary differences.
+SCALE_FLOOR_FRACTION = 0.2
 # A demo's weight stays within this factor of the median weight: unclipped, the reference
 # (the average's start) has the least residual and the weights reinforce it (0.05-4.5 on
 # a curve set); 1 (uniform) lost 1 % against 3, 10 no better than 3.
@@ -140,6 +149,39 @@ def anchored_barycenter(
         weights=weights,
         keypoints=anchors,
     )
+
+
+def winsorized_values(values: np.ndarray, clip: float = CLIP_SCALES) -> np.ndarray:
+    """The demos' matched values with each demo's outlying stretches pulled in.
+
+    Per average sample, each demo's deviation from the per-sample median over the demos
+    (a vector: a position, a rotation vector) is shortened to at most ``clip`` robust standard
+    deviations (1.4826 × the median deviation length there; at least
+    ``SCALE_FLOOR_FRACTION`` of its median along the path), its direction kept. Where one demo
+    skips or repeats a stroke, DTW matches its chord or its retrace to the others' stroke; the
+    mean of the demos would bend towards it by 1/n of the gap, the winsorized values barely.
+    Elsewhere the demos lie within the clip and nothing changes.
+
+    Parameters
+    ----------
+    values : array, shape (n_demos, m, n_dims)
+    clip : float
+
+    Returns
+    -------
+    array, shape (n_demos, m, n_dims)
+    """
+    values = np.asarray(values, dtype=float)
+    if values.shape[0] < 3:  # no median distinguishes a deviating demo among two
+        return values
+    median = np.median(values, axis=0)
+    deviation = values - median
+    length = np.linalg.norm(deviation, axis=2)  # (n_demos, m)
+    scale = 1.4826 * np.median(length, axis=0)
+    scale = np.maximum(scale, SCALE_FLOOR_FRACTION * float(np.median(scale)))
+    limit = clip * scale
+    factor = np.minimum(1.0, limit / np.maximum(length, np.finfo(float).tiny))
+    return median + deviation * factor[:, :, None]
 
 
 def median_timeline(times: np.ndarray, duration: float, smoothing: float) -> np.ndarray:

@@ -22,7 +22,11 @@ per family, three folds, DTW distance to the held-out demo relative to the DTW-a
 3. The time line is the demos' median time step (:func:`~skillcell.learning.barycenter.
    median_timeline`): a pause or hesitation in one demo does not appear, the speed profile
    stays human, the duration is the demos' median.
-4. One smoothing cubic spline per coordinate through all the matched samples, its smoothing
+4. Each demo's matched samples are pulled to within 2 robust standard deviations of the
+   per-sample median of the demos (:func:`~skillcell.learning.barycenter.winsorized_values`):
+   a skipped or repeated stroke in one demo no longer bends the average towards its chord
+   (1.022-1.152 of the mean on those sets before, 0.970-1.027 after; clean sets within 0.5 %).
+5. One smoothing cubic spline per coordinate through all the matched samples, its smoothing
    chosen by leave-one-demo-out cross-validation (:func:`replicate_smoothing_spline`: the
    smoothing that best predicts a demo from the others; GCV, which takes every residual for
    independent noise, left the peening demos' averaged tremor in, jerk p99 4.7× against
@@ -49,7 +53,12 @@ from scipy.interpolate import BSpline
 from scipy.linalg import eigh
 from scipy.optimize import minimize_scalar
 
-from skillcell.learning.barycenter import N_ROUNDS, Barycenter, anchored_barycenter
+from skillcell.learning.barycenter import (
+    N_ROUNDS,
+    Barycenter,
+    anchored_barycenter,
+    winsorized_values,
+)
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.features import velocities
 from skillcell.learning.orientation import (
@@ -584,7 +593,7 @@ def _barycenter_spline(
     variance point weights (and the demos' consistency weights) made the fit follow the
     low-variance stretches closely: jerk p99 25× (demo weights alone 6×) on the rest-to-rest
     test demos."""
-    values = barycenter.values[:, :, columns]  # (n_demos, m, 3)
+    values = winsorized_values(barycenter.values[:, :, columns])  # (n_demos, m, 3)
     if values.shape[0] < 2:
         return weighted_smoothing_spline(
             barycenter.times,

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from skillcell.learning.barycenter import winsorized_values
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.dtw import aligned_rms
 from skillcell.learning.generalization import (
@@ -275,3 +276,47 @@ def test_replicate_spline_needs_two_curves():
     assert len(replicate_smoothing_spline(times, curves)) == 1
     with pytest.raises(ValueError, match="two curves"):
         replicate_smoothing_spline(times, curves[:1])
+
+
+def _with_shortcut(demo: Demonstration, start: float, stop: float) -> Demonstration:
+    """The demo with the samples between fractions ``start`` and ``stop`` of it on the straight
+    chord between their ends: a stroke cut short, as a person skipping part of the path."""
+    i, j = int(start * demo.n_steps), int(stop * demo.n_steps)
+    positions = demo.positions.copy()
+    u = np.linspace(0.0, 1.0, j - i)[:, None]
+    positions[i:j] = (1.0 - u) * positions[i] + u * positions[j]
+    return Demonstration(demo.times, positions, None, name=demo.name)
+
+
+def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Each point's distance to the nearest of a dense path's samples."""
+    return np.min(np.linalg.norm(points[:, None, :] - path[None, :, :], axis=2), axis=1)
+
+
+def test_one_demo_cutting_a_stroke_short_barely_bends_the_generalized_path():
+    demos, keypoints, _, intended = _rest_to_rest_demos(np.random.default_rng(11))
+    path = intended + np.mean([d.positions[0] - intended[0] for d in demos], axis=0)
+    clean = _distance_to_path(generalize(demos, keypoints, position_medoid(demos)).positions, path)
+    demos[2] = _with_shortcut(demos[2], 0.3, 0.7)
+    gap = _distance_to_path(demos[2].positions, path).max()  # how far the cut leaves the path
+    assert gap > 0.025
+    cut = _distance_to_path(generalize(demos, keypoints, position_medoid(demos)).positions, path)
+    # A plain mean of the 4 demos bends about a quarter of the gap towards the chord (measured
+    # 0.82 of it added to the clean set's error without the winsorized values, 0.38 with).
+    assert cut.max() - clean.max() < 0.6 * gap / 4, (cut.max(), clean.max(), gap)
+
+
+def test_winsorized_values_pull_one_outlying_stretch_to_the_others():
+    rng = np.random.default_rng(3)
+    values = 0.01 * rng.standard_normal((6, 50, 3))  # six demos agreeing within ~1 cm
+    values[4, 20:30] += np.array([0.5, 0.0, 0.0])  # one 0.5 m off for a stretch
+    robust = winsorized_values(values, clip=2.0)
+    median = np.median(values, axis=0)
+    scale = 1.4826 * np.median(np.linalg.norm(values - median, axis=2), axis=0)
+    pulled = np.linalg.norm(robust[4, 20:30] - median[20:30], axis=1)
+    assert np.all(pulled <= 2.0 * scale[20:30] + 1e-12)
+    assert np.abs(robust.mean(axis=0)[20:30, 0] - median[20:30, 0]).max() < 0.02
+    # Demos within the clip are untouched; fewer than three demos are returned as they are.
+    inside = np.linalg.norm(values - median, axis=2) <= 2.0 * scale
+    np.testing.assert_allclose(robust[inside], values[inside], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(winsorized_values(values[:2]), values[:2])
