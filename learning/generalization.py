@@ -96,6 +96,12 @@ REST_PROBE_S = 0.3
 # A motion shorter than 5 s still gets 50 knot intervals.
 KNOT_SPACING_S = 0.1
 MIN_KNOT_INTERVALS = 50
+# But a knot interval spans at least 1.5 sample steps: a short motion at a low rate (a 1.2 s
+# loop at 30 Hz, 36 samples) had more knots than samples, and since every demo's curve lies on
+# the same sample times, the leave-one-demo-out smoothing cannot see what the spline does
+# between them: with the time line unsmoothed it swung 1.4 m out on a 3 cm loop. Capped, the
+# 30 Hz corpus loops went from 1.075 to 1.027 of the DTW-aligned mean; faster sets unchanged.
+MIN_SAMPLES_PER_KNOT = 1.5
 # Third differences of the coefficients (~ the integral of f'''^2): the roughness that matters
 # to the robot's time parametrization is jerk; against second differences (~ f''^2) it cut the
 # jerk p99 by 5-15 % at the same error to the intended path (benchmarks/generalization.py).
@@ -352,8 +358,11 @@ def at_rest(demos: Sequence[Demonstration]) -> tuple[bool, bool]:
 
 
 def knot_spacing(out_times: np.ndarray) -> float:
-    """Seconds between spline knots: ``KNOT_SPACING_S``, finer for a motion under 5 s."""
-    return min(KNOT_SPACING_S, float(out_times[-1] - out_times[0]) / MIN_KNOT_INTERVALS)
+    """Seconds between spline knots: ``KNOT_SPACING_S``, finer for a motion under 5 s, never
+    under ``MIN_SAMPLES_PER_KNOT`` sample steps of ``out_times``."""
+    span = float(out_times[-1] - out_times[0])
+    spacing = min(KNOT_SPACING_S, span / MIN_KNOT_INTERVALS)
+    return max(spacing, MIN_SAMPLES_PER_KNOT * span / max(1, out_times.shape[0] - 1))
 
 
 def position_variance_floor(demos: Sequence[Demonstration]) -> float:

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from skillcell.learning.barycenter import winsorized_values
+from skillcell.learning.corpus import generate_set
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.dtw import aligned_rms
 from skillcell.learning.generalization import (
@@ -9,6 +10,7 @@ from skillcell.learning.generalization import (
     at_rest,
     generalize,
     generalize_keypoints,
+    knot_spacing,
     position_medoid,
     replicate_smoothing_spline,
     weighted_smoothing_spline,
@@ -320,3 +322,22 @@ def test_winsorized_values_pull_one_outlying_stretch_to_the_others():
     inside = np.linalg.norm(values - median, axis=2) <= 2.0 * scale
     np.testing.assert_allclose(robust[inside], values[inside], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(winsorized_values(values[:2]), values[:2])
+
+
+def test_a_short_low_rate_motion_gets_no_more_knots_than_it_has_samples():
+    """A 1.2 s, 30 Hz loop set (36 samples): with more knots than samples the spline was free
+    between the samples every demo shares, and with an unsmoothed time line it swung 1.4 m out
+    on a 3 cm loop."""
+    demos = generate_set("loop", 0).demos[1:]
+    assert demos[0].sample_rate == pytest.approx(30.0) and max(d.duration for d in demos) < 2.0
+    keypoints = [np.array([0, d.n_steps - 1]) for d in demos]
+    stacked = np.concatenate([d.positions for d in demos])
+    low, high = stacked.min(axis=0), stacked.max(axis=0)
+    for smoothing in (0.1, 0.0):
+        out = generalize(demos, keypoints, position_medoid(demos), time_smoothing_s=smoothing)
+        assert np.all(out.positions >= low - 1e-3) and np.all(out.positions <= high + 1e-3)
+        steps = np.linalg.norm(np.diff(out.positions, axis=0), axis=1)
+        assert steps.max() < 2.0 * max(
+            np.linalg.norm(np.diff(d.positions, axis=0), axis=1).max() for d in demos
+        )
+    assert knot_spacing(out.times) >= 1.5 * np.diff(out.times).mean() - 1e-12
