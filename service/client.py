@@ -17,7 +17,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import ALL_CELLS, Keys, cell_of_key, fleet_key
 from skillcell.service import config as config_module
 from skillcell.service.config import Config, ConfigError
-from skillcell.service.zenoh_config import client_config, worker_config
+from skillcell.service.zenoh_config import client_config, endpoints_of, worker_config
 
 M = TypeVar("M", bound=Message)
 
@@ -317,11 +317,28 @@ def open_client(
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:
-        raise ClientError(f"cannot reach the service: {exc}", pb.ErrorReply.UNAVAILABLE) from exc
+        raise ClientError(_unreachable(conf, router, exc), pb.ErrorReply.UNAVAILABLE) from exc
     timeout = args.timeout if getattr(args, "timeout", None) else default_timeout_s
     fmt = codec.WireFormat.JSON if getattr(args, "json", False) else codec.WireFormat.PROTOBUF
     with session:
         yield ServiceClient(session, config.keys, fmt=fmt, timeout_s=timeout)
+
+
+def _unreachable(conf: zenoh.Config, router: list[str] | None, error: zenoh.ZError) -> str:
+    """Why a client session did not open: what it dialled, and over TLS what else it can be.
+
+    Zenoh reports a refused TLS handshake (a certificate the other end does not trust, or none
+    where mutual TLS wants one) as a connect timeout, like an endpoint nobody listens on.
+    """
+    target = f"the router at {', '.join(router)}" if router else "the service"
+    message = f"cannot reach {target}: {error}"
+    if any(ep.startswith(("tls/", "quic/")) for ep in endpoints_of(conf, "connect")):
+        message += (
+            " (over TLS this is also a refused handshake: a certificate not signed by the CA the "
+            "other end trusts, or none where it requires mutual TLS; check config_file's "
+            "transport/link/tls)"
+        )
+    return message
 
 
 def print_json(message: Message) -> None:

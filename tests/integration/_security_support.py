@@ -40,9 +40,14 @@ EXAMPLE_PORT = "7447"
 EXAMPLE_PASSWORD = re.compile(r"CHANGE-ME-[A-Za-z0-9-]+")
 
 
-def make_pki(out_dir: Path, rogue: tuple[str, ...] = ("operator1",)) -> Path:
-    """Run the documented certificate tool into out_dir; returns out_dir."""
+def make_pki(
+    out_dir: Path, rogue: tuple[str, ...] = ("operator1",), devices: tuple[str, ...] = ()
+) -> Path:
+    """Run the documented certificate tool into out_dir (``devices``: instead of the tool's
+    default cell devices); returns out_dir."""
     command = [sys.executable, str(CERT_TOOL), str(out_dir)]
+    for name in devices:
+        command += ["--device", name]
     for name in rogue:
         command += ["--rogue", name]
     subprocess.run(command, check=True, capture_output=True, timeout=60)

@@ -1,0 +1,151 @@
+"""A plant whose router runs mutual TLS: ``skillcell router`` with configs/fleet/router-mtls.json5,
+one ``skillcell serve`` cell joining it with configs/fleet/cell-mtls.json5, and operators' client
+commands through the router with configs/security/operator1-mtls.json5 (``--router``).
+Certificates are made at run time (tools/make_test_certs.py); 127.0.0.1 only, multicast scouting
+off, every process ended by PID.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from _security_support import REPO, Deployment, make_pki
+
+from harness.plant import store_painting_skill
+from harness.processes import ProcessGroup, poll_until, skillcell_argv
+from skillcell.service.store import Store
+from skillcell.service.zenoh_config import free_port
+
+pytestmark = pytest.mark.integration
+
+FLEET = REPO / "configs" / "fleet"
+# The example addresses in configs/fleet/*.json5, rewritten to free loopback ports.
+EXAMPLE_ROUTER = "10.10.0.1:7446"
+EXAMPLE_CELL = "10.10.1.11:7447"
+CONNECT_TIMEOUT_S = 3.0
+
+
+@dataclass
+class TlsPlant:
+    deployment: Deployment
+    router: str  # the router's endpoint, tls/127.0.0.1:PORT
+    group: ProcessGroup
+
+    def operator_toml(self, name: str, **replace: str) -> Path:
+        """An operator's TOML using a variant of operator1-mtls.json5 (``replace`` as in
+        :meth:`Deployment.config`)."""
+        json5 = self.deployment.config("operator1-mtls.json5", **replace)
+        toml = self.deployment.root / "run" / f"{name}.toml"
+        toml.write_text(
+            f'[zenoh]\nconfig_file = "{json5.as_posix()}"\n'
+            f"connect_timeout_s = {CONNECT_TIMEOUT_S}\n"
+        )
+        return toml
+
+    def client(self, toml: Path, *args: str, router: str = "") -> subprocess.CompletedProcess:
+        argv = skillcell_argv(*args, "--router", router or self.router, "--config", str(toml))
+        return subprocess.run(argv, capture_output=True, text=True, timeout=60, check=False)
+
+
+def _fleet_config(deployment: Deployment, name: str, router_port: int, cell_port: int) -> Path:
+    text = (FLEET / name).read_text()
+    text = text.replace(EXAMPLE_ROUTER, f"127.0.0.1:{router_port}")
+    text = text.replace(EXAMPLE_CELL, f"127.0.0.1:{cell_port}")
+    out = deployment.root / "run" / name
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(deployment.substitute(text))
+    return out
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsPlant]:
+    root = tmp_path_factory.mktemp("fleet-tls")
+    pki = make_pki(root / "pki", devices=("router", "cellA", "operator1"))
+    deployment = Deployment(root=root, pki=pki, port=free_port())
+    router_port, cell_port = free_port(), free_port()
+    router_json5 = _fleet_config(deployment, "router-mtls.json5", router_port, cell_port)
+    cell_json5 = _fleet_config(deployment, "cell-mtls.json5", router_port, cell_port)
+    data = root / "cellA"
+    data.mkdir()
+    store = Store(data / "skillcell.sqlite")
+    store_painting_skill(store, "paint")
+    store.close()
+    cell_toml = root / "cellA.toml"
+    cell_toml.write_text(
+        f'[service]\ncell = "cellA"\ndata_dir = "{data.as_posix()}"\n'
+        f'[zenoh]\nconfig_file = "{cell_json5.as_posix()}"\n'
+        "[preview]\nenabled = false\n[learner]\nwarm_up = false\n"
+    )
+    group = ProcessGroup()
+    plant = TlsPlant(deployment, f"tls/127.0.0.1:{router_port}", group)
+    try:
+        router = group.start(
+            skillcell_argv("router", "--zenoh-config", str(router_json5)), root / "router.log"
+        )
+        serve = group.start(
+            skillcell_argv("serve", "--config", str(cell_toml), "--quiet"), root / "serve.log"
+        )
+        operator = plant.operator_toml("operator1")
+
+        def joined() -> bool:
+            for process, log in ((router, "router.log"), (serve, "serve.log")):
+                assert process.poll() is None, (root / log).read_text()[-3000:]
+            out = plant.client(operator, "status", "--cell", "*", "--json", "--timeout", "3")
+            return out.returncode == 0 and '"cellA"' in out.stdout
+
+        assert poll_until(joined, 90.0, 0.5), (root / "serve.log").read_text()[-3000:]
+        yield plant
+    finally:
+        group.close()
+
+
+def test_fleet_queries_through_a_mutual_tls_router(plant: TlsPlant) -> None:
+    operator = plant.operator_toml("operator1")
+    listing = plant.client(operator, "skills", "list", "--cell", "*", "--json")
+    assert listing.returncode == 0, listing.stderr
+    assert '"cell": "cellA"' in listing.stdout and '"name": "paint"' in listing.stdout
+    status = plant.client(operator, "status", "--cell", "*")
+    assert status.returncode == 0, status.stderr
+    cell_lines = [line for line in status.stdout.splitlines() if line.startswith("cellA")]
+    assert len(cell_lines) == 1 and "alive" in cell_lines[0], status.stdout
+
+
+def test_the_router_refuses_clients_without_a_plant_certificate(plant: TlsPlant) -> None:
+    refused = {
+        # Same CN, signed by a CA the plant does not trust.
+        "look-alike certificate": plant.operator_toml(
+            "look-alike",
+            **{
+                "/operator1.pem": "/rogue-operator1.pem",
+                "/operator1-key.pem": "/rogue-operator1-key.pem",
+            },
+        ),
+        "no certificate": plant.operator_toml(
+            "no-certificate", **{"enable_mtls: true,": "enable_mtls: false,"}
+        ),
+        "wrong ca": plant.operator_toml("wrong-ca", **{"/ca.pem": "/rogue-ca.pem"}),
+    }
+    for case, toml in refused.items():
+        began = time.monotonic()
+        out = plant.client(toml, "skills", "list", "--cell", "*", "--json")
+        took = time.monotonic() - began
+        assert out.returncode == 1, (case, out.stdout, out.stderr)
+        assert f"cannot reach the router at {plant.router}" in out.stderr, (case, out.stderr)
+        assert "refused handshake" in out.stderr, (case, out.stderr)
+        assert out.stdout.strip() == "", (case, out.stdout)
+        # Refused within the connect timeout (plus the interpreter's start), not a hang.
+        assert took < CONNECT_TIMEOUT_S + 15.0, (case, took)
+    # Plain TCP to the TLS-only router is refused as well.
+    plain = plant.client(
+        plant.operator_toml(
+            "plain", **{'protocols: ["tls"]': 'protocols: ["tcp"]'}
+        ),
+        "status", "--cell", "*",
+        router=plant.router.replace("tls/", "tcp/"),
+    )  # fmt: skip
+    assert plain.returncode == 1 and "cannot reach the router" in plain.stderr, plain.stderr
