@@ -11,7 +11,8 @@ the recorder, learner worker, control process and robot model that 20 full cells
 2 cores. ``--serve`` adds a row with 3 full ``skillcell serve`` cells (no robot drivers).
 
 Run: .venv/bin/python benchmarks/fleet_queries.py [--cells 1,5,20] [--queries 200] [--serve]
-[--json] [--smoke]
+[--json] [--smoke]; ``--at EP --cells N`` times the queries through a router that runs already
+(N cells), printing that one row as JSON (the network-fault tests use it on a delayed link).
 """
 
 from __future__ import annotations
@@ -148,9 +149,18 @@ def main() -> int:
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.add_argument("--smoke", action="store_true", help="1 and 2 cells, 10 queries")
     parser.add_argument("--library-cell", metavar="CONFIG", help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--at", metavar="EP", help="time queries through this running router (one count: --cells)"
+    )
     args = parser.parse_args()
     if args.library_cell:
         return library_cell_main(args.library_cell)
+    if args.at:
+        if "," in args.cells:
+            parser.error("--at takes one cell count: --cells N")
+        row = measure(args.at, int(args.cells), args.queries)
+        print(json.dumps(row))
+        return 0 if row["complete"] == row["queries"] else 1
     counts = [1, 2] if args.smoke else [int(c) for c in args.cells.split(",")]
     queries = 10 if args.smoke else args.queries
     rows = run_rows(counts, queries, serve=args.serve and not args.smoke)

@@ -16,9 +16,12 @@ are deleted, also on failure.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -36,6 +39,7 @@ pytestmark = [
 ]
 
 RELAY = Path(__file__).resolve().parents[1] / "harness" / "delay_relay.py"
+FLEET_BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "fleet_queries.py"
 STALE_MS = 100.0
 SERVICE_PORT = 7447
 RELAY_PORT = 7500
@@ -103,21 +107,28 @@ def _wait_feedback(
     raise AssertionError(f"no control process or fresh robot feedback in {timeout} s: {details}")
 
 
+def _relay_argv(target: str, relay_args: Sequence[str]) -> list[str]:
+    """The delay relay on 127.0.0.1:RELAY_PORT towards ``target``. It stands in for the wire:
+    SCHED_FIFO above the loops (40), so that CPU load from other processes does not show as
+    network stalls."""
+    return [
+        "chrt", "-f", str(RELAY_PRIORITY), sys.executable, str(RELAY),
+        "--listen", f"127.0.0.1:{RELAY_PORT}", "--target", target, *relay_args,
+    ]  # fmt: skip
+
+
+def _relay_stats(lab: netns.NetLab) -> dict:
+    """The relay's counts (its last log line, printed when it was stopped)."""
+    return json.loads((lab.root / "relay.log").read_text().strip().splitlines()[-1])
+
+
 def _start(lab: netns.NetLab, config: Path, relay_args: list[str]):
     service = lab.start(
         lab.service_ns, skillcell_argv("serve", "--config", str(config), "--quiet"), "service.log"
     )
     relay = lab.start(
-        lab.driver_ns,
-        [
-            # The relay stands in for the wire: SCHED_FIFO above the loops (40), so that CPU load
-            # from other processes does not show as network stalls.
-            "chrt", "-f", str(RELAY_PRIORITY), sys.executable, str(RELAY),
-            "--listen", f"127.0.0.1:{RELAY_PORT}",
-            "--target", f"{lab.service_ip}:{SERVICE_PORT}", *relay_args,
-        ],
-        "relay.log",
-    )  # fmt: skip
+        lab.driver_ns, _relay_argv(f"{lab.service_ip}:{SERVICE_PORT}", relay_args), "relay.log"
+    )
     robot = lab.start(
         lab.driver_ns,
         skillcell_argv(
@@ -163,7 +174,7 @@ def _delay_and_loss(lab: netns.NetLab, tmp_path: Path, loss_percent: int) -> Non
         report = _robot_report(lab, robot)
         stop_process(service, timeout=20)
         stop_process(relay, timeout=10)
-    relay_stats = json.loads((lab.root / "relay.log").read_text().strip().splitlines()[-1])
+    relay_stats = _relay_stats(lab)
     print(f"netfaults delay+loss: dropped {dropped} packets, relay {relay_stats}, robot {report}")
     assert result["reply"]["accepted"] is True, result
     assert result["outcome"]["kind"] == "execution.finished", result["outcome"]
@@ -282,68 +293,112 @@ def test_tracker_link_drop_mid_demonstration_loses_nothing(
     assert missing == 0 or (gaps and in_gaps >= missing), (missing, gaps)
 
 
-def test_cell_router_link_down_longer_than_the_lease(lab: netns.NetLab, tmp_path: Path) -> None:
-    """The router on one host (the lab's first namespace), a cell with its sim-robot on the other.
-    The link down for longer than Zenoh's lease (10 s): the cell executes on its own meanwhile,
-    and is back in the fleet by itself when the link returns."""
-    router_ns, cell_ns = lab.service_ns, lab.driver_ns
-    router_ep = f"tcp/{lab.service_ip}:7446"
-    cell_ep = f"tcp/{lab.driver_ip}:{SERVICE_PORT}"
-    router_config = tmp_path / "router.toml"
-    router_config.write_text(f'[zenoh]\nlisten = ["{router_ep}"]\nmulticast_scouting = false\n')
-    config = _cell(lab, tmp_path)
-    text = config.read_text().replace(
-        f'listen = ["tcp/{lab.service_ip}:{SERVICE_PORT}"]',
-        f'listen = ["{cell_ep}"]\nconnect = ["{router_ep}"]',
-    )
-    config.write_text(text)
-    router = lab.start(router_ns, skillcell_argv("router", "--config", str(router_config)), "r.log")
-    service = lab.start(
-        cell_ns, skillcell_argv("serve", "--config", str(config), "--quiet"), "service.log"
-    )
-    robot = lab.start(
-        cell_ns,
-        skillcell_argv("sim-robot", "--config", str(config), "--json", "--connect", cell_ep),
-        "robot.log",
-    )
+@dataclass
+class RouterLink:
+    """The router on one host (the lab's first namespace), a cell with its sim-robot on the other;
+    the cell connects to the router directly or through the delay relay on its own host."""
 
-    def fleet() -> list[str]:
-        argv = ["status", "--cell", "*", "--router", router_ep, "--json", "--timeout", "3"]
-        out = lab.run(router_ns, skillcell_argv(*argv), timeout=30)
+    lab: netns.NetLab
+    config: Path
+    router_ep: str
+    cell_ep: str
+
+    @property
+    def router_ns(self) -> str:
+        return self.lab.service_ns
+
+    @property
+    def cell_ns(self) -> str:
+        return self.lab.driver_ns
+
+    def fleet(self) -> list[str]:
+        """The cells alive in ``status --cell '*'`` through the router (asked on its host)."""
+        argv = ["status", "--cell", "*", "--router", self.router_ep, "--json", "--timeout", "3"]
+        out = self.lab.run(self.router_ns, skillcell_argv(*argv), timeout=30)
         if not out.stdout.strip():
             return []
         return [c["cell"] for c in json.loads(out.stdout)["cells"] if c["alive"]]
 
-    def local(*args: str, timeout: float = 60.0) -> dict:
-        # --connect: to the cell itself (the config's connect endpoint is the router).
-        argv = skillcell_argv(*args, "--config", str(config), "--connect", cell_ep, "--json")
-        out = lab.run(cell_ns, argv, timeout)
+    def local(self, *args: str, timeout: float = 60.0) -> dict:
+        """A client command on the cell's host, to the cell itself (its config's connect
+        endpoint is the router); its JSON output."""
+        argv = skillcell_argv(*args, "--config", str(self.config), "--connect", self.cell_ep)
+        out = self.lab.run(self.cell_ns, [*argv, "--json"], timeout)
         assert out.stdout.strip(), out.stderr[-2000:]
         return json.loads(out.stdout)
 
+
+@contextlib.contextmanager
+def _router_link(
+    lab: netns.NetLab, tmp_path: Path, relay_args: tuple[str, ...] = ()
+) -> Iterator[tuple[RouterLink, dict]]:
+    """Router, cell and sim-robot running, the cell in the fleet with fresh robot feedback.
+    ``relay_args``: the cell reaches the router through the delay relay with these arguments.
+    Yields the link and a dict that holds the robot's final report (``"robot"``) and, with a
+    relay, its counts (``"relay"``) once the block is left; every process is ended by PID."""
+    router_ep = f"tcp/{lab.service_ip}:7446"
+    cell_ep = f"tcp/{lab.driver_ip}:{SERVICE_PORT}"
+    router_config = tmp_path / "router.toml"
+    router_config.write_text(f'[zenoh]\nlisten = ["{router_ep}"]\nmulticast_scouting = false\n')
+    connect_ep = f"tcp/127.0.0.1:{RELAY_PORT}" if relay_args else router_ep
+    config = _cell(lab, tmp_path)
+    text = config.read_text().replace(
+        f'listen = ["tcp/{lab.service_ip}:{SERVICE_PORT}"]',
+        f'listen = ["{cell_ep}"]\nconnect = ["{connect_ep}"]',
+    )
+    config.write_text(text)
+    link = RouterLink(lab, config, router_ep, cell_ep)
+    router = lab.start(
+        link.router_ns, skillcell_argv("router", "--config", str(router_config)), "r.log"
+    )
+    relay = None
+    if relay_args:
+        relay = lab.start(
+            link.cell_ns, _relay_argv(f"{lab.service_ip}:7446", relay_args), "relay.log"
+        )
+    service = lab.start(
+        link.cell_ns, skillcell_argv("serve", "--config", str(config), "--quiet"), "service.log"
+    )
+    robot = lab.start(
+        link.cell_ns,
+        skillcell_argv("sim-robot", "--config", str(config), "--json", "--connect", cell_ep),
+        "robot.log",
+    )
+    after: dict = {}
     try:
         deadline = time.monotonic() + 90
-        while fleet() != ["cellN"]:
+        while link.fleet() != ["cellN"]:
             assert time.monotonic() < deadline, "the cell never joined the fleet"
             time.sleep(0.5)
-        _wait_feedback(lab, config, ns=cell_ns, connect=("--connect", cell_ep))
+        _wait_feedback(lab, config, ns=link.cell_ns, connect=("--connect", cell_ep))
+        yield link, after
+    finally:
+        lab.link(up=True)
+        after["robot"] = _robot_report(lab, robot)
+        stop_process(service, timeout=20)
+        stop_process(router, timeout=10)
+        if relay is not None:
+            stop_process(relay, timeout=10)
+            after["relay"] = _relay_stats(lab)
+
+
+def test_cell_router_link_down_longer_than_the_lease(lab: netns.NetLab, tmp_path: Path) -> None:
+    """The link between cell and router down for longer than Zenoh's lease (10 s): the cell
+    executes on its own meanwhile, and is back in the fleet by itself when the link returns."""
+    with _router_link(lab, tmp_path) as (link, after):
         lab.link(up=False)
         down_at, down_wall = time.monotonic(), time.time()
-        executed = local("execute", "paint_long", "--wait", timeout=120)
+        executed = link.local("execute", "paint_long", "--wait", timeout=120)
         while time.monotonic() - down_at < 12.0:  # past the 10 s lease
             time.sleep(0.5)
-        gone = fleet()
+        gone = link.fleet()
         lab.link(up=True)
         up_at = time.monotonic()
-        while fleet() != ["cellN"]:
+        while link.fleet() != ["cellN"]:
             assert time.monotonic() - up_at < 60, "the cell did not rejoin within 60 s"
             time.sleep(0.2)
         rejoined_s = time.monotonic() - up_at
-    finally:
-        lab.link(up=True)
-        report = _robot_report(lab, robot)
-        stop_process(service, timeout=20)
-        stop_process(router, timeout=10)
+    report = after["robot"]
     print(
         f"netfaults cell-router: fleet while down {gone}, rejoined {rejoined_s:.1f} s after link up"
     )
@@ -355,3 +410,60 @@ def test_cell_router_link_down_longer_than_the_lease(lab: netns.NetLab, tmp_path
     assert executed["outcome"]["kind"] == "execution.finished", executed
     assert gone == [], gone
     assert report["violations"] == 0, report
+
+
+def test_delay_jitter_and_loss_between_cell_and_router(lab: netns.NetLab, tmp_path: Path) -> None:
+    """5 ms ± 2 ms each way (the relay on the cell's host) and 1 % TCP loss each way on the cell's
+    link to the router: fleet queries through the router answer with the cell's skills, and an
+    execution requested through the router finishes on the cell with no limit violation."""
+    with _router_link(lab, tmp_path, ("--delay-ms", "5", "--jitter-ms", "2")) as (link, after):
+        lab.loss(1)
+        listing = lab.run(
+            link.router_ns,
+            skillcell_argv("skills", "list", "--cell", "*", "--router", link.router_ep, "--json"),
+        )
+        timed = lab.run(
+            link.router_ns,
+            [
+                sys.executable,
+                str(FLEET_BENCHMARK),
+                "--at",
+                link.router_ep,
+                "--cells",
+                "1",
+                "--queries",
+                "100",
+            ],
+            timeout=120,
+        )
+        # Requested through the router: its events (and the robot's state, which `--wait`
+        # follows) cross the delayed, lossy link while the cell runs the motion on its own host.
+        executed = json.loads(
+            lab.run(
+                link.router_ns,
+                skillcell_argv(
+                    "execute", "paint", "--cell", "cellN", "--router", link.router_ep, "--wait",
+                    "--json",
+                ),
+                timeout=120,
+            ).stdout
+        )  # fmt: skip
+        dropped = lab.dropped()
+    report, relay_stats = after["robot"], after["relay"]
+    assert listing.returncode == 0, listing.stderr[-2000:]
+    cells = json.loads(listing.stdout)["cells"]
+    assert [c["cell"] for c in cells] == ["cellN"], cells
+    assert sorted(s["name"] for s in cells[0]["skills"]) == ["paint", "paint_long"], cells
+    assert timed.returncode == 0, timed.stderr[-2000:]
+    queries = json.loads(timed.stdout)
+    print(
+        f"netfaults cell-router delay+loss: dropped {dropped} packets, fleet queries {queries}, "
+        f"relay {relay_stats}, robot {report}, outcome {executed['outcome']}"
+    )
+    assert queries["complete"] == queries["queries"], queries
+    # Every query crossed the delayed link twice (query to the cell, reply back).
+    assert queries["p50_ms"] >= 2 * 3.0, queries
+    assert executed["outcome"]["kind"] == "execution.finished", executed["outcome"]
+    assert report["violations"] == 0, report
+    assert dropped > 0, "the loss rule dropped nothing: no loss was tested"
+    assert relay_stats["delay_ms_min"] >= 3.0 and relay_stats["delay_ms_max"] >= 5.0, relay_stats
