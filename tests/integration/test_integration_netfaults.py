@@ -7,8 +7,10 @@ Zenoh over that link, with delay, jitter, loss and link-down between them.
   (jerk-limited) within the stale-feedback timeout; when the link returns nothing jumps (the driver
   checks every setpoint against the limits), and the next execution runs.
 - the tracker's link down for 2 s mid-demonstration: every sample stored, or inside a reported gap.
-- the cell-router link down longer than Zenoh's lease: the cell executes on its own and rejoins
-  the fleet by itself.
+- the link between the cell's host and the router down longer than Zenoh's lease: the cell
+  executes on its own and rejoins the fleet by itself; 5 ms ± 2 ms delay and 1 % loss on that
+  link: fleet queries and an execution requested through the router work. The cell reaches the
+  router through its uplink (a ``skillcell router`` on its host, configs/fleet/uplink.toml).
 
 Root only (skipped elsewhere, with the reason); every process is ended by PID and both namespaces
 are deleted, also on failure.
@@ -42,6 +44,7 @@ RELAY = Path(__file__).resolve().parents[1] / "harness" / "delay_relay.py"
 FLEET_BENCHMARK = Path(__file__).resolve().parents[2] / "benchmarks" / "fleet_queries.py"
 STALE_MS = 100.0
 SERVICE_PORT = 7447
+ROUTER_PORT = 7446
 RELAY_PORT = 7500
 RELAY_PRIORITY = 45
 
@@ -321,7 +324,7 @@ class RouterLink:
 
     def local(self, *args: str, timeout: float = 60.0) -> dict:
         """A client command on the cell's host, to the cell itself (its config's connect
-        endpoint is the router); its JSON output."""
+        endpoint is its uplink); its JSON output."""
         argv = skillcell_argv(*args, "--config", str(self.config), "--connect", self.cell_ep)
         out = self.lab.run(self.cell_ns, [*argv, "--json"], timeout)
         assert out.stdout.strip(), out.stderr[-2000:]
@@ -332,19 +335,29 @@ class RouterLink:
 def _router_link(
     lab: netns.NetLab, tmp_path: Path, relay_args: tuple[str, ...] = ()
 ) -> Iterator[tuple[RouterLink, dict]]:
-    """Router, cell and sim-robot running, the cell in the fleet with fresh robot feedback.
-    ``relay_args``: the cell reaches the router through the delay relay with these arguments.
+    """Router, cell (with its uplink) and sim-robot running, the cell in the fleet with fresh
+    robot feedback. The plant layout of configs/fleet/: the cell connects to its uplink, a
+    ``skillcell router`` on the cell's host, which connects to the plant router; ``relay_args``:
+    the uplink reaches the plant router through the delay relay with these arguments.
     Yields the link and a dict that holds the robot's final report (``"robot"``) and, with a
     relay, its counts (``"relay"``) once the block is left; every process is ended by PID."""
-    router_ep = f"tcp/{lab.service_ip}:7446"
+    router_ep = f"tcp/{lab.service_ip}:{ROUTER_PORT}"
     cell_ep = f"tcp/{lab.driver_ip}:{SERVICE_PORT}"
-    router_config = tmp_path / "router.toml"
-    router_config.write_text(f'[zenoh]\nlisten = ["{router_ep}"]\nmulticast_scouting = false\n')
-    connect_ep = f"tcp/127.0.0.1:{RELAY_PORT}" if relay_args else router_ep
+    uplink_ep = f"tcp/127.0.0.1:{ROUTER_PORT}"  # on the cell's host
+    to_router = f"tcp/127.0.0.1:{RELAY_PORT}" if relay_args else router_ep
+    router_config, uplink_config = tmp_path / "router.toml", tmp_path / "uplink.toml"
+    for path, listen, connect in (
+        (router_config, router_ep, ()),
+        (uplink_config, uplink_ep, (to_router,)),
+    ):
+        path.write_text(
+            f'[zenoh]\nlisten = ["{listen}"]\nconnect = {json.dumps(list(connect))}\n'
+            "multicast_scouting = false\n"
+        )
     config = _cell(lab, tmp_path)
     text = config.read_text().replace(
         f'listen = ["tcp/{lab.service_ip}:{SERVICE_PORT}"]',
-        f'listen = ["{cell_ep}"]\nconnect = ["{connect_ep}"]',
+        f'listen = ["{cell_ep}"]\nconnect = ["{uplink_ep}"]',
     )
     config.write_text(text)
     link = RouterLink(lab, config, router_ep, cell_ep)
@@ -354,8 +367,11 @@ def _router_link(
     relay = None
     if relay_args:
         relay = lab.start(
-            link.cell_ns, _relay_argv(f"{lab.service_ip}:7446", relay_args), "relay.log"
+            link.cell_ns, _relay_argv(f"{lab.service_ip}:{ROUTER_PORT}", relay_args), "relay.log"
         )
+    uplink = lab.start(
+        link.cell_ns, skillcell_argv("router", "--config", str(uplink_config)), "uplink.log"
+    )
     service = lab.start(
         link.cell_ns, skillcell_argv("serve", "--config", str(config), "--quiet"), "service.log"
     )
@@ -376,6 +392,7 @@ def _router_link(
         lab.link(up=True)
         after["robot"] = _robot_report(lab, robot)
         stop_process(service, timeout=20)
+        stop_process(uplink, timeout=10)
         stop_process(router, timeout=10)
         if relay is not None:
             stop_process(relay, timeout=10)

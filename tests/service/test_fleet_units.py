@@ -53,7 +53,12 @@ def test_router_config_takes_a_zenoh_file_like_the_service(tmp_path: Path) -> No
 
 
 def test_example_configs_load() -> None:
-    assert load(ROOT / "configs/fleet/cell.toml").zenoh.connect == ["tcp/router.plant:7446"]
+    # The cell reaches the plant router through its uplink on the same computer.
+    uplink = load(ROOT / "configs/fleet/uplink.toml").zenoh
+    assert load(ROOT / "configs/fleet/cell.toml").zenoh.connect == uplink.listen
+    assert uplink.connect == ["tcp/router.plant:7446"]
+    uplink_conf = router_config(uplink)
+    assert endpoints_of(uplink_conf, "connect") == ["tcp/router.plant:7446"]
     assert load(ROOT / "configs/fleet/router.toml").zenoh.listen == ["tcp/10.10.0.1:7446"]
 
 
