@@ -1,6 +1,7 @@
 """A plant whose router runs mutual TLS: ``skillcell router`` with configs/fleet/router-mtls.json5,
-one ``skillcell serve`` cell joining it with configs/fleet/cell-mtls.json5, and operators' client
-commands through the router with configs/security/operator1-mtls.json5 (``--router``).
+one ``skillcell serve`` cell joining it with configs/fleet/cell-mtls.json5 through its uplink
+(``skillcell router`` with configs/fleet/uplink-mtls.json5), and operators' client commands
+through the router with configs/security/operator1-mtls.json5 (``--router``).
 Certificates are made at run time (tools/make_test_certs.py); 127.0.0.1 only, multicast scouting
 off, every process ended by PID.
 """
@@ -27,6 +28,7 @@ FLEET = REPO / "configs" / "fleet"
 # The example addresses in configs/fleet/*.json5, rewritten to free loopback ports.
 EXAMPLE_ROUTER = "10.10.0.1:7446"
 EXAMPLE_CELL = "10.10.1.11:7447"
+EXAMPLE_UPLINK = "127.0.0.1:7446"
 CONNECT_TIMEOUT_S = 3.0
 
 
@@ -52,10 +54,11 @@ class TlsPlant:
         return subprocess.run(argv, capture_output=True, text=True, timeout=60, check=False)
 
 
-def _fleet_config(deployment: Deployment, name: str, router_port: int, cell_port: int) -> Path:
+def _fleet_config(deployment: Deployment, name: str, ports: dict[str, int]) -> Path:
     text = (FLEET / name).read_text()
-    text = text.replace(EXAMPLE_ROUTER, f"127.0.0.1:{router_port}")
-    text = text.replace(EXAMPLE_CELL, f"127.0.0.1:{cell_port}")
+    text = text.replace(EXAMPLE_UPLINK, f"127.0.0.1:{ports['uplink']}")
+    text = text.replace(EXAMPLE_ROUTER, f"127.0.0.1:{ports['router']}")
+    text = text.replace(EXAMPLE_CELL, f"127.0.0.1:{ports['cell']}")
     out = deployment.root / "run" / name
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(deployment.substitute(text))
@@ -67,9 +70,11 @@ def plant(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsPlant]:
     root = tmp_path_factory.mktemp("fleet-tls")
     pki = make_pki(root / "pki", devices=("router", "cellA", "operator1"))
     deployment = Deployment(root=root, pki=pki, port=free_port())
-    router_port, cell_port = free_port(), free_port()
-    router_json5 = _fleet_config(deployment, "router-mtls.json5", router_port, cell_port)
-    cell_json5 = _fleet_config(deployment, "cell-mtls.json5", router_port, cell_port)
+    ports = {"router": free_port(), "uplink": free_port(), "cell": free_port()}
+    router_json5, uplink_json5, cell_json5 = (
+        _fleet_config(deployment, name, ports)
+        for name in ("router-mtls.json5", "uplink-mtls.json5", "cell-mtls.json5")
+    )
     data = root / "cellA"
     data.mkdir()
     store = Store(data / "skillcell.sqlite")
@@ -82,10 +87,13 @@ def plant(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsPlant]:
         "[preview]\nenabled = false\n[learner]\nwarm_up = false\n"
     )
     group = ProcessGroup()
-    plant = TlsPlant(deployment, f"tls/127.0.0.1:{router_port}", group)
+    plant = TlsPlant(deployment, f"tls/127.0.0.1:{ports['router']}", group)
     try:
         router = group.start(
             skillcell_argv("router", "--zenoh-config", str(router_json5)), root / "router.log"
+        )
+        uplink = group.start(
+            skillcell_argv("router", "--zenoh-config", str(uplink_json5)), root / "uplink.log"
         )
         serve = group.start(
             skillcell_argv("serve", "--config", str(cell_toml), "--quiet"), root / "serve.log"
@@ -93,10 +101,18 @@ def plant(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsPlant]:
         operator = plant.operator_toml("operator1")
 
         def joined() -> bool:
-            for process, log in ((router, "router.log"), (serve, "serve.log")):
+            for process, log in (
+                (router, "router.log"),
+                (uplink, "uplink.log"),
+                (serve, "serve.log"),
+            ):
                 assert process.poll() is None, (root / log).read_text()[-3000:]
-            out = plant.client(operator, "status", "--cell", "*", "--json", "--timeout", "3")
-            return out.returncode == 0 and '"cellA"' in out.stdout
+            # Joined once its library answers through the router (its liveliness token alone
+            # can arrive before the queryables' routes do).
+            out = plant.client(
+                operator, "skills", "list", "--cell", "*", "--json", "--timeout", "3"
+            )
+            return out.returncode == 0 and '"cell": "cellA"' in out.stdout
 
         assert poll_until(joined, 90.0, 0.5), (root / "serve.log").read_text()[-3000:]
         yield plant
