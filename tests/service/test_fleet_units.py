@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 from skillcell.learning.skill import (
     ExcludedDemo,
@@ -20,6 +21,7 @@ from skillcell.learning.skill import (
 )
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import cell_of_key, fleet_key
+from skillcell.service.client import _unreachable
 from skillcell.service.config import ZenohSection, load
 from skillcell.service.executor.planning import PlanFailure
 from skillcell.service.messages import (
@@ -30,7 +32,7 @@ from skillcell.service.messages import (
 )
 from skillcell.service.skill_copy import failing_segment, refusal
 from skillcell.service.store import SkillRecord
-from skillcell.service.zenoh_config import endpoints_of, router_config
+from skillcell.service.zenoh_config import endpoints_of, router_config, worker_config
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -60,6 +62,17 @@ def test_example_configs_load() -> None:
     uplink_conf = router_config(uplink)
     assert endpoints_of(uplink_conf, "connect") == ["tcp/router.plant:7446"]
     assert load(ROOT / "configs/fleet/router.toml").zenoh.listen == ["tcp/10.10.0.1:7446"]
+
+
+def test_an_unreachable_router_is_named_and_over_tls_the_handshake_too() -> None:
+    error = zenoh.ZError("Unable to connect to any of [...]. Timeout!")
+    plain = worker_config(ZenohSection(), connect=["tcp/127.0.0.1:9"])
+    said = _unreachable(plain, ["tcp/127.0.0.1:9"], error)
+    assert said.startswith("cannot reach the router at tcp/127.0.0.1:9: Unable to connect")
+    assert "handshake" not in said
+    assert _unreachable(plain, None, error).startswith("cannot reach the service: ")
+    tls = worker_config(ZenohSection(), connect=["tls/127.0.0.1:9"])
+    assert "refused handshake" in _unreachable(tls, ["tls/127.0.0.1:9"], error)
 
 
 def test_fleet_keys() -> None:
