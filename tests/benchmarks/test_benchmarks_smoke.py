@@ -27,7 +27,7 @@ EXPECTED: dict[str, dict[str, object]] = {
     "crash_loop": {"json": ["runs", "by_moment", "integrity_ok", "failures", "wall_s"]},
     "crf_memory": {"json": ["task", "rows"]},
     "crf_vs_crfsuite": {"json": ["rows", "first_call_s", "l2"]},
-    "demo_cycles": {"json": ["runs", "goals"]},
+    "demo_cycles": {"json": ["runs", "goals", "platform_floor"]},
     "fleet_queries": {"json": ["rows", "p50_ms_per_extra_cell", "skills_per_cell"]},
     "generalization": {"json": ["robot", "rows"]},
     "generalization_corpus": {"json": ["config", "summary", "sets"]},
