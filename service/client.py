@@ -126,8 +126,9 @@ class ServiceClient:
         # Zenoh ends a query at once when no queryable matches (a timeout is an error reply).
         raise ClientError(
             f"no reply from {key}: no queryable matched (the service is not running, not "
-            "reachable, not allowed, or still starting: its queryables appear once its "
-            "components have started)",
+            "reachable, or still starting: its queryables appear once its components have "
+            "started; or access control, at the service or at the router, denies this client "
+            "that key: a denied query ends unanswered)",
             pb.ErrorReply.UNAVAILABLE,
             NO_QUERYABLE,
         )

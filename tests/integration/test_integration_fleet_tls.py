@@ -1,13 +1,15 @@
-"""A plant whose router runs mutual TLS: ``skillcell router`` with configs/fleet/router-mtls.json5,
-one ``skillcell serve`` cell joining it with configs/fleet/cell-mtls.json5 through its uplink
-(``skillcell router`` with configs/fleet/uplink-mtls.json5), and operators' client commands
-through the router with configs/security/operator1-mtls.json5 (``--router``).
+"""A plant whose router runs mutual TLS and access control: ``skillcell router`` with
+configs/fleet/router-mtls-acl.json5, one ``skillcell serve`` cell joining it with
+configs/fleet/cell-mtls.json5 through its uplink (``skillcell router`` with
+configs/fleet/uplink-mtls.json5), and an operator's and a viewer's client commands through the
+router with configs/security/operator1-mtls.json5 and viewer1-mtls.json5 (``--router``).
 Certificates are made at run time (tools/make_test_certs.py); 127.0.0.1 only, multicast scouting
 off, every process ended by PID.
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import time
 from collections.abc import Iterator
@@ -30,6 +32,7 @@ EXAMPLE_ROUTER = "10.10.0.1:7446"
 EXAMPLE_CELL = "10.10.1.11:7447"
 EXAMPLE_UPLINK = "127.0.0.1:7446"
 CONNECT_TIMEOUT_S = 3.0
+DENIED_TIMEOUT_S = 20.0  # --timeout of the viewer's commands the router denies
 
 
 @dataclass
@@ -38,10 +41,10 @@ class TlsPlant:
     router: str  # the router's endpoint, tls/127.0.0.1:PORT
     group: ProcessGroup
 
-    def operator_toml(self, name: str, **replace: str) -> Path:
-        """An operator's TOML using a variant of operator1-mtls.json5 (``replace`` as in
+    def operator_toml(self, name: str, device: str = "operator1", **replace: str) -> Path:
+        """A client's TOML using a variant of ``<device>-mtls.json5`` (``replace`` as in
         :meth:`Deployment.config`)."""
-        json5 = self.deployment.config("operator1-mtls.json5", **replace)
+        json5 = self.deployment.config(f"{device}-mtls.json5", **replace)
         toml = self.deployment.root / "run" / f"{name}.toml"
         toml.write_text(
             f'[zenoh]\nconfig_file = "{json5.as_posix()}"\n'
@@ -68,17 +71,18 @@ def _fleet_config(deployment: Deployment, name: str, ports: dict[str, int]) -> P
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TlsPlant]:
     root = tmp_path_factory.mktemp("fleet-tls")
-    pki = make_pki(root / "pki", devices=("router", "cellA", "operator1"))
+    pki = make_pki(root / "pki", devices=("router", "cellA", "operator1", "viewer1"))
     deployment = Deployment(root=root, pki=pki, port=free_port())
     ports = {"router": free_port(), "uplink": free_port(), "cell": free_port()}
     router_json5, uplink_json5, cell_json5 = (
         _fleet_config(deployment, name, ports)
-        for name in ("router-mtls.json5", "uplink-mtls.json5", "cell-mtls.json5")
+        for name in ("router-mtls-acl.json5", "uplink-mtls.json5", "cell-mtls.json5")
     )
     data = root / "cellA"
     data.mkdir()
     store = Store(data / "skillcell.sqlite")
     store_painting_skill(store, "paint")
+    store_painting_skill(store, "scratch")  # deleted through the router by the operator
     store.close()
     cell_toml = root / "cellA.toml"
     cell_toml.write_text(
@@ -165,3 +169,81 @@ def test_the_router_refuses_clients_without_a_plant_certificate(plant: TlsPlant)
         router=plant.router.replace("tls/", "tcp/"),
     )  # fmt: skip
     assert plain.returncode == 1 and "cannot reach the router" in plain.stderr, plain.stderr
+
+
+def _names(listing: subprocess.CompletedProcess) -> set[str]:
+    assert listing.returncode == 0, listing.stderr
+    return {
+        skill["name"] for cell in json.loads(listing.stdout)["cells"] for skill in cell["skills"]
+    }
+
+
+def test_the_router_enforces_roles_by_certificate(plant: TlsPlant) -> None:
+    """router-mtls-acl.json5: a viewer reads and nothing more, an operator operates; the cell
+    itself has no access control (its links are its uplink's), so the router alone decides."""
+    viewer = plant.operator_toml("viewer1", device="viewer1")
+    operator = plant.operator_toml("operator1")
+    listing = plant.client(viewer, "skills", "list", "--cell", "*", "--json")
+    assert {"paint", "scratch"} <= _names(listing), listing.stdout
+    assert '"cell": "cellA"' in listing.stdout
+    status = plant.client(viewer, "status", "--cell", "*")
+    assert status.returncode == 0, status.stderr
+    assert any(
+        line.startswith("cellA") and "alive" in line for line in status.stdout.splitlines()
+    ), status.stdout
+    # Destructive commands: the router drops the viewer's query and ends it unanswered at once
+    # (Zenoh 1.10), so the command fails well within its timeout, naming what it asked.
+    denied = {
+        "skillcell/cellA/skills/scratch": (
+            "skills",
+            "delete",
+            "scratch",
+            "--version",
+            "1",
+            "--cell",
+            "cellA",
+        ),
+        "skillcell/cellA/skills/paint/execute": ("execute", "paint", "--cell", "cellA"),
+        "skillcell/cellA/robot/stop": ("stop", "--cell", "cellA"),
+        # A copy's first step, reading the source skill, is already an operator's right.
+        "skillcell/cellA/skills/paint": (
+            "skills",
+            "copy",
+            "paint",
+            "--from",
+            "cellA",
+            "--to",
+            "cellB",
+        ),
+    }
+    for key, args in denied.items():
+        began = time.monotonic()
+        out = plant.client(viewer, *args, "--timeout", str(DENIED_TIMEOUT_S))
+        took = time.monotonic() - began
+        assert out.returncode == 1, (args, out.stdout, out.stderr)
+        assert f"no reply from {key}: no queryable matched" in out.stderr, out.stderr
+        assert "access control, at the service or at the router" in out.stderr, out.stderr
+        assert took < DENIED_TIMEOUT_S, (args, took)  # refused, not timed out or hung
+    assert "scratch" in _names(plant.client(operator, "skills", "list", "--cell", "*", "--json"))
+    # The operator's same commands go through: the delete is done, the execute reaches the
+    # cell's executor, which answers (this plant has no robot driver: "rejected: the control
+    # loop process is not ready yet" when measured).
+    deleted = plant.client(
+        operator, "skills", "delete", "scratch", "--version", "1", "--cell", "cellA"
+    )
+    assert deleted.returncode == 0, deleted.stderr
+    assert "scratch" not in _names(
+        plant.client(operator, "skills", "list", "--cell", "*", "--json")
+    )
+    executed = plant.client(operator, "execute", "paint", "--cell", "cellA", "--timeout", "10")
+    assert "no reply" not in executed.stderr, executed.stderr
+    assert executed.returncode == 0 or "rejected:" in executed.stdout, executed
+    stopped = plant.client(operator, "stop", "--cell", "cellA")
+    assert stopped.returncode == 0, stopped.stderr
+    # A copy: the operator's reads of the source (skill with trajectory, calibration) pass the
+    # router; the target cellB is not in this plant, so its copy queryable is missing.
+    copied = plant.client(operator, "skills", "copy", "paint", "--from", "cellA", "--to", "cellB")
+    assert copied.returncode == 1, copied.stdout
+    assert "no reply from skillcell/cellB/skills/paint/copy: no queryable" in copied.stderr, (
+        copied.stderr
+    )
