@@ -163,3 +163,19 @@ def test_a_refusal_names_the_unreachable_part() -> None:
     assert "(1.900, 0.000, 0.100) m" in reply.reason
     plain = refusal(trajectory, PlanFailure("limits: too fast"))
     assert plain.reason == "limits: too fast" and not plain.HasField("failing_waypoint")
+
+
+def test_the_router_acl_example_is_the_mtls_router_plus_access_control() -> None:
+    # router-mtls-acl.json5 repeats router-mtls.json5's listener and TLS block (json5 has no
+    # include); the plant test runs the ACL file, so this keeps the two alike.
+    plain = zenoh.Config.from_file(str(ROOT / "configs/fleet/router-mtls.json5"))
+    acl = zenoh.Config.from_file(str(ROOT / "configs/fleet/router-mtls-acl.json5"))
+    for key in ("mode", "listen", "connect", "scouting", "transport"):
+        assert json.loads(acl.get_json(key)) == json.loads(plain.get_json(key)), key
+    control = json.loads(acl.get_json("access_control"))
+    assert control["enabled"] is True and control["default_permission"] == "deny"
+    assert json.loads(plain.get_json("access_control/enabled")) is False
+    # Subjects by certificate CN only (an interface or zid subject would widen a role).
+    for subject in control["subjects"]:
+        named = {k for k, v in subject.items() if v is not None}
+        assert named == {"id", "cert_common_names"}, subject
