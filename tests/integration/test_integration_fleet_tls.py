@@ -17,12 +17,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+import zenoh
 from _security_support import REPO, Deployment, make_pki
 
 from harness.plant import store_painting_skill
 from harness.processes import ProcessGroup, poll_until, skillcell_argv
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.proto.keys import Keys
+from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.config import load
 from skillcell.service.store import Store
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.zenoh_config import free_port, worker_config
 
 pytestmark = pytest.mark.integration
 
@@ -241,9 +246,18 @@ def test_the_router_enforces_roles_by_certificate(plant: TlsPlant) -> None:
     stopped = plant.client(operator, "stop", "--cell", "cellA")
     assert stopped.returncode == 0, stopped.stderr
     # A copy: the operator's reads of the source (skill with trajectory, calibration) pass the
-    # router; the target cellB is not in this plant, so its copy queryable is missing.
+    # router; the target cellB is not in this plant, so its copy queryable is missing...
     copied = plant.client(operator, "skills", "copy", "paint", "--from", "cellA", "--to", "cellB")
     assert copied.returncode == 1, copied.stdout
     assert "no reply from skillcell/cellB/skills/paint/copy: no queryable" in copied.stderr, (
         copied.stderr
     )
+    # ...and the copy query itself reaches cellA's copy queryable for the operator (which
+    # refuses a copy from itself), not for the viewer.
+    request = pb.SkillCopyRequest(provenance=pb.SkillProvenance(source_cell="cellA"), dry_run=True)
+    for toml, answer in ((operator, "already in cell cellA"), (viewer, "no queryable matched")):
+        settings = load(toml).zenoh
+        with zenoh.open(worker_config(settings, connect=[plant.router])) as session:
+            client = ServiceClient(session, Keys.for_cell("cellA"), timeout_s=DENIED_TIMEOUT_S)
+            with pytest.raises(ClientError, match=answer):
+                client.copy_skill("paint", request)
