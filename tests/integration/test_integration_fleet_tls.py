@@ -225,7 +225,7 @@ def test_the_router_enforces_roles_by_certificate(plant: TlsPlant) -> None:
         began = time.monotonic()
         out = plant.client(viewer, *args, "--timeout", str(DENIED_TIMEOUT_S))
         took = time.monotonic() - began
-        assert out.returncode == 1, (args, out.stdout, out.stderr)
+        assert out.returncode == 1 and out.stdout.strip() == "", (args, out.stdout, out.stderr)
         assert f"no reply from {key}: no queryable matched" in out.stderr, out.stderr
         assert "access control, at the service or at the router" in out.stderr, out.stderr
         assert took < DENIED_TIMEOUT_S, (args, took)  # refused, not timed out or hung
