@@ -23,7 +23,7 @@ from _security_support import REPO, Deployment, make_pki
 from harness.plant import store_painting_skill
 from harness.processes import ProcessGroup, poll_until, skillcell_argv
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.proto.keys import Keys
+from skillcell.proto.keys import Keys, fleet_key
 from skillcell.service.client import ClientError, ServiceClient
 from skillcell.service.config import load
 from skillcell.service.store import Store
@@ -198,6 +198,7 @@ def test_the_router_enforces_roles_by_certificate(plant: TlsPlant) -> None:
     ), status.stdout
     # Destructive commands: the router drops the viewer's query and ends it unanswered at once
     # (Zenoh 1.10), so the command fails well within its timeout, naming what it asked.
+    copy_to_b = ("--from", "cellA", "--to", "cellB")
     denied = {
         "skillcell/cellA/skills/scratch": (
             "skills",
@@ -211,15 +212,7 @@ def test_the_router_enforces_roles_by_certificate(plant: TlsPlant) -> None:
         "skillcell/cellA/skills/paint/execute": ("execute", "paint", "--cell", "cellA"),
         "skillcell/cellA/robot/stop": ("stop", "--cell", "cellA"),
         # A copy's first step, reading the source skill, is already an operator's right.
-        "skillcell/cellA/skills/paint": (
-            "skills",
-            "copy",
-            "paint",
-            "--from",
-            "cellA",
-            "--to",
-            "cellB",
-        ),
+        "skillcell/cellA/skills/paint": ("skills", "copy", "paint", *copy_to_b),
     }
     for key, args in denied.items():
         began = time.monotonic()
@@ -230,13 +223,21 @@ def test_the_router_enforces_roles_by_certificate(plant: TlsPlant) -> None:
         assert "access control, at the service or at the router" in out.stderr, out.stderr
         assert took < DENIED_TIMEOUT_S, (args, took)  # refused, not timed out or hung
     assert "scratch" in _names(plant.client(operator, "skills", "list", "--cell", "*", "--json"))
-    # The operator's same commands go through: the delete is done, the execute reaches the
-    # cell's executor, which answers (this plant has no robot driver: "rejected: the control
-    # loop process is not ready yet" when measured).
-    deleted = plant.client(
-        operator, "skills", "delete", "scratch", "--version", "1", "--cell", "cellA"
-    )
-    assert deleted.returncode == 0, deleted.stderr
+    # The operator's same commands go through: the delete is done, and its event reaches the
+    # viewer's subscription through the router; the execute reaches the cell's executor, which
+    # answers (this plant has no robot driver: "rejected: the control loop process is not ready
+    # yet" when measured).
+    seen: list[pb.Event] = []
+    with zenoh.open(worker_config(load(viewer).zenoh, connect=[plant.router])) as session:
+        session.declare_subscriber(
+            fleet_key("events"), lambda s: seen.append(pb.Event.FromString(s.payload.to_bytes()))
+        )
+        time.sleep(1.0)  # the subscription's declaration reaches the cell
+        deleted = plant.client(
+            operator, "skills", "delete", "scratch", "--version", "1", "--cell", "cellA"
+        )
+        assert deleted.returncode == 0, deleted.stderr
+        assert poll_until(lambda: any(e.kind == "skill.deleted" for e in seen), 10.0, 0.1), seen
     assert "scratch" not in _names(
         plant.client(operator, "skills", "list", "--cell", "*", "--json")
     )
@@ -247,7 +248,7 @@ def test_the_router_enforces_roles_by_certificate(plant: TlsPlant) -> None:
     assert stopped.returncode == 0, stopped.stderr
     # A copy: the operator's reads of the source (skill with trajectory, calibration) pass the
     # router; the target cellB is not in this plant, so its copy queryable is missing...
-    copied = plant.client(operator, "skills", "copy", "paint", "--from", "cellA", "--to", "cellB")
+    copied = plant.client(operator, "skills", "copy", "paint", *copy_to_b)
     assert copied.returncode == 1, copied.stdout
     assert "no reply from skillcell/cellB/skills/paint/copy: no queryable" in copied.stderr, (
         copied.stderr
