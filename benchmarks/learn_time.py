@@ -30,8 +30,8 @@ SCHED_IDLE.
 Run: .venv/bin/python benchmarks/learn_time.py [--smoke] [--demos 14] [--warm 3] [--no-robot]
      [--keep-cache DIR] [--wait-warmup] [--after S] [--per-request] [--scheduler idle|batch]
      [--json]
-(``--smoke``: 4 demos, 1 warm learn, HMM and half the CRF iterations off — a quick check that
-the benchmark runs.)
+(``--smoke``: 4 demos, 1 warm learn, HMM and half the CRF iterations off, the install's own
+numba cache instead of an empty one — a quick check that the benchmark runs.)
 """
 
 from __future__ import annotations
@@ -117,9 +117,12 @@ def wait_ready(client: ServiceClient, service: subprocess.Popen, log: Path) -> N
 
 def run(args: argparse.Namespace) -> dict[str, object]:
     work = Path(tempfile.mkdtemp(prefix="skillcell-learn-time-"))
+    # --smoke (CI: does the script run) keeps the install's own numba cache, which the suite's
+    # other processes share: a fresh compile is what the full run measures, not the smoke.
+    own_cache = args.smoke and not args.keep_cache
     cache = Path(args.keep_cache) if args.keep_cache else work / "numba-cache"
     cache.mkdir(parents=True, exist_ok=True)
-    fresh = not any(cache.iterdir())
+    fresh = not own_cache and not any(cache.iterdir())
     data = work / "data"
     data.mkdir()
     demo_ids = fill_store(data / "skillcell.sqlite", args.demos)
@@ -130,7 +133,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         f'[preview]\nenabled = false\n\n[learner]\nscheduler = "{args.scheduler}"\n'
         + ("keep_worker = false\nwarm_up = false\n" if args.per_request else "")
     )
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    env = dict(os.environ) if own_cache else {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     processes = []
     rows: list[dict[str, object]] = []
     warmup: dict[str, str] = {}
@@ -195,7 +198,7 @@ def run(args: argparse.Namespace) -> dict[str, object]:
         "ready_s": round(ready_s, 2),
         "first_request_after_s": round(first_after_s, 2),
         "warmup": warmup,
-        "numba_cache": str(cache),
+        "numba_cache": "the install's own" if own_cache else str(cache),
         "cpus": len(os.sched_getaffinity(0)),
         "rows": rows,
     }
