@@ -147,6 +147,11 @@ class DemoSummary:
     switching_errors_mm: list[float | None] = field(default_factory=list)
     process_leads_s: list[float] = field(default_factory=list)
     process_lead_bounds_s: list[tuple[float, float]] = field(default_factory=list)
+    # The same commands' leads on the executor's clock (s), and each one's arrival at sim-robot
+    # relative to the setpoint of its own control cycle (bounds, s: 0 inside when the I/O
+    # channel added no delay of its own).
+    process_leads_executor_s: list[float] = field(default_factory=list)
+    process_with_setpoint_bounds_s: list[tuple[float, float]] = field(default_factory=list)
     limit_violations: int = -1
     sequence_gaps: int = -1
     robot_stale_holds: int = -1  # sim-robot held for want of setpoints during motion
@@ -584,6 +589,10 @@ def _take_robot_report(summary: DemoSummary, output: str) -> None:
             measured = [e for e in executed if not e["reason"] and e["lead_measured_s"] is not None]
             summary.process_leads_s = [e["lead_measured_s"] for e in measured]
             summary.process_lead_bounds_s = [tuple(e["lead_bounds_s"]) for e in measured]
+            summary.process_leads_executor_s = [e["lead_executor_s"] for e in measured]
+            summary.process_with_setpoint_bounds_s = [
+                tuple(e["with_setpoint_bounds_s"] or (float("nan"), float("nan"))) for e in measured
+            ]
             return
 
 

@@ -13,6 +13,14 @@ The driver reads its channels once per cycle, so an arrival is known only to lie
 previous poll and this one: a late driver cycle batches what arrived meanwhile. Each lead is
 therefore reported with its bounds (``lead_bounds_s``), the window that the two arrivals'
 polls leave it; a lead is exact to the bounds' width, not to the cycle period.
+
+A lead at the driver also moves with the setpoint stream itself: a control cycle that ran late
+(the machine's, see docs/execution.md) delays its setpoint, and the lead to it grows by as
+much. So two more figures keep the executor's timing and the I/O channel apart: the lead on
+the executor's clock (``lead_executor_s``: the stamped time of the command's setpoint minus the
+command's), and how the command travelled beside the setpoint published in the same cycle
+(``with_setpoint_bounds_s``: the window of its arrival minus that setpoint's; 0 in it when the
+I/O channel adds nothing to the setpoints' own delivery).
 """
 
 from __future__ import annotations
@@ -34,24 +42,31 @@ class ProcessLog:
         self._sequences = np.zeros(capacity, dtype=np.int64)
         self._times = np.zeros(capacity)
         self._since = np.zeros(capacity)
+        self._sent = np.full(capacity, np.nan)
         self._q = np.zeros((capacity, n_joints))
         self.n = 0
-        self.commands: list[tuple[float, float, int, bool, float, int, int, float, str]] = []
+        self.commands: list[tuple] = []
 
     def take_setpoint(
-        self, sequence: int, now: float, q: np.ndarray, since: float | None = None
+        self,
+        sequence: int,
+        now: float,
+        q: np.ndarray,
+        since: float | None = None,
+        sent: float = float("nan"),
     ) -> None:
         """A setpoint polled at ``now`` that arrived after ``since`` (the previous poll; None:
-        at ``now`` exactly)."""
+        at ``now`` exactly), stamped ``sent`` by the executor (its clock)."""
         if self.n == self._times.shape[0]:
-            grow = [self._sequences, self._times, self._since, self._q]
-            self._sequences, self._times, self._since, self._q = (
-                np.concatenate([a, np.zeros_like(a)]) for a in grow
+            grow = [self._sequences, self._times, self._since, self._sent, self._q]
+            self._sequences, self._times, self._since, self._sent, self._q = (
+                np.concatenate([a, np.full_like(a, np.nan if a is self._sent else 0)]) for a in grow
             )
         n = self.n
         self._sequences[n] = sequence
         self._times[n] = now
         self._since[n] = now if since is None else since
+        self._sent[n] = sent
         self._q[n] = q
         self.n = n + 1
 
@@ -71,6 +86,7 @@ class ProcessLog:
                 command.skill_start_sequence,
                 command.lead_time,
                 command.reason,
+                command.time,
             )
         )
 
@@ -101,7 +117,8 @@ class ProcessLog:
             steps = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
             arc = np.concatenate([[0.0], np.cumsum(steps)])
         out = []
-        for now, since, last, on, level, sequence, start, lead, reason in self.commands:
+        sent = self._sent[: self.n]
+        for now, since, last, on, level, sequence, start, lead, reason, stamped in self.commands:
             entry: dict[str, Any] = {
                 "on": bool(on),
                 "level": round(float(level), 4),
@@ -112,6 +129,8 @@ class ProcessLog:
                 "reason": reason,
                 "lead_measured_s": None,
                 "lead_bounds_s": None,
+                "lead_executor_s": None,
+                "with_setpoint_bounds_s": None,
                 "path_mm": None,
                 "planned_path_mm": None,
             }
@@ -121,6 +140,14 @@ class ProcessLog:
                 entry["lead_bounds_s"] = [
                     round(float(self._since[at[0]] - now), 6),
                     round(float(times[at[0]] - since), 6),
+                ]
+                if np.isfinite(sent[at[0]]):
+                    entry["lead_executor_s"] = round(float(sent[at[0]] - stamped), 9)
+            beside = np.flatnonzero(sent == stamped)  # the setpoint of the command's own cycle
+            if beside.size:
+                entry["with_setpoint_bounds_s"] = [
+                    round(float(since - times[beside[0]]), 6),
+                    round(float(now - self._since[beside[0]]), 6),
                 ]
             if arc is not None:
                 first = np.flatnonzero(seqs >= start)

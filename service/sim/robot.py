@@ -222,7 +222,7 @@ def run_sim_robot(
         q = np.array(received.q)
         found = core.take_setpoint(received.sequence, received.time, q, np.array(received.qd), now)
         if report.rejected_setpoints == rejected:
-            process_log.take_setpoint(received.sequence, now, q, since)
+            process_log.take_setpoint(received.sequence, now, q, since, received.time)
         if found:
             allowed, held = limiter.allow("violation")
             if allowed:

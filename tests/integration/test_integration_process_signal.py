@@ -45,14 +45,22 @@ def test_demo_records_learns_and_replays_the_trigger_within_millimetres(finished
     errors = summary["switching_errors_mm"]
     assert len(errors) == 18 and None not in errors
     assert max(abs(e) for e in errors) < 5.0, errors
-    # The lead at sim-robot: sim-robot polls its channels once a cycle, so each arrival is
-    # known to the window since its previous poll (a late cycle widens it). The configured
-    # 40 ms lies in every lead's window, give or take 1 ms of loopback delivery between the
-    # two streams, and the typical lead is 40 ms to within one control cycle (2 ms).
-    leads, bounds = summary["process_leads_s"], summary["process_lead_bounds_s"]
-    assert len(leads) == len(bounds) >= 18  # every command along the path, switches or levels
+    # The lead, on the executor's clock: exactly the configured 40 ms before its setpoint.
     lead_s = LEAD_MS / 1e3
-    assert all(lo - 0.001 <= lead_s <= hi + 0.001 for lo, hi in bounds), bounds
+    executor = summary["process_leads_executor_s"]
+    assert len(executor) >= 18  # every command along the path, switches or levels
+    assert all(lead == pytest.approx(lead_s, abs=1e-6) for lead in executor), executor
+    # At sim-robot each command arrived beside the setpoint of its own control cycle: the I/O
+    # channel adds no delay of its own. sim-robot reads its channels once a cycle, so an
+    # arrival is known to the window since its previous poll (a late poll widens it); 0 lies
+    # in every window, give or take 1 ms of loopback delivery between the two streams.
+    beside = summary["process_with_setpoint_bounds_s"]
+    assert len(beside) == len(executor)
+    assert all(lo - 0.001 <= 0.0 <= hi + 0.001 for lo, hi in beside), beside
+    # The lead to the command's own setpoint, measured at sim-robot, also moves with the setpoint
+    # stream (a control cycle the machine ran late delays its setpoint; docs/execution.md):
+    # typically the configured lead, within one control cycle (2 ms).
+    leads = summary["process_leads_s"]
     assert abs(float(np.median(leads)) - lead_s) <= 0.002, leads
     store = Store(data / "skillcell.sqlite")
     try:

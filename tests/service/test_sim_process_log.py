@@ -23,6 +23,7 @@ def test_commands_are_placed_on_the_path_at_arrival_plus_the_response():
     assert on["planned_path_mm"] == pytest.approx(60.0)
     assert on["lead_measured_s"] == pytest.approx(0.04)
     assert on["lead_bounds_s"] == pytest.approx([0.04, 0.04])  # polled exactly at arrival
+    assert on["lead_executor_s"] is None  # the setpoints carried no executor stamp here
     assert on["last_setpoint_before"] == 50 and off["reason"] == "paused"
     errors = switching_errors([(True, 58.0), (False, 100.0)], entries)
     assert errors[0] == pytest.approx(2.0)
@@ -37,3 +38,19 @@ def test_a_late_poll_widens_the_lead_bounds_to_what_it_batched():
     (entry,) = log.switches(None)
     assert entry["lead_measured_s"] == pytest.approx(0.044)
     assert entry["lead_bounds_s"] == pytest.approx([0.038, 0.046])
+
+
+def test_the_lead_on_the_executor_clock_and_the_command_beside_its_cycles_setpoint():
+    log = ProcessLog(n_joints=1, capacity=4)
+    period = 0.002
+    for k in range(40):
+        late = 0.010 if k == 30 else 0.0  # setpoint 30's cycle ran 10 ms late at the executor
+        log.take_setpoint(k, k * period + late + 1e-4, np.zeros(1), k * period, sent=k * period)
+        if k == 10:  # sent in cycle 10 with a 40 ms lead, for setpoint 30
+            command = pb.ProcessCommand(sequence=30, on=True, lead_time=0.04, time=10 * period)
+            log.take_command(command, 10 * period + 1e-4, since=10 * period)
+    (entry,) = log.switches(None)
+    assert entry["lead_executor_s"] == pytest.approx(0.04)
+    assert entry["lead_measured_s"] == pytest.approx(0.05)  # the late setpoint, not the command
+    lo, hi = entry["with_setpoint_bounds_s"]
+    assert lo <= 0.0 <= hi and hi - lo == pytest.approx(2e-4)  # arrived beside setpoint 10
