@@ -42,7 +42,7 @@ class ProcessLog:
         self._sequences = np.zeros(capacity, dtype=np.int64)
         self._times = np.zeros(capacity)
         self._since = np.zeros(capacity)
-        self._sent = np.full(capacity, np.nan)
+        self._sent = np.zeros(capacity)
         self._q = np.zeros((capacity, n_joints))
         self.n = 0
         self.commands: list[tuple] = []
@@ -60,7 +60,8 @@ class ProcessLog:
         if self.n == self._times.shape[0]:
             grow = [self._sequences, self._times, self._since, self._sent, self._q]
             self._sequences, self._times, self._since, self._sent, self._q = (
-                np.concatenate([a, np.full_like(a, np.nan if a is self._sent else 0)]) for a in grow
+                np.concatenate([a, np.zeros_like(a)])
+                for a in grow  # rows < n are all written
             )
         n = self.n
         self._sequences[n] = sequence
