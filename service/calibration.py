@@ -34,7 +34,7 @@ from google.protobuf import json_format
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import PARAM_VERSION
 from skillcell.service.context import bad_request, not_found
-from skillcell.service.store import NotFoundError, Store
+from skillcell.service.store import ComponentTable, NotFoundError, Store
 
 if TYPE_CHECKING:
     import pinocchio as pin
@@ -88,20 +88,13 @@ class CalibrationSettings:
         return cls(**settings)
 
 
-class CalibrationTable:
+class CalibrationTable(ComponentTable):
     """Versioned cell calibrations in the service's SQLite file: the Calibration message and the
     measured poses (a CalibrationRequest) in protobuf's JSON mapping, readable with ``sqlite3``.
     ``AUTOINCREMENT``: a version number is never reused."""
 
-    def __init__(self, store: Store, create: bool = True) -> None:
-        self._store = store
-        if create:
-            with store.transaction() as con:
-                con.execute(_SCHEMA)
-
-    def exists(self) -> bool:
-        """Whether the table is there (a read; ``create=False`` tables may lack it)."""
-        return self._store.has_table("cell_calibrations")
+    table = "cell_calibrations"
+    schema = _SCHEMA
 
     def add(self, message: pb.Calibration, poses: pb.CalibrationRequest) -> int:
         """Store ``message`` as the next version; return it."""

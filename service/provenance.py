@@ -13,7 +13,7 @@ import sqlite3
 from google.protobuf import json_format
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.store import Store
+from skillcell.service.store import ComponentTable
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS skill_provenance (
@@ -30,17 +30,11 @@ def copied_from(provenance: pb.SkillProvenance) -> str:
     return f"{provenance.source_cell} v{provenance.source_version}"
 
 
-class ProvenanceTable:
+class ProvenanceTable(ComponentTable):
     """Copied skill versions' provenance in the service's SQLite file."""
 
-    def __init__(self, store: Store, create: bool = True) -> None:
-        self._store = store
-        if create:
-            with store.transaction() as con:
-                con.execute(_SCHEMA)
-
-    def exists(self) -> bool:
-        return self._store.has_table("skill_provenance")
+    table = "skill_provenance"
+    schema = _SCHEMA
 
     @staticmethod
     def insert(

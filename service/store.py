@@ -705,3 +705,21 @@ class Store:
         n_demos = con.execute("SELECT count(*) FROM demos").fetchone()[0]
         n_skills = con.execute("SELECT count(DISTINCT name) FROM skills").fetchone()[0]
         return int(n_demos), int(n_skills)
+
+
+class ComponentTable:
+    """A table a component keeps beside the store's schema (calibrations, provenance): created
+    with ``schema`` on first use unless ``create`` is false (a reader of an older file)."""
+
+    table: str
+    schema: str
+
+    def __init__(self, store: Store, create: bool = True) -> None:
+        self._store = store
+        if create:
+            with store.transaction() as con:
+                con.execute(self.schema)
+
+    def exists(self) -> bool:
+        """Whether the table is there (a read; ``create=False`` tables may lack it)."""
+        return self._store.has_table(self.table)
