@@ -68,9 +68,10 @@ def platform_floor(seconds: float, rate_hz: float = RATE_HZ) -> dict:
     for line in done.stdout.splitlines():
         if line.startswith("# Max Latencies:"):
             maxima = [int(v) for v in line.split(":", 1)[1].split()]
-        elif line.startswith("# Histogram Overflows:"):
-            missed += sum(int(v) for v in line.split(":", 1)[1].split())
-            late += sum(int(v) for v in line.split(":", 1)[1].split())
+        elif line.startswith("# Histogram Overflows:"):  # beyond the histogram: both
+            overflows = sum(int(v) for v in line.split(":", 1)[1].split())
+            missed += overflows
+            late += overflows
         elif line and not line.startswith("#"):
             latency_us, *counts = (int(v) for v in line.split())
             if latency_us > period_us // 2:

@@ -141,12 +141,10 @@ class DemoSummary:
     setpoints_received: int = 0
     # The process signal: the learned switches (on, mm along the path, spread across demos in
     # mm), the error along the path of each executed one (mm; None: not executed), the leads
-    # measured at sim-robot (s) and each one's bounds (s, s: the window its two arrivals'
-    # polls leave it, wider than a cycle where a sim-robot cycle ran late).
+    # measured at sim-robot (s).
     process_switches: list[tuple[bool, float, float]] = field(default_factory=list)
     switching_errors_mm: list[float | None] = field(default_factory=list)
     process_leads_s: list[float] = field(default_factory=list)
-    process_lead_bounds_s: list[tuple[float, float]] = field(default_factory=list)
     # The same commands' leads on the executor's clock (s), and each one's arrival at sim-robot
     # relative to the setpoint of its own control cycle (bounds, s: 0 inside when the I/O
     # channel added no delay of its own).
@@ -588,7 +586,6 @@ def _take_robot_report(summary: DemoSummary, output: str) -> None:
             )
             measured = [e for e in executed if not e["reason"] and e["lead_measured_s"] is not None]
             summary.process_leads_s = [e["lead_measured_s"] for e in measured]
-            summary.process_lead_bounds_s = [tuple(e["lead_bounds_s"]) for e in measured]
             summary.process_leads_executor_s = [e["lead_executor_s"] for e in measured]
             summary.process_with_setpoint_bounds_s = [
                 tuple(e["with_setpoint_bounds_s"] or (float("nan"), float("nan"))) for e in measured
