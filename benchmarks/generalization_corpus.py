@@ -49,7 +49,9 @@ both by arc length to 200 points; ``start`` / ``end`` the distance of the first 
 ``dtw_pct`` the DTW distance in % of the set's size. A held-out fold that is the set's planted
 outlier is not scored (the outlier stays among the others in the other folds). When the learn
 report has an ``excluded_demos``-like field (indices or names of the demonstrations left out as
-outliers), the benchmark reports in how many folds the planted outlier was named; else "n/a".
+outliers), the benchmark reports whether learning from the whole set (the product's case) named
+the planted outlier, and in how many of the folds with at least 4 training demos it was named
+(below 4 nothing is screened: ``skillcell.learning.outliers``); else "n/a".
 
 The table gives, per family and overall, the sets, the sets and folds skillcell refused, the
 methods' means over the folds skillcell learned (the same folds for all), and the ratio
@@ -74,6 +76,7 @@ import numpy as np
 
 from skillcell.learning import Demonstration, LearnConfig, dtw, learn_skill
 from skillcell.learning.corpus import CorpusSet, family_names, generate_set
+from skillcell.learning.outliers import MIN_SCREENED
 
 METHODS = ("skillcell", "dtw-mean", "gmr", "promp")
 PEERS = METHODS[1:]
@@ -290,7 +293,7 @@ def run_set(
             crashes.append(f"fold {k}: {type(exc).__name__}: {exc}")
         else:
             row["skillcell"] = distances_mm(skill.trajectory.positions, paths[k], size, n_out)
-            if corpus_set.outlier is not None:
+            if corpus_set.outlier is not None and len(train) >= MIN_SCREENED:
                 named.append(named_outlier(skill.report, train, demos, corpus_set.outlier))
         row["skillcell_s"] = time.perf_counter() - start
         sub = pairwise[np.ix_(train, train)]
@@ -320,6 +323,14 @@ def run_set(
         outlier_named = "n/a"
     else:
         outlier_named = f"{sum(named)}/{len(named)}"
+    named_whole = None
+    if corpus_set.outlier is not None:  # the product's case: learning from the whole set
+        try:
+            whole = learn_skill(demos, config)
+        except ValueError as exc:
+            refusals.append(f"whole set: {exc}")
+        else:
+            named_whole = named_outlier(whole.report, range(len(demos)), demos, corpus_set.outlier)
     return {
         "set": corpus_set.name,
         "family": corpus_set.family,
@@ -330,6 +341,7 @@ def run_set(
         "refusals": refusals,
         "crashes": crashes,
         "outlier_named": outlier_named,
+        "outlier_named_whole_set": named_whole,
     }
 
 
@@ -370,17 +382,25 @@ def summarize(sets: Sequence[dict[str, object]]) -> dict[str, object]:
     named = [s["outlier_named"] for s in sets if s["outlier"] is not None]
     out["outlier_sets"] = len(named)
     out["outlier_named"] = named
+    out["outlier_named_whole_set"] = [
+        s.get("outlier_named_whole_set") for s in sets if s["outlier"] is not None
+    ]
     return out
 
 
 def outlier_text(summary: dict[str, object]) -> str:
-    """How often the planted outlier was named: per set "k/n folds", or n/a, or not learned."""
+    """How often the planted outlier was named: learning from each whole set, and per set in
+    "k/n" of the folds with at least ``MIN_SCREENED`` training demos (n/a: no such field)."""
+    whole = [v for v in summary.get("outlier_named_whole_set", ()) if v is not None]
+    parts = [f"named learning from the whole set in {sum(whole)}/{len(whole)}"] if whole else []
     values = summary["outlier_named"]
-    parts = [f"named in {v} folds" for v in values if v not in (None, "n/a")]
+    folds = [v for v in values if v not in (None, "n/a")]
+    if folds:
+        parts.append(f"in {', '.join(folds)} folds of {MIN_SCREENED}+ training demos")
     if values.count("n/a"):
         parts.append(f"n/a in {values.count('n/a')} (the report has no excluded-demos field)")
     if values.count(None):
-        parts.append(f"no fold learned in {values.count(None)}")
+        parts.append(f"no screened fold in {values.count(None)}")
     return ", ".join(parts)
 
 

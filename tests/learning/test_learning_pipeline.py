@@ -3,7 +3,7 @@ import pytest
 
 from skillcell.learning.config import LearnConfig
 from skillcell.learning.demonstration import Demonstration
-from skillcell.learning.dtw import aligned_rms
+from skillcell.learning.dtw import aligned_rms, dtw
 from skillcell.learning.generalization import position_medoid
 from skillcell.learning.pipeline import Progress, learn_skill, prepare
 from skillcell.learning.synthetic import generate
@@ -14,11 +14,14 @@ N_SAMPLES = 600  # the first ~5 strokes of each peening demo: a small but real p
 @pytest.fixture(scope="module")
 def short_peening():
     synthetic = generate("peening", n_demos=4, seed=3)
+    first = synthetic.demos[0].positions
+    cuts = []  # where each demo is as far along the task as the first one at N_SAMPLES
+    for demo in synthetic.demos:
+        path = dtw(first, demo.positions, band=None).path
+        cuts.append(int(path[path[:, 0] == N_SAMPLES - 1, 1].max()) + 1)
     return [
-        Demonstration(
-            d.times[:N_SAMPLES], d.positions[:N_SAMPLES], d.orientations[:N_SAMPLES], d.name
-        )
-        for d in synthetic.demos
+        Demonstration(d.times[:n], d.positions[:n], d.orientations[:n], d.name)
+        for d, n in zip(synthetic.demos, cuts, strict=True)
     ]
 
 
@@ -50,12 +53,13 @@ def test_report_is_consistent(learned, short_peening):
 def test_trajectory_on_the_median_timing_and_close_to_the_demos(learned, short_peening):
     skill, _ = learned
     trajectory = skill.trajectory
-    reference = short_peening[skill.report.reference_demo]
-    # One sample per sample of the medoid, at the demos' median timing.
-    assert trajectory.times[0] == 0.0 and np.all(np.diff(trajectory.times) > 0)
+    # Uniform samples at the demos' rate over their median timing.
+    assert trajectory.times[0] == 0.0
+    steps = np.diff(trajectory.times)
+    np.testing.assert_allclose(steps, 1.0 / short_peening[0].sample_rate, rtol=0.05)
     durations = sorted(d.duration for d in short_peening)
     assert durations[0] <= trajectory.times[-1] <= durations[-1]
-    assert trajectory.positions.shape == (reference.n_steps, 3)
+    assert trajectory.positions.shape == (trajectory.times.shape[0], 3)
     np.testing.assert_allclose(np.linalg.norm(trajectory.orientations, axis=1), 1.0)
     # The generalization sits among the demos: nearer to each than the demos are to each other.
     to_generalized = [aligned_rms(d.positions, trajectory.positions) for d in short_peening]

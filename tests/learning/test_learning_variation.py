@@ -119,6 +119,33 @@ def test_a_foreign_demonstration_is_named_and_left_out():
     assert_learned(skill, ZIGZAG, 0.2, 6)
 
 
+def test_a_demonstration_stopped_early_is_named_by_its_end_and_left_out():
+    demos = demo_set(ZIGZAG, n=7, seed=12)
+    rng = np.random.default_rng(13)
+    demos[3] = stroke_demo(ZIGZAG[:5], scale=0.2, rate=100.0, rng=rng, name="stopped")  # 4 of 6
+    skill = learn(demos)
+    report = skill.report
+    assert [e.name for e in report.excluded_demos] == ["stopped"]
+    assert "ends 0." in report.excluded_demos[0].reason  # its end, in units of the set's size
+    assert report.used_demos == (0, 1, 2, 4, 5, 6)
+    DEMOS_SEEN[:] = [demos[i] for i in report.used_demos]
+    assert_learned(skill, ZIGZAG, 0.2, 6)
+
+
+def test_end_gaps_see_a_truncated_path_and_not_a_skipped_stroke():
+    from skillcell.learning.outliers import END_GAP, end_gaps
+
+    rng = np.random.default_rng(14)
+    demos = demo_set(ZIGZAG, n=5, seed=15)
+    demos.append(stroke_demo(ZIGZAG, scale=0.2, rate=100.0, rng=rng, skip=3))
+    demos.append(stroke_demo(ZIGZAG[:4], scale=0.2, rate=100.0, rng=rng))
+    gaps = end_gaps([d.positions for d in demos])
+    # A truncated zig-zag ends half its height (0.5 of the set's size) away; the others,
+    # skipped stroke included, within the waypoints' 2 % jitter.
+    assert gaps[-1] > 0.4 and gaps[-1] > END_GAP
+    assert np.all(gaps[:-1] < 0.1)
+
+
 def test_a_consistent_set_loses_no_demonstration():
     skill = learn(demo_set(ZIGZAG, n=8, seed=4))
     assert skill.report.excluded_demos == () and skill.report.used_demos == tuple(range(8))
