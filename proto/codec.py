@@ -58,9 +58,7 @@ def wire_format(encoding: str | None) -> WireFormat:
         return WireFormat.PROTOBUF
     if mime in _JSON_ALIASES:
         return WireFormat.JSON
-    raise CodecError(
-        f"unsupported encoding {encoding!r}: use '{PROTOBUF};<message>' or '{JSON}'"
-    )
+    raise CodecError(f"unsupported encoding {encoding!r}: use '{PROTOBUF};<message>' or '{JSON}'")
 
 
 def parse_format_name(name: str) -> WireFormat:
