@@ -14,13 +14,10 @@ to a whole stroke).
    the demo-weighted mean of those; each demo's weight is the inverse of its mean squared
    residual to the average (its consistency), clipped to a third .. three times the median
    weight (no demo silenced outright, none dominating) and normalized to mean 1.
-3. The time line is the reference demo's own timing on the average's samples, scaled to the
-   demos' median duration, except where the reference rests: there the demos' consensus step
-   is taken (:func:`median_timeline`, the median over the demos of their steps, where a pause
-   in one demo advances only that demo's time), so a pause of the reference's own does not
-   reach the average (:func:`reference_timeline`). A consensus time line over the whole path
-   is smoother than any person's: on the corpus it put the average up to 12 % further from
-   held-out demonstrations (DTW) than the same average on the reference's timing.
+3. The time line accumulates the median over the demos of their time steps between
+   consecutive average samples (:func:`median_timeline`): a pause or hesitation in one demo
+   advances only that demo's time, so it does not appear in the average, which keeps a human
+   speed profile.
 
 The average keeps the reference's sample count and key-point indices; the caller fits the
 smoothing spline to the per-demo matched values (:mod:`skillcell.learning.generalization`).
@@ -32,7 +29,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d, label
 
 from skillcell.learning.dtw import anchored_dtw, smooth_increments, smooth_warp
 
@@ -52,18 +48,6 @@ SCALE_FLOOR_FRACTION = 0.2
 # (the average's start) has the least residual and the weights reinforce it (0.05-4.5 on
 # a curve set); 1 (uniform) lost 1 % against 3, 10 no better than 3.
 WEIGHT_RANGE = 3.0
-# Where the reference moves slower than this fraction of its median speed (its path smoothed
-# like its times, so tremor does not count as motion), it rests; the consensus step is taken
-# over the whole stretch around it where it moves slower than SLOW_SPEED_FRACTION (the
-# smoothing's ramps into and out of the rest included: with the rest alone the tool still
-# slowed to 1 % of its speed at a reference's 1 s pause). A corner where the reference slows
-# without stopping keeps its own timing.
-REST_SPEED_FRACTION = 0.1
-SLOW_SPEED_FRACTION = 0.5
-# The path is smoothed over this share of the time line's smoothing to find the rests: enough
-# to take tremor out (8-12 Hz, 0.03 s at the default 0.1 s), little enough that the rest's
-# edges stay sharp (at the full 0.1 s the tool still dwelt ~0.1 s at each edge).
-REST_SMOOTHING_SHARE = 0.3
 
 
 @dataclass(frozen=True, eq=False)
@@ -157,12 +141,8 @@ def anchored_barycenter(
         residual = np.mean(np.sum((demo_features - average) ** 2, axis=2), axis=1)
         weights = _consistency_weights(residual)
     return Barycenter(
-        times=reference_timeline(
-            stacked[:, :, -1],
-            average,
-            reference,
-            float(np.median([t[-1] - t[0] for t in times])),
-            time_smoothing,
+        times=median_timeline(
+            stacked[:, :, -1], float(np.median([t[-1] - t[0] for t in times])), time_smoothing
         ),
         features=average,
         values=stacked[:, :, n_features:-1],
@@ -232,72 +212,6 @@ def median_timeline(times: np.ndarray, duration: float, smoothing: float) -> np.
     # smooth_warp to [0, 1]: the median switches between demos, which leaves kinks; then
     # strictly increasing, ends pinned.
     return duration * smooth_warp(cumulative, 2, sigma=smoothing)
-
-
-def reference_timeline(
-    times: np.ndarray,
-    path: np.ndarray,
-    reference: int,
-    duration: float,
-    smoothing: float,
-) -> np.ndarray:
-    """The reference demo's timing on the average's samples, where it rests the demos'.
-
-    The reference's matched times (smoothed like the others', Gaussian, ``smoothing``
-    samples) are scaled to ``duration``: its speed profile (slower in corners, faster on
-    straights, as a person moves) is kept. Where the average's path comes to rest on that
-    time line (slower than ``REST_SPEED_FRACTION`` of its median speed, away from the ends,
-    where every demo rests), the stretch around it where it moves slower than
-    ``SLOW_SPEED_FRACTION`` takes the demos' median time over the same samples instead: a
-    pause of the reference's own shrinks to the others' passing, while a slow turn that every
-    demo makes keeps its time.
-
-    Parameters
-    ----------
-    times : array, shape (n_demos, m)
-        Per demo, the mean time of its samples matched to each average sample.
-    path : array, shape (m, n_features)
-        The average's features (its path).
-    reference : int
-        The row of the reference demo in ``times``.
-    duration : float
-    smoothing : float
-
-    Returns
-    -------
-    array, shape (m,)
-        From 0, strictly increasing, ending at ``duration`` less the time the reference's own
-        pauses took.
-    """
-    own = times[reference] - times[reference, 0]
-    if smoothing > 0:
-        own = smooth_increments(own, smoothing)
-        sigma = smoothing * REST_SMOOTHING_SHARE
-        path = gaussian_filter1d(np.asarray(path, dtype=float), sigma, axis=0, mode="nearest")
-    tiny = np.finfo(float).tiny
-    own_scaled = own * duration / max(float(own[-1]), tiny)
-    steps = np.diff(own_scaled)
-    relative = times - times[:, :1]
-    scaled = relative * duration / np.maximum(relative[:, -1:], tiny)
-    speed = np.linalg.norm(np.diff(path, axis=0), axis=1) / np.maximum(steps, tiny)
-    median = float(np.median(speed))
-    slow, n_slow = label(speed < SLOW_SPEED_FRACTION * median)
-    for stretch in range(1, n_slow + 1):
-        where = np.flatnonzero(slow == stretch)
-        first, last = int(where[0]), int(where[-1])
-        # Rests at the ends are every demo's (the recording starts and stops with the tool
-        # still); elsewhere only a stretch that comes to rest is the reference's own pause.
-        if first == 0 or last == len(steps) - 1:
-            continue
-        if speed[where].min() >= REST_SPEED_FRACTION * median:
-            continue
-        # The stretch takes the demos' median time over it (each demo's time line scaled to
-        # the duration), its steps shaped like the reference's: a reference's own pause
-        # shrinks to the others' passing, a slow turn that every demo makes stays as it is.
-        spent = float(np.median(scaled[:, last + 1] - scaled[:, first]))
-        steps[where] *= spent / max(float(own_scaled[last + 1] - own_scaled[first]), tiny)
-    cumulative = np.concatenate([[0.0], np.cumsum(steps)])
-    return float(cumulative[-1]) * smooth_warp(cumulative, 2, sigma=0.0)
 
 
 def _matched_means(path: np.ndarray, m: int, rows: np.ndarray) -> np.ndarray:

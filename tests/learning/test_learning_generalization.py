@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from skillcell.learning.barycenter import median_timeline, reference_timeline, winsorized_values
+from skillcell.learning.barycenter import winsorized_values
 from skillcell.learning.corpus import generate_set
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.dtw import aligned_rms
@@ -223,53 +223,6 @@ def test_a_pause_in_one_demo_does_not_appear_in_the_generalized_trajectory():
     # ... and the duration is the others' (a mean of the timings would add 0.5 s).
     assert out.times[-1] < max(durations) + 0.1
     assert out.times[-1] < np.mean([d.duration for d in demos]) - 0.2
-
-
-def test_a_pause_of_the_reference_demo_itself_does_not_appear_either():
-    demos, keypoints, _, _ = _rest_to_rest_demos(np.random.default_rng(7))
-    paused = position_medoid(demos)
-    demos[paused] = _with_pause(demos[paused], 0.5, 1.0)
-    keypoints[paused] = np.r_[keypoints[paused][:-1], demos[paused].n_steps - 1]
-    out = generalize(demos, keypoints, paused)  # on its own timing, but not its rest
-    times, speed = _uniform_speed(out.times, out.positions)
-    inner = (times > 0.2 * times[-1]) & (times < 0.8 * times[-1])
-    slow = np.sum(speed[inner] < 0.25 * np.median(speed[inner])) * np.median(np.diff(times))
-    # The reference stands still for 1 s; on its unguarded timing the tool spent 0.74 s below
-    # a quarter of its median speed, on the demos' consensus timing 0.07 s.
-    assert slow < 0.1, slow
-
-
-def test_the_time_line_is_the_references_own_where_it_moves():
-    # Three demos on one path at different speed profiles; the reference is slow in its
-    # first half, the others in their second. The time line keeps the reference's profile,
-    # scaled to the median duration; a consensus line would average the profiles away.
-    m = 200
-    u = np.linspace(0.0, 1.0, m)
-    profiles = [u + 0.15 * np.sin(np.pi * u) * s for s in (1.0, -1.0, -1.0)]
-    times = np.stack([p * d for p, d in zip(profiles, (2.0, 2.2, 1.8), strict=True)])
-    path = np.column_stack([u, np.zeros(m)])  # moving all along
-    line = reference_timeline(times, path, 0, 2.0, 0.0)
-    np.testing.assert_allclose(line, profiles[0] * 2.0, atol=2e-3)
-    consensus = median_timeline(times, 2.0, 0.0)
-    assert np.max(np.abs(consensus - profiles[0] * 2.0)) > 0.2
-    # Where the reference stands still mid-way, the others pass the spot in one sample (all
-    # of the average's samples there are matched to it): the 0.4 s the reference spent there
-    # shrink to a few ms, and elsewhere its timing stays.
-    resting = path.copy()
-    resting[80:120] = resting[80]
-    passing = times.copy()
-    passing[1:, 80:120] = passing[1:, 80:81]
-    passing[1:, 120:] -= passing[1:, 120:121] - passing[1:, 80:81]
-    line = reference_timeline(passing, resting, 0, 2.0, 0.0)
-    assert (profiles[0][119] - profiles[0][80]) * 2.0 > 0.39
-    assert line[119] - line[80] < 0.005, line[119] - line[80]
-    # A stop that every demo makes there (a reversal) keeps its time.
-    line = reference_timeline(times, resting, 0, 2.0, 0.0)
-    np.testing.assert_allclose(
-        line[119] - line[80], (profiles[0][119] - profiles[0][80]) * 2.0, rtol=0.05
-    )
-    moving = np.r_[0:79, 122:199]
-    np.testing.assert_allclose(np.diff(line)[moving], np.diff(profiles[0] * 2.0)[moving], rtol=0.01)
 
 
 def test_the_generalized_trajectory_leaves_its_rest_as_slowly_as_the_demos():
