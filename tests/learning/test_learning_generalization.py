@@ -225,6 +225,20 @@ def test_a_pause_in_one_demo_does_not_appear_in_the_generalized_trajectory():
     assert out.times[-1] < np.mean([d.duration for d in demos]) - 0.2
 
 
+def test_a_pause_of_the_reference_demo_itself_barely_appears():
+    demos, keypoints, _, _ = _rest_to_rest_demos(np.random.default_rng(7))
+    paused = position_medoid(demos)
+    demos[paused] = _with_pause(demos[paused], 0.5, 1.0)
+    keypoints[paused] = np.r_[keypoints[paused][:-1], demos[paused].n_steps - 1]
+    out = generalize(demos, keypoints, paused)  # the average starts as the paused demo
+    times, speed = _uniform_speed(out.times, out.positions)
+    inner = (times > 0.2 * times[-1]) & (times < 0.8 * times[-1])
+    slow = np.sum(speed[inner] < 0.25 * np.median(speed[inner])) * np.median(np.diff(times))
+    # The reference stands still for 1 s: its samples stay in the average, but the median
+    # time step over the demos passes them in 0.07 s (on the reference's own timing 0.74 s).
+    assert slow < 0.1, slow
+
+
 def test_the_generalized_trajectory_leaves_its_rest_as_slowly_as_the_demos():
     # The average's time line once ran three times too fast over the first and last ~0.3 s
     # (edge-padded smoothing of the times): the tool shot out of its rest.
