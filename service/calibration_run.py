@@ -80,6 +80,29 @@ class RunOptions:
     poses: PoseOptions = field(default_factory=PoseOptions)
 
 
+def calibration_section_defaults() -> dict[str, object]:
+    """The ``[calibration]`` config section's keys with their defaults: the procedure's
+    (:class:`RunOptions`, read by ``skillcell calibrate``) and the solution's thresholds
+    (``CalibrationSettings``, read by the service's calibration component)."""
+    from skillcell.service.calibration import CalibrationSettings
+
+    options, thresholds = RunOptions(), CalibrationSettings()
+    return {
+        "marker": options.marker,
+        "poses": options.poses.n_poses,
+        "seed": options.poses.seed,
+        "speed_fraction": options.speed_fraction,
+        "settle_s": options.settle_s,
+        "average_s": options.average_s,
+        "volume_center": list(options.volume.center),
+        "volume_radius_m": options.volume.radius,
+        "max_tilt_deg": options.poses.max_tilt_deg,
+        "max_twist_deg": options.poses.max_twist_deg,
+        "max_position_residual_mm": thresholds.max_position_residual_mm,
+        "max_rotation_residual_deg": thresholds.max_rotation_residual_deg,
+    }
+
+
 @dataclass(frozen=True)
 class MeasuredPose:
     index: int

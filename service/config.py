@@ -410,8 +410,11 @@ def _validate_ros2(section: Ros2Section) -> None:
 
 
 def default_toml() -> str:
-    """The default configuration as commented TOML (``skillcell config --default``)."""
-    return to_toml(Config())
+    """The default configuration as commented TOML (``skillcell config --default``): every
+    known section, then the extra sections of the components that have one."""
+    from skillcell.service.calibration_run import calibration_section_defaults
+
+    return to_toml(Config(extra={"calibration": calibration_section_defaults()}))
 
 
 _COMMENTS = {
@@ -424,19 +427,31 @@ _COMMENTS = {
     "preview": "meshcat preview; binds loopback unless host says otherwise.",
     "recording": "MCAP recordings of executions, their retention, remote export size.",
     "ros2": "ROS 2 bridge over rmw_zenoh (docs/ros2.md); needs the ros2 extra.",
+    "calibration": "Hand-eye calibration: `skillcell calibrate`, and what a solution must meet.",
 }
 
 
 def to_toml(config: Config) -> str:
-    """Serialize ``config`` (known sections) as TOML that :func:`load` reads back."""
+    """Serialize ``config`` as TOML that :func:`load` reads back: the known sections, then the
+    extra ones (components' own sections) as they were read."""
     lines: list[str] = []
     for name in _SECTION_TYPES:
-        lines.append(f"# {_COMMENTS[name]}")
-        lines.append(f"[{name}]")
-        for key, value in dataclasses.asdict(getattr(config, name)).items():
-            lines.append(f"{key} = {_toml_value(value)}")
-        lines.append("")
+        lines.extend(_table(name, dataclasses.asdict(getattr(config, name))))
+    for name, values in config.extra.items():
+        lines.extend(_table(name, values))
     return "\n".join(lines)
+
+
+def _table(name: str, values: dict[str, Any]) -> list[str]:
+    """A section's lines: its comment, its header, its keys, then its sub-tables."""
+    lines = [f"# {_COMMENTS.get(name.split('.')[0], 'An extra section, read by its component.')}"]
+    lines.append(f"[{name}]")
+    tables = {k: v for k, v in values.items() if isinstance(v, dict)}
+    lines.extend(f"{k} = {_toml_value(v)}" for k, v in values.items() if k not in tables)
+    lines.append("")
+    for key, table in tables.items():
+        lines.extend(_table(f"{name}.{key}", table)[1:])  # one comment per section
+    return lines
 
 
 def _toml_value(value: Any) -> str:

@@ -52,14 +52,9 @@ def run_options(args: argparse.Namespace, section: dict):
     from dataclasses import replace
 
     from skillcell.robot.calibration_poses import PoseOptions, WorkingVolume
-    from skillcell.service.calibration_run import RunOptions
+    from skillcell.service.calibration_run import RunOptions, calibration_section_defaults
 
-    known = {
-        "marker", "poses", "speed_fraction", "settle_s", "average_s", "seed",
-        "volume_center", "volume_radius_m", "max_tilt_deg", "max_twist_deg",
-        "max_position_residual_mm", "max_rotation_residual_deg",
-    }  # fmt: skip
-    unknown = set(section) - known
+    unknown = set(section) - set(calibration_section_defaults())
     if unknown:
         raise ValueError(f"unknown keys in [calibration]: {sorted(unknown)}")
     center = section.get("volume_center", WorkingVolume().center)

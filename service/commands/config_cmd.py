@@ -37,6 +37,8 @@ def handle(args: argparse.Namespace) -> int:
         }
         data.update(config.extra)
         print(json.dumps(data, indent=2))
+    elif args.default:
+        print(config_module.default_toml(), end="")
     else:
         print(config_module.to_toml(config), end="")
     return 0

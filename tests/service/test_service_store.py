@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import sqlite3
 import tomllib
 
@@ -11,6 +13,9 @@ import pytest
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.service import config as config_module
 from skillcell.service import store as store_module
+from skillcell.service.calibration import CalibrationSettings
+from skillcell.service.calibration_run import RunOptions
+from skillcell.service.commands.calibrate import run_options
 from skillcell.service.config import ConfigError
 from skillcell.service.samples import N_COLUMNS
 from skillcell.service.store import (
@@ -123,7 +128,15 @@ def test_skills_round_trip_with_versions(tmp_path):
 
 def test_default_config_round_trips_and_typos_are_errors(tmp_path):
     text = config_module.default_toml()
-    assert config_module.from_dict(tomllib.loads(text)) == config_module.Config()
+    read = config_module.from_dict(tomllib.loads(text))
+    assert dataclasses.replace(read, extra={}) == config_module.Config()
+    # The extra [calibration] section holds what the command and the component default to.
+    assert set(read.extra) == {"calibration"}
+    section = read.section("calibration")
+    no_flags = argparse.Namespace(marker=None, poses=None, speed=None, seed=None, settle=None,
+                                  average=None)  # fmt: skip
+    assert run_options(no_flags, section) == RunOptions()
+    assert CalibrationSettings.from_values(section) == CalibrationSettings()
     defaults = config_module.Config()
     assert defaults.zenoh.listen == ["tcp/127.0.0.1:7447"]
     assert defaults.zenoh.multicast_scouting is False
@@ -133,6 +146,9 @@ def test_default_config_round_trips_and_typos_are_errors(tmp_path):
     loaded = config_module.load(path)
     assert loaded.prefix == "skillcell/cell7"
     assert loaded.section("executor") == {"anything": 1}
+    # The effective configuration printed keeps the extra sections and reads back the same.
+    printed = config_module.from_dict(tomllib.loads(config_module.to_toml(loaded)))
+    assert printed == dataclasses.replace(loaded, source=None)
     path.write_text("[recorder]\nflush_sample = 10\n")
     with pytest.raises(ConfigError, match="unknown key 'flush_sample'"):
         config_module.load(path)
