@@ -47,6 +47,10 @@ DEMO_BLUE = 0x4A78B5
 KEYPOINT_YELLOW = 0xF2B705
 WORKPIECE_GREY = 0xB8B8B8
 PLAN_GREEN = 0x2E9E44
+PROCESS_MAGENTA = 0xC21FC2
+# The process-on sleeve is this much thicker than the path it wraps, so the red path shows
+# where the process is off and the sleeve where it is on.
+PROCESS_SLEEVE = 1.8
 
 log = logging.getLogger("skillcell")
 
@@ -169,15 +173,27 @@ class Preview:
                 )
 
     def show_trajectory(self, trajectory: GeneralizedTrajectory, radius: float = 0.004) -> None:
-        """The learned trajectory as a thick red tube, its key points as spheres."""
+        """The learned trajectory as a thick red tube, its key points as spheres, and where
+        its process signal is on (spraying, peening) a magenta sleeve around the tube."""
         points = self.calibration.tracker_to_base(trajectory.positions)
         vertices, faces = _tube(points, radius)
+        sleeves = []
+        if trajectory.process is not None:
+            on = trajectory.process.on_at(trajectory.times)
+            for start, stop in _runs(on):
+                if stop - start >= 2:
+                    sleeves.append(_tube(points[start:stop], radius * PROCESS_SLEEVE))
         with self._lock:
             self.viewer["trajectory"].delete()
             self.viewer["trajectory"]["path"].set_object(
                 g.TriangularMeshGeometry(vertices, faces),
                 g.MeshLambertMaterial(color=TRAJECTORY_RED),
             )
+            sleeve = g.MeshLambertMaterial(color=PROCESS_MAGENTA)
+            for i, (sleeve_vertices, sleeve_faces) in enumerate(sleeves):
+                self.viewer["trajectory"]["process_on"][f"s{i}"].set_object(
+                    g.TriangularMeshGeometry(sleeve_vertices, sleeve_faces), sleeve
+                )
             keypoints = self.calibration.tracker_to_base(trajectory.keypoint_positions)
             sphere = g.Sphere(radius * 2.5)
             material = g.MeshLambertMaterial(color=KEYPOINT_YELLOW)
@@ -392,6 +408,13 @@ def _read_lines(stream, lines: queue.Queue[str]) -> None:  # type: ignore[no-unt
     except (OSError, ValueError) as error:  # the pipe closed under us (server killed)
         log.debug("meshcat server output ended: %s", error)
     lines.put("")  # end of output
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """The [start, stop) index ranges where ``flags`` (bool, shape (n,)) is True."""
+    padded = np.concatenate([[False], np.asarray(flags, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
 def _tube(

@@ -3,8 +3,8 @@
 The demo runs as a user runs it (service, control process, sim-robot, sim-tracker, meshcat
 server: real processes on loopback). During the execution headless Debian chromium opens the
 preview URL the demo printed (late: the scene was drawn before it connected) and takes two
-screenshots 3 s apart: the learned path (red), the workpiece and the robot are drawn, and the
-robot moves between them. The service's log must hold no preview failure.
+screenshots 3 s apart: the learned path (red, in a magenta sleeve where the spray is on), the
+workpiece and the robot are drawn, and the robot moves between them. The service's log must hold no preview failure.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ def _counts(pixels: np.ndarray) -> dict[str, int]:
     grey = (np.abs(r - g) < 25) & (np.abs(g - b) < 25)
     return {
         "red": int(((r > 150) & (g < 90) & (b < 90)).sum()),  # the learned path
+        "magenta": int(((r > 110) & (b > 110) & (g < 80)).sum()),  # ... where the spray is on
         "green": int(((g > 120) & (r < 100) & (b < 110)).sum()),  # the planned motion
         "yellow": int(((r > 200) & (g > 140) & (b < 60)).sum()),  # key points
         "workpiece": int((grey & (r > 160) & (r < 215)).sum()),  # light grey panel
@@ -82,7 +83,9 @@ def test_live_preview_shows_the_scene_and_the_robot_moving(tmp_path):
         a, b = _pixels(first), _pixels(second)
         counts = _counts(a), _counts(b)
         for shot in counts:
-            assert shot["red"] > 1500, counts  # the learned path
+            # The learned path: red where the spray is off, its magenta sleeve where it is on.
+            assert shot["red"] > 100 and shot["magenta"] > 300, counts
+            assert shot["red"] + shot["magenta"] > 1500, counts
             assert shot["yellow"] > 100, counts  # its key points
             assert shot["green"] > 100, counts  # the planned motion
             assert shot["workpiece"] > 15_000, counts

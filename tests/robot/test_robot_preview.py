@@ -1,4 +1,5 @@
-"""The meshcat preview in a real headless chromium: the robot and the red path are drawn."""
+"""The meshcat preview in a real headless chromium: the robot, the red path and, where the
+process signal is on, its magenta sleeve are drawn."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from PIL import Image
 from playwright.sync_api import sync_playwright
 
 from chromium import CHROMIUM, FLAGS
-from skillcell.learning.skill import GeneralizedTrajectory
+from skillcell.learning.skill import GeneralizedTrajectory, ProcessProfile
 from skillcell.learning.synthetic import generate
 from skillcell.robot.model import RobotModel
 from skillcell.robot.preview import Preview
@@ -27,14 +28,30 @@ def _trajectory() -> GeneralizedTrajectory:
     )
 
 
-def _counts(png: bytes) -> tuple[int, int]:
-    """(red-ish pixels, non-background pixels) of a screenshot on the white background."""
+def _with_process(trajectory: GeneralizedTrajectory) -> GeneralizedTrajectory:
+    """The trajectory with its process on over the middle half of its time."""
+    t = trajectory.times
+    on, off = t[0] + 0.25 * (t[-1] - t[0]), t[0] + 0.75 * (t[-1] - t[0])
+    level = ((t >= on) & (t < off)).astype(float)
+    process = ProcessProfile(
+        np.array([on, off]), np.array([True, False]), level, np.zeros(2), np.zeros(2),
+        np.array([1, 1]), 1,
+    )  # fmt: skip
+    return GeneralizedTrajectory(
+        t, trajectory.positions, trajectory.orientations, trajectory.keypoint_times,
+        trajectory.keypoint_positions, process=process,
+    )  # fmt: skip
+
+
+def _counts(png: bytes) -> tuple[int, int, int]:
+    """(red-ish, magenta-ish, non-background pixels) of a screenshot on the white background."""
     pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
     red = (r > 150) & (g < 90) & (b < 90)
+    magenta = (r > 110) & (b > 110) & (g < 80)
     drawn = np.abs(pixels - 255).sum(axis=-1) > 30
     drawn[:40, :] = False  # meshcat's "Open Controls" bar
-    return int(red.sum()), int(drawn.sum())
+    return int(red.sum()), int(magenta.sum()), int(drawn.sum())
 
 
 def _screenshot(browser, html_path) -> bytes:
@@ -71,6 +88,9 @@ def test_preview_draws_robot_and_red_path_in_a_real_browser(tmp_path):
         scenes["robot"] = preview.static_html()
         preview.show_trajectory(trajectory)
         scenes["robot_and_path"] = preview.static_html()
+        preview.show_trajectory(_with_process(trajectory))
+        scenes["path_with_process"] = preview.static_html()
+        preview.show_trajectory(trajectory)
         # follow() returns at once even when called far faster than the redraw rate.
         t0 = time.perf_counter()
         for k in range(500):
@@ -93,14 +113,21 @@ def test_preview_draws_robot_and_red_path_in_a_real_browser(tmp_path):
             shots = {name: _screenshot(browser, path) for name, path in paths.items()}
         finally:
             browser.close()
-    (tmp_path / "robot_and_path.png").write_bytes(shots["robot_and_path"])
+    for name in ("robot_and_path", "path_with_process"):  # to look at after a failure
+        (tmp_path / f"{name}.png").write_bytes(shots[name])
     counts = {name: _counts(png) for name, png in shots.items()}
-    red_empty, drawn_empty = counts["empty"]
-    red_robot, drawn_robot = counts["robot"]
-    red_path, drawn_path = counts["robot_and_path"]
+    red_empty, magenta_empty, drawn_empty = counts["empty"]
+    red_robot, magenta_robot, drawn_robot = counts["robot"]
+    red_path, magenta_path, drawn_path = counts["robot_and_path"]
+    red_process, magenta_process, _ = counts["path_with_process"]
     # The robot adds many drawn pixels over the workpiece-only scene, none of them red.
     assert drawn_robot > drawn_empty + 3000, counts
     assert red_robot < 50 and red_empty < 50, counts
     # The learned path adds a red tube.
     assert red_path > red_robot + 500, counts
     assert drawn_path > drawn_robot, counts
+    # Without a process signal nothing is magenta; with one on over half the time a magenta
+    # sleeve covers that part of the tube, and the red shows where it is off.
+    assert max(magenta_empty, magenta_robot, magenta_path) < 50, counts
+    assert magenta_process > 500, counts
+    assert red_robot + 300 < red_process < red_path - 300, counts
