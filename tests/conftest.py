@@ -23,7 +23,7 @@ import os
 import signal
 import time
 from collections.abc import Generator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -31,17 +31,19 @@ import pytest
 TAG = "SKILLCELL_TEST_SESSION"
 ROOT = Path(__file__).resolve().parents[1]
 GRACE_S = 3.0
+EXEC_WAIT_S = 2.0
 _BEFORE = pytest.StashKey[frozenset["Proc"]]()
 _MODULE_PENDING = pytest.StashKey[set["Proc"]]()
 
 
 @dataclass(frozen=True)
 class Proc:
-    """One process, told apart from a later one with the same PID by its start time."""
+    """One process, told apart from a later one with the same PID by its start time (its
+    command line is for the report: a second read of it must not make it another process)."""
 
     pid: int
     start: int
-    cmdline: str
+    cmdline: str = field(compare=False)
 
 
 def _read(path: str) -> bytes:
@@ -56,6 +58,22 @@ def _runs_our_code(cmdline: str) -> bool:
     return "skillcell" in cmdline or str(ROOT) in cmdline or "multiprocessing" in cmdline
 
 
+def _cmdline(entry: str) -> str:
+    """A process's command line; for a child of this pytest caught inside exec (its old
+    memory gone, the new one's arguments not yet set: an empty command line), the one it has
+    once exec is through. Under load that window was long enough for a child started just
+    before a test's end to go unseen by the check."""
+    deadline = time.monotonic() + EXEC_WAIT_S
+    while True:
+        raw = _read(f"/proc/{entry}/cmdline")
+        if raw or time.monotonic() > deadline:
+            return raw.replace(b"\0", b" ").decode(errors="replace").strip()
+        fields = _read(f"/proc/{entry}/stat").decode(errors="replace").rsplit(")", 1)[-1].split()
+        if len(fields) < 2 or fields[0] in ("Z", "X") or int(fields[1]) != os.getpid():
+            return ""
+        time.sleep(0.01)
+
+
 def our_processes() -> frozenset[Proc]:
     """The live processes of this pytest run that run skillcell code (pytest itself excluded)."""
     tag = f"{TAG}={os.getpid()}".encode()
@@ -63,10 +81,9 @@ def our_processes() -> frozenset[Proc]:
     for entry in os.listdir("/proc"):
         if not entry.isdigit() or int(entry) == os.getpid():
             continue
-        raw = _read(f"/proc/{entry}/cmdline")
-        cmdline = raw.replace(b"\0", b" ").decode(errors="replace").strip()
+        cmdline = _cmdline(entry)
         if not cmdline or not _runs_our_code(cmdline):
-            continue  # zombies have an empty command line
+            continue  # zombies and kernel threads have an empty command line
         if tag not in _read(f"/proc/{entry}/environ").split(b"\0"):
             continue
         stat = _read(f"/proc/{entry}/stat").decode(errors="replace")

@@ -61,6 +61,7 @@ def seed_store(path: Path, skill: str = "paint", n_complete: int = 2) -> dict[st
 def seed_crash_store(db: Path) -> None:
     """Four short painting demos of skill "paint" (learnable) and a short skill "move"."""
 
+    from harness.demo_sets import cut_alike
     from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
     from skillcell.learning.synthetic import generate
     from skillcell.service.store import SampleBatch, Store
@@ -68,11 +69,11 @@ def seed_crash_store(db: Path) -> None:
     store = Store(db)
     try:
         synthetic = generate("painting", n_demos=4, seed=1)
-        for demo in synthetic.demos:
+        for demo in cut_alike(synthetic.demos, 200):
             demo_id = store.create_demo("paint", "seed")
             rows = [
                 (demo_id, k, float(t), *map(float, p), None, None, None, None, None)
-                for k, (t, p) in enumerate(zip(demo.times[:200], demo.positions[:200], strict=True))
+                for k, (t, p) in enumerate(zip(demo.times, demo.positions, strict=True))
             ]
             store.write_batch(SampleBatch(rows=rows))
             store.finish_demo(demo_id, "complete", len(rows), rows[-1][2] - rows[0][2], {})

@@ -4,7 +4,8 @@ The demo runs as a user runs it (service, control process, sim-robot, sim-tracke
 server: real processes on loopback). During the execution headless Debian chromium opens the
 preview URL the demo printed (late: the scene was drawn before it connected) and takes two
 screenshots 3 s apart: the learned path (red, in a magenta sleeve where the spray is on), the
-workpiece and the robot are drawn, and the robot moves between them. The service's log must hold no preview failure.
+workpiece and the robot are drawn, and the robot moves between them. The service's log must
+hold no preview failure.
 """
 
 from __future__ import annotations

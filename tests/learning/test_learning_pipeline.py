@@ -1,28 +1,19 @@
 import numpy as np
 import pytest
 
+from harness.demo_sets import short_task
 from skillcell.learning.config import LearnConfig
 from skillcell.learning.demonstration import Demonstration
-from skillcell.learning.dtw import aligned_rms, dtw
+from skillcell.learning.dtw import aligned_rms
 from skillcell.learning.generalization import position_medoid
 from skillcell.learning.pipeline import Progress, learn_skill, prepare
-from skillcell.learning.synthetic import generate
 
 N_SAMPLES = 600  # the first ~5 strokes of each peening demo: a small but real problem
 
 
 @pytest.fixture(scope="module")
 def short_peening():
-    synthetic = generate("peening", n_demos=4, seed=3)
-    first = synthetic.demos[0].positions
-    cuts = []  # where each demo is as far along the task as the first one at N_SAMPLES
-    for demo in synthetic.demos:
-        path = dtw(first, demo.positions, band=None).path
-        cuts.append(int(path[path[:, 0] == N_SAMPLES - 1, 1].max()) + 1)
-    return [
-        Demonstration(d.times[:n], d.positions[:n], d.orientations[:n], d.name)
-        for d, n in zip(synthetic.demos, cuts, strict=True)
-    ]
+    return short_task("peening", n_demos=4, seed=3, n_samples=N_SAMPLES)
 
 
 @pytest.fixture(scope="module")

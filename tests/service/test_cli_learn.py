@@ -3,9 +3,9 @@ import json
 import numpy as np
 import pytest
 
+from harness.demo_sets import short_task
 from skillcell.learning.corpus import generate_set
 from skillcell.learning.demonstration import Demonstration
-from skillcell.learning.synthetic import generate
 from skillcell.service.cli import main
 from skillcell.service.demo_files import save_demo_file
 
@@ -15,11 +15,10 @@ N_SAMPLES = 600
 @pytest.fixture(scope="module")
 def demo_folder(tmp_path_factory):
     folder = tmp_path_factory.mktemp("demos")
-    for d in generate("peening", n_demos=4, seed=5).demos:
-        short = Demonstration(
-            d.times[:N_SAMPLES], d.positions[:N_SAMPLES], d.orientations[:N_SAMPLES]
+    for d in short_task("peening", n_demos=4, seed=5, n_samples=N_SAMPLES):
+        save_demo_file(
+            Demonstration(d.times, d.positions, d.orientations), folder / f"{d.name}.csv"
         )
-        save_demo_file(short, folder / f"{d.name}.csv")
     return folder
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_service_queries import Running, running  # noqa: F401  (the fixture)
 
-from skillcell.learning.synthetic import generate
+from harness.demo_sets import short_task
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ClientError
 from skillcell.service.samples import N_COLUMNS
@@ -17,12 +17,12 @@ OPTIONS = {"run_hmm": "false", "crf_max_iter": "20"}
 
 def store_demos(cell: Running, skill: str, n: int = 4) -> None:
     store = cell.ctx.store
-    for demo in generate("peening", n_demos=n, seed=3).demos:
+    for demo in short_task("peening", n_demos=n, seed=3, n_samples=600):
         demo_id = store.create_demo(skill, "pen")
-        data = np.full((600, N_COLUMNS), np.nan)
-        data[:, 0], data[:, 1:4] = demo.times[:600], demo.positions[:600]
+        data = np.full((demo.n_steps, N_COLUMNS), np.nan)
+        data[:, 0], data[:, 1:4] = demo.times, demo.positions
         store.write_batch(SampleBatch(blocks=[SampleBlock(demo_id, 0, data)]))
-        store.finish_demo(demo_id, "complete", 600, float(data[-1, 0]), {})
+        store.finish_demo(demo_id, "complete", demo.n_steps, float(data[-1, 0]), {})
 
 
 def learner_details(cell: Running) -> dict[str, str]:
