@@ -1,8 +1,8 @@
 """The service configuration: TOML file over defaults, one dataclass per section.
 
-``skillcell config --default`` prints :func:`default_toml`. Unknown keys in a known section are
-errors (typos must not pass silently); unknown top-level sections are kept in
-:attr:`Config.extra` for components that bring their own section.
+``skillcell config --default`` prints :func:`default_toml` and the components' extra sections.
+Unknown keys in a known section are errors (typos must not pass silently); unknown top-level
+sections are kept in :attr:`Config.extra` for components that bring their own section.
 """
 
 from __future__ import annotations
@@ -410,11 +410,10 @@ def _validate_ros2(section: Ros2Section) -> None:
 
 
 def default_toml() -> str:
-    """The default configuration as commented TOML (``skillcell config --default``): every
-    known section, then the extra sections of the components that have one."""
-    from skillcell.service.calibration_run import calibration_section_defaults
-
-    return to_toml(Config(extra={"calibration": calibration_section_defaults()}))
+    """The known sections' defaults as commented TOML (``skillcell config --default`` adds
+    the components' extra sections: :func:`skillcell.service.commands.config_cmd.
+    default_config`)."""
+    return to_toml(Config())
 
 
 _COMMENTS = {

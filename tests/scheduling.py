@@ -18,7 +18,10 @@ def thread_policies(pid: int) -> dict[str, set[int]]:
     """Scheduling policy of a process's threads, by thread name (flags masked off)."""
     policies: dict[str, set[int]] = {}
     for tid in os.listdir(f"/proc/{pid}/task"):
-        name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
-        policy = os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK
+        try:
+            name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+            policy = os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK
+        except (FileNotFoundError, ProcessLookupError):
+            continue  # the thread ended between the listing and the reads
         policies.setdefault(name, set()).add(policy)
     return policies

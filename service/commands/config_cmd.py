@@ -23,6 +23,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=handle)
 
 
+def default_config() -> config_module.Config:
+    """The defaults of every section, the components' extra ones included (what
+    ``skillcell config --default`` prints)."""
+    from skillcell.service.calibration_run import calibration_section_defaults
+
+    return config_module.Config(extra={"calibration": calibration_section_defaults()})
+
+
 def handle(args: argparse.Namespace) -> int:
     try:
         config = config_module.load(None if args.default else args.file)
@@ -38,7 +46,7 @@ def handle(args: argparse.Namespace) -> int:
         data.update(config.extra)
         print(json.dumps(data, indent=2))
     elif args.default:
-        print(config_module.default_toml(), end="")
+        print(config_module.to_toml(default_config()), end="")
     else:
         print(config_module.to_toml(config), end="")
     return 0

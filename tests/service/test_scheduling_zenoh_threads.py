@@ -75,9 +75,9 @@ def test_zenoh_threads_are_real_time_and_threads_they_start_are_not():
         capture_output=True,
         text=True,
         timeout=60,
-        check=True,
         env=env,
     )
+    assert done.returncode == 0, done.stderr[-3000:]
     seen = json.loads(done.stdout.strip().splitlines()[-1])
     assert seen["main"] == os.SCHED_OTHER  # the caller's own thread is untouched
     # zenoh-python runs Python callbacks on threads of their own, not on the runtime's: they

@@ -16,6 +16,7 @@ from skillcell.service import store as store_module
 from skillcell.service.calibration import CalibrationSettings
 from skillcell.service.calibration_run import RunOptions
 from skillcell.service.commands.calibrate import run_options
+from skillcell.service.commands.config_cmd import default_config
 from skillcell.service.config import ConfigError
 from skillcell.service.samples import N_COLUMNS
 from skillcell.service.store import (
@@ -127,7 +128,7 @@ def test_skills_round_trip_with_versions(tmp_path):
 
 
 def test_default_config_round_trips_and_typos_are_errors(tmp_path):
-    text = config_module.default_toml()
+    text = config_module.to_toml(default_config())  # what `skillcell config --default` prints
     read = config_module.from_dict(tomllib.loads(text))
     assert dataclasses.replace(read, extra={}) == config_module.Config()
     # The extra [calibration] section holds what the command and the component default to.
