@@ -10,6 +10,7 @@ takes a column window per row, so the band and the key-point-anchored alignment
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numba
@@ -87,6 +88,35 @@ def dtw(query: np.ndarray, reference: np.ndarray, *, band: float | None = None) 
     return Alignment(path=path, cost=float(cost))
 
 
+def pairwise_mean_costs(sequences: list[np.ndarray], *, band: float | None = None) -> np.ndarray:
+    """The DTW cost per aligned pair (:func:`dtw`'s ``cost / len(path)``) between every two
+    sequences, each checked once (not once per pair: for 500 short demonstrations the checks
+    cost more than the DTWs).
+
+    Parameters
+    ----------
+    sequences : list of array, shape (n_k, n_dims)
+    band : float, optional
+
+    Returns
+    -------
+    array, shape (n_sequences, n_sequences)
+        Symmetric, zero diagonal.
+    """
+    checked = [_checked(x, x)[0] for x in sequences]
+    n = len(checked)
+    out = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1, n):
+            a, b = checked[i], checked[j]
+            if a.shape[1] != b.shape[1]:
+                raise ValueError(f"dimension mismatch: {a.shape[1]} and {b.shape[1]}")
+            lo, hi = _band_window(0, a.shape[0], 0, b.shape[0] - 1, band)
+            path, cost = _dtw_kernel(a, b, lo, hi)
+            out[i, j] = out[j, i] = cost / path.shape[0]
+    return out
+
+
 def anchored_dtw(
     query: np.ndarray,
     reference: np.ndarray,
@@ -160,12 +190,17 @@ def _checked(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.n
     return a, b
 
 
+@functools.lru_cache(maxsize=4096)
 def _band_window(
     row_start: int, row_end: int, col_start: int, col_end: int, band: float | None
 ) -> np.ndarray:
     """Column window [lo, hi] per row of rows row_start..row_end-1 (shape (2, n_rows)): a
     Sakoe–Chiba band about the line from (row_start, col_start) to (row_end-1, col_end),
-    clipped to [col_start, col_end]."""
+    clipped to [col_start, col_end].
+
+    Cached (callers never write to it): the pairwise DTWs of a set of demonstrations of equal
+    lengths ask for the same window every time, and building it cost more than the DTW of two
+    30-sample demonstrations (16 of 41 s learning 500 of them)."""
     n, m = row_end - row_start, col_end - col_start + 1
     slope = (m - 1) / (n - 1) if n > 1 else 0.0
     if band is None:

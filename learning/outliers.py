@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skillcell.learning.dtw import dtw
+from skillcell.learning.dtw import pairwise_mean_costs
 from skillcell.learning.skill import ExcludedDemo
 
 MAX_SCREEN_SAMPLES = 400
@@ -81,13 +81,7 @@ def pairwise_distances(features: Sequence[np.ndarray], band: float | None = 0.2)
         Symmetric, zero diagonal.
     """
     short = [f[:: max(1, -(-f.shape[0] // MAX_SCREEN_SAMPLES))] for f in features]
-    n = len(short)
-    out = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            alignment = dtw(short[i], short[j], band=band)
-            out[i, j] = out[j, i] = alignment.cost / alignment.path.shape[0]
-    return out
+    return pairwise_mean_costs(short, band=band)
 
 
 def end_gaps(positions: Sequence[np.ndarray]) -> np.ndarray:

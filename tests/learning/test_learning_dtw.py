@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from skillcell.learning.dtw import anchored_dtw, dtw, smooth_increments, smooth_warp
+from skillcell.learning.dtw import (
+    anchored_dtw,
+    dtw,
+    pairwise_mean_costs,
+    smooth_increments,
+    smooth_warp,
+)
 
 
 def warped_pair(n_ref=400, n_query=300):
@@ -145,3 +151,17 @@ def test_smooth_increments_keep_a_ramp_and_monotony():
     np.testing.assert_allclose(smooth[:, 0], stairs[:, 0])
     # Within a step or two of the staircase, not bent towards the edge values at the ends.
     assert np.abs(smooth - stairs).max() < 4.0
+
+
+def test_pairwise_mean_costs_are_each_pairs_dtw_cost_per_aligned_pair():
+    rng = np.random.default_rng(3)
+    sequences = [rng.normal(size=(n, 2)) for n in (12, 30, 30, 7)]
+    for band in (None, 0.2):
+        costs = pairwise_mean_costs(sequences, band=band)
+        for i, j in [(0, 1), (1, 2), (2, 3), (0, 3)]:
+            alignment = dtw(sequences[i], sequences[j], band=band)
+            expected = alignment.cost / alignment.path.shape[0]
+            assert costs[i, j] == costs[j, i] == pytest.approx(expected, rel=1e-12)
+        assert np.all(np.diag(costs) == 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        pairwise_mean_costs([sequences[0], np.full((5, 2), np.nan)])

@@ -138,7 +138,7 @@ def test_wildly_different_lengths_learn_or_are_refused_clearly(painting):
 
 def test_five_hundred_tiny_demos_of_one_path_learn(painting):
     # 500 noisy 30-sample demos of one path: one task, so learned (key points from the
-    # transitions most demos share, none left out), in about 30 s on the 2-core machine.
+    # transitions most demos share, none left out), in about 20 s on the 2-core machine.
     base = Demonstration(
         painting[0].times[:300:10] - painting[0].times[0], painting[0].positions[:300:10]
     )
