@@ -9,6 +9,7 @@ ends what is left of such a tree by pid (the tests' clean-up, never by name).
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import re
@@ -19,6 +20,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 # A tree node: (pid, start time in clock ticks since boot, the command line).
 Node = tuple[int, int, str]
@@ -122,21 +125,118 @@ def kill_tree(tree: list[Node]) -> None:
 
 # A first run shared by the tests that check a finished demo (tests/integration/conftest.py).
 DEMOS = 5
-DEMO_OPTIONS = ("--no-browser", "--json", "--preview-seconds", "0", "--demos", str(DEMOS))
-DEMO_OPTIONS += ("--speed", "20")
+DEMO_OPTIONS = ("--no-browser", "--json", "--demos", str(DEMOS), "--speed", "20")
+LIVE_PREVIEW_S = 2.0  # the shared run keeps its preview open this long after the execution
 
 
 @dataclass(frozen=True)
 class FinishedDemo:
+    """A finished ``skillcell demo`` run and what a browser saw of its live preview.
+
+    Attributes
+    ----------
+    data : Path
+        Its data folder.
+    summary : dict
+        Its JSON summary.
+    progress : str
+        What it printed while it ran (stderr with ``--json``).
+    screenshots : tuple of bytes
+        Two PNG screenshots of the preview URL it printed, 3 s apart during the execution.
+    executing_after_screenshots : bool
+        The execution had not ended when the second screenshot was taken.
+    """
+
     data: Path
     summary: dict[str, Any]
+    progress: str
+    screenshots: tuple[bytes, bytes]
+    executing_after_screenshots: bool
 
 
 def run_demo(data: Path, timeout_s: float = 400.0) -> dict[str, Any]:
-    """``skillcell demo`` with :data:`DEMO_OPTIONS` into ``data``; its JSON summary."""
+    """``skillcell demo`` with :data:`DEMO_OPTIONS` (no preview) into ``data``; its summary."""
     command = [sys.executable, "-m", "skillcell.service.cli", "demo", *DEMO_OPTIONS]
-    done = subprocess.run(
-        [*command, "--data", str(data)], capture_output=True, text=True, timeout=timeout_s
-    )
+    command += ["--preview-seconds", "0", "--data", str(data)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
     assert done.returncode == 0, done.stderr[-2000:]
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def run_watched_demo(data: Path, timeout_s: float = 400.0) -> FinishedDemo:
+    """``skillcell demo`` with :data:`DEMO_OPTIONS` and its live preview into ``data``, as a
+    user runs it: headless Debian chromium opens the preview URL the demo prints (late: the
+    scene was drawn before it connected) once the execution started, and takes two
+    screenshots 3 s apart. The whole process tree is killed by pid if anything fails on the
+    way (after a good run nothing is killed: the demo test looks for survivors)."""
+    from playwright.sync_api import sync_playwright
+
+    from chromium import CHROMIUM, FLAGS
+
+    data.parent.mkdir(parents=True, exist_ok=True)
+    progress, out = data.parent / "demo.progress", data.parent / "demo.json"
+    command = [sys.executable, "-m", "skillcell.service.cli", "demo", *DEMO_OPTIONS]
+    command += ["--preview-seconds", str(LIVE_PREVIEW_S), "--data", str(data)]
+    with progress.open("w") as err, out.open("w") as sink:
+        process = subprocess.Popen(command, stdout=sink, stderr=err, text=True)
+    run = DemoRun(process, progress, data)
+    tree: list[Node] = []
+    try:
+        url = wait_for_line(run, r"preview \(live\): (\S+)", 120).group(1)
+        assert url.startswith("http://127.0.0.1:"), url
+        wait_for_line(run, r"executing: ([\d.]+) s planned", 300)
+        tree = process_tree(process.pid)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+            try:
+                page = browser.new_page(viewport={"width": 900, "height": 700})
+                page.goto(url)
+                page.wait_for_selector("canvas", timeout=30_000)
+                _wait_for_scene(page)
+                first = page.screenshot()
+                page.wait_for_timeout(3000)
+                second = page.screenshot()
+            finally:
+                browser.close()
+        executing = "finished" not in run.text().split("executing:")[-1]
+        process.wait(timeout=timeout_s)
+    except BaseException:
+        # Clean-up of a failed run only: after a good one, what outlives the demo is for the
+        # demo test to find.
+        if process.poll() is None:
+            tree += process_tree(process.pid)
+        kill_tree(tree)
+        process.wait(timeout=10)
+        raise
+    assert process.returncode == 0, run.text()[-3000:]
+    summary = json.loads(out.read_text().strip().splitlines()[-1])
+    return FinishedDemo(data, summary, run.text(), (first, second), executing)
+
+
+def screenshot_pixels(png: bytes) -> np.ndarray:
+    """A screenshot's RGB pixels, shape (height, width, 3), meshcat's "Open Controls" bar
+    painted white."""
+    from PIL import Image
+
+    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    pixels[:40, :] = 255
+    return pixels
+
+
+def red_pixels(pixels: np.ndarray) -> int:
+    """Pixels of the learned path's red."""
+    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+    return int(((r > 150) & (g < 90) & (b < 90)).sum())
+
+
+def _wait_for_scene(page, timeout_s: float = 30.0) -> None:
+    """Until the replayed scene is drawn: the white background and the red path are on screen
+    (a loaded machine takes seconds to receive and decode the meshes)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        pixels = screenshot_pixels(page.screenshot())
+        if red_pixels(pixels) > 0 and (pixels[60:120, :100] == 255).all():
+            page.wait_for_timeout(500)
+            return
+        page.wait_for_timeout(500)
+    raise AssertionError(f"the preview's scene was not drawn within {timeout_s} s")
