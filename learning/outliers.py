@@ -17,13 +17,13 @@ going first; with fewer than 4 demonstrations no median is robust, and nothing i
 
 DTW barely sees a demonstration that stops early (the part it never drew is matched to its last
 sample: in the shipped corpus one stopped after 60 % of its strokes sits at 1.0–2.7 times the
-median distance). The ends are screened on their own: a demonstration
-also is an outlier when its first or last sample lies more than ``END_GAP`` (a fifth) of the
-set's size from the others' (their coordinate-wise median) and far out of their spread
-(modified z-score > 3.5). On the shipped corpus a person's starts and ends stay within 0.13 of
-the size, a demonstration stopped after 60 % of its strokes ends 0.23–0.95 away, and one that
-skips or repeats a stroke ends where the others do. The size is the median over the
-demonstrations of their largest extent along an axis, in the positions' own units.
+median distance). The ends are screened on their own: a demonstration also is an outlier when
+its first or last sample lies more than ``END_GAP`` (a fifth) of the set's size from the
+others' (their coordinate-wise median) and far out of their spread (modified z-score > 3.5).
+On the shipped corpus a person's starts and ends stay within 0.13 of the size, a demonstration
+stopped after 60 % of its strokes ends 0.23–0.95 away, and one that skips or repeats a stroke
+ends where the others do. The size is the median over the demonstrations of their largest
+extent along an axis, in the positions' own units.
 
 DTW runs on every demonstration decimated to at most ``MAX_SCREEN_SAMPLES`` samples: the cost
 per aligned pair barely moves with the rate, and screening stays a small part of learning.

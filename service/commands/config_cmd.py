@@ -33,7 +33,7 @@ def default_config() -> config_module.Config:
 
 def handle(args: argparse.Namespace) -> int:
     try:
-        config = config_module.load(None if args.default else args.file)
+        config = default_config() if args.default else config_module.load(args.file)
     except ConfigError as exc:
         print(f"skillcell config: error: {exc}", file=sys.stderr)
         return 2
@@ -45,8 +45,6 @@ def handle(args: argparse.Namespace) -> int:
         }
         data.update(config.extra)
         print(json.dumps(data, indent=2))
-    elif args.default:
-        print(config_module.to_toml(default_config()), end="")
     else:
         print(config_module.to_toml(config), end="")
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sqlite3
 import tomllib
 
@@ -270,3 +271,13 @@ def test_excluded_and_used_demos_round_trip_through_the_store(tmp_path):
     assert message.reference_demo_id == 13
     assert (message.n_clusters, message.placed_keypoints) == (8, 3)
     store.close()
+
+
+def test_config_command_prints_the_extra_sections_as_toml_and_json(capsys):
+    from skillcell.service.calibration_run import calibration_section_defaults
+    from skillcell.service.cli import main
+
+    assert main(["config", "--default"]) == 0
+    assert tomllib.loads(capsys.readouterr().out)["calibration"] == calibration_section_defaults()
+    assert main(["config", "--default", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["calibration"] == calibration_section_defaults()
