@@ -9,7 +9,6 @@ ends what is left of such a tree by pid (the tests' clean-up, never by name).
 from __future__ import annotations
 
 import contextlib
-import io
 import json
 import os
 import re
@@ -21,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from chromium import CHROMIUM, FLAGS, path_red, screenshot_pixels
 
 # A tree node: (pid, start time in clock ticks since boot, the command line).
 Node = tuple[int, int, str]
@@ -139,8 +138,6 @@ class FinishedDemo:
         Its data folder.
     summary : dict
         Its JSON summary.
-    progress : str
-        What it printed while it ran (stderr with ``--json``).
     screenshots : tuple of bytes
         Two PNG screenshots of the preview URL it printed, 3 s apart during the execution.
     executing_after_screenshots : bool
@@ -149,7 +146,6 @@ class FinishedDemo:
 
     data: Path
     summary: dict[str, Any]
-    progress: str
     screenshots: tuple[bytes, bytes]
     executing_after_screenshots: bool
 
@@ -170,8 +166,6 @@ def run_watched_demo(data: Path, timeout_s: float = 400.0) -> FinishedDemo:
     screenshots 3 s apart. The whole process tree is killed by pid if anything fails on the
     way (after a good run nothing is killed: the demo test looks for survivors)."""
     from playwright.sync_api import sync_playwright
-
-    from chromium import CHROMIUM, FLAGS
 
     data.parent.mkdir(parents=True, exist_ok=True)
     progress, out = data.parent / "demo.progress", data.parent / "demo.json"
@@ -210,23 +204,7 @@ def run_watched_demo(data: Path, timeout_s: float = 400.0) -> FinishedDemo:
         raise
     assert process.returncode == 0, run.text()[-3000:]
     summary = json.loads(out.read_text().strip().splitlines()[-1])
-    return FinishedDemo(data, summary, run.text(), (first, second), executing)
-
-
-def screenshot_pixels(png: bytes) -> np.ndarray:
-    """A screenshot's RGB pixels, shape (height, width, 3), meshcat's "Open Controls" bar
-    painted white."""
-    from PIL import Image
-
-    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
-    pixels[:40, :] = 255
-    return pixels
-
-
-def red_pixels(pixels: np.ndarray) -> int:
-    """Pixels of the learned path's red."""
-    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
-    return int(((r > 150) & (g < 90) & (b < 90)).sum())
+    return FinishedDemo(data, summary, (first, second), executing)
 
 
 def _wait_for_scene(page, timeout_s: float = 30.0) -> None:
@@ -235,7 +213,7 @@ def _wait_for_scene(page, timeout_s: float = 30.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         pixels = screenshot_pixels(page.screenshot())
-        if red_pixels(pixels) > 0 and (pixels[60:120, :100] == 255).all():
+        if path_red(pixels).any() and (pixels[60:120, :100] == 255).all():
             page.wait_for_timeout(500)
             return
         page.wait_for_timeout(500)

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _demo_support import red_pixels, screenshot_pixels
+
+from chromium import path_red, process_magenta, screenshot_pixels
 
 pytestmark = [pytest.mark.integration, pytest.mark.browser]
 
@@ -21,8 +22,8 @@ def _counts(pixels: np.ndarray) -> dict[str, int]:
     r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
     grey = (np.abs(r - g) < 25) & (np.abs(g - b) < 25)
     return {
-        "red": red_pixels(pixels),  # the learned path
-        "magenta": int(((r > 110) & (b > 110) & (g < 80)).sum()),  # ... where the spray is on
+        "red": int(path_red(pixels).sum()),  # the learned path
+        "magenta": int(process_magenta(pixels).sum()),  # ... where the spray is on
         "green": int(((g > 120) & (r < 100) & (b < 110)).sum()),  # the planned motion
         "yellow": int(((r > 200) & (g > 140) & (b < 60)).sum()),  # key points
         "workpiece": int((grey & (r > 160) & (r < 215)).sum()),  # light grey panel

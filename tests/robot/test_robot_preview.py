@@ -3,16 +3,14 @@ process signal is on, its magenta sleeve are drawn."""
 
 from __future__ import annotations
 
-import io
 import socket
 import time
 
 import numpy as np
 import pytest
-from PIL import Image
 from playwright.sync_api import sync_playwright
 
-from chromium import CHROMIUM, FLAGS
+from chromium import CHROMIUM, FLAGS, path_red, process_magenta, screenshot_pixels
 from skillcell.learning.skill import GeneralizedTrajectory, ProcessProfile
 from skillcell.learning.synthetic import generate
 from skillcell.robot.model import RobotModel
@@ -45,13 +43,9 @@ def _with_process(trajectory: GeneralizedTrajectory) -> GeneralizedTrajectory:
 
 def _counts(png: bytes) -> tuple[int, int, int]:
     """(red-ish, magenta-ish, non-background pixels) of a screenshot on the white background."""
-    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
-    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
-    red = (r > 150) & (g < 90) & (b < 90)
-    magenta = (r > 110) & (b > 110) & (g < 80)
+    pixels = screenshot_pixels(png)  # meshcat's "Open Controls" bar painted white
     drawn = np.abs(pixels - 255).sum(axis=-1) > 30
-    drawn[:40, :] = False  # meshcat's "Open Controls" bar
-    return int(red.sum()), int(magenta.sum()), int(drawn.sum())
+    return int(path_red(pixels).sum()), int(process_magenta(pixels).sum()), int(drawn.sum())
 
 
 def _screenshot(browser, html_path) -> bytes:
