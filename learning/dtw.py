@@ -103,7 +103,7 @@ def pairwise_mean_costs(sequences: list[np.ndarray], *, band: float | None = Non
     array, shape (n_sequences, n_sequences)
         Symmetric, zero diagonal.
     """
-    checked = [_checked(x, x)[0] for x in sequences]
+    checked = [_checked_one(x) for x in sequences]
     n = len(checked)
     out = np.zeros((n, n))
     for i in range(n):
@@ -178,16 +178,22 @@ def anchored_dtw(
 
 
 def _checked(query: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a = _as_2d(query)
-    b = _as_2d(reference)
+    a, b = _checked_one(query), _checked_one(reference)
     if a.shape[1] != b.shape[1]:
         raise ValueError(f"dimension mismatch: query {a.shape[1]}, reference {b.shape[1]}")
-    if a.shape[0] == 0 or b.shape[0] == 0:
+    return a, b
+
+
+def _checked_one(sequence: np.ndarray) -> np.ndarray:
+    """The sequence as a contiguous float array, shape (n, n_dims); ValueError when empty or
+    not finite."""
+    a = _as_2d(sequence)
+    if a.shape[0] == 0:
         raise ValueError("DTW needs non-empty sequences")
-    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+    if not np.isfinite(a).all():
         # NaN costs compare false: the kernel would return an arbitrary path, not an error.
         raise ValueError("DTW needs finite values (NaN or inf in a sequence)")
-    return a, b
+    return a
 
 
 @functools.lru_cache(maxsize=4096)
