@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
+from harness.seeding import small_skill
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client import ClientError, ServiceClient
@@ -93,30 +93,6 @@ def publish(session: zenoh.Session, key: str, payloads: list[bytes]) -> None:
 def sample(t: float, x: float = 0.1, **fields) -> bytes:
     message = pb.TrackerSample(time=t, position=pb.Vector3(x=x, y=0.2, z=0.3), **fields)
     return message.SerializeToString()
-
-
-def fake_skill(n: int = 50) -> Skill:
-    times = np.linspace(0.0, 2.0, n)
-    positions = np.column_stack([times, np.sin(times), np.zeros(n)])
-    trajectory = GeneralizedTrajectory(
-        times=times,
-        positions=positions,
-        orientations=None,
-        keypoint_times=np.array([0.0, 1.0, 2.0]),
-        keypoint_positions=positions[[0, n // 2, n - 1]],
-    )
-    report = LearnReport(
-        features="pos,vel",
-        n_demos=3,
-        n_keypoints=3,
-        n_states=2,
-        crf=FeatureSetScore((0.8, 0.9, 1.0)),
-        hmm=None,
-        reference_demo=2,
-        keypoint_times=((0.0, 1.0, 2.0),) * 3,
-        seconds={"total": 1.5},
-    )
-    return Skill(trajectory=trajectory, report=report)
 
 
 # ------------------------------------------------------------------------------------ recording
@@ -220,8 +196,9 @@ def test_replies_follow_the_request_encoding(running: Running):
 
 def test_skill_library_versions_trajectories_and_deletes(running: Running):
     store, client = running.ctx.store, running.client
-    v1 = store.store_skill("paint", fake_skill(40), demo_ids=[1, 2, 3], task="painting")
-    v2 = store.store_skill("paint", fake_skill(60), demo_ids=[1, 2, 3], task="painting")
+    first = small_skill(40)
+    v1 = store.store_skill("paint", first, demo_ids=[1, 2, 3], task="painting")
+    v2 = store.store_skill("paint", small_skill(60), demo_ids=[1, 2, 3], task="painting")
     assert (v1, v2) == (1, 2)
     listed = client.skills().skills
     assert [(s.name, s.version, s.n_versions) for s in listed] == [("paint", 2, 2)]
@@ -231,14 +208,14 @@ def test_skill_library_versions_trajectories_and_deletes(running: Running):
     assert latest.report.crf.mean == pytest.approx(0.9)
     old = client.skill("paint", version=1, trajectory=True)
     assert len(old.trajectory.times) == 40 and len(old.trajectory.positions) == 120
-    assert list(old.keypoints.times) == [0.0, 1.0, 2.0]
+    assert list(old.keypoints.times) == list(first.trajectory.keypoint_times)
     assert client.skill("paint", version=1, trajectory=True) == running.json_client.skill(
         "paint", version=1, trajectory=True
     )
     client.delete_skill("paint", 2)
     assert client.skill("paint").summary.version == 1
     # Versions are never reused.
-    assert store.store_skill("paint", fake_skill(), demo_ids=[1], task="painting") == 3
+    assert store.store_skill("paint", small_skill(), demo_ids=[1], task="painting") == 3
 
 
 def test_unknown_skills_versions_and_demos_are_not_found(running: Running):
@@ -246,7 +223,7 @@ def test_unknown_skills_versions_and_demos_are_not_found(running: Running):
     with pytest.raises(ClientError, match="unknown skill 'nope'") as err:
         client.skill("nope")
     assert err.value.code == pb.ErrorReply.NOT_FOUND
-    running.ctx.store.store_skill("paint", fake_skill(), demo_ids=[1], task="painting")
+    running.ctx.store.store_skill("paint", small_skill(), demo_ids=[1], task="painting")
     with pytest.raises(ClientError, match="no version 7; versions: 1"):
         client.skill("paint", version=7)
     with pytest.raises(ClientError, match="no demo with id 99"):
