@@ -11,9 +11,10 @@ to a whole stroke).
 1. The average starts as the reference demo (the DTW medoid: the least biased start).
 2. Each round, every demo is aligned to the average, anchored on key points; per average sample
    and demo, the matched samples' features, values and times are averaged. The new average is
-   the demo-weighted mean of those; each demo's weight is the inverse of its mean squared
-   residual to the average (its consistency), clipped to a third .. three times the median
-   weight (no demo silenced outright, none dominating) and normalized to mean 1.
+   the mean of those over the demos, each demo alike. (Weighting the demos by their
+   consistency, the inverse of their residual to the average, was tried: with the two rounds
+   the values come from the second round's alignment to the first, unweighted average, so the
+   weights changed nothing the caller uses; a third round moved nothing measurable.)
 3. The time line accumulates the median over the demos of their time steps between
    consecutive average samples (:func:`median_timeline`): a pause or hesitation in one demo
    advances only that demo's time, so it does not appear in the average, which keeps a human
@@ -44,10 +45,6 @@ CLIP_SCALES = 2.0
 # The robust scale at a sample is at least this fraction of its median along the path: where
 # every demo agrees (a common rest) it would otherwise clip ordinary differences.
 SCALE_FLOOR_FRACTION = 0.2
-# A demo's weight stays within this factor of the median weight: unclipped, the reference
-# (the average's start) has the least residual and the weights reinforce it (0.05-4.5 on
-# a curve set); 1 (uniform) lost 1 % against 3, 10 no better than 3.
-WEIGHT_RANGE = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,8 +59,6 @@ class Barycenter:
         The average of the alignment features.
     values : array, shape (n_demos, m, n_values)
         Per demo, the mean of its values matched to each average sample.
-    weights : array, shape (n_demos,)
-        Each demo's consistency weight (mean 1).
     keypoints : array of int, shape (n_keypoints,)
         The average's key points (the reference's).
     """
@@ -71,12 +66,11 @@ class Barycenter:
     times: np.ndarray
     features: np.ndarray
     values: np.ndarray
-    weights: np.ndarray
     keypoints: np.ndarray
 
     def mean(self) -> np.ndarray:
-        """The weighted mean of ``values`` over the demos, shape (m, n_values)."""
-        return np.tensordot(self.weights, self.values, axes=1) / self.weights.sum()
+        """The mean of ``values`` over the demos, shape (m, n_values)."""
+        return self.values.mean(axis=0)
 
 
 def anchored_barycenter(
@@ -124,7 +118,6 @@ def anchored_barycenter(
     average = np.asarray(features[reference], dtype=float)
     anchors = np.asarray(keypoints[reference])
     m = average.shape[0]
-    weights = np.ones(n_demos)
     for _ in range(n_rounds):
         matched = [
             _matched_means(
@@ -137,16 +130,13 @@ def anchored_barycenter(
         stacked = np.stack(matched)  # (n_demos, m, n_features + n_values + 1)
         n_features = average.shape[1]
         demo_features = stacked[:, :, :n_features]
-        average = np.tensordot(weights, demo_features, axes=1) / weights.sum()
-        residual = np.mean(np.sum((demo_features - average) ** 2, axis=2), axis=1)
-        weights = _consistency_weights(residual)
+        average = demo_features.mean(axis=0)
     return Barycenter(
         times=median_timeline(
             stacked[:, :, -1], float(np.median([t[-1] - t[0] for t in times])), time_smoothing
         ),
         features=average,
         values=stacked[:, :, n_features:-1],
-        weights=weights,
         keypoints=anchors,
     )
 
@@ -220,11 +210,3 @@ def _matched_means(path: np.ndarray, m: int, rows: np.ndarray) -> np.ndarray:
     sums = np.zeros((m, rows.shape[1]))
     np.add.at(sums, path[:, 1], rows[path[:, 0]])
     return sums / counts[:, None]
-
-
-def _consistency_weights(residual: np.ndarray) -> np.ndarray:
-    """Inverse residuals within ``WEIGHT_RANGE`` of their median, normalized to mean 1."""
-    inverse = 1.0 / np.maximum(residual, 1e-12 * max(float(residual.max()), 1e-300))
-    median = float(np.median(inverse))
-    inverse = np.clip(inverse, median / WEIGHT_RANGE, median * WEIGHT_RANGE)
-    return inverse / inverse.mean()

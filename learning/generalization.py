@@ -14,8 +14,7 @@ per family, three folds, DTW distance to the held-out demo relative to the DTW-a
 2. Every sample of every demo is averaged by DTW barycenter averaging
    (:mod:`skillcell.learning.barycenter`, 2 rounds) on positions scaled by one scalar
    (normalized position and velocity: 1.058 of the mean; positions alone 0.957 — a ×2 speed
-   change doubles the velocity features), demos weighted by their consistency within 3× of
-   the median (uniform weights lost ~1 %; unclipped they reinforced the reference).
+   change doubles the velocity features), every demo alike.
    Anchoring the alignments on the CRF key points (``anchor_keypoints``) is available but
    off: the CRF key points of human-like demos are not exact enough, and forcing DTW through
    them cost up to 36 % on the zig-zags.
