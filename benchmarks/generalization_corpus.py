@@ -41,7 +41,12 @@ cost per aligned pair falls as the candidate's samples get denser: the same skil
 evaluated at 2× / 4× its samples scored 0.991 / 0.959 (loop-00) and 0.910 / 0.815 (zigzag-00) of
 the DTW mean, against 1.029 and 1.018 at 1×; and the DTW mean's own samples are its medoid's, which
 is often a long demonstration (55 samples against a median of 37 on loop-00). ``dtw_native``
-gives the measure on each method's own samples.
+gives the measure on each method's own samples, and ``dtw_arc`` on the n_out-sample trajectory
+resampled evenly along its path (arc length): the same measure with the sample timing taken out,
+since where a trajectory's samples fall along its path changes its mean cost per aligned pair
+(loop-02 fold 13: the DTW mean's path on skillcell's timing scores skillcell's 2.555 mm, and
+skillcell's path on the DTW mean's timing the DTW mean's 2.215 mm; its medoid paused for 30 %
+of its samples).
 
 Measured against the held-out demonstration (all in mm): ``dtw`` the mean cost per aligned pair
 of an unconstrained multidimensional DTW on positions; ``arc`` the mean distance after resampling
@@ -80,7 +85,7 @@ from skillcell.learning.outliers import MIN_SCREENED
 
 METHODS = ("skillcell", "dtw-mean", "gmr", "promp")
 PEERS = METHODS[1:]
-MEASURES = ("dtw", "arc", "start", "end", "dtw_pct", "dtw_native")
+MEASURES = ("dtw", "arc", "start", "end", "dtw_pct", "dtw_native", "dtw_arc")
 ARC_POINTS = 200
 GMR_COMPONENTS, GMR_POINTS = 20, 200
 PROMP_WEIGHTS, PROMP_POINTS = 30, 100
@@ -127,6 +132,7 @@ def distances_mm(
     else:
         dtw_m = native
     arc = np.linalg.norm(arc_resample(candidate) - arc_resample(held_out), axis=1).mean()
+    even = dtw_distance(arc_resample(candidate, candidate.shape[0]), held_out)
     return {
         "dtw": 1e3 * dtw_m,
         "arc": 1e3 * float(arc),
@@ -134,6 +140,7 @@ def distances_mm(
         "end": 1e3 * float(np.linalg.norm(candidate[-1] - held_out[-1])),
         "dtw_pct": 100.0 * dtw_m / size,
         "dtw_native": 1e3 * native,
+        "dtw_arc": 1e3 * even,
     }
 
 
@@ -407,7 +414,7 @@ def outlier_text(summary: dict[str, object]) -> str:
 def print_table(by_family: dict[str, dict[str, object]]) -> None:
     header = (
         f"{'family':<8} {'sets':>4} {'refused':>9} {'method':<10} {'DTW mm':>8} {'arc mm':>8} "
-        f"{'start mm':>9} {'end mm':>8} {'DTW %':>7} {'own DTW':>8}"
+        f"{'start mm':>9} {'end mm':>8} {'DTW %':>7} {'own DTW':>8} {'arc DTW':>8}"
     )
     print(header)
     print("-" * len(header))
@@ -423,8 +430,9 @@ def print_table(by_family: dict[str, dict[str, object]]) -> None:
                 print(f"{prefix} {name:<10} {'—':>8}")
                 continue
             fmt = ".2f" if name != "ratio s/b" else ".3f"
+            widths = (8, 8, 9, 8, 7, 8, 8)
             cells = " ".join(
-                f"{values[q]:>{w}{fmt}}" for q, w in zip(MEASURES, (8, 8, 9, 8, 7, 8), strict=True)
+                f"{values[q]:>{w}{fmt}}" for q, w in zip(MEASURES, widths, strict=True)
             )
             print(f"{prefix} {name:<10} {cells}")
         extra = [f"{summary['common_folds']}/{summary['folds']} folds scored by all"]

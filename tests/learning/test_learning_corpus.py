@@ -195,7 +195,10 @@ def _curve_demo(n: int = 300, noise: float = 0.0, seed: int = 0, name: str = "")
 def test_distances_of_a_path_to_itself_and_to_a_shifted_copy():
     path = _curve_demo().positions
     zero = bench.distances_mm(path, path, size=0.1)
-    assert all(value == pytest.approx(0.0, abs=1e-9) for value in zero.values())
+    assert all(zero[q] == pytest.approx(0.0, abs=1e-9) for q in zero if q != "dtw_arc")
+    # resampled evenly along itself, the path's samples move by less than one step
+    step_mm = 1e3 * np.linalg.norm(np.diff(path, axis=0), axis=1).max()
+    assert 0.0 < zero["dtw_arc"] < step_mm
     shifted = bench.distances_mm(path + np.array([1e-3, 0.0, 0.0]), path, size=0.1)
     assert shifted["start"] == pytest.approx(1.0) and shifted["end"] == pytest.approx(1.0)
     assert shifted["arc"] == pytest.approx(1.0, rel=1e-6)
@@ -215,6 +218,18 @@ def test_a_candidate_is_measured_at_the_given_sample_count():
     assert equal[0]["dtw_native"] == pytest.approx(own[0])  # the measure on its own samples
     line = np.column_stack([np.linspace(0.0, 1.0, 5), np.zeros(5), np.zeros(5)])
     np.testing.assert_allclose(bench.uniform_resample(line, 9)[:, 0], np.linspace(0.0, 1.0, 9))
+
+
+def test_the_arc_dtw_measure_takes_the_candidates_timing_out():
+    """One path on two timings: the DTW measure tells them apart, ``dtw_arc`` (the candidate
+    resampled evenly along its path) does not."""
+    held_out = _curve_demo(200, noise=2e-4).positions
+    even = _curve_demo(300).positions
+    index = np.linspace(0.0, 1.0, 300) ** 2.5 * 299  # the same path, lingering at its start
+    lingering = np.stack([np.interp(index, np.arange(300), even[:, d]) for d in range(3)], 1)
+    scores = [bench.distances_mm(c, held_out, size=0.1) for c in (even, lingering)]
+    assert abs(scores[0]["dtw"] - scores[1]["dtw"]) > 0.05 * scores[0]["dtw"]
+    assert scores[0]["dtw_arc"] == pytest.approx(scores[1]["dtw_arc"], rel=0.02)
 
 
 def test_dtw_aligned_mean_of_identical_demos_is_the_demo():
