@@ -63,7 +63,8 @@ methods' means over the folds skillcell learned (the same folds for all), and th
 skillcell / best peer per measure (< 1: skillcell is better).
 
     python benchmarks/generalization_corpus.py [--json] [--families curve,loop,...]
-        [--sets-per-family 3] [--seed 0] [--folds N] [--preset default|painting|peening] [--smoke]
+        [--sets-per-family 3] [--first-set 0] [--seed 0] [--folds N]
+        [--preset default|painting|peening] [--smoke]
     python benchmarks/generalization_corpus.py --table-from run.json
 """
 
@@ -465,6 +466,12 @@ def main() -> int:
         "--families", default=",".join(family_names()), help="comma-separated families"
     )
     parser.add_argument("--sets-per-family", type=int, default=3)
+    parser.add_argument(
+        "--first-set",
+        type=int,
+        default=0,
+        help="index of each family's first set (sets never used to choose the method's settings)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--folds", type=int, default=0, help="held-out folds per set (0 = all)")
     parser.add_argument(
@@ -487,12 +494,12 @@ def main() -> int:
     unknown = [f for f in families if f not in family_names()]
     if unknown or not families:
         parser.error(f"unknown families {unknown}; expected some of {', '.join(family_names())}")
-    if args.sets_per_family < 1 or args.folds < 0:
-        parser.error("--sets-per-family must be >= 1 and --folds >= 0")
-    sets_per_family, max_folds = args.sets_per_family, args.folds
+    if args.sets_per_family < 1 or args.folds < 0 or args.first_set < 0:
+        parser.error("--sets-per-family must be >= 1, --folds and --first-set >= 0")
+    sets_per_family, max_folds, first_set = args.sets_per_family, args.folds, args.first_set
     if args.smoke:
         families = SMOKE["families"]
-        sets_per_family, max_folds = SMOKE["sets_per_family"], SMOKE["folds"]
+        sets_per_family, max_folds, first_set = SMOKE["sets_per_family"], SMOKE["folds"], 0
     config = learn_config(args.preset)
     start = time.perf_counter()
 
@@ -502,7 +509,7 @@ def main() -> int:
     results = []
     with one_blas_thread():
         for family in families:
-            for index in range(sets_per_family):
+            for index in range(first_set, first_set + sets_per_family):
                 corpus_set = generate_set(family, index, seed=args.seed)
                 results.append(run_set(corpus_set, config, max_folds, log))
     by_family = {f: summarize([r for r in results if r["family"] == f]) for f in families}
@@ -511,6 +518,7 @@ def main() -> int:
         "seed": args.seed,
         "families": list(families),
         "sets_per_family": sets_per_family,
+        "first_set": first_set,
         "max_folds": max_folds,
         "config": config_text(args.preset),
         "summary": by_family,
@@ -522,7 +530,8 @@ def main() -> int:
         print(json.dumps(output, indent=2, default=str))
         return 0
     print(
-        f"corpus seed {args.seed}, {sets_per_family} sets per family, skillcell preset "
+        f"corpus seed {args.seed}, {sets_per_family} sets per family from set {first_set}, "
+        f"skillcell preset "
         f"{args.preset}, "
         f"{max_folds or 'all'} folds per set, "
         f"{output['wall_s']:.0f} s (load {output['load_average_1min']:.1f})"
