@@ -1,8 +1,9 @@
 """The service and its robot driver on two hosts (network namespaces, one veth link the test makes),
 Zenoh over that link, with delay, jitter, loss and link-down between them.
 
-- 5 ms ± 2 ms delay (tests/harness/delay_relay.py, both directions) and 1 % TCP packet loss
-  (nftables, both directions): an execution finishes, the driver sees no limit violation.
+- 5 ms ± 2 ms delay (tests/harness/delay_relay.py, both directions): an execution finishes; then
+  1 % TCP packet loss on top (nftables, both directions): the next one finishes too; the driver
+  sees no limit violation.
 - link down mid-motion: the driver holds on the stale setpoint stream, the service stops the motion
   (jerk-limited) within the stale-feedback timeout; when the link returns nothing jumps (the driver
   checks every setpoint against the limits), and the next execution runs.
@@ -106,7 +107,7 @@ def _wait_feedback(
             fresh = feedback.endswith("ms ago") and float(feedback.split()[0]) < STALE_MS
             if fresh and control.startswith("pid"):
                 return
-        time.sleep(0.5)
+        time.sleep(0.1)
     raise AssertionError(f"no control process or fresh robot feedback in {timeout} s: {details}")
 
 
@@ -163,15 +164,19 @@ def lab(tmp_path: Path):
         yield opened
 
 
-def _delay_and_loss(lab: netns.NetLab, tmp_path: Path, loss_percent: int) -> None:
-    """5 ms ± 2 ms each way and ``loss_percent`` % TCP loss each way: the execution finishes,
-    the driver sees no limit violation."""
+def test_delay_jitter_then_loss_between_service_and_driver(
+    lab: netns.NetLab, tmp_path: Path
+) -> None:
+    """5 ms ± 2 ms each way: an execution finishes; then 1 % TCP loss each way on top: the next
+    execution finishes too; the driver sees no limit violation in either. One start-up of the
+    service, relay and driver for both (the same processes, the loss rule added between)."""
     config = _cell(lab, tmp_path)
     service, relay, robot = _start(lab, config, ["--delay-ms", "5", "--jitter-ms", "2"])
     try:
         _wait_feedback(lab, config)
-        lab.loss(loss_percent)
-        result = _client(lab, config, "execute", "paint", "--wait", timeout=120)
+        delayed = _client(lab, config, "execute", "paint", "--wait", timeout=120)
+        lab.loss(1)
+        lossy = _client(lab, config, "execute", "paint", "--wait", timeout=120)
         dropped = lab.dropped()
     finally:
         report = _robot_report(lab, robot)
@@ -179,21 +184,12 @@ def _delay_and_loss(lab: netns.NetLab, tmp_path: Path, loss_percent: int) -> Non
         stop_process(relay, timeout=10)
     relay_stats = _relay_stats(lab)
     print(f"netfaults delay+loss: dropped {dropped} packets, relay {relay_stats}, robot {report}")
-    assert result["reply"]["accepted"] is True, result
-    assert result["outcome"]["kind"] == "execution.finished", result["outcome"]
+    for result in (delayed, lossy):
+        assert result["reply"]["accepted"] is True, result
+        assert result["outcome"]["kind"] == "execution.finished", result["outcome"]
     assert report["violations"] == 0, report
-    assert dropped > 0 or loss_percent == 0, "the loss rule dropped nothing: no loss was tested"
+    assert dropped > 0, "the loss rule dropped nothing: no loss was tested"
     assert relay_stats["delay_ms_min"] >= 3.0 and relay_stats["delay_ms_max"] >= 5.0, relay_stats
-
-
-def test_delay_and_jitter_between_service_and_driver(lab: netns.NetLab, tmp_path: Path) -> None:
-    _delay_and_loss(lab, tmp_path, loss_percent=0)
-
-
-def test_delay_jitter_and_loss_between_service_and_driver(
-    lab: netns.NetLab, tmp_path: Path
-) -> None:
-    _delay_and_loss(lab, tmp_path, loss_percent=1)
 
 
 def test_link_down_stops_the_motion_and_nothing_jumps_when_it_returns(
