@@ -110,8 +110,11 @@ class Watch:
         return found[0]
 
 
-@pytest.fixture
-def cell(tmp_path):
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory: pytest.TempPathFactory):
+    """One ``serve`` + ``sim-robot`` for the module's tests (each one's execution is ended by
+    the stop, or by the stale feedback, it tests; :func:`execute` waits out an ending one)."""
+    tmp_path = tmp_path_factory.mktemp("process_signal")
     data = tmp_path / "data"
     data.mkdir()
     store = Store(data / "skillcell.sqlite")
@@ -159,13 +162,17 @@ def cell(tmp_path):
 
 
 def execute(client: ServiceClient) -> pb.ExecuteReply:
-    for _ in range(10):
+    """Execute "paint"; asked again while the robot state is not known yet or the previous
+    test's execution is still stopping (jerk-limited), for up to 10 s."""
+    deadline = time.monotonic() + 10.0
+    while True:
         reply = client.query(
             client.keys.execute("paint"), pb.ExecuteReply, pb.ExecuteRequest(speed_scale=1.0)
         )
-        if reply.accepted or "robot state unknown" not in reply.reason:
+        waiting = "robot state unknown" in reply.reason or "another execution" in reply.reason
+        if reply.accepted or not waiting or time.monotonic() > deadline:
             break
-        time.sleep(1.0)
+        time.sleep(0.2)
     assert reply.accepted, reply.reason
     return reply
 
