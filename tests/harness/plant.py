@@ -146,7 +146,7 @@ class Plant:
                 ready = {c for c in ready if c not in driven or _has_feedback(last, c)}
             if ready >= set(self.cells):
                 return last
-            time.sleep(0.5)
+            time.sleep(0.2)
         raise AssertionError(f"plant not ready in {timeout} s: {last}")
 
     def close(self) -> None:

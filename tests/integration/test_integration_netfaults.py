@@ -381,7 +381,7 @@ def _router_link(
         deadline = time.monotonic() + 90
         while link.fleet() != ["cellN"]:
             assert time.monotonic() < deadline, "the cell never joined the fleet"
-            time.sleep(0.5)
+            time.sleep(0.2)
         _wait_feedback(lab, config, ns=link.cell_ns, connect=("--connect", cell_ep))
         yield link, after
     finally:
