@@ -117,11 +117,19 @@ def assert_clean_exit(served: Served, status: int, seconds: float) -> None:
     assert "executor.control_failed" not in log, f"the control process was reported lost:\n{log}"
 
 
-def test_sigterm_with_the_executor_ready_exits_cleanly_and_quickly(served: Served):
-    served.wait_for_executor()
-    status, seconds = served.terminate()
-    assert_clean_exit(served, status, seconds)
-    assert "service.stopping" in served.log()
+def test_sigterm_with_the_executor_ready_exits_cleanly_and_quickly(tmp_path: Path):
+    """Started with ``serve --listen EP`` (not in the config): the executor's control process
+    must connect to EP, not to the default endpoint; then SIGTERM ends it all cleanly. (One
+    start-up for both checks: each took a serve of its own, ~8 s.)"""
+    served = start_serve(tmp_path, listen_on_command_line=True)
+    try:
+        served.wait_for_executor()
+        assert "control process cannot open Zenoh" not in served.log()
+        status, seconds = served.terminate()
+        assert_clean_exit(served, status, seconds)
+        assert "service.stopping" in served.log()
+    finally:
+        kill(served)
 
 
 def test_sigterm_while_the_control_process_may_still_be_starting(served: Served):
@@ -138,14 +146,3 @@ def test_sigterm_to_the_whole_process_group_is_not_a_lost_control_process(served
     os.killpg(os.getpgid(served.process.pid), signal.SIGTERM)
     status = served.process.wait(timeout=30)
     assert_clean_exit(served, status, time.monotonic() - began)
-
-
-def test_listen_from_the_command_line_reaches_the_control_process(tmp_path: Path):
-    """``serve --listen EP`` (not in the config): the executor's control process must connect
-    to EP, not to the default endpoint."""
-    service = start_serve(tmp_path, listen_on_command_line=True)
-    try:
-        service.wait_for_executor()
-        assert "control process cannot open Zenoh" not in service.log()
-    finally:
-        kill(service)
