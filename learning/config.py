@@ -7,6 +7,9 @@ from dataclasses import dataclass, replace
 
 from skillcell.learning.features import parse_feature_groups
 
+# Leave-one-out needs at least two training demos per fold.
+MIN_DEMOS = 3
+
 
 @dataclass(frozen=True)
 class LearnConfig:

@@ -12,7 +12,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.orientation import (
@@ -70,6 +69,10 @@ def velocities(times: np.ndarray, positions: np.ndarray, window_s: float = 0.15)
     window = max(5, round(window_s * rate) | 1)
     window = min(window, n_steps if n_steps % 2 else n_steps - 1)
     polyorder = min(2, window - 1)
+    # Imported here: scipy.signal takes ~0.7 s to import, and the service's main process
+    # imports this module (LearnConfig's feature names) but never differentiates.
+    from scipy.signal import savgol_filter
+
     dpos = savgol_filter(positions, window, polyorder, deriv=1, axis=0, mode="interp")
     dtime = savgol_filter(times, window, polyorder, deriv=1, mode="interp")
     return dpos / dtime[:, None]

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from skillcell.learning import loo
-from skillcell.learning.config import LearnConfig
+from skillcell.learning.config import MIN_DEMOS, LearnConfig
 from skillcell.learning.demonstration import Demonstration
 from skillcell.learning.dtw import dtw, smooth_warp
 from skillcell.learning.features import (
@@ -44,7 +44,6 @@ from skillcell.learning.skill import (
     Skill,
 )
 
-MIN_DEMOS = 3
 MIN_SAMPLES = 20
 
 

@@ -188,9 +188,9 @@ class Learner:
         self._closing = threading.Event()
 
     def start(self, ctx: ServiceContext) -> None:
-        # Import the learning stack (numba; seconds on a cold cache) now, never inside a query
-        # callback: there the first learn request stalls a Zenoh callback thread for ~6 s.
-        from skillcell.learning.pipeline import MIN_DEMOS
+        # Only the settings: the learning stack (numba, scipy; seconds) is imported by the
+        # worker processes, never here, where it slowed every service start by ~1 s of CPU.
+        from skillcell.learning.config import MIN_DEMOS
 
         self._min_demos = MIN_DEMOS
         self._ctx = ctx
