@@ -7,6 +7,7 @@ Pinocchio separates the model (constant, shareable) from the data (scratch buffe
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import dataclass
@@ -114,21 +115,14 @@ class RobotModel:
     @classmethod
     def load(cls, name: str = "ur5", flange_T_tcp: pin.SE3 | None = None) -> RobotModel:
         """Load a robot of example-robot-data by name (``ur5``, ``ur10``, ``panda``, ``kinova``)."""
-        from example_robot_data.robots_loader import ROBOTS
-
         preset = PRESETS.get(name)
-        if preset is None or name not in ROBOTS:
+        if preset is None:
             known = ", ".join(sorted(PRESETS))
             raise RobotModelError(f"unknown robot {name!r}; known robots: {known}")
-        loader = ROBOTS[name]()
-        urdf = Path(loader.df_path)
+        urdf, package_dirs = _example_robot_urdf(name)
         return cls.from_urdf(
             urdf,
-            # URDFs say package://example-robot-data/robots/...: search the share folder too.
-            package_dirs=[
-                str(Path(loader.model_path)),
-                str(Path(loader.model_path).resolve().parents[1]),
-            ],
+            package_dirs=list(package_dirs),
             flange_frame=preset.flange_frame,
             flange_T_tcp=flange_T_tcp,
             home=np.array(preset.home),
@@ -148,43 +142,18 @@ class RobotModel:
     ) -> RobotModel:
         """Load a user URDF; ``package_dirs`` are searched for ``package://`` meshes.
 
-        ``flange_frame`` defaults to the last frame of the model.
+        ``flange_frame`` defaults to the last frame of the model. A file is parsed once per
+        process (again when it changes): the service's components each load the cell's robot,
+        ~0.4 s a parse. The visual meshes are shared between those models, read only.
         """
         path = Path(urdf)
         try:
-            xml = _continuous_to_revolute(path.read_text())
-            full = pin.buildModelFromXML(xml)
-        except (OSError, RuntimeError, ValueError) as error:
+            mtime_ns = path.stat().st_mtime_ns
+        except OSError as error:
             raise RobotModelError(f"cannot load URDF {path}: {error}") from error
-        visual = None
-        if with_meshes:
-            try:
-                visual = pin.buildGeomFromUrdfString(
-                    full, xml, pin.GeometryType.VISUAL, package_dirs=package_dirs or []
-                )
-            except (RuntimeError, ValueError):
-                visual = None  # Meshes are for the preview only; kinematics work without them.
-        if flange_frame is None:
-            flange_frame = full.frames[len(full.frames) - 1].name
-        if not full.existFrame(flange_frame):
-            raise RobotModelError(f"URDF {path} has no frame {flange_frame!r}")
-        # Lock every joint that does not move the flange (fingers, extra axes).
-        chain = set()
-        joint = full.frames[full.getFrameId(flange_frame)].parentJoint
-        while joint > 0:
-            chain.add(joint)
-            joint = full.parents[joint]
-        to_lock = [j for j in range(1, full.njoints) if j not in chain]
-        if to_lock:
-            reference = pin.neutral(full)
-            if visual is not None:
-                full, visual = pin.buildReducedModel(full, visual, to_lock, reference)
-            else:
-                full = pin.buildReducedModel(full, to_lock, reference)
-        if full.nq != full.nv or full.nq == 0:
-            raise RobotModelError(
-                f"URDF {path}: unsupported joint types (nq={full.nq}, nv={full.nv})"
-            )
+        full, visual, flange_frame = _parsed_urdf(
+            str(path), mtime_ns, tuple(package_dirs or ()), flange_frame, with_meshes
+        )
         return cls(name or path.stem, full, visual, flange_frame, flange_T_tcp, home)
 
     def with_tcp(self, flange_T_tcp: pin.SE3) -> RobotModel:
@@ -251,3 +220,68 @@ def _continuous_to_revolute(xml: str) -> str:
         return block
 
     return re.sub(r"<joint[^>]*type=\"continuous\".*?</joint>", replace, xml, flags=re.S)
+
+
+@functools.cache
+def _example_robot_urdf(name: str) -> tuple[Path, tuple[str, ...]]:
+    """An example-robot-data robot's URDF and the folders its ``package://`` meshes are in.
+
+    From the loader class's attributes: instantiating a loader builds the whole robot (~0.4 s),
+    which :meth:`RobotModel.from_urdf` does again.
+    """
+    from example_robot_data.robots_loader import ROBOTS
+    from example_robot_data.utils import getModelPath
+
+    loader = ROBOTS.get(name)
+    if loader is None or not loader.urdf_filename:
+        raise RobotModelError(f"example-robot-data has no URDF robot {name!r}")
+    relative = Path(loader.path) / loader.urdf_subpath / loader.urdf_filename
+    model_path = Path(loader.model_path or getModelPath(str(relative)))
+    # URDFs say package://example-robot-data/robots/...: search the share folder too.
+    return model_path / relative, (str(model_path), str(model_path.resolve().parents[1]))
+
+
+@functools.lru_cache(maxsize=8)
+def _parsed_urdf(
+    urdf: str,
+    mtime_ns: int,
+    package_dirs: tuple[str, ...],
+    flange_frame: str | None,
+    with_meshes: bool,
+) -> tuple[pin.Model, pin.GeometryModel | None, str]:
+    """The URDF's arm model (joints off the flange's chain locked), its visual geometry and the
+    flange frame; cached per file version (``mtime_ns``)."""
+    path = Path(urdf)
+    try:
+        xml = _continuous_to_revolute(path.read_text())
+        full = pin.buildModelFromXML(xml)
+    except (OSError, RuntimeError, ValueError) as error:
+        raise RobotModelError(f"cannot load URDF {path}: {error}") from error
+    visual = None
+    if with_meshes:
+        try:
+            visual = pin.buildGeomFromUrdfString(
+                full, xml, pin.GeometryType.VISUAL, package_dirs=list(package_dirs)
+            )
+        except (RuntimeError, ValueError):
+            visual = None  # Meshes are for the preview only; kinematics work without them.
+    if flange_frame is None:
+        flange_frame = full.frames[len(full.frames) - 1].name
+    if not full.existFrame(flange_frame):
+        raise RobotModelError(f"URDF {path} has no frame {flange_frame!r}")
+    # Lock every joint that does not move the flange (fingers, extra axes).
+    chain = set()
+    joint = full.frames[full.getFrameId(flange_frame)].parentJoint
+    while joint > 0:
+        chain.add(joint)
+        joint = full.parents[joint]
+    to_lock = [j for j in range(1, full.njoints) if j not in chain]
+    if to_lock:
+        reference = pin.neutral(full)
+        if visual is not None:
+            full, visual = pin.buildReducedModel(full, visual, to_lock, reference)
+        else:
+            full = pin.buildReducedModel(full, to_lock, reference)
+    if full.nq != full.nv or full.nq == 0:
+        raise RobotModelError(f"URDF {path}: unsupported joint types (nq={full.nq}, nv={full.nv})")
+    return full, visual, flange_frame

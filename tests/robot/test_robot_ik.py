@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import re
 
 import numpy as np
 import pinocchio as pin
@@ -113,3 +115,40 @@ def test_robot_loading_locks_fingers_and_unwraps_continuous_joints():
     assert kinova.upper[0] == pytest.approx(2 * math.pi)
     with pytest.raises(RobotModelError, match="unknown robot"):
         RobotModel.load("no-such-robot")
+
+
+def test_a_urdf_is_parsed_once_per_version_and_each_robot_keeps_its_own_model(tmp_path):
+    """The service's components each load the cell's robot: one parse per file version, and
+    each RobotModel still owns its Pinocchio model (another TCP on one leaves the other's)."""
+    import shutil
+
+    from skillcell.robot.model import _example_robot_urdf, _parsed_urdf
+
+    source, package_dirs = _example_robot_urdf("ur5")
+    urdf = tmp_path / "cell_robot.urdf"
+    shutil.copy(source, urdf)
+    first = RobotModel.from_urdf(urdf, list(package_dirs), flange_frame="tool0")
+    hits = _parsed_urdf.cache_info().hits
+    second = RobotModel.from_urdf(urdf, list(package_dirs), flange_frame="tool0")
+    assert _parsed_urdf.cache_info().hits == hits + 1
+    assert second.model is not first.model
+    moved = first.with_tcp(pin.SE3(np.eye(3), np.array([0.0, 0.0, 0.1])))
+    q = first.home
+    assert np.linalg.norm(moved.tcp_pose(q).translation - first.tcp_pose(q).translation) > 0.09
+    np.testing.assert_allclose(second.tcp_pose(q).translation, first.tcp_pose(q).translation)
+    # An edited file is parsed again: the elbow's limit changed on disk shows in the new model.
+    text = urdf.read_text()
+    assert 'name="elbow_joint"' in text
+    edited = re.sub(
+        r'(<joint name="elbow_joint".*?<limit[^>]*?upper=")([^"]+)"',
+        r'\g<1>1.0"',
+        text,
+        count=1,
+        flags=re.S,
+    )
+    assert edited != text
+    urdf.write_text(edited)
+    os.utime(urdf, ns=(urdf.stat().st_atime_ns, urdf.stat().st_mtime_ns + 1_000_000))
+    third = RobotModel.from_urdf(urdf, list(package_dirs), flange_frame="tool0")
+    elbow = third.joint_names.index("elbow_joint")
+    assert third.upper[elbow] == pytest.approx(1.0) and first.upper[elbow] != pytest.approx(1.0)
