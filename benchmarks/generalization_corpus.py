@@ -82,6 +82,7 @@ import numpy as np
 
 from skillcell.learning import Demonstration, LearnConfig, dtw, learn_skill
 from skillcell.learning.corpus import CorpusSet, family_names, generate_set
+from skillcell.learning.dtw import pairwise_mean_costs
 from skillcell.learning.outliers import MIN_SCREENED
 
 METHODS = ("skillcell", "dtw-mean", "gmr", "promp")
@@ -158,12 +159,7 @@ def dtw_medoid(paths: Sequence[np.ndarray], pairwise: np.ndarray | None = None) 
 
 def pairwise_dtw(paths: Sequence[np.ndarray]) -> np.ndarray:
     """Symmetric matrix of :func:`dtw_distance` between paths, shape (n, n)."""
-    n = len(paths)
-    out = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1, n):
-            out[i, j] = out[j, i] = dtw_distance(paths[i], paths[j])
-    return out
+    return pairwise_mean_costs(list(paths), band=None)
 
 
 def dtw_aligned_mean(paths: Sequence[np.ndarray], pairwise: np.ndarray | None = None) -> np.ndarray:
