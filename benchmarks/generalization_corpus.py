@@ -248,8 +248,11 @@ def promp_mean(demos: Sequence[Demonstration], n_out: int) -> np.ndarray:
 # One set.
 
 
-def named_outlier(report: object, train: Sequence[int], demos: Sequence[Demonstration], planted):
-    """Whether the learn report names the planted outlier (None: no such field)."""
+def excluded_indices(
+    report: object, train: Sequence[int], demos: Sequence[Demonstration]
+) -> set[int] | None:
+    """The set's indices of the demonstrations the learn report left out (None: no such
+    field)."""
     excluded = next(
         (getattr(report, f) for f in EXCLUDED_FIELDS if getattr(report, f, None) is not None),
         None,
@@ -264,7 +267,13 @@ def named_outlier(report: object, train: Sequence[int], demos: Sequence[Demonstr
             named.add(train[int(item)])
         else:
             named.update(i for i in train if demos[i].name == str(item))
-    return planted in named
+    return named
+
+
+def named_outlier(report: object, train: Sequence[int], demos: Sequence[Demonstration], planted):
+    """Whether the learn report names the planted outlier (None: no such field)."""
+    named = excluded_indices(report, train, demos)
+    return None if named is None else planted in named
 
 
 def run_set(
@@ -297,6 +306,9 @@ def run_set(
             crashes.append(f"fold {k}: {type(exc).__name__}: {exc}")
         else:
             row["skillcell"] = distances_mm(skill.trajectory.positions, paths[k], size, n_out)
+            excluded = excluded_indices(skill.report, train, demos)
+            if excluded is not None:
+                row["excluded"] = sorted(excluded)
             if corpus_set.outlier is not None and len(train) >= MIN_SCREENED:
                 named.append(named_outlier(skill.report, train, demos, corpus_set.outlier))
         row["skillcell_s"] = time.perf_counter() - start
@@ -383,6 +395,7 @@ def summarize(sets: Sequence[dict[str, object]]) -> dict[str, object]:
         for q in MEASURES:
             best = min(out["means"][p][q] for p in PEERS)
             out["ratio"][q] = out["means"]["skillcell"][q] / best if best > 0 else float("nan")
+    out["exclusions"] = exclusion_counts(sets)
     named = [s["outlier_named"] for s in sets if s["outlier"] is not None]
     out["outlier_sets"] = len(named)
     out["outlier_named"] = named
@@ -390,6 +403,28 @@ def summarize(sets: Sequence[dict[str, object]]) -> dict[str, object]:
         s.get("outlier_named_whole_set") for s in sets if s["outlier"] is not None
     ]
     return out
+
+
+def exclusion_counts(sets: Sequence[dict[str, object]]) -> dict[str, int]:
+    """Over the folds whose report lists its excluded demos: how often the screening left out
+    an ordinary demonstration (neither the planted outlier nor the one that skips or repeats a
+    stroke), in (fold, demo) pairs out of all, and in how many of the folds that trained on it
+    it left out the stroke-changed one."""
+    counts = {"normal_excluded": 0, "normal_trained": 0, "stroke_excluded": 0, "stroke_trained": 0}
+    for s in sets:
+        stroke = s["stroke_change"][0] if s["stroke_change"] else None
+        n_demos = int(s["params"]["n_demos"])
+        for fold in s["folds"]:
+            if "excluded" not in fold:
+                continue
+            trained = [i for i in range(n_demos) if i != fold["held_out"]]
+            normal = [i for i in trained if i not in (s["outlier"], stroke)]
+            counts["normal_trained"] += len(normal)
+            counts["normal_excluded"] += sum(i in normal for i in fold["excluded"])
+            if stroke in trained:
+                counts["stroke_trained"] += 1
+                counts["stroke_excluded"] += stroke in fold["excluded"]
+    return counts
 
 
 def outlier_text(summary: dict[str, object]) -> str:
@@ -439,6 +474,16 @@ def print_table(by_family: dict[str, dict[str, object]]) -> None:
             extra.append(f"{summary['crashed_folds']} folds crashed")
         if summary["outlier_sets"]:
             extra.append(f"{summary['outlier_sets']} outlier sets: " + outlier_text(summary))
+        counts = summary.get("exclusions")
+        if counts and counts["normal_trained"]:
+            extra.append(
+                f"ordinary demos excluded {counts['normal_excluded']}/{counts['normal_trained']}"
+            )
+        if counts and counts["stroke_trained"]:
+            extra.append(
+                f"stroke-changed demo excluded in {counts['stroke_excluded']}/"
+                f"{counts['stroke_trained']} folds"
+            )
         print(" " * len(lead) + " " + "; ".join(extra))
 
 

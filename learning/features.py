@@ -44,6 +44,20 @@ def parse_feature_groups(spec: str) -> tuple[str, ...]:
     return groups
 
 
+def _savgol(times: np.ndarray, values: np.ndarray, window_s: float, deriv: int) -> np.ndarray:
+    """Savitzky–Golay filter of ``values`` (along axis 0) over a window of ``window_s`` seconds
+    (rounded to an odd sample count, at least 5, at most the sequence), polynomial order 2."""
+    rate = 1.0 / np.median(np.diff(times))
+    n_steps = times.shape[0]
+    window = max(5, round(window_s * rate) | 1)
+    window = min(window, n_steps if n_steps % 2 else n_steps - 1)
+    # Imported here: scipy.signal takes ~0.7 s to import, and the service's main process
+    # imports this module (LearnConfig's feature names) but never filters.
+    from scipy.signal import savgol_filter
+
+    return savgol_filter(values, window, min(2, window - 1), deriv=deriv, axis=0, mode="interp")
+
+
 def velocities(times: np.ndarray, positions: np.ndarray, window_s: float = 0.15) -> np.ndarray:
     """Velocities by Savitzky–Golay differentiation.
 
@@ -62,20 +76,34 @@ def velocities(times: np.ndarray, positions: np.ndarray, window_s: float = 0.15)
     """
     times = np.asarray(times, dtype=float)
     positions = np.asarray(positions, dtype=float)
-    n_steps = times.shape[0]
-    if n_steps < 5:  # too short for the filter: central differences on the real time stamps
+    if times.shape[0] < 5:  # too short for the filter: central differences on the real time stamps
         return np.gradient(positions, times, axis=0)
-    rate = 1.0 / np.median(np.diff(times))
-    window = max(5, round(window_s * rate) | 1)
-    window = min(window, n_steps if n_steps % 2 else n_steps - 1)
-    polyorder = min(2, window - 1)
-    # Imported here: scipy.signal takes ~0.7 s to import, and the service's main process
-    # imports this module (LearnConfig's feature names) but never differentiates.
-    from scipy.signal import savgol_filter
+    dpos = _savgol(times, positions, window_s, deriv=1)
+    return dpos / _savgol(times, times, window_s, deriv=1)[:, None]
 
-    dpos = savgol_filter(positions, window, polyorder, deriv=1, axis=0, mode="interp")
-    dtime = savgol_filter(times, window, polyorder, deriv=1, mode="interp")
-    return dpos / dtime[:, None]
+
+def smoothed_positions(
+    times: np.ndarray, positions: np.ndarray, window_s: float = 0.15
+) -> np.ndarray:
+    """Positions smoothed by the Savitzky–Golay filter of :func:`velocities` (order 2): the
+    tremor and tracker noise out, the drawn path kept.
+
+    Parameters
+    ----------
+    times : array, shape (n_steps,)
+        Seconds, strictly increasing.
+    positions : array, shape (n_steps, n_dims)
+    window_s : float
+
+    Returns
+    -------
+    array, shape (n_steps, n_dims)
+    """
+    times = np.asarray(times, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    if times.shape[0] < 5:
+        return positions.copy()
+    return _savgol(times, positions, window_s, deriv=0)
 
 
 def tool_twist(orientations: np.ndarray, reference: np.ndarray) -> np.ndarray:

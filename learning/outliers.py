@@ -1,32 +1,38 @@
 """Demonstrations that disagree with the others: another task, a botched attempt.
 
-Each demonstration's distance to each other is the multidimensional DTW cost per aligned pair
-of their normalized position and velocity (scale-free: the features are normalized over all
-demos, so 2 cm and 2 m motions are screened alike). The medoid is the demonstration with the
-smallest summed distance to the others. A demonstration is an outlier when its distance to the
-medoid is far out of the others' spread, by the modified z-score of Iglewicz and Hoaglin,
+Each demonstration's *path shape* is compared with every other's, independently of when and how
+fast it was drawn: its positions smoothed (:func:`~skillcell.learning.features.smoothed_positions`,
+the tremor out), resampled at ``PATH_POINTS`` points evenly spaced along the path, divided by the
+set's size, and beside each point ``TANGENT_WEIGHT`` times the path's unit direction there
+(:func:`path_shape`). The distance of two demonstrations is the multidimensional DTW cost per
+aligned pair of their path shapes. The direction matters as much as the place: a zig-zag drawn
+through a row of small loops stays inside them, but never turns the way they do.
+
+The medoid is the demonstration with the smallest summed distance to the others. A
+demonstration is an outlier when its distance to the medoid is far out of the others' spread,
+by the modified z-score of Iglewicz and Hoaglin,
 
     0.6745 · (d - median(d)) / MAD(d) > 3.5,
 
-and at least 3 times the median distance: a set of near-identical demonstrations, whose MAD
-is tiny, must not lose one for an ordinary difference, nor a set where one demonstration
-skips or repeats a stroke (in the tests, a zig-zag of six strokes with one skipped sits at
-2.0 times the median; a square loop among zig-zags at 16.5 times). At most a third of the
-demonstrations (rounded down) are excluded and at least ``min_kept`` are kept, the farthest
-going first; with fewer than 4 demonstrations no median is robust, and nothing is excluded.
+and at least ``MIN_RATIO`` (2.5) times the median distance, so that a set of near-identical
+demonstrations, whose MAD is tiny, does not lose one for an ordinary difference. On the shipped
+corpus (``learning.corpus``, 84 sets, each learned whole) a person's ordinary demonstrations lie
+within 1.9 times the median of the medoid, another task's shape 2.8-13 times, a botched one
+(stopped early, deformed) 2.5-8.3 times, and one that leaves out a stroke or draws one twice
+1.9-8.2 times: 20 of those 28 are excluded, their path not the task's even if the person meant
+it to be (with ``screen_outliers`` off they are kept, the key points they miss placed by DTW).
+``TANGENT_WEIGHT`` and ``MIN_RATIO`` were chosen on that corpus (the previous screen, on
+normalized position and velocity in time, saw a zig-zag among loops at 1.4 times the median).
+At most a third of the demonstrations (rounded down) are excluded and at least ``min_kept`` are
+kept, the farthest going first; with fewer than 4 demonstrations no median is robust, and
+nothing is excluded.
 
-DTW barely sees a demonstration that stops early (the part it never drew is matched to its last
-sample: in the shipped corpus one stopped after 60 % of its strokes sits at 1.0–2.7 times the
-median distance). The ends are screened on their own: a demonstration also is an outlier when
-its first or last sample lies more than ``END_GAP`` (a fifth) of the set's size from the
-others' (their coordinate-wise median) and far out of their spread (modified z-score > 3.5).
-On the shipped corpus a person's starts and ends stay within 0.13 of the size, a demonstration
-stopped after 60 % of its strokes ends 0.23–0.95 away, and one that skips or repeats a stroke
-ends where the others do. The size is the median over the demonstrations of their largest
-extent along an axis, in the positions' own units.
-
-DTW runs on every demonstration decimated to at most ``MAX_SCREEN_SAMPLES`` samples: the cost
-per aligned pair barely moves with the rate, and screening stays a small part of learning.
+A demonstration that stops early is screened by its ends as well: it is an outlier when its
+first or last sample lies more than ``END_GAP`` (a fifth) of the set's size from the others'
+(their coordinate-wise median) and far out of their spread (modified z-score > 3.5). On the
+shipped corpus a person's starts and ends stay within 0.13 of the size, a demonstration stopped
+after 60 % of its strokes ends 0.23-0.95 away. The size is the median over the demonstrations of
+their largest extent along an axis, in the positions' own units.
 """
 
 from __future__ import annotations
@@ -37,11 +43,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from skillcell.learning.dtw import pairwise_mean_costs
+from skillcell.learning.features import smoothed_positions
 from skillcell.learning.skill import ExcludedDemo
 
 MAX_SCREEN_SAMPLES = 400
+PATH_POINTS = 200
+TANGENT_WEIGHT = 0.4
 Z_THRESHOLD = 3.5
-MIN_RATIO = 3.0
+MIN_RATIO = 2.5
 END_GAP = 0.2
 MIN_SCREENED = 4  # below it no median of the others is robust
 
@@ -53,7 +62,7 @@ class Screening:
     Attributes
     ----------
     distances : array, shape (n_demos, n_demos)
-        DTW cost per aligned pair between every two demos (normalized feature units).
+        DTW cost per aligned pair between every two demos' :func:`path_shape`.
     medoid : int
     kept : tuple of int
         Indices of the consistent demonstrations, increasing.
@@ -67,7 +76,8 @@ class Screening:
 
 
 def pairwise_distances(features: Sequence[np.ndarray], band: float | None = 0.2) -> np.ndarray:
-    """DTW cost per aligned pair between every two sequences.
+    """DTW cost per aligned pair between every two sequences, each decimated to at most
+    ``MAX_SCREEN_SAMPLES`` samples (the cost per aligned pair barely moves with the rate).
 
     Parameters
     ----------
@@ -84,6 +94,38 @@ def pairwise_distances(features: Sequence[np.ndarray], band: float | None = 0.2)
     return pairwise_mean_costs(short, band=band)
 
 
+def set_size(positions: Sequence[np.ndarray]) -> float:
+    """The median over the demos of their largest extent along an axis (positions' units)."""
+    return float(np.median([np.ptp(p, axis=0).max() for p in positions]))
+
+
+def path_shape(times: np.ndarray, positions: np.ndarray, size: float) -> np.ndarray:
+    """A demonstration's drawn path, free of its timing: smoothed, resampled evenly along its
+    length, in units of ``size``, with its direction beside it.
+
+    Parameters
+    ----------
+    times : array, shape (n_steps,)
+    positions : array, shape (n_steps, n_dims)
+    size : float
+        The set's size (:func:`set_size`).
+
+    Returns
+    -------
+    array, shape (PATH_POINTS, 2 * n_dims)
+        Columns: position / size, then ``TANGENT_WEIGHT`` times the unit direction of the path
+        (zero where it does not move).
+    """
+    path = smoothed_positions(times, positions) / size
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    at = np.linspace(0.0, along[-1], PATH_POINTS)
+    resampled = np.column_stack([np.interp(at, along, column) for column in path.T])
+    step = np.gradient(resampled, axis=0)
+    norm = np.linalg.norm(step, axis=1, keepdims=True)
+    direction = np.divide(step, norm, out=np.zeros_like(step), where=norm > 0)
+    return np.hstack([resampled, TANGENT_WEIGHT * direction])
+
+
 def end_gaps(positions: Sequence[np.ndarray]) -> np.ndarray:
     """How far each demonstration starts or ends from where the others do.
 
@@ -97,7 +139,7 @@ def end_gaps(positions: Sequence[np.ndarray]) -> np.ndarray:
         The larger of the distances of a demo's first and last samples to the coordinate-wise
         median of all demos' first and last samples, in units of the set's size.
     """
-    size = float(np.median([np.ptp(p, axis=0).max() for p in positions]))
+    size = set_size(positions)
     gaps = np.zeros(len(positions))
     for at in (0, -1):
         ends = np.array([p[at] for p in positions])
@@ -114,10 +156,10 @@ def modified_z(values: np.ndarray) -> np.ndarray:
 
 
 def screen_demos(
-    features: Sequence[np.ndarray],
+    times: Sequence[np.ndarray],
+    positions: Sequence[np.ndarray],
     names: Sequence[str],
     *,
-    positions: Sequence[np.ndarray] | None = None,
     band: float | None = 0.2,
     min_kept: int = 3,
 ) -> Screening:
@@ -125,21 +167,25 @@ def screen_demos(
 
     Parameters
     ----------
-    features : list of array, shape (n_steps, n_dims)
-        Normalized position and velocity per demo.
+    times : list of array, shape (n_steps,)
+        Seconds per demo, strictly increasing.
+    positions : list of array, shape (n_steps, n_dims)
     names : list of str
         For the reasons (empty: ``#index``).
-    positions : list of array, shape (n_steps, n_dims), optional
-        The demos' positions, for the screening of their ends (none without them).
     band : float or None
+        Sakoe–Chiba band of the DTW between path shapes (fraction of ``PATH_POINTS``).
     min_kept : int
 
     Returns
     -------
     Screening
     """
-    n = len(features)
-    distances = pairwise_distances(features, band)
+    n = len(positions)
+    size = set_size(positions)
+    if not size > 0.0:  # nothing moves: no shape to compare (learning refuses it, naming why)
+        return Screening(np.zeros((n, n)), 0, tuple(range(n)), ())
+    shapes = [path_shape(t, p, size) for t, p in zip(times, positions, strict=True)]
+    distances = pairwise_mean_costs(shapes, band=band)
     medoid = int(np.argmin(distances.sum(axis=1)))
     if n < MIN_SCREENED:
         return Screening(distances, medoid, tuple(range(n)), ())
@@ -151,18 +197,17 @@ def screen_demos(
     reasons: dict[int, list[str]] = {}
     for k in np.flatnonzero((z > Z_THRESHOLD) & (d > MIN_RATIO * median)):
         reasons.setdefault(int(others[k]), []).append(
-            f"DTW distance to the medoid demonstration {label[medoid]} is {d[k]:.3g}, "
-            f"{d[k] / median:.1f}x the median {median:.3g} of the others (modified z-score "
-            f"{z[k]:.1f} > {Z_THRESHOLD})"
+            f"its path's DTW distance to the medoid demonstration {label[medoid]}'s is "
+            f"{d[k]:.3g}, {d[k] / median:.1f}x the median {median:.3g} of the others (modified "
+            f"z-score {z[k]:.1f} > {Z_THRESHOLD})"
         )
-    if positions is not None:
-        gaps = end_gaps(positions)
-        gap_z = modified_z(gaps)
-        for i in np.flatnonzero((gap_z > Z_THRESHOLD) & (gaps > END_GAP)):
-            reasons.setdefault(int(i), []).append(
-                f"it starts or ends {gaps[i]:.2f} of the set's size from where the others do "
-                f"(median {np.median(gaps):.2f}, modified z-score {gap_z[i]:.1f} > {Z_THRESHOLD})"
-            )
+    gaps = end_gaps(positions)
+    gap_z = modified_z(gaps)
+    for i in np.flatnonzero((gap_z > Z_THRESHOLD) & (gaps > END_GAP)):
+        reasons.setdefault(int(i), []).append(
+            f"it starts or ends {gaps[i]:.2f} of the set's size from where the others do "
+            f"(median {np.median(gaps):.2f}, modified z-score {gap_z[i]:.1f} > {Z_THRESHOLD})"
+        )
     limit = max(0, min(n // 3, n - min_kept))
     flagged = sorted(reasons, key=lambda i: -distances[i, medoid])[:limit]
     excluded = tuple(

@@ -162,18 +162,15 @@ def prepare(demos: Sequence[Demonstration], config: LearnConfig) -> PreparedDemo
 
 
 def screen(demos: Sequence[Demonstration], config: LearnConfig) -> Screening:
-    """The outlier screening of :mod:`skillcell.learning.outliers` on normalized position and
-    velocity and on where the demos start and end (all kept when ``config.screen_outliers`` is
-    off)."""
+    """The outlier screening of :mod:`skillcell.learning.outliers` on the demos' path shapes
+    and on where they start and end (all kept when ``config.screen_outliers`` is off)."""
     if not config.screen_outliers:
         n = len(demos)
         return Screening(np.zeros((n, n)), 0, tuple(range(n)), ())
-    features, _ = _normalized(demos, ("pos", "vel"), config, [])
-    names = [d.name for d in demos]
     return screen_demos(
-        features,
-        names,
-        positions=[d.positions for d in demos],
+        [d.times for d in demos],
+        [d.positions for d in demos],
+        [d.name for d in demos],
         band=config.dtw_band,
         min_kept=MIN_DEMOS,
     )

@@ -10,13 +10,14 @@ demonstration (×0.8–1.25), waypoints jittered by 2 % of the motion's size, tr
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from skillcell.learning import Demonstration, LearnConfig, learn_skill
 from skillcell.learning.demonstration import InvalidDemonstrationError
-from skillcell.learning.dtw import aligned_rms
+from skillcell.learning.dtw import aligned_rms, pairwise_mean_costs
 
 ZIGZAG = np.array([[0, 0], [1, 0.5], [0, 1], [1, 1.5], [0, 2], [1, 2.5], [0, 3]], float) / 3
 SQUARE_LOOP = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], float)
@@ -92,16 +93,35 @@ def learn(demos):
     return learn_skill(demos, CONFIG)
 
 
-def test_a_skipped_stroke_in_one_demonstration_is_learned_with_placed_key_points():
+def skipper_set() -> list[Demonstration]:
+    """Six zig-zags, one (``skipper``) cutting two of its six strokes short by one chord."""
     demos = demo_set(ZIGZAG, seed=1)
     demos[2] = stroke_demo(
         ZIGZAG, scale=0.2, rate=100.0, rng=np.random.default_rng(9), skip=3, name="skipper"
     )
-    skill = learn(demos)
+    return demos
+
+
+def test_a_skipped_stroke_in_one_demonstration_is_learned_with_placed_key_points():
+    demos = skipper_set()
+    DEMOS_SEEN[:] = demos
+    skill = learn_skill(demos, replace(CONFIG, screen_outliers=False))
     report = skill.report
     assert report.excluded_demos == () and report.placed_keypoints >= 1
     assert any("missing in skipper were placed by DTW" in w for w in report.warnings)
     assert_learned(skill, ZIGZAG, 0.2, 6)
+
+
+def test_a_demonstration_whose_path_leaves_out_strokes_is_named_and_left_out():
+    """Its path is not the task's over a third of its length: screened out (by its path, its
+    ends are where the others' are), and the learned path has every stroke."""
+    skill = learn(skipper_set())
+    report = skill.report
+    assert [e.name for e in report.excluded_demos] == ["skipper"]
+    assert "path's DTW distance to the medoid" in report.excluded_demos[0].reason
+    assert report.used_demos == (0, 1, 3, 4, 5)
+    DEMOS_SEEN[:] = [d for d in skipper_set() if d.name != "skipper"]
+    assert_learned(skill, ZIGZAG, 0.2, 5)
 
 
 def test_a_foreign_demonstration_is_named_and_left_out():
@@ -221,14 +241,37 @@ def test_outlier_screening_needs_four_demos_and_keeps_most_of_them():
     from skillcell.learning.outliers import screen_demos
 
     rng = np.random.default_rng(11)
-    good = [rng.normal(0, 0.05, (50, 2)) + np.linspace(0, 1, 50)[:, None] for _ in range(6)]
-    odd = [
-        np.column_stack([np.sin(np.linspace(0, 9, 50)), -np.linspace(0, 1, 50)]) for _ in range(3)
-    ]
-    three = screen_demos(good[:2] + odd[:1], ["a", "b", "c"])
+    ramp = np.linspace(0, 1, 50)
+    good = [rng.normal(0, 0.01, (50, 2)) + np.column_stack([ramp, ramp]) for _ in range(6)]
+    odd = [np.column_stack([np.sin(9 * ramp), -ramp]) for _ in range(3)]
+
+    def screen(paths, names):
+        return screen_demos([np.arange(50) / 10.0] * len(paths), paths, names)
+
+    three = screen(good[:2] + odd[:1], ["a", "b", "c"])
     assert three.excluded == () and three.kept == (0, 1, 2)  # no robust median of 2 distances
-    screening = screen_demos(good + odd, [f"g{i}" for i in range(6)] + ["o0", "o1", "o2"])
+    screening = screen(good + odd, [f"g{i}" for i in range(6)] + ["o0", "o1", "o2"])
     assert [e.name for e in screening.excluded] == ["o0", "o1", "o2"]  # a third at most
     assert screening.kept == tuple(range(6)) and screening.medoid < 6
-    crowd = screen_demos(good[:3] + odd, ["g0", "g1", "g2", "o0", "o1", "o2"])
+    crowd = screen(good[:3] + odd, ["g0", "g1", "g2", "o0", "o1", "o2"])
     assert len(crowd.excluded) <= 2 and len(crowd.kept) >= 4  # never a majority
+
+
+def test_the_path_screen_ignores_timing_and_sees_direction():
+    """One path on two timings (one slow with a long pause) is one path; a zig-zag threaded
+    through a row of loops, inside their band, is not a loop."""
+    from skillcell.learning.outliers import path_shape
+
+    tau = np.linspace(0.0, 1.0, 400)
+    loops = np.column_stack([tau - 0.08 * np.sin(8 * np.pi * tau), 0.1 * np.cos(8 * np.pi * tau)])
+    slow = np.insert(tau**2, 200, np.full(150, tau[200] ** 2))  # slow, then fast, and a pause
+    loops_slow = np.column_stack([np.interp(slow, tau, c) for c in loops.T])
+    zigzag = np.column_stack([tau, 0.1 * (2 * np.abs((8 * tau) % 2 - 1) - 1)])
+    shapes = [path_shape(np.arange(len(p)) / 100.0, p, 1.0) for p in (loops, loops_slow, zigzag)]
+    assert shapes[0].shape == (200, 4)
+    distance = pairwise_mean_costs(shapes, band=0.2)
+    assert distance[0, 1] < 0.01  # 1 % of the size: the timing is out
+    assert distance[0, 2] > 20 * distance[0, 1]
+    # By place alone the zig-zag is less than half as far: the direction tells it apart.
+    places = pairwise_mean_costs([shape[:, :2] for shape in shapes], band=0.2)
+    assert places[0, 2] < 0.5 * distance[0, 2]
