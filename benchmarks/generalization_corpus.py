@@ -56,7 +56,9 @@ outlier is not scored (the outlier stays among the others in the other folds). W
 report has an ``excluded_demos``-like field (indices or names of the demonstrations left out as
 outliers), the benchmark reports whether learning from the whole set (the product's case) named
 the planted outlier, and in how many of the folds with at least 4 training demos it was named
-(below 4 nothing is screened: ``skillcell.learning.outliers``); else "n/a".
+(below 4 nothing is screened: ``skillcell.learning.outliers``); else "n/a". Per fold it also
+counts the ordinary demonstrations left out (neither the planted outlier nor the one that skips
+or repeats a stroke) and whether the stroke-changed one was.
 
 The table gives, per family and overall, the sets, the sets and folds skillcell refused, the
 methods' means over the folds skillcell learned (the same folds for all), and the ratio

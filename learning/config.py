@@ -30,8 +30,9 @@ class LearnConfig:
         Cluster-label runs shorter than this are merged into the preceding run before the
         transitions are read off (tracker noise makes labels flicker at cluster borders).
     screen_outliers : bool
-        Leave out demonstrations that disagree with the others (another task, a botched
-        attempt) and name them in the report (:mod:`skillcell.learning.outliers`).
+        Leave out demonstrations whose path disagrees with the others' (another task, a
+        botched attempt, strokes left out or drawn twice) and name them in the report
+        (:mod:`skillcell.learning.outliers`).
     keypoint_time_band : float
         Two demos' transition events may only be matched when their normalized times (t / T)
         differ by at most this fraction.

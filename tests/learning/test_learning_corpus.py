@@ -290,6 +290,32 @@ def test_named_outlier_reads_the_report_field_when_there_is_one():
     assert bench.named_outlier(SimpleNamespace(excluded_demos=(excluded,)), train, demos, 3)
 
 
+def test_exclusion_counts_tell_ordinary_demos_from_the_planted_ones():
+    def fold(held_out, excluded=None):
+        return {"held_out": held_out} | ({} if excluded is None else {"excluded": excluded})
+
+    stroke_set = {
+        "params": {"n_demos": 5},
+        "outlier": None,
+        "stroke_change": [4, "skip"],
+        "folds": [fold(0, [4]), fold(1, [2, 4]), fold(4, []), fold(3)],  # fold 3: no field
+    }
+    outlier_set = {
+        "params": {"n_demos": 4},
+        "outlier": 1,
+        "stroke_change": None,
+        "folds": [fold(0, [1]), fold(2, [1, 3])],
+    }
+    counts = bench.exclusion_counts([stroke_set, outlier_set])
+    # Ordinary demos trained on: 3 + 3 + 4 (stroke set), 2 + 2 (outlier set); left out: 2, 3.
+    assert counts == {
+        "normal_excluded": 2,
+        "normal_trained": 14,
+        "stroke_excluded": 2,
+        "stroke_trained": 2,
+    }
+
+
 def test_dtw_distance_is_the_mean_cost_per_pair():
     a = _curve_demo(120).positions
     b = _curve_demo(90).positions + 1e-3
