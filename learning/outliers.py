@@ -1,12 +1,15 @@
 """Demonstrations that disagree with the others: another task, a botched attempt.
 
-Each demonstration's *path shape* is compared with every other's, independently of when and how
-fast it was drawn: its positions smoothed (:func:`~skillcell.learning.features.smoothed_positions`,
-the tremor out), resampled at ``PATH_POINTS`` points evenly spaced along the path, divided by the
-set's size, and beside each point ``TANGENT_WEIGHT`` times the path's unit direction there
-(:func:`path_shape`). The distance of two demonstrations is the multidimensional DTW cost per
-aligned pair of their path shapes. The direction matters as much as the place: a zig-zag drawn
-through a row of small loops stays inside them, but never turns the way they do.
+Each demonstration's *path shape* is compared with every other's, independently of when, how
+fast, where and how large it was drawn: its positions smoothed
+(:func:`~skillcell.learning.features.smoothed_positions`, the tremor out), resampled at
+``PATH_POINTS`` points evenly spaced along the path, centred on their centroid and divided by
+the path's own size, and beside each point ``TANGENT_WEIGHT`` times the path's unit direction
+there (:func:`path_shape`). The distance of two demonstrations is the multidimensional DTW cost
+per aligned pair of their path shapes. The direction matters as much as the place: a zig-zag
+drawn through a row of small loops stays inside them, but never turns the way they do. The
+size is left out because people draw one shape larger or smaller from one time to the next (in
+the LASA handwriting data one C of seven is a quarter smaller than the rest).
 
 The medoid is the demonstration with the smallest summed distance to the others. A
 demonstration is an outlier when its distance to the medoid is far out of the others' spread,
@@ -14,25 +17,29 @@ by the modified z-score of Iglewicz and Hoaglin,
 
     0.6745 · (d - median(d)) / MAD(d) > 3.5,
 
-and at least ``MIN_RATIO`` (2.5) times the median distance, so that a set of near-identical
-demonstrations, whose MAD is tiny, does not lose one for an ordinary difference. On the shipped
-corpus (``learning.corpus``, 84 sets, each learned whole) a person's ordinary demonstrations lie
-within 1.9 times the median of the medoid, another task's shape 2.8-13 times, a botched one
-(stopped early, deformed) 2.5-8.3 times, and one that leaves out a stroke or draws one twice
-1.9-8.2 times: 20 of those 28 are excluded, their path not the task's even if the person meant
-it to be (with ``screen_outliers`` off they are kept, the key points they miss placed by DTW).
-``TANGENT_WEIGHT`` and ``MIN_RATIO`` were chosen on that corpus (the previous screen, on
-normalized position and velocity in time, saw a zig-zag among loops at 1.4 times the median).
+and at least ``MIN_RATIO`` (2.7) times the median distance, so that a set of near-identical
+demonstrations, whose MAD is tiny, does not lose one for an ordinary difference. Measured
+(``benchmarks/generalization_corpus.py``): on real people's handwriting (the LASA data set, 26
+shapes of 7 demonstrations, each set whole and every 6 of 7) no demonstration lies beyond 2.43
+times the median; on the generated corpus (84 sets, each whole) the ordinary ones stay within
+2.0 times, another task's shape lies 3.1-21 times away, a botched demonstration (stopped early,
+deformed) 3.0-11 times, and one that leaves out a stroke or draws one twice 2.2-13 times: 22 of
+those 28 are excluded, their path not the task's even if the person meant it to be (with
+``screen_outliers`` off they are kept, the key points they miss placed by DTW).
+``TANGENT_WEIGHT`` and ``MIN_RATIO`` were chosen on those two data sets (the previous screen, on
+normalized position and velocity in time, saw a zig-zag among loops at 1.4 times the median; a
+screen on the path in units of the set's size saw a person's smaller C at 2.8 times).
 At most a third of the demonstrations (rounded down) are excluded and at least ``min_kept`` are
 kept, the farthest going first; with fewer than 4 demonstrations no median is robust, and
 nothing is excluded.
 
 A demonstration that stops early is screened by its ends as well: it is an outlier when its
-first or last sample lies more than ``END_GAP`` (a fifth) of the set's size from the others'
-(their coordinate-wise median) and far out of their spread (modified z-score > 3.5). On the
-shipped corpus a person's starts and ends stay within 0.13 of the size, a demonstration stopped
-after 60 % of its strokes ends 0.23-0.95 away. The size is the median over the demonstrations of
-their largest extent along an axis, in the positions' own units.
+first or last sample lies more than ``END_GAP`` (0.35) of the set's size from the others'
+(their coordinate-wise median) and far out of their spread (modified z-score > 3.5). People's
+starts and ends stay within 0.13 of the size on the corpus and within 0.27 in the LASA data; a
+corpus demonstration stopped after 60 % of its strokes ends 0.23-0.95 away (its path names it
+too). The size is the median over the demonstrations of their largest extent along an axis, in
+the positions' own units.
 """
 
 from __future__ import annotations
@@ -50,8 +57,8 @@ MAX_SCREEN_SAMPLES = 400
 PATH_POINTS = 200
 TANGENT_WEIGHT = 0.4
 Z_THRESHOLD = 3.5
-MIN_RATIO = 2.5
-END_GAP = 0.2
+MIN_RATIO = 2.7
+END_GAP = 0.35
 MIN_SCREENED = 4  # below it no median of the others is robust
 
 
@@ -99,27 +106,30 @@ def set_size(positions: Sequence[np.ndarray]) -> float:
     return float(np.median([np.ptp(p, axis=0).max() for p in positions]))
 
 
-def path_shape(times: np.ndarray, positions: np.ndarray, size: float) -> np.ndarray:
-    """A demonstration's drawn path, free of its timing: smoothed, resampled evenly along its
-    length, in units of ``size``, with its direction beside it.
+def path_shape(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """A demonstration's drawn path, free of its timing, place and size: smoothed, resampled
+    evenly along its length, centred on its centroid, in units of its own size, with its
+    direction beside it.
 
     Parameters
     ----------
     times : array, shape (n_steps,)
     positions : array, shape (n_steps, n_dims)
-    size : float
-        The set's size (:func:`set_size`).
 
     Returns
     -------
     array, shape (PATH_POINTS, 2 * n_dims)
-        Columns: position / size, then ``TANGENT_WEIGHT`` times the unit direction of the path
-        (zero where it does not move).
+        Columns: the centred position over the path's largest extent along an axis, then
+        ``TANGENT_WEIGHT`` times the unit direction of the path (zero where it does not move).
     """
-    path = smoothed_positions(times, positions) / size
+    path = smoothed_positions(times, positions)
     along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     at = np.linspace(0.0, along[-1], PATH_POINTS)
     resampled = np.column_stack([np.interp(at, along, column) for column in path.T])
+    resampled -= resampled.mean(axis=0)
+    extent = float(np.ptp(resampled, axis=0).max())
+    if extent > 0.0:
+        resampled /= extent
     step = np.gradient(resampled, axis=0)
     norm = np.linalg.norm(step, axis=1, keepdims=True)
     direction = np.divide(step, norm, out=np.zeros_like(step), where=norm > 0)
@@ -184,7 +194,7 @@ def screen_demos(
     size = set_size(positions)
     if not size > 0.0:  # nothing moves: no shape to compare (learning refuses it, naming why)
         return Screening(np.zeros((n, n)), 0, tuple(range(n)), ())
-    shapes = [path_shape(t, p, size) for t, p in zip(times, positions, strict=True)]
+    shapes = [path_shape(t, p) for t, p in zip(times, positions, strict=True)]
     distances = pairwise_mean_costs(shapes, band=band)
     medoid = int(np.argmin(distances.sum(axis=1)))
     if n < MIN_SCREENED:

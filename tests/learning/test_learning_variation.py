@@ -142,7 +142,7 @@ def test_a_foreign_demonstration_is_named_and_left_out():
 def test_a_demonstration_stopped_early_is_named_by_its_end_and_left_out():
     demos = demo_set(ZIGZAG, n=7, seed=12)
     rng = np.random.default_rng(13)
-    demos[3] = stroke_demo(ZIGZAG[:5], scale=0.2, rate=100.0, rng=rng, name="stopped")  # 4 of 6
+    demos[3] = stroke_demo(ZIGZAG[:4], scale=0.2, rate=100.0, rng=rng, name="stopped")  # 3 of 6
     skill = learn(demos)
     report = skill.report
     assert [e.name for e in report.excluded_demos] == ["stopped"]
@@ -258,8 +258,8 @@ def test_outlier_screening_needs_four_demos_and_keeps_most_of_them():
 
 
 def test_the_path_screen_ignores_timing_and_sees_direction():
-    """One path on two timings (one slow with a long pause) is one path; a zig-zag threaded
-    through a row of loops, inside their band, is not a loop."""
+    """One path on two timings (one slow with a long pause), or drawn smaller elsewhere, is one
+    path; a zig-zag threaded through a row of loops, inside their band, is not a loop."""
     from skillcell.learning.outliers import path_shape
 
     tau = np.linspace(0.0, 1.0, 400)
@@ -267,10 +267,13 @@ def test_the_path_screen_ignores_timing_and_sees_direction():
     slow = np.insert(tau**2, 200, np.full(150, tau[200] ** 2))  # slow, then fast, and a pause
     loops_slow = np.column_stack([np.interp(slow, tau, c) for c in loops.T])
     zigzag = np.column_stack([tau, 0.1 * (2 * np.abs((8 * tau) % 2 - 1) - 1)])
-    shapes = [path_shape(np.arange(len(p)) / 100.0, p, 1.0) for p in (loops, loops_slow, zigzag)]
+    smaller = 0.7 * loops + [0.2, -0.1]
+    paths = (loops, loops_slow, zigzag, smaller)
+    shapes = [path_shape(np.arange(len(p)) / 100.0, p) for p in paths]
     assert shapes[0].shape == (200, 4)
     distance = pairwise_mean_costs(shapes, band=0.2)
     assert distance[0, 1] < 0.01  # 1 % of the size: the timing is out
+    assert distance[0, 3] < 1e-9  # and the place and size
     assert distance[0, 2] > 20 * distance[0, 1]
     # By place alone the zig-zag is less than half as far: the direction tells it apart.
     places = pairwise_mean_costs([shape[:, :2] for shape in shapes], band=0.2)
