@@ -49,16 +49,19 @@ skillcell's path on the DTW mean's timing the DTW mean's 2.215 mm; its medoid pa
 of its samples).
 
 Measured against the held-out demonstration (all in mm): ``dtw`` the mean cost per aligned pair
-of an unconstrained multidimensional DTW on positions; ``arc`` the mean distance after resampling
-both by arc length to 200 points; ``start`` / ``end`` the distance of the first / last samples;
-``dtw_pct`` the DTW distance in % of the set's size. A held-out fold that is the set's planted
-outlier is not scored (the outlier stays among the others in the other folds). When the learn
-report has an ``excluded_demos``-like field (indices or names of the demonstrations left out as
-outliers), the benchmark reports whether learning from the whole set (the product's case) named
-the planted outlier, and in how many of the folds with at least 4 training demos it was named
-(below 4 nothing is screened: ``skillcell.learning.outliers``); else "n/a". Per fold it also
-counts the ordinary demonstrations left out (neither the planted outlier nor the one that skips
-or repeats a stroke) and whether the stroke-changed one was.
+of an unconstrained multidimensional DTW on positions; ``arc`` the mean distance after
+resampling both by arc length to 200 points; ``start`` / ``end`` the distance of the first /
+last samples; ``dtw_pct`` the DTW distance in % of the set's size; ``timing`` how far the
+candidate's progress along its path at each instant (the fraction of its length covered at 200
+instants evenly over its duration) is from the held-out demonstration's, RMS in % of the length:
+the timing the robot would reproduce, which the DTW measures leave out. A held-out fold that is
+the set's planted outlier is not scored (the outlier stays among the others in the other folds).
+When the learn report has an ``excluded_demos``-like field (indices or names of the
+demonstrations left out as outliers), the benchmark reports whether learning from the whole set
+(the product's case) named the planted outlier, and in how many of the folds with at least 4
+training demos it was named (below 4 nothing is screened: ``skillcell.learning.outliers``); else
+"n/a". Per fold it also counts the ordinary demonstrations left out (neither the planted outlier
+nor the one that skips or repeats a stroke) and whether the stroke-changed one was.
 
 The table gives, per family and overall, the sets, the sets and folds skillcell refused, the
 methods' means over the folds skillcell learned (the same folds for all), and the ratio
@@ -92,7 +95,7 @@ from skillcell.learning.outliers import MIN_SCREENED, set_size
 
 METHODS = ("skillcell", "dtw-mean", "gmr", "promp")
 PEERS = METHODS[1:]
-MEASURES = ("dtw", "arc", "start", "end", "dtw_pct", "dtw_native", "dtw_arc")
+MEASURES = ("dtw", "arc", "start", "end", "dtw_pct", "dtw_native", "dtw_arc", "timing")
 ARC_POINTS = 200
 GMR_COMPONENTS, GMR_POINTS = 20, 200
 PROMP_WEIGHTS, PROMP_POINTS = 30, 100
@@ -132,6 +135,15 @@ def uniform_resample(positions: np.ndarray, n_points: int) -> np.ndarray:
     return np.stack([np.interp(at, index, positions[:, d]) for d in range(positions.shape[1])], 1)
 
 
+def progress(positions: np.ndarray, n_points: int = ARC_POINTS) -> np.ndarray:
+    """The fraction of its path length a trajectory has covered at ``n_points`` instants evenly
+    spaced over its duration (its samples are uniform in time), shape (n_points,)."""
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(steps)])
+    s = s / s[-1] if s[-1] > 0.0 else np.zeros_like(s)
+    return np.interp(np.linspace(0.0, 1.0, n_points), np.linspace(0.0, 1.0, s.shape[0]), s)
+
+
 def distances_mm(
     candidate: np.ndarray, held_out: np.ndarray, size: float, n_points: int | None = None
 ) -> dict[str, float]:
@@ -153,6 +165,7 @@ def distances_mm(
         "dtw_pct": 100.0 * dtw_m / size,
         "dtw_native": 1e3 * native,
         "dtw_arc": 1e3 * even,
+        "timing": 100.0 * float(np.sqrt(np.mean((progress(candidate) - progress(held_out)) ** 2))),
     }
 
 
@@ -505,7 +518,7 @@ def outlier_text(summary: dict[str, object]) -> str:
 def print_table(by_family: dict[str, dict[str, object]]) -> None:
     header = (
         f"{'family':<8} {'sets':>4} {'refused':>9} {'method':<10} {'DTW mm':>8} {'arc mm':>8} "
-        f"{'start mm':>9} {'end mm':>8} {'DTW %':>7} {'own DTW':>8} {'arc DTW':>8}"
+        f"{'start mm':>9} {'end mm':>8} {'DTW %':>7} {'own DTW':>8} {'arc DTW':>8} {'timing %':>9}"
     )
     print(header)
     print("-" * len(header))
@@ -521,7 +534,7 @@ def print_table(by_family: dict[str, dict[str, object]]) -> None:
                 print(f"{prefix} {name:<10} {'—':>8}")
                 continue
             fmt = ".2f" if name != "ratio s/b" else ".3f"
-            widths = (8, 8, 9, 8, 7, 8, 8)
+            widths = (8, 8, 9, 8, 7, 8, 8, 9)
             cells = " ".join(
                 f"{values[q]:>{w}{fmt}}" for q, w in zip(MEASURES, widths, strict=True)
             )

@@ -232,6 +232,19 @@ def test_the_arc_dtw_measure_takes_the_candidates_timing_out():
     assert scores[0]["dtw_arc"] == pytest.approx(scores[1]["dtw_arc"], rel=0.02)
 
 
+def test_the_timing_measure_is_the_progress_along_the_path_at_each_instant():
+    """The same path on the held-out demo's timing scores 0; lingering at the start, the
+    progress lags: at a quarter of the duration it is where the held-out demo was at 3 %."""
+    held_out = _curve_demo(300).positions
+    index = np.linspace(0.0, 1.0, 300) ** 2.5 * 299
+    lingering = np.stack([np.interp(index, np.arange(300), held_out[:, d]) for d in range(3)], 1)
+    assert bench.distances_mm(held_out.copy(), held_out, size=0.1)["timing"] == pytest.approx(0.0)
+    instants = np.linspace(0.0, 1.0, 201)
+    expected = np.interp(0.25**2.5, instants, bench.progress(held_out, 201))
+    assert bench.progress(lingering, 201)[50] == pytest.approx(expected, abs=2e-3)
+    assert bench.distances_mm(lingering, held_out, size=0.1)["timing"] > 10.0  # % of the path
+
+
 def test_dtw_aligned_mean_of_identical_demos_is_the_demo():
     path = _curve_demo().positions
     np.testing.assert_allclose(bench.dtw_aligned_mean([path, path.copy(), path.copy()]), path)
