@@ -85,20 +85,8 @@ def velocities(times: np.ndarray, positions: np.ndarray, window_s: float = 0.15)
 def smoothed_positions(
     times: np.ndarray, positions: np.ndarray, window_s: float = 0.15
 ) -> np.ndarray:
-    """Positions smoothed by the Savitzky–Golay filter of :func:`velocities` (order 2): the
-    tremor and tracker noise out, the drawn path kept.
-
-    Parameters
-    ----------
-    times : array, shape (n_steps,)
-        Seconds, strictly increasing.
-    positions : array, shape (n_steps, n_dims)
-    window_s : float
-
-    Returns
-    -------
-    array, shape (n_steps, n_dims)
-    """
+    """Positions smoothed by the Savitzky–Golay filter of :func:`velocities` (order 2; the same
+    parameters and shapes): the tremor and tracker noise out, the drawn path kept."""
     times = np.asarray(times, dtype=float)
     positions = np.asarray(positions, dtype=float)
     if times.shape[0] < 5:
