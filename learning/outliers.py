@@ -225,7 +225,8 @@ def screen_demos(
             index=i,
             name=label[i],
             distance=float(distances[i, medoid]),
-            reason="; ".join(reasons[i]) + ": another task or a botched demonstration",
+            reason="; ".join(reasons[i])
+            + ": another task, a botched attempt, or strokes left out or drawn twice",
         )
         for i in sorted(flagged)
     )
