@@ -535,8 +535,9 @@ def print_table(by_family: dict[str, dict[str, object]]) -> None:
                 continue
             fmt = ".2f" if name != "ratio s/b" else ".3f"
             widths = (8, 8, 9, 8, 7, 8, 8, 9)
-            cells = " ".join(
-                f"{values[q]:>{w}{fmt}}" for q, w in zip(MEASURES, widths, strict=True)
+            cells = " ".join(  # "—": a measure that a saved run from before it lacks
+                f"{values[q]:>{w}{fmt}}" if q in values else f"{'—':>{w}}"
+                for q, w in zip(MEASURES, widths, strict=True)
             )
             print(f"{prefix} {name:<10} {cells}")
         extra = [f"{summary['common_folds']}/{summary['folds']} folds scored by all"]

@@ -329,6 +329,27 @@ def test_exclusion_counts_tell_ordinary_demos_from_the_planted_ones():
     }
 
 
+def test_a_saved_run_from_before_a_measure_existed_still_prints(capsys):
+    old = {"dtw": 2.0, "arc": 3.0, "start": 1.0, "end": 1.0, "dtw_pct": 4.0}  # no later measures
+    summary = {
+        "sets": 1,
+        "folds": 2,
+        "refused_sets": 0,
+        "refused_folds": 0,
+        "crashed_folds": 0,
+        "common_folds": 2,
+        "means": {m: old for m in bench.METHODS},
+        "peer_means_all_folds": {},
+        "ratio": {q: 1.0 for q in old},
+        "outlier_sets": 0,
+    }
+    bench.print_table({"letter": summary})
+    rows = capsys.readouterr().out.splitlines()
+    skillcell = next(r for r in rows if "skillcell" in r).split()
+    expected = ["2.00", "3.00", "1.00", "1.00", "4.00", "—", "—", "—"]
+    assert skillcell[-len(bench.MEASURES) :] == expected
+
+
 def test_dtw_distance_is_the_mean_cost_per_pair():
     a = _curve_demo(120).positions
     b = _curve_demo(90).positions + 1e-3
