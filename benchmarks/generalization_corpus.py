@@ -382,7 +382,7 @@ def run_set(
             if excluded is not None:
                 row["excluded"] = sorted(excluded)
             if corpus_set.outlier is not None and len(train) >= MIN_SCREENED:
-                named.append(named_outlier(skill.report, train, demos, corpus_set.outlier))
+                named.append(None if excluded is None else corpus_set.outlier in excluded)
         row["skillcell_s"] = time.perf_counter() - start
         sub = pairwise[np.ix_(train, train)]
         candidates: dict[str, tuple[Callable[..., np.ndarray], tuple]] = {

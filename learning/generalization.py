@@ -59,6 +59,7 @@ from skillcell.learning.barycenter import (
     winsorized_values,
 )
 from skillcell.learning.demonstration import Demonstration
+from skillcell.learning.dtw import pairwise_mean_costs
 from skillcell.learning.features import velocities
 from skillcell.learning.orientation import (
     align_signs,
@@ -67,9 +68,10 @@ from skillcell.learning.orientation import (
     relative_rotvec,
     rotvec_to_quaternion,
 )
-from skillcell.learning.outliers import pairwise_distances
 from skillcell.learning.process import ProcessSignalGeneralizer
 from skillcell.learning.skill import GeneralizedTrajectory
+
+MEDOID_SAMPLES = 400  # per demo, for the DTW medoid (position_medoid)
 
 # Smallest variance a group is credited with: the tracker's noise (0.5 mm, ~0.1°), or for a
 # motion smaller than 10 cm across, 0.5 % of its extent (a 2 cm motion's demos agree to a few
@@ -567,8 +569,10 @@ def process_columns(demo: Demonstration) -> np.ndarray:
 
 def position_medoid(demos: Sequence[Demonstration]) -> int:
     """The demo with the least summed DTW distance (cost per aligned pair, on
-    :func:`scaled_positions`, each demo decimated to at most 400 samples) to the others."""
-    return int(np.argmin(pairwise_distances(scaled_positions(demos), band=None).sum(axis=1)))
+    :func:`scaled_positions`, each demo decimated to at most ``MEDOID_SAMPLES`` samples: the
+    cost per aligned pair barely moves with the rate) to the others."""
+    short = [p[:: max(1, -(-p.shape[0] // MEDOID_SAMPLES))] for p in scaled_positions(demos)]
+    return int(np.argmin(pairwise_mean_costs(short, band=None).sum(axis=1)))
 
 
 def scaled_positions(demos: Sequence[Demonstration]) -> list[np.ndarray]:

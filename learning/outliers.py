@@ -53,7 +53,6 @@ from skillcell.learning.dtw import pairwise_mean_costs
 from skillcell.learning.features import smoothed_positions
 from skillcell.learning.skill import ExcludedDemo
 
-MAX_SCREEN_SAMPLES = 400
 PATH_POINTS = 200
 TANGENT_WEIGHT = 0.4
 Z_THRESHOLD = 3.5
@@ -80,25 +79,6 @@ class Screening:
     medoid: int
     kept: tuple[int, ...]
     excluded: tuple[ExcludedDemo, ...]
-
-
-def pairwise_distances(features: Sequence[np.ndarray], band: float | None = 0.2) -> np.ndarray:
-    """DTW cost per aligned pair between every two sequences, each decimated to at most
-    ``MAX_SCREEN_SAMPLES`` samples (the cost per aligned pair barely moves with the rate).
-
-    Parameters
-    ----------
-    features : list of array, shape (n_steps, n_dims)
-    band : float or None
-        Sakoe–Chiba band (fraction of the longer sequence).
-
-    Returns
-    -------
-    array, shape (n_sequences, n_sequences)
-        Symmetric, zero diagonal.
-    """
-    short = [f[:: max(1, -(-f.shape[0] // MAX_SCREEN_SAMPLES))] for f in features]
-    return pairwise_mean_costs(short, band=band)
 
 
 def set_size(positions: Sequence[np.ndarray]) -> float:
