@@ -44,7 +44,7 @@ from skillcell.robot.handeye import (
 )
 from skillcell.robot.model import RobotModel
 from skillcell.robot.plan import PlanError, plan_motion
-from skillcell.service.calibration_run import average_pose
+from skillcell.service.calibration.procedure import average_pose
 from skillcell.service.commands.sim_tracker import DEFAULT_FLANGE_T_MARKER, TRUTH_OFFSET
 from skillcell.service.sim.marker import MarkerTruth, parse_frame
 

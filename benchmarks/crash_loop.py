@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from skillcell.proto.keys import Keys
-from skillcell.service.client import ServiceClient
+from skillcell.service.client.session import ServiceClient
 
 ROOT = Path(__file__).resolve().parents[1]
 # The crash loop and the load run are the reliability tests' machinery (tests/harness/, which

@@ -90,7 +90,7 @@ def platform_floor(seconds: float, rate_hz: float = RATE_HZ) -> dict:
     }
 
 
-def run_demo(data: Path, demos: int, learn: bool, timeout_s: float) -> dict:
+def run_showcase(data: Path, demos: int, learn: bool, timeout_s: float) -> dict:
     command = [sys.executable, "-m", "skillcell.service.cli", "demo", "--no-browser", "--json"]
     command += ["--demos", str(demos), "--speed", "20", "--preview-seconds", "1"]
     command += ["--data", str(data)]
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
                 if not args.json:
                     print(f"{'floor':>8}: {floor_text(floor)}", flush=True)
                 floors.append(floor)
-                summary = run_demo(Path(tmp) / f"run{k}-{int(learn)}", demos, learn, 900.0)
+                summary = run_showcase(Path(tmp) / f"run{k}-{int(learn)}", demos, learn, 900.0)
                 row = {
                     "learning": learn,
                     "cycles": summary["cycles"],

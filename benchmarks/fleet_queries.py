@@ -33,10 +33,10 @@ sys.path.insert(0, str(ROOT / "tests"))  # the plant harness (tests/harness/plan
 from harness.plant import Plant, store_painting_skill  # noqa: E402
 from skillcell.proto import skillcell_pb2 as pb  # noqa: E402
 from skillcell.proto.keys import Keys  # noqa: E402
-from skillcell.service.client import ClientError, ServiceClient  # noqa: E402
-from skillcell.service.config import ZenohSection  # noqa: E402
-from skillcell.service.store import Store  # noqa: E402
-from skillcell.service.zenoh_config import free_port, worker_config  # noqa: E402
+from skillcell.service.client.session import ClientError, ServiceClient  # noqa: E402
+from skillcell.service.node.config import ZenohSection  # noqa: E402
+from skillcell.service.node.zenoh_config import free_port, worker_config  # noqa: E402
+from skillcell.service.storage.store import Store  # noqa: E402
 
 SKILLS_PER_CELL = 3
 WARMUP_QUERIES = 5
@@ -44,9 +44,9 @@ WARMUP_QUERIES = 5
 
 def library_cell_main(config_path: str) -> int:
     """A cell process: the service node with the library component only."""
-    from skillcell.service import config as config_module
-    from skillcell.service.library import Library
-    from skillcell.service.node import Service
+    from skillcell.service.library.component import Library
+    from skillcell.service.node import config as config_module
+    from skillcell.service.node.service import Service
 
     service = Service(config_module.load(config_path), factories=[Library])
     service.install_signal_handlers()

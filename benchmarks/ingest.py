@@ -38,10 +38,10 @@ import zenoh
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import Config
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import Config
+from skillcell.service.node.zenoh_config import client_config
 from skillcell.service.sim.tracker import tracker_samples
-from skillcell.service.zenoh_config import client_config
 
 BARE_SUBSCRIBER = r"""
 import sys, time, json, zenoh

@@ -52,11 +52,11 @@ import zenoh
 
 from skillcell.learning.synthetic import generate
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import Config, ZenohSection
-from skillcell.service.samples import N_COLUMNS
-from skillcell.service.store import SampleBatch, SampleBlock, Store
-from skillcell.service.zenoh_config import client_config, free_port
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import Config, ZenohSection
+from skillcell.service.node.zenoh_config import client_config, free_port
+from skillcell.service.storage.samples import N_COLUMNS
+from skillcell.service.storage.store import SampleBatch, SampleBlock, Store
 
 SKILL = "painting"
 

@@ -37,13 +37,13 @@ import zenoh
 
 from skillcell.learning.skill import Skill
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import ZenohSection, load
-from skillcell.service.sim.demo import stop_process
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import ZenohSection, load
+from skillcell.service.node.zenoh_config import client_config, free_port
 from skillcell.service.sim.intended import intended_skill
 from skillcell.service.sim.process_log import switching_errors
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import client_config, free_port
+from skillcell.service.sim.showcase import stop_process
+from skillcell.service.storage.store import Store
 
 RATE_HZ = 500.0
 ENDED = ("execution.finished", "execution.stopped", "execution.failed")

@@ -32,10 +32,10 @@ from mcap_protobuf.writer import Writer as ProtobufWriter
 
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.config import Config, RecordingSection
-from skillcell.service.execution_recording import ExecutionRecorder
-from skillcell.service.recordings import list_recordings
-from skillcell.service.store import Store
+from skillcell.service.executor.recording import ExecutionRecorder
+from skillcell.service.files.recordings import list_recordings
+from skillcell.service.node.config import Config, RecordingSection
+from skillcell.service.storage.store import Store
 
 JOINTS = [f"joint_{i}" for i in range(6)]
 

@@ -49,7 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from skillcell.service.zenoh_config import free_port  # noqa: E402
+from skillcell.service.node.zenoh_config import free_port  # noqa: E402
 
 KEY = "skillcell/bench/robot/setpoint"
 JOINTS = ("j1", "j2", "j3", "j4", "j5", "j6")
@@ -88,7 +88,7 @@ def run_subscriber(
     import zenoh
 
     from skillcell.proto import skillcell_pb2 as pb
-    from skillcell.service.scheduling import enter_realtime
+    from skillcell.service.runtime.scheduling import enter_realtime
 
     enter_realtime(realtime_priority())  # before the session: its threads inherit it
 
@@ -150,8 +150,8 @@ def run_bare_publisher(
     import zenoh
 
     from skillcell.proto import skillcell_pb2 as pb
-    from skillcell.service.control_loop import PacedLoop
-    from skillcell.service.scheduling import enter_realtime
+    from skillcell.service.runtime.paced_loop import PacedLoop
+    from skillcell.service.runtime.scheduling import enter_realtime
 
     enter_realtime(realtime_priority())  # as the control process does
     with zenoh.open(loopback_config(connect=connect, mode=mode)) as session:
@@ -266,7 +266,7 @@ def store_benchmark_skill(path: Path, seconds: float) -> None:
     """A noise-free painting segment of about ``seconds`` (played at speed 1)."""
     from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
     from skillcell.learning.synthetic import generate
-    from skillcell.service.store import Store
+    from skillcell.service.storage.store import Store
 
     intended = generate("painting", n_demos=1).intended
     n = min(intended.n_steps, int(seconds * 100) + 1)
@@ -282,7 +282,7 @@ def store_benchmark_skill(path: Path, seconds: float) -> None:
 def store_learning_demos(path: Path, skill: str = "learnload", n_demos: int = 8) -> None:
     """Complete painting demonstrations in the store, for the learn requests of the load."""
     from skillcell.learning.synthetic import generate
-    from skillcell.service.store import SampleBatch, Store
+    from skillcell.service.storage.store import SampleBatch, Store
 
     store = Store(path)
     try:
@@ -308,8 +308,8 @@ def running_service(tag: str, rate_hz: float, seconds: float, workdir: Path, sim
     session, client) once the executor is ready (and has robot feedback)."""
     import zenoh
 
-    from skillcell.service.client import ClientError, ServiceClient
-    from skillcell.service.config import load
+    from skillcell.service.client.session import ClientError, ServiceClient
+    from skillcell.service.node.config import load
 
     data = workdir / tag
     data.mkdir()

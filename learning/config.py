@@ -13,7 +13,7 @@ MIN_DEMOS = 3
 
 @dataclass(frozen=True)
 class LearnConfig:
-    """Everything :func:`learning.pipeline.learn_skill` can be told.
+    """Everything :func:`skillcell.learning.pipeline.learn_skill` can be told.
 
     Attributes
     ----------
@@ -68,7 +68,7 @@ class LearnConfig:
     warp_smoothing_s : float
         Gaussian smoothing (s) of the averaged time line (``"barycenter"``), or of each DTW
         warp before key points are placed on the reference time line (``"paper"``;
-        :func:`learning.dtw.smooth_warp`); 0 keeps DTW's staircase.
+        :func:`skillcell.learning.dtw.smooth_warp`); 0 keeps DTW's staircase.
     rest_at_ends : bool
         The generalized trajectory starts and ends at rest, as the demonstrations do.
     generalization : {"barycenter", "paper"}

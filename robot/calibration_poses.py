@@ -1,16 +1,16 @@
 """Calibration poses: N reachable flange poses inside the tracker's working volume, well
-conditioned for :func:`robot.handeye.solve_handeye`.
+conditioned for :func:`skillcell.robot.handeye.solve_handeye`.
 
 Each candidate is a marker position drawn uniformly in the working volume (a sphere in the tracker
 frame, mapped to the base with the prior ``base_T_tracker``: the hand-typed or last calibration,
 good to centimetres) and an orientation tilted from the nominal marker orientation by up to
 ``max_tilt_deg`` about a random horizontal axis and turned by up to ``max_twist_deg`` about the
-tool axis, so that the relative rotations have axes spread in 3-D (the marker still faces
-roughly the same way, as an optical tracker needs). A candidate is kept when the IK (6-D, warm
-started from the previous pose, then cold) reaches it inside the joint limits with a margin and
-its marker position lies at least ``min_spacing`` from every kept one. The set is checked with
-:func:`robot.handeye.pose_set_conditioning` and ordered by a nearest-neighbour tour in joint
-space from the start configuration (short, predictable moves between poses).
+tool axis, so that the relative rotations have axes spread in 3-D (the marker still faces roughly
+the same way, as an optical tracker needs). A candidate is kept when the IK (6-D, warm started from
+the previous pose, then cold) reaches it inside the joint limits with a margin and its marker
+position lies at least ``min_spacing`` from every kept one. The set is checked with
+:func:`skillcell.robot.handeye.pose_set_conditioning` and ordered by a nearest-neighbour tour in
+joint space from the start configuration (short, predictable moves between poses).
 
 Errors are values: :func:`generate_calibration_poses` returns :class:`CalibrationPoses` or a
 :class:`PoseGenerationError` saying why.
@@ -68,7 +68,7 @@ class PoseOptions:
     min_spacing : float
         Smallest distance (m) between two marker positions.
     min_axis_spread : float
-        Conditioning the set must reach (see :func:`robot.handeye.pose_set_conditioning`).
+        Conditioning the set must reach (see :func:`skillcell.robot.handeye.pose_set_conditioning`).
     joint_margin : float
         Distance (rad) kept from every joint limit.
     max_candidates : int

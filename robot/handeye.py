@@ -26,7 +26,7 @@ Method:
    check (solve without pose i, predict ``B_i = Y⁻¹ A_i X``, compare with the measurement); the
    pose set must rotate about at least two distinct axes by a usable angle.
 
-Errors are values, as in :mod:`robot.plan`: :func:`solve_handeye` returns a
+Errors are values, as in :mod:`skillcell.robot.plan`: :func:`solve_handeye` returns a
 :class:`HandEyeResult` or a :class:`HandEyeError` with the reason (too few poses, too little
 rotation, all rotations about one axis, residuals above the threshold, bad input).
 """

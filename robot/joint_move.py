@@ -1,10 +1,10 @@
 """A point-to-point joint move: at rest to at rest, jerk-limited, inside the limits.
 
 What the calibration procedure drives the robot with (and what an integrator jogs with). No new
-streaming machinery: the move is a :class:`~robot.otg.JointReference` that holds the target (two
-samples at rest), so :class:`~robot.otg.SetpointStream`'s time-optimal *approach* phase — ruckig
-state to state at ``fraction`` of the velocity, acceleration and jerk limits — is the move, and
-stop, pause and stale-feedback handling are the executor's as for a skill.
+streaming machinery: the move is a :class:`~skillcell.robot.otg.JointReference` that holds the
+target (two samples at rest), so :class:`~skillcell.robot.otg.SetpointStream`'s time-optimal
+*approach* phase — ruckig state to state at ``fraction`` of the velocity, acceleration and jerk
+limits — is the move, and stop, pause and stale-feedback handling are the executor's as for a skill.
 """
 
 from __future__ import annotations

@@ -103,7 +103,8 @@ class TimeScaleLimits:
 
 @dataclass(frozen=True, eq=False)
 class JointReference:
-    """A reference sampled at the control rate (from :meth:`TimedReference.sample`).
+    """A reference sampled at the control rate (from
+    :meth:`skillcell.robot.timing.TimedReference.sample`).
 
     Attributes
     ----------

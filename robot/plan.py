@@ -213,8 +213,8 @@ def plan_motion(
         Share of the limits the approach motion uses.
     max_step : float
         Largest Cartesian distance (m) between consecutive IK waypoints: where the taught samples
-        are further apart, points are inserted along a cubic spline (see :mod:`robot.resample`).
-        IK failures name the original sample index.
+        are further apart, points are inserted along a cubic spline (see
+        :mod:`skillcell.robot.resample`). IK failures name the original sample index.
     """
     if isinstance(robot, str):
         try:

@@ -1,11 +1,11 @@
 """The meshcat preview: robot, workpiece, demos, learned path, planned motion, live setpoints.
 
-The web server runs as a subprocess (:mod:`robot.meshcat_server`) bound to 127.0.0.1 unless
-told otherwise, and is killed by PID on :meth:`Preview.close`. :meth:`Preview.follow` never
+The web server runs as a subprocess (:mod:`skillcell.robot.meshcat_server`) bound to 127.0.0.1
+unless told otherwise, and is killed by PID on :meth:`Preview.close`. :meth:`Preview.follow` never
 blocks the caller: it drops the configuration into a latest-value slot that a background thread
 draws at most ``follow_rate_hz`` times a second (intermediate values are dropped); a redraw that
-fails is counted in ``follow_errors`` and handed to ``on_error`` (default: the log), and the
-thread goes on.
+fails is counted in ``follow_errors`` and handed to ``on_error`` (default: the log), and the thread
+goes on.
 
 The server keeps the scene (objects, transforms, properties, animations) and sends it whole to
 every browser that connects, so a page opened late shows what was drawn before. The live robot

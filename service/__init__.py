@@ -1,14 +1,20 @@
-"""The Zenoh node of a robot cell: config, recorder, SQLite store, skill library, learner, executor.
+"""The Zenoh node of a robot cell, one folder per capability.
 
-:func:`.config.load` reads the TOML (``skillcell config --default`` prints every section),
-:class:`Service` runs the node with the components its caller lists (``skillcell serve``:
-:data:`COMPONENTS`, i.e. :class:`Recorder`, :class:`Library`, :class:`Learner`,
-:class:`Executor`, :class:`Exporter`) in one Zenoh session, :class:`ServiceContext` is what
-those components share (the protocol, :class:`Request` and the errors they raise are in
-:mod:`.context`), :class:`ServiceClient` asks the node from another process, and :class:`Store`
-is the SQLite data folder; :func:`export` and :func:`import_file` write and read MCAP files
-(docs/recording.md). What stands in for hardware (simulated robot and tracker, the demo) is in
-:mod:`.sim`.
+- :mod:`.node` — the node (:class:`Service`), its config (:func:`.node.config.load`; ``skillcell
+  config --default`` prints every section), the context its components share
+  (:class:`ServiceContext`, :class:`Request`, the errors), the Zenoh config, Events;
+- the components ``skillcell serve`` starts (:data:`COMPONENTS`): :class:`Recorder`
+  (:mod:`.ingest`), :class:`Library`, :class:`SkillCopier` and :class:`Exporter` (:mod:`.library`),
+  :class:`Learner` (:mod:`.learner`), :class:`Calibrator` (:mod:`.calibration`),
+  :class:`Executor` (:mod:`.executor`), the optional ROS 2 bridge (:mod:`.ros2`);
+- :mod:`.storage` — the SQLite data folder (:class:`Store`) and its records on the wire;
+- :mod:`.client` — :class:`ServiceClient`, what commands use to ask the node;
+- :mod:`.runtime` — CPU scheduling, child lifetimes, the paced loop;
+- :mod:`.files` — MCAP export (:func:`export`) and import (:func:`import_file`), execution
+  recordings, CSV demonstrations, plots (docs/recording.md);
+- :mod:`.sim` — what stands in for hardware (simulated robot and tracker, marker) and the
+  one-command showcase, ``skillcell demo``; nothing in a real cell imports it.
+
 The command line is ``skillcell`` (:mod:`.cli`, one module per command in :mod:`.commands`);
 docs/service.md has the key space.
 
@@ -20,9 +26,9 @@ import lazy_loader as _lazy
 __getattr__, __dir__, __all__ = _lazy.attach(
     __name__,
     submod_attrs={
-        "client": ["ClientError", "ServiceClient", "open_client"],
-        "config": ["Config", "ConfigError", "default_toml"],
-        "context": [
+        "client.session": ["ClientError", "ServiceClient", "open_client"],
+        "node.config": ["Config", "ConfigError", "default_toml"],
+        "node.context": [
             "Component",
             "ComponentFactory",
             "Request",
@@ -31,15 +37,17 @@ __getattr__, __dir__, __all__ = _lazy.attach(
             "bad_request",
             "not_found",
         ],
-        "components": ["COMPONENTS"],
+        "node.components": ["COMPONENTS"],
+        "node.service": ["Service", "StartupError"],
         "executor": ["Executor"],
-        "exporter": ["Exporter"],
-        "learner": ["Learner"],
-        "library": ["Library"],
-        "mcap_export": ["ExportRequest", "export"],
-        "mcap_import": ["McapImportError", "import_file"],
-        "node": ["Service", "StartupError"],
-        "recorder": ["Recorder"],
-        "store": ["NotFoundError", "Store", "StoreError"],
+        "library.component": ["Library"],
+        "library.export": ["Exporter"],
+        "library.skill_copy": ["SkillCopier"],
+        "calibration.component": ["Calibrator"],
+        "learner.component": ["Learner"],
+        "ingest.recorder": ["Recorder"],
+        "files.mcap_export": ["ExportRequest", "export"],
+        "files.mcap_import": ["McapImportError", "import_file"],
+        "storage.store": ["NotFoundError", "Store", "StoreError"],
     },
 )

@@ -17,7 +17,7 @@ from skillcell.service import commands
 COMMAND_MODULES: dict[str, str] = {
     "calibrate": "calibrate",
     "config": "config_cmd",
-    "demo": "demo",
+    "demo": "showcase",  # the one-command showcase (service/sim/showcase.py)
     "demos": "demos",
     "execute": "execute",
     "export": "export",

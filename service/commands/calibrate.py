@@ -9,7 +9,7 @@ from pathlib import Path
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import (
+from skillcell.service.client.session import (
     add_client_arguments,
     load_client_config,
     open_client,
@@ -52,7 +52,7 @@ def run_options(args: argparse.Namespace, section: dict):
     from dataclasses import replace
 
     from skillcell.robot.calibration_poses import PoseOptions, WorkingVolume
-    from skillcell.service.calibration_run import RunOptions, calibration_section_defaults
+    from skillcell.service.calibration.procedure import RunOptions, calibration_section_defaults
 
     unknown = set(section) - set(calibration_section_defaults())
     if unknown:
@@ -91,8 +91,8 @@ def handle(args: argparse.Namespace) -> int:
     from skillcell.proto.keys import PARAM_VERSION
     from skillcell.robot.calibration import CellCalibration
     from skillcell.robot.model import RobotModel
-    from skillcell.service.calibration import calibration_toml
-    from skillcell.service.calibration_run import CalibrationRunError, run_calibration
+    from skillcell.service.calibration.component import calibration_toml
+    from skillcell.service.calibration.procedure import CalibrationRunError, run_calibration
 
     config = load_client_config(args)
     configured = CellCalibration.load(config.robot.calibration, config.robot.name)

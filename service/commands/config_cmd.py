@@ -7,8 +7,8 @@ import dataclasses
 import json
 import sys
 
-from skillcell.service import config as config_module
-from skillcell.service.config import ConfigError
+from skillcell.service.node import config as config_module
+from skillcell.service.node.config import ConfigError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def default_config() -> config_module.Config:
     """The defaults of every section, the components' extra ones included (what
     ``skillcell config --default`` prints)."""
-    from skillcell.service.calibration_run import calibration_section_defaults
+    from skillcell.service.calibration.procedure import calibration_section_defaults
 
     return config_module.Config(extra={"calibration": calibration_section_defaults()})
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import (
+from skillcell.service.client.session import (
     add_client_arguments,
     open_client,
     print_json,

@@ -10,7 +10,7 @@ import zenoh
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import add_client_arguments, open_client, run_client_command
+from skillcell.service.client.session import add_client_arguments, open_client, run_client_command
 
 END_KINDS = ("execution.finished", "execution.stopped", "execution.failed")
 PLANNING_TIMEOUT_S = 30.0

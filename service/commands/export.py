@@ -1,8 +1,8 @@
 """``skillcell export``: an MCAP file of demonstrations, a skill or a recorded execution.
 
 From the data folder (``--data`` or the config's), or with ``--remote`` from the running
-service's ``<prefix>/export`` queryable (:mod:`skillcell.service.exporter`). What goes in:
-:mod:`skillcell.service.mcap_export`; docs/recording.md.
+service's ``<prefix>/export`` queryable (:mod:`skillcell.service.library.export`). What goes in:
+:mod:`skillcell.service.files.mcap_export`; docs/recording.md.
 """
 
 from __future__ import annotations
@@ -11,7 +11,11 @@ import argparse
 import json
 from pathlib import Path
 
-from skillcell.service.client import add_client_arguments, load_client_config, run_client_command
+from skillcell.service.client.session import (
+    add_client_arguments,
+    load_client_config,
+    run_client_command,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -55,7 +59,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _request(args: argparse.Namespace):
-    from skillcell.service.mcap_export import ExportRequest
+    from skillcell.service.files.mcap_export import ExportRequest
 
     return ExportRequest(
         demo_ids=tuple(args.demo),
@@ -69,7 +73,7 @@ def _request(args: argparse.Namespace):
 
 
 def _parameters(args: argparse.Namespace) -> dict[str, object]:
-    """The selector parameters of the remote export (skillcell.service.exporter.PARAMS)."""
+    """The selector parameters of the remote export (skillcell.service.library.export.PARAMS)."""
     params: dict[str, object] = {}
     if args.demo:
         params["demo"] = ",".join(str(i) for i in args.demo)
@@ -115,14 +119,14 @@ def handle(args: argparse.Namespace) -> int:
                          "--execution NAME|latest")  # fmt: skip
     out = Path(args.out)
     if args.remote:
-        from skillcell.service.client import open_client
+        from skillcell.service.client.session import open_client
 
         with open_client(args) as client:
             sample = client.get(client.keys.export, params=_parameters(args))
             out.write_bytes(sample.payload.to_bytes())
         notes: list[str] = []
     elif args.execution:
-        from skillcell.service.recordings import copy_recording
+        from skillcell.service.files.recordings import copy_recording
 
         notes = [f"recording {copy_recording(recordings, args.execution, out)}"]
     else:
@@ -142,8 +146,8 @@ def handle(args: argparse.Namespace) -> int:
 
 
 def _export_local(config, request, out: Path) -> list[str]:
-    from skillcell.service.mcap_export import ExportError, export
-    from skillcell.service.store import NotFoundError, Store
+    from skillcell.service.files.mcap_export import ExportError, export
+    from skillcell.service.storage.store import NotFoundError, Store
 
     database = config.data_dir / "skillcell.sqlite"
     if not database.exists():
@@ -160,7 +164,7 @@ def _export_local(config, request, out: Path) -> list[str]:
 
 
 def _list(recordings: Path, as_json: bool) -> int:
-    from skillcell.service.recordings import list_recordings
+    from skillcell.service.files.recordings import list_recordings
 
     found = list_recordings(recordings)
     if as_json:

@@ -2,8 +2,8 @@
 
 Our own ``TrackerSample`` channels, or ROS 2 ``PoseStamped`` / ``TransformStamped``; every
 sample passes the recorder's checks, and a rejected one refuses the file with the reason
-(:mod:`skillcell.service.mcap_import`). Writes to the data folder's store (the service may run:
-SQLite takes both).
+(:mod:`skillcell.service.files.mcap_import`). Writes to the data folder's store (the service may
+run: SQLite takes both).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from skillcell.service.client import load_client_config, run_client_command
+from skillcell.service.client.session import load_client_config, run_client_command
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -38,8 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from skillcell.service.mcap_import import import_file
-    from skillcell.service.store import Store
+    from skillcell.service.files.mcap_import import import_file
+    from skillcell.service.storage.store import Store
 
     config = load_client_config(args)
     if args.data:

@@ -19,7 +19,7 @@ import numpy as np
 from skillcell.learning.config import LearnConfig
 from skillcell.learning.pipeline import Progress, learn_skill
 from skillcell.learning.skill import Skill
-from skillcell.service.demo_files import DemoFileError, load_demo_folder
+from skillcell.service.files.demo_csv import DemoFileError, load_demo_folder
 
 OUTPUT_SUFFIXES = (".npz", ".json")
 
@@ -73,7 +73,7 @@ def handle(args: argparse.Namespace) -> int:
     summary = report_dict(skill, [demo.name for demo in demos])
     summary["out"] = str(out)
     if args.plot:
-        from skillcell.service.plotting import plot_skill
+        from skillcell.service.files.plots import plot_skill
 
         plot_skill(demos, skill, Path(args.plot), title=f"{Path(args.folder).name}")
         summary["plot"] = args.plot

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import (
+from skillcell.service.client.session import (
     LEARN_TIMEOUT_S,
     add_client_arguments,
     open_client,
@@ -13,7 +13,7 @@ from skillcell.service.client import (
     run_client_command,
 )
 from skillcell.service.commands.skills import print_exclusions, print_warnings
-from skillcell.service.messages import process_summary
+from skillcell.service.storage.records import process_summary
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -1,10 +1,10 @@
 """``skillcell reproduce``: the paper's Tables 1 and 2 on synthetic demonstrations.
 
-For each observed feature set: leave-one-out CR (mean ± std, %) of the CRF and of the HMM
-baseline against ``S_init``, the number of key points, and the generalization error — the RMS
-distance between the generalized trajectory and the noise-free intended path after aligning the
-two by DTW (shape, not timing; :func:`learning.dtw.aligned_rms`). The demos' own RMS deviation
-from the intended path, measured the same way, is printed beside it.
+For each observed feature set: leave-one-out CR (mean ± std, %) of the CRF and of the HMM baseline
+against ``S_init``, the number of key points, and the generalization error — the RMS distance
+between the generalized trajectory and the noise-free intended path after aligning the two by DTW
+(shape, not timing; :func:`skillcell.learning.dtw.aligned_rms`). The demos' own RMS deviation from
+the intended path, measured the same way, is printed beside it.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def handle(args: argparse.Namespace) -> int:
             }
         )
     if args.plot and skill is not None:
-        from skillcell.service.plotting import plot_skill
+        from skillcell.service.files.plots import plot_skill
 
         plot_skill(
             synthetic.demos,

@@ -15,8 +15,8 @@ import sys
 import threading
 import time
 
-from skillcell.service import config as config_module
-from skillcell.service.config import ConfigError
+from skillcell.service.node import config as config_module
+from skillcell.service.node.config import ConfigError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -43,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def handle(args: argparse.Namespace) -> int:
     import zenoh
 
-    from skillcell.service.zenoh_config import endpoints_of, router_config
+    from skillcell.service.node.zenoh_config import endpoints_of, router_config
 
     try:
         config = config_module.load(args.config)

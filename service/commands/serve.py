@@ -6,10 +6,10 @@ import argparse
 import logging
 import sys
 
-from skillcell.service import config as config_module
-from skillcell.service.config import ConfigError
-from skillcell.service.node import Service, StartupError
-from skillcell.service.store import StoreError
+from skillcell.service.node import config as config_module
+from skillcell.service.node.config import ConfigError
+from skillcell.service.node.service import Service, StartupError
+from skillcell.service.storage.store import StoreError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -49,7 +49,7 @@ def handle(args: argparse.Namespace) -> int:
             config.service.prefix = ""
         config_module.validate(config)
         # Imported here, not at the top: the components load the learning and robot stacks.
-        from skillcell.service.components import COMPONENTS
+        from skillcell.service.node.components import COMPONENTS
 
         service = Service(config, factories=COMPONENTS, listen=args.listen, connect=args.connect)
         service.install_signal_handlers()

@@ -15,10 +15,10 @@ import zenoh
 from skillcell.robot.calibration import CalibrationError, CellCalibration
 from skillcell.robot.limits import JointLimits
 from skillcell.robot.model import RobotModel, RobotModelError
-from skillcell.service.client import add_client_arguments, load_client_config
-from skillcell.service.scheduling import enter_realtime
+from skillcell.service.client.session import add_client_arguments, load_client_config
+from skillcell.service.node.zenoh_config import client_config
+from skillcell.service.runtime.scheduling import enter_realtime
 from skillcell.service.sim.robot import SimRobotCore, run_sim_robot
-from skillcell.service.zenoh_config import client_config
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

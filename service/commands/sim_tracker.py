@@ -7,7 +7,7 @@ import json
 import math
 
 from skillcell.proto import codec
-from skillcell.service.client import add_client_arguments, open_client, run_client_command
+from skillcell.service.client.session import add_client_arguments, open_client, run_client_command
 from skillcell.service.sim import tracker as sim_tracker
 
 
@@ -113,7 +113,7 @@ def handle_marker(args: argparse.Namespace) -> int:
     from skillcell.proto.keys import check_name
     from skillcell.robot.calibration import CellCalibration
     from skillcell.robot.model import RobotModel
-    from skillcell.service.client import load_client_config
+    from skillcell.service.client.session import load_client_config
     from skillcell.service.sim.marker import MarkerTruth, parse_frame, run_marker_tracker
 
     check_name("tool", args.marker)

@@ -9,7 +9,7 @@ import time
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import (
+from skillcell.service.client.session import (
     ClientError,
     add_client_arguments,
     all_cells,
@@ -17,7 +17,7 @@ from skillcell.service.client import (
     print_json,
     run_client_command,
 )
-from skillcell.service.messages import process_summary
+from skillcell.service.storage.records import process_summary
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -188,7 +188,7 @@ def provenance_line(provenance: pb.SkillProvenance) -> str:
 
 def handle_copy(args: argparse.Namespace) -> int:
     """Read the skill with its trajectory on the source cell, ask the target cell to take it."""
-    from skillcell.service.skill_copy import copy_between
+    from skillcell.service.client.skill_copy import copy_between
 
     with open_client(args) as client:
         reply, provenance = copy_between(

@@ -8,7 +8,7 @@ import time
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import (
+from skillcell.service.client.session import (
     ClientError,
     add_client_arguments,
     all_cells,

@@ -7,7 +7,7 @@ import json
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import add_client_arguments, open_client, run_client_command
+from skillcell.service.client.session import add_client_arguments, open_client, run_client_command
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

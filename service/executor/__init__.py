@@ -9,8 +9,8 @@ own, apart from the executor that spins the non-real-time side:
   cycle blocks, and each piece says whether it runs in the cycle.
 - :mod:`.component` — the **service side** (not real-time): the :class:`Executor` component,
   its ``execute`` / ``stop`` / ``pause`` / ``resume`` queryables, planning in a worker thread
-  (:mod:`.planning`), Events, status and the preview (:mod:`.preview`).
-- :mod:`.messages` — what crosses the pipe between the two, and the states they share
+  (:mod:`.planning`), Events, status and the preview (:mod:`.live_preview`).
+- :mod:`.pipe` — what crosses the pipe between the two, and the states they share
   (:class:`ExecutionState`, :class:`Outcome`, as enums).
 
 Robot logic (limits, calibration, the jerk-limited stop, IK and ruckig) lives in
@@ -23,6 +23,6 @@ __getattr__, __dir__, __all__ = _lazy.attach(
     __name__,
     submod_attrs={
         "component": ["Executor"],
-        "messages": ["ExecutionState", "MotionAction", "Outcome", "UpdateKind"],
+        "pipe": ["ExecutionState", "MotionAction", "Outcome", "UpdateKind"],
     },
 )

@@ -4,7 +4,7 @@ The non-real-time half of the executor, as ros2_control's executor spins the non
 side beside the real-time thread: :class:`Executor` answers ``execute``, ``robot/stop``,
 ``robot/pause`` and ``robot/resume``, plans in a worker thread (:mod:`.planning`), spawns the
 control process (:mod:`.control`) once at start and talks to it over the pipe
-(:mod:`.messages`), turns its updates into Events, drives the preview (:mod:`.preview`) and
+(:mod:`.pipe`), turns its updates into Events, drives the preview (:mod:`.live_preview`) and
 reports status. Nothing here runs in the control loop; a slow query or plan never delays a
 setpoint.
 """
@@ -23,12 +23,11 @@ from typing import Any
 import numpy as np
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.calibration import current_calibration
-from skillcell.service.config import Config
-from skillcell.service.context import Request, ServiceContext, bad_request
-from skillcell.service.execution_recording import ExecutionRecorder
+from skillcell.service.calibration.component import current_calibration
 from skillcell.service.executor.control import control_process_main
-from skillcell.service.executor.messages import (
+from skillcell.service.executor.feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
+from skillcell.service.executor.live_preview import ExecutionPreview, open_preview
+from skillcell.service.executor.pipe import (
     CommandAck,
     ControlSettings,
     ExecutionState,
@@ -49,10 +48,11 @@ from skillcell.service.executor.planning import (
     plan_execution,
     planned_joint_motion,
 )
-from skillcell.service.executor.preview import ExecutionPreview, open_preview
-from skillcell.service.robot_feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
-from skillcell.service.store import NotFoundError
-from skillcell.service.zenoh_config import loopback_form
+from skillcell.service.executor.recording import ExecutionRecorder
+from skillcell.service.node.config import Config
+from skillcell.service.node.context import Request, ServiceContext, bad_request
+from skillcell.service.node.zenoh_config import loopback_form
+from skillcell.service.storage.store import NotFoundError
 
 log = logging.getLogger("skillcell")
 

@@ -3,9 +3,9 @@
 Spawned once when the service starts (:func:`control_process_main`), it owns its own Zenoh
 session, the declared setpoint publisher (congestion control BLOCK, express, REAL_TIME priority)
 and a polled robot-state subscriber, and runs ``robot.otg.SetpointStream`` on a
-:class:`~skillcell.service.control_loop.PacedLoop`, one setpoint per cycle, as ros2_control's
+:class:`~skillcell.service.runtime.paced_loop.PacedLoop`, one setpoint per cycle, as ros2_control's
 node runs read / update / write on its real-time thread. It talks to the service side
-(:mod:`.component`) over a pipe only: commands in, progress and outcomes out (:mod:`.messages`).
+(:mod:`.component`) over a pipe only: commands in, progress and outcomes out (:mod:`.pipe`).
 
 Real-time rules, and where each piece stands:
 
@@ -41,7 +41,13 @@ import numpy as np
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
-from skillcell.service.executor.messages import (
+from skillcell.service.executor.feedback import (
+    FeedbackMonitor,
+    JointFeedback,
+    RobotFeedback,
+    decode_joint_state,
+)
+from skillcell.service.executor.pipe import (
     CommandAck,
     ControlSettings,
     ExecutionState,
@@ -57,12 +63,6 @@ from skillcell.service.executor.messages import (
     WorkerReady,
 )
 from skillcell.service.executor.process_io import ProcessOutput
-from skillcell.service.robot_feedback import (
-    FeedbackMonitor,
-    JointFeedback,
-    RobotFeedback,
-    decode_joint_state,
-)
 
 log = logging.getLogger("skillcell")
 
@@ -83,7 +83,7 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     """Entry point of the spawned control process."""
     import gc
 
-    from skillcell.service.lifetime import exit_with_parent
+    from skillcell.service.runtime.lifetime import exit_with_parent
 
     # Until the worker serves (it then sees the service's end on its pipe and stops the robot
     # itself), a SIGKILLed service must not leave this process behind: the imports, numba's
@@ -94,8 +94,8 @@ def control_process_main(settings: ControlSettings, conn: multiprocessing.connec
     import zenoh
 
     from skillcell.robot.otg import warm_up
-    from skillcell.service.scheduling import enter_realtime
-    from skillcell.service.zenoh_config import worker_config
+    from skillcell.service.node.zenoh_config import worker_config
+    from skillcell.service.runtime.scheduling import enter_realtime
 
     # numba kernels loaded now, not in the first cycles of a motion, and before the real-time
     # class: ~0.2-0.3 s of CPU at SCHED_FIFO would hold off every other real-time loop of the
@@ -139,7 +139,7 @@ class MotionRun:
     ) -> None:
         from skillcell.robot.otg import SetpointStream
         from skillcell.robot.stop import StopPlanner
-        from skillcell.service.control_loop import PacedLoop, new_trace
+        from skillcell.service.runtime.paced_loop import PacedLoop, new_trace
 
         self.execution_id = execution_id
         self.limits = spec.limits

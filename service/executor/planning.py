@@ -2,7 +2,7 @@
 
 :func:`plan_execution` calls ``robot.plan.plan_motion`` (IK of the whole path, limits and
 continuity verified, the approach) in the service's planning thread and keeps what crosses the
-pipe (:class:`~.messages.StreamSpec`), or says why the skill cannot run (:class:`PlanFailure`,
+pipe (:class:`~.pipe.StreamSpec`), or says why the skill cannot run (:class:`PlanFailure`,
 with the unreachable pose as a wire message). Not real-time; never runs in the control process.
 """
 
@@ -14,14 +14,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.executor.messages import ProcessSchedule, StreamSpec
+from skillcell.service.executor.pipe import ProcessSchedule, StreamSpec
 
 if TYPE_CHECKING:
     from skillcell.learning.skill import GeneralizedTrajectory, ProcessProfile
     from skillcell.robot.calibration import CellCalibration
     from skillcell.robot.limits import JointLimits
     from skillcell.robot.model import RobotModel
-    from skillcell.service.config import LimitsSection
+    from skillcell.service.node.config import LimitsSection
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 The control loop (:mod:`.control`) calls :meth:`ProcessOutput.update` once per cycle, before it
 publishes that cycle's setpoint, with the stream's reference time τ and time scale σ. Along the
-skill the process follows the plan's :class:`~.messages.ProcessSchedule`, looked ``lead_s``
+skill the process follows the plan's :class:`~.pipe.ProcessSchedule`, looked ``lead_s``
 ahead: a switch at reference time τₖ goes out in the first cycle with τ + σ·lead ≥ τₖ, so at
 the planned speed it leaves ``lead_s`` before the setpoint of its point, and when the stream
 slows down (σ < 1: a slowdown, a pause being entered) the look-ahead shrinks with it. Each
@@ -11,10 +11,10 @@ cycles until τₖ at the current σ). Outside the skill phase, on a stop (reque
 feedback, shutdown) and on a pause the process is switched off in that very cycle, before its
 setpoint; after a resume the schedule applies again.
 
-Real-time: :meth:`update` compares a few floats and publishes only when the state changes (on
-/ off, or the level by more than ``LEVEL_STEP``); the arrays are the plan's, nothing is
-allocated but the serialized message of a change: 1.4 µs per cycle measured (a loaded
-2-core machine, 29 switches over 30 s at 500 Hz), against the 2 ms period.
+Real-time: :meth:`ProcessOutput.update` compares a few floats and publishes only when the state
+changes (on / off, or the level by more than ``LEVEL_STEP``); the arrays are the plan's, nothing is
+allocated but the serialized message of a change: 1.4 µs per cycle measured (a loaded 2-core
+machine, 29 switches over 30 s at 500 Hz), against the 2 ms period.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import math
 from typing import Any
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.executor.messages import ProcessSchedule
+from skillcell.service.executor.pipe import ProcessSchedule
 
 #: A level change smaller than this is not published (a flow valve's resolution, not noise).
 LEVEL_STEP = 0.01

@@ -33,11 +33,11 @@ import zenoh
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.config import ConfigError, Ros2Section
-from skillcell.service.events import RateLimiter
+from skillcell.service.node.config import ConfigError, Ros2Section
+from skillcell.service.node.events import RateLimiter
 
 if TYPE_CHECKING:
-    from skillcell.service.context import ServiceContext
+    from skillcell.service.node.context import ServiceContext
 
 log = logging.getLogger("skillcell")
 

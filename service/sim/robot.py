@@ -21,8 +21,8 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.robot.limit_check import QUANTITIES, LimitViolation, SetpointLimitChecker
 from skillcell.robot.limits import JointLimits
-from skillcell.service.control_loop import PacedLoop
-from skillcell.service.events import EventPublisher, RateLimiter
+from skillcell.service.node.events import EventPublisher, RateLimiter
+from skillcell.service.runtime.paced_loop import PacedLoop
 from skillcell.service.sim.process_log import ProcessLog
 
 # ------------------------------------------------------------------------------ the robot

@@ -16,7 +16,7 @@ import zenoh
 from skillcell.learning.demonstration import Demonstration
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ServiceClient
+from skillcell.service.client.session import ServiceClient
 
 # Wall-clock slice in which due samples are published together (sleep granularity).
 PACING_SLICE_S = 0.005

@@ -30,8 +30,8 @@ from harness.seeding import seed_crash_store
 from harness.snapshots import demo_digest, integrity_check
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.zenoh_config import free_port
 from watchers import EventLog
 
 CRASH_MOMENTS = ("recording", "learning", "writing_skill", "executing")

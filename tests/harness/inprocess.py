@@ -1,6 +1,6 @@
 """The real Service in a thread of this process, with a client session and an event log.
 
-:class:`InProcessService` runs :class:`skillcell.service.node.Service` listening on a random
+:class:`InProcessService` runs :class:`skillcell.service.node.service.Service` listening on a random
 127.0.0.1 port (multicast scouting off) with a real SQLite store; :func:`loopback_config` makes
 its config.
 """
@@ -16,11 +16,11 @@ import zenoh
 
 from harness.answers import Answer, collect
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import Config
-from skillcell.service.context import ComponentFactory, ServiceContext
-from skillcell.service.node import Service
-from skillcell.service.zenoh_config import client_config, free_port
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import Config
+from skillcell.service.node.context import ComponentFactory, ServiceContext
+from skillcell.service.node.service import Service
+from skillcell.service.node.zenoh_config import client_config, free_port
 from watchers import EventLog
 
 

@@ -22,8 +22,8 @@ from harness.processes import (
 from harness.seeding import seed_crash_store
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.zenoh_config import free_port
 
 
 def run_load(

@@ -18,8 +18,8 @@ import numpy as np
 from harness.processes import ProcessGroup, skillcell_argv
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.learning.synthetic import generate
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.node.zenoh_config import free_port
+from skillcell.service.storage.store import Store
 
 
 def store_painting_skill(store: Store, name: str, n_samples: int = 250) -> None:

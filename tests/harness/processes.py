@@ -19,9 +19,9 @@ from pathlib import Path
 import zenoh
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import ZenohSection
-from skillcell.service.zenoh_config import client_config
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import ZenohSection
+from skillcell.service.node.zenoh_config import client_config
 
 
 def skillcell_argv(*args: str) -> list[str]:

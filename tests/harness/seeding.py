@@ -36,7 +36,7 @@ def small_skill(n: int = 40, scale: float = 1.0):
 
 def seed_store(path: Path, skill: str = "paint", n_complete: int = 2) -> dict[str, list[int]]:
     """Skills (two versions) and demos (complete and incomplete) written through the Store."""
-    from skillcell.service.store import SampleBatch, Store
+    from skillcell.service.storage.store import SampleBatch, Store
 
     store = Store(path)
     try:
@@ -64,7 +64,7 @@ def seed_crash_store(db: Path) -> None:
     from harness.demo_sets import cut_alike
     from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
     from skillcell.learning.synthetic import generate
-    from skillcell.service.store import SampleBatch, Store
+    from skillcell.service.storage.store import SampleBatch, Store
 
     store = Store(db)
     try:
@@ -96,7 +96,7 @@ def store_painting_skill(
 
     from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
     from skillcell.learning.synthetic import generate
-    from skillcell.service.store import Store
+    from skillcell.service.storage.store import Store
 
     intended = generate("painting", n_demos=1).intended
     times = intended.times[:n_samples] - intended.times[0]

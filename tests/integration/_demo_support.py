@@ -150,7 +150,7 @@ class FinishedDemo:
     executing_after_screenshots: bool
 
 
-def run_demo(data: Path, timeout_s: float = 400.0) -> dict[str, Any]:
+def run_showcase(data: Path, timeout_s: float = 400.0) -> dict[str, Any]:
     """``skillcell demo`` with :data:`DEMO_OPTIONS` (no preview) into ``data``; its summary."""
     command = [sys.executable, "-m", "skillcell.service.cli", "demo", *DEMO_OPTIONS]
     command += ["--preview-seconds", "0", "--data", str(data)]

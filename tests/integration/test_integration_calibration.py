@@ -28,11 +28,11 @@ from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, Lea
 from skillcell.learning.synthetic import generate
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.robot.handeye import se3_distance
-from skillcell.service.calibration import pose_se3
-from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.calibration.component import pose_se3
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.zenoh_config import free_port
 from skillcell.service.sim.marker import parse_frame
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.storage.store import Store
 
 pytestmark = pytest.mark.integration
 
@@ -156,7 +156,7 @@ def test_calibrate_against_a_hidden_truth_then_execute_with_it(tmp_path: Path) -
 
 
 def pb_keys(config: Path):
-    from skillcell.service.config import load
+    from skillcell.service.node.config import load
 
     return load(config).keys
 

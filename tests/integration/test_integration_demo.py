@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _demo_support import DEMOS, run_demo
+from _demo_support import DEMOS, run_showcase
 
-from skillcell.service.store import Store
+from skillcell.service.storage.store import Store
 
 pytestmark = pytest.mark.integration
 
@@ -66,7 +66,7 @@ def test_a_second_demo_run_learns_a_fresh_skill_without_copies(finished_demo, tm
     first one's copies."""
     data = tmp_path / "data"
     shutil.copytree(finished_demo.data, data)
-    summaries = [finished_demo.summary, run_demo(data)]
+    summaries = [finished_demo.summary, run_showcase(data)]
     first, second = summaries
     assert first["skill"] == "painting" and first["skill_note"] == ""
     assert second["skill"] == "painting-2"

@@ -74,7 +74,7 @@ def test_signal_to_the_demo_ends_its_whole_tree_robot_at_rest(tmp_path, signum):
 
 @pytest.mark.parametrize("signum", SIGNALS, ids=lambda s: signal.Signals(s).name)
 def test_signal_to_serve_ends_its_children(tmp_path, signum):
-    from skillcell.service.zenoh_config import free_port
+    from skillcell.service.node.zenoh_config import free_port
 
     config = tmp_path / "serve.toml"
     config.write_text(

@@ -17,19 +17,19 @@ import numpy as np
 import pytest
 import zenoh
 
-from scheduling import fifo_allowed, thread_policies
+from harness.scheduler_probe import fifo_allowed, thread_policies
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.learning.synthetic import generate
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.robot.limit_check import SetpointLimitChecker
 from skillcell.robot.limits import JointLimits
 from skillcell.robot.model import RobotModel
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import ZenohSection, load
-from skillcell.service.scheduling import ZENOH_THREAD_NAME
-from skillcell.service.sim.demo import stop_process
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import client_config, free_port
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import ZenohSection, load
+from skillcell.service.node.zenoh_config import client_config, free_port
+from skillcell.service.runtime.scheduling import ZENOH_THREAD_NAME
+from skillcell.service.sim.showcase import stop_process
+from skillcell.service.storage.store import Store
 from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration

@@ -24,10 +24,10 @@ from harness.plant import store_painting_skill
 from harness.processes import ProcessGroup, poll_until, skillcell_argv
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys, fleet_key
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import load
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import free_port, worker_config
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import load
+from skillcell.service.node.zenoh_config import free_port, worker_config
+from skillcell.service.storage.store import Store
 
 pytestmark = pytest.mark.integration
 

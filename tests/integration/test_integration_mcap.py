@@ -29,10 +29,10 @@ from harness.processes import (
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.learning.synthetic import generate
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import load
-from skillcell.service.store import SampleBatch, SampleBlock, Store
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import load
+from skillcell.service.node.zenoh_config import free_port
+from skillcell.service.storage.store import SampleBatch, SampleBlock, Store
 from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration

@@ -33,8 +33,8 @@ import pytest
 from harness import netns
 from harness.plant import store_painting_skill
 from harness.processes import skillcell_argv
-from skillcell.service.sim.demo import stop_process
-from skillcell.service.store import Store
+from skillcell.service.sim.showcase import stop_process
+from skillcell.service.storage.store import Store
 
 pytestmark = [
     pytest.mark.integration,

@@ -26,11 +26,11 @@ from harness.processes import (
     write_service_config,
 )
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import Config
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import Config
+from skillcell.service.node.zenoh_config import free_port
 from skillcell.service.sim.intended import intended_skill
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.storage.store import Store
 
 pytestmark = pytest.mark.integration
 

@@ -22,9 +22,9 @@ import zenoh
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
-from skillcell.service.client import ClientError, ServiceClient
-from skillcell.service.config import Config
-from skillcell.service.zenoh_config import client_config, free_port
+from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.node.config import Config
+from skillcell.service.node.zenoh_config import client_config, free_port
 
 pytestmark = pytest.mark.integration
 

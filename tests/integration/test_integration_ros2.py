@@ -29,11 +29,11 @@ from harness.processes import (
 )
 from harness.seeding import store_painting_skill
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ServiceClient
-from skillcell.service.config import load
-from skillcell.service.samples import N_COLUMNS, PROCESS_ON
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.client.session import ServiceClient
+from skillcell.service.node.config import load
+from skillcell.service.node.zenoh_config import free_port
+from skillcell.service.storage.samples import N_COLUMNS, PROCESS_ON
+from skillcell.service.storage.store import Store
 from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration

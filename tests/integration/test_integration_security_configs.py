@@ -27,8 +27,8 @@ from _security_support import (
 from _security_support import talker as talker_argv
 
 from skillcell.proto.keys import Keys
+from skillcell.service.node.zenoh_config import free_port
 from skillcell.service.ros2.messages import POSE_STAMPED, type_hash
-from skillcell.service.zenoh_config import free_port
 
 pytestmark = pytest.mark.integration
 

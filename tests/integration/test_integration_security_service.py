@@ -33,10 +33,10 @@ from skillcell.learning.synthetic import generate
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.robot.model import RobotModel
-from skillcell.service.client import ServiceClient
-from skillcell.service.config import load
-from skillcell.service.store import Store
-from skillcell.service.zenoh_config import client_config, free_port
+from skillcell.service.client.session import ServiceClient
+from skillcell.service.node.config import load
+from skillcell.service.node.zenoh_config import client_config, free_port
+from skillcell.service.storage.store import Store
 from watchers import StreamWatch
 
 pytestmark = pytest.mark.integration

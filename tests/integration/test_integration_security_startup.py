@@ -25,7 +25,7 @@ from _security_support import (
     wait_for_line,
 )
 
-from skillcell.service.zenoh_config import free_port
+from skillcell.service.node.zenoh_config import free_port
 
 pytestmark = pytest.mark.integration
 

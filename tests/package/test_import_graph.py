@@ -120,11 +120,11 @@ def circles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_the_graph_sees_the_packages_and_their_edges() -> None:
     graph = import_graph()
-    assert "skillcell.service.node" in graph and "skillcell.learning.crf" in graph
+    assert "skillcell.service.node.service" in graph and "skillcell.learning.crf" in graph
     # The node depends on the core, never on the components it starts.
-    assert "skillcell.service.context" in graph["skillcell.service.node"]
-    assert "skillcell.service.components" not in graph["skillcell.service.node"]
-    assert "skillcell.service.node" in graph["skillcell.service.commands.serve"]
+    assert "skillcell.service.node.context" in graph["skillcell.service.node.service"]
+    assert "skillcell.service.node.components" not in graph["skillcell.service.node.service"]
+    assert "skillcell.service.node.service" in graph["skillcell.service.commands.serve"]
 
 
 def test_circles_are_found() -> None:

@@ -86,8 +86,8 @@ def test_readme_python_example_runs_as_written(tmp_path: Path) -> None:
 
 
 def test_the_component_list_in_the_docs_is_the_services():
-    # docs/service.md shows service/components.py's list; it went stale twice.
-    from skillcell.service.components import COMPONENTS
+    # docs/service.md shows service/node/components.py's list; it went stale twice.
+    from skillcell.service.node.components import COMPONENTS
 
     text = (ROOT / "docs" / "service.md").read_text()
     shown = re.search(r"COMPONENTS: list\[ComponentFactory\] = \[(.*?)\]", text, flags=re.S)

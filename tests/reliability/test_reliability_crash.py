@@ -17,7 +17,7 @@ from harness.cases import report_cases
 from harness.crash import CRASH_MOMENTS, CrashLoop
 from harness.processes import open_client_session
 from skillcell.proto.keys import Keys
-from skillcell.service.client import ClientError, ServiceClient
+from skillcell.service.client.session import ClientError, ServiceClient
 
 pytestmark = pytest.mark.integration
 

@@ -21,10 +21,10 @@ from harness.cases import report_cases
 from harness.inprocess import InProcessService, loopback_config
 from harness.processes import poll_until, skillcell_argv
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.client import ClientError
-from skillcell.service.learner import Learner
-from skillcell.service.library import Library
-from skillcell.service.recorder import Recorder
+from skillcell.service.client.session import ClientError
+from skillcell.service.ingest.recorder import Recorder
+from skillcell.service.learner.component import Learner
+from skillcell.service.library.component import Library
 
 pytestmark = [
     pytest.mark.integration,

@@ -29,12 +29,12 @@ from harness.snapshots import store_snapshot
 from harness.strategies import ODD_TEXT, hostile_json, messages
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.calibration import Calibrator
+from skillcell.service.calibration.component import Calibrator
 from skillcell.service.executor import Executor
-from skillcell.service.learner import Learner
-from skillcell.service.library import Library
-from skillcell.service.recorder import Recorder
-from skillcell.service.store import DEMO_STATES
+from skillcell.service.ingest.recorder import Recorder
+from skillcell.service.learner.component import Learner
+from skillcell.service.library.component import Library
+from skillcell.service.storage.store import DEMO_STATES
 
 pytestmark = pytest.mark.integration
 

@@ -23,9 +23,9 @@ from hypothesis import strategies as st
 from harness.cases import PROPERTY_SETTINGS, report_cases
 from harness.inprocess import InProcessService, loopback_config
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.learner import Learner
-from skillcell.service.library import Library
-from skillcell.service.recorder import Recorder
+from skillcell.service.ingest.recorder import Recorder
+from skillcell.service.learner.component import Learner
+from skillcell.service.library.component import Library
 
 pytestmark = pytest.mark.integration
 

@@ -1,0 +1,249 @@
+"""Import tracker-pose channels of an MCAP file as demonstrations, through the recorder's checks.
+
+Channels read (docs/recording.md):
+
+- ``skillcell.v1.TrackerSample`` (protobuf): our own export and any tool writing our schema;
+  the payloads go to the recorder's checks as they are;
+- ROS 2 ``geometry_msgs/msg/PoseStamped`` and ``geometry_msgs/msg/TransformStamped`` in CDR,
+  decoded with ``mcap-ros2-support`` from the ``ros2msg`` schema in the file: time =
+  ``header.stamp`` (the log time when the stamp is zero), position and orientation as they are
+  (the frame ids are not interpreted: the poses must be in the tracker frame), tool =
+  ``child_frame_id`` of a transform.
+
+Each channel becomes one demonstration (``--topic`` chooses; by default every pose channel but
+a skill's ``/skills/...`` trajectory and key points). Every sample goes through
+:func:`skillcell.service.ingest.recorder.check_batch`, the live recorder's decoding and per-sample
+rules: a channel with a rejected sample (non-finite, out of order, duplicate stamp, zero
+quaternion, too far) is refused with the message index, time and reason, and nothing of the
+file is stored; so is a file that is not MCAP or has no pose channel.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap_ros2.decoder import DecoderFactory
+
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.ingest import tracker_batch as tb
+from skillcell.service.ingest.recorder import PendingSamples, Recording, check_batch, record_batch
+from skillcell.service.node.config import RecorderSection
+from skillcell.service.storage.store import SampleBatch, SampleBlock, Store
+
+TRACKER_SAMPLE = pb.TrackerSample.DESCRIPTOR.full_name
+POSE_STAMPED = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/PoseStamped")
+TRANSFORM_STAMPED = ("geometry_msgs/msg/TransformStamped", "geometry_msgs/TransformStamped")
+MAX_LISTED = 5  # rejected samples named in the error
+
+
+class McapImportError(ValueError):
+    """A file or channel that cannot become a demonstration (message for people)."""
+
+
+@dataclass
+class PoseChannel:
+    """One channel's poses as serialized TrackerSamples, in the file's log-time order."""
+
+    topic: str
+    schema: str
+    payloads: list[bytes] = field(default_factory=list)
+    tool: str = ""
+    skill: str = ""  # from our own Demo record, when the file has one
+    note: str = ""
+
+
+def _kind(schema_encoding: str, schema_name: str, message_encoding: str) -> str:
+    if message_encoding == MessageEncoding.Protobuf and schema_name == TRACKER_SAMPLE:
+        return "skillcell"
+    if message_encoding == MessageEncoding.CDR and schema_encoding == SchemaEncoding.ROS2:
+        if schema_name in POSE_STAMPED:
+            return "pose"
+        if schema_name in TRANSFORM_STAMPED:
+            return "transform"
+    return ""
+
+
+def _ros_sample(kind: str, message: object, log_time_ns: int) -> tuple[pb.TrackerSample, str]:
+    stamp = message.header.stamp
+    seconds = (
+        stamp.sec + stamp.nanosec * 1e-9 if (stamp.sec or stamp.nanosec) else log_time_ns * 1e-9
+    )
+    if kind == "pose":
+        position, rotation, tool = message.pose.position, message.pose.orientation, ""
+    else:
+        transform = message.transform
+        position, rotation, tool = transform.translation, transform.rotation, message.child_frame_id
+    sample = pb.TrackerSample(time=seconds, tool=tool)
+    sample.position.x, sample.position.y, sample.position.z = position.x, position.y, position.z
+    o = sample.orientation
+    o.x, o.y, o.z, o.w = rotation.x, rotation.y, rotation.z, rotation.w
+    return sample, tool
+
+
+def read_pose_channels(path: str | Path, topics: Iterable[str] = ()) -> list[PoseChannel]:
+    """The pose channels of the MCAP file at ``path`` (only ``topics`` when given)."""
+    wanted = set(topics)
+    channels: dict[str, PoseChannel] = {}
+    demos: dict[str, pb.Demo] = {}  # our Demo records by their pose topic
+    others: dict[str, str] = {}
+    factory = DecoderFactory()
+    try:
+        with open(path, "rb") as handle:
+            reader = make_reader(handle)
+            for schema, channel, message in reader.iter_messages():
+                schema_name = schema.name if schema is not None else ""
+                schema_encoding = schema.encoding if schema is not None else ""
+                topic = channel.topic
+                if schema_name == pb.Demo.DESCRIPTOR.full_name:
+                    demos[topic + "/pose"] = pb.Demo.FromString(message.data)
+                    continue
+                kind = _kind(schema_encoding, schema_name, channel.message_encoding)
+                selected = topic in wanted if wanted else not topic.startswith("/skills/")
+                if not kind or not selected:
+                    others.setdefault(topic, schema_name or channel.message_encoding)
+                    continue
+                pose = channels.get(topic)
+                if pose is None:
+                    # A skill's trajectory, asked for by name, belongs to the skill.
+                    owner = topic.split("/")[2] if topic.startswith("/skills/") else ""
+                    pose = channels[topic] = PoseChannel(topic, schema_name, skill=owner)
+                if kind == "skillcell":
+                    pose.payloads.append(bytes(message.data))
+                    continue
+                decode = factory.decoder_for(channel.message_encoding, schema)
+                sample, tool = _ros_sample(kind, decode(message.data), message.log_time)
+                pose.tool = pose.tool or tool
+                pose.payloads.append(sample.SerializeToString())
+    except FileNotFoundError as error:
+        raise McapImportError(f"{path}: no such file") from error
+    except (McapError, struct.error, EOFError, ValueError, AttributeError, OSError) as error:
+        raise McapImportError(f"{path} is not a readable MCAP file: {error}") from error
+    missing = wanted - set(channels)
+    if missing:
+        raise McapImportError(
+            f"{path}: no pose channel {', '.join(sorted(missing))}; " + _listing(channels, others)
+        )
+    if not channels:
+        raise McapImportError(f"{path}: no tracker-pose channel; " + _listing(channels, others))
+    for pose_topic, demo in demos.items():
+        if pose_topic in channels:
+            pose = channels[pose_topic]
+            pose.skill, pose.tool, pose.note = demo.skill, pose.tool or demo.tool, demo.note
+    return list(channels.values())
+
+
+def _listing(channels: dict[str, PoseChannel], others: dict[str, str]) -> str:
+    found = [f"{t} ({c.schema})" for t, c in channels.items()]
+    found += [f"{t} ({s})" for t, s in others.items()]
+    return (
+        "channels: "
+        + (", ".join(found) if found else "none")
+        + (f"; readable: {TRACKER_SAMPLE}, {POSE_STAMPED[0]}, {TRANSFORM_STAMPED[0]}")
+    )
+
+
+@dataclass(frozen=True)
+class CheckedChannel:
+    channel: PoseChannel
+    recording: Recording  # counts and quality, as the recorder keeps them
+    blocks: list[SampleBlock]
+
+
+def check_channel(channel: PoseChannel, limits: RecorderSection) -> CheckedChannel:
+    """Run the recorder's checks on a channel; McapImportError naming rejected samples."""
+    n = len(channel.payloads)
+    if n < 2:
+        raise McapImportError(f"{channel.topic}: {n} sample(s); a demonstration needs at least 2")
+    pending = PendingSamples(slots=[0] * n, payloads=list(channel.payloads))
+    recording = Recording(0, channel.skill, channel.tool, limits)
+    checked = check_batch(pending, [recording], limits)
+    rejected = np.flatnonzero(checked.reasons).tolist()
+    if rejected:
+        lines = []
+        for i in rejected[:MAX_LISTED]:
+            code = int(checked.reasons[i])
+            reason = tb.reason_text(code, limits.max_position_m)
+            if code == tb.UNDECODED:
+                reason += f": {checked.errors[i]}"
+            lines.append(f"message {i} (t={checked.values[i, 0]!r}): {reason}")
+        more = f" (and {len(rejected) - MAX_LISTED} more)" if len(rejected) > MAX_LISTED else ""
+        raise McapImportError(
+            f"{channel.topic}: {len(rejected)} of {n} samples rejected by the recorder's "
+            f"checks{more}: " + "; ".join(lines)
+        )
+    blocks, _ = record_batch(pending, checked, [recording], limits)
+    return CheckedChannel(channel, recording, blocks)
+
+
+def store_channel(store: Store, checked: CheckedChannel, skill: str, tool: str, note: str) -> int:
+    """A checked channel as a complete demonstration; its id."""
+    demo_id = store.create_demo(skill, tool, note)
+    recording = checked.recording
+    blocks = [SampleBlock(demo_id, b.first_seq, b.data) for b in checked.blocks]
+    store.write_batch(SampleBatch(blocks=blocks))
+    store.finish_demo(
+        demo_id, "complete", recording.n_valid, recording.duration, recording.quality(note)
+    )
+    return demo_id
+
+
+@dataclass(frozen=True)
+class ImportedDemo:
+    demo_id: int
+    topic: str
+    skill: str
+    tool: str
+    n_samples: int
+    duration: float
+
+
+def import_file(
+    store: Store,
+    path: str | Path,
+    limits: RecorderSection,
+    *,
+    topics: Iterable[str] = (),
+    skill: str = "",
+    tool: str = "",
+    note: str = "",
+) -> list[ImportedDemo]:
+    """Import the file's pose channels; all or nothing (every channel is checked first)."""
+    from skillcell.proto.keys import InvalidNameError, check_name, check_skill_name
+
+    channels = read_pose_channels(path, topics)
+    checked = [check_channel(channel, limits) for channel in channels]
+    plans = []
+    for item in checked:
+        channel = item.channel
+        demo_skill = skill or channel.skill
+        if not demo_skill:
+            raise McapImportError(f"{channel.topic}: no skill in the file: name one (--skill)")
+        demo_tool = tool or channel.tool or "imported"
+        try:
+            check_skill_name(demo_skill)
+            check_name("tool", demo_tool)
+        except InvalidNameError as error:
+            raise McapImportError(f"{channel.topic}: {error}") from error
+        demo_note = note or f"imported from {Path(path).name} {channel.topic}"
+        plans.append((item, demo_skill, demo_tool, demo_note))
+    imported = []
+    for item, demo_skill, demo_tool, demo_note in plans:
+        demo_id = store_channel(store, item, demo_skill, demo_tool, demo_note)
+        imported.append(
+            ImportedDemo(
+                demo_id,
+                item.channel.topic,
+                demo_skill,
+                demo_tool,
+                item.recording.n_valid,
+                item.recording.duration,
+            )
+        )
+    return imported

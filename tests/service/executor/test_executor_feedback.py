@@ -1,0 +1,105 @@
+"""Robot feedback: the monitor's staleness and refusals, and RobotFeedback on a real Zenoh session
+(the newest JointState, decoded when asked, with its real arrival time; malformed payloads
+counted, good feedback kept)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.executor.feedback import (
+    FeedbackMonitor,
+    JointFeedback,
+    RobotFeedback,
+    decode_joint_state,
+)
+from skillcell.service.node.config import ZenohSection
+from skillcell.service.node.zenoh_config import free_port, service_config
+
+KEY = "test/feedback/robot/state"
+
+
+@pytest.fixture
+def session():
+    settings = ZenohSection(listen=[f"tcp/127.0.0.1:{free_port()}"])
+    with zenoh.open(service_config(settings)) as opened:
+        yield opened
+
+
+def state(k: int) -> bytes:
+    return pb.JointState(time=0.001 * k, q=[0.1 * k, 0.2], qd=[0.0, 0.0]).SerializeToString()
+
+
+def wait_until(predicate, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+@pytest.mark.parametrize("polled", [False, True])
+def test_poll_gives_the_newest_state_with_its_arrival_time(session, polled):
+    monitor = FeedbackMonitor(0.1, n_joints=2)
+    feedback = RobotFeedback(session, KEY, monitor, decode_joint_state, polled=polled)
+    publisher = session.declare_publisher(KEY)
+    try:
+        for k in range(1, 51):
+            publisher.put(state(k))
+        sent = time.perf_counter()
+        assert monitor.latest() is None  # nothing decoded until asked
+        time.sleep(0.3)
+        wait_until(lambda: (feedback.poll(), monitor.latest())[1] is not None)
+        latest = monitor.latest()
+        assert latest.stamp == pytest.approx(0.050)
+        np.testing.assert_allclose(latest.q, [5.0, 0.2])
+        if not polled:  # the callback noted when it came, not when we looked
+            assert latest.received_at <= sent + 0.2
+            assert monitor.is_stale()
+        publisher.put(b"\xff\x00 not a JointState")
+        time.sleep(0.1)
+        wait_until(lambda: (feedback.poll(), monitor.rejected)[1] == 1)
+        assert monitor.rejected == 1
+        assert "undecodable robot state" in monitor.last_error
+        assert monitor.latest() is latest  # the good state is kept
+    finally:
+        publisher.undeclare()
+        feedback.close()
+
+
+def feedback(q, at, qd=None):
+    q = np.asarray(q, dtype=float)
+    return JointFeedback(
+        q=q, qd=np.zeros_like(q) if qd is None else np.asarray(qd), stamp=at, received_at=at
+    )
+
+
+def test_feedback_is_stale_until_first_report_then_after_timeout():
+    monitor = FeedbackMonitor(stale_after_s=0.1, n_joints=2)
+    assert monitor.is_stale(now=0.0)
+    assert monitor.fresh(now=0.0) is None
+    assert monitor.update(feedback([0.1, 0.2], at=1.0))
+    assert not monitor.is_stale(now=1.05)
+    assert monitor.fresh(now=1.05).q.tolist() == [0.1, 0.2]
+    assert monitor.age(now=1.05) == pytest.approx(0.05)
+    assert monitor.is_stale(now=1.2)
+    assert monitor.fresh(now=1.2) is None
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [0.1, 0.2, 0.3],  # wrong joint count
+        [float("nan"), 0.0],
+        [0.0, float("inf")],
+    ],
+)
+def test_bad_feedback_is_counted_and_does_not_replace_good_feedback(bad):
+    monitor = FeedbackMonitor(stale_after_s=0.1, n_joints=2)
+    monitor.update(feedback([0.1, 0.2], at=1.0))
+    assert not monitor.update(feedback(bad, at=1.01))
+    assert monitor.rejected == 1
+    assert monitor.last_error
+    assert monitor.latest().q.tolist() == [0.1, 0.2]
