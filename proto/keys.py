@@ -250,3 +250,8 @@ class Keys:
     def alive(self, name: str) -> str:
         """Liveliness token of another participant (``sim-robot``, ``tracker``...)."""
         return f"{self.prefix}/alive/{check_name('participant', name)}"
+
+    def alive_driver(self, driver_id: str) -> str:
+        """Liveliness token of the robot driver ``driver_id`` while it runs (its JointStates
+        carry the same id)."""
+        return f"{self.prefix}/alive/driver/{check_name('driver id', driver_id)}"

@@ -57,6 +57,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "says where on the path (mm) each switch acted (default 0)",
     )
     parser.add_argument(
+        "--driver-id",
+        default="sim",
+        help="the id this driver stamps on its joint states and announces in its liveliness "
+        "token <prefix>/alive/driver/<id> (default sim)",
+    )
+    parser.add_argument(
         "--realtime-priority",
         type=int,
         help="SCHED_FIFO priority 1..99 where allowed, 0: normal scheduling (default: the "
@@ -91,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         priority = config.robot.realtime_priority
         if args.realtime_priority is not None:
             priority = args.realtime_priority
+        config.keys.alive_driver(args.driver_id)  # a valid key chunk, or InvalidNameError
         if not 0 <= priority <= 99:
             raise ValueError(f"--realtime-priority must be in 0..99, got {priority}")
     except (ValueError, OSError, RobotModelError, CalibrationError) as error:
@@ -124,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
             ),
             tcp_positions=tcp.tcp_positions,
             process_response_s=args.process_response_ms / 1e3,
+            driver_id=args.driver_id,
         )
     summary = dataclasses.asdict(report)
     if args.json:

@@ -176,6 +176,7 @@ def run_sim_robot(
     ready: Callable[[], None] | None = None,
     tcp_positions: Callable[[np.ndarray], np.ndarray] | None = None,
     process_response_s: float = 0.0,
+    driver_id: str = "sim",
 ) -> SimRobotReport:
     """Serve as the robot driver until ``stop`` is set; returns what was seen.
 
@@ -183,6 +184,7 @@ def run_sim_robot(
     channels, read here so no Zenoh thread competes for the GIL mid-cycle), step the joints,
     publish the JointState. ``tcp_positions`` (joints to TCP positions) lets the report say
     where on the path each process command acted, ``process_response_s`` after it arrived.
+    Every state carries ``driver_id``, the id of the liveliness token declared while it runs.
     """
     events = EventPublisher(session, keys.events)
     setpoints = session.declare_subscriber(keys.robot_setpoint, zenoh.handlers.FifoChannel(8192))
@@ -195,11 +197,11 @@ def run_sim_robot(
         priority=zenoh.Priority.REAL_TIME,
         express=True,
     )
-    token = session.liveliness().declare_token(keys.alive("sim-robot"))
+    token = session.liveliness().declare_token(keys.alive_driver(driver_id))
     report = core.report
     limiter = RateLimiter(1.0)
     names = tuple(joint_names)
-    state = pb.JointState(joint_names=names)
+    state = pb.JointState(joint_names=names, driver_id=driver_id)
     received = pb.JointSetpoint()
     clock = time.perf_counter
     origin = clock()

@@ -64,3 +64,53 @@ def test_sim_robot_rejects_malformed_setpoints_without_moving(q):
     assert core.report.rejected_setpoints == 1
     assert core.q.tolist() == [0.0, 0.0]
     assert "setpoint 0" in core.report.last_error
+
+
+def test_sim_robot_stamps_its_states_and_announces_its_driver_id():
+    """Over real Zenoh on loopback: the states carry the driver id, sequence numbers one apart
+    and a clock that never goes back, and the driver's liveliness token is there while it runs."""
+    import threading
+    import time
+
+    import zenoh
+
+    from skillcell.proto import skillcell_pb2 as pb
+    from skillcell.proto.keys import Keys
+    from skillcell.service.node.config import ZenohSection
+    from skillcell.service.node.zenoh_config import client_config, free_port, service_config
+    from skillcell.service.sim.robot import run_sim_robot
+
+    keys = Keys("skillcell/test-driver")
+    listen = ZenohSection(listen=[f"tcp/127.0.0.1:{free_port()}"])
+    stop = threading.Event()
+    with zenoh.open(service_config(listen)) as robot_session:
+        runner = threading.Thread(
+            target=run_sim_robot,
+            args=(robot_session, keys, make_core(), ("a", "b"), 200.0, stop),
+            kwargs={"driver_id": "cell-ur5"},
+            daemon=True,
+        )
+        with zenoh.open(client_config(listen, timeout_s=5.0)) as session:
+            states = session.declare_subscriber(keys.robot_state, zenoh.handlers.FifoChannel(1024))
+            runner.start()
+            seen: list[pb.JointState] = []
+            deadline = time.monotonic() + 10
+            while len(seen) < 20 and time.monotonic() < deadline:
+                sample = states.handler.try_recv()
+                if sample is None:
+                    time.sleep(0.005)
+                    continue
+                seen.append(pb.JointState.FromString(sample.payload.to_bytes()))
+            tokens = [
+                str(reply.ok.key_expr)
+                for reply in session.liveliness().get(f"{keys.prefix}/alive/**", timeout=2.0)
+                if reply.ok is not None
+            ]
+            stop.set()
+            runner.join(timeout=5)
+    assert len(seen) == 20
+    assert {s.driver_id for s in seen} == {"cell-ur5"}
+    assert np.all(np.diff([s.sequence for s in seen]) == 1)
+    assert np.all(np.diff([s.time for s in seen]) > 0)
+    assert tokens == [keys.alive_driver("cell-ur5")]
+    assert not runner.is_alive()
