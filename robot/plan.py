@@ -237,16 +237,7 @@ def plan_motion(
     targets = calibration.tcp_targets(dense.positions, dense.orientations)
     path = PathIKSolver(solver, path_options).solve(targets, q0, mode)
     if isinstance(path, PathIKFailure):
-        sample = int(dense.source_index[path.index])
-        return PlanError(
-            path.kind,
-            path.reason.replace(f"waypoint {path.index}", f"waypoint {sample}"),
-            sample,
-            path.position,
-            path.quaternion,
-            path.position_error,
-            path.orientation_error,
-        )
+        return _path_error(path, dense.source_index)
     try:
         timing = time_parametrize(path.q, dense.times, limits, speed_scale, arm.joint_names)
     except TimingError as error:
@@ -259,14 +250,6 @@ def plan_motion(
     approach = _approach(q0, q_ref[0], limits, approach_fraction, rate_hz)
     if isinstance(approach, PlanError):
         return approach
-    warnings = []
-    if timing.slowdowns:
-        worst = min(timing.slowdowns, key=lambda d: d.min_ratio)
-        warnings.append(
-            f"{len(timing.slowdowns)} stretch(es) run slower than demonstrated; slowest "
-            f"{worst.min_ratio:.0%} of demonstrated speed at {worst.start:.2f}–{worst.end:.2f} s "
-            f"({worst.limit})"
-        )
     return MotionPlan(
         arm,
         limits,
@@ -281,7 +264,33 @@ def plan_motion(
         approach,
         approach_fraction,
         float(speed_scale),
-        tuple(warnings),
+        _slowdown_warnings(timing),
+    )
+
+
+def _path_error(failure: PathIKFailure, source_index: np.ndarray) -> PlanError:
+    """An IK failure along the densified path, named by the taught sample it came from."""
+    sample = int(source_index[failure.index])
+    return PlanError(
+        failure.kind,
+        failure.reason.replace(f"waypoint {failure.index}", f"waypoint {sample}"),
+        sample,
+        failure.position,
+        failure.quaternion,
+        failure.position_error,
+        failure.orientation_error,
+    )
+
+
+def _slowdown_warnings(timing: TimedReference) -> tuple[str, ...]:
+    """One warning when stretches of the path run slower than demonstrated (limits)."""
+    if not timing.slowdowns:
+        return ()
+    worst = min(timing.slowdowns, key=lambda d: d.min_ratio)
+    return (
+        f"{len(timing.slowdowns)} stretch(es) run slower than demonstrated; slowest "
+        f"{worst.min_ratio:.0%} of demonstrated speed at {worst.start:.2f}–{worst.end:.2f} s "
+        f"({worst.limit})",
     )
 
 

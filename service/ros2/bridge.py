@@ -100,68 +100,17 @@ class Ros2Bridge:
         self._ctx = ctx
         self._messages = messages
         self._rmw = rmw_zenoh
-        node = rmw_zenoh.Node(
+        self.node = rmw_zenoh.Node(
             domain_id=section.domain_id,
             session_id=str(ctx.session.info.zid()),
             node_id=0,
             name=section.node_name,
             namespace=section.namespace,
         )
-        self.node = node
-        qos = rmw_zenoh.Qos(reliability=section.reliability, depth=section.depth)
-        self.qos = qos
-        joint_hash = messages.type_hash(messages.JOINT_STATE)
-        pose_hash = messages.type_hash(messages.POSE_STAMPED)
-        self.tokens.append(node.token())
-        reliability = (
-            zenoh.Reliability.RELIABLE
-            if section.reliability == "reliable"
-            else zenoh.Reliability.BEST_EFFORT
-        )
-        for entity_id, (role, name) in enumerate(
-            (("setpoint", section.setpoint_topic), ("state", section.state_topic)), start=1
-        ):
-            topic = rmw_zenoh.fully_qualified(section.namespace, name)
-            token = node.entity_token(
-                entity_id,
-                rmw_zenoh.EntityKind.PUBLISHER,
-                topic,
-                messages.JOINT_STATE,
-                joint_hash,
-                qos,
-            )
-            keyexpr = rmw_zenoh.topic_keyexpr(
-                section.domain_id, topic, messages.JOINT_STATE, joint_hash
-            )
-            entry = RosPublisher(topic, keyexpr, token, rmw_zenoh.entity_gid(token))
-            # KEEP_LAST: a congested link drops (rmw_zenoh blocks only for KEEP_ALL).
-            entry.publisher = ctx.declare_publisher(
-                keyexpr,
-                congestion_control=zenoh.CongestionControl.DROP,
-                reliability=reliability,
-            )
-            self.publishers[role] = entry
-            self.tokens.append(token)
-        pose_topic = rmw_zenoh.fully_qualified(section.namespace, section.pose_topic)
-        self.pose_topic = pose_topic
-        self.pose_keyexpr = rmw_zenoh.topic_keyexpr(
-            section.domain_id, pose_topic, messages.POSE_STAMPED, pose_hash
-        )
-        self.tokens.append(
-            node.entity_token(
-                3,
-                rmw_zenoh.EntityKind.SUBSCRIPTION,
-                pose_topic,
-                messages.POSE_STAMPED,
-                pose_hash,
-                qos,
-            )
-        )
-        self._tracker = ctx.declare_publisher(
-            ctx.keys.tracker_pose(section.pose_tool),
-            encoding=codec.encoding_for(pb.TrackerSample),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
+        self.qos = rmw_zenoh.Qos(reliability=section.reliability, depth=section.depth)
+        self.tokens.append(self.node.token())
+        self._declare_joint_state_publishers()
+        self._declare_pose_subscription()
         self._stream(
             ctx.keys.robot_setpoint,
             zenoh.handlers.RingChannel(RING_CAPACITY),
@@ -182,13 +131,74 @@ class Ros2Bridge:
         )
         liveliness = ctx.session.liveliness()
         self._zenoh_tokens = [liveliness.declare_token(t) for t in self.tokens]
+        node = self.node
         ctx.events.info(
             self.name,
             "ros2.started",
             f"ROS 2 node {node.namespace or ''}/{node.name} on domain {node.domain_id}: "
             f"JointState on {self.publishers['setpoint'].topic} and "
-            f"{self.publishers['state'].topic}, PoseStamped from {pose_topic}",
+            f"{self.publishers['state'].topic}, PoseStamped from {self.pose_topic}",
             node_token=self.tokens[0],
+        )
+
+    def _declare_joint_state_publishers(self) -> None:
+        """The two ``sensor_msgs/msg/JointState`` publishers (setpoints, states), with their
+        entity tokens (ids 1 and 2)."""
+        section, messages, rmw_zenoh = self.section, self._messages, self._rmw
+        joint_hash = messages.type_hash(messages.JOINT_STATE)
+        reliability = (
+            zenoh.Reliability.RELIABLE
+            if section.reliability == "reliable"
+            else zenoh.Reliability.BEST_EFFORT
+        )
+        for entity_id, (role, name) in enumerate(
+            (("setpoint", section.setpoint_topic), ("state", section.state_topic)), start=1
+        ):
+            topic = rmw_zenoh.fully_qualified(section.namespace, name)
+            token = self.node.entity_token(
+                entity_id,
+                rmw_zenoh.EntityKind.PUBLISHER,
+                topic,
+                messages.JOINT_STATE,
+                joint_hash,
+                self.qos,
+            )
+            keyexpr = rmw_zenoh.topic_keyexpr(
+                section.domain_id, topic, messages.JOINT_STATE, joint_hash
+            )
+            entry = RosPublisher(topic, keyexpr, token, rmw_zenoh.entity_gid(token))
+            # KEEP_LAST: a congested link drops (rmw_zenoh blocks only for KEEP_ALL).
+            entry.publisher = self._ctx.declare_publisher(
+                keyexpr,
+                congestion_control=zenoh.CongestionControl.DROP,
+                reliability=reliability,
+            )
+            self.publishers[role] = entry
+            self.tokens.append(token)
+
+    def _declare_pose_subscription(self) -> None:
+        """The ``geometry_msgs/msg/PoseStamped`` subscription (entity id 3) and the tracker
+        publisher its poses are recorded through."""
+        section, messages, rmw_zenoh = self.section, self._messages, self._rmw
+        pose_hash = messages.type_hash(messages.POSE_STAMPED)
+        self.pose_topic = rmw_zenoh.fully_qualified(section.namespace, section.pose_topic)
+        self.pose_keyexpr = rmw_zenoh.topic_keyexpr(
+            section.domain_id, self.pose_topic, messages.POSE_STAMPED, pose_hash
+        )
+        self.tokens.append(
+            self.node.entity_token(
+                3,
+                rmw_zenoh.EntityKind.SUBSCRIPTION,
+                self.pose_topic,
+                messages.POSE_STAMPED,
+                pose_hash,
+                self.qos,
+            )
+        )
+        self._tracker = self._ctx.declare_publisher(
+            self._ctx.keys.tracker_pose(section.pose_tool),
+            encoding=codec.encoding_for(pb.TrackerSample),
+            congestion_control=zenoh.CongestionControl.BLOCK,
         )
 
     def close(self) -> None:
