@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numba
 import numpy as np
@@ -171,29 +171,30 @@ class IKSolver:
         model, data, frame = self._model, self._data, self._frame
         opts = self.options
         five = mode == "5d"
-        target_rotation = np.ascontiguousarray(target.rotation)
-        target_position = np.ascontiguousarray(target.translation)
+        target_placement = _Placement(
+            np.ascontiguousarray(target.rotation), np.ascontiguousarray(target.translation)
+        )
         errors = self._errors
         q = q.copy()
+        joints = _Joints(q, self._lower, self._upper)
+        settings = _StepSettings(
+            five,
+            opts.damping,
+            opts.damping_gain,
+            opts.max_step,
+            opts.position_tolerance,
+            opts.orientation_tolerance,
+        )
         for iteration in range(1, opts.max_iterations + 1):
             pin.computeJointJacobians(model, data, q)  # also the forward kinematics
             current = pin.updateFramePlacement(model, data, frame)
             jac = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
             converged = _lm_step(
-                current.rotation,
-                current.translation,
-                target_rotation,
-                target_position,
+                _Placement(current.rotation, current.translation),
+                target_placement,
                 jac,
-                q,
-                self._lower,
-                self._upper,
-                five,
-                opts.damping,
-                opts.damping_gain,
-                opts.max_step,
-                opts.position_tolerance,
-                opts.orientation_tolerance,
+                joints,
+                settings,
                 errors,
             )
             if converged:
@@ -220,32 +221,55 @@ class IKSolver:
         )
 
 
+class _Placement(NamedTuple):
+    """A frame placement as the compiled step takes it (pin.SE3's two parts)."""
+
+    rotation: np.ndarray  # (3, 3)
+    translation: np.ndarray  # (3,)
+
+
+class _Joints(NamedTuple):
+    """The iterate, changed in place by the step, and the limits it is projected into."""
+
+    q: np.ndarray  # (n_joints,)
+    lower: np.ndarray  # (n_joints,)
+    upper: np.ndarray  # (n_joints,)
+
+
+class _StepSettings(NamedTuple):
+    """One attempt's task and :class:`IKOptions` numbers, as the compiled step takes them."""
+
+    five: bool  # 5-D task: no twist about the tool axis
+    damping_floor: float
+    damping_gain: float
+    max_step: float  # rad
+    tol_p: float  # m
+    tol_r: float  # rad
+
+
 @numba.njit(cache=True, fastmath=False)
 def _lm_step(
-    rotation: np.ndarray,
-    position: np.ndarray,
-    target_rotation: np.ndarray,
-    target_position: np.ndarray,
+    current: _Placement,
+    target: _Placement,
     jac: np.ndarray,
-    q: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    five: bool,
-    damping_floor: float,
-    damping_gain: float,
-    max_step: float,
-    tol_p: float,
-    tol_r: float,
+    joints: _Joints,
+    settings: _StepSettings,
     errors: np.ndarray,
 ) -> bool:
-    """One damped least-squares step in the TCP frame, in place on ``q``; True if converged.
+    """One damped least-squares step in the TCP frame, in place on ``joints.q``; True if converged.
 
     Error: position ``R^T (p_t - p)`` and the rotation vector of ``R^T R_t`` (6-D), or of the
     swing taking the TCP z axis onto the target's (5-D, no twist about the tool axis). The
     position rows of the Jacobian carry the term from the frame's own rotation, so the model of
     the error is exact to first order. Small fixed-size linear algebra: numba, no allocations
-    in NumPy's per-call machinery (``np.linalg.solve`` on 6×6 costs ~20 µs from Python).
+    in NumPy's per-call machinery (``np.linalg.solve`` on 6×6 costs ~20 µs from Python). The
+    arguments come in named tuples, which numba compiles to plain structs; ``errors`` (2,)
+    receives the position (m) and orientation (rad) error before the step.
     """
+    rotation, position = current
+    target_rotation, target_position = target
+    q, lower, upper = joints
+    five, damping_floor, damping_gain, max_step, tol_p, tol_r = settings
     n = q.shape[0]
     dp = target_position - position
     e = np.zeros(6)
