@@ -11,8 +11,10 @@ Training maximizes the L2-regularized conditional log-likelihood
 
     sum_n log p(S^(n) | O^(n)) - l2 / 2 * ||w||²
 
-with L-BFGS; the gradient is empirical minus expected feature counts from a scaled
-forward–backward pass (``learning._kernels``).
+with L-BFGS (``learning._lbfgs``); the gradient is empirical minus expected feature counts from
+a scaled forward–backward pass (``learning._kernels``). Data checks, forward–backward, marginals
+and Viterbi are ``learning._base.ChainModel``'s, shared with the HMM; this module writes the
+CRF's hooks, its weight layout, objective and fit.
 
 Topology. ``"left-right"`` is the paper's constraint made exact: from state ``i`` only
 ``i .. i + max_jump`` are reachable (backward moves and longer jumps have probability 0, not
@@ -30,61 +32,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skillcell.learning._chain import (
-    ChainData,
-    Topology,
-    check_labels,
-    feature_bounds,
-    prepare_chain_data,
-    split_balanced,
-)
-from skillcell.learning._kernels import (
-    ChainBatch,
-    ChainWeights,
-    chain_expectations,
-    chain_viterbi,
-)
+from skillcell.learning._base import ChainLayout, ChainModel
+from skillcell.learning._chain import ChainData, Topology, feature_bounds, split_balanced
+from skillcell.learning._kernels import ChainWeights, chain_viterbi
 from skillcell.learning._lbfgs import CurvatureMemory, minimize_lbfgs
 
 __all__ = ["ChainData", "CurvatureMemory", "LinearChainCRF"]
-
-
-@dataclass(frozen=True)
-class _Layout:
-    """Where each weight block lives in the flat parameter vector."""
-
-    n_rows: int
-    n_states: int
-    n_succ: int
-    n_continuous: int
-    observation_transitions: bool
-
-    @property
-    def sizes(self) -> tuple[int, int, int, int]:
-        s, k = self.n_states, self.n_succ
-        obs = self.n_rows * s * k if self.observation_transitions else 0
-        return self.n_rows * s, s * k, obs, self.n_continuous * s
-
-    @property
-    def size(self) -> int:
-        return sum(self.sizes)
-
-    def unpack(self, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Views (state, trans, obs_trans, cont) into ``flat``; empty blocks keep their rank."""
-        s, k = self.n_states, self.n_succ
-        a, b, c, _ = np.cumsum(self.sizes)
-        state = flat[:a].reshape(self.n_rows, s)
-        trans = flat[a:b].reshape(s, k)
-        obs_rows = self.n_rows if self.observation_transitions else 0
-        obs = flat[b:c].reshape(obs_rows, s, k)
-        cont = flat[c:].reshape(self.n_continuous, s)
-        return state, trans, obs, cont
-
-
-def _as_weights(blocks: tuple[np.ndarray, ...]) -> ChainWeights:
-    """:meth:`_Layout.unpack`'s (state, trans, obs, cont) views as the kernels take them."""
-    state, trans, obs, cont = blocks
-    return ChainWeights(state, cont, trans, obs)
 
 
 @dataclass(frozen=True)
@@ -101,7 +54,7 @@ class _Settings:
     n_corrections: int
 
 
-class LinearChainCRF:
+class LinearChainCRF(ChainModel):
     """Linear-chain CRF labeling quantized trajectories with left-right states.
 
     scikit-learn conventions: the constructor only stores its parameters; they are checked,
@@ -231,12 +184,18 @@ class LinearChainCRF:
             n_corrections=int(self.n_corrections),
         )
 
-    def _is_fitted(self) -> bool:
-        return hasattr(self, "coef_")
+    # ------------------------------------------------------------------ ChainModel hooks
+    _fitted_attribute = "coef_"
+    _unfitted_message = "this LinearChainCRF is not fitted yet: call fit first"
+    _infeasible_error = FloatingPointError
+    _infeasible_batch = (
+        "forward-backward failed: a sequence has no feasible state path under the "
+        "current weights (potentials underflowed)"
+    )
+    _infeasible_sequence = "sequence {n}: no feasible state path"
 
-    def _check_fitted(self) -> None:
-        if not self._is_fitted():
-            raise ValueError("this LinearChainCRF is not fitted yet: call fit first")
+    def _chain_weights(self) -> ChainWeights:
+        return self.layout_.weights(self.coef_)
 
     # ------------------------------------------------------------------ data
     def prepare(
@@ -269,19 +228,15 @@ class LinearChainCRF:
             the topology, sequences too short for it.
         """
         if hasattr(self, "layout_"):
-            return self._prepare(
-                self.topology_,
-                self.n_continuous_ > 0,
-                symbols,
-                labels,
-                continuous,
-                n_symbols_fitted=self.n_symbols_,
-                n_continuous=self.n_continuous_,
+            return self._prepare_inputs(
+                self.topology_, self.n_continuous_ > 0, symbols, labels, continuous, fitted=True
             )
         settings = self._check_params()
-        return self._prepare(settings.topology, settings.continuous, symbols, labels, continuous)
+        return self._prepare_inputs(
+            settings.topology, settings.continuous, symbols, labels, continuous
+        )
 
-    def _prepare(
+    def _prepare_inputs(
         self,
         topology: Topology,
         uses_continuous: bool,
@@ -289,28 +244,27 @@ class LinearChainCRF:
         labels: Sequence[np.ndarray] | None,
         continuous: Sequence[np.ndarray] | None,
         *,
-        n_symbols_fitted: tuple[int, ...] | None = None,
-        n_continuous: int | None = None,
+        fitted: bool = False,
     ) -> ChainData:
+        """Check that ``continuous`` is given iff the model uses continuous features, then
+        :meth:`ChainModel._prepare` (``fitted``: against the symbol counts and continuous
+        width of the last fit)."""
         if uses_continuous and continuous is None:
             raise ValueError("this CRF uses continuous features: pass continuous=[...] arrays")
         if not uses_continuous and continuous is not None:
             raise ValueError("continuous arrays given but the CRF was built with continuous=False")
-        data = prepare_chain_data(
+        return self._prepare(
+            topology,
             symbols,
-            self.n_symbols,
-            continuous=continuous,
-            n_continuous=n_continuous,
-            n_symbols_fitted=n_symbols_fitted,
+            labels,
+            continuous,
+            n_symbols_fitted=getattr(self, "n_symbols_", None) if fitted else None,
+            n_continuous=getattr(self, "n_continuous_", None) if fitted else None,
         )
-        if labels is not None:
-            return data.with_labels(check_labels(labels, data, topology))
-        topology.check_lengths(data)
-        return data
 
     @staticmethod
-    def _layout(data: ChainData, settings: _Settings) -> _Layout:
-        return _Layout(
+    def _layout(data: ChainData, settings: _Settings) -> ChainLayout:
+        return ChainLayout(
             n_rows=data.n_rows,
             n_states=settings.topology.n_states,
             n_succ=settings.topology.n_succ,
@@ -333,7 +287,7 @@ class LinearChainCRF:
         return self._empirical_counts(data, settings.topology, self._layout(data, settings))
 
     @staticmethod
-    def _empirical_counts(data: ChainData, topology: Topology, layout: _Layout) -> np.ndarray:
+    def _empirical_counts(data: ChainData, topology: Topology, layout: ChainLayout) -> np.ndarray:
         counts = np.zeros((data.n_sequences, layout.size))
         labels = data.labels
         if labels is None:
@@ -355,58 +309,11 @@ class LinearChainCRF:
         return counts
 
     # ------------------------------------------------------------------ objective
-    @staticmethod
-    def _expectations(
-        flat: np.ndarray,
-        layout: _Layout,
-        topology: Topology,
-        data: ChainData,
-        seq_ids: np.ndarray,
-        *,
-        want_counts: bool,
-        marginals: np.ndarray | None = None,
-        pool: ThreadPoolExecutor | None = None,
-        groups: list[np.ndarray] | None = None,
-    ) -> tuple[float, np.ndarray]:
-        """log Z summed over ``seq_ids`` and the expected counts (flat)."""
-        weights = _as_weights(layout.unpack(flat))
-        batch = ChainBatch(data.symbols, data.continuous, data.starts)
-        flags = topology.flags
-        no_marginals = np.zeros((0, topology.n_states))
-
-        def run(ids: np.ndarray) -> tuple[float, np.ndarray]:
-            expected = np.zeros(layout.size)
-            log_z = chain_expectations(
-                weights,
-                batch,
-                ids,
-                flags,
-                _as_weights(layout.unpack(expected)),
-                no_marginals if marginals is None else marginals,
-                want_counts,
-            )
-            return log_z, expected
-
-        if pool is None or groups is None or len(groups) < 2:
-            log_z, expected = run(seq_ids)
-        else:
-            parts = list(pool.map(run, groups))
-            log_z = sum(p[0] for p in parts)
-            expected = parts[0][1]
-            for p in parts[1:]:
-                expected += p[1]
-        if not np.isfinite(log_z):
-            raise FloatingPointError(
-                "forward-backward failed: a sequence has no feasible state path under the "
-                "current weights (potentials underflowed)"
-            )
-        return log_z, expected
-
     def _loss(
         self,
         w: np.ndarray,
         settings: _Settings,
-        layout: _Layout,
+        layout: ChainLayout,
         data: ChainData,
         seq_ids: np.ndarray,
         empirical: np.ndarray,
@@ -414,8 +321,7 @@ class LinearChainCRF:
         groups: list[np.ndarray] | None = None,
     ) -> tuple[float, np.ndarray]:
         log_z, gradient = self._expectations(
-            w,
-            layout,
+            layout.weights(w),
             settings.topology,
             data,
             seq_ids,
@@ -450,7 +356,9 @@ class LinearChainCRF:
         gradient : array, shape (n_weights,)
         """
         settings = self._check_params()
-        data = self._prepare(settings.topology, settings.continuous, symbols, labels, continuous)
+        data = self._prepare_inputs(
+            settings.topology, settings.continuous, symbols, labels, continuous
+        )
         layout = self._layout(data, settings)
         coef = np.asarray(coef, dtype=float)
         if coef.shape != (layout.size,):
@@ -463,7 +371,9 @@ class LinearChainCRF:
     ) -> int:
         """Length of the flat weight vector for data shaped like ``symbols``."""
         settings = self._check_params()
-        data = self._prepare(settings.topology, settings.continuous, symbols, None, continuous)
+        data = self._prepare_inputs(
+            settings.topology, settings.continuous, symbols, None, continuous
+        )
         return self._layout(data, settings).size
 
     # ------------------------------------------------------------------ training
@@ -490,14 +400,8 @@ class LinearChainCRF:
         """
         settings = self._check_params()
         warm = self.warm_start and self._is_fitted()
-        data = self._prepare(
-            settings.topology,
-            settings.continuous,
-            symbols,
-            labels,
-            continuous,
-            n_symbols_fitted=getattr(self, "n_symbols_", None) if warm else None,
-            n_continuous=getattr(self, "n_continuous_", None) if warm else None,
+        data = self._prepare_inputs(
+            settings.topology, settings.continuous, symbols, labels, continuous, fitted=warm
         )
         coef_init = curvature_init = None
         if warm and self.coef_.shape == (self._layout(data, settings).size,):
@@ -582,17 +486,7 @@ class LinearChainCRF:
         ``data.split`` cuts them per sequence.
         """
         self._check_fitted()
-        marginals = np.zeros((data.n_total, self.topology_.n_states))
-        self._expectations(
-            self.coef_,
-            self.layout_,
-            self.topology_,
-            data,
-            np.arange(data.n_sequences),
-            want_counts=False,
-            marginals=marginals,
-        )
-        return marginals
+        return self._marginals(data)
 
     def predict_marginals(
         self, symbols: Sequence[np.ndarray], continuous: Sequence[np.ndarray] | None = None
@@ -612,16 +506,14 @@ class LinearChainCRF:
         """Labels of a prepared batch, list of int array, shape (n_steps,); see :meth:`predict`."""
         self._check_fitted()
         topo = self.topology_
-        n_states = topo.n_states
-        state, trans, obs, cont = self.layout_.unpack(self.coef_)
-        trans_scores = topo.masked(trans)
         if method == "marginal":
-            marginals = data.split(self.predict_marginals_prepared(data))
+            marginals = data.split(self._marginals(data))
             if not topo.banded:
                 return [m.argmax(axis=1) for m in marginals]
             # Max-expected-accuracy path: the admissible path with the most expected correct
             # labels (plain per-step argmax could step backwards).
-            no_obs = np.zeros((0, n_states, topo.n_succ))
+            no_obs = np.zeros((0, topo.n_states, topo.n_succ))
+            trans_scores = topo.masked(self.layout_.unpack(self.coef_)[1])
             zero_trans = np.where(np.isfinite(trans_scores), 0.0, -np.inf)
             out = []
             for m, sym in zip(marginals, data.split(data.symbols), strict=True):
@@ -629,18 +521,7 @@ class LinearChainCRF:
                 out.append(path)
             return out
         if method == "viterbi":
-            out = []
-            for n in range(data.n_sequences):
-                lo, hi = data.starts[n], data.starts[n + 1]
-                sym = data.symbols[lo:hi]
-                emission = state[sym].sum(axis=1)
-                if self.layout_.n_continuous:
-                    emission += data.continuous[lo:hi] @ cont
-                path, score = chain_viterbi(emission, trans_scores, obs, sym, topo.flags)
-                if not np.isfinite(score):
-                    raise FloatingPointError(f"sequence {n}: no feasible state path")
-                out.append(path)
-            return out
+            return self._viterbi(data)
         raise ValueError(f"method must be 'marginal' or 'viterbi', got {method!r}")
 
     def predict(
@@ -680,15 +561,7 @@ class LinearChainCRF:
         self._check_fitted()
         data = self.prepare(symbols, labels, continuous)
         empirical = self._empirical_counts(data, self.topology_, self.layout_).sum(axis=0)
-        log_z, _ = self._expectations(
-            self.coef_,
-            self.layout_,
-            self.topology_,
-            data,
-            np.arange(data.n_sequences),
-            want_counts=False,
-        )
-        return float(self.coef_ @ empirical - log_z)
+        return float(self.coef_ @ empirical - self._log_partition(data))
 
     def score(
         self,

@@ -3,7 +3,9 @@
 One emission matrix per observed feature, features independent given the state, and the
 CRF's left-right transitions: from state ``i`` only ``i .. i + max_jump``, start in state 0 and,
 with ``force_end=True`` (default, as the CRF), end in the last state. The recursions are the
-CRF's compiled kernels run on log-probabilities (``learning._kernels``).
+CRF's compiled kernels run on log-probabilities (``learning._kernels``), through the base class
+both share (``learning._base.ChainModel``: data checks, forward–backward, marginals, Viterbi);
+this module writes the HMM's hooks, its parameters and Baum–Welch.
 
 Baum–Welch here is MAP-EM with symmetric Dirichlet pseudo-counts (``emission_prior``,
 ``transition_prior``): each iteration increases ``log P(O) + prior`` (recorded in
@@ -18,24 +20,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from skillcell.learning._chain import (
-    ChainData,
-    Topology,
-    check_labels,
-    feature_bounds,
-    prepare_chain_data,
-)
-from skillcell.learning._kernels import (
-    ChainBatch,
-    ChainWeights,
-    chain_expectations,
-    chain_viterbi,
-)
+from skillcell.learning._base import ChainLayout, ChainModel
+from skillcell.learning._chain import ChainData, Topology, check_labels, feature_bounds
+from skillcell.learning._kernels import ChainWeights
 
 __all__ = ["MultidimensionalHMM"]
 
 
-class MultidimensionalHMM:
+class MultidimensionalHMM(ChainModel):
     """Left-right HMM with one categorical emission per feature.
 
     Parameters
@@ -116,12 +108,11 @@ class MultidimensionalHMM:
         self.topology_ = topology
         return topology
 
-    def _prepare(self, symbols: Sequence[np.ndarray]) -> ChainData:
-        data = prepare_chain_data(
-            symbols, self.n_symbols, n_symbols_fitted=getattr(self, "n_symbols_", None)
+    def _batch(self, symbols: Sequence[np.ndarray]) -> ChainData:
+        """The symbols checked against ``topology_`` and the emission tables set (if any)."""
+        return self._prepare(
+            self.topology_, symbols, n_symbols_fitted=getattr(self, "n_symbols_", None)
         )
-        self.topology_.check_lengths(data)
-        return data
 
     def _set_from_counts(
         self, n_symbols: tuple[int, ...], state_counts: np.ndarray, trans_counts: np.ndarray
@@ -157,12 +148,23 @@ class MultidimensionalHMM:
             value += self.emission_prior * self._log_emission.sum()
         return float(value)
 
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "_log_trans"):
-            raise ValueError(
-                "this MultidimensionalHMM has no parameters yet: call "
-                "init_from_labeled or fit first"
-            )
+    # ------------------------------------------------------------------ ChainModel hooks
+    _fitted_attribute = "_log_trans"
+    _unfitted_message = (
+        "this MultidimensionalHMM has no parameters yet: call init_from_labeled or fit first"
+    )
+    _infeasible_error = ValueError
+    _infeasible_batch = (
+        "a sequence has probability zero under the HMM (no admissible "
+        "state path; use emission_prior > 0)"
+    )
+    _infeasible_sequence = "symbols[{n}] has probability zero under the HMM"
+
+    def _chain_weights(self) -> ChainWeights:
+        s, k = self.topology_.n_states, self.topology_.n_succ
+        return ChainWeights(
+            self._log_emission, np.zeros((0, s)), self._log_trans, np.zeros((0, s, k))
+        )
 
     @property
     def startprob_(self) -> np.ndarray:
@@ -237,34 +239,18 @@ class MultidimensionalHMM:
         """
         self._check()
         self.__dict__.pop("n_symbols_", None)
-        data = self._prepare(symbols)
+        data = self._batch(symbols)
         y = check_labels(labels, data, self.topology_)
         self._set_from_counts(data.n_symbols, *self._counts_from_labels(data, y))
         return self
 
-    def _expectations(
-        self, data: ChainData, *, want_counts: bool, marginals: np.ndarray | None = None
-    ) -> tuple[float, np.ndarray, np.ndarray]:
-        topo = self.topology_
-        s, k = self.topology_.n_states, topo.n_succ
-        state_counts = np.zeros((data.n_rows, s))
-        trans_counts = np.zeros((s, k))
-        empty_obs = np.zeros((0, s, k))
-        log_z = chain_expectations(
-            ChainWeights(self._log_emission, np.zeros((0, s)), self._log_trans, empty_obs),
-            ChainBatch(data.symbols, data.continuous, data.starts),
-            np.arange(data.n_sequences, dtype=np.int64),
-            topo.flags,
-            ChainWeights(state_counts, np.zeros((0, s)), trans_counts, empty_obs),
-            np.zeros((0, s)) if marginals is None else marginals,
-            want_counts,
-        )
-        if not np.isfinite(log_z):
-            raise ValueError(
-                "a sequence has probability zero under the HMM (no admissible "
-                "state path; use emission_prior > 0)"
-            )
-        return float(log_z), state_counts, trans_counts
+    def _do_estep(self, data: ChainData) -> tuple[float, np.ndarray, np.ndarray]:
+        """E-step: log-likelihood, expected state (n_rows, n_states) and move (n_states, n_succ)
+        counts under the current parameters."""
+        weights = self._chain_weights()
+        log_z, expected = self._expectations(weights, self.topology_, data, want_counts=True)
+        counts = ChainLayout.of(weights).weights(expected)
+        return log_z, counts.state, counts.trans
 
     def _even_split(self, n_steps: int) -> np.ndarray:
         """Left-right labels spreading ``n_steps`` evenly over the states (the start of EM).
@@ -305,7 +291,7 @@ class MultidimensionalHMM:
         symbols : list of int array, shape (n_steps, n_features)
         """
         self._check()
-        data = self._prepare(symbols)
+        data = self._batch(symbols)
         if not hasattr(self, "_log_trans") or not hasattr(self, "_log_emission"):
             labels = np.concatenate([self._even_split(int(n)) for n in data.lengths])
             self._set_from_counts(data.n_symbols, *self._counts_from_labels(data, labels))
@@ -314,7 +300,7 @@ class MultidimensionalHMM:
         self.converged_ = False
         self.n_iter_ = 0
         for _ in range(int(self.n_iter)):
-            log_z, state_counts, trans_counts = self._expectations(data, want_counts=True)
+            log_z, state_counts, trans_counts = self._do_estep(data)
             objective = log_z + self._log_prior()
             self.log_likelihoods_.append(log_z)
             self.history_.append(objective)
@@ -334,30 +320,18 @@ class MultidimensionalHMM:
         list of int array, shape (n_steps,)
         """
         self._check_fitted()
-        data = self._prepare(symbols)
-        topo = self.topology_
-        no_obs = np.zeros((0, self.topology_.n_states, topo.n_succ))
-        out = []
-        for n, sym in enumerate(data.split(data.symbols)):
-            emission = self._log_emission[sym].sum(axis=1)
-            path, score = chain_viterbi(emission, self._log_trans, no_obs, sym, topo.flags)
-            if not np.isfinite(score):
-                raise ValueError(f"symbols[{n}] has probability zero under the HMM")
-            out.append(path)
-        return out
+        return self._viterbi(self._batch(symbols))
 
     def predict_marginals(self, symbols: Sequence[np.ndarray]) -> list[np.ndarray]:
         """Posterior state probabilities, list of array shape (n_steps, n_states)."""
         self._check_fitted()
-        data = self._prepare(symbols)
-        marginals = np.zeros((data.n_total, self.topology_.n_states))
-        self._expectations(data, want_counts=False, marginals=marginals)
-        return data.split(marginals)
+        data = self._batch(symbols)
+        return data.split(self._marginals(data))
 
     def score(self, symbols: Sequence[np.ndarray]) -> float:
         """Log-likelihood of the sequences (summed; includes the end constraint)."""
         self._check_fitted()
-        return self._expectations(self._prepare(symbols), want_counts=False)[0]
+        return self._log_partition(self._batch(symbols))
 
     def sample(
         self, n_steps: int, random_state: int | np.random.Generator | None = None
