@@ -171,26 +171,32 @@ class IKSolver:
         model, data, frame = self._model, self._data, self._frame
         opts = self.options
         five = mode == "5d"
-        target_placement = _Placement(
-            np.ascontiguousarray(target.rotation), np.ascontiguousarray(target.translation)
-        )
         errors = self._errors
         q = q.copy()
-        joints = _Joints(q, self._lower, self._upper)
-        settings = _StepSettings(
-            five,
-            opts.damping,
-            opts.damping_gain,
-            opts.max_step,
-            opts.position_tolerance,
-            opts.orientation_tolerance,
+        # The groups go to the compiled step as exact tuples: numba types those in C, but a
+        # NamedTuple in Python on every call, which took a warm iteration from 9 to 17 µs CPU.
+        target_placement = tuple(
+            _Placement(
+                np.ascontiguousarray(target.rotation), np.ascontiguousarray(target.translation)
+            )
+        )
+        joints = tuple(_Joints(q, self._lower, self._upper))
+        settings = tuple(
+            _StepSettings(
+                five,
+                opts.damping,
+                opts.damping_gain,
+                opts.max_step,
+                opts.position_tolerance,
+                opts.orientation_tolerance,
+            )
         )
         for iteration in range(1, opts.max_iterations + 1):
             pin.computeJointJacobians(model, data, q)  # also the forward kinematics
             current = pin.updateFramePlacement(model, data, frame)
             jac = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
             converged = _lm_step(
-                _Placement(current.rotation, current.translation),
+                (current.rotation, current.translation),  # a _Placement's fields
                 target_placement,
                 jac,
                 joints,
@@ -221,8 +227,11 @@ class IKSolver:
         )
 
 
+# The argument groups of _lm_step, by field; it takes each as a plain tuple in this order.
+
+
 class _Placement(NamedTuple):
-    """A frame placement as the compiled step takes it (pin.SE3's two parts)."""
+    """A frame placement (pin.SE3's two parts)."""
 
     rotation: np.ndarray  # (3, 3)
     translation: np.ndarray  # (3,)
@@ -237,7 +246,7 @@ class _Joints(NamedTuple):
 
 
 class _StepSettings(NamedTuple):
-    """One attempt's task and :class:`IKOptions` numbers, as the compiled step takes them."""
+    """One attempt's task and :class:`IKOptions` numbers."""
 
     five: bool  # 5-D task: no twist about the tool axis
     damping_floor: float
@@ -249,11 +258,11 @@ class _StepSettings(NamedTuple):
 
 @numba.njit(cache=True, fastmath=False)
 def _lm_step(
-    current: _Placement,
-    target: _Placement,
+    current: tuple[np.ndarray, np.ndarray],
+    target: tuple[np.ndarray, np.ndarray],
     jac: np.ndarray,
-    joints: _Joints,
-    settings: _StepSettings,
+    joints: tuple[np.ndarray, np.ndarray, np.ndarray],
+    settings: tuple[bool, float, float, float, float, float],
     errors: np.ndarray,
 ) -> bool:
     """One damped least-squares step in the TCP frame, in place on ``joints.q``; True if converged.
@@ -263,7 +272,8 @@ def _lm_step(
     position rows of the Jacobian carry the term from the frame's own rotation, so the model of
     the error is exact to first order. Small fixed-size linear algebra: numba, no allocations
     in NumPy's per-call machinery (``np.linalg.solve`` on 6×6 costs ~20 µs from Python). The
-    arguments come in named tuples, which numba compiles to plain structs; ``errors`` (2,)
+    arguments come in groups, each a tuple of the fields of :class:`_Placement` (``current``
+    TCP frame, ``target``), :class:`_Joints` or :class:`_StepSettings`; ``errors`` (2,)
     receives the position (m) and orientation (rad) error before the step.
     """
     rotation, position = current
