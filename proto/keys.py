@@ -100,6 +100,15 @@ class Keys:
         tool = key[len(head) : -len("/pose")]
         return tool if tool and "/" not in tool else None
 
+    def tracker_status(self, bridge: str) -> str:
+        """Published by a tracker bridge (``skillcell tracker``): its ComponentStatus."""
+        return f"{self.prefix}/trackers/{check_name('tracker bridge', bridge)}/status"
+
+    @property
+    def tracker_status_all(self) -> str:
+        """Subscription matching every tracker bridge's status."""
+        return f"{self.prefix}/trackers/*/status"
+
     # --- demonstrations -----------------------------------------------------------------
     @property
     def record(self) -> str:

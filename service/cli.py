@@ -32,6 +32,7 @@ COMMAND_MODULES: dict[str, str] = {
     "skills": "skills",
     "status": "status",
     "stop": "stop",
+    "tracker": "tracker",
 }
 
 

@@ -16,6 +16,7 @@ from skillcell.service.library.export import Exporter
 from skillcell.service.library.skill_copy import SkillCopier
 from skillcell.service.node.context import ComponentFactory
 from skillcell.service.ros2.bridge import Ros2Bridge
+from skillcell.service.trackers.monitor import TrackerMonitor
 
 # Ros2Bridge does nothing unless [ros2] enabled; it starts after the recorder it feeds.
 COMPONENTS: list[ComponentFactory] = [
@@ -27,4 +28,5 @@ COMPONENTS: list[ComponentFactory] = [
     Exporter,
     Ros2Bridge,
     SkillCopier,
+    TrackerMonitor,  # the tracker bridges' status (skillcell tracker) in the service's
 ]

@@ -2,7 +2,8 @@
 
 For each demonstration: RecordRequest START on ``<prefix>/demos/record``, the samples on
 ``<prefix>/tracker/<tool>/pose`` paced at 100 Hz × speed (tracker time stamps stay at 100 Hz),
-then STOP; the service's replies are returned (and printed by the command).
+then STOP (:mod:`skillcell.service.client.tracker_feed`, as the real bridge does); the
+service's replies are returned (and printed by the command).
 """
 
 from __future__ import annotations
@@ -14,9 +15,9 @@ from dataclasses import dataclass
 import zenoh
 
 from skillcell.learning.demonstration import Demonstration
-from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ServiceClient
+from skillcell.service.client.tracker_feed import RecordingControl, declare_pose_publisher
 
 # Wall-clock slice in which due samples are published together (sleep granularity).
 PACING_SLICE_S = 0.005
@@ -89,25 +90,19 @@ def run(
     """Record every demo through the service; ClientError if the service refuses."""
     if speed <= 0:
         raise ValueError(f"speed must be positive, got {speed}")
-    publisher = client.session.declare_publisher(
-        client.keys.tracker_pose(tool),
-        encoding=codec.encoding_for(pb.TrackerSample),
-        congestion_control=zenoh.CongestionControl.BLOCK,  # a tracker sample must not be lost
-        reliability=zenoh.Reliability.RELIABLE,
-    )
+    publisher = declare_pose_publisher(client, tool)
+    control = RecordingControl(client, skill, tool)
     outcomes = []
     clock = 0.0  # tracker time keeps increasing across demos
     sequence = 0
     try:
         for index, demo in enumerate(demos):
             t0 = time.monotonic()
-            start = client.record(pb.RecordRequest.START, tool=tool, skill=skill)
+            start = control.start()
             samples = tracker_samples(demo, tool, clock, sequence)
             published = publish_paced(publisher, samples, rate_hz * speed)
-            # The query may overtake the last samples: name the last one so the service waits.
-            stop = client.record(
-                pb.RecordRequest.STOP, tool=tool, skill=skill, end_time=samples[-1].time
-            )
+            control.note_published(samples[-1].time)
+            stop = control.stop()
             clock += demo.duration + 1.0
             sequence += demo.n_steps
             outcome = DemoOutcome(index, start, stop, published, time.monotonic() - t0)

@@ -44,12 +44,15 @@ class Running:
 
 
 @contextlib.contextmanager
-def running_service(tmp_path: Path) -> Iterator[Running]:
-    config = Config()
+def running_service(
+    tmp_path: Path, factories: list | None = None, config: Config | None = None
+) -> Iterator[Running]:
+    """The service (Recorder, Library, Learner unless ``factories`` says otherwise)."""
+    config = config or Config()
     config.service.data_dir = str(tmp_path / "data")
     config.zenoh.listen = [f"tcp/127.0.0.1:{free_port()}"]
     config.recorder.stop_grace_s = 0.3
-    service = Service(config, factories=[Recorder, Library, Learner])
+    service = Service(config, factories=factories or [Recorder, Library, Learner])
     ready: list[ServiceContext] = []
     thread = threading.Thread(target=service.run, kwargs={"ready": ready.append}, daemon=True)
     thread.start()

@@ -1,0 +1,62 @@
+"""Component: the tracker bridges' status in the service's own (``skillcell status``).
+
+Each bridge (:mod:`skillcell.service.trackers.bridge`) publishes a ``ComponentStatus`` on
+``<prefix>/trackers/<bridge>/status`` every ``status_interval_s``; the monitor keeps the last one
+per bridge and adds it to ``ServiceStatus.components`` with its age, marked ``stale`` when no
+status came for :data:`STALE_AFTER_S` (the bridge stopped, or its link to the service did).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import TYPE_CHECKING
+
+import zenoh
+from google.protobuf.message import DecodeError
+
+from skillcell.proto import skillcell_pb2 as pb
+
+if TYPE_CHECKING:
+    from skillcell.service.node.context import ServiceContext
+
+STALE_AFTER_S = 5.0
+
+
+class TrackerMonitor:
+    name = "trackers"
+
+    def __init__(self) -> None:
+        self._last: dict[str, tuple[float, pb.ComponentStatus]] = {}
+        self._lock = threading.Lock()
+        self.n_unreadable = 0
+
+    def start(self, ctx: ServiceContext) -> None:
+        ctx.declare_subscriber(ctx.keys.tracker_status_all, self._on_status)
+
+    def close(self) -> None:
+        pass
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        try:
+            status = pb.ComponentStatus.FromString(sample.payload.to_bytes())
+        except DecodeError:
+            self.n_unreadable += 1
+            return
+        with self._lock:
+            self._last[str(sample.key_expr)] = (time.monotonic(), status)
+
+    def contribute_status(self, status: pb.ServiceStatus) -> None:
+        now = time.monotonic()
+        with self._lock:
+            last = sorted(self._last.items())
+        for _, (received, reported) in last:
+            component = status.components.add()
+            component.CopyFrom(reported)
+            age = now - received
+            component.details["status_age_s"] = f"{age:.1f}"
+            if age > STALE_AFTER_S:
+                component.details["state"] = "stale"
+        if self.n_unreadable:
+            own = status.components.add(name=self.name)
+            own.details["unreadable_status"] = str(self.n_unreadable)
