@@ -12,9 +12,10 @@ Channels read (docs/recording.md):
 
 Each channel becomes one demonstration (``--topic`` chooses; by default every pose channel but
 a skill's ``/skills/...`` trajectory and key points). Every sample goes through
-:func:`skillcell.service.ingest.recorder.check_batch`, the live recorder's decoding and per-sample
-rules: a channel with a rejected sample (non-finite, out of order, duplicate stamp, zero
-quaternion, too far) is refused with the message index, time and reason, and nothing of the
+:func:`skillcell.service.ingest.recorder.check_batch`, the live recorder's decoding and
+per-sample rules (:mod:`skillcell.service.files.pose_import`, shared with the C3D import): a
+channel with a rejected sample (non-finite, out of order, duplicate stamp, zero quaternion, too
+far) is refused with the message index, time and reason, and nothing of the
 file is stored; so is a file that is not MCAP or has no pose channel.
 """
 
@@ -22,41 +23,30 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterable
-from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap_ros2.decoder import DecoderFactory
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.ingest import tracker_batch as tb
-from skillcell.service.ingest.recorder import PendingSamples, Recording, check_batch, record_batch
+from skillcell.service.files.pose_import import (
+    ImportedDemo,
+    ImportRefused,
+    PoseChannel,
+    import_channels,
+)
 from skillcell.service.node.config import RecorderSection
-from skillcell.service.storage.store import SampleBatch, SampleBlock, Store
+from skillcell.service.storage.store import Store
 
 TRACKER_SAMPLE = pb.TrackerSample.DESCRIPTOR.full_name
 POSE_STAMPED = ("geometry_msgs/msg/PoseStamped", "geometry_msgs/PoseStamped")
 TRANSFORM_STAMPED = ("geometry_msgs/msg/TransformStamped", "geometry_msgs/TransformStamped")
-MAX_LISTED = 5  # rejected samples named in the error
 
 
-class McapImportError(ValueError):
-    """A file or channel that cannot become a demonstration (message for people)."""
-
-
-@dataclass
-class PoseChannel:
-    """One channel's poses as serialized TrackerSamples, in the file's log-time order."""
-
-    topic: str
-    schema: str
-    payloads: list[bytes] = field(default_factory=list)
-    tool: str = ""
-    skill: str = ""  # from our own Demo record, when the file has one
-    note: str = ""
+class McapImportError(ImportRefused):
+    """An MCAP file or channel that cannot become a demonstration (message for people)."""
 
 
 def _kind(schema_encoding: str, schema_name: str, message_encoding: str) -> str:
@@ -149,61 +139,6 @@ def _listing(channels: dict[str, PoseChannel], others: dict[str, str]) -> str:
     )
 
 
-@dataclass(frozen=True)
-class CheckedChannel:
-    channel: PoseChannel
-    recording: Recording  # counts and quality, as the recorder keeps them
-    blocks: list[SampleBlock]
-
-
-def check_channel(channel: PoseChannel, limits: RecorderSection) -> CheckedChannel:
-    """Run the recorder's checks on a channel; McapImportError naming rejected samples."""
-    n = len(channel.payloads)
-    if n < 2:
-        raise McapImportError(f"{channel.topic}: {n} sample(s); a demonstration needs at least 2")
-    pending = PendingSamples(slots=[0] * n, payloads=list(channel.payloads))
-    recording = Recording(0, channel.skill, channel.tool, limits)
-    checked = check_batch(pending, [recording], limits)
-    rejected = np.flatnonzero(checked.reasons).tolist()
-    if rejected:
-        lines = []
-        for i in rejected[:MAX_LISTED]:
-            code = int(checked.reasons[i])
-            reason = tb.reason_text(code, limits.max_position_m)
-            if code == tb.UNDECODED:
-                reason += f": {checked.errors[i]}"
-            lines.append(f"message {i} (t={checked.values[i, 0]!r}): {reason}")
-        more = f" (and {len(rejected) - MAX_LISTED} more)" if len(rejected) > MAX_LISTED else ""
-        raise McapImportError(
-            f"{channel.topic}: {len(rejected)} of {n} samples rejected by the recorder's "
-            f"checks{more}: " + "; ".join(lines)
-        )
-    blocks, _ = record_batch(pending, checked, [recording], limits)
-    return CheckedChannel(channel, recording, blocks)
-
-
-def store_channel(store: Store, checked: CheckedChannel, skill: str, tool: str, note: str) -> int:
-    """A checked channel as a complete demonstration; its id."""
-    demo_id = store.create_demo(skill, tool, note)
-    recording = checked.recording
-    blocks = [SampleBlock(demo_id, b.first_seq, b.data) for b in checked.blocks]
-    store.write_batch(SampleBatch(blocks=blocks))
-    store.finish_demo(
-        demo_id, "complete", recording.n_valid, recording.duration, recording.quality(note)
-    )
-    return demo_id
-
-
-@dataclass(frozen=True)
-class ImportedDemo:
-    demo_id: int
-    topic: str
-    skill: str
-    tool: str
-    n_samples: int
-    duration: float
-
-
 def import_file(
     store: Store,
     path: str | Path,
@@ -215,35 +150,12 @@ def import_file(
     note: str = "",
 ) -> list[ImportedDemo]:
     """Import the file's pose channels; all or nothing (every channel is checked first)."""
-    from skillcell.proto.keys import InvalidNameError, check_name, check_skill_name
-
     channels = read_pose_channels(path, topics)
-    checked = [check_channel(channel, limits) for channel in channels]
-    plans = []
-    for item in checked:
-        channel = item.channel
-        demo_skill = skill or channel.skill
-        if not demo_skill:
-            raise McapImportError(f"{channel.topic}: no skill in the file: name one (--skill)")
-        demo_tool = tool or channel.tool or "imported"
-        try:
-            check_skill_name(demo_skill)
-            check_name("tool", demo_tool)
-        except InvalidNameError as error:
-            raise McapImportError(f"{channel.topic}: {error}") from error
-        demo_note = note or f"imported from {Path(path).name} {channel.topic}"
-        plans.append((item, demo_skill, demo_tool, demo_note))
-    imported = []
-    for item, demo_skill, demo_tool, demo_note in plans:
-        demo_id = store_channel(store, item, demo_skill, demo_tool, demo_note)
-        imported.append(
-            ImportedDemo(
-                demo_id,
-                item.channel.topic,
-                demo_skill,
-                demo_tool,
-                item.recording.n_valid,
-                item.recording.duration,
-            )
+    try:
+        return import_channels(
+            store, channels, limits, source=Path(path).name, skill=skill, tool=tool, note=note
         )
-    return imported
+    except McapImportError:
+        raise
+    except ImportRefused as error:
+        raise McapImportError(str(error)) from error

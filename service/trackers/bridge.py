@@ -57,8 +57,12 @@ class MotionCapture(Protocol):
 
 def connect(settings: TrackerSettings) -> MotionCapture:
     """Connect to the system (blocks until it answers: the library has no time-out)."""
-    import motioncapture
-
+    try:
+        import motioncapture
+    except ImportError as error:  # the trackers extra
+        raise TrackerError(
+            "the bridge needs motioncapture: pip install 'skillcell[trackers]'"
+        ) from error
     try:
         return motioncapture.connect(settings.system, settings.connect_options())
     except RuntimeError as error:

@@ -12,7 +12,7 @@ refused rather than half applied.
 A body's pose ``system_T_body`` becomes ``tracker_T_body = tracker_R_system · system_T_body``:
 positions are rotated and scaled, orientations rotated on the left; the body's own frame is
 the body's, untouched. Pure numpy: the bridge (:mod:`skillcell.service.trackers.bridge`) and
-the C3D import (``skillcell import FILE.c3d``) share it.
+the C3D import (:mod:`skillcell.service.files.c3d_import`) share it.
 """
 
 from __future__ import annotations
