@@ -1,8 +1,8 @@
 """Import C3D recordings (Vicon, Qualisys, OptiTrack exports) as demonstrations.
 
-Read with ``ezc3d`` (the maintained C3D library: C++ core, numpy arrays, its own writer; the
-``c3d`` package is pure Python and slower on long trials, and has no writer of the parameter
-groups our tests need). What is taken from the file:
+Read with ``ezc3d`` (maintained, a C++ core returning numpy arrays, manylinux wheels; its writer
+is what the tests write Vicon- and Qualisys-like files with; the pure-Python ``c3d`` package was
+not evaluated here). What is taken from the file:
 
 - markers: ``POINT:LABELS`` (a Vicon label ``Subject:Marker`` also answers to ``Marker``) and the
   point data; a marker is missing in a frame when its coordinates are NaN or its residual is
