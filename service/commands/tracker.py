@@ -30,7 +30,7 @@ from skillcell.service.client.session import (
     open_client,
     run_client_command,
 )
-from skillcell.service.trackers.settings import SECTION, SYSTEMS, settings_from
+from skillcell.service.trackers.settings import SECTION, SYSTEMS, TrackerSettings, settings_from
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -89,8 +89,6 @@ def _options(items: list[str]) -> dict[str, str]:
 
 
 def handle(args: argparse.Namespace) -> int:
-    from skillcell.service.trackers.bridge import Bridge, connect
-
     config = load_client_config(args)
     section = config.section(SECTION)
     overrides = {
@@ -114,11 +112,30 @@ def handle(args: argparse.Namespace) -> int:
     if control == "auto":
         control = "stdin" if sys.stdin.isatty() and args.skill else "none"
     stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _run(args, settings, control, scripted, stop)
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _run(
+    args: argparse.Namespace,
+    settings: TrackerSettings,
+    control: str,
+    scripted: bool,
+    stop: threading.Event,
+) -> int:
+    from skillcell.service.trackers.bridge import Bridge, TrackerError, connect
+
     say = _printer(args.json)
     say({"connecting": settings.system, "host": settings.host})
-    source = connect(settings)  # before the session: the library's connect holds the GIL
+    try:
+        source = connect(settings)  # before the session: the library's connect holds the GIL
+    except TrackerError as error:
+        print(f"skillcell: error: {error}", file=sys.stderr)
+        return 1
     with open_client(args) as client, Bridge(client, settings, source, skill=args.skill) as bridge:
         say({"streaming": [b.tool for b in settings.bodies], "frame": settings.frame,
              "axes": settings.frames.axes, "units": settings.frames.units})  # fmt: skip

@@ -427,6 +427,7 @@ _COMMENTS = {
     "recording": "MCAP recordings of executions, their retention, remote export size.",
     "ros2": "ROS 2 bridge over rmw_zenoh (docs/ros2.md); needs the ros2 extra.",
     "calibration": "Hand-eye calibration: `skillcell calibrate`, and what a solution must meet.",
+    "tracker": "The motion-capture bridge `skillcell tracker` (docs/trackers.md).",
 }
 
 
