@@ -172,6 +172,13 @@ def _said(say: Callable[[dict], None], what: str, replies: list[pb.RecordReply])
         say({what: codec.to_json_dict(reply)})
 
 
+def _stop(bridge, say: Callable[[dict], None]) -> None:
+    for tool, seconds in bridge.unseen_s().items():
+        warning = f"{tool}: body not seen for the last {seconds:.2f} s of the demo; the demo"
+        say({"warning": warning + " ends at its last pose (no sample follows, so no gap)"})
+    _said(say, "stopped", bridge.stop_recording())
+
+
 def _scripted(bridge, args: argparse.Namespace, stop: threading.Event, say) -> int:
     if not bridge.wait_for_bodies(args.wait_bodies):
         missing = [k for k, v in bridge.stats.lost_by_tool.items() if v] or "every body"
@@ -184,7 +191,7 @@ def _scripted(bridge, args: argparse.Namespace, stop: threading.Event, say) -> i
         completed = bridge.wait(args.seconds, stop)
         if not completed:
             return 130 if stop.is_set() else 1
-        _said(say, "stopped", bridge.stop_recording())
+        _stop(bridge, say)
         if index + 1 < args.demos and not bridge.wait(args.pause, stop):
             return 130 if stop.is_set() else 1
     return 0
@@ -212,7 +219,7 @@ def _from_stdin(bridge, stop: threading.Event, say) -> int:
             if (command == "" and not bridge.recording) or command == "start":
                 _said(say, "started", bridge.start_recording(note))
             elif command in ("", "stop"):
-                _said(say, "stopped", bridge.stop_recording())
+                _stop(bridge, say)
             elif command == "discard":
                 _said(say, "discarded", bridge.discard_recording())
             else:

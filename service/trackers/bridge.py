@@ -140,6 +140,8 @@ class Bridge:
         self._seen = threading.Event()  # a frame with every body arrived
         self._lock = threading.Lock()  # stats between the reader and the status
         self.error = ""
+        self._frames = 0  # frames read
+        self._seen_at: dict[str, int] = {}  # per tool, the frame count when last published
         self._thread = threading.Thread(target=self._read, name="tracker-frames", daemon=True)
 
     def __enter__(self) -> Bridge:
@@ -168,6 +170,8 @@ class Bridge:
                 for control in self.controls:
                     if control.tool not in missing:
                         control.note_published(stamp)
+                        self._seen_at[control.tool] = sequence + 1
+                self._frames = sequence + 1
                 with self._lock:
                     self.stats.frame(arrival, missing)
                 if not missing:
@@ -197,8 +201,16 @@ class Bridge:
     def stop_recording(self) -> list[pb.RecordReply]:
         return [control.stop() for control in self.controls if control.recording]
 
-    def discard_recording(self) -> list[pb.RecordReply]:
-        return [control.discard() for control in self.controls if control.recording]
+    def unseen_s(self) -> dict[str, float]:
+        """Per recording tool whose body the last three frames or more lacked: how long ago it
+        was last published. A body lost at the end of a demo is not a gap (no sample follows):
+        the demo ends at its last pose, and the command says so."""
+        now = self._clock() - self.settings.latency_s
+        return {
+            control.tool: now - control.last_time
+            for control in self.controls
+            if control.recording and self._frames - self._seen_at.get(control.tool, 0) > 3
+        }
 
     def status(self) -> pb.ComponentStatus:
         settings = self.settings
