@@ -19,6 +19,7 @@ from skillcell.service.ros2.bridge import Ros2Bridge
 from skillcell.service.trackers.monitor import TrackerMonitor
 
 # Ros2Bridge does nothing unless [ros2] enabled; it starts after the recorder it feeds.
+# TrackerMonitor shows the tracker bridges (skillcell tracker) in the service's status.
 COMPONENTS: list[ComponentFactory] = [
     Recorder,
     Library,
@@ -28,5 +29,5 @@ COMPONENTS: list[ComponentFactory] = [
     Exporter,
     Ros2Bridge,
     SkillCopier,
-    TrackerMonitor,  # the tracker bridges' status (skillcell tracker) in the service's
+    TrackerMonitor,
 ]

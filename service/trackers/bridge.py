@@ -109,8 +109,8 @@ def frame_samples(
 class Bridge:
     """Reads ``source`` on a thread and publishes its bodies; drives recording.
 
-    Use as ``with Bridge(...) as bridge:``; :meth:`start_recording` / :meth:`stop_recording` /
-    :meth:`discard_recording` between, :meth:`publish_status` as often as wanted.
+    Use as ``with Bridge(...) as bridge:``; ``start_recording`` / ``stop_recording`` /
+    ``discard_recording`` between, ``publish_status`` as often as wanted.
     """
 
     def __init__(
