@@ -101,13 +101,14 @@ class Keys:
         return tool if tool and "/" not in tool else None
 
     def tracker_status(self, bridge: str) -> str:
-        """Published by a tracker bridge (``skillcell tracker``): its ComponentStatus."""
-        return f"{self.prefix}/trackers/{check_name('tracker bridge', bridge)}/status"
+        """Published by a tracker bridge (``skillcell tracker``): its ComponentStatus. Under
+        ``tracker/``, so a tracker device's access-control rights (``tracker/**``) cover it."""
+        return f"{self.prefix}/tracker/{check_name('tracker bridge', bridge)}/status"
 
     @property
     def tracker_status_all(self) -> str:
         """Subscription matching every tracker bridge's status."""
-        return f"{self.prefix}/trackers/*/status"
+        return f"{self.prefix}/tracker/*/status"
 
     # --- demonstrations -----------------------------------------------------------------
     @property

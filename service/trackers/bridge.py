@@ -15,7 +15,7 @@ the frame arrives: at the system's frame rate.
   frame's arrival (wall-clock time, advanced by the monotonic clock so it never steps back)
   minus the configured system latency.
 - Status: every ``status_interval_s`` a ``ComponentStatus`` (rate, lost frames, jitter, the
-  frame convention, the recording) on ``<prefix>/trackers/<bridge>/status``; the service's
+  frame convention, the recording) on ``<prefix>/tracker/<bridge>/status``; the service's
   :class:`skillcell.service.trackers.monitor.TrackerMonitor` shows it in ``skillcell status``.
 - Recording is driven like ``sim-tracker`` does (:mod:`skillcell.service.client.tracker_feed`):
   start, stop, discard, for every body's tool at once.
@@ -109,8 +109,8 @@ def frame_samples(
 class Bridge:
     """Reads ``source`` on a thread and publishes its bodies; drives recording.
 
-    Use as ``with Bridge(...) as bridge:``; ``start_recording`` / ``stop_recording`` /
-    ``discard_recording`` between, ``publish_status`` as often as wanted.
+    Use as ``with Bridge(...) as bridge:``; :meth:`start_recording` / :meth:`stop_recording` /
+    :meth:`discard_recording` between, :meth:`publish_status` as often as wanted.
     """
 
     def __init__(
@@ -200,6 +200,9 @@ class Bridge:
 
     def stop_recording(self) -> list[pb.RecordReply]:
         return [control.stop() for control in self.controls if control.recording]
+
+    def discard_recording(self) -> list[pb.RecordReply]:
+        return [control.discard() for control in self.controls if control.recording]
 
     def unseen_s(self) -> dict[str, float]:
         """Per recording tool whose body the last three frames or more lacked: how long ago it

@@ -1,7 +1,7 @@
 """Component: the tracker bridges' status in the service's own (``skillcell status``).
 
 Each bridge (:mod:`skillcell.service.trackers.bridge`) publishes a ``ComponentStatus`` on
-``<prefix>/trackers/<bridge>/status`` every ``status_interval_s``; the monitor keeps the last one
+``<prefix>/tracker/<bridge>/status`` every ``status_interval_s``; the monitor keeps the last one
 per bridge and adds it to ``ServiceStatus.components`` with its age, marked ``stale`` when no
 status came for :data:`STALE_AFTER_S` (the bridge stopped, or its link to the service did).
 """

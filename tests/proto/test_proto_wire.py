@@ -85,6 +85,8 @@ def test_keys_are_built_from_the_prefix():
     keys = Keys.for_cell("cellA")
     assert keys.prefix == "skillcell/cellA"
     assert keys.tracker_pose("pen") == "skillcell/cellA/tracker/pen/pose"
+    assert keys.tracker_status("optitrack") == "skillcell/cellA/tracker/optitrack/status"
+    assert keys.tool_of_tracker_key(keys.tracker_status("optitrack")) is None  # not a pose
     assert keys.learn("paint") == "skillcell/cellA/skills/paint/learn"
     assert keys.execute("paint") == "skillcell/cellA/skills/paint/execute"
     assert keys.robot_setpoint == "skillcell/cellA/robot/setpoint"
