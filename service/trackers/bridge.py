@@ -7,8 +7,10 @@ configured body the frame holds becomes one ``TrackerSample`` on
 the frame arrives: at the system's frame rate.
 
 - A body the frame lacks (the library leaves out an occluded or untracked body: Vicon's
-  ``Occluded``, NatNet's tracking-valid flag) or gives with a non-finite pose is published as
-  *nothing*: no stale pose, no interpolation. The recorder sees the interval and reports it as a
+  ``Occluded``, NatNet's tracking-valid flag, Qualisys' NaN) or gives with a non-finite pose,
+  or with the bit-identical pose of the frame before (a system holding a lost body's last
+  pose; ``repeated_poses = "keep"`` turns that off), is published as *nothing*: no stale pose,
+  no interpolation. The recorder sees the interval and reports it as a
   gap of the demonstration, with its duration; the bridge counts the lost frames per body.
 - Time stamps: motioncapture 1.1's Python binding exposes no frame time stamp (its C++
   ``timeStamp()`` and ``latency()`` are not bound), so a sample's time is the host clock at the
@@ -78,9 +80,17 @@ def wall_clock() -> Callable[[], float]:
 
 
 def frame_samples(
-    bodies: Mapping[str, Any], settings: TrackerSettings, time_stamp: float, sequence: int
+    bodies: Mapping[str, Any],
+    settings: TrackerSettings,
+    time_stamp: float,
+    sequence: int,
+    previous: dict[str, tuple[float, ...]] | None = None,
 ) -> tuple[list[pb.TrackerSample], tuple[str, ...]]:
-    """The configured bodies of one frame as samples, and the tools the frame lacks."""
+    """The configured bodies of one frame as samples, and the tools the frame lacks.
+
+    With ``previous`` (each tool's last raw pose, updated here), a pose bit-identical to the
+    tool's previous one is taken as a system holding a lost body's last pose, and lacks too.
+    """
     samples, missing = [], []
     for body in settings.bodies:
         found = bodies.get(body.name)
@@ -93,6 +103,12 @@ def frame_samples(
         if not all(map(math.isfinite, raw_p + raw_q)) or not any(raw_q):
             missing.append(body.tool)  # an invalid pose is a lost one, not a sample
             continue
+        if previous is not None:
+            raw = raw_p + raw_q
+            if previous.get(body.tool) == raw:
+                missing.append(body.tool)  # stale: no new measurement in this frame
+                continue
+            previous[body.tool] = raw
         (x, y, z), (qx, qy, qz, qw) = settings.frames.pose(raw_p, raw_q)
         samples.append(
             pb.TrackerSample(
@@ -139,6 +155,7 @@ class Bridge:
         self._stop = threading.Event()
         self._seen = threading.Event()  # a frame with every body arrived
         self._lock = threading.Lock()  # stats between the reader and the status
+        self._publishing = threading.Lock()  # the pose publishers: the reader's until close()
         self.error = ""
         self._frames = 0  # frames read
         self._seen_at: dict[str, int] = {}  # per tool, the frame count when last published
@@ -155,18 +172,24 @@ class Bridge:
     def _read(self) -> None:
         sequence = 0
         latency = self.settings.latency_s
+        # Optical measurements never repeat to the bit; a repeat is a held (stale) pose. The
+        # mock repeats by design, and a system set to a dead band may: repeats = "keep" there.
+        previous: dict[str, tuple[float, ...]] | None = (
+            {} if self.settings.repeated_poses == "lost" else None
+        )
         try:
             while not self._stop.is_set():
                 self._source.waitForNextFrame()
                 arrival = time.monotonic()
-                if self._stop.is_set():
-                    return
                 stamp = self._clock() - latency
                 samples, missing = frame_samples(
-                    self._source.rigidBodies, self.settings, stamp, sequence
+                    self._source.rigidBodies, self.settings, stamp, sequence, previous
                 )
-                for sample in samples:
-                    self._publishers[sample.tool].put(sample.SerializeToString())
+                with self._publishing:  # close() undeclares the publishers under it
+                    if self._stop.is_set():
+                        return
+                    for sample in samples:
+                        self._publishers[sample.tool].put(sample.SerializeToString())
                 for control in self.controls:
                     if control.tool not in missing:
                         control.note_published(stamp)
@@ -228,6 +251,7 @@ class Bridge:
             bodies=",".join(f"{b.name}={b.tool}" for b in settings.bodies),
             latency_ms=f"{settings.latency_s * 1e3:g}",
             latency_source="configured (motioncapture's Python binding reports none)",
+            repeated_poses=settings.repeated_poses,
             time_stamps="host clock at frame arrival minus latency_ms",
             recording=",".join(c.tool for c in self.controls if c.recording) or "-",
         )
@@ -256,8 +280,9 @@ class Bridge:
         self.publish_status()
         self._token.undeclare()
         self._status.undeclare()
-        for publisher in self._publishers.values():
-            publisher.undeclare()
+        with self._publishing:  # not while the reader puts (zenoh objects are not shared)
+            for publisher in self._publishers.values():
+                publisher.undeclare()
         # A reader blocked in waitForNextFrame (a silent system) cannot be woken: it is a daemon
         # thread and holds nothing the process needs to exit.
         self._thread.join(timeout=2 * max(self.settings.status_interval_s, 0.1))

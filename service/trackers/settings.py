@@ -13,6 +13,8 @@
     latency_ms = 0.0              # the system's latency, subtracted from the arrival stamps
     status_interval_s = 1.0
     name = ""                     # bridge name (status key chunk); "" = the system
+    repeated_poses = ""           # "lost": a bit-identical repeat is a held pose; "keep"; "" =
+                                  # lost, but keep for the mock (its bodies never move)
     [tracker.options]             # more libmotioncapture connect options, as strings
     port_command = "1510"
 
@@ -68,6 +70,7 @@ class TrackerSettings:
     status_interval_s: float = 1.0
     name: str = ""
     options: dict[str, str] = field(default_factory=dict)
+    repeated_poses: str = "lost"
 
     @property
     def bridge(self) -> str:
@@ -95,7 +98,7 @@ def settings_from(
     """The section's values under ``overrides`` (command-line values; None = not given)."""
     known = {
         "system", "host", "bodies", "axes", "units", "frame", "rate_hz", "latency_ms",
-        "status_interval_s", "name", "options",
+        "status_interval_s", "name", "options", "repeated_poses",
     }  # fmt: skip
     unknown = set(section) - known
     if unknown:
@@ -127,6 +130,9 @@ def settings_from(
     if not isinstance(options, dict):
         raise ValueError(f"[{SECTION}.options] must be a table")
     axes = str(values.get("axes", "")) or DEFAULT_AXES.get(system, "x,y,z")
+    repeated = str(values.get("repeated_poses", "")) or ("keep" if system == "mock" else "lost")
+    if repeated not in ("lost", "keep"):
+        raise ValueError(f"repeated_poses {repeated!r}: 'lost' or 'keep'")
     return TrackerSettings(
         system=system,
         host=str(values.get("host", "127.0.0.1")),
@@ -138,4 +144,5 @@ def settings_from(
         status_interval_s=interval,
         name=name,
         options={str(k): str(v) for k, v in options.items()},
+        repeated_poses=repeated,
     )

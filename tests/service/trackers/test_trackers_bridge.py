@@ -289,3 +289,19 @@ def test_a_body_lost_at_the_end_is_named_and_not_made_a_gap(natnet: NatNetCell):
     assert len(samples) <= 140
     assert _matched(samples[-1:, 1:4], demo.positions[130:140]).max() < 1e-5
     assert reply["demo"]["quality"].get("max_gap", 0.0) < 0.1
+
+
+def test_a_system_holding_a_lost_bodys_last_pose_gives_a_gap(natnet: NatNetCell):
+    (demo,) = short_task("peening", n_demos=1, seed=10, n_samples=N_SAMPLES)
+    held = demo.positions.copy(), demo.orientations.copy()
+    held[0][100:140], held[1][100:140] = held[0][99], held[1][99]  # tracked, but frozen
+    frames = natnet.folder / "held.npz"
+    motive_frames(*held, frames)
+    reply = natnet.record(frames)
+    quality = reply["demo"]["quality"]
+    longest = max(quality["gaps"], key=lambda gap: gap["duration"])
+    assert 40 / RATE_HZ <= longest["duration"] < 40 / RATE_HZ + 0.15, quality
+    samples = natnet.cell.ctx.store.demo_samples(int(reply["demo_id"]))
+    # The held pose is stored once (its first frame, a real measurement), never repeated.
+    repeats = np.all(np.abs(samples[:, 1:4] - demo.positions[99]) < 1e-6, axis=1)
+    assert repeats.sum() <= 1

@@ -71,6 +71,8 @@ def test_settings_defaults_and_refusals():
     settings = settings_from({"system": "optitrack", "bodies": ["wand=tool1"]})
     assert settings.frames.axes == "x,-z,y" and settings.bridge == "optitrack"
     assert settings_from({"system": "vicon", "bodies": ["t"]}).frames.axes == "x,y,z"
+    assert settings.repeated_poses == "lost"  # a held pose is a lost body...
+    assert settings_from({"system": "mock", "bodies": ["t"]}).repeated_poses == "keep"  # still
     with pytest.raises(ValueError, match="one of"):
         settings_from({"system": "kinect", "bodies": ["t"]})
     with pytest.raises(ValueError, match="unknown key"):
