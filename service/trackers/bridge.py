@@ -235,7 +235,9 @@ class Bridge:
         return {
             control.tool: now - control.last_time
             for control in self.controls
-            if control.recording and self._frames - self._seen_at.get(control.tool, 0) > 3
+            if control.recording
+            and control.tool in self._seen_at  # never seen: the reply says "incomplete"
+            and self._frames - self._seen_at[control.tool] > 3
         }
 
     def status(self) -> pb.ComponentStatus:
