@@ -214,7 +214,8 @@ def segments(
         )
     out = []
     if len(wanted) == 1:
-        ends = [e[2] for e in found[1:]] + [float(trial.times[-1])]
+        # Up to the frame before the next event: that frame starts the next demonstration.
+        ends = [e[2] - 1.0 / trial.rate_hz for e in found[1:]] + [float(trial.times[-1])]
         for (label, context, start), end in zip(found, ends, strict=True):
             out.append((start, end, f"{label} ({context}) at {start:.3f} s"))
         return out

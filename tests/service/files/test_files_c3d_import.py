@@ -202,3 +202,17 @@ def test_bad_files_are_refused_with_the_reason(tmp_path, store, still_body):
     junk = tmp_path / "junk.c3d"
     junk.write_bytes(b"not a c3d file" * 10)
     _refused(store, junk, C3dSelection(NAMES), "not a readable C3D file")
+
+
+def test_a_qualisys_export_splits_at_each_event_of_one_label(tmp_path, store):
+    (demo,) = short_task("peening", n_demos=1, seed=7, n_samples=300)
+    markers = body_markers(demo.positions, demo.orientations)
+    path = tmp_path / "qtm.c3d"
+    events = [("Demo", "General", t) for t in (0.0, 1.0, 2.2)]  # QTM's trial-relative events
+    write_c3d(path, list(NAMES), markers, events=events, first_frame=0, company="Qualisys")
+    imported = import_file(store, path, LIMITS, C3dSelection(NAMES, events=("Demo",)),
+                           skill="peen")  # fmt: skip
+    # Each event runs up to the frame of the next one, the last to the end of the file.
+    assert [d.n_samples for d in imported] == [100, 120, 80]
+    last = store.demo_samples(imported[-1].demo_id)
+    np.testing.assert_allclose(last[:, 1:4], demo.positions[220:], atol=2e-6)
