@@ -154,7 +154,12 @@ def _export_local(config, request, out: Path) -> list[str]:
         raise ValueError(f"no skillcell data in {config.data_dir} (no {database.name})")
     store = Store(database)
     try:
-        summary = export(store, request, out)
+        scene = None
+        if config.foxglove.record and not request.execution:
+            from skillcell.service.executor.foxglove_live import cell_scene
+
+            scene = cell_scene(config, store)
+        summary = export(store, request, out, scene)
     except (ExportError, NotFoundError) as error:
         out.unlink(missing_ok=True)
         raise ValueError(str(error)) from error

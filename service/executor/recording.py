@@ -20,6 +20,12 @@ setpoints (executor clock), robot states (robot clock) and events (Unix) share; 
 its own stamp. The skill's learned trajectory and key points are written at
 :meth:`ExecutionRecorder.begin` on their own time line from the recording's start.
 
+Foxglove (``[foxglove] record``, :mod:`skillcell.service.files.foxglove`): the writer thread,
+not the callbacks, also turns what it writes into Foxglove's schemas: at the start the cell's
+frames, the robot's look, the skill's path, key points, planned TCP path and demonstrations; then
+the robot's frames by forward kinematics and the joints by name (at most ``record_rate_hz``), the
+executed TCP trace, every Event as a Log; all on the same arrival clock.
+
 Files: ``<data>/<folder>/<UTC start>-e<execution>-<skill>.mcap``, written as ``.part`` and
 renamed once finished (a crash leaves ``.part``, renamed ``-incomplete.mcap`` at the next
 start: readable without its summary). Retention (``[recording]``): after each recording and at
@@ -39,9 +45,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from google.protobuf.message import DecodeError
+
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.files import foxglove as fx
 from skillcell.service.files import mcap_writer as mw
-from skillcell.service.files.mcap_export import ExportSummary, write_skill
+from skillcell.service.files.mcap_export import ExportSummary, write_foxglove, write_skill
 from skillcell.service.files.recordings import PART, SUFFIX, apply_retention
 
 if TYPE_CHECKING:
@@ -70,6 +79,9 @@ class _Open:
     started_ns: int = 0  # begin() time, Unix ns
     n_over_size: int = 0
     finish_at: float = 0.0  # monotonic; 0 while the execution runs
+    scene: fx.CellScene | None = None  # Foxglove channels: none unless [foxglove] record
+    due: dict[str, int] = field(default_factory=dict)  # topic -> next Foxglove message, ns
+    n_not_drawn: int = 0  # payloads without a Foxglove form (a state without its joints)
 
 
 class ExecutionRecorder:
@@ -96,6 +108,7 @@ class ExecutionRecorder:
         self.last_error = ""
         self.last_file = ""
         self._thread: threading.Thread | None = None
+        self._scene: fx.CellScene | None = None  # built at the first recording (robot model)
 
     # --- life cycle (service side) ---------------------------------------------------------
     def start(self) -> None:
@@ -209,11 +222,62 @@ class ExecutionRecorder:
         )
         self._open = current
         summary = ExportSummary()
+        started_ns = current.started_ns
+        demo_ids: tuple[int, ...] = ()
         try:
-            write_skill(writer, self._ctx.store, skill, version, summary, mw.to_ns(started))
+            demo_ids = write_skill(writer, self._ctx.store, skill, version, summary, started_ns)
         except Exception as error:  # the recording goes on without the trajectory
             self._failed(f"recording {name}: the skill's trajectory is not in it", error)
+        if self._ctx.config.foxglove.record:
+            try:
+                current.scene = self._foxglove_scene()
+                write_foxglove(
+                    writer,
+                    current.scene,
+                    self._ctx.store,
+                    started_ns,
+                    summary,
+                    skill=skill,
+                    version=version,
+                    demo_ids=demo_ids,
+                )
+            except Exception as error:  # the recording goes on with our own channels
+                current.scene = None
+                self._failed(f"recording {name}: no Foxglove channels", error)
         current.counts.update(summary.topics)
+
+    def _foxglove_scene(self) -> fx.CellScene:
+        if self._scene is None:
+            from skillcell.service.executor.foxglove_live import cell_scene
+
+            self._scene = cell_scene(self._ctx.config, self._ctx.store)
+        self._scene.reset_trace()
+        return self._scene
+
+    def _write_foxglove(self, current: _Open, topic: str, payload: bytes, arrived: int) -> None:
+        """The Foxglove messages of one written payload (thinned before decoding)."""
+        scene = current.scene
+        assert scene is not None
+        if topic == mw.TOPIC_EVENTS:
+            items = [(fx.TOPIC_LOG, fx.log_message(pb.Event.FromString(payload), arrived))]
+        elif topic in (mw.TOPIC_STATE, mw.TOPIC_SETPOINT):
+            if arrived < current.due.get(topic, 0):
+                return
+            rate = self._ctx.config.foxglove.record_rate_hz
+            current.due[topic] = arrived + (round(1e9 / rate) if rate > 0 else 0)
+            try:
+                if topic == mw.TOPIC_STATE:
+                    items = scene.state(pb.JointState.FromString(payload), arrived)
+                else:
+                    items = [scene.setpoint(pb.JointSetpoint.FromString(payload), arrived)]
+            except (ValueError, DecodeError):  # kept on our own channel, counted, not drawn
+                current.n_not_drawn += 1
+                return
+        else:
+            return
+        for fox_topic, message in items:
+            current.writer.write(fox_topic, message, arrived)
+            current.counts[fox_topic] += 1
 
     def _write_pending(self) -> None:
         current = self._open
@@ -241,6 +305,8 @@ class ExecutionRecorder:
                 continue
             writer.write(topic, payload, arrived, message_type=types[topic])
             counts[topic] += 1
+            if current.scene is not None:
+                self._write_foxglove(current, topic, payload, arrived)
             n += 1
             if n % 1024 == 0:
                 over = writer.bytes_written > limit
@@ -250,12 +316,18 @@ class ExecutionRecorder:
         self._capturing = False
         if current is None:
             return
+        if current.scene is not None:
+            chunk = current.scene.trace(time.time_ns(), flush=True)
+            if chunk is not None:
+                current.writer.write(*chunk, time.time_ns())
+                current.counts[chunk[0]] += 1
         if interrupted and "outcome" not in current.info:
             current.info["outcome"] = "unknown: the service stopped while recording"
         current.info.update(
             topics=dict(current.counts),
             dropped=self.n_dropped,
             over_size=current.n_over_size,
+            not_drawn=current.n_not_drawn,
             finished=f"{time.time():.3f}",
         )
         current.writer.metadata(current.info)

@@ -33,6 +33,7 @@ import numpy as np
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.files import mcap_writer as mw
+from skillcell.service.files.foxglove import CellScene
 from skillcell.service.library.component import skill_message
 from skillcell.service.storage.records import demo_message
 from skillcell.service.storage.samples import (
@@ -89,12 +90,27 @@ def _count(summary: ExportSummary, topic: str, n: int = 1) -> None:
     summary.topics[topic] = summary.topics.get(topic, 0) + n
 
 
-def write_demo(writer: mw.ProtobufMcapWriter, store: Store, demo_id: int, summary: ExportSummary):
-    """A demo's record and samples (NotFoundError for an unknown id)."""
+def write_demo(
+    writer: mw.ProtobufMcapWriter,
+    store: Store,
+    demo_id: int,
+    summary: ExportSummary,
+    from_zero: bool = False,
+) -> int:
+    """A demo's record and samples (NotFoundError for an unknown id); its first log time.
+
+    ``from_zero``: log times from 0 at its first sample (a skill's file: one time line for the
+    skill and its demos); else the tracker's clock, shifted to 0 only where it is negative.
+    """
     record = store.get_demo(demo_id)
     rows = store.demo_samples(demo_id)
     shift = 0.0
-    if rows.shape[0] and rows[0, T] < 0:
+    if from_zero and rows.shape[0]:
+        shift = -float(rows[0, T])
+        summary.notes.append(
+            f"demo {demo_id}: log times from its first sample (tracker time {rows[0, T]:.9g} s)"
+        )
+    elif rows.shape[0] and rows[0, T] < 0:
         shift = -float(rows[0, T])
         summary.notes.append(
             f"demo {demo_id}: tracker times start at {rows[0, T]:g} s; log times shifted by "
@@ -110,6 +126,44 @@ def write_demo(writer: mw.ProtobufMcapWriter, store: Store, demo_id: int, summar
             pose_topic, sample_message(row, record.tool, sequence), mw.to_ns(row[T] + shift)
         )
     _count(summary, pose_topic, rows.shape[0])
+    return first_ns
+
+
+def write_foxglove(
+    writer: mw.ProtobufMcapWriter,
+    scene: CellScene,
+    store: Store,
+    time_ns: int,
+    summary: ExportSummary,
+    *,
+    skill: str = "",
+    version: int | None = None,
+    demo_ids: Sequence[int] = (),
+) -> None:
+    """A file's Foxglove channels at ``time_ns`` (:mod:`.foxglove`): the cell's frames, the
+    robot's look and its home pose, the demonstrations as lines, the skill's path, key points
+    and planned TCP path. A demo no longer stored is left out (the notes say so)."""
+    robot = scene.robot
+    items = [
+        scene.static_frames(time_ns),
+        scene.robot_look(time_ns),
+        scene.robot_frames(robot.joint_names, robot.home, time_ns),
+    ]
+    demos = []
+    for demo_id in demo_ids:
+        try:
+            demos.append((str(demo_id), store.demo_samples(demo_id)[:, X : Z + 1]))
+        except NotFoundError:
+            summary.notes.append(f"demo {demo_id} is no longer stored: not drawn")
+    if demos:
+        items.append(scene.demonstrations(demos, time_ns))
+    if skill:
+        record = store.get_skill(skill, version)
+        items += scene.skill(skill, store.get_trajectory(skill, record.version), time_ns)
+    for topic, message in items:
+        writer.write(topic, message, time_ns)
+        _count(summary, topic)
+    summary.notes.extend(scene.notes)
 
 
 def write_skill(
@@ -179,9 +233,17 @@ class ExportRequest:
         return "demos " + ", ".join(str(i) for i in self.demo_ids)
 
 
-def export(store: Store, request: ExportRequest, output: str | Path | IO[bytes]) -> ExportSummary:
+def export(
+    store: Store,
+    request: ExportRequest,
+    output: str | Path | IO[bytes],
+    scene: CellScene | None = None,
+) -> ExportSummary:
     """Write the MCAP file ``request`` asks for; ExportError / NotFoundError when impossible.
 
+    With a ``scene``, the file also carries the Foxglove channels (:func:`write_foxglove`).
+    One clock per file: a skill's file is on the skill's time line from 0, its demos too (each
+    from 0 at its first sample); a file of demos only on the tracker's clock.
     An execution is no export: its recording is the file (:func:`.recordings.find_recording`).
     """
     if request.execution:
@@ -195,21 +257,35 @@ def export(store: Store, request: ExportRequest, output: str | Path | IO[bytes])
             if not demo_ids:
                 raise ExportError(f"skill {request.demos_of!r} has no {request.state} demos")
         learned_from: Sequence[int] = ()
+        from_zero = bool(request.skill)
         if request.skill:
             learned_from = write_skill(writer, store, request.skill, request.version, summary)
-        for demo_id in demo_ids:
-            write_demo(writer, store, demo_id, summary)
+        starts = [write_demo(writer, store, d, summary, from_zero) for d in demo_ids]
+        written = list(demo_ids)
         if request.with_demos:
             for demo_id in learned_from:
                 if demo_id in demo_ids:
                     continue
                 try:
-                    write_demo(writer, store, demo_id, summary)
+                    starts.append(write_demo(writer, store, demo_id, summary, from_zero))
+                    written.append(demo_id)
                 except NotFoundError:
                     summary.notes.append(f"demo {demo_id} (learned from) is no longer stored")
         if not summary.topics:
             raise ExportError(
                 "nothing to export: name demos, a skill's demos, a skill or an execution"
+            )
+        if scene is not None:
+            origin = 0 if request.skill else min(starts, default=0)
+            write_foxglove(
+                writer,
+                scene,
+                store,
+                origin,
+                summary,
+                skill=request.skill,
+                version=request.version,
+                demo_ids=written,
             )
         writer.metadata(
             {
@@ -224,8 +300,10 @@ def export(store: Store, request: ExportRequest, output: str | Path | IO[bytes])
     return summary
 
 
-def export_bytes(store: Store, request: ExportRequest) -> tuple[bytes, ExportSummary]:
+def export_bytes(
+    store: Store, request: ExportRequest, scene: CellScene | None = None
+) -> tuple[bytes, ExportSummary]:
     """The file as bytes (for the remote export)."""
     buffer = io.BytesIO()
-    summary = export(store, request, buffer)
+    summary = export(store, request, buffer, scene)
     return buffer.getvalue(), summary

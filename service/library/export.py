@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import InvalidNameError, check_skill_name
+from skillcell.service.files.foxglove import CellScene
 from skillcell.service.files.mcap_export import MEDIA_TYPE, ExportError, ExportRequest, export_bytes
 from skillcell.service.files.recordings import RecordingNotFound, find_recording
 from skillcell.service.node.context import ServiceError, bad_request, not_found
@@ -105,7 +106,7 @@ class Exporter:
             if what.execution:
                 data = find_recording(self._recordings, what.execution).read_bytes()
             else:
-                data, _ = export_bytes(self._ctx.store, what)
+                data, _ = export_bytes(self._ctx.store, what, self._foxglove_scene())
             if len(data) > self._limit:
                 raise ServiceError(
                     pb.ErrorReply.FAILED,
@@ -133,6 +134,14 @@ class Exporter:
             return
         self.n_exports += 1
         request.reply_bytes(data, MEDIA_TYPE)
+
+    def _foxglove_scene(self) -> CellScene | None:
+        """The Foxglove scene of an export (``[foxglove] record``), the calibration as now."""
+        if not self._ctx.config.foxglove.record:
+            return None
+        from skillcell.service.executor.foxglove_live import cell_scene
+
+        return cell_scene(self._ctx.config, self._ctx.store)
 
     def contribute_status(self, status: pb.ServiceStatus) -> None:
         component = status.components.add(name=self.name)

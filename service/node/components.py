@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from skillcell.service.calibration.component import Calibrator
 from skillcell.service.executor.component import Executor
+from skillcell.service.executor.foxglove_live import FoxgloveLive
 from skillcell.service.ingest.recorder import Recorder
 from skillcell.service.learner.component import Learner
 from skillcell.service.library.component import Library
@@ -18,6 +19,7 @@ from skillcell.service.node.context import ComponentFactory
 from skillcell.service.ros2.bridge import Ros2Bridge
 
 # Ros2Bridge does nothing unless [ros2] enabled; it starts after the recorder it feeds.
+# FoxgloveLive (the live view) does nothing unless [foxglove] enabled.
 COMPONENTS: list[ComponentFactory] = [
     Recorder,
     Library,
@@ -27,4 +29,5 @@ COMPONENTS: list[ComponentFactory] = [
     Exporter,
     Ros2Bridge,
     SkillCopier,
+    FoxgloveLive,
 ]

@@ -171,6 +171,28 @@ class Ros2Section:
 
 
 @dataclass
+class FoxgloveSection:
+    # Foxglove's own schemas beside ours (docs/recording.md): in every execution recording and
+    # export, and live over foxglove-sdk's WebSocket server (docs/recording.md).
+    record: bool = True
+    # Robot frames (/tf) and joints (/joints/*) per second at most in a recording (0: every
+    # state; Foxglove interpolates between transforms; /robot/state keeps every state).
+    record_rate_hz: float = 100.0
+    # The live view: off unless enabled (it costs the service CPU for every connected
+    # viewer's streams, and anyone who reaches the port sees the cell: docs/security.md).
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: int = 8765
+    # Live robot frames and joints per second at most (events always).
+    rate_hz: float = 30.0
+    # Foxglove services a viewer may call: any of "stop", "pause", "resume"; empty: read-only.
+    services: list[str] = field(default_factory=list)
+
+
+FOXGLOVE_SERVICES = ("stop", "pause", "resume")
+
+
+@dataclass
 class Config:
     service: ServiceSection = field(default_factory=ServiceSection)
     zenoh: ZenohSection = field(default_factory=ZenohSection)
@@ -181,6 +203,7 @@ class Config:
     preview: PreviewSection = field(default_factory=PreviewSection)
     recording: RecordingSection = field(default_factory=RecordingSection)
     ros2: Ros2Section = field(default_factory=Ros2Section)
+    foxglove: FoxgloveSection = field(default_factory=FoxgloveSection)
     # Sections this module does not know, as parsed.
     extra: dict[str, Any] = field(default_factory=dict)
     # Where the file came from (for messages); None for defaults.
@@ -215,6 +238,7 @@ _SECTION_TYPES: dict[str, type] = {
     "preview": PreviewSection,
     "recording": RecordingSection,
     "ros2": Ros2Section,
+    "foxglove": FoxgloveSection,
 }
 
 
@@ -356,7 +380,22 @@ def validate(config: Config) -> Config:
     if not 0 < config.preview.port < 65536:
         raise ConfigError(f"preview.port must be a TCP port, got {config.preview.port}")
     _validate_ros2(config.ros2)
+    _validate_foxglove(config.foxglove)
     return config
+
+
+def _validate_foxglove(section: FoxgloveSection) -> None:
+    if not 0 < section.port < 65536:
+        raise ConfigError(f"foxglove.port must be a TCP port, got {section.port}")
+    for label in ("record_rate_hz", "rate_hz"):
+        value = getattr(section, label)
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"foxglove.{label} must be >= 0, got {value!r}")
+    unknown = [s for s in section.services if s not in FOXGLOVE_SERVICES]
+    if unknown:
+        raise ConfigError(
+            f"foxglove.services: unknown {unknown}; known: {', '.join(FOXGLOVE_SERVICES)}"
+        )
 
 
 # A ROS 2 name: tokens of letters, digits and '_' (not starting with a digit) joined by '/'.
@@ -426,6 +465,7 @@ _COMMENTS = {
     "preview": "meshcat preview; binds loopback unless host says otherwise.",
     "recording": "MCAP recordings of executions, their retention, remote export size.",
     "ros2": "ROS 2 bridge over rmw_zenoh (docs/ros2.md); needs the ros2 extra.",
+    "foxglove": "Foxglove schemas in recordings; the live view (docs/recording.md).",
     "calibration": "Hand-eye calibration: `skillcell calibrate`, and what a solution must meet.",
 }
 

@@ -173,4 +173,6 @@ def test_a_recording_takes_no_more_messages_beyond_its_size(tmp_path):
         assert list(reader.iter_messages()) == []
         (metadata,) = list(reader.iter_metadata())
     assert metadata.metadata["over_size"] == "50"
-    assert len(errors) == 1 and "trajectory is not in it" in errors[0][2]
+    # No store in this context: neither the trajectory nor the Foxglove scene, both said.
+    assert len(errors) == 2 and "trajectory is not in it" in errors[0][2]
+    assert "no Foxglove channels" in errors[1][2]

@@ -188,7 +188,9 @@ def test_a_skill_exports_trajectory_key_points_and_its_demos(store, tmp_path):
         skill.trajectory.keypoint_positions.tolist()
     )
     assert_samples_equal(got[f"/demos/{ids[0]}/pose"], first, "pen")
-    assert_samples_equal(got[f"/demos/{ids[1]}/pose"], second, "gun")
+    # One time line per skill file: each demo from 0 at its first sample, the messages keep
+    # their tracker stamps.
+    assert_samples_equal(got[f"/demos/{ids[1]}/pose"], second, "gun", shift_ns=-100 * 10**9)
     # Without its demos; a skill's demos as a set.
     export(store, ExportRequest(skill="paint", with_demos=False), out)
     assert set(messages(out)) == {
