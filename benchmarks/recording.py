@@ -4,7 +4,10 @@ The same stream of 6-joint JointSetpoint and JointState payloads (a random walk:
 not compress away) goes
 
 - through ``ExecutionRecorder``: its Zenoh callbacks (arrival time, bytes into the deque) and
-  its writer thread, to a finished file (the service's path, without Zenoh itself);
+  its writer thread, to a finished file (the service's path, without Zenoh itself), with
+  Foxglove's channels (``[foxglove] record``, the default) and without; the Foxglove case turns
+  every state and setpoint (``record_rate_hz = 0``: the most it can cost; the default 100 Hz
+  converts a fifth of a 500 Hz stream, the figure printed beside it);
 - to the ``mcap`` writer directly, payload bytes as they are (the floor: no callback, no queue);
 - to ``mcap-protobuf-support``'s Writer, which takes decoded messages: parse each payload, write
   the message (what a recorder that decodes would pay).
@@ -32,12 +35,14 @@ from mcap_protobuf.writer import Writer as ProtobufWriter
 
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.robot.model import RobotModel
 from skillcell.service.executor.recording import ExecutionRecorder
 from skillcell.service.files.recordings import list_recordings
 from skillcell.service.node.config import Config, RecordingSection
 from skillcell.service.storage.store import Store
 
-JOINTS = [f"joint_{i}" for i in range(6)]
+# The UR5's joints: the Foxglove channels pose its links by forward kinematics of these.
+JOINTS = list(RobotModel.load("ur5").joint_names)
 
 
 def payloads(n: int, seed: int = 0) -> list[tuple[str, bytes]]:
@@ -55,10 +60,12 @@ def payloads(n: int, seed: int = 0) -> list[tuple[str, bytes]]:
     return out
 
 
-def ours(stream: list[tuple[str, bytes]]) -> tuple[float, int]:
+def ours(stream: list[tuple[str, bytes]], foxglove: bool) -> tuple[float, int]:
     folder = Path(tempfile.mkdtemp())
     config = Config()
     config.service.data_dir = str(folder)
+    config.foxglove.record = foxglove
+    config.foxglove.record_rate_hz = 0.0  # every state and setpoint
     store = Store(folder / "skillcell.sqlite")
     times = np.linspace(0.0, 1.0, 101)
     trajectory = GeneralizedTrajectory.from_path(times, np.column_stack([times] * 3))
@@ -72,6 +79,8 @@ def ours(stream: list[tuple[str, bytes]]) -> tuple[float, int]:
     )  # fmt: skip
     recorder = ExecutionRecorder(ctx, RecordingSection(linger_s=0.0))
     recorder.start()
+    while foxglove and recorder._scene is None:  # built once at start, not measured
+        time.sleep(0.01)
     on = {
         "setpoint": callbacks[config.keys.robot_setpoint],
         "state": callbacks[config.keys.robot_state],
@@ -127,15 +136,26 @@ def main() -> None:
     n = 2_000 if args.smoke else args.messages
     stream = payloads(n)
     rows = {}
-    for name, run in (("skillcell", ours), ("mcap_raw", raw_mcap), ("mcap_protobuf", decoding)):
+    runs = (
+        ("skillcell", lambda s: ours(s, foxglove=False)),
+        ("skillcell_foxglove_every", lambda s: ours(s, foxglove=True)),
+        ("mcap_raw", raw_mcap),
+        ("mcap_protobuf", decoding),
+    )
+    for name, run in runs:
         cpu, size = run(stream)
         rows[name] = {"us_per_message": cpu / n * 1e6, "bytes_per_message": size / n}
     base = rows["skillcell"]["us_per_message"]
+    every = rows["skillcell_foxglove_every"]["us_per_message"]
+    at_100hz = base + (every - base) * 100.0 / 500.0  # a fifth of a 500 Hz stream converted
     result = {
         "messages": n,
         "rows": rows,
         "ratios": {k: v["us_per_message"] / base for k, v in rows.items() if k != "skillcell"},
         "cpu_share_1khz": base * 1e-6 * 1000,  # of one core, 500 setpoints + 500 states a second
+        "foxglove_added_us_per_message_every": every - base,
+        "foxglove_us_per_message_at_100hz": at_100hz,
+        "cpu_share_1khz_foxglove_100hz": at_100hz * 1e-6 * 1000,
     }
     if args.json:
         print(json.dumps(result, indent=2))
@@ -144,6 +164,9 @@ def main() -> None:
         print(f"{name:<14} {row['us_per_message']:6.1f} us/message  "
               f"{row['bytes_per_message']:6.1f} B/message")  # fmt: skip
     print(f"skillcell at 1000 messages/s: {100 * result['cpu_share_1khz']:.1f} % of one core")
+    print(f"Foxglove channels add {result['foxglove_added_us_per_message_every']:.1f} us per "
+          f"message converted; at the default 100 Hz: {at_100hz:.1f} us/message, "
+          f"{100 * result['cpu_share_1khz_foxglove_100hz']:.1f} % of one core")  # fmt: skip
 
 
 if __name__ == "__main__":

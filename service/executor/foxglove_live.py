@@ -153,9 +153,16 @@ class FoxgloveLive:
             self._server.stop()
             self._server = None
 
-    def contribute_status(self, details: dict[str, str] | Any) -> None:
-        if self._server is not None:
-            details["foxglove"] = f"ws port {self.port}, {self.n_dropped} dropped"
+    def contribute_status(self, status: pb.ServiceStatus) -> None:
+        """The component's line in ``skillcell status``: where the view listens, what it lost."""
+        if self._server is None:
+            return
+        component = status.components.add(name=self.name)
+        section = self._ctx.config.foxglove if self._ctx is not None else None
+        host = section.host if section is not None else "?"
+        component.details["url"] = f"ws://{host}:{self.port}"
+        component.details["dropped"] = str(self.n_dropped)
+        component.details["services"] = ",".join(section.services) if section else ""
 
     # --- Zenoh side: nothing but the deque ------------------------------------------------------
     def _callback(self, topic: str) -> Callable[[Any], None]:

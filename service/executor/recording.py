@@ -172,6 +172,11 @@ class ExecutionRecorder:
 
     # --- writer thread ----------------------------------------------------------------------
     def _run(self) -> None:
+        if self._ctx.config.foxglove.record:
+            try:  # once, before any execution: the robot model and meshes take ~0.5 s
+                self._foxglove_scene()
+            except Exception as error:  # recordings go on with our own channels, said once
+                self._failed("execution recordings without Foxglove channels", error)
         while True:
             try:
                 command = self._commands.get(timeout=WRITE_INTERVAL_S)
@@ -228,7 +233,7 @@ class ExecutionRecorder:
             demo_ids = write_skill(writer, self._ctx.store, skill, version, summary, started_ns)
         except Exception as error:  # the recording goes on without the trajectory
             self._failed(f"recording {name}: the skill's trajectory is not in it", error)
-        if self._ctx.config.foxglove.record:
+        if self._scene is not None:  # built at start ([foxglove] record, and it could be)
             try:
                 current.scene = self._foxglove_scene()
                 write_foxglove(

@@ -319,6 +319,8 @@ class CellScene:
     def robot_frames(self, names: Sequence[str], q: Sequence[float], time_ns: int) -> Item:
         """Every link and the TCP in ``world`` by forward kinematics of ``q`` (by joint name).
 
+        The message is this scene's own, overwritten by the next call: serialize it first.
+
         Raises
         ------
         ValueError
@@ -346,9 +348,7 @@ class CellScene:
             t.x, t.y, t.z = placement.translation.tolist()
             r = tf.rotation
             r.x, r.y, r.z, r.w = pin.Quaternion(placement.rotation).coeffs().tolist()
-        copy = FrameTransforms()
-        copy.CopyFrom(message)
-        return TOPIC_TF, copy
+        return TOPIC_TF, message  # reused: serialize it before the next call
 
     def trace(self, time_ns: int, flush: bool = False) -> Item | None:
         """The executed TCP trace since the last chunk, as a new entity every
@@ -364,9 +364,10 @@ class CellScene:
 
     def state(self, state: pb.JointState, time_ns: int) -> list[Item]:
         """A robot state: the frames, the joints by name, and the TCP trace's next chunk."""
-        items = [
-            self.robot_frames(state.joint_names, state.q, time_ns),
+        frames = self.robot_frames(state.joint_names, state.q, time_ns)
+        items = [  # the joints first: a reader pairs each /tf with the joints just before it
             (TOPIC_JOINT_STATE, joint_states(state.joint_names, state.q, state.qd, time_ns)),
+            frames,
         ]
         self._trace.append(self._data.oMf[self.robot.tcp_frame_id].translation.copy())
         chunk = self.trace(time_ns)

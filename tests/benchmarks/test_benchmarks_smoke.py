@@ -38,7 +38,9 @@ EXPECTED: dict[str, dict[str, object]] = {
     "load": {"json": ["published", "stored", "lost", "queries", "service_alive"]},
     "path_fidelity": {"json": ["max_mm", "limit_violations", "peer_plain_ruckig"]},
     "process_signal": {"json": ["rows", "cycle_ms", "goals", "goals_met"]},
-    "recording": {"json": ["messages", "rows", "ratios", "cpu_share_1khz"]},
+    "recording": {
+        "json": ["messages", "rows", "ratios", "cpu_share_1khz", "foxglove_us_per_message_at_100hz"]
+    },
     "setpoints": {"json": ["rows", "medians", "costs", "goals"]},
 }
 

@@ -97,11 +97,13 @@ def cell(tmp_path_factory):
 
 
 def read(data: bytes) -> tuple[dict[str, list], dict[str, str]]:
-    """Messages per topic (log time, publish time, decoded) and the metadata record."""
+    """skillcell's messages per topic (log time, publish time, decoded) and the metadata."""
     reader = make_reader(io.BytesIO(data))
     topics: dict[str, list] = {}
     for schema, channel, message in reader.iter_messages(log_time_order=False):
         assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
+        if schema.name.startswith("foxglove."):
+            continue  # Foxglove's own channels: tests/integration/test_integration_foxglove.py
         decoded = getattr(pb, schema.name.rsplit(".", 1)[1]).FromString(message.data)
         topics.setdefault(channel.topic, []).append(
             (message.log_time, message.publish_time, decoded)

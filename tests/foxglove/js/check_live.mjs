@@ -1,14 +1,21 @@
 // Connects to a Foxglove WebSocket server with @foxglove/ws-protocol, subscribes to every
 // advertised channel, decodes each message with the advertised schema and prints what
 // tests/foxglove/test_foxglove_outside.py checks.
-// Usage: node check_live.mjs ws://127.0.0.1:PORT SECONDS [TOPIC_TO_WAIT_FOR ...]
-import { FoxgloveClient } from "@foxglove/ws-protocol";
+// Usage: node check_live.mjs ws://127.0.0.1:PORT SECONDS UNTIL_LOG READY_FILE
+// It ends after SECONDS, or once a /log message matches the regular expression UNTIL_LOG; READY_FILE is written once
+// the server has advertised its channels and they are subscribed.
+import wsProtocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
 import { Collector, decoderFor } from "./decode.mjs";
 
-const [url, seconds, ...waitFor] = process.argv.slice(2);
+import { writeFileSync } from "node:fs";
+
+const { FoxgloveClient } = wsProtocol;
+const [url, seconds, untilLog, readyFile] = process.argv.slice(2);
+// foxglove-sdk's server (0.30) names the protocol foxglove.sdk.v1; ws-protocol's client says
+// foxglove.websocket.v1: both are offered, the server picks the one it speaks.
 const client = new FoxgloveClient({
-  ws: new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]),
+  ws: new WebSocket(url, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL]),
 });
 const collector = new Collector({ sampleEvery: 10 });
 const subscriptions = new Map();
@@ -19,8 +26,9 @@ let errors = [];
 let n = 0;
 const done = () => {
   client.close();
-  console.log(JSON.stringify(collector.report({ messages: n, advertised, services, serverInfo, errors })));
-  process.exit(0);
+  const report = JSON.stringify(collector.report({ messages: n, advertised, services, serverInfo, errors }));
+  // A pipe's writes are asynchronous in Node: exit once the report is out, not before.
+  process.stdout.write(report + "\n", () => process.exit(0));
 };
 const timer = setTimeout(done, Number(seconds) * 1000);
 client.on("serverInfo", (info) => { serverInfo = info; });
@@ -35,14 +43,15 @@ client.on("advertise", (channels) => {
     const decode = decoderFor(channel.encoding, channel.schemaName, bytes);
     subscriptions.set(client.subscribe(channel.id), { channel, decode });
   }
+  writeFileSync(readyFile, String(subscriptions.size));
 });
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const s = subscriptions.get(subscriptionId);
   const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
   collector.add(s.channel.topic, s.channel.schemaName, s.channel.encoding, s.decode(bytes), timestamp);
   n += 1;
-  if (waitFor.length && waitFor.every((topic) => (collector.topics[topic]?.count ?? 0) > 0)) {
+  if (s.channel.topic === "/log" && new RegExp(untilLog).test(collector.lastLog)) {
     clearTimeout(timer);
-    done();
+    setTimeout(done, 500); // what is still in flight: the trace's last chunk
   }
 });

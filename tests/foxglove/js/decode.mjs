@@ -29,7 +29,7 @@ const FOXGLOVE_SPATIAL = new Set(["foxglove.SceneUpdate", "foxglove.FrameTransfo
 // spatial messages, the scene entities, the logs, and sampled link poses with the joints of the
 // same instant (for the Pinocchio comparison on the Python side).
 export class Collector {
-  constructor({ sampleEvery = 25 } = {}) {
+  constructor({ sampleEvery = 10 } = {}) {
     this.topics = {};
     this.parents = {}; // child frame -> set of parent frames
     this.named = {}; // frame -> first topic naming it
@@ -51,11 +51,14 @@ export class Collector {
     } else if (schemaName === "foxglove.SceneUpdate") {
       this.#scene(topic, message);
     } else if (schemaName === "foxglove.Log") {
-      if (this.logs.length < 200) {
+      this.lastLog = message.message;
+      if (this.logs.length < 5000) {
         this.logs.push({ level: message.level, name: message.name, message: message.message });
       }
     } else if (topic === "/joints/state") {
-      this.lastJoints = { t: logTimeNs, position: message.position };
+      const ts = message.timestamp ?? {};
+      const position = Object.fromEntries(message.joints.map((j) => [j.name, j.position]));
+      this.lastJoints = { stamp: [ts.seconds ?? 0, ts.nanos ?? 0], position };
     }
     if (FOXGLOVE_SPATIAL.has(schemaName)) t.spatial = true;
   }
@@ -78,7 +81,7 @@ export class Collector {
     this.nTf += 1;
     if (this.nTf % this.sampleEvery === 1 && this.lastJoints !== null) {
       const ts = message.transforms[0]?.timestamp ?? {};
-      this.samples.push({ joints: this.lastJoints, stamp: [ts.sec ?? 0, ts.nsec ?? 0], poses });
+      this.samples.push({ joints: this.lastJoints, stamp: [ts.seconds ?? 0, ts.nanos ?? 0], poses });
     }
   }
 

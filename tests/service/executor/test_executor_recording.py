@@ -173,6 +173,7 @@ def test_a_recording_takes_no_more_messages_beyond_its_size(tmp_path):
         assert list(reader.iter_messages()) == []
         (metadata,) = list(reader.iter_metadata())
     assert metadata.metadata["over_size"] == "50"
-    # No store in this context: neither the trajectory nor the Foxglove scene, both said.
-    assert len(errors) == 2 and "trajectory is not in it" in errors[0][2]
-    assert "no Foxglove channels" in errors[1][2]
+    # No store in this context: neither the Foxglove scene (said once, at start) nor the
+    # trajectory.
+    assert len(errors) == 2 and "without Foxglove channels" in errors[0][2]
+    assert "trajectory is not in it" in errors[1][2]

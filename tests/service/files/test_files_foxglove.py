@@ -7,7 +7,9 @@ names, the scene entities and the robot's link poses are checked here against Pi
 from __future__ import annotations
 
 import json
+import re
 import struct
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -15,6 +17,7 @@ import pytest
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from test_files_mcap_export_import import a_skill, add_demo, demo_rows
 
+from harness.foxglove_checks import assert_poses_match_fk, assert_robot_look, assert_tree
 from harness.node_checks import run_node
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.robot.calibration import CellCalibration, Frame
@@ -115,30 +118,22 @@ def test_a_skill_export_read_from_outside_draws_the_cell(tmp_path, robot, calibr
     assert_poses_match_fk(home, robot, robot.home)
 
 
-def assert_tree(report: dict, scene: fx.CellScene) -> None:
-    """One root (``world``), every frame reaches it, every spatial message names a frame of it,
-    each child has one parent."""
-    assert report["roots"] == [fx.WORLD]
-    assert report["unknownFrames"] == []
-    assert set(report["rootOf"].values()) == {fx.WORLD}
-    assert all(len(parents) == 1 for parents in report["parents"].values())
-    assert set(scene.frame_names) | {fx.TRACKER, fx.WORKPIECE} <= set(report["parents"])
+def test_the_layout_opens_topics_and_joints_the_recordings_have(robot):
+    layout = json.loads((Path(__file__).parents[3] / "docs" / "foxglove-layout.json").read_text())
+    panels = layout["configById"]
+    three_d = panels["3D!cell"]
+    assert set(three_d["topics"]) <= set(fx.TOPIC_TYPES) and three_d["followTf"] == fx.WORLD
+    assert panels["RosOut!log"]["topicToRender"] == fx.TOPIC_LOG
+    paths = [p["value"] for key, panel in panels.items() if key.startswith("Plot!")
+             for p in panel["paths"]]  # fmt: skip
+    pattern = re.compile(r'^(/joints/(?:state|setpoint))\.joints\[:\]\{name=="(\w+)"\}\.position$')
+    matched = [pattern.match(path) for path in paths]
+    assert all(matched), paths
+    assert {m.group(1) for m in matched} == {fx.TOPIC_JOINT_STATE, fx.TOPIC_JOINT_SETPOINT}
+    assert sorted({m.group(2) for m in matched}) == sorted(robot.joint_names)
 
+    # Every panel the layout tree names is configured.
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
 
-def assert_robot_look(report: dict, robot: RobotModel) -> None:
-    models = report["models"]
-    assert len(models) == len(robot.visual_model.geometryObjects)
-    assert {m["media"] for m in models} == {glb.MEDIA_TYPE}
-    assert {m["magic"] for m in models} == {"glTF"} and all(m["bytes"] > 1000 for m in models)
-    assert {m["frame"] for m in models} <= set(report["parents"])
-
-
-def assert_poses_match_fk(sample: dict, robot: RobotModel, q: np.ndarray) -> None:
-    data = robot.model.createData()
-    pin.framesForwardKinematics(robot.model, data, np.asarray(q, dtype=float))
-    for name, pose in sample.items():
-        index = robot.tcp_frame_id if name == fx.TCP else robot.model.getFrameId(name)
-        expected = data.oMf[index]
-        assert np.allclose(pose["p"], expected.translation, atol=1e-12), name
-        got = pin.Quaternion(pose["q"][3], *pose["q"][:3]).matrix()
-        assert np.allclose(got, expected.rotation, atol=1e-12), name
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
