@@ -168,6 +168,15 @@ def open_client_session(endpoint: str, timeout_s: float = 30.0) -> zenoh.Session
     return zenoh.open(client_config(ZenohSection(listen=[endpoint]), timeout_s=timeout_s))
 
 
+def executor_ready(client: ServiceClient) -> bool:
+    """The executor's control process runs and has had robot feedback (a motion may start)."""
+    status = client.status()
+    details = next(dict(c.details) for c in status.components if c.name == "executor")
+    return details.get("control_process", "").startswith("pid") and (
+        details.get("robot_feedback", "never") != "never"
+    )
+
+
 def poll_until(predicate: Callable[[], bool], timeout: float, interval: float = 0.05) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -16,6 +16,7 @@ follows from the schemas, frames and media types checked here (docs/recording.md
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import time
 
@@ -27,11 +28,13 @@ from harness.node_checks import ensure_node_modules, run_node
 from harness.processes import (
     ProcessGroup,
     ServiceProcess,
+    executor_ready,
     open_client_session,
     poll_until,
     skillcell_argv,
     write_service_config,
 )
+from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.robot.model import RobotModel
 from skillcell.service.client.session import ServiceClient
@@ -44,6 +47,8 @@ pytestmark = pytest.mark.integration
 FOXGLOVE_TOPICS = set(fx.TOPIC_TYPES)
 # Finished, or stopped when a loaded machine starves the robot's feedback: streamed alike.
 ENDED = r"^\[execution\.(finished|stopped|failed)\]"
+TOOL = "wand"
+DEMO_SAMPLES = 200
 OWN_TOPICS = {"/robot/setpoint", "/robot/state", "/robot/io", "/events", "/tracker"}
 
 
@@ -68,24 +73,17 @@ def cell(tmp_path_factory):
         with open_client_session(endpoint) as session:
             client = ServiceClient(session, load(config).keys, timeout_s=30.0)
             service.wait_ready(client)
-
-            def ready() -> bool:
-                status = client.status()
-                details = next(dict(c.details) for c in status.components if c.name == "executor")
-                return details.get("control_process", "").startswith("pid") and (
-                    details.get("robot_feedback", "never") != "never"
-                )
-
-            assert poll_until(ready, 60.0, 0.3), "executor not ready"
+            assert poll_until(lambda: executor_ready(client), 60.0, 0.3), "executor not ready"
             ready_file = tmp / "live.ready"
             live = subprocess.Popen(
                 ["node", str(folder / "check_live.mjs"), f"ws://127.0.0.1:{port}", "60",
-                 ENDED, str(ready_file)],
+                 ENDED, str(ready_file), "resume"],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=folder,
             )  # fmt: skip
             try:
                 poll_until(lambda: ready_file.exists() or live.poll() is not None, 20.0)
                 assert ready_file.exists(), f"the live client did not connect: {live.stderr}"
+                demo_id = record_a_demo(client, session, load(config).keys)
                 reply = client.query(
                     client.keys.execute("paint"),
                     pb.ExecuteReply,
@@ -100,9 +98,38 @@ def cell(tmp_path_factory):
                     live.wait()
             recordings = data / "recordings"
             assert poll_until(lambda: list(recordings.glob("*.mcap")), 10.0), "no recording"
-            yield {"live": json.loads(out), "recording": next(recordings.glob("*.mcap"))}
+            yield {
+                "live": json.loads(out),
+                "recording": next(recordings.glob("*.mcap")),
+                "demo_id": demo_id,
+            }
     finally:
         group.close()
+
+
+def record_a_demo(client: ServiceClient, session, keys) -> int:
+    """A short demonstration of tool ``wand`` recorded through the service (the test's session
+    is the tracker): a 1 s arc at 200 Hz."""
+    reply = client.record(pb.RecordRequest.START, tool=TOOL, skill="live")
+    assert reply.accepted, reply.reason
+    publisher = session.declare_publisher(
+        keys.tracker_pose(TOOL), encoding=codec.encoding_for(pb.TrackerSample)
+    )
+    t0 = time.time()
+    for i in range(DEMO_SAMPLES):
+        angle = i / DEMO_SAMPLES
+        sample = pb.TrackerSample(time=t0 + i * 0.005, tool=TOOL, sequence=i)
+        p = sample.position
+        p.x, p.y, p.z = math.cos(angle), math.sin(angle), 0.1
+        sample.orientation.w = 1.0
+        publisher.put(sample.SerializeToString())
+        time.sleep(0.005)
+    reply = client.record(
+        pb.RecordRequest.STOP, tool=TOOL, end_time=t0 + (DEMO_SAMPLES - 1) * 0.005
+    )
+    assert reply.accepted, reply.reason
+    publisher.undeclare()
+    return int(reply.demo_id)
 
 
 @pytest.fixture(scope="module")
@@ -119,6 +146,9 @@ def test_the_live_view_streams_an_execution_to_an_outside_client(cell, robot):
         "foxglove.JointStates",
     }  # fmt: skip
     assert sorted(live["services"]) == ["pause", "resume"]  # only what the config enables
+    # A call goes to the executor and back: nothing is paused, so resume is refused, saying why.
+    (call,) = live["serviceCalls"]
+    assert call["response"]["accepted"] is False and call["response"]["reason"], call
     topics = live["topics"]
     drawn = FOXGLOVE_TOPICS - {"/scene/demos"} | {"/robot/state", "/robot/setpoint"}
     for topic in sorted(drawn):
@@ -126,6 +156,11 @@ def test_the_live_view_streams_an_execution_to_an_outside_client(cell, robot):
     assert_tree(live, fx.CellScene(robot, _calibration()))
     assert_robot_look(live, robot)
     assert_samples_match_fk(live, robot, minimum=3)
+    # The demonstration recorded meanwhile: the tool's frame under the tracker, its line.
+    assert live["parents"][f"tool/{TOOL}"] == [fx.TRACKER]
+    assert topics["/tracker"]["count"] >= DEMO_SAMPLES // 2
+    line = live["entities"][f"/scene/demos:demo/{cell['demo_id']}"]
+    assert line["frame"] == fx.WORKPIECE and line["points"] >= DEMO_SAMPLES // 2
     kinds = [log["message"].split("]")[0][1:] for log in live["logs"]]
     assert "execution.planned" in kinds and kinds.index("execution.started") < len(kinds) - 1
     assert kinds[-1] in ("execution.finished", "execution.stopped"), kinds[-1]
@@ -147,6 +182,24 @@ def test_the_execution_recording_read_from_outside_draws_the_robot_moving(cell, 
     # One clock: the service's, over the execution (seconds, not decades).
     assert (int(report["end"]) - int(report["start"])) / 1e9 < 120
     assert abs(int(report["start"]) / 1e9 - time.time()) < 600
+
+
+def test_a_demo_runs_recording_draws_the_demos_path_and_moving_robot(finished_demo, robot):
+    """``skillcell demo``'s own execution recording (the run the demo tests share)."""
+    (path,) = (finished_demo.data / "recordings").glob("*.mcap")
+    report = run_node("check_recording.mjs", str(path), timeout_s=180.0)
+    assert report["messages"] == report["summaryCount"]
+    assert_tree(report, fx.CellScene(robot, _calibration()))
+    assert_robot_look(report, robot)
+    assert_samples_match_fk(report, robot, minimum=50)
+    entities = report["entities"]
+    demos = [e for k, e in entities.items() if k.startswith("/scene/demos:demo/")]
+    assert len(demos) == finished_demo.summary["n_demos"] and all(e["points"] > 100 for e in demos)
+    (path_entity,) = [e for k, e in entities.items() if k.endswith("/path")]
+    assert path_entity["colors"] == path_entity["points"]  # coloured by the process signal
+    (keypoints,) = [e for k, e in entities.items() if k.endswith("/keypoints")]
+    assert keypoints["spheres"] == finished_demo.summary["n_keypoints"]
+    assert report["topics"]["/log"]["count"] == report["topics"]["/events"]["count"]
 
 
 def _calibration():
