@@ -45,6 +45,7 @@ from skillcell.service.storage.samples import X, Z
 from skillcell.service.storage.store import NotFoundError, Store
 
 if TYPE_CHECKING:
+    from skillcell.robot.calibration import CellCalibration
     from skillcell.service.node.config import Config, FoxgloveSection
     from skillcell.service.node.context import ServiceContext
 
@@ -64,16 +65,20 @@ _RAW = {  # skillcell's own channels, streamed as they came
 TOPIC_TRACKER = "/tracker"  # TrackerSample of every tool, as they came
 
 
-def cell_scene(config: Config, store: Store) -> fx.CellScene:
-    """The cell's Foxglove scene: the configured robot and the calibration planning uses now
-    (the newest stored one over the configured file)."""
+def cell_calibration(config: Config, store: Store) -> CellCalibration:
+    """The calibration planning uses now: the newest stored one over the configured file."""
     from skillcell.robot.calibration import CellCalibration
-    from skillcell.robot.model import RobotModel
     from skillcell.service.calibration.component import current_calibration
 
     configured = CellCalibration.load(config.robot.calibration, config.robot.name)
-    calibration, _ = current_calibration(store, configured)
-    return fx.CellScene(RobotModel.load(config.robot.name), calibration)
+    return current_calibration(store, configured)[0]
+
+
+def cell_scene(config: Config, store: Store) -> fx.CellScene:
+    """The cell's Foxglove scene: the configured robot, the calibration in use now."""
+    from skillcell.robot.model import RobotModel
+
+    return fx.CellScene(RobotModel.load(config.robot.name), cell_calibration(config, store))
 
 
 class FoxgloveLive:
@@ -252,8 +257,10 @@ class FoxgloveLive:
                 trajectory = ctx.store.get_trajectory(skill, record.version)
             except NotFoundError:
                 return
-            scene.reset_trace()
-            self._latched.pop(fx.TOPIC_TRACE, None)
+            self._log(*scene.clear_trace(arrived), arrived)
+            scene.calibration = cell_calibration(ctx.config, ctx.store)  # as planning uses it
+            topic, message = scene.static_frames(arrived)
+            self._latch(topic, topic, message)
             for topic, message in scene.skill(skill, trajectory, arrived):
                 self._latch(topic, topic, message)
             lines = []

@@ -252,10 +252,13 @@ class ExecutionRecorder:
         current.counts.update(summary.topics)
 
     def _foxglove_scene(self) -> fx.CellScene:
-        if self._scene is None:
-            from skillcell.service.executor.foxglove_live import cell_scene
+        """The scene (robot and meshes built once) with the calibration in use now."""
+        from skillcell.service.executor.foxglove_live import cell_calibration, cell_scene
 
+        if self._scene is None:
             self._scene = cell_scene(self._ctx.config, self._ctx.store)
+        else:
+            self._scene.calibration = cell_calibration(self._ctx.config, self._ctx.store)
         self._scene.reset_trace()
         return self._scene
 

@@ -46,6 +46,7 @@ from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.ModelPrimitive_pb2 import ModelPrimitive
 from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
 from google.protobuf.message import Message
@@ -394,3 +395,10 @@ class CellScene:
 
     def reset_trace(self) -> None:
         self._trace, self._trace_chunk = [], 0
+
+    def clear_trace(self, time_ns: int) -> Item:
+        """Start a new trace: the previous execution's chunks deleted (a live viewer keeps them)."""
+        self.reset_trace()
+        deletion = SceneEntityDeletion(type=SceneEntityDeletion.ALL)
+        _stamp(deletion, time_ns)
+        return TOPIC_TRACE, SceneUpdate(deletions=[deletion])
