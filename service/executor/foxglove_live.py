@@ -36,11 +36,13 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from google.protobuf.message import DecodeError
 
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.files import foxglove as fx
 from skillcell.service.files import mcap_writer as mw
+from skillcell.service.node.events import RateLimiter
 from skillcell.service.storage.samples import X, Z
 from skillcell.service.storage.store import NotFoundError, Store
 
@@ -98,6 +100,8 @@ class FoxgloveLive:
         self._resend: set[str] = set()
         self.n_dropped = 0
         self.n_logged = 0
+        self.n_not_drawn = 0  # payloads without a Foxglove form (a state lacking joints)
+        self._limiter = RateLimiter(5.0)
         self.port = 0
 
     # --- life cycle ---------------------------------------------------------------------------
@@ -167,6 +171,7 @@ class FoxgloveLive:
         host = section.host if section is not None else "?"
         component.details["url"] = f"ws://{host}:{self.port}"
         component.details["dropped"] = str(self.n_dropped)
+        component.details["not_drawn"] = str(self.n_not_drawn)
         component.details["services"] = ",".join(section.services) if section else ""
 
     # --- Zenoh side: nothing but the deque ------------------------------------------------------
@@ -218,7 +223,16 @@ class FoxgloveLive:
                     continue
                 try:
                     self._convert(scene, topic, payload, arrived, period_ns, due, demos)
-                except Exception:  # a bad payload must not end the view
+                except (ValueError, DecodeError) as error:  # bad input: said, not drawn
+                    self.n_not_drawn += 1
+                    allow, held = self._limiter.allow(topic)
+                    if allow:
+                        ctx.events.warning(
+                            SOURCE,
+                            "foxglove.not_drawn",
+                            f"{topic}: {error} ({held} more since the last such event)",
+                        )
+                except Exception:  # a bug: said with its traceback; the view goes on
                     log.exception("foxglove live view: %s message not converted", topic)
             for topic, message in demos.redraw(scene, time.time_ns()):
                 self._latch(topic, message.entities[0].id, message)
