@@ -244,6 +244,7 @@ class CellScene:
         self._tf = FrameTransforms()
         for _, name in self._frames:
             self._tf.transforms.add(parent_frame_id=WORLD, child_frame_id=name)
+        self._tf_parts = [(tf.timestamp, tf.translation, tf.rotation) for tf in self._tf.transforms]
         self._index = {name: i for i, name in enumerate(robot.joint_names)}
         self.meshes, self.notes = link_meshes(robot)
         self._trace: list[np.ndarray] = []
@@ -339,16 +340,13 @@ class CellScene:
                 raise ValueError(f"the state lacks joints {missing}")
             configuration[:] = [given[n] for n in self.robot.joint_names]
         pin.framesForwardKinematics(model, data, configuration)
-        # One message reused: its fields overwritten in place (a new one per state cost ~0.6 ms).
+        # One message reused, its fields overwritten in place through references to its parts
+        # taken once (a new message per state cost ~0.6 ms, field look-ups ~50 us).
         message = self._tf
         sec, nsec = divmod(time_ns, 1_000_000_000)
-        for tf, (index, _) in zip(message.transforms, self._frames, strict=True):
-            placement = data.oMf[index]
-            tf.timestamp.seconds, tf.timestamp.nanos = sec, nsec
-            t = tf.translation
-            t.x, t.y, t.z = placement.translation.tolist()
-            r = tf.rotation
-            r.x, r.y, r.z, r.w = pin.Quaternion(placement.rotation).coeffs().tolist()
+        for (index, _), (stamp, t, r) in zip(self._frames, self._tf_parts, strict=True):
+            stamp.seconds, stamp.nanos = sec, nsec
+            t.x, t.y, t.z, r.x, r.y, r.z, r.w = pin.SE3ToXYZQUAT(data.oMf[index]).tolist()
         return TOPIC_TF, message  # reused: serialize it before the next call
 
     def trace(self, time_ns: int, flush: bool = False) -> Item | None:
