@@ -436,7 +436,10 @@ def test_the_commands_export_and_import(tmp_path):
         [*cli, "export", "--data", str(data), "--demo", "1", "-o", str(out), "--json"],
         capture_output=True, text=True, timeout=60, check=True,
     )  # fmt: skip
-    assert json.loads(result.stdout)["topics"] == {"/demos/1": 1, "/demos/1/pose": 50}
+    # Ours, and Foxglove's ([foxglove] record): the frames, the robot's look, the demo's line.
+    assert json.loads(result.stdout)["topics"] == {
+        "/demos/1": 1, "/demos/1/pose": 50, "/tf": 2, "/scene/robot": 1, "/scene/demos": 1,
+    }  # fmt: skip
     result = subprocess.run(
         [*cli, "import", str(out), "--data", str(data), "--skill", "copy", "--json"],
         capture_output=True, text=True, timeout=60, check=True,
