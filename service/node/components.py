@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from skillcell.service.calibration.component import Calibrator
 from skillcell.service.executor.component import Executor
+from skillcell.service.executor.foxglove_live import FoxgloveLive
 from skillcell.service.ingest.recorder import Recorder
 from skillcell.service.learner.component import Learner
 from skillcell.service.library.component import Library
@@ -20,6 +21,7 @@ from skillcell.service.trackers.monitor import TrackerMonitor
 
 # Ros2Bridge does nothing unless [ros2] enabled; it starts after the recorder it feeds.
 # TrackerMonitor shows the tracker bridges (skillcell tracker) in the service's status.
+# FoxgloveLive (the live view) does nothing unless [foxglove] enabled.
 COMPONENTS: list[ComponentFactory] = [
     Recorder,
     Library,
@@ -30,4 +32,5 @@ COMPONENTS: list[ComponentFactory] = [
     Ros2Bridge,
     SkillCopier,
     TrackerMonitor,
+    FoxgloveLive,
 ]

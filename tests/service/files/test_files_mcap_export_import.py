@@ -188,7 +188,9 @@ def test_a_skill_exports_trajectory_key_points_and_its_demos(store, tmp_path):
         skill.trajectory.keypoint_positions.tolist()
     )
     assert_samples_equal(got[f"/demos/{ids[0]}/pose"], first, "pen")
-    assert_samples_equal(got[f"/demos/{ids[1]}/pose"], second, "gun")
+    # One time line per skill file: each demo from 0 at its first sample, the messages keep
+    # their tracker stamps.
+    assert_samples_equal(got[f"/demos/{ids[1]}/pose"], second, "gun", shift_ns=-100 * 10**9)
     # Without its demos; a skill's demos as a set.
     export(store, ExportRequest(skill="paint", with_demos=False), out)
     assert set(messages(out)) == {
@@ -434,7 +436,10 @@ def test_the_commands_export_and_import(tmp_path):
         [*cli, "export", "--data", str(data), "--demo", "1", "-o", str(out), "--json"],
         capture_output=True, text=True, timeout=60, check=True,
     )  # fmt: skip
-    assert json.loads(result.stdout)["topics"] == {"/demos/1": 1, "/demos/1/pose": 50}
+    # Ours, and Foxglove's ([foxglove] record): the frames, the robot's look, the demo's line.
+    assert json.loads(result.stdout)["topics"] == {
+        "/demos/1": 1, "/demos/1/pose": 50, "/tf": 2, "/scene/robot": 1, "/scene/demos": 1,
+    }  # fmt: skip
     result = subprocess.run(
         [*cli, "import", str(out), "--data", str(data), "--skill", "copy", "--json"],
         capture_output=True, text=True, timeout=60, check=True,
