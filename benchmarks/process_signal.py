@@ -38,10 +38,10 @@ import zenoh
 from skillcell.learning.skill import Skill
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.drivers.process_log import switching_errors
 from skillcell.service.node.config import ZenohSection, load
 from skillcell.service.node.zenoh_config import client_config, free_port
 from skillcell.service.sim.intended import intended_skill
-from skillcell.service.sim.process_log import switching_errors
 from skillcell.service.sim.showcase import stop_process
 from skillcell.service.storage.store import Store
 

@@ -222,6 +222,15 @@ def _continuous_to_revolute(xml: str) -> str:
     return re.sub(r"<joint[^>]*type=\"continuous\".*?</joint>", replace, xml, flags=re.S)
 
 
+def example_robot_urdf(name: str) -> Path:
+    """The URDF file of an example-robot-data robot (``ur5``...), as :meth:`RobotModel.load`
+    reads it: for a physics engine that loads the same robot (its inertias, effort limits).
+
+    Raises RobotModelError for a robot example-robot-data does not have as a URDF.
+    """
+    return _example_robot_urdf(name)[0]
+
+
 @functools.cache
 def _example_robot_urdf(name: str) -> tuple[Path, tuple[str, ...]]:
     """An example-robot-data robot's URDF and the folders its ``package://`` meshes are in.

@@ -19,6 +19,7 @@ COMMAND_MODULES: dict[str, str] = {
     "config": "config_cmd",
     "demo": "showcase",  # the one-command showcase (service/sim/showcase.py)
     "demos": "demos",
+    "driver": "driver",
     "execute": "execute",
     "export": "export",
     "import": "import_cmd",

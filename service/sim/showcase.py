@@ -35,9 +35,9 @@ import zenoh
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ClientError, ServiceClient
+from skillcell.service.drivers.process_log import switching_errors
 from skillcell.service.node.config import Config, ZenohSection
 from skillcell.service.node.zenoh_config import client_config, free_port
-from skillcell.service.sim.process_log import switching_errors
 
 T = TypeVar("T")
 

@@ -24,6 +24,7 @@ from test_import_graph import import_graph, imported_names, module_files
 LEARNING_DATA_TYPES = {"skillcell.learning.skill", "skillcell.learning.demonstration"}
 # Commands that run a stand-in for hardware (their whole point) may import service.sim.
 STAND_IN_COMMANDS = {
+    "skillcell.service.commands.driver",  # its sim kind
     "skillcell.service.commands.sim_robot",
     "skillcell.service.commands.sim_tracker",
     "skillcell.service.commands.showcase",

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.sim.process_log import ProcessLog, switching_errors
+from skillcell.service.drivers.process_log import ProcessLog, switching_errors
 
 
 def test_commands_are_placed_on_the_path_at_arrival_plus_the_response():

@@ -1,4 +1,4 @@
-"""What the simulated robot's tool saw of the process signal, and where on the path it acted.
+"""What a robot driver's tool saw of the process signal, and where on the path it acted.
 
 The stand-in for the tool's I/O (a spray gun's valve): :class:`ProcessLog` records every
 ``ProcessCommand`` from ``<prefix>/robot/io`` with its arrival time and every setpoint's
@@ -44,6 +44,7 @@ class ProcessLog:
         self._since = np.zeros(capacity)
         self._sent = np.zeros(capacity)
         self._q = np.zeros((capacity, n_joints))
+        self._measured = np.full((capacity, n_joints), np.nan)
         self.n = 0
         self.commands: list[tuple] = []
 
@@ -54,21 +55,26 @@ class ProcessLog:
         q: np.ndarray,
         since: float | None = None,
         sent: float = float("nan"),
+        measured: np.ndarray | None = None,
     ) -> None:
         """A setpoint polled at ``now`` that arrived after ``since`` (the previous poll; None:
-        at ``now`` exactly), stamped ``sent`` by the executor (its clock)."""
+        at ``now`` exactly), stamped ``sent`` by the executor (its clock); ``measured``: the
+        robot's joints read in the same cycle (a driver with dynamics lags its setpoints)."""
         if self.n == self._times.shape[0]:
-            grow = [self._sequences, self._times, self._since, self._sent, self._q]
+            # Rows < n are all written; the measured joints of a driver that gives none stay NaN.
             self._sequences, self._times, self._since, self._sent, self._q = (
                 np.concatenate([a, np.zeros_like(a)])
-                for a in grow  # rows < n are all written
+                for a in (self._sequences, self._times, self._since, self._sent, self._q)
             )
+            self._measured = np.concatenate([self._measured, np.full_like(self._measured, np.nan)])
         n = self.n
         self._sequences[n] = sequence
         self._times[n] = now
         self._since[n] = now if since is None else since
         self._sent[n] = sent
         self._q[n] = q
+        if measured is not None:
+            self._measured[n] = measured
         self.n = n + 1
 
     def take_command(
@@ -112,11 +118,12 @@ class ProcessLog:
             return []
         seqs = self._sequences[: self.n]
         times = self._times[: self.n]
-        arc = None
+        arc = measured_arc = None
         if tcp_positions is not None and seqs.size:
-            tcp = tcp_positions(self._q[: self.n])
-            steps = np.linalg.norm(np.diff(tcp, axis=0), axis=1)
-            arc = np.concatenate([[0.0], np.cumsum(steps)])
+            arc = _arc_length(tcp_positions(self._q[: self.n]))
+            measured = self._measured[: self.n]
+            if np.isfinite(measured).all():
+                measured_arc = _arc_length(tcp_positions(measured))
         out = []
         sent = self._sent[: self.n]
         for now, since, last, on, level, sequence, start, lead, reason, stamped in self.commands:
@@ -134,6 +141,7 @@ class ProcessLog:
                 "with_setpoint_bounds_s": None,
                 "path_mm": None,
                 "planned_path_mm": None,
+                "measured_path_mm": None,
             }
             at = np.flatnonzero(seqs == sequence)
             if at.size:
@@ -158,25 +166,38 @@ class ProcessLog:
                 entry["path_mm"] = round(float(np.interp(acted, times, arc) - base) * 1e3, 3)
                 if at.size:
                     entry["planned_path_mm"] = round(float(arc[at[0]] - base) * 1e3, 3)
+                if measured_arc is not None:
+                    # Where the measured robot's TCP was then (the planned path's arc length
+                    # and the measured one's differ by the tracking error only).
+                    base = measured_arc[first[0]] if first.size else 0.0
+                    entry["measured_path_mm"] = round(
+                        float(np.interp(acted, times, measured_arc) - base) * 1e3, 3
+                    )
             out.append(entry)
         return out
 
 
+def _arc_length(tcp: np.ndarray) -> np.ndarray:
+    """Cumulative path length (m) along TCP positions, shape (n, 3) → (n,)."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tcp, axis=0), axis=1))])
+
+
 def switching_errors(
-    intended: list[tuple[bool, float]], executed: list[dict[str, Any]]
+    intended: list[tuple[bool, float]], executed: list[dict[str, Any]], at: str = "path_mm"
 ) -> list[float | None]:
     """Per intended switch (on, mm along the path), the executed one's error along the path
     (mm, executed minus intended), None where none was executed.
 
     The executed switches are the commands that changed the state along the path (no off
     ``reason``), from :meth:`ProcessLog.switches`; each intended switch takes the nearest
-    executed one of the same direction.
+    executed one of the same direction. ``at``: which position of the entries counts,
+    ``path_mm`` (the setpoints') or ``measured_path_mm`` (the measured robot's).
     """
     changes = []
     state = False
     for entry in executed:
-        if entry["on"] != state and not entry["reason"] and entry["path_mm"] is not None:
-            changes.append((entry["on"], float(entry["path_mm"])))
+        if entry["on"] != state and not entry["reason"] and entry[at] is not None:
+            changes.append((entry["on"], float(entry[at])))
         state = entry["on"]
     errors: list[float | None] = []
     for on, path_mm in intended:
