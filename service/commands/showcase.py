@@ -7,10 +7,12 @@ import sys
 from pathlib import Path
 
 from skillcell.service.sim.showcase import (
+    DRIVERS,
     ShowcaseError,
     ShowcaseInterrupted,
     ShowcaseOptions,
     format_summary,
+    robot_process,
     run_showcase,
     stop_on_signals,
     summary_json,
@@ -56,6 +58,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="learn the skill again while it executes (the control loop beside learning)",
     )
+    parser.add_argument(
+        "--driver",
+        choices=DRIVERS,
+        default="sim",
+        help="the robot driver kind the job runs on: sim (the kinematic stand-in, default) or "
+        "physics (MuJoCo's robot under a joint servo; docs/drivers.md)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.set_defaults(handler=run)
 
@@ -77,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         preview_seconds=args.preview_seconds,
         control_rate_hz=args.rate,
         learn_during_execution=args.learn_during_execution,
+        driver=args.driver,
     )
     say = (lambda text: print(text, file=sys.stderr)) if args.json else print
     try:
@@ -87,11 +97,12 @@ def run(args: argparse.Namespace) -> int:
         return 1
     except ShowcaseInterrupted as interrupted:
         left = interrupted.summary
+        name, _ = robot_process(args.driver)
         robot = (
-            f"sim-robot: {left.limit_violations} limit violations, {left.sequence_gaps} "
+            f"{name}: {left.limit_violations} limit violations, {left.sequence_gaps} "
             f"sequence gaps, {left.robot_stale_holds} stale holds"
             if left is not None and left.limit_violations >= 0
-            else "sim-robot: no report"
+            else f"{name}: no report"
         )
         print(f"skillcell demo: interrupted by {interrupted}; every process ended ({robot})")
         return 128 + interrupted.signum

@@ -176,6 +176,44 @@ class ProcessLog:
             out.append(entry)
         return out
 
+    def tcp_deviation_mm(
+        self, tcp_positions: Callable[[np.ndarray], np.ndarray] | None
+    ) -> dict[str, float] | None:
+        """How far the measured TCP was from the path of the setpoints' TCP (after the run).
+
+        The distance (mm) of each measured TCP position, read in the cycle its setpoint
+        arrived, from the polyline of the setpoints' TCP positions: p50, p99 and max over the
+        run. A lag along the path does not count, only a departure from it. None without
+        measurements or a TCP.
+        """
+        measured = self._measured[: self.n]
+        if tcp_positions is None or self.n < 2 or not np.isfinite(measured).all():
+            return None
+        distance = distance_to_polyline(tcp_positions(measured), tcp_positions(self._q[: self.n]))
+        mm = distance * 1e3
+        return {
+            "p50": round(float(np.percentile(mm, 50)), 4),
+            "p99": round(float(np.percentile(mm, 99)), 4),
+            "max": round(float(mm.max()), 4),
+        }
+
+
+def distance_to_polyline(points: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """Distance of each point, shape (n, 3), to the polyline through ``line``, shape (m, 3)
+    (the segments beside each point's nearest vertex); shape (n,)."""
+    from scipy.spatial import cKDTree
+
+    _, index = cKDTree(line).query(points)
+    best = np.full(len(points), np.inf)
+    for offset in (-1, 0):
+        i = np.clip(index + offset, 0, max(len(line) - 2, 0))
+        a, b = line[i], line[np.minimum(i + 1, len(line) - 1)]
+        ab = b - a
+        u = np.sum((points - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-30)
+        u = np.clip(u, 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(points - (a + u[:, None] * ab), axis=1))
+    return best
+
 
 def _arc_length(tcp: np.ndarray) -> np.ndarray:
     """Cumulative path length (m) along TCP positions, shape (n, 3) → (n,)."""

@@ -63,6 +63,9 @@ class DriverReport:
     # (service.drivers.process_log).
     process_commands: int = 0
     process_switches: list[dict] = field(default_factory=list)
+    # The measured TCP's distance from the setpoints' TCP path (mm: p50, p99, max), None when
+    # the driver measured nothing or no TCP was given.
+    tcp_deviation_mm: dict[str, float] | None = None
     # A fault that ended the run (protective stop, lost connection...), empty when none did.
     fault: str = ""
     driver: dict[str, Any] = field(default_factory=dict)
@@ -394,6 +397,7 @@ class DriverRunner:
         report.process_switches = self.process_log.switches(
             self.options.tcp_positions, self.options.process_response_s, self.origin
         )
+        report.tcp_deviation_mm = self.process_log.tcp_deviation_mm(self.options.tcp_positions)
         report.driver = self.driver.figures()
         source = self.options.event_source
         self.events.info(

@@ -1,7 +1,8 @@
 """The one-command demo: service, simulated tracker and robot as separate processes on loopback.
 
 Order: write a config (free loopback ports, the data folder) → ``skillcell serve`` → wait until
-the executor's control loop is ready → ``skillcell sim-robot`` → wait for its feedback to reach
+the executor's control loop is ready → the robot driver (``skillcell sim-robot``, or ``skillcell
+driver physics`` with ``--driver physics``) → wait for its feedback to reach
 the service → choose the skill (:func:`choose_skill`) → ``skillcell sim-tracker`` records the
 demonstrations → learn (the CR table) →
 execute and follow the events to the end → keep the preview open → stop sim-robot (its JSON
@@ -105,6 +106,8 @@ class ShowcaseOptions:
     # The spray gun's opening time: the executor publishes each switch this much ahead, and
     # sim-robot's simulated gun acts this long after a command arrives.
     process_lead_ms: float = 40.0
+    # The robot driver kind the job runs on (DRIVERS): the sim stand-in, or MuJoCo's robot.
+    driver: str = "sim"
 
 
 # The control loop's goals in the demo (issue 15): no missed cycle with the machine otherwise
@@ -152,7 +155,14 @@ class ShowcaseSummary:
     process_with_setpoint_bounds_s: list[tuple[float, float]] = field(default_factory=list)
     limit_violations: int = -1
     sequence_gaps: int = -1
-    robot_stale_holds: int = -1  # sim-robot held for want of setpoints during motion
+    robot_stale_holds: int = -1  # the driver held for want of setpoints during motion
+    driver: str = "sim"
+    # From the driver's report: the largest lag of the measured joints behind their setpoint
+    # (rad), the measured TCP's distance from the setpoints' path (mm: p50, p99, max), and
+    # (physics) the physics steps whose torque was clipped at an effort limit.
+    driver_tracking_error_rad: float = -1.0
+    tcp_deviation_mm: dict[str, float] = field(default_factory=dict)
+    torque_saturated_steps: int = -1
     control_scheduler: str = ""  # the control loop's, e.g. "SCHED_FIFO 40"
     preview_url: str = ""
     data_dir: str = ""
@@ -212,7 +222,7 @@ class Processes:
 
     # The tracker first; the service before the robot driver: the service's executor stops a
     # moving robot jerk-limited on shutdown, and sim-robot must still be there to follow.
-    STOP_ORDER = ("sim-tracker", "service", "sim-robot")
+    STOP_ORDER = ("sim-tracker", "service", "sim-robot", "driver-physics")
 
     def __init__(self, log_dir: Path) -> None:
         self.log_dir = log_dir
@@ -307,112 +317,42 @@ def executor_details(client: ServiceClient) -> dict[str, str]:
     return {}
 
 
+DRIVERS = ("sim", "physics")  # the kinds that run here (ur needs a robot or URSim)
+
+
+def robot_process(driver: str) -> tuple[str, list[str]]:
+    """The robot driver child's name and command for a kind (``sim``: ``skillcell sim-robot``)."""
+    if driver == "sim":
+        return "sim-robot", ["sim-robot"]
+    return f"driver-{driver}", ["driver", driver]
+
+
 def run_showcase(options: ShowcaseOptions, say: Callable[[str], None] = print) -> ShowcaseSummary:
-    """Run the whole demo; returns the summary (raises ShowcaseError for a failed step)."""
-    skill = options.task
-    summary = ShowcaseSummary(task=options.task, skill=skill)
+    """Run the whole demo; returns the summary (raises ShowcaseError for a failed step).
+
+    Set-up (:func:`_start_cell`: config, service, robot driver), the job (:func:`_run_job`:
+    record, learn, execute, preview), the report (:func:`_take_robot_report` from the driver's
+    JSON once it is stopped), apart.
+    """
+    summary = ShowcaseSummary(task=options.task, skill=options.task, driver=options.driver)
     started = time.perf_counter()
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    config_path = write_config(options, endpoint, free_port())
-    summary.data_dir = str(options.data_dir.resolve())
     processes = Processes(options.data_dir.resolve())
-    common = ["--config", str(config_path)]
+    robot_name, _ = robot_process(options.driver)
     try:
-        service = processes.start("service", "serve", *common)
+        endpoint, common = _start_service(options, processes, summary)
         conf = client_config(ZenohSection(listen=[endpoint]), timeout_s=10.0)
-        wait_for("service start", lambda: _port_open(endpoint), 60, alive=service)
         with zenoh.open(conf) as session:
             client = ServiceClient(session, Config().keys, timeout_s=10.0)
-            wait_for(
-                "executor control loop",
-                lambda: executor_details(client).get("control_process", "").startswith("pid"),
-                60,
-                alive=service,
-            )
-            executor = executor_details(client)
-            summary.control_scheduler = executor.get("control_scheduler", "")
-            say(
-                f"service up on {endpoint} (data in {summary.data_dir}; control loop "
-                f"{summary.control_scheduler or 'scheduler unknown'})"
-            )
-            # Announce the preview now, so the recording and the execution can be watched live.
-            summary.preview_url = executor.get("preview", "")
-            if summary.preview_url:
-                say(f"preview (live): {summary.preview_url}")
-                if options.browser:
-                    try:
-                        webbrowser.open(summary.preview_url)
-                    except webbrowser.Error as error:  # no browser here: the URL is printed
-                        say(f"no browser opened: {error}")
-            processes.start(
-                "sim-robot",
-                "sim-robot",
-                *common,
-                "--json",
-                "--process-response-ms",
-                str(options.process_lead_ms),
-                capture=True,
-            )
-            wait_for(
-                "sim-robot feedback",
-                lambda: (
-                    executor_details(client).get("robot_feedback", "never").endswith("ago")
-                    and not executor_details(client)["robot_feedback"].startswith("never")
-                ),
-                60,
-                alive=service,
-            )
-            say("sim-robot connected")
-            skill, summary.skill_note = choose_skill(client, options.task)
-            summary.skill = skill
-            if summary.skill_note:
-                say(summary.skill_note)
+            _start_cell(client, options, processes, common, summary, say)
             summary.seconds["startup"] = time.perf_counter() - started
-            tracker_args = [
-                "sim-tracker",
-                *common,
-                "--task",
-                options.task,
-                "--speed",
-                str(options.tracker_speed),
-                "--skill",
-                skill,
-            ]
-            if options.demos:
-                tracker_args += ["--demos", str(options.demos)]
-            t0 = time.perf_counter()
-            say(f"recording {options.task} demonstrations (tracker x{options.tracker_speed:g})...")
-            tracker = processes.start("sim-tracker", *tracker_args)
-            try:
-                tracker.wait(timeout=options.timeout_s)
-            except subprocess.TimeoutExpired as error:
-                raise ShowcaseError("sim-tracker did not finish") from error
-            if tracker.returncode != 0:
-                raise ShowcaseError(
-                    f"sim-tracker failed ({tracker.returncode}):\n"
-                    + processes.log_tail("sim-tracker")
-                )
-            processes.children.pop("sim-tracker", None)
-            summary.seconds["recording"] = time.perf_counter() - t0
-            say("learning...")
-            t0 = time.perf_counter()
-            report = interruptible(lambda: client.learn(skill, pb.LearnRequest(task=options.task)))
-            summary.seconds["learning"] = time.perf_counter() - t0
-            _take_report(summary, report)
-            say(format_cr_table(report))
-            _execute(client, session, summary, options, say)
-            summary.preview_url = executor_details(client).get("preview", summary.preview_url)
-            if summary.preview_url and options.preview_seconds > 0:
-                say(f"preview: {summary.preview_url} (open for {options.preview_seconds:g} s)")
-                wait_event(threading.Event(), options.preview_seconds)
-        robot_report = processes.stop("sim-robot")
-        _take_robot_report(summary, robot_report)
+            _run_job(client, session, options, processes, common, summary, say)
+        _take_robot_report(summary, processes.stop(robot_name))
     except ShowcaseInterrupted as interrupted:
         say(
             f"interrupted by {interrupted}: stopping the tracker, the service (a moving robot "
-            "stops jerk-limited), then sim-robot"
+            f"stops jerk-limited), then {robot_name}"
         )
-        _take_robot_report(summary, processes.stop_all().get("sim-robot", ""))
+        _take_robot_report(summary, processes.stop_all().get(robot_name, ""))
         summary.seconds["total"] = time.perf_counter() - started
         interrupted.summary = summary
         raise
@@ -420,6 +360,125 @@ def run_showcase(options: ShowcaseOptions, say: Callable[[str], None] = print) -
         processes.stop_all()
     summary.seconds["total"] = time.perf_counter() - started
     return summary
+
+
+def _start_service(
+    options: ShowcaseOptions, processes: Processes, summary: ShowcaseSummary
+) -> tuple[str, list[str]]:
+    """Config on free loopback ports, ``skillcell serve``, until its port answers."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    config_path = write_config(options, endpoint, free_port())
+    summary.data_dir = str(options.data_dir.resolve())
+    service = processes.start("service", "serve", "--config", str(config_path))
+    wait_for("service start", lambda: _port_open(endpoint), 60, alive=service)
+    return endpoint, ["--config", str(config_path)]
+
+
+def _start_cell(
+    client: ServiceClient,
+    options: ShowcaseOptions,
+    processes: Processes,
+    common: list[str],
+    summary: ShowcaseSummary,
+    say: Callable[[str], None],
+) -> None:
+    """Wait for the control loop, announce the preview, start the robot driver, until its
+    feedback reaches the service; choose the skill."""
+    service = processes.children["service"]
+    wait_for(
+        "executor control loop",
+        lambda: executor_details(client).get("control_process", "").startswith("pid"),
+        60,
+        alive=service,
+    )
+    executor = executor_details(client)
+    summary.control_scheduler = executor.get("control_scheduler", "")
+    say(
+        f"service up (data in {summary.data_dir}; control loop "
+        f"{summary.control_scheduler or 'scheduler unknown'})"
+    )
+    # Announce the preview now, so the recording and the execution can be watched live.
+    summary.preview_url = executor.get("preview", "")
+    if summary.preview_url:
+        say(f"preview (live): {summary.preview_url}")
+        if options.browser:
+            try:
+                webbrowser.open(summary.preview_url)
+            except webbrowser.Error as error:  # no browser here: the URL is printed
+                say(f"no browser opened: {error}")
+    name, command = robot_process(options.driver)
+    processes.start(
+        name,
+        *command,
+        *common,
+        "--json",
+        "--process-response-ms",
+        str(options.process_lead_ms),
+        capture=True,
+    )
+    robot = processes.children[name]
+    wait_for(
+        f"{name} feedback",
+        lambda: (
+            executor_details(client).get("robot_feedback", "never").endswith("ago")
+            and not executor_details(client)["robot_feedback"].startswith("never")
+        ),
+        120 if options.driver != "sim" else 60,
+        alive=robot,
+    )
+    say(f"{name} connected")
+    summary.skill, summary.skill_note = choose_skill(client, options.task)
+    if summary.skill_note:
+        say(summary.skill_note)
+
+
+def _run_job(
+    client: ServiceClient,
+    session: zenoh.Session,
+    options: ShowcaseOptions,
+    processes: Processes,
+    common: list[str],
+    summary: ShowcaseSummary,
+    say: Callable[[str], None],
+) -> None:
+    """Record the demonstrations, learn (the CR table), execute, keep the preview open."""
+    tracker_args = [
+        "sim-tracker",
+        *common,
+        "--task",
+        options.task,
+        "--speed",
+        str(options.tracker_speed),
+        "--skill",
+        summary.skill,
+    ]
+    if options.demos:
+        tracker_args += ["--demos", str(options.demos)]
+    t0 = time.perf_counter()
+    say(f"recording {options.task} demonstrations (tracker x{options.tracker_speed:g})...")
+    tracker = processes.start("sim-tracker", *tracker_args)
+    try:
+        tracker.wait(timeout=options.timeout_s)
+    except subprocess.TimeoutExpired as error:
+        raise ShowcaseError("sim-tracker did not finish") from error
+    if tracker.returncode != 0:
+        raise ShowcaseError(
+            f"sim-tracker failed ({tracker.returncode}):\n" + processes.log_tail("sim-tracker")
+        )
+    processes.children.pop("sim-tracker", None)
+    summary.seconds["recording"] = time.perf_counter() - t0
+    say("learning...")
+    t0 = time.perf_counter()
+    skill = summary.skill
+    report = interruptible(lambda: client.learn(skill, pb.LearnRequest(task=options.task)))
+    summary.seconds["learning"] = time.perf_counter() - t0
+    _take_report(summary, report)
+    say(format_cr_table(report))
+    _execute(client, session, summary, options, say)
+    summary.preview_url = executor_details(client).get("preview", summary.preview_url)
+    if summary.preview_url and options.preview_seconds > 0:
+        say(f"preview: {summary.preview_url} (open for {options.preview_seconds:g} s)")
+        wait_event(threading.Event(), options.preview_seconds)
 
 
 def choose_skill(client: ServiceClient, task: str) -> tuple[str, str]:
@@ -580,9 +639,16 @@ def _take_robot_report(summary: ShowcaseSummary, output: str) -> None:
             summary.limit_violations = int(report["violations"])
             summary.sequence_gaps = int(report["sequence_gaps"])
             summary.robot_stale_holds = int(report["stale_holds"])
+            summary.driver_tracking_error_rad = float(report.get("max_tracking_error", -1.0))
+            summary.tcp_deviation_mm = report.get("tcp_deviation_mm") or {}
+            summary.torque_saturated_steps = int(
+                report.get("driver", {}).get("torque_saturated_steps", -1)
+            )
             executed = report.get("process_switches", [])
+            # Where the measured robot was when the tool acted (the sim's is its setpoints').
+            at = "path_mm" if summary.driver == "sim" else "measured_path_mm"
             summary.switching_errors_mm = switching_errors(
-                [(on, mm) for on, mm, _ in summary.process_switches], executed
+                [(on, mm) for on, mm, _ in summary.process_switches], executed, at
             )
             measured = [e for e in executed if not e["reason"] and e["lead_measured_s"] is not None]
             summary.process_leads_s = [e["lead_measured_s"] for e in measured]
@@ -606,6 +672,7 @@ def format_summary(summary: ShowcaseSummary) -> str:
         + (f": {summary.outcome_reason}" if summary.outcome_reason else "")
         + ")",
         f"  max tracking error: {summary.max_tracking_error_rad:.5f} rad",
+        *format_driver(summary),
         f"  setpoints received: {summary.setpoints_received}, sequence gaps: "
         f"{summary.sequence_gaps} (control loop "
         f"{summary.control_scheduler or 'scheduler unknown'})",
@@ -617,6 +684,24 @@ def format_summary(summary: ShowcaseSummary) -> str:
         "  time: " + ", ".join(f"{k} {v:.1f} s" for k, v in summary.seconds.items()),
     ]
     return "\n".join(lines)
+
+
+def format_driver(summary: ShowcaseSummary) -> list[str]:
+    """The robot driver's own figures: its kind, tracking and the TCP off the setpoints' path."""
+    lines = [f"  robot driver: {summary.driver}"]
+    if summary.driver_tracking_error_rad >= 0:
+        lines[0] += (
+            f", joints behind their setpoint at most {summary.driver_tracking_error_rad:.5f} rad"
+        )
+    deviation = summary.tcp_deviation_mm
+    if deviation:
+        lines.append(
+            f"  TCP off the setpoints' path: p50 {deviation['p50']:.3f} mm, p99 "
+            f"{deviation['p99']:.3f} mm, max {deviation['max']:.3f} mm"
+        )
+    if summary.torque_saturated_steps >= 0:
+        lines.append(f"  torque-saturated physics steps: {summary.torque_saturated_steps}")
+    return lines
 
 
 def format_switching(summary: ShowcaseSummary) -> list[str]:
@@ -646,7 +731,7 @@ def format_switching(summary: ShowcaseSummary) -> list[str]:
         lines.append("  switching error: no switch was executed")
     if summary.process_leads_s:
         lines.append(
-            f"  lead at sim-robot: {1e3 * min(summary.process_leads_s):.1f}–"
+            f"  lead at the driver: {1e3 * min(summary.process_leads_s):.1f}–"
             f"{1e3 * max(summary.process_leads_s):.1f} ms"
         )
     return lines

@@ -28,6 +28,7 @@ EXPECTED: dict[str, dict[str, object]] = {
     "crf_memory": {"json": ["task", "rows"]},
     "crf_vs_crfsuite": {"json": ["rows", "first_call_s", "l2"]},
     "demo_cycles": {"json": ["runs", "goals", "platform_floor"]},
+    "driver_physics": {"json": ["rows", "bandwidth_hz", "goals_met"]},
     "fleet_queries": {"json": ["rows", "p50_ms_per_extra_cell", "skills_per_cell"]},
     "generalization": {"json": ["robot", "rows"]},
     "generalization_corpus": {"json": ["config", "summary", "sets"]},

@@ -150,9 +150,10 @@ class FinishedDemo:
     executing_after_screenshots: bool
 
 
-def run_showcase(data: Path, timeout_s: float = 400.0) -> dict[str, Any]:
-    """``skillcell demo`` with :data:`DEMO_OPTIONS` (no preview) into ``data``; its summary."""
-    command = [sys.executable, "-m", "skillcell.service.cli", "demo", *DEMO_OPTIONS]
+def run_showcase(data: Path, timeout_s: float = 400.0, *extra: str) -> dict[str, Any]:
+    """``skillcell demo`` with :data:`DEMO_OPTIONS` and ``extra`` (no preview) into ``data``;
+    its summary."""
+    command = [sys.executable, "-m", "skillcell.service.cli", "demo", *DEMO_OPTIONS, *extra]
     command += ["--preview-seconds", "0", "--data", str(data)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
     assert done.returncode == 0, done.stderr[-2000:]
