@@ -72,7 +72,12 @@ def test_a_kind_through_the_runner_over_zenoh(kind):
     states = loop.states
     assert tokens == [loop.keys.alive_driver(f"test-{kind}")]
     assert {s.driver_id for s in states} == {f"test-{kind}"}
-    assert np.all(np.diff([s.sequence for s in states]) == 1)
+    # One higher per state at the driver; the state publisher drops rather than blocks the
+    # cycle (express, real-time priority), so a loaded machine may lose one on the way.
+    sequences = np.array([s.sequence for s in states])
+    assert np.all(np.diff(sequences) >= 1)
+    assert len(states) >= 0.98 * (sequences[-1] - sequences[0] + 1)
+    assert report.states_published >= sequences[-1] + 1
     assert np.all(np.diff([s.time for s in states]) > 0)
     assert report.setpoints == cut and report.sequence_gaps == 0 and report.violations == 0
     assert report.stale_holds == 1
