@@ -17,6 +17,7 @@ not as an animation of the robot's own nodes, which would fight the live setpoin
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import logging
 import os
@@ -28,6 +29,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from xml.etree import ElementTree
 
 import meshcat
 import meshcat.geometry as g
@@ -48,6 +50,11 @@ KEYPOINT_YELLOW = 0xF2B705
 WORKPIECE_GREY = 0xB8B8B8
 PLAN_GREEN = 0x2E9E44
 PROCESS_MAGENTA = 0xC21FC2
+# The planned robot beside the measured one (translucent), and when it is drawn: joints apart
+# by more than this (rad; 1 mrad is about 1 mm at the UR5's reach).
+PLANNED_GHOST = 0x2E9E44
+PLANNED_APART_RAD = 1e-3
+LINK_GREY = np.array([0.45, 0.47, 0.5, 1.0])  # a link whose mesh names no colour
 # The process-on sleeve is this much thicker than the path it wraps, so the red path shows
 # where the process is off and the sleeve where it is on.
 PROCESS_SLEEVE = 1.8
@@ -119,6 +126,9 @@ class Preview:
         self._closed = threading.Event()
         self._wake = threading.Event()
         self._slot: np.ndarray | None = None
+        self._measured_slot: np.ndarray | None = None
+        self._measured: np.ndarray | None = None  # the last measured q drawn (None: none yet)
+        self._planned_shown = False
         self._period = 1.0 / follow_rate_hz
         self.follow_drawn = 0  # redraws made by follow (for tests and diagnostics)
         self.follow_errors = 0  # redraws that failed (each handed to on_error)
@@ -131,6 +141,13 @@ class Preview:
             self._viz = MeshcatVisualizer(robot.model, None, self._visual)
             self._viz.initViewer(viewer=self.viewer)
             self._viz.loadViewerModel(rootNodeName="robot")
+            self._shade(self._viz)
+            # The planned robot, drawn beside the measured one where they differ (follow).
+            self._viz_planned = MeshcatVisualizer(robot.model, None, self._visual)
+            self._viz_planned.initViewer(viewer=self.viewer)
+            self._viz_planned.loadViewerModel(rootNodeName="planned")
+            self._shade(self._viz_planned, PLANNED_GHOST)
+            self.viewer["planned"].set_property("visible", False)
             self._q = np.array(robot.home)
             self._viz.display(self._q)
             self._frame_camera()
@@ -260,8 +277,16 @@ class Preview:
             self._viz.display(self._q)
 
     def follow(self, q: np.ndarray) -> None:
-        """Show a live setpoint; returns at once, redraws at most ``follow_rate_hz``."""
+        """Show a live setpoint (the planned robot); returns at once, redraws at most
+        ``follow_rate_hz``. Until a measured state arrives (:meth:`follow_measured`) the robot
+        is drawn at the setpoint; after, the measured robot is drawn and the planned one
+        beside it, translucent, where the two differ by more than ``PLANNED_APART_RAD``."""
         self._slot = np.array(q, dtype=float)
+        self._wake.set()
+
+    def follow_measured(self, q: np.ndarray) -> None:
+        """Show the robot's measured joints (a JointState); returns at once."""
+        self._measured_slot = np.array(q, dtype=float)
         self._wake.set()
 
     def static_html(self) -> str:
@@ -307,16 +332,56 @@ class Preview:
             if delay > 0 and self._closed.wait(delay):
                 return
             q, self._slot = self._slot, None  # the latest value; older ones are dropped
-            if q is None:
+            measured, self._measured_slot = self._measured_slot, None
+            if q is None and measured is None:
                 continue
             try:
-                self.display(q)
+                self._draw_live(q, measured)
             except Exception as error:  # a lost viewer must not end the thread: reported
                 self.follow_errors += 1
                 self._on_error(error)
             else:
                 self.follow_drawn += 1
             next_draw = time.monotonic() + self._period
+
+    def _draw_live(self, planned: np.ndarray | None, measured: np.ndarray | None) -> None:
+        """The measured robot (the setpoint while none was measured) and the planned ghost."""
+        if measured is not None:
+            self._measured = measured
+        if self._measured is None:
+            if planned is not None:
+                self.display(planned)
+            return
+        self.display(self._measured)
+        if planned is None:
+            return
+        apart = bool(np.max(np.abs(planned - self._measured)) > PLANNED_APART_RAD)
+        with self._lock:
+            if apart:
+                self._viz_planned.display(planned)
+            if apart != self._planned_shown:
+                self.viewer["planned"].set_property("visible", apart)
+                self._planned_shown = apart
+
+    def _shade(self, viz: MeshcatVisualizer, ghost: int | None = None) -> None:
+        """Every STL link of ``viz`` drawn again with facet normals and the model's colour.
+
+        The STL twins of example-robot-data's UR meshes carry all-zero facet normals (read
+        from the files): three.js then lights nothing and the robot was a black silhouette.
+        Each link's colour is its Collada mesh's own (:func:`_link_colour`), Phong-shaded;
+        ``ghost``: one translucent colour instead (the planned robot).
+        """
+        for obj in self._visual.geometryObjects:
+            if not obj.meshPath.lower().endswith(".stl"):
+                continue
+            colour = ghost if ghost is not None else _rgb_int(obj.meshColor)
+            material = g.MeshPhongMaterial(color=colour, shininess=30.0)
+            if ghost is not None:
+                material.transparent, material.opacity = True, 0.35
+            node = viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)
+            self.viewer[node].set_object(
+                g.StlMeshGeometry.from_stream(io.BytesIO(_stl_with_normals(obj.meshPath))), material
+            )
 
     def _tracker_to_base(self) -> np.ndarray:
         cal = self.calibration
@@ -380,8 +445,8 @@ def _renderable_meshes(visual: pin.GeometryModel) -> pin.GeometryModel:
     meshcat's Collada loading mis-places the parts of Z_UP ``.dae`` files (example-robot-data's
     UR5: links drawn rotated and scattered, the tool far off the path it follows; pinocchio
     issue #1475); the STL twins are the same geometry in the link frames and draw right (seen
-    in a headless chromium: the flange 10 cm above the TCP on the path). Colour: a uniform
-    grey, as STL carries none.
+    in a headless chromium: the flange 10 cm above the TCP on the path). Colour: the Collada
+    mesh's own (:func:`_link_colour`), as STL carries none.
     """
     copy = visual.copy()
     for obj in copy.geometryObjects:
@@ -391,10 +456,70 @@ def _renderable_meshes(visual: pin.GeometryModel) -> pin.GeometryModel:
                 f"{os.sep}visual{os.sep}", f"{os.sep}collision{os.sep}"
             )
             if os.path.exists(twin + ".stl"):
+                obj.meshColor = _link_colour(path)
                 obj.meshPath = twin + ".stl"
-                obj.meshColor = np.array([0.45, 0.47, 0.5, 1.0])
                 obj.overrideMaterial = True
     return copy
+
+
+@functools.cache
+def _link_colour(dae: str) -> np.ndarray:
+    """The diffuse colour (RGBA) of the material that covers most of a Collada mesh's
+    triangles: UR's blue on the arm links, grey on the base and the flange. Grey when the file
+    names none."""
+    ns = {"c": "http://www.collada.org/2005/11/COLLADASchema"}
+    try:
+        root = ElementTree.parse(dae).getroot()
+    except (OSError, ElementTree.ParseError):
+        return LINK_GREY.copy()
+    effects = {}
+    for effect in root.iterfind(".//c:library_effects/c:effect", ns):
+        colour = effect.find(".//c:diffuse/c:color", ns)
+        if colour is not None and colour.text:
+            effects[effect.get("id")] = colour.text
+    materials = {}
+    for material in root.iterfind(".//c:library_materials/c:material", ns):
+        instance = material.find("c:instance_effect", ns)
+        if instance is not None and (instance.get("url") or "")[1:] in effects:
+            materials[material.get("id")] = effects[instance.get("url")[1:]]
+    bound = {
+        bind.get("symbol"): (bind.get("target") or "")[1:]
+        for bind in root.iterfind(".//c:instance_material", ns)
+    }
+    counts: dict[str, int] = {}
+    for tag in ("triangles", "polylist", "polygons"):
+        for part in root.iterfind(f".//c:mesh/c:{tag}", ns):
+            symbol = part.get("material") or ""
+            counts[symbol] = counts.get(symbol, 0) + int(part.get("count") or 0)
+    for symbol in sorted(counts, key=counts.get, reverse=True):
+        text = materials.get(bound.get(symbol, symbol))
+        if text:
+            rgba = np.array([float(v) for v in text.split()][:4] + [1.0] * 4)[:4]
+            return np.clip(rgba, 0.0, 1.0)
+    return LINK_GREY.copy()
+
+
+@functools.cache
+def _stl_with_normals(path: str) -> bytes:
+    """A binary STL file's bytes with each facet's normal computed from its vertices (right
+    hand, as STL orders them). An ASCII STL is returned as it is."""
+    with open(path, "rb") as file:
+        data = file.read()
+    count = int.from_bytes(data[80:84], "little") if len(data) >= 84 else -1
+    if count < 0 or len(data) != 84 + 50 * count:
+        return data  # not binary STL: three.js reads its normals as they are
+    facet = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    records = np.frombuffer(data, dtype=facet, count=count, offset=84).copy()
+    v = records["v"].astype(float)
+    normal = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    records["n"] = np.where(length > 0, normal / np.maximum(length, 1e-30), 0.0)
+    return data[:84] + records.tobytes()
+
+
+def _rgb_int(rgba: np.ndarray) -> int:
+    r, g_, b = (round(255 * float(c)) for c in np.clip(rgba[:3], 0.0, 1.0))
+    return (r << 16) | (g_ << 8) | b
 
 
 def _log_follow_error(error: BaseException) -> None:

@@ -1,5 +1,6 @@
-"""The meshcat preview in a real headless chromium: the robot, the red path and, where the
-process signal is on, its magenta sleeve are drawn."""
+"""The meshcat preview in a real headless chromium: the robot (in its own colours, shaded), the
+red path and, where the process signal is on, its magenta sleeve are drawn; the planned robot
+appears beside the measured one where they differ."""
 
 from __future__ import annotations
 
@@ -48,6 +49,20 @@ def _counts(png: bytes) -> tuple[int, int, int]:
     return int(path_red(pixels).sum()), int(process_magenta(pixels).sum()), int(drawn.sum())
 
 
+def _ghost_green(png: bytes) -> int:
+    """Pixels of the planned robot's translucent green."""
+    pixels = screenshot_pixels(png)
+    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+    return int(((g > r + 40) & (g > b + 20)).sum())
+
+
+def _robot_pixels(empty: bytes, robot: bytes) -> np.ndarray:
+    """RGB of the pixels the robot changed, shape (n, 3)."""
+    before, after = screenshot_pixels(empty), screenshot_pixels(robot)
+    changed = np.abs(after.astype(int) - before.astype(int)).sum(axis=-1) > 30
+    return after[changed][:, :3].astype(int)
+
+
 def _screenshot(browser, html_path) -> bytes:
     page = browser.new_page(viewport={"width": 900, "height": 700})
     page.goto(html_path.as_uri())
@@ -94,6 +109,14 @@ def test_preview_draws_robot_and_red_path_in_a_real_browser(tmp_path):
         while preview.follow_drawn == 0 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert 1 <= preview.follow_drawn < 500  # drawn, and intermediate values dropped
+        # A measured robot at home, its setpoint elsewhere: the planned one drawn beside it.
+        drawn = preview.follow_drawn
+        preview.follow_measured(robot.home)
+        preview.follow(robot.home + np.array([0.0, 0.4, -0.4, 0.0, 0.0, 0.0]))
+        deadline = time.monotonic() + 5.0
+        while preview.follow_drawn == drawn and time.monotonic() < deadline:
+            time.sleep(0.05)
+        scenes["planned_apart"] = preview.static_html()
         pid = preview.server_pid
     assert preview._process.poll() is not None, f"meshcat server {pid} still running"
 
@@ -117,6 +140,18 @@ def test_preview_draws_robot_and_red_path_in_a_real_browser(tmp_path):
     # The robot adds many drawn pixels over the workpiece-only scene, none of them red.
     assert drawn_robot > drawn_empty + 3000, counts
     assert red_robot < 50 and red_empty < 50, counts
+    # The robot in the model's own colours, shaded: UR's blue on most of it, and lit (a range
+    # of brightness), never the black silhouette it was (its STLs carry zero normals).
+    robot_pixels = _robot_pixels(shots["empty"], shots["robot"])
+    assert len(robot_pixels) > 3000
+    brightness = robot_pixels.max(axis=1)
+    blue = (robot_pixels[:, 2] > robot_pixels[:, 0] + 15) & (brightness > 50)
+    assert np.mean(brightness < 30) < 0.2, np.percentile(brightness, [10, 50, 90])
+    assert np.mean(blue) > 0.5, np.mean(blue)
+    assert np.percentile(brightness, 90) - np.percentile(brightness, 10) > 20  # shading
+    # The planned robot, translucent green, only where it is apart from the measured one.
+    assert _ghost_green(shots["robot"]) < 50
+    assert _ghost_green(shots["planned_apart"]) > 1000
     # The learned path adds a red tube.
     assert red_path > red_robot + 500, counts
     assert drawn_path > drawn_robot, counts
