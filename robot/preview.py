@@ -51,9 +51,10 @@ WORKPIECE_GREY = 0xB8B8B8
 PLAN_GREEN = 0x2E9E44
 PROCESS_MAGENTA = 0xC21FC2
 # The planned robot beside the measured one (translucent), and when it is drawn: joints apart
-# by more than this (rad; 1 mrad is about 1 mm at the UR5's reach).
+# by more than this (rad; 10 mrad is about 1 cm at the UR5's reach: the two are read at
+# different instants, so a robot that keeps up still differs by its motion in between).
 PLANNED_GHOST = 0x2E9E44
-PLANNED_APART_RAD = 1e-3
+PLANNED_APART_RAD = 0.01
 LINK_GREY = np.array([0.45, 0.47, 0.5, 1.0])  # a link whose mesh names no colour
 # The process-on sleeve is this much thicker than the path it wraps, so the red path shows
 # where the process is off and the sleeve where it is on.

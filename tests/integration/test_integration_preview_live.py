@@ -27,7 +27,8 @@ def _counts(pixels: np.ndarray) -> dict[str, int]:
         "green": int(((g > 120) & (r < 100) & (b < 110)).sum()),  # the planned motion
         "yellow": int(((r > 200) & (g > 140) & (b < 60)).sum()),  # key points
         "workpiece": int((grey & (r > 160) & (r < 215)).sum()),  # light grey panel
-        "robot": int((grey & (r < 110)).sum()),  # the UR5's dark links
+        # The UR5 in its own colours: blue links, dark grey joints.
+        "robot": int(((grey & (r < 110)) | ((b > r + 15) & (r < 120) & (g < 150))).sum()),
     }
 
 
