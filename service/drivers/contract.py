@@ -113,6 +113,21 @@ class JointMeasurement:
 
 
 @dataclass
+class ProcessState:
+    """The tool's process signal as a driver last set it, and how often it switched."""
+
+    on: bool = False
+    level: float = 0.0
+    switches: int = 0
+
+    def set(self, on: bool, level: float) -> None:
+        """Real-time: a few assignments."""
+        if on != self.on:
+            self.switches += 1
+        self.on, self.level = on, level
+
+
+@dataclass
 class DriverInfo:
     """What a driver tells about itself once configured (printed and in the start Event)."""
 

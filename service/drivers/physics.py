@@ -43,6 +43,7 @@ from skillcell.service.drivers.contract import (
     DriverFault,
     DriverInfo,
     JointMeasurement,
+    ProcessState,
     RobotDriver,
     not_realtime,
     realtime,
@@ -105,8 +106,7 @@ class PhysicsDriver(RobotDriver):
         self.home = np.array(home, dtype=float)
         self.state = JointMeasurement.at_rest(self.home)
         self.effort_limit = np.array(robot.model.effortLimit, dtype=float)
-        self.process = (False, 0.0)
-        self.process_switches = 0
+        self.process = ProcessState()
         self.saturated_steps = 0
         self.saturations = np.zeros(robot.n_joints, dtype=np.int64)  # steps clipped, per joint
         self.max_effort_ratio = np.zeros(robot.n_joints)
@@ -187,7 +187,7 @@ class PhysicsDriver(RobotDriver):
 
     @not_realtime
     def deactivate(self) -> None:
-        self.process = (False, 0.0)
+        self.process.set(False, 0.0)
 
     @not_realtime
     def figures(self) -> dict[str, Any]:
@@ -204,7 +204,7 @@ class PhysicsDriver(RobotDriver):
             "max_effort_ratio": [round(float(v), 4) for v in self.max_effort_ratio],
             "max_servo_error_rad": self.max_servo_error,
             "late_steps_dropped": self.late_steps_dropped,
-            "process_switches": self.process_switches,
+            "process_switches": self.process.switches,
         }
 
     # ------------------------------------------------------------------ real-time
@@ -239,9 +239,7 @@ class PhysicsDriver(RobotDriver):
 
     @realtime
     def set_process(self, on: bool, level: float) -> DriverFault | None:
-        if on != self.process[0]:
-            self.process_switches += 1
-        self.process = (on, level)
+        self.process.set(on, level)
         return None
 
     # ------------------------------------------------------------------ the servo

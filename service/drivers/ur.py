@@ -32,6 +32,7 @@ from skillcell.service.drivers.contract import (
     DriverFault,
     DriverInfo,
     JointMeasurement,
+    ProcessState,
     RobotDriver,
     not_realtime,
     realtime,
@@ -104,8 +105,7 @@ class URDriver(RobotDriver):
         self._period_start: Any = None
         self.servo_commands = 0
         self.servo_stops = 0
-        self.process = (False, 0.0)
-        self.process_switches = 0
+        self.process = ProcessState()
 
     # ------------------------------------------------------------------ not real-time
 
@@ -176,7 +176,7 @@ class URDriver(RobotDriver):
             "host": self.settings.host,
             "servo_commands": self.servo_commands,
             "servo_stops": self.servo_stops,
-            "process_switches": self.process_switches,
+            "process_switches": self.process.switches,
         }
 
     # ------------------------------------------------------------------ real-time
@@ -237,9 +237,7 @@ class URDriver(RobotDriver):
         if not written:
             state = "on" if on else "off"
             return DriverFault("io_refused", f"the process output refused {state}", stopped=True)
-        if on != self.process[0]:
-            self.process_switches += 1
-        self.process = (on, level)
+        self.process.set(on, level)
         return None
 
     # ------------------------------------------------------------------ helpers

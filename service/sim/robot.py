@@ -18,6 +18,7 @@ from skillcell.service.drivers.contract import (
     DriverFault,
     DriverInfo,
     JointMeasurement,
+    ProcessState,
     RobotDriver,
     not_realtime,
     realtime,
@@ -56,8 +57,7 @@ class SimDriver(RobotDriver):
         self._alpha = 1.0 if lag_s <= 0 else 1.0 - float(np.exp(-period_s / lag_s))
         self.state = JointMeasurement.at_rest(home)
         self.target = home.copy()
-        self.process = (False, 0.0)
-        self.process_switches = 0
+        self.process = ProcessState()
 
     @not_realtime
     def configure(self) -> DriverFault | None:
@@ -97,15 +97,13 @@ class SimDriver(RobotDriver):
 
     @realtime
     def set_process(self, on: bool, level: float) -> DriverFault | None:
-        if on != self.process[0]:
-            self.process_switches += 1
-        self.process = (on, level)
+        self.process.set(on, level)
         return None
 
     @not_realtime
     def deactivate(self) -> None:
-        self.process = (False, 0.0)
+        self.process.set(False, 0.0)
 
     @not_realtime
     def figures(self) -> dict[str, Any]:
-        return {"lag_ms": self.lag_s * 1e3, "process_switches": self.process_switches}
+        return {"lag_ms": self.lag_s * 1e3, "process_switches": self.process.switches}

@@ -67,7 +67,7 @@ def test_a_kind_through_the_runner_over_zenoh(kind):
         )
         loop.wait_for(lambda: np.max(np.abs(loop.states[-1].qd[:])) < 1e-3, "at rest", timeout=5)
         held = np.array(loop.states[-1].q[:])
-        process_after_hold = loop.driver.process
+        process_after_hold = (loop.driver.process.on, loop.driver.process.level)
     report: DriverReport = loop.report
     states = loop.states
     assert tokens == [loop.keys.alive_driver(f"test-{kind}")]
