@@ -316,3 +316,12 @@ def test_a_protective_stop_mid_stream_over_zenoh_stops_the_driver_and_the_proces
     # One servoJ per cycle with the newest setpoint (a loaded machine batches a few per cycle).
     assert 20 <= names.count("servoJ") <= loop.report.setpoints
     assert abs(names.count("initPeriod") - names.count("waitPeriod")) <= 1
+
+
+def test_the_real_ur_rtde_refuses_an_address_where_no_controller_answers():
+    """The one thing the wheel itself can show here: nothing listens on 127.0.0.1's RTDE port
+    (30004), and ur_rtde raises RuntimeError at once; the driver makes it a fault."""
+    driver = URDriver(ROBOT.joint_names, URSettings(host="127.0.0.1"), PERIOD)
+    fault = driver.configure()
+    assert fault is not None and fault.code == "connection_lost", fault
+    assert "127.0.0.1" in fault.message and "30004" in fault.message
