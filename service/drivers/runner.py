@@ -233,9 +233,12 @@ class DriverRunner:
         while (sample := self._io.handler.try_recv()) is not None:
             if self._failed(self._take_process(sample, now, since)):
                 return False
+        if self.fault is not None:  # a hold for a refused setpoint failed
+            return False
         if newest is None and self._went_stale(now):
             stale_ms = self.options.stale_setpoint_s * 1e3
-            return self._hold(now, f"no setpoint for {stale_ms:.0f} ms during motion")
+            if not self._hold(now, f"no setpoint for {stale_ms:.0f} ms during motion"):
+                return False
         if self._failed(self.driver.write(None if self._holding else newest, now)):
             return False
         self._publish(now)
@@ -319,10 +322,7 @@ class DriverRunner:
         if self._process_on and self._failed(self.driver.set_process(False, 0.0)):
             return False
         self._process_on = False
-        if self._failed(self.driver.hold(now)):
-            return False
-        self._publish(now)
-        return True
+        return not self._failed(self.driver.hold(now))
 
     def _publish(self, now: float) -> None:
         state, measured = self._state, self.driver.state

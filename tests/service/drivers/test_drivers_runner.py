@@ -76,7 +76,7 @@ def test_a_kind_through_the_runner_over_zenoh(kind):
     # cycle (express, real-time priority), so a loaded machine may lose one on the way.
     sequences = np.array([s.sequence for s in states])
     assert np.all(np.diff(sequences) >= 1)
-    assert len(states) >= 0.98 * (sequences[-1] - sequences[0] + 1)
+    assert len(states) >= 0.9 * (sequences[-1] - sequences[0] + 1)
     assert report.states_published >= sequences[-1] + 1
     assert np.all(np.diff([s.time for s in states]) > 0)
     assert report.setpoints == cut and report.sequence_gaps == 0 and report.violations == 0

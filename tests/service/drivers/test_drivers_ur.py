@@ -304,13 +304,14 @@ def test_a_protective_stop_mid_stream_over_zenoh_stops_the_driver_and_the_proces
         loop.wait_for(lambda: robot.digital.get(0) is True, "the process on")
         robot.protective = True
         loop.wait_for(lambda: loop.report is not None, "the driver ending", timeout=5)
-        tokens = loop.liveliness_tokens()
+        # The undeclared token reaches the other session a moment later.
+        loop.wait_for(lambda: loop.liveliness_tokens() == [], "the token going", timeout=5)
         states_then = len(loop.states)
         time.sleep(0.1)
         states_after = len(loop.states)
     assert loop.report.fault == "protective_stop"
     assert any(e.kind == "driver.protective_stop" for e in loop.events)
-    assert tokens == [] and states_after == states_then
+    assert states_after == states_then
     assert robot.digital[0] is False
     names = robot.names()
     # One servoJ per cycle with the newest setpoint (a loaded machine batches a few per cycle).
