@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -70,7 +70,19 @@ class HandEyeOptions:
         ``scipy.optimize.least_squares`` loss: ``"linear"`` (least squares), ``"soft_l1"``,
         ``"huber"``, ``"cauchy"``.
     leave_one_out : bool
-        Compute the leave-one-pose-out prediction check.
+        Compute the leave-one-pose-out prediction check, and with it the bad-pose screen.
+    max_left_out : int
+        Poses the screen may leave out (0: none, the set is judged whole as before). One by
+        default: a second pose standing out means the set, not a pose, is in doubt (the marker
+        moved on the flange, the robot model is off), and each pose left out weakens the check
+        of the others.
+    outlier_ratio : float
+        A pose is left out when its error against the solution from the other poses exceeds
+        this many times the others' median residual under that solution, in position or in
+        rotation (see the module docstring for how 6 was chosen).
+    screen_min_poses : int
+        Fewer poses are not screened: their residuals have too few degrees of freedom left
+        (12 unknowns) to tell a bad pose from an influential one.
     """
 
     min_poses: int = MIN_POSES
@@ -82,6 +94,9 @@ class HandEyeOptions:
     rotation_scale: float = 1e-3
     loss: str = "linear"
     leave_one_out: bool = True
+    max_left_out: int = 1
+    outlier_ratio: float = 6.0
+    screen_min_poses: int = 8
 
 
 @dataclass(frozen=True)
@@ -92,19 +107,25 @@ class HandEyeError:
     ----------
     kind : str
         ``"invalid_input"``, ``"too_few_poses"``, ``"too_little_rotation"``, ``"degenerate"``,
-        ``"residual"`` (above the threshold) or ``"solver"``.
+        ``"residual"`` (above the threshold), ``"outliers"`` (more poses stand out than
+        :attr:`HandEyeOptions.max_left_out`) or ``"solver"``. ``"too_few_poses"``,
+        ``"too_little_rotation"`` and ``"degenerate"`` also say that a pose stood out but the
+        others alone do not determine the calibration (``poses`` names it).
     reason : str
         A sentence for people.
     pose : int or None
-        The offending pose (worst residual), where there is one.
+        The offending pose (worst residual, or the first pose that stood out), where there is one.
     result : HandEyeResult or None
-        For ``"residual"``: the solution that was refused, with its figures.
+        For ``"residual"`` and ``"outliers"``: the solution that was refused, with its figures.
+    poses : tuple of int
+        Every pose that stood out from the rest (to measure again), in the order found.
     """
 
     kind: str
     reason: str
     pose: int | None = None
     result: HandEyeResult | None = None
+    poses: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,11 +139,13 @@ class HandEyeResult:
     flange_T_marker : pinocchio.SE3
         ``X``: the marker frame on the flange.
     position_residuals_mm : array, shape (n_poses,)
-        ``|t(A_i X) - t(Y B_i)|`` per pose (mm).
+        ``|t(A_i X) - t(Y B_i)|`` per pose (mm), every pose given, those left out too (for
+        them: the error against a solution that did not use them).
     rotation_residuals_deg : array, shape (n_poses,)
         Angle of ``R(A_i X)ᵀ R(Y B_i)`` per pose (deg).
     loo_position_mm, loo_rotation_deg : array, shape (n_poses,) or empty
-        Leave-one-pose-out prediction error of each pose (solved without it).
+        Leave-one-pose-out prediction error of each pose (solved without it, and without the
+        poses left out).
     initial_base_T_tracker, initial_flange_T_marker : pinocchio.SE3
         The closed-form start.
     axis_spread : float
@@ -131,6 +154,18 @@ class HandEyeResult:
         The largest rotation between two poses (deg).
     iterations : int
         Residual evaluations of the refinement.
+    warnings : tuple of str
+        Sentences for people (a pose left out, a check that could not run).
+    left_out : tuple of int
+        Poses that stood out from the rest and are not in the solution.
+    left_out_reasons : tuple of str
+        Why, one sentence per pose left out: its error against the solution from the others,
+        against their median residual.
+    outlier_scores : array, shape (n_poses,) or empty
+        The screen's score of each pose in the first round (all poses): its error against the
+        solution from the others divided by their median residual, the larger of position and
+        rotation; a pose is left out above :attr:`HandEyeOptions.outlier_ratio`. Empty when
+        the screen did not run.
     """
 
     base_T_tracker: pin.SE3
@@ -145,31 +180,59 @@ class HandEyeResult:
     max_rotation_deg: float
     iterations: int
     warnings: tuple[str, ...] = field(default=())
+    left_out: tuple[int, ...] = field(default=())
+    left_out_reasons: tuple[str, ...] = field(default=())
+    outlier_scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n_poses(self) -> int:
+        """Poses given, those left out included."""
         return int(self.position_residuals_mm.shape[0])
 
     @property
+    def used(self) -> np.ndarray:
+        """Mask of the poses in the solution, shape (n_poses,)."""
+        mask = np.ones(self.n_poses, dtype=bool)
+        mask[list(self.left_out)] = False
+        return mask
+
+    @property
+    def suspect_pose(self) -> int | None:
+        """The pose to measure again before accepting that it is left out (None: none is).
+
+        A client procedure can drive the robot to it again, replace its measurement and
+        solve once more: a pose that now agrees was a passing occlusion or reflection.
+        """
+        return self.left_out[0] if self.left_out else None
+
+    @property
     def worst_pose(self) -> int:
-        """The pose with the largest residual: position and rotation each in units of a typical
-        optical tracker's noise (0.1 mm, 0.05°), the larger of the two."""
+        """The pose in the solution with the largest residual: position and rotation each in
+        units of a typical optical tracker's noise (0.1 mm, 0.05°), the larger of the two."""
         scaled = np.maximum(self.position_residuals_mm / 0.1, self.rotation_residuals_deg / 0.05)
-        return int(np.argmax(scaled))
+        return int(np.argmax(np.where(self.used, scaled, -np.inf)))
 
     def summary(self) -> dict[str, object]:
-        """Plain figures for replies and reports."""
+        """Plain figures for replies and reports (residual figures over the poses used)."""
         loo = self.loo_position_mm.size > 0
+        used = self.used
+        positions, rotations = self.position_residuals_mm[used], self.rotation_residuals_deg[used]
         return {
             "poses": self.n_poses,
-            "rms_position_mm": round(float(np.sqrt(np.mean(self.position_residuals_mm**2))), 4),
-            "max_position_mm": round(float(self.position_residuals_mm.max()), 4),
-            "max_rotation_deg": round(float(self.rotation_residuals_deg.max()), 4),
+            "rms_position_mm": round(float(np.sqrt(np.mean(positions**2))), 4),
+            "max_position_mm": round(float(positions.max()), 4),
+            "max_rotation_deg": round(float(rotations.max()), 4),
             "worst_pose": self.worst_pose,
-            "loo_max_position_mm": round(float(self.loo_position_mm.max()), 4) if loo else None,
-            "loo_max_rotation_deg": round(float(self.loo_rotation_deg.max()), 4) if loo else None,
+            "loo_max_position_mm": (
+                round(float(self.loo_position_mm[used].max()), 4) if loo else None
+            ),
+            "loo_max_rotation_deg": (
+                round(float(self.loo_rotation_deg[used].max()), 4) if loo else None
+            ),
             "axis_spread": round(self.axis_spread, 4),
             "pose_set_rotation_deg": round(self.max_rotation_deg, 2),
+            "left_out": list(self.left_out),
+            "left_out_reasons": list(self.left_out_reasons),
         }
 
 
@@ -320,12 +383,122 @@ def refine(
     return x0 * pin.exp6(fit.x[:6]), y0 * pin.exp6(fit.x[6:]), int(fit.nfev)
 
 
-def _solve_core(
-    a_list: Sequence[pin.SE3], b_list: Sequence[pin.SE3], options: HandEyeOptions
-) -> tuple[pin.SE3, pin.SE3, pin.SE3, pin.SE3, int]:
+#: The screen's denominators are at least this fraction of the noise scales
+#: (``translation_scale``, ``rotation_scale``): on noise-free data the others' residuals are
+#: rounding errors, and a ratio to them would single out a pose for nothing.
+SCORE_FLOOR = 0.1
+
+
+@dataclass(frozen=True, eq=False)
+class _Fit:
+    """One solve: the refined ``X``, ``Y``, the closed-form start, residual evaluations."""
+
+    x: pin.SE3
+    y: pin.SE3
+    x0: pin.SE3
+    y0: pin.SE3
+    evaluations: int
+
+
+def _fit(a_list: Sequence[pin.SE3], b_list: Sequence[pin.SE3], options: HandEyeOptions) -> _Fit:
     x0, y0 = closed_form(a_list, b_list)
     x, y, evaluations = refine(a_list, b_list, x0, y0, options)
-    return x, y, x0, y0, evaluations
+    return _Fit(x, y, x0, y0, evaluations)
+
+
+@dataclass(frozen=True, eq=False)
+class _Screen:
+    """Each pose of a set against the solution from the others (leave one out).
+
+    Attributes
+    ----------
+    fits : list of _Fit, length m
+        The solution without pose k.
+    position, rotation : array, shape (m,)
+        Error of pose k against ``fits[k]`` (m, rad): its leave-one-out prediction error.
+    others_position, others_rotation : array, shape (m,)
+        Median residual of the other poses under ``fits[k]`` (m, rad).
+    score : array, shape (m,)
+        ``position / others_position`` or ``rotation / others_rotation``, the larger (the
+        denominators floored at :data:`SCORE_FLOOR` times the noise scales), times
+        ``√((1-q)/(1+q))``, ``q = 12 / (6(m-1))``.
+    """
+
+    fits: list[_Fit]
+    position: np.ndarray
+    rotation: np.ndarray
+    others_position: np.ndarray
+    others_rotation: np.ndarray
+    score: np.ndarray
+
+    def sentence(self, k: int, pose: int) -> str:
+        """Why pose ``pose`` (index ``k`` here) stands out, for people."""
+        return (
+            f"pose {pose} is {self.position[k] * 1e3:.2f} mm, "
+            f"{math.degrees(self.rotation[k]):.3f}° from the solution of the other "
+            f"{len(self.fits) - 1} poses, {self.score[k]:.1f}× their median residual "
+            f"({self.others_position[k] * 1e3:.3f} mm, "
+            f"{math.degrees(self.others_rotation[k]):.4f}°)"
+        )
+
+
+def _screen(
+    a_list: Sequence[pin.SE3], b_list: Sequence[pin.SE3], options: HandEyeOptions
+) -> _Screen:
+    """Solve without each pose in turn; its error against that solution and the others'."""
+    fits, rows = [], []
+    for k in range(len(a_list)):
+        fit = _fit(a_list[:k] + a_list[k + 1 :], b_list[:k] + b_list[k + 1 :], options)
+        positions, rotations = _residuals(a_list, b_list, fit.x, fit.y)
+        others = np.ones(len(a_list), dtype=bool)
+        others[k] = False
+        fits.append(fit)
+        rows.append(
+            (
+                positions[k],
+                rotations[k],
+                np.median(positions[others]),
+                np.median(rotations[others]),
+            )
+        )
+    position, rotation, others_p, others_r = np.array(rows).T
+    # In units of what noise alone gives: the 12 unknowns use up a share q of the others' 6(m-1)
+    # residual coordinates, shrinking them by √(1-q) and growing a prediction by √(1+q) (the
+    # mean leverage), so that small sets score like large ones.
+    used_up = 12.0 / (6.0 * (len(a_list) - 1))
+    dof = math.sqrt((1.0 - used_up) / (1.0 + used_up))
+    score = dof * np.maximum(
+        position / np.maximum(others_p, SCORE_FLOOR * options.translation_scale),
+        rotation / np.maximum(others_r, SCORE_FLOOR * options.rotation_scale),
+    )
+    return _Screen(fits, position, rotation, others_p, others_r, score)
+
+
+def _check_set(
+    a_list: Sequence[pin.SE3], options: HandEyeOptions, prefix: str = ""
+) -> HandEyeError | tuple[float, float]:
+    """The pose set's conditioning ``(axis_spread, max_rotation_deg)``, or why it is refused
+    (too few poses, too little rotation, one axis); ``prefix`` opens the reason."""
+    needed = max(MIN_POSES, options.min_poses)
+    if len(a_list) < needed:
+        return HandEyeError(
+            "too_few_poses", f"{prefix}{len(a_list)} poses, at least {needed} needed"
+        )
+    spread, largest = pose_set_conditioning(a_list)
+    if largest < options.min_rotation_deg:
+        return HandEyeError(
+            "too_little_rotation",
+            f"{prefix}the poses rotate by at most {largest:.2f}° between each other, at least "
+            f"{options.min_rotation_deg:g}° needed",
+        )
+    if spread < options.min_axis_spread:
+        return HandEyeError(
+            "degenerate",
+            f"{prefix}all relative rotations are about (nearly) one axis (axis spread "
+            f"{spread:.3f} < {options.min_axis_spread:g}): the calibration is not determined; "
+            "rotate the flange about at least two different axes",
+        )
+    return spread, largest
 
 
 def solve_handeye(
@@ -346,8 +519,9 @@ def solve_handeye(
     Returns
     -------
     HandEyeResult or HandEyeError
-        The calibration with residuals per pose and the leave-one-out check, or why not
-        (a degenerate or too small pose set, residuals above the thresholds, bad input).
+        The calibration with residuals per pose, the leave-one-out check and the pose left out
+        (if one stood out), or why not (a degenerate or too small pose set, more poses standing
+        out than may be left out, residuals above the thresholds, bad input).
     """
     options = options or HandEyeOptions()
     a_list = _as_se3_list(base_T_flange, "base_T_flange")
@@ -360,81 +534,126 @@ def solve_handeye(
         return HandEyeError(
             "invalid_input", f"{len(a_list)} robot poses but {len(b_list)} tracker measurements"
         )
-    needed = max(MIN_POSES, options.min_poses)
-    if len(a_list) < needed:
-        return HandEyeError("too_few_poses", f"{len(a_list)} poses, at least {needed} needed")
-    spread, largest = pose_set_conditioning(a_list)
-    if largest < options.min_rotation_deg:
-        return HandEyeError(
-            "too_little_rotation",
-            f"the poses rotate by at most {largest:.2f}° between each other, at least "
-            f"{options.min_rotation_deg:g}° needed",
-        )
-    if spread < options.min_axis_spread:
-        return HandEyeError(
-            "degenerate",
-            f"all relative rotations are about (nearly) one axis (axis spread {spread:.3f} < "
-            f"{options.min_axis_spread:g}): the calibration is not determined; rotate the "
-            "flange about at least two different axes",
-        )
+    conditioning = _check_set(a_list, options)
+    if isinstance(conditioning, HandEyeError):
+        return conditioning
     try:
-        x, y, x0, y0, evaluations = _solve_core(a_list, b_list, options)
+        return _solve_and_screen(a_list, b_list, conditioning, options)
     except (np.linalg.LinAlgError, ValueError) as error:
         return HandEyeError("solver", f"the solver failed: {error}")
-    positions, rotations = _residuals(a_list, b_list, x, y)
-    loo_p, loo_r = np.zeros(0), np.zeros(0)
-    warnings = []
-    if options.leave_one_out:
-        if len(a_list) - 1 >= MIN_POSES:
-            loo_p, loo_r = _leave_one_out(a_list, b_list, options)
-        else:
-            warnings.append("too few poses for the leave-one-pose-out check")
-    result = HandEyeResult(
-        base_T_tracker=y,
-        flange_T_marker=x,
-        position_residuals_mm=positions * 1e3,
-        rotation_residuals_deg=np.degrees(rotations),
-        loo_position_mm=loo_p * 1e3,
-        loo_rotation_deg=np.degrees(loo_r),
-        initial_base_T_tracker=y0,
-        initial_flange_T_marker=x0,
-        axis_spread=spread,
-        max_rotation_deg=largest,
-        iterations=evaluations,
-        warnings=tuple(warnings),
-    )
-    worst = result.worst_pose
-    p_mm, r_deg = result.position_residuals_mm[worst], result.rotation_residuals_deg[worst]
+
+
+def _solve_and_screen(
+    a_list: list[pin.SE3],
+    b_list: list[pin.SE3],
+    conditioning: tuple[float, float],
+    options: HandEyeOptions,
+) -> HandEyeResult | HandEyeError:
+    """Solve on every pose, leave out up to ``max_left_out`` poses that stand out (each time
+    re-screening the rest), then apply the residual thresholds to the poses used."""
+    n = len(a_list)
+    kept = list(range(n))
+    left_out: list[int] = []
+    reasons: list[str] = []
+    warnings: list[str] = []
+    fit = _fit(a_list, b_list, options)
+    screen, first_scores = None, np.zeros(0)
+    if options.leave_one_out and n - 1 < MIN_POSES:
+        warnings.append("too few poses for the leave-one-pose-out check")
+    elif options.leave_one_out:
+        screen = _screen(a_list, b_list, options)
+        first_scores = screen.score
+    screening = options.max_left_out > 0 and n >= max(options.screen_min_poses, MIN_POSES + 2)
+
+    def result() -> HandEyeResult:
+        return _result(
+            a_list, b_list, fit, kept, screen, conditioning, warnings, reasons, first_scores
+        )
+
+    while screening and screen is not None:
+        top = int(np.argmax(screen.score))
+        if screen.score[top] <= options.outlier_ratio:
+            break
+        pose, sentence = kept[top], screen.sentence(top, kept[top])
+        if len(left_out) == options.max_left_out:
+            return HandEyeError(
+                "outliers",
+                f"{sentence}, after pose(s) {', '.join(map(str, left_out))} were left out: at "
+                f"most {options.max_left_out} may be; the poses do not agree (a marker moved "
+                "on the flange, the robot model is off) or several were measured badly; "
+                "measure them again",
+                pose=left_out[0],
+                result=result(),
+                poses=(*left_out, pose),
+            )
+        remainder = kept[:top] + kept[top + 1 :]
+        checked = _check_set([a_list[i] for i in remainder], options, f"{sentence}; without it: ")
+        if isinstance(checked, HandEyeError):
+            return replace(checked, pose=pose, poses=(*left_out, pose))
+        left_out.append(pose)
+        reasons.append(sentence)
+        warnings.append(f"left out: {sentence}")
+        kept, fit, conditioning = remainder, screen.fits[top], checked
+        screen = _screen([a_list[i] for i in kept], [b_list[i] for i in kept], options)
+    solved = result()
+    used = solved.used
+    positions, rotations = solved.position_residuals_mm[used], solved.rotation_residuals_deg[used]
     if (
-        result.position_residuals_mm.max() > options.max_position_residual_mm
-        or result.rotation_residuals_deg.max() > options.max_rotation_residual_deg
+        positions.max() > options.max_position_residual_mm
+        or rotations.max() > options.max_rotation_residual_deg
     ):
+        worst = solved.worst_pose
+        p_mm, r_deg = solved.position_residuals_mm[worst], solved.rotation_residuals_deg[worst]
+        dropped = f"; pose(s) {', '.join(map(str, left_out))} left out" if left_out else ""
         return HandEyeError(
             "residual",
             f"residuals above the threshold ({options.max_position_residual_mm:g} mm, "
             f"{options.max_rotation_residual_deg:g}°): worst pose {worst} at {p_mm:.3f} mm, "
-            f"{r_deg:.3f}° (largest {result.position_residuals_mm.max():.3f} mm, "
-            f"{result.rotation_residuals_deg.max():.3f}°); a marker slipped, a pose was measured "
-            "while moving, or the robot model is off",
+            f"{r_deg:.3f}° (largest {positions.max():.3f} mm, {rotations.max():.3f}°{dropped}); "
+            "a marker slipped, a pose was measured while moving, or the robot model is off",
             pose=worst,
-            result=result,
+            result=solved,
+            poses=tuple(left_out),
         )
-    return result
+    return solved
 
 
-def _leave_one_out(
-    a_list: Sequence[pin.SE3], b_list: Sequence[pin.SE3], options: HandEyeOptions
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per pose: solve without it, predict its measurement ``Y⁻¹ A_i X``, the error (m, rad)."""
-    positions, rotations = [], []
-    for i in range(len(a_list)):
-        a_rest = [a for j, a in enumerate(a_list) if j != i]
-        b_rest = [b for j, b in enumerate(b_list) if j != i]
-        x, y, *_ = _solve_core(a_rest, b_rest, options)
-        predicted = y.actInv(a_list[i] * x)
-        positions.append(np.linalg.norm(predicted.translation - b_list[i].translation))
-        rotations.append(_rotation_angle(predicted.rotation.T @ b_list[i].rotation))
-    return np.array(positions), np.array(rotations)
+def _result(
+    a_list: list[pin.SE3],
+    b_list: list[pin.SE3],
+    fit: _Fit,
+    kept: list[int],
+    screen: _Screen | None,
+    conditioning: tuple[float, float],
+    warnings: list[str],
+    reasons: list[str],
+    first_scores: np.ndarray,
+) -> HandEyeResult:
+    """The result over every pose given: residuals under ``fit``; leave-one-out errors from
+    ``screen`` (over ``kept``) and, for a pose left out, its error against ``fit``."""
+    positions, rotations = _residuals(a_list, b_list, fit.x, fit.y)
+    loo_p, loo_r = np.zeros(0), np.zeros(0)
+    if screen is not None:
+        loo_p, loo_r = positions.copy(), rotations.copy()
+        loo_p[kept], loo_r[kept] = screen.position, screen.rotation
+    kept_set = set(kept)
+    return HandEyeResult(
+        base_T_tracker=fit.y,
+        flange_T_marker=fit.x,
+        position_residuals_mm=positions * 1e3,
+        rotation_residuals_deg=np.degrees(rotations),
+        loo_position_mm=loo_p * 1e3,
+        loo_rotation_deg=np.degrees(loo_r),
+        initial_base_T_tracker=fit.y0,
+        initial_flange_T_marker=fit.x0,
+        axis_spread=conditioning[0],
+        max_rotation_deg=conditioning[1],
+        iterations=fit.evaluations,
+        warnings=tuple(warnings),
+        left_out=tuple(i for i in range(len(a_list)) if i not in kept_set),
+        left_out_reasons=tuple(reasons),
+        outlier_scores=first_scores,
+    )
 
 
 def se3_distance(a: pin.SE3, b: pin.SE3) -> tuple[float, float]:

@@ -90,15 +90,22 @@ def test_accuracy_under_tracker_noise(seed):
 
 
 def test_the_leave_one_out_check_finds_a_bad_pose():
-    """A pose whose marker slipped by 3 mm: its residual and its left-out error stand out."""
+    """A pose whose marker slipped by 3 mm: its residual and its left-out error stand out; with
+    the screen off (``max_left_out=0``) the set is refused as a whole, naming it."""
     a_list = flange_poses(12, seed=4)
     b_list = measurements(a_list, 0.1, 0.05, seed=5)
     b_list[7] = pin.SE3(b_list[7].rotation, b_list[7].translation + np.array([0.003, 0, 0]))
-    refused = solve_handeye(a_list, b_list)
+    refused = solve_handeye(a_list, b_list, HandEyeOptions(max_left_out=0))
     assert isinstance(refused, HandEyeError) and refused.kind == "residual"
     assert refused.pose == 7 and "worst pose 7" in refused.reason
     assert int(np.argmax(refused.result.loo_position_mm)) == 7
     assert refused.result.loo_position_mm[7] > 2.0
+    # By default it is left out and the rest calibrates.
+    result = solve_handeye(a_list, b_list)
+    assert isinstance(result, HandEyeResult), result
+    assert result.left_out == (7,) and result.suspect_pose == 7
+    assert int(np.argmax(result.outlier_scores)) == 7
+    assert se3_distance(result.base_T_tracker, Y_TRUE)[0] < 0.5e-3
 
 
 def test_a_robust_loss_limits_the_pull_of_a_bad_pose():
@@ -192,3 +199,117 @@ def test_a_volume_out_of_reach_gives_a_reason(ur5):
     result = generate_calibration_poses(ur5, prior, far, PoseOptions(max_candidates=30))
     assert isinstance(result, PoseGenerationError) and result.kind == "unreachable"
     assert "0 of 12" in result.reason
+
+
+# ------------------------------------------------------------------ a pose that stands out
+
+ORDINARY = [
+    (n, tilt, seed)
+    for n, tilt in ((12, 35.0), (15, 35.0), (20, 35.0), (15, 12.0))
+    for seed in range(5)
+]
+
+
+def spoil(b: pin.SE3, rng: np.random.Generator, mm: float = 0.0, deg: float = 0.0) -> pin.SE3:
+    """``b`` moved by ``mm`` and turned by ``deg`` in random directions (a half-occluded marker,
+    a reflection)."""
+    move, turn = rng.normal(size=3), rng.normal(size=3)
+    return pin.SE3(
+        b.rotation @ pin.exp3(turn / np.linalg.norm(turn) * math.radians(deg)),
+        b.translation + move / np.linalg.norm(move) * mm / 1e3,
+    )
+
+
+def within_usual_accuracy(result: HandEyeResult) -> bool:
+    """The noisy single-sample accuracy of 12 poses: Y within 0.5 mm, 0.1°; X too."""
+    y_mm, y_rad = se3_distance(result.base_T_tracker, Y_TRUE)
+    x_mm, x_rad = se3_distance(result.flange_T_marker, X_TRUE)
+    return max(y_mm, x_mm) < 0.5e-3 and math.degrees(max(y_rad, x_rad)) < 0.1
+
+
+@pytest.mark.parametrize(("n", "tilt", "seed"), ORDINARY)
+def test_an_ordinary_noisy_set_keeps_every_pose(n, tilt, seed):
+    """0.1 mm / 0.05° noise, 12-20 poses, wide or small rotations: no pose is left out, every
+    score stays far below the ratio (the largest seen over 400 such sets was 3.4)."""
+    a_list = flange_poses(n, seed=seed, tilt_deg=tilt)
+    result = solve_handeye(a_list, measurements(a_list, 0.1, 0.05, seed=seed + 100))
+    assert isinstance(result, HandEyeResult), result
+    assert result.left_out == () and result.suspect_pose is None
+    assert result.outlier_scores.shape == (n,) and result.outlier_scores.max() < 4.5
+    assert result.summary()["left_out"] == []
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize(("mm", "deg"), [(5.0, 0.0), (0.0, 2.0), (5.0, 2.0)])
+def test_one_bad_pose_among_15_is_named_and_left_out(seed, mm, deg):
+    a_list = flange_poses(15, seed=seed)
+    b_list = measurements(a_list, 0.1, 0.05, seed=seed + 100)
+    rng = np.random.default_rng(seed)
+    bad = int(rng.integers(15))
+    b_list[bad] = spoil(b_list[bad], rng, mm, deg)
+    result = solve_handeye(a_list, b_list)
+    assert isinstance(result, HandEyeResult), result
+    assert result.left_out == (bad,) and result.suspect_pose == bad
+    (reason,) = result.left_out_reasons
+    assert reason.startswith(f"pose {bad} is ") and "median residual" in reason
+    assert any(w.startswith("left out: pose") for w in result.warnings)
+    assert within_usual_accuracy(result)
+    # The figures: the pose left out keeps its (large) error; the summary is over the others.
+    assert result.n_poses == 15 and result.used.sum() == 14 and result.worst_pose != bad
+    assert result.loo_position_mm[bad] == pytest.approx(result.position_residuals_mm[bad])
+    summary = result.summary()
+    assert summary["left_out"] == [bad] and summary["max_position_mm"] < 1.0
+
+
+def test_two_bad_poses_are_refused_naming_both():
+    a_list = flange_poses(15, seed=7)
+    b_list = measurements(a_list, 0.1, 0.05, seed=8)
+    rng = np.random.default_rng(9)
+    b_list[3] = spoil(b_list[3], rng, mm=5.0)
+    b_list[11] = spoil(b_list[11], rng, deg=2.0)
+    refused = solve_handeye(a_list, b_list)
+    assert isinstance(refused, HandEyeError) and refused.kind == "outliers", refused
+    assert set(refused.poses) == {3, 11} and refused.pose == refused.poses[0]
+    assert "at most 1 may be" in refused.reason and "measure them again" in refused.reason
+    assert refused.result is not None and refused.result.left_out == (refused.poses[0],)
+    # Allowed two, both go and the rest calibrates.
+    result = solve_handeye(a_list, b_list, HandEyeOptions(max_left_out=2))
+    assert isinstance(result, HandEyeResult) and set(result.left_out) == {3, 11}
+    assert within_usual_accuracy(result)
+
+
+def test_a_bad_pose_the_rest_cannot_do_without_is_refused():
+    """Twelve poses turn about the vertical only; the one that tilts is also the bad one: left
+    out, the rest would be degenerate, so the set is refused, naming it."""
+    rng = np.random.default_rng(10)
+    a_list = [
+        pin.SE3(pin.exp3(np.array([0.0, 0.0, rng.uniform(-1.5, 1.5)])), rng.uniform(-0.2, 0.2, 3))
+        for _ in range(12)
+    ]
+    a_list.append(pin.SE3(pin.exp3(np.array([0.6, 0.0, 0.3])), np.array([0.1, 0.0, 0.1])))
+    b_list = measurements(a_list, 0.1, 0.05, seed=11)
+    b_list[12] = spoil(b_list[12], rng, mm=5.0, deg=2.0)
+    refused = solve_handeye(a_list, b_list)
+    assert isinstance(refused, HandEyeError) and refused.kind == "degenerate", refused
+    assert refused.pose == 12 and refused.poses == (12,)
+    assert refused.reason.startswith("pose 12 is ") and "without it: all relative" in refused.reason
+
+
+def test_a_bad_pose_leaving_too_few_is_refused():
+    a_list = flange_poses(15, seed=12)
+    b_list = measurements(a_list, 0.1, 0.05, seed=13)
+    b_list[5] = spoil(b_list[5], np.random.default_rng(14), mm=5.0)
+    refused = solve_handeye(a_list, b_list, HandEyeOptions(min_poses=15))
+    assert isinstance(refused, HandEyeError) and refused.kind == "too_few_poses", refused
+    assert refused.poses == (5,) and "without it: 14 poses, at least 15 needed" in refused.reason
+
+
+def test_a_small_set_is_not_screened():
+    """Below ``screen_min_poses`` the residuals cannot tell a bad pose from an influential
+    one: the set is judged whole, as before."""
+    a_list = flange_poses(7, seed=15)
+    b_list = measurements(a_list, 0.1, 0.05, seed=16)
+    b_list[2] = spoil(b_list[2], np.random.default_rng(17), mm=5.0)
+    refused = solve_handeye(a_list, b_list)
+    assert isinstance(refused, HandEyeError) and refused.kind == "residual"
+    assert refused.result.left_out == () and refused.result.outlier_scores.shape == (7,)
