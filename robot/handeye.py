@@ -25,10 +25,42 @@ Method:
 3. **Checks**: the residual of every pose (mm, deg) and the worst one; a leave-one-pose-out
    check (solve without pose i, predict ``B_i = Y⁻¹ A_i X``, compare with the measurement); the
    pose set must rotate about at least two distinct axes by a usable angle.
+4. **A pose that stands out is left out** (a marker half occluded, a reflection). For each pose
+   k: solve without it, take its error against that solution and the median residual of the
+   other poses under the same solution, in position and in rotation; the score is the larger
+   ratio, times ``√((1-q)/(1+q))`` with ``q = 12 / (6(m-1))`` (the 12 unknowns shrink the
+   others' residuals and grow a prediction; the factor makes 8 poses score like 20). The pose
+   with the highest score above ``outlier_ratio`` (6) is left out, named with its figures in
+   :attr:`HandEyeResult.left_out_reasons`, and the rest is screened again: a second pose above
+   the ratio refuses the set (``"outliers"``, both named: at most ``max_left_out`` = 1 pose is
+   left out, since a second one means the set is in doubt rather than a pose). The set is also
+   refused when the rest alone is too small or degenerate (the usual kinds, the reason naming
+   the pose). The thresholds on the residuals then apply to the poses used; when they fail
+   and the one pose over them is also the top scorer (a pose 1 mm or 0.6° off can stay under
+   the ratio and still break 1 mm / 0.5°), it is left out if the rest then passes the
+   thresholds with no pose above the ratio, else the set is refused. Sets of fewer than
+   ``screen_min_poses`` (8) are judged whole. :attr:`HandEyeResult.suspect_pose` is the pose a
+   client procedure may measure once more before accepting that it is left out.
+
+   Why this rule: the error against a solution that did not use the pose is not pulled toward
+   it (a least-squares residual is), and the others' residuals under that same solution are
+   clean of it, so the ratio is stable; a MAD z-score over 12 leave-one-out errors was not
+   (over 6 seeds, clean sets reached 5.6 while a 5 mm pose among 12 scored 6.4). Measured
+   with 0.1 mm / 0.05° noise (σ per axis, one sample per pose; ``tests/robot``'s pose
+   generator): 400 ordinary sets
+   of 8-20 poses, tilts of 12° and 35°, lost no pose; the highest score was 4.24 (8 poses,
+   12° tilt), 3.77 with 12 poses or more. Among 15 poses (20 sets each, none refused) a pose
+   off by 1.5 mm or more, or 1° or more, was left out in 20 of 20; 0.6° in 19 (2 of them by
+   the threshold rule), 1 mm in 12 (1), 0.4° in 4, 0.5 mm and 0.2° in none: those not left
+   out stay under the residual thresholds and pull the solution by a fraction of their
+   error. ``benchmarks/calibration_opencv.py``: on the UR5's generated poses one pose 5 mm and
+   2° off among 15 was named in 10 of 10 seeds, the rest calibrated to 0.18 mm / 0.045°
+   (worst ``Y``), while OpenCV's Shah and Li solvers, which keep it, were 4.4 and 10.1 mm off.
 
 Errors are values, as in :mod:`robot.plan`: :func:`solve_handeye` returns a
 :class:`HandEyeResult` or a :class:`HandEyeError` with the reason (too few poses, too little
-rotation, all rotations about one axis, residuals above the threshold, bad input).
+rotation, all rotations about one axis, more poses standing out than may be left out, residuals
+above the threshold, bad input).
 """
 
 from __future__ import annotations
@@ -596,12 +628,14 @@ def _solve_and_screen(
         kept, fit, conditioning = remainder, screen.fits[top], checked
         screen = _screen([a_list[i] for i in kept], [b_list[i] for i in kept], options)
     solved = result()
-    used = solved.used
-    positions, rotations = solved.position_residuals_mm[used], solved.rotation_residuals_deg[used]
-    if (
-        positions.max() > options.max_position_residual_mm
-        or rotations.max() > options.max_rotation_residual_deg
-    ):
+    if screening and screen is not None and len(left_out) < options.max_left_out:
+        rescued = _without_the_worst(a_list, b_list, solved, kept, screen, options)
+        if rescued is not None:
+            return rescued
+    if _over_thresholds(solved, options):
+        used = solved.used
+        positions = solved.position_residuals_mm[used]
+        rotations = solved.rotation_residuals_deg[used]
         worst = solved.worst_pose
         p_mm, r_deg = solved.position_residuals_mm[worst], solved.rotation_residuals_deg[worst]
         dropped = f"; pose(s) {', '.join(map(str, left_out))} left out" if left_out else ""
@@ -616,6 +650,57 @@ def _solve_and_screen(
             poses=tuple(left_out),
         )
     return solved
+
+
+def _over_thresholds(result: HandEyeResult, options: HandEyeOptions) -> bool:
+    """Whether a pose used exceeds ``max_position_residual_mm`` or ``..._rotation_...``."""
+    used = result.used
+    return bool(
+        result.position_residuals_mm[used].max() > options.max_position_residual_mm
+        or result.rotation_residuals_deg[used].max() > options.max_rotation_residual_deg
+    )
+
+
+def _without_the_worst(
+    a_list: list[pin.SE3],
+    b_list: list[pin.SE3],
+    solved: HandEyeResult,
+    kept: list[int],
+    screen: _Screen,
+    options: HandEyeOptions,
+) -> HandEyeResult | None:
+    """A set over the residual thresholds whose one pose over them is also the one that
+    disagrees most (its score below the ratio: a pose 1 mm or 0.6° off among 15 may score
+    below 6): solved
+    without it, if the rest then passes the thresholds, is well conditioned, and has no pose
+    standing out. None otherwise (the set is refused as it is)."""
+    top = int(np.argmax(screen.score))
+    pose = kept[top]
+    if not _over_thresholds(solved, options) or pose != solved.worst_pose:
+        return None
+    remainder = kept[:top] + kept[top + 1 :]
+    conditioning = _check_set([a_list[i] for i in remainder], options)
+    if isinstance(conditioning, HandEyeError):
+        return None
+    rest = _screen([a_list[i] for i in remainder], [b_list[i] for i in remainder], options)
+    sentence = (
+        f"{screen.sentence(top, pose)}; with it the poses exceed the residual thresholds, "
+        "without it they do not"
+    )
+    trial = _result(
+        a_list,
+        b_list,
+        screen.fits[top],
+        remainder,
+        rest,
+        conditioning,
+        [*solved.warnings, f"left out: {sentence}"],
+        [*solved.left_out_reasons, sentence],
+        solved.outlier_scores,
+    )
+    if _over_thresholds(trial, options) or rest.score.max() > options.outlier_ratio:
+        return None
+    return trial
 
 
 def _result(

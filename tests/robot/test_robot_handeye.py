@@ -230,7 +230,7 @@ def within_usual_accuracy(result: HandEyeResult) -> bool:
 @pytest.mark.parametrize(("n", "tilt", "seed"), ORDINARY)
 def test_an_ordinary_noisy_set_keeps_every_pose(n, tilt, seed):
     """0.1 mm / 0.05° noise, 12-20 poses, wide or small rotations: no pose is left out, every
-    score stays far below the ratio (the largest seen over 400 such sets was 3.4)."""
+    score stays far below the ratio 6 (over 240 such sets the largest was 3.77)."""
     a_list = flange_poses(n, seed=seed, tilt_deg=tilt)
     result = solve_handeye(a_list, measurements(a_list, 0.1, 0.05, seed=seed + 100))
     assert isinstance(result, HandEyeResult), result
@@ -313,3 +313,22 @@ def test_a_small_set_is_not_screened():
     refused = solve_handeye(a_list, b_list)
     assert isinstance(refused, HandEyeError) and refused.kind == "residual"
     assert refused.result.left_out == () and refused.result.outlier_scores.shape == (7,)
+
+
+def test_a_pose_just_over_the_thresholds_is_left_out_when_the_rest_then_passes():
+    """0.6° off among 15: its score may stay under the ratio while its residual breaks the
+    0.5° threshold; it is the worst pose and the most disagreeing, and without it the rest
+    passes: left out, saying so, rather than the set refused."""
+    a_list = flange_poses(15, seed=2005)
+    b_list = measurements(a_list, 0.1, 0.05, seed=6005)
+    rng = np.random.default_rng(5)
+    bad = int(rng.integers(15))
+    b_list[bad] = spoil(b_list[bad], rng, deg=0.6)
+    result = solve_handeye(a_list, b_list)
+    assert isinstance(result, HandEyeResult), result
+    assert result.left_out == (bad,) and result.outlier_scores[bad] <= 6.0
+    assert "exceed the residual thresholds, without it they do not" in result.left_out_reasons[0]
+    assert within_usual_accuracy(result)
+    refused = solve_handeye(a_list, b_list, HandEyeOptions(max_left_out=0))
+    assert isinstance(refused, HandEyeError) and refused.kind == "residual"
+    assert refused.pose == bad
