@@ -24,6 +24,7 @@ TIMEOUT_S = 300.0
 # What each benchmark's figures must hold: JSON keys (with --json), or lines of text.
 EXPECTED: dict[str, dict[str, object]] = {
     "calibration": {"json": ["base_T_tracker_error", "path", "goals_met"]},
+    "calibration_opencv": {"json": ["convention_check_noise_free", "scenarios", "goals"]},
     "crash_loop": {"json": ["runs", "by_moment", "integrity_ok", "failures", "wall_s"]},
     "crf_memory": {"json": ["task", "rows"]},
     "crf_vs_crfsuite": {"json": ["rows", "first_call_s", "l2"]},
