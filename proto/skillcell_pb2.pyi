@@ -534,20 +534,22 @@ class CalibrationPose(_message.Message):
     def __init__(self, q: _Optional[_Iterable[float]] = ..., tracker_T_marker: _Optional[_Union[Pose, _Mapping]] = ..., n_samples: _Optional[int] = ..., spread_mm: _Optional[float] = ...) -> None: ...
 
 class CalibrationRequest(_message.Message):
-    __slots__ = ("poses", "robot", "marker", "dry_run", "max_position_residual_mm", "max_rotation_residual_deg")
+    __slots__ = ("poses", "robot", "marker", "dry_run", "max_position_residual_mm", "max_rotation_residual_deg", "remeasure_suspect")
     POSES_FIELD_NUMBER: _ClassVar[int]
     ROBOT_FIELD_NUMBER: _ClassVar[int]
     MARKER_FIELD_NUMBER: _ClassVar[int]
     DRY_RUN_FIELD_NUMBER: _ClassVar[int]
     MAX_POSITION_RESIDUAL_MM_FIELD_NUMBER: _ClassVar[int]
     MAX_ROTATION_RESIDUAL_DEG_FIELD_NUMBER: _ClassVar[int]
+    REMEASURE_SUSPECT_FIELD_NUMBER: _ClassVar[int]
     poses: _containers.RepeatedCompositeFieldContainer[CalibrationPose]
     robot: str
     marker: str
     dry_run: bool
     max_position_residual_mm: float
     max_rotation_residual_deg: float
-    def __init__(self, poses: _Optional[_Iterable[_Union[CalibrationPose, _Mapping]]] = ..., robot: _Optional[str] = ..., marker: _Optional[str] = ..., dry_run: _Optional[bool] = ..., max_position_residual_mm: _Optional[float] = ..., max_rotation_residual_deg: _Optional[float] = ...) -> None: ...
+    remeasure_suspect: bool
+    def __init__(self, poses: _Optional[_Iterable[_Union[CalibrationPose, _Mapping]]] = ..., robot: _Optional[str] = ..., marker: _Optional[str] = ..., dry_run: _Optional[bool] = ..., max_position_residual_mm: _Optional[float] = ..., max_rotation_residual_deg: _Optional[float] = ..., remeasure_suspect: _Optional[bool] = ...) -> None: ...
 
 class CalibrationResidual(_message.Message):
     __slots__ = ("position_mm", "rotation_deg", "loo_position_mm", "loo_rotation_deg")
@@ -562,7 +564,7 @@ class CalibrationResidual(_message.Message):
     def __init__(self, position_mm: _Optional[float] = ..., rotation_deg: _Optional[float] = ..., loo_position_mm: _Optional[float] = ..., loo_rotation_deg: _Optional[float] = ...) -> None: ...
 
 class Calibration(_message.Message):
-    __slots__ = ("version", "created", "robot", "marker", "base_T_tracker", "flange_T_marker", "residuals", "worst_pose", "rms_position_mm", "max_position_mm", "max_rotation_deg", "loo_max_position_mm", "loo_max_rotation_deg", "axis_spread", "n_poses")
+    __slots__ = ("version", "created", "robot", "marker", "base_T_tracker", "flange_T_marker", "residuals", "worst_pose", "rms_position_mm", "max_position_mm", "max_rotation_deg", "loo_max_position_mm", "loo_max_rotation_deg", "axis_spread", "n_poses", "left_out", "left_out_reasons")
     VERSION_FIELD_NUMBER: _ClassVar[int]
     CREATED_FIELD_NUMBER: _ClassVar[int]
     ROBOT_FIELD_NUMBER: _ClassVar[int]
@@ -578,6 +580,8 @@ class Calibration(_message.Message):
     LOO_MAX_ROTATION_DEG_FIELD_NUMBER: _ClassVar[int]
     AXIS_SPREAD_FIELD_NUMBER: _ClassVar[int]
     N_POSES_FIELD_NUMBER: _ClassVar[int]
+    LEFT_OUT_FIELD_NUMBER: _ClassVar[int]
+    LEFT_OUT_REASONS_FIELD_NUMBER: _ClassVar[int]
     version: int
     created: float
     robot: str
@@ -593,7 +597,9 @@ class Calibration(_message.Message):
     loo_max_rotation_deg: float
     axis_spread: float
     n_poses: int
-    def __init__(self, version: _Optional[int] = ..., created: _Optional[float] = ..., robot: _Optional[str] = ..., marker: _Optional[str] = ..., base_T_tracker: _Optional[_Union[Pose, _Mapping]] = ..., flange_T_marker: _Optional[_Union[Pose, _Mapping]] = ..., residuals: _Optional[_Iterable[_Union[CalibrationResidual, _Mapping]]] = ..., worst_pose: _Optional[int] = ..., rms_position_mm: _Optional[float] = ..., max_position_mm: _Optional[float] = ..., max_rotation_deg: _Optional[float] = ..., loo_max_position_mm: _Optional[float] = ..., loo_max_rotation_deg: _Optional[float] = ..., axis_spread: _Optional[float] = ..., n_poses: _Optional[int] = ...) -> None: ...
+    left_out: _containers.RepeatedScalarFieldContainer[int]
+    left_out_reasons: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, version: _Optional[int] = ..., created: _Optional[float] = ..., robot: _Optional[str] = ..., marker: _Optional[str] = ..., base_T_tracker: _Optional[_Union[Pose, _Mapping]] = ..., flange_T_marker: _Optional[_Union[Pose, _Mapping]] = ..., residuals: _Optional[_Iterable[_Union[CalibrationResidual, _Mapping]]] = ..., worst_pose: _Optional[int] = ..., rms_position_mm: _Optional[float] = ..., max_position_mm: _Optional[float] = ..., max_rotation_deg: _Optional[float] = ..., loo_max_position_mm: _Optional[float] = ..., loo_max_rotation_deg: _Optional[float] = ..., axis_spread: _Optional[float] = ..., n_poses: _Optional[int] = ..., left_out: _Optional[_Iterable[int]] = ..., left_out_reasons: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class CalibrationReply(_message.Message):
     __slots__ = ("accepted", "reason", "kind", "calibration", "pose")

@@ -173,21 +173,24 @@ def calibration_message(
     result: HandEyeResult, robot: str, marker: str, version: int = 0
 ) -> pb.Calibration:
     """A solved calibration as the wire message (version 0: not stored)."""
-    summary = result.summary()
     loo = result.loo_position_mm.size > 0
+    used = result.used  # the figures describe the solve; a left-out pose's residual stays below
+    positions, rotations = result.position_residuals_mm[used], result.rotation_residuals_deg[used]
     message = pb.Calibration(
         version=version,
         created=time.time(),
         robot=robot,
         marker=marker,
         worst_pose=result.worst_pose,
-        rms_position_mm=float(summary["rms_position_mm"]),
-        max_position_mm=float(result.position_residuals_mm.max()),
-        max_rotation_deg=float(result.rotation_residuals_deg.max()),
-        loo_max_position_mm=float(result.loo_position_mm.max()) if loo else 0.0,
-        loo_max_rotation_deg=float(result.loo_rotation_deg.max()) if loo else 0.0,
+        rms_position_mm=float(np.sqrt(np.mean(positions**2))),
+        max_position_mm=float(positions.max()),
+        max_rotation_deg=float(rotations.max()),
+        loo_max_position_mm=float(result.loo_position_mm[used].max()) if loo else 0.0,
+        loo_max_rotation_deg=float(result.loo_rotation_deg[used].max()) if loo else 0.0,
         axis_spread=result.axis_spread,
         n_poses=result.n_poses,
+        left_out=list(result.left_out),
+        left_out_reasons=list(result.left_out_reasons),
     )
     message.base_T_tracker.CopyFrom(pose_message(result.base_T_tracker))
     message.flange_T_marker.CopyFrom(pose_message(result.flange_T_marker))
@@ -336,6 +339,20 @@ class Calibrator:
                 )
                 return reply
             calibration = calibration_message(result, self.robot.name, message.marker)
+            suspect = result.suspect_pose
+            if message.remeasure_suspect and suspect is not None:
+                reason = (
+                    f"pose {suspect} stands out from the others "
+                    f"({result.left_out_reasons[0]}): measure it again"
+                )
+                self._ctx.events.warning(SOURCE, "calibration.remeasure", reason, pose=suspect)
+                return pb.CalibrationReply(
+                    accepted=False,
+                    kind="remeasure",
+                    reason=reason,
+                    calibration=calibration,
+                    pose=suspect,
+                )
             if not message.dry_run:
                 calibration.version = self.table.add(calibration, message)
         self._ctx.events.info(
@@ -343,7 +360,11 @@ class Calibrator:
             "calibration.solved" if message.dry_run else "calibration.stored",
             f"cell calibration {'(dry run)' if message.dry_run else f'v{calibration.version}'}: "
             f"{calibration.n_poses} poses, RMS {calibration.rms_position_mm:.3f} mm, worst pose "
-            f"{calibration.worst_pose}",
+            f"{calibration.worst_pose}"
+            + "".join(
+                f"; pose {i} left out: {why}"
+                for i, why in zip(calibration.left_out, calibration.left_out_reasons, strict=True)
+            ),
             version=calibration.version,
             rms_position_mm=f"{calibration.rms_position_mm:.4f}",
             max_rotation_deg=f"{calibration.max_rotation_deg:.4f}",

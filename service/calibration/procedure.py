@@ -12,6 +12,10 @@
    measured joints averaged likewise. A pose where the robot moved while averaging, or where the
    tracker sent too few samples, is reported as an error.
 4. Send the poses to ``<prefix>/calibration/solve``: the service solves, checks and stores.
+   When one pose stands out from the others (a marker half occluded, a reflection), the
+   service answers ``remeasure`` naming it instead of storing: the procedure moves there and
+   measures it once more, then asks again; a pose that still stands out is left out and the
+   calibration solved on the rest (``Calibration.left_out`` says which and why).
 
 The procedure is a client so that an integrator can run it from any machine on the cell's
 network, and the service keeps one owner of the robot (the executor) and of the store.
@@ -260,7 +264,10 @@ def run_calibration(
     dry_run: bool = False,
     on_pose: Callable[[MeasuredPose, int], None] | None = None,
 ) -> tuple[pb.CalibrationReply, CalibrationPoses]:
-    """The whole procedure; CalibrationRunError / ClientError when it cannot go on."""
+    """The whole procedure; CalibrationRunError / ClientError when it cannot go on.
+
+    ``on_pose`` is called after each measured pose (and again for a pose measured once more).
+    """
     sensors = Sensors(client, options.marker)
     try:
         start = sensors.latest_state()
@@ -275,13 +282,24 @@ def run_calibration(
         )
         if isinstance(poses, PoseGenerationError):
             raise CalibrationRunError(f"no pose set: {poses.reason}")
-        request = pb.CalibrationRequest(robot=robot.name, marker=options.marker, dry_run=dry_run)
+        request = pb.CalibrationRequest(
+            robot=robot.name, marker=options.marker, dry_run=dry_run, remeasure_suspect=True
+        )
         for i, q in enumerate(poses.q):
             measured = move_and_measure(client, sensors, i, q, options)
             request.poses.append(measured.message)
             if on_pose is not None:
                 on_pose(measured, len(poses.q))
+        reply = client.query(client.keys.calibration_solve, pb.CalibrationReply, request)
+        if reply.kind == "remeasure" and reply.HasField("pose"):
+            # Once: a pose that stands out again is a real outlier, left out by the service.
+            index = reply.pose
+            measured = move_and_measure(client, sensors, index, poses.q[index], options)
+            request.poses[index].CopyFrom(measured.message)
+            if on_pose is not None:
+                on_pose(measured, len(poses.q))
+            request.remeasure_suspect = False
+            reply = client.query(client.keys.calibration_solve, pb.CalibrationReply, request)
     finally:
         sensors.close()
-    reply = client.query(client.keys.calibration_solve, pb.CalibrationReply, request)
     return reply, poses

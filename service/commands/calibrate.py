@@ -162,5 +162,7 @@ def print_reply(reply: pb.CalibrationReply) -> None:
     for i, r in enumerate(c.residuals):
         print(
             f"  pose {i:2d}: {r.position_mm:.3f} mm {r.rotation_deg:.3f}°  "
-            f"(left out: {r.loo_position_mm:.3f} mm {r.loo_rotation_deg:.3f}°)"
+            f"(solved without it: {r.loo_position_mm:.3f} mm {r.loo_rotation_deg:.3f}°)"
         )
+    for i, why in zip(c.left_out, c.left_out_reasons, strict=True):
+        print(f"  pose {i} left out, measured twice: {why}")

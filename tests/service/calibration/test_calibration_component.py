@@ -173,3 +173,53 @@ def test_thresholds_come_from_the_config_section():
         CalibrationSettings.from_values({"max_rotation_residual_deg": "x"})
     with pytest.raises(ConfigError, match="positive"):
         CalibrationSettings.from_values({"max_position_residual_mm": -1.0})
+
+
+def test_a_pose_that_stands_out_is_asked_again_then_left_out(tmp_path, request_message):
+    """Over the real queryable (a Service in this process with the Calibrator, a client on
+    loopback, SQLite): with ``remeasure_suspect`` the service names the pose and stores
+    nothing; measured again and good, nothing is left out; bad again, it is left out, named in
+    the stored calibration, and the figures are those of the other poses."""
+    from harness.inprocess import InProcessService, loopback_config
+    from harness.processes import poll_until
+    from skillcell.service.calibration.component import Calibrator
+    from skillcell.service.client.session import ClientError
+
+    bad_index = 4
+    bad = pb.CalibrationRequest()
+    bad.CopyFrom(request_message)
+    glitch = pose_se3(bad.poses[bad_index].tracker_T_marker)
+    glitch = pin.SE3(glitch.rotation, glitch.translation + np.array([0.004, -0.003, 0.0]))
+    bad.poses[bad_index].tracker_T_marker.CopyFrom(pose_message(glitch))
+    bad.remeasure_suspect = True
+    with InProcessService(loopback_config(tmp_path / "data"), [Calibrator]) as cell:
+        client = cell.client
+        first = client.query(client.keys.calibration_solve, pb.CalibrationReply, bad)
+        assert not first.accepted and first.kind == "remeasure" and first.pose == bad_index
+        assert f"pose {bad_index} stands out" in first.reason
+        with pytest.raises(ClientError, match="no cell calibration"):
+            client.query(client.keys.calibration, pb.Calibration)  # nothing stored
+        # Measured again and good: solved on every pose.
+        good = pb.CalibrationRequest()
+        good.CopyFrom(request_message)
+        good.remeasure_suspect = True
+        again = client.query(client.keys.calibration_solve, pb.CalibrationReply, good)
+        assert again.accepted and list(again.calibration.left_out) == []
+        assert again.calibration.version == 1
+        # Bad twice: the client asks without remeasure_suspect, the pose is left out.
+        bad.remeasure_suspect = False
+        kept = client.query(client.keys.calibration_solve, pb.CalibrationReply, bad)
+        assert kept.accepted, kept.reason
+        stored = client.query(client.keys.calibration, pb.Calibration)
+        assert stored.version == 2 and list(stored.left_out) == [bad_index]
+        assert len(stored.left_out_reasons) == 1 and stored.n_poses == 12
+        assert stored.residuals[bad_index].position_mm > 3.0  # its residual is still shown
+        assert stored.max_position_mm < 1.0  # the figures are over the poses used
+        distance, angle = se3_distance(pose_se3(stored.base_T_tracker), TRUTH.base_T_tracker)
+        assert distance < 0.3e-3 and math.degrees(angle) < 0.05
+
+        def told() -> bool:
+            kinds = cell.events.kinds()
+            return "calibration.remeasure" in kinds and kinds.count("calibration.stored") == 2
+
+        assert poll_until(told, 10.0), cell.events.kinds()
