@@ -18,7 +18,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -266,6 +266,32 @@ class Executor:
     def _plan_and_start(
         self, request: Request, execution: Execution, record, trajectory, start
     ) -> None:
+        """Planning thread: plan, then (unless refused or cancelled) show, announce, start."""
+        result = self._plan(execution, trajectory, start)
+        if isinstance(result, PlanFailure):
+            self._refuse_plan(request, execution, result)
+            return
+        plan = result
+        execution.planned_duration = plan.duration
+        execution.approach_duration = plan.approach_duration
+        if execution.cancelled:
+            self._finish_without_motion(execution)
+            request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
+            return
+        if self._preview is not None:
+            self._show_execution(record, trajectory, plan, start.q)
+        if self._recording is not None:
+            self._recording.begin(
+                execution.id,
+                execution.skill,
+                execution.version,
+                {"planned_duration": plan.duration, "speed_scale": execution.speed_scale},
+            )
+        self._tell_planned(execution, plan)
+        self._start_motion(request, execution, plan)
+
+    def _plan(self, execution: Execution, trajectory, start):
+        """The motion plan from ``start`` with the current calibration, or a PlanFailure."""
         ctx = self._ctx
         began = time.perf_counter()
         try:
@@ -286,31 +312,20 @@ class Executor:
             log.exception("planning failed")
             result = PlanFailure(f"planning error: {type(error).__name__}: {error}")
         execution.planning_s = time.perf_counter() - began
-        if isinstance(result, PlanFailure):
-            self._finish_without_motion(execution)
-            extra = {}
-            if result.waypoint is not None:
-                extra["failing_waypoint"] = result.waypoint
-                extra["failing_pose"] = result.pose
-            request.reply(self._reject(request, result.reason, **extra))
-            return
-        plan = result
-        execution.planned_duration = plan.duration
-        execution.approach_duration = plan.approach_duration
-        if execution.cancelled:
-            self._finish_without_motion(execution)
-            request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
-            return
-        if self._preview is not None:
-            self._show_execution(record, trajectory, plan, start.q)
-        if self._recording is not None:
-            self._recording.begin(
-                execution.id,
-                execution.skill,
-                execution.version,
-                {"planned_duration": plan.duration, "speed_scale": execution.speed_scale},
-            )
-        ctx.events.info(
+        return result
+
+    def _refuse_plan(self, request: Request, execution: Execution, failure: PlanFailure) -> None:
+        self._finish_without_motion(execution)
+        extra = {}
+        if failure.waypoint is not None:
+            extra["failing_waypoint"] = failure.waypoint
+            extra["failing_pose"] = failure.pose
+        request.reply(self._reject(request, failure.reason, **extra))
+
+    def _tell_planned(self, execution: Execution, plan) -> None:
+        """The ``execution.planned`` Event: durations, planning time, warnings."""
+        robot = self._ctx.config.robot
+        self._ctx.events.info(
             SOURCE,
             "execution.planned",
             f"skill {execution.skill!r} v{execution.version}: {plan.duration:.2f} s planned "
@@ -328,8 +343,11 @@ class Executor:
             process_switches=0
             if plan.stream.process is None
             else len(plan.stream.process.switch_times),
-            process_lead_ms=ctx.config.robot.process_lead_ms,
+            process_lead_ms=robot.process_lead_ms,
         )
+
+    def _start_motion(self, request: Request, execution: Execution, plan) -> None:
+        """Hand the plan to the control process and answer the execute request."""
         try:
             self._send(StartMotion(execution.id, plan.stream))
         except (OSError, EOFError, ValueError) as error:
@@ -561,8 +579,19 @@ class Executor:
             active = self._active
         return active if active is not None and active.id == execution_id else None
 
+    # An update's kind → the handler that tells it (Events, CPU reservation); the bookkeeping
+    # every update shares is in _on_update.
+    _UPDATE_HANDLERS: ClassVar[dict[UpdateKind, str]] = {
+        UpdateKind.STARTED: "_told_started",
+        UpdateKind.PROGRESS: "_told_progress",
+        UpdateKind.STOPPING: "_told_stopping",
+        UpdateKind.PAUSED: "_told_paused_or_resumed",
+        UpdateKind.RESUMED: "_told_paused_or_resumed",
+        UpdateKind.ENDED: "_told_ended",
+    }
+
     def _on_update(self, update: MotionUpdate) -> None:
-        ctx = self._ctx
+        """One update of the control process: the execution's state, then its handler."""
         execution = self._execution(update.execution_id)
         if execution is None:
             return
@@ -570,101 +599,120 @@ class Executor:
         execution.state = update.phase
         execution.progress_time = update.time
         execution.stats = dict(update.stats)
-        common = {"execution": execution.id, "skill": execution.skill}
-        missed = int(update.stats.get("missed_cycles", 0))
-        if missed > execution.reported_missed:
-            ctx.events.warning(
-                SOURCE,
-                "execution.missed_cycles",
-                f"control loop missed {missed - execution.reported_missed} cycle(s) "
-                f"(total {missed}, max lateness {update.stats.get('max_lateness_ms', 0):.2f} ms)",
-                **common,
-                missed_cycles=missed,
-            )
-            execution.reported_missed = missed
+        self._tell_missed_cycles(execution, update)
         if update.q:
             self._follow(update.q)
-        if update.kind == UpdateKind.STARTED:
-            ctx.cpu_reservation.hold(execution.id)  # learning moves off the reserved CPUs
-            ctx.events.info(
+        handler = self._UPDATE_HANDLERS.get(update.kind)
+        if handler is not None:
+            getattr(self, handler)(execution, update, previous_phase)
+
+    @staticmethod
+    def _common(execution: Execution) -> dict[str, Any]:
+        """The fields every execution Event carries."""
+        return {"execution": execution.id, "skill": execution.skill}
+
+    def _tell_missed_cycles(self, execution: Execution, update: MotionUpdate) -> None:
+        missed = int(update.stats.get("missed_cycles", 0))
+        if missed <= execution.reported_missed:
+            return
+        self._ctx.events.warning(
+            SOURCE,
+            "execution.missed_cycles",
+            f"control loop missed {missed - execution.reported_missed} cycle(s) "
+            f"(total {missed}, max lateness {update.stats.get('max_lateness_ms', 0):.2f} ms)",
+            **self._common(execution),
+            missed_cycles=missed,
+        )
+        execution.reported_missed = missed
+
+    def _told_started(self, execution: Execution, update: MotionUpdate, _previous) -> None:
+        self._ctx.cpu_reservation.hold(execution.id)  # learning moves off the reserved CPUs
+        self._ctx.events.info(
+            SOURCE,
+            "execution.started",
+            f"execution #{execution.id}: approach then skill {execution.skill!r}",
+            **self._common(execution),
+            planned_duration=f"{execution.planned_duration:.4f}",
+        )
+
+    def _told_progress(self, execution: Execution, update: MotionUpdate, previous) -> None:
+        events, common = self._ctx.events, self._common(execution)
+        if update.phase != previous:
+            events.info(
                 SOURCE,
-                "execution.started",
-                f"execution #{execution.id}: approach then skill {execution.skill!r}",
+                "execution.phase",
+                f"execution #{execution.id}: {update.phase}",
                 **common,
-                planned_duration=f"{execution.planned_duration:.4f}",
+                phase=update.phase,
             )
-        elif update.kind == UpdateKind.PROGRESS:
-            if update.phase != previous_phase:
-                ctx.events.info(
-                    SOURCE,
-                    "execution.phase",
-                    f"execution #{execution.id}: {update.phase}",
-                    **common,
-                    phase=update.phase,
-                )
-            now = time.monotonic()
-            if now - self._last_progress_event >= self.PROGRESS_EVENT_INTERVAL_S:
-                self._last_progress_event = now
-                fraction = (
-                    update.time / execution.planned_duration
-                    if (execution.planned_duration > 0)
-                    else 0.0
-                )
-                ctx.events.info(
-                    SOURCE,
-                    "execution.progress",
-                    f"execution #{execution.id}: {update.phase} {update.time:.1f} s / "
-                    f"{execution.planned_duration:.1f} s",
-                    **common,
-                    phase=update.phase,
-                    time=f"{update.time:.3f}",
-                    fraction=f"{min(fraction, 1.0):.3f}",
-                )
-        elif update.kind == UpdateKind.STOPPING:
-            ctx.events.warning(
-                SOURCE,
-                "execution.stopping",
-                f"execution #{execution.id}: jerk-limited stop: {update.reason}",
-                **common,
-                reason=update.reason,
-            )
-        elif update.kind in (UpdateKind.PAUSED, UpdateKind.RESUMED):
-            ctx.events.info(
-                SOURCE,
-                f"execution.{update.kind}",
-                f"execution #{execution.id} {update.kind}",
-                **common,
-            )
-        elif update.kind == UpdateKind.ENDED:
-            ctx.cpu_reservation.release(execution.id)
-            execution.outcome = update.outcome
-            execution.reason = update.reason
-            execution.details = dict(update.details)
-            execution.ended_at = time.time()
-            details = {
-                **common,
-                "outcome": update.outcome,
-                "planned_duration": f"{execution.planned_duration:.4f}",
-                "executed_duration": f"{update.time:.4f}",
-                **update.details,
-                **{k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in update.stats.items()},
-            }
-            text = f"execution #{execution.id} {update.outcome} after {update.time:.2f} s" + (
-                f": {update.reason}" if update.reason else ""
-            )
-            if update.outcome == Outcome.FINISHED:
-                ctx.events.info(SOURCE, "execution.finished", text, **details)
-            elif update.outcome == Outcome.STOPPED:
-                ctx.events.warning(
-                    SOURCE, "execution.stopped", text, reason=update.reason, **details
-                )
-            else:
-                ctx.events.error(SOURCE, "execution.failed", text, reason=update.reason, **details)
-            with self._lock:
-                if self._active is execution:
-                    self._active = None
-                self._last = execution
-            self._record_end(execution)
+        now = time.monotonic()
+        if now - self._last_progress_event < self.PROGRESS_EVENT_INTERVAL_S:
+            return
+        self._last_progress_event = now
+        planned = execution.planned_duration
+        fraction = update.time / planned if planned > 0 else 0.0
+        events.info(
+            SOURCE,
+            "execution.progress",
+            f"execution #{execution.id}: {update.phase} {update.time:.1f} s / {planned:.1f} s",
+            **common,
+            phase=update.phase,
+            time=f"{update.time:.3f}",
+            fraction=f"{min(fraction, 1.0):.3f}",
+        )
+
+    def _told_stopping(self, execution: Execution, update: MotionUpdate, _previous) -> None:
+        self._ctx.events.warning(
+            SOURCE,
+            "execution.stopping",
+            f"execution #{execution.id}: jerk-limited stop: {update.reason}",
+            **self._common(execution),
+            reason=update.reason,
+        )
+
+    def _told_paused_or_resumed(
+        self, execution: Execution, update: MotionUpdate, _previous
+    ) -> None:
+        self._ctx.events.info(
+            SOURCE,
+            f"execution.{update.kind}",
+            f"execution #{execution.id} {update.kind}",
+            **self._common(execution),
+        )
+
+    def _told_ended(self, execution: Execution, update: MotionUpdate, _previous) -> None:
+        self._ctx.cpu_reservation.release(execution.id)
+        execution.outcome = update.outcome
+        execution.reason = update.reason
+        execution.details = dict(update.details)
+        execution.ended_at = time.time()
+        self._tell_outcome(execution, update)
+        with self._lock:
+            if self._active is execution:
+                self._active = None
+            self._last = execution
+        self._record_end(execution)
+
+    def _tell_outcome(self, execution: Execution, update: MotionUpdate) -> None:
+        """The outcome's Event: finished (info), stopped (warning) or failed (error)."""
+        events = self._ctx.events
+        details = {
+            **self._common(execution),
+            "outcome": update.outcome,
+            "planned_duration": f"{execution.planned_duration:.4f}",
+            "executed_duration": f"{update.time:.4f}",
+            **update.details,
+            **{k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in update.stats.items()},
+        }
+        text = f"execution #{execution.id} {update.outcome} after {update.time:.2f} s" + (
+            f": {update.reason}" if update.reason else ""
+        )
+        if update.outcome == Outcome.FINISHED:
+            events.info(SOURCE, "execution.finished", text, **details)
+        elif update.outcome == Outcome.STOPPED:
+            events.warning(SOURCE, "execution.stopped", text, reason=update.reason, **details)
+        else:
+            events.error(SOURCE, "execution.failed", text, reason=update.reason, **details)
 
     def _follow(self, q: tuple[float, ...]) -> None:
         if self._preview is None:

@@ -13,7 +13,8 @@ Real-time rules, and where each piece stands:
   numba warm-up, session, ``gc.freeze``), :class:`ControlWorker` construction, :class:`MotionRun`
   construction (the ruckig stream and the stop planner are built there), the idle wait between
   motions.
-- **Real-time, never blocks** (inside a cycle, see ``ControlWorker.run_motion``): ``cycle``,
+- **Real-time, never blocks** (inside a cycle, see ``ControlWorker.run_motion``):
+  :class:`MotionCycle` (``read`` / ``update`` / ``write``, after its construction),
   :meth:`MotionRun.update`, :meth:`MotionRun.stop` / ``pause`` / ``resume``, the process
   command (:meth:`.process_io.ProcessOutput.update`: ``<prefix>/robot/io``, off first on a stop
   or a pause),
@@ -244,13 +245,115 @@ class MotionRun:
         }
 
 
+class MotionCycle:
+    """One motion's control cycle, shaped like a ros2_control controller: :meth:`read` the
+    robot state and the commands, :meth:`update` the setpoint stream, :meth:`write` the
+    setpoint; calling the object runs the three (what ``PacedLoop.run`` calls each cycle).
+
+    Construction is set-up (not real-time: it allocates the trace buffer). :meth:`read`,
+    :meth:`update`, :meth:`write` and ``__call__`` are real-time: they never block, and the
+    state they keep between cycles (the last state seen, the last setpoint sent) is rebound,
+    never grown.
+    """
+
+    def __init__(self, worker: ControlWorker, run: MotionRun, process: ProcessOutput) -> None:
+        self.worker = worker
+        self.run = run
+        self.process = process
+        self.settings = worker.settings
+        self.period = run.loop.period_s
+        self.base_time = worker.clock_time  # setpoint time continues across motions
+        self.progress_every = max(
+            1, round(self.settings.progress_interval_s * self.settings.rate_hz)
+        )
+        self.put_trace = None if run.loop.trace is None else np.zeros(run.loop.trace.shape[0])
+        run.put_trace = self.put_trace
+        self.last_seen = worker.monitor.latest()
+        self.previous_q = run.q  # the setpoint sent one cycle earlier
+
+    def __call__(self, index: int) -> bool:
+        """One cycle (real-time): read, update, write; False once the motion is done."""
+        self.read()
+        self.update(index)
+        self.write(index)
+        return not self.run.done
+
+    def read(self) -> None:
+        """The robot state (tracking error, staleness) and the service's commands."""
+        worker, run, monitor = self.worker, self.run, self.worker.monitor
+        worker.feedback.poll()
+        latest = monitor.latest()
+        if latest is not self.last_seen and latest is not None:
+            # Measured vs the setpoint sent one cycle earlier (the driver's latency).
+            self.last_seen = latest
+            difference = latest.q - self.previous_q
+            error = max(float(difference.max()), -float(difference.min()))
+            if error > run.max_tracking_error:
+                run.max_tracking_error = error
+        now = time.perf_counter()
+        if not run.stopping and monitor.is_stale(now):
+            age = monitor.age(now)
+            reason = (
+                f"robot feedback stale ({age * 1e3:.0f} ms > "
+                f"{self.settings.stale_feedback_s * 1e3:.0f} ms)"
+            )
+            run.stop(reason)
+            worker.send_update(run, UpdateKind.STOPPING, reason=reason)
+        conn = worker.conn
+        try:
+            while not worker.service_gone and conn.poll():
+                worker.handle_command(run, conn.recv())
+        except (EOFError, OSError):  # the service died: stop, nobody to obey any more
+            worker.service_gone = True
+            worker.shutdown_requested = True
+
+    def update(self, index: int) -> None:
+        """The next setpoint, and the process command of the same cycle."""
+        worker, run, process = self.worker, self.run, self.process
+        if worker.shutdown_requested and not run.stopping:
+            run.stop("the service is shutting down")
+        run.update()
+        if process.schedule is not None:  # the process first: "off" goes before the stop
+            process.update(
+                in_skill=run.phase == ExecutionState.SKILL,
+                off_reason=run.process_off_reason(),
+                tau=run.reference_time,
+                sigma=run.stream.time_scale,
+                sequence=worker.sequence,
+                time_s=self.base_time + index * self.period,
+            )
+
+    def write(self, index: int) -> None:
+        """Publish the setpoint; a progress update every ``progress_interval_s``."""
+        worker, run = self.worker, self.run
+        message = worker.message
+        message.sequence = worker.sequence
+        message.time = self.base_time + index * self.period
+        message.q[:] = run.q.tolist()
+        message.qd[:] = run.qd.tolist()
+        message.qdd[:] = run.qdd.tolist()
+        put_trace = self.put_trace
+        if put_trace is None:
+            worker.publisher.put(message.SerializeToString())
+        else:  # diagnosis: how long the put (congestion control BLOCK) takes
+            began = time.perf_counter()
+            worker.publisher.put(message.SerializeToString())
+            if index < put_trace.shape[0]:
+                put_trace[index] = time.perf_counter() - began
+        self.previous_q = run.q
+        worker.sequence += 1
+        if index % self.progress_every == 0:
+            worker.send_update(run, UpdateKind.PROGRESS)
+
+
 class ControlWorker:
     """The control process: idle until a StartMotion, then one paced loop per motion.
 
     Not real-time: construction, :meth:`serve` (the idle wait between motions),
-    :meth:`fresh_start_state` and the set-up at the top of :meth:`run_motion`. Real-time: the
-    ``cycle`` inside :meth:`run_motion`, :meth:`handle_command` and :meth:`send_update` /
-    :meth:`send`, which it calls. A send puts a small message into the pipe that the service's
+    :meth:`fresh_start_state`, the set-up at the top of :meth:`run_motion` and
+    :meth:`finish_motion` after the loop. Real-time: the :class:`MotionCycle` that
+    :meth:`run_motion` runs, :meth:`handle_command` and :meth:`send_update` / :meth:`send`,
+    which it calls. A send puts a small message into the pipe that the service's
     reader thread drains all the time; it would block only if that reader stalled with the pipe
     buffer full (64 KiB on Linux: seconds of progress updates).
     """
@@ -408,80 +511,18 @@ class ControlWorker:
             self.send_failed_start(command, str(error))
             return
         self.send_update(run, UpdateKind.STARTED)
-        conn, feedback, monitor, publisher = self.conn, self.feedback, self.monitor, self.publisher
         process = ProcessOutput(command.plan.process, self.io_publisher, settings.rate_hz)
-        stream = run.stream
-        message = self.message
-        period = run.loop.period_s
-        progress_every = max(1, round(settings.progress_interval_s * settings.rate_hz))
-        clock = time.perf_counter
-        base_time = self.clock_time
-
-        put_trace = None if run.loop.trace is None else np.zeros(run.loop.trace.shape[0])
-        run.put_trace = put_trace
-        last_seen = [monitor.latest()]
-        previous_q = [run.q]
-
-        def cycle(index: int) -> bool:
-            # Real-time: read the state, obey commands, one stream update, publish. Never blocks.
-            feedback.poll()
-            latest = monitor.latest()
-            if latest is not last_seen[0] and latest is not None:
-                # Measured vs the setpoint sent one cycle earlier (the driver's latency).
-                last_seen[0] = latest
-                difference = latest.q - previous_q[0]
-                error = max(float(difference.max()), -float(difference.min()))
-                if error > run.max_tracking_error:
-                    run.max_tracking_error = error
-            if not run.stopping and monitor.is_stale(clock()):
-                age = monitor.age(clock())
-                reason = (
-                    f"robot feedback stale ({age * 1e3:.0f} ms > "
-                    f"{settings.stale_feedback_s * 1e3:.0f} ms)"
-                )
-                run.stop(reason)
-                self.send_update(run, UpdateKind.STOPPING, reason=reason)
-            try:
-                while not self.service_gone and conn.poll():
-                    self.handle_command(run, conn.recv())
-            except (EOFError, OSError):  # the service died: stop, nobody to obey any more
-                self.service_gone = True
-                self.shutdown_requested = True
-            if self.shutdown_requested and not run.stopping:
-                run.stop("the service is shutting down")
-            run.update()
-            if process.schedule is not None:  # the process first: "off" goes before the stop
-                process.update(
-                    in_skill=run.phase == ExecutionState.SKILL,
-                    off_reason=run.process_off_reason(),
-                    tau=run.reference_time,
-                    sigma=stream.time_scale,
-                    sequence=self.sequence,
-                    time_s=base_time + index * period,
-                )
-            message.sequence = self.sequence
-            message.time = base_time + index * period
-            message.q[:] = run.q.tolist()
-            message.qd[:] = run.qd.tolist()
-            message.qdd[:] = run.qdd.tolist()
-            if put_trace is None:
-                publisher.put(message.SerializeToString())
-            else:  # diagnosis: how long the put (congestion control BLOCK) takes
-                began = clock()
-                publisher.put(message.SerializeToString())
-                if index < put_trace.shape[0]:
-                    put_trace[index] = clock() - began
-            previous_q[0] = run.q
-            self.sequence += 1
-            if index % progress_every == 0:
-                self.send_update(run, UpdateKind.PROGRESS)
-            return not run.done
-
+        cycle = MotionCycle(self, run, process)
         try:
             run.loop.run(cycle)
         except Exception as error:  # a bug must not leave the robot without an outcome
             log.exception("control loop failed")
             run.fail(f"control loop error: {type(error).__name__}: {error}")
+        self.finish_motion(run, process, cycle.base_time)
+
+    def finish_motion(self, run: MotionRun, process: ProcessOutput, base_time: float) -> None:
+        """After the loop (not real-time): the process off, the clock on, the outcome out."""
+        period = run.loop.period_s
         if process.on:  # whatever ended the motion, the process ends off
             try:
                 process.update(
