@@ -21,16 +21,24 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
+import zenoh
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.calibration.component import current_calibration
 from skillcell.service.executor.control import control_process_main
-from skillcell.service.executor.feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
+from skillcell.service.executor.feedback import (
+    FeedbackMonitor,
+    RobotFeedback,
+    cut,
+    decode_joint_state,
+    watch_driver,
+)
 from skillcell.service.executor.live_preview import ExecutionPreview, open_preview
 from skillcell.service.executor.pipe import (
     CommandAck,
     ControlSettings,
     ExecutionState,
+    FeedbackCounts,
     MotionAction,
     MotionCommand,
     MotionUpdate,
@@ -51,6 +59,7 @@ from skillcell.service.executor.planning import (
 from skillcell.service.executor.recording import ExecutionRecorder
 from skillcell.service.node.config import Config
 from skillcell.service.node.context import Request, ServiceContext, bad_request
+from skillcell.service.node.events import RateLimiter
 from skillcell.service.node.zenoh_config import loopback_form
 from skillcell.service.storage.store import NotFoundError
 
@@ -59,6 +68,21 @@ log = logging.getLogger("skillcell")
 SOURCE = "executor"
 MOVE_SKILL = "<move>"  # the Execution.skill of a point-to-point move (robot/move)
 MOVE_FRACTION = 0.3  # default share of the limits a move uses
+
+
+def trusting_monitor(
+    config: Config, n_joints: int, joint_names: tuple[str, ...]
+) -> FeedbackMonitor:
+    """The robot-state monitor with the configured driver and plausibility bounds."""
+    robot = config.robot
+    return FeedbackMonitor(
+        robot.stale_feedback_ms / 1e3,
+        n_joints=n_joints,
+        driver_id=robot.driver_id,
+        joint_names=tuple(joint_names),
+        max_jump_rad=robot.max_state_jump_rad,
+        foreign_hold_s=robot.foreign_hold_ms / 1e3,
+    )
 
 
 @dataclass
@@ -110,6 +134,8 @@ class Executor:
         self._last_preview = 0.0
         self._last_progress_event = 0.0
         self._recording: ExecutionRecorder | None = None
+        self._foreign_events = RateLimiter(1.0)
+        self._control_counts: FeedbackCounts | None = None  # the control process's view
         self.executions = 0
 
     # --- life cycle -----------------------------------------------------------------------
@@ -124,11 +150,14 @@ class Executor:
         self.robot = RobotModel.load(config.robot.name)
         self.calibration = CellCalibration.load(config.robot.calibration, config.robot.name)
         self.limits = configured_limits(self.robot, config.limits)
-        self.monitor = FeedbackMonitor(
-            config.robot.stale_feedback_ms / 1e3, n_joints=self.robot.n_joints
-        )
+        self.monitor = trusting_monitor(config, self.robot.n_joints, self.robot.joint_names)
         # Declared through the context, which undeclares it with the queryables.
-        self.feedback = RobotFeedback(ctx, keys.robot_state, self.monitor, decode_joint_state)
+        self.feedback = RobotFeedback(
+            ctx, keys.robot_state, self.monitor, decode_joint_state, on_foreign=self._on_foreign
+        )
+        self._driver_watch = watch_driver(
+            ctx.session, keys.alive_driver(config.robot.driver_id), self.monitor
+        )
         settings = ControlSettings(
             zenoh=config.zenoh,
             connect=tuple(self._service_endpoints(ctx)),
@@ -139,6 +168,12 @@ class Executor:
             limits=self.limits,
             realtime_priority=config.robot.realtime_priority,
             trace_dir=os.environ.get("SKILLCELL_CYCLE_TRACE", ""),
+            driver_id=config.robot.driver_id,
+            foreign_hold_s=config.robot.foreign_hold_ms / 1e3,
+            max_state_jump_rad=config.robot.max_state_jump_rad,
+            start_confirm_samples=config.robot.start_confirm_samples,
+            start_tolerance_rad=config.robot.start_tolerance_rad,
+            max_tracking_error_rad=config.robot.max_tracking_error_rad,
         )
         spawn = multiprocessing.get_context("spawn")
         self._conn, child_conn = spawn.Pipe()
@@ -171,8 +206,29 @@ class Executor:
         """Where the control process connects: the service's own listeners (loopback form)."""
         return [loopback_form(endpoint) for endpoint in ctx.listen_endpoints]
 
+    def _on_foreign(self, driver_id: str) -> None:
+        """A state from another publisher than the driver (Zenoh thread): an ERROR Event, at
+        most one a second, with how many were held back."""
+        allowed, held = self._foreign_events.allow("foreign")
+        if not allowed:
+            return
+        self._ctx.events.error(
+            SOURCE,
+            "robot.foreign_state",
+            f"a JointState on {self._ctx.keys.robot_state} from {cut(driver_id or '<no id>')!r}, "
+            f"not the configured driver {self.monitor.driver_id!r}: ignored, and no motion "
+            "starts or goes on meanwhile",
+            driver_id=cut(driver_id),
+            total=self.monitor.foreign,
+            not_reported_since_last=held,
+        )
+
     def close(self) -> None:
         self._closing = True
+        try:
+            self._driver_watch.undeclare()
+        except zenoh.ZError as error:
+            log.warning("executor: undeclaring the driver watch failed: %s", error)
         with self._lock:
             moving = self._active is not None
         try:
@@ -239,6 +295,9 @@ class Executor:
                     f"{active.state})",
                 )
             self.feedback.poll()
+            untrusted = self.monitor.disagreeing()
+            if untrusted:
+                return self._reject(request, f"robot state not trusted: {untrusted}")
             start = self.monitor.fresh()
             if start is None:
                 age = self.monitor.age()
@@ -381,6 +440,9 @@ class Executor:
             if self._active is not None:
                 return self._reject(request, f"another execution is running (#{self._active.id})")
             self.feedback.poll()
+            untrusted = self.monitor.disagreeing()
+            if untrusted:
+                return self._reject(request, f"robot state not trusted: {untrusted}")
             start = self.monitor.fresh()
             if start is None:
                 return self._reject(request, "robot state unknown: no fresh JointState")
@@ -552,6 +614,8 @@ class Executor:
             self._on_ack(message)
         elif isinstance(message, MotionUpdate):
             self._on_update(message)
+        elif isinstance(message, FeedbackCounts):
+            self._control_counts = message
 
     def _on_ack(self, ack: CommandAck) -> None:
         with self._lock:
@@ -740,6 +804,20 @@ class Executor:
         self.feedback.poll()
         age = self.monitor.age()
         details["robot_feedback"] = "never" if age is None else f"{age * 1e3:.0f} ms ago"
+        details["robot_driver"] = self.monitor.driver_id or ""
+        details["robot_state_trust"] = self.monitor.disagreeing() or "ok"
+        # The control process sees every state (the service decodes only the newest when
+        # asked): its counts, and the foreign senders the service itself heard.
+        control = self._control_counts
+        counts = self.monitor.counts() if control is None else control.counts
+        details["robot_state_counts"] = ", ".join(f"{k} {v}" for k, v in counts.items())
+        if control is not None and control.last_error:
+            details["robot_state_last_refused"] = cut(control.last_error, 200)
+        foreign = self.monitor.foreign_ids
+        if foreign:
+            details["robot_state_foreign"] = ", ".join(
+                f"{cut(k, 40)!r}: {v}" for k, v in list(foreign.items())
+            )
         details["executions"] = str(self.executions)
         with self._lock:
             active, last = self._active, self._last

@@ -47,11 +47,13 @@ from skillcell.service.executor.feedback import (
     JointFeedback,
     RobotFeedback,
     decode_joint_state,
+    watch_driver,
 )
 from skillcell.service.executor.pipe import (
     CommandAck,
     ControlSettings,
     ExecutionState,
+    FeedbackCounts,
     MotionAction,
     MotionCommand,
     MotionUpdate,
@@ -270,6 +272,8 @@ class MotionCycle:
         run.put_trace = self.put_trace
         self.last_seen = worker.monitor.latest()
         self.previous_q = run.q  # the setpoint sent one cycle earlier
+        self.started_at = time.perf_counter()  # foreign states from now on stop the motion
+        self.tracking_bound = self.settings.max_tracking_error_rad
 
     def __call__(self, index: int) -> bool:
         """One cycle (real-time): read, update, write; False once the motion is done."""
@@ -284,12 +288,10 @@ class MotionCycle:
         worker.feedback.poll()
         latest = monitor.latest()
         if latest is not self.last_seen and latest is not None:
-            # Measured vs the setpoint sent one cycle earlier (the driver's latency).
             self.last_seen = latest
-            difference = latest.q - self.previous_q
-            error = max(float(difference.max()), -float(difference.min()))
-            if error > run.max_tracking_error:
-                run.max_tracking_error = error
+            self.track(latest.q)
+        if not run.stopping:
+            self.check_trust()
         now = time.perf_counter()
         if not run.stopping and monitor.is_stale(now):
             age = monitor.age(now)
@@ -297,8 +299,7 @@ class MotionCycle:
                 f"robot feedback stale ({age * 1e3:.0f} ms > "
                 f"{self.settings.stale_feedback_s * 1e3:.0f} ms)"
             )
-            run.stop(reason)
-            worker.send_update(run, UpdateKind.STOPPING, reason=reason)
+            self.stop(reason)
         conn = worker.conn
         try:
             while not worker.service_gone and conn.poll():
@@ -306,6 +307,35 @@ class MotionCycle:
         except (EOFError, OSError):  # the service died: stop, nobody to obey any more
             worker.service_gone = True
             worker.shutdown_requested = True
+
+    def track(self, measured: np.ndarray) -> None:
+        """The tracking error: measured vs the setpoint sent one cycle earlier (the driver's
+        latency); above ``max_tracking_error_rad`` on any joint, a jerk-limited stop."""
+        run = self.run
+        error = np.abs(measured - self.previous_q)
+        joint = int(np.argmax(error))
+        worst = float(error[joint])
+        if worst > run.max_tracking_error:
+            run.max_tracking_error = worst
+        if worst > self.tracking_bound and not run.stopping:
+            self.stop(
+                f"tracking error {worst:.4f} rad on joint {self.settings.joint_names[joint]} "
+                f"above {self.tracking_bound:g} rad"
+            )
+
+    def check_trust(self) -> None:
+        """Another publisher heard on the robot's keys since the motion began, or the
+        driver's token gone: a jerk-limited stop."""
+        monitor = self.worker.monitor
+        foreign_at = monitor.last_foreign_at
+        if foreign_at is not None and foreign_at >= self.started_at:
+            self.stop(f"robot state not trusted: {monitor.disagreeing() or monitor.last_error}")
+        elif not monitor.driver_alive:
+            self.stop(f"robot driver {self.settings.driver_id!r} lost its liveliness token")
+
+    def stop(self, reason: str) -> None:
+        self.run.stop(reason)
+        self.worker.send_update(self.run, UpdateKind.STOPPING, reason=reason)
 
     def update(self, index: int) -> None:
         """The next setpoint, and the process command of the same cycle."""
@@ -376,11 +406,20 @@ class ControlWorker:
             express=True,
         )
         self.monitor = FeedbackMonitor(
-            settings.stale_feedback_s, n_joints=len(settings.joint_names)
+            settings.stale_feedback_s,
+            n_joints=len(settings.joint_names),
+            driver_id=settings.driver_id,
+            joint_names=tuple(settings.joint_names),
+            max_jump_rad=settings.max_state_jump_rad,
+            foreign_hold_s=settings.foreign_hold_s,
         )
         self.feedback = RobotFeedback(
             session, keys.robot_state, self.monitor, decode_joint_state, polled=True
         )
+        self.driver_watch = watch_driver(
+            session, keys.alive_driver(settings.driver_id), self.monitor
+        )
+        self.reference_q: np.ndarray | None = None  # the last setpoint commanded, at rest
         # The tool's process command (spray gun, valve), from the same cycle as the setpoints.
         self.io_publisher = session.declare_publisher(
             keys.robot_io,
@@ -409,6 +448,7 @@ class ControlWorker:
         import zenoh
 
         for what, undeclare in (
+            ("the driver's liveliness subscriber", self.driver_watch.undeclare),
             ("the robot-state subscriber", self.feedback.close),
             ("the setpoint publisher", self.publisher.undeclare),
             ("the process publisher", self.io_publisher.undeclare),
@@ -434,9 +474,20 @@ class ControlWorker:
         self.shutdown_requested = True
         self.signalled_at = time.monotonic()
 
+    COUNTS_INTERVAL_S = 1.0
+
+    def send_counts(self) -> None:
+        """The robot-state counts to the service (not real-time: idle or after a motion)."""
+        monitor = self.monitor
+        self.send(FeedbackCounts(monitor.counts(), dict(monitor.foreign_ids), monitor.last_error))
+        self.counts_sent_at = time.monotonic()
+
     def serve(self) -> None:
         conn = self.conn
+        self.counts_sent_at = 0.0
         while True:
+            if time.monotonic() - self.counts_sent_at > self.COUNTS_INTERVAL_S:
+                self.send_counts()
             if self.shutdown_requested and (
                 time.monotonic() - self.signalled_at > self.SIGNAL_GRACE_S
             ):
@@ -459,18 +510,53 @@ class ControlWorker:
                 accepted = command.action == MotionAction.STOP
                 self.send(CommandAck(command.token, accepted, "" if accepted else "no motion"))
 
-    def fresh_start_state(self) -> JointFeedback | None:
-        """A robot state that arrived after now (the ring holds an old one maybe)."""
+    def fresh_start_state(self) -> tuple[JointFeedback | None, str]:
+        """The state a motion starts from, or None and why (set-up, not real-time).
+
+        A state of the driver that arrived after now and ends a run of
+        ``start_confirm_samples`` consecutive states of it (none refused or lost in between),
+        while nobody else speaks on the robot's keys, within ``start_tolerance_rad`` of the
+        last state commanded or seen at rest.
+        """
+        settings, monitor = self.settings, self.monitor
         self.feedback.poll()
+        reference = monitor.rest_q if monitor.rest_q is not None else self.reference_q
         before = time.perf_counter()
-        deadline = before + self.settings.stale_feedback_s
+        # The driver may run slower than the control loop: 100 Hz at least.
+        deadline = before + settings.stale_feedback_s + settings.start_confirm_samples * 0.01
         while time.perf_counter() < deadline:
             self.feedback.poll()
-            latest = self.monitor.latest()
-            if latest is not None and latest.received_at >= before:
-                return latest
+            untrusted = monitor.disagreeing()
+            if untrusted:
+                return None, f"robot state not trusted: {untrusted}"
+            latest = monitor.latest()
+            if (
+                latest is not None
+                and latest.received_at >= before
+                and monitor.streak >= settings.start_confirm_samples
+            ):
+                return latest, self._start_distance_problem(latest, reference)
             time.sleep(0.0005)
-        return None
+        refused = f"; last refused: {monitor.last_error}" if monitor.last_error else ""
+        return None, (
+            f"robot state not confirmed: {monitor.streak} consecutive state(s) of driver "
+            f"{settings.driver_id!r} within {(deadline - before) * 1e3:.0f} ms, "
+            f"{settings.start_confirm_samples} needed{refused}"
+        )
+
+    def _start_distance_problem(self, start: JointFeedback, reference: np.ndarray | None) -> str:
+        """Why ``start`` is too far from the last state commanded or seen at rest ('' if not)."""
+        if reference is None:
+            return ""
+        difference = np.abs(start.q - reference)
+        joint = int(np.argmax(difference))
+        if difference[joint] <= self.settings.start_tolerance_rad:
+            return ""
+        return (
+            f"robot state {difference[joint]:.3f} rad from the last state commanded or seen at "
+            f"rest on joint {self.settings.joint_names[joint]} (at most "
+            f"{self.settings.start_tolerance_rad:g} rad)"
+        )
 
     def send_update(self, run: MotionRun, kind: str, **extra: Any) -> None:
         self.send(
@@ -497,13 +583,9 @@ class ControlWorker:
     def run_motion(self, command: StartMotion) -> None:
         """One motion: set up (not real-time), then the paced loop until the motion is done."""
         settings = self.settings
-        start = self.fresh_start_state()
-        if start is None:
-            self.send_failed_start(
-                command,
-                "robot state unknown to the control loop: no JointState within "
-                f"{settings.stale_feedback_s * 1e3:.0f} ms",
-            )
+        start, problem = self.fresh_start_state()
+        if start is None or problem:
+            self.send_failed_start(command, problem)
             return
         try:
             run = MotionRun(command.execution_id, command.plan, start, settings)
@@ -536,11 +618,14 @@ class ControlWorker:
             except Exception:  # the outcome must still reach the service
                 log.exception("control process: the final process off was not published")
         self.clock_time = base_time + (run.loop.stats.cycles + 1) * period
+        self.reference_q = run.q
+        self.monitor.rest_q = None  # rest states seen from now on replace the commanded one
         if run.loop.trace is not None:
             self.save_trace(run)
         self.send_update(
             run, UpdateKind.ENDED, outcome=run.outcome, reason=run.reason, details=run.details()
         )
+        self.send_counts()
 
     def save_trace(self, run: MotionRun) -> None:
         """The motion's cycle trace as ``<trace_dir>/cycles-<pid>-<execution>.npy`` (diagnosis;

@@ -2,7 +2,8 @@
 
 The service side sends :class:`StartMotion`, :class:`MotionCommand` and :class:`Shutdown`; the
 control process answers :class:`WorkerReady` (or :class:`WorkerFailed`) once, then a
-:class:`CommandAck` per command and :class:`MotionUpdate` s while a motion runs. Everything here
+:class:`CommandAck` per command, :class:`MotionUpdate` s while a motion runs and
+:class:`FeedbackCounts` now and then. Everything here
 is small and picklable: the control process is spawned, not forked, and a :class:`StreamSpec`
 carries what ``robot.otg.SetpointStream`` needs instead of the plan with its Pinocchio models.
 """
@@ -101,6 +102,13 @@ class ControlSettings:
     collect_interval_s: float = 0.02  # young-generation GC between cycles, this often
     # Diagnosis: a folder where each motion's per-cycle trace is saved (SKILLCELL_CYCLE_TRACE).
     trace_dir: str = ""
+    # The robot state's trust checks ([robot] driver_id ..., see feedback.FeedbackMonitor).
+    driver_id: str = "sim"
+    foreign_hold_s: float = 1.0
+    max_state_jump_rad: float = 0.2
+    start_confirm_samples: int = 5
+    start_tolerance_rad: float = 0.05
+    max_tracking_error_rad: float = 0.25
 
 
 # ------------------------------------------------------------------------------ service → control
@@ -147,6 +155,16 @@ class CommandAck:
     accepted: bool
     reason: str = ""
     stop_duration: float = 0.0
+
+
+@dataclass(frozen=True)
+class FeedbackCounts:
+    """The control process's robot-state counts (received, refused by reason, foreign, lost)
+    and the foreign senders' ids, sent about once a second while idle and after a motion."""
+
+    counts: dict[str, int]
+    foreign_ids: dict[str, int]
+    last_error: str = ""
 
 
 @dataclass(frozen=True)

@@ -106,6 +106,21 @@ class RobotSection:
     # The process signal's switches go out on <prefix>/robot/io this much ahead of their point
     # on the path (a spray gun's opening time, e.g. 40); 0: with the setpoint of that point.
     process_lead_ms: float = 0.0
+    # Trust nothing on the wire (docs/security.md): the executor follows only the JointStates
+    # of this driver (JointState.driver_id, liveliness token <prefix>/alive/driver/<id>); any
+    # other publisher on robot/state is an ERROR Event, and no motion starts or goes on while
+    # one was heard within foreign_hold_ms.
+    driver_id: str = "sim"
+    foreign_hold_ms: float = 1000.0
+    # A state more than this from the previous one (any joint, per state) is refused.
+    max_state_jump_rad: float = 0.2
+    # A motion starts from this many consecutive states of the driver, within
+    # start_tolerance_rad of the last state commanded or seen at rest.
+    start_confirm_samples: int = 5
+    start_tolerance_rad: float = 0.05
+    # Measured minus commanded during a motion, per joint, above this: a jerk-limited stop.
+    # Nominal runs here stay below ~0.03 rad (docs/security.md, "Measured").
+    max_tracking_error_rad: float = 0.25
 
 
 @dataclass
@@ -289,9 +304,11 @@ def validate(config: Config) -> Config:
     """Check values that would otherwise fail late; return ``config``."""
     try:
         check_name("cell", config.service.cell)
-        Keys(config.prefix)
+        Keys(config.prefix).alive_driver(config.robot.driver_id)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
+    if not config.robot.driver_id:
+        raise ConfigError('robot.driver_id must name the robot\'s driver (e.g. "sim")')
     if config.zenoh.mode not in ("peer", "client", "router"):
         raise ConfigError(f"zenoh.mode must be peer, client or router, got {config.zenoh.mode!r}")
     positive = {
@@ -306,6 +323,11 @@ def validate(config: Config) -> Config:
         "learner.max_jobs": config.learner.max_jobs,
         "robot.control_rate_hz": config.robot.control_rate_hz,
         "robot.stale_feedback_ms": config.robot.stale_feedback_ms,
+        "robot.foreign_hold_ms": config.robot.foreign_hold_ms,
+        "robot.max_state_jump_rad": config.robot.max_state_jump_rad,
+        "robot.start_confirm_samples": config.robot.start_confirm_samples,
+        "robot.start_tolerance_rad": config.robot.start_tolerance_rad,
+        "robot.max_tracking_error_rad": config.robot.max_tracking_error_rad,
         "limits.max_acceleration": config.limits.max_acceleration,
         "limits.max_jerk": config.limits.max_jerk,
         "recording.max_total_mb": config.recording.max_total_mb,

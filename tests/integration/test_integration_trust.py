@@ -1,0 +1,203 @@
+"""Trust nothing on the wire (issue 25): real ``serve`` and ``sim-robot`` on loopback, and a
+second Zenoh session (:class:`harness.spoofer.Spoofer`) publishing forged robot states.
+
+Each test failed before the robot-state checks (``FeedbackMonitor`` with the configured
+``[robot] driver_id``) and passes with them. Not verifiable here: a forger that uses the
+driver's own id from another host — only access control closes that (docs/security.md).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import pytest
+from test_integration_execute import ENDED, execute, running_cell
+
+from harness.spoofer import Spoofer
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.node.config import load
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    with running_cell(tmp_path_factory.mktemp("trust")) as opened:
+        config = load(opened["config"])
+        with Spoofer(config.zenoh.listen[0], config.keys) as spoofer:
+            opened["spoofer"] = spoofer
+            yield opened
+        # Whatever was forged, the real driver never saw a setpoint outside its limits.
+        assert not opened["recorder"].events.of_kind("sim_robot.limit_violation")
+
+
+def far_away_bogus(real: pb.JointState, index: int) -> pb.JointState:
+    """The issue's spoofer: 3 rad from the robot, joint names 'bogus', no driver id."""
+    return pb.JointState(
+        time=real.time, joint_names=["bogus"] * len(real.q), q=[v + 3.0 for v in real.q],
+        qd=[0.0] * len(real.q), sequence=real.sequence + 1,
+    )  # fmt: skip
+
+
+def plausible(driver_id: str):
+    """The robot's own state, its names and next sequence, under another id."""
+
+    def forge(real: pb.JointState, index: int) -> pb.JointState:
+        state = pb.JointState()
+        state.CopyFrom(real)
+        state.driver_id = driver_id
+        state.sequence = real.sequence + 1
+        return state
+
+    return forge
+
+
+def wait_until_trusted(cell, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while cell["details"]().get("robot_state_trust", "ok") != "ok":
+        assert time.monotonic() < deadline, cell["details"]()
+        time.sleep(0.2)
+
+
+def test_a_spoofed_state_never_starts_a_motion(cell):
+    recorder, spoofer = cell["recorder"], cell["spoofer"]
+    since_setpoints, since_events = recorder.mark()
+    spoofer.start(far_away_bogus, 2000.0)
+    try:
+        time.sleep(0.5)
+        reply = execute(cell, "paint")
+        details = cell["details"]()
+    finally:
+        spoofer.stop()
+    assert not reply.accepted, "a motion was accepted while a spoofer spoke on robot/state"
+    assert "not trusted" in reply.reason and "'<none>'" in reply.reason, reply.reason
+    assert "another publisher" in details["robot_state_trust"], details
+    assert "'<none>'" in details["robot_state_foreign"]
+    error = recorder.events.wait_for(("robot.foreign_state",), since_events, 2)
+    assert error.level == pb.Event.ERROR
+    # Rate-limited: one a second, not one per forged state (~1000 of them).
+    assert len(recorder.events.of_kind("robot.foreign_state", since_events)) <= 3
+    assert recorder.mark()[0] == since_setpoints, "setpoints went out from a spoofed start"
+    wait_until_trusted(cell)
+
+
+def test_a_foreign_state_mid_motion_stops_jerk_limited(cell):
+    recorder, spoofer = cell["recorder"], cell["spoofer"]
+    wait_until_trusted(cell)
+    _, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    time.sleep(1.0)
+    spoofer.start(plausible("rogue"), 50.0)  # right names, right place, another driver
+    began = time.monotonic()
+    try:
+        ended = recorder.events.wait_for(ENDED, since_events, 10)
+    finally:
+        spoofer.stop()
+    assert ended.kind == "execution.stopped", ended.message
+    assert "not trusted" in ended.details["reason"] and "rogue" in ended.details["reason"]
+    assert time.monotonic() - began < 5.0
+    stopping = recorder.events.of_kind("execution.stopping", since_events)
+    assert stopping and "not trusted" in stopping[0].message
+    wait_until_trusted(cell)
+
+
+def test_another_publisher_does_not_keep_the_stale_watchdog_happy(cell):
+    """The driver frozen (SIGSTOP), a session publishing its last state: a stop within the
+    stale-feedback time, not a motion run on to a robot that does not move."""
+    recorder, spoofer, robot = cell["recorder"], cell["spoofer"], cell["robot"]
+    wait_until_trusted(cell)
+    _, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    time.sleep(1.0)
+    frozen = spoofer.latest_real()
+    robot.send_signal(signal.SIGSTOP)
+    try:
+        spoofer.start(lambda real, i: pb.JointState(
+            time=frozen.time + i * 0.002, joint_names=frozen.joint_names, q=frozen.q,
+            qd=[0.0] * len(frozen.q), sequence=frozen.sequence + 1 + i,
+        ), 500.0)  # fmt: skip
+        ended = recorder.events.wait_for(ENDED, since_events, 10)
+        stop_ms = float(ended.details["executed_duration"])
+    finally:
+        spoofer.stop()
+        robot.send_signal(signal.SIGCONT)
+    assert ended.kind == "execution.stopped", ended.message
+    assert stop_ms < reply.planned_duration - 1.0
+    stopping = recorder.events.of_kind("execution.stopping", since_events)[0]
+    assert "not trusted" in stopping.message or "stale" in stopping.message, stopping.message
+    wait_until_trusted(cell)
+
+
+def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
+    """A forger with the driver's own id holding the robot still (what only access control
+    can keep off the keys): the setpoints move on, the measured state does not; above the
+    tracking bound, a jerk-limited stop naming the joint and the error."""
+    recorder, spoofer, robot = cell["recorder"], cell["spoofer"], cell["robot"]
+    wait_until_trusted(cell)
+    _, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    time.sleep(0.5)
+    frozen = spoofer.latest_real()
+    robot.send_signal(signal.SIGSTOP)
+    try:
+        spoofer.start(lambda real, i: pb.JointState(
+            time=frozen.time + 1.0 + i * 0.002, joint_names=frozen.joint_names, q=frozen.q,
+            qd=[0.0] * len(frozen.q), sequence=frozen.sequence + 1000 + i, driver_id="sim",
+        ), 500.0)  # fmt: skip
+        ended = recorder.events.wait_for(ENDED, since_events, reply.planned_duration + 10)
+    finally:
+        spoofer.stop()
+        robot.send_signal(signal.SIGCONT)
+    assert ended.kind == "execution.stopped", ended.message
+    stopping = recorder.events.of_kind("execution.stopping", since_events)[0]
+    assert "tracking error" in stopping.message and "joint" in stopping.message, (
+        stopping.message,
+        str(cell["details"]()),
+    )
+    assert float(ended.details["max_tracking_error_rad"]) > 0.25
+    time.sleep(1.5)  # the real driver resumes: its sequence restarts the checks after a silence
+    wait_until_trusted(cell)
+
+
+def test_bad_states_of_the_driver_are_refused_and_counted(cell):
+    """NaN, a wrong joint count, wrong names, time going back: each refused by reason, the
+    counts in status."""
+    spoofer = cell["spoofer"]
+    wait_until_trusted(cell)
+    real = spoofer.latest_real()
+    n = len(real.q)
+    big = real.sequence + 10_000_000
+
+    def bad(real_now: pb.JointState, i: int) -> pb.JointState:
+        state = pb.JointState()
+        state.CopyFrom(real_now)
+        state.sequence = big + i
+        kind = i % 4
+        if kind == 0:
+            state.q[0] = math.nan
+        elif kind == 1:
+            del state.q[-1]
+            del state.qd[-1]
+        elif kind == 2:
+            state.joint_names[:] = [f"j{k}" for k in range(n)]
+        else:
+            state.time = -1.0
+        return state
+
+    spoofer.start(bad, 200.0)
+    time.sleep(1.0)
+    spoofer.stop()
+    time.sleep(1.5)  # the control process sends its counts once a second
+    counts = dict(
+        item.rsplit(" ", 1) for item in cell["details"]()["robot_state_counts"].split(", ")
+    )
+    for reason in ("non_finite", "joint_count", "joint_names", "time_backwards"):
+        assert int(counts.get(f"rejected_{reason}", 0)) > 0, str(counts)
