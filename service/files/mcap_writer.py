@@ -52,10 +52,14 @@ class McapFileError(ValueError):
 
 
 def to_ns(seconds: float) -> int:
-    """Seconds as MCAP nanoseconds; McapFileError for negative or non-finite times."""
-    if not math.isfinite(seconds) or seconds < 0:
+    """Seconds as MCAP nanoseconds; McapFileError for negative, non-finite or too large times
+    (beyond 2**64 ns, ~585 years: a stored time must never become an OverflowError)."""
+    if not math.isfinite(seconds) or seconds < 0 or seconds * 1e9 >= MAX_NS:
         raise McapFileError(f"time {seconds!r} s cannot be an MCAP time (unsigned nanoseconds)")
     return round(seconds * 1e9)
+
+
+MAX_NS = 2**64
 
 
 class ProtobufMcapWriter:

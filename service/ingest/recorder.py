@@ -233,6 +233,7 @@ def check_batch(
         n_valid,
         float(limits.max_position_m),
         limits.gap_factor / limits.nominal_rate_hz,
+        float(limits.max_gap_s),
         reasons,
         previous,
     )
@@ -253,7 +254,7 @@ def record_batch(
         recording = recordings[slots[i]]
         assert recording is not None
         code = int(checked.reasons[i])
-        reason = tb.reason_text(code, limits.max_position_m)
+        reason = tb.reason_text(code, limits.max_position_m, limits.max_gap_s)
         recording.reject(code, reason)
         if code == tb.UNDECODED:
             reason = f"{reason}: {checked.errors[i]}"

@@ -61,15 +61,24 @@ REASONS = (
     "undecodable payload",
     "non-finite process level",
     "process level outside 0..1",
+    "",  # "time stamp more than <max_gap> s after the previous sample": names the limit
+    "time stamp out of range (beyond 1e10 s)",
+    "non-finite quality",
 )
 VALID, BAD_TIME, NO_POSITION, BAD_POSITION, FAR_POSITION = 0, 1, 2, 3, 4
 BAD_ORIENTATION, ZERO_QUATERNION, DUPLICATE, OUT_OF_ORDER, UNDECODED = 5, 6, 7, 8, 9
 BAD_PROCESS_LEVEL, PROCESS_LEVEL_RANGE = 10, 11
+FAR_TIME, TIME_RANGE, BAD_QUALITY = 12, 13, 14
+# |t| beyond this is no tracker's clock (Unix time is 1.8e9 s), and every time below it is an
+# MCAP time (2**64 ns = 1.8e10 s): a stored sample can never overflow an export.
+MAX_TIME_S = 1e10
 
 
-def reason_text(code: int, max_position_m: float) -> str:
+def reason_text(code: int, max_position_m: float, max_gap_s: float = math.inf) -> str:
     if code == FAR_POSITION:
         return f"position beyond {max_position_m:g} m (wrong units?)"
+    if code == FAR_TIME:
+        return f"time stamp more than {max_gap_s:g} s after the previous sample"
     return REASONS[code]
 
 
@@ -225,8 +234,9 @@ def decode_samples(buf, offsets, values, flags):
 
 @njit(cache=True, nogil=True)
 def check_samples(
-    values, flags, slots, last_time, n_valid, max_position, gap_threshold, reasons, previous
-):
+    values, flags, slots, last_time, n_valid, max_position, gap_threshold, max_gap, reasons,
+    previous,
+):  # fmt: skip
     """The recorder's checks, sample by sample in arrival order, per recording slot.
 
     Parameters
@@ -245,6 +255,9 @@ def check_samples(
         Positions with ``|p| >= max_position`` are rejected (wrong units).
     gap_threshold : float
         A valid sample more than this after the previous valid one is a gap.
+    max_gap : float
+        A sample more than this after the previous valid one is implausible: rejected on its
+        own (the recording's clock stays where it was, so the valid samples after it pass).
     reasons : array, shape (n_samples,), int8
         Output: 0 for a valid sample, else the first failed check (see ``REASONS``).
     previous : array, shape (n_samples,), float64
@@ -254,7 +267,7 @@ def check_samples(
         row = values[i]
         previous[i] = np.nan
         flag = flags[i]
-        reasons[i] = _check_one(row, flag, last_time, n_valid, slots[i], max_position)
+        reasons[i] = _check_one(row, flag, last_time, n_valid, slots[i], max_position, max_gap)
         if reasons[i] != VALID:
             continue
         slot = slots[i]
@@ -272,12 +285,14 @@ def check_samples(
 
 
 @njit(cache=True, nogil=True)
-def _check_one(row, flag, last_time, n_valid, slot, max_position):
+def _check_one(row, flag, last_time, n_valid, slot, max_position, max_gap):
     if flag & UNDECODABLE:
         return UNDECODED
     t = row[T]
     if not math.isfinite(t):
         return BAD_TIME
+    if abs(t) > MAX_TIME_S:
+        return TIME_RANGE
     if not flag & HAS_POSITION:
         return NO_POSITION
     x, y, z = row[X], row[Y], row[Z]
@@ -293,6 +308,8 @@ def _check_one(row, flag, last_time, n_valid, slot, max_position):
             return BAD_ORIENTATION
         if norm < 1e-3:
             return ZERO_QUATERNION
+    if flag & HAS_QUALITY and not math.isfinite(row[QUALITY]):
+        return BAD_QUALITY
     if flag & HAS_PROCESS_LEVEL:
         level = row[PROCESS_LEVEL]
         if not math.isfinite(level):
@@ -305,6 +322,8 @@ def _check_one(row, flag, last_time, n_valid, slot, max_position):
             return DUPLICATE
         if dt < 0:
             return OUT_OF_ORDER
+        if dt > max_gap:
+            return FAR_TIME
     if flag & HAS_ORIENTATION:
         row[QX], row[QY], row[QZ], row[QW] = qx / norm, qy / norm, qz / norm, qw / norm
     else:
@@ -327,6 +346,7 @@ def warm_up() -> None:
         np.zeros(1, dtype=np.int64),
         100.0,
         0.03,
+        60.0,
         np.zeros(1, dtype=np.int8),
         np.zeros(1),
     )

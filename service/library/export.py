@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import InvalidNameError, check_skill_name
 from skillcell.service.files.mcap_export import MEDIA_TYPE, ExportError, ExportRequest, export_bytes
+from skillcell.service.files.mcap_writer import McapFileError
 from skillcell.service.files.recordings import RecordingNotFound, find_recording
 from skillcell.service.node.context import ServiceError, bad_request, not_found
 from skillcell.service.storage.store import DEMO_STATES, NotFoundError
@@ -122,17 +123,22 @@ class Exporter:
             error = not_found(str(error))
             request.error(error.code, error.message)
             return
-        except (ExportError, RecordingNotFound) as error:
-            request.error(pb.ErrorReply.FAILED, str(error))
+        except (ExportError, RecordingNotFound, McapFileError) as error:
+            request.error(pb.ErrorReply.FAILED, self._hide_paths(str(error)))
             return
         except Exception as error:  # a bug: answer, and say so with the traceback
-            message = f"internal error: {type(error).__name__}: {error}"
+            message = self._hide_paths(f"internal error: {type(error).__name__}: {error}")
             log.exception("export of %s failed", what.describe())
             self._ctx.events.error(self.name, "export.internal_error", message)
             request.error(pb.ErrorReply.INTERNAL, message)
             return
         self.n_exports += 1
         request.reply_bytes(data, MEDIA_TYPE)
+
+    def _hide_paths(self, message: str) -> str:
+        """A reply names no absolute path of the host: the data folder becomes ``<data>``."""
+        data = str(self._ctx.config.data_dir.resolve())
+        return message.replace(data, "<data>").replace(str(self._ctx.config.data_dir), "<data>")
 
     def contribute_status(self, status: pb.ServiceStatus) -> None:
         component = status.components.add(name=self.name)

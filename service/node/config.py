@@ -51,6 +51,10 @@ class RecorderSection:
     # Tracker rate used to detect gaps (occlusions): dt > gap_factor / nominal_rate_hz.
     nominal_rate_hz: float = 100.0
     gap_factor: float = 3.0
+    # A sample more than this after the previous valid one (a clock gone wrong, t = 1e308) is
+    # rejected on its own, and the samples after it are checked against the clock as it was.
+    # A demonstration paused longer than this ends: start a new recording.
+    max_gap_s: float = 60.0
     # Samples with |position| at or above this (metres) are rejected as wrong units.
     max_position_m: float = 100.0
     # Samples reach SQLite at least this often, or every flush_samples samples per open
@@ -315,6 +319,7 @@ def validate(config: Config) -> Config:
         "zenoh.connect_timeout_s": config.zenoh.connect_timeout_s,
         "recorder.nominal_rate_hz": config.recorder.nominal_rate_hz,
         "recorder.gap_factor": config.recorder.gap_factor,
+        "recorder.max_gap_s": config.recorder.max_gap_s,
         "recorder.max_position_m": config.recorder.max_position_m,
         "recorder.flush_interval_s": config.recorder.flush_interval_s,
         "recorder.flush_samples": config.recorder.flush_samples,

@@ -201,3 +201,43 @@ def test_bad_states_of_the_driver_are_refused_and_counted(cell):
     )
     for reason in ("non_finite", "joint_count", "joint_names", "time_backwards"):
         assert int(counts.get(f"rejected_{reason}", 0)) > 0, str(counts)
+
+
+def test_one_absurd_time_stamp_is_rejected_alone_and_the_demo_exports(cell):
+    """t = 1e308 and t + 1 h in the middle of a recording (and a NaN quality): each rejected
+    with its reason,
+    the valid samples after it kept, the duration sane, and the export answers a file."""
+    client = cell["client"]
+    keys = client.keys
+    started = client.record(pb.RecordRequest.START, tool="wand", skill="absurd_time")
+    assert started.accepted, started.message
+    publisher = client.session.declare_publisher(keys.tracker_pose("wand"))
+    try:
+        time.sleep(0.5)  # the recorder's subscriber reaches this session
+        for i in range(60):
+            sample = pb.TrackerSample(time=100.0 + i * 0.01, tool="wand", sequence=i)
+            if i == 20:
+                sample.time = 1e308  # the issue's: finite, absurd
+            if i == 25:
+                sample.time = 5000.0  # plausible as a number, an hour off the recording's
+            if i == 30:
+                sample.quality = math.nan
+            sample.position.x, sample.position.y, sample.position.z = 0.5 + 0.001 * i, 0.1, 0.3
+            sample.orientation.w = 1.0
+            publisher.put(sample.SerializeToString())
+            time.sleep(0.005)
+        time.sleep(0.5)
+    finally:
+        publisher.undeclare()
+    stopped = client.record(pb.RecordRequest.STOP, tool="wand", skill="absurd_time")
+    demo = stopped.demo
+    reasons = dict(demo.quality.reasons)
+    assert demo.n_samples == 57, (demo.n_samples, reasons)
+    assert reasons == {
+        "time stamp out of range (beyond 1e10 s)": 1,
+        "time stamp more than 60 s after the previous sample": 1,
+        "non-finite quality": 1,
+    }
+    assert demo.duration == pytest.approx(0.59, abs=1e-6)
+    exported = client.get(keys.export, params={"demo": stopped.demo_id})
+    assert exported.payload.to_bytes()[:8] == b"\x89MCAP0\r\n"

@@ -452,3 +452,14 @@ def test_the_commands_export_and_import(tmp_path):
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert result.returncode == 2 and "no such file" in result.stderr
+
+
+def test_a_time_beyond_mcap_nanoseconds_is_a_file_error_not_an_overflow():
+    """A stored 1e308 s (from before the recorder refused it) must answer a clear export
+    error, not an OverflowError the service reports as INTERNAL (issue 25)."""
+    from skillcell.service.files.mcap_writer import McapFileError, to_ns
+
+    assert to_ns(1.5) == 1_500_000_000
+    for seconds in (1e308, 2.0**64 / 1e9, float("inf"), -1.0):
+        with pytest.raises(McapFileError):
+            to_ns(seconds)

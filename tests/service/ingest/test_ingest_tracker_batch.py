@@ -179,6 +179,8 @@ class ReferenceRecording:
         t = sample.time
         if not math.isfinite(t):
             return "non-finite time stamp", []
+        if abs(t) > 1e10:
+            return "time stamp out of range (beyond 1e10 s)", []
         if not sample.HasField("position"):
             return "missing position", []
         p = sample.position
@@ -196,6 +198,8 @@ class ReferenceRecording:
             if norm < 1e-3:
                 return "zero quaternion", []
             quat = [q.x / norm, q.y / norm, q.z / norm, q.w / norm]
+        if sample.HasField("quality") and not math.isfinite(sample.quality):
+            return "non-finite quality", []
         level = sample.process_level if sample.HasField("process_level") else math.nan
         if sample.HasField("process_level"):
             if not math.isfinite(level):
@@ -208,13 +212,17 @@ class ReferenceRecording:
                 return "duplicate time stamp", []
             if dt < 0:
                 return "time stamp before the previous sample", []
+            if dt > LIMITS.max_gap_s:
+                return f"time stamp more than {LIMITS.max_gap_s:g} s after the previous sample", []
         quality = sample.quality if sample.HasField("quality") else math.nan
         on = float(sample.process_on) if sample.HasField("process_on") else math.nan
         return "", [t, x, y, z, *quat, quality, on, level]
 
 
 stream_times = st.one_of(
-    st.sampled_from([0.0, 0.01, 0.02, 0.03, 0.05, 0.5, 0.51, -1.0, math.nan, math.inf]),
+    st.sampled_from(
+        [0.0, 0.01, 0.02, 0.03, 0.05, 0.5, 0.51, -1.0, math.nan, math.inf, 1e308, 1e10, 70.0]
+    ),
     st.floats(-10, 10),
 )
 # Mostly plausible coordinates, so that most samples reach the time checks.
