@@ -29,7 +29,6 @@ from skillcell.service.executor.control import control_process_main
 from skillcell.service.executor.feedback import (
     FeedbackMonitor,
     RobotFeedback,
-    cut,
     decode_joint_state,
     watch_driver,
 )
@@ -59,7 +58,7 @@ from skillcell.service.executor.planning import (
 from skillcell.service.executor.recording import ExecutionRecorder
 from skillcell.service.node.config import Config
 from skillcell.service.node.context import Request, ServiceContext, bad_request
-from skillcell.service.node.events import RateLimiter
+from skillcell.service.node.events import RateLimiter, cut
 from skillcell.service.node.zenoh_config import loopback_form
 from skillcell.service.storage.store import NotFoundError
 
@@ -313,6 +312,7 @@ class Executor:
             execution = Execution(next(self._ids), skill, record.version, speed)
             self._active = execution
             self.executions += 1
+            ctx.skills_in_use.hold((skill, record.version))  # not deleted under the motion
         request.defer()
         threading.Thread(
             target=self._plan_and_start,
@@ -487,7 +487,9 @@ class Executor:
         self._record_end(execution)
 
     def _record_end(self, execution: Execution) -> None:
-        """Tell the recorder the outcome (it ignores executions it does not record)."""
+        """The skill version free to delete again; tell the recorder the outcome (it ignores
+        executions it does not record)."""
+        self._ctx.skills_in_use.release((execution.skill, execution.version))
         if self._recording is not None:
             self._recording.end(
                 execution.id,

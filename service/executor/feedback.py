@@ -27,6 +27,7 @@ import zenoh
 from google.protobuf.message import DecodeError
 
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.node.events import cut
 
 
 @dataclass(frozen=True, eq=False)
@@ -267,11 +268,6 @@ class FeedbackMonitor:
             return None
         now = time.perf_counter() if now is None else now
         return latest if now - latest.received_at <= self.stale_after_s else None
-
-
-def cut(text: str, limit: int = 80) -> str:
-    """``text`` cut to ``limit`` characters for a log line or an Event (with the full length)."""
-    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 Decoder = Callable[[bytes, float], JointFeedback]

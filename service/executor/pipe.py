@@ -108,7 +108,7 @@ class ControlSettings:
     max_state_jump_rad: float = 0.2
     start_confirm_samples: int = 5
     start_tolerance_rad: float = 0.05
-    max_tracking_error_rad: float = 0.25
+    max_tracking_error_rad: float = 0.15
 
 
 # ------------------------------------------------------------------------------ service → control

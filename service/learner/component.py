@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.learner.worker import with_seconds, worker_main
 from skillcell.service.node.context import ServiceError, bad_request
+from skillcell.service.node.events import cut
 from skillcell.service.runtime.scheduling import start_lowered
 from skillcell.service.storage.records import excluded_summary, report_message
 
@@ -40,12 +41,23 @@ if TYPE_CHECKING:
 # ------------------------------------------------------------------------------------ service
 
 
+MAX_OPTION_CHARS = 4096  # no LearnConfig value needs more; a 50 000-deep nesting is refused
+
+
 def parse_options(options: dict[str, str]) -> dict[str, Any]:
-    """LearnRequest.options values as JSON (``"16"`` → 16, ``"null"`` → None), else strings."""
+    """LearnRequest.options values as JSON (``"16"`` → 16, ``"null"`` → None), else strings;
+    ServiceError BAD_REQUEST for a value too long or nested too deep to parse."""
     parsed: dict[str, Any] = {}
     for key, text in options.items():
+        if len(text) > MAX_OPTION_CHARS:
+            raise bad_request(
+                f"learn option {cut(key)}: value of {len(text)} characters (at most "
+                f"{MAX_OPTION_CHARS})"
+            )
         try:
             parsed[key] = json.loads(text)
+        except RecursionError as exc:
+            raise bad_request(f"learn option {cut(key)}: value nested too deep") from exc
         except ValueError:
             parsed[key] = text
     return parsed
@@ -64,7 +76,7 @@ def build_learn_config(task: str, features: str, options: dict[str, str]) -> Lea
     unknown = sorted(set(changes) - known)
     if unknown:
         raise bad_request(
-            f"unknown learn option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
+            f"unknown learn option(s) {cut(', '.join(unknown))}; known: {', '.join(sorted(known))}"
         )
     if features:
         changes["features"] = features

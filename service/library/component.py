@@ -80,6 +80,11 @@ class Library:
             raise bad_request("delete needs a version: ?delete=<version>")
         try:
             if delete is not None:
+                if (name, delete) in self._ctx.skills_in_use:
+                    raise ServiceError(
+                        pb.ErrorReply.BUSY,
+                        f"skill {name} version {delete} is being executed: stop it first",
+                    )
                 record = self._store.delete_skill(name, delete)
                 self._ctx.events.info(
                     self.name,

@@ -124,21 +124,16 @@ class Exporter:
             request.error(error.code, error.message)
             return
         except (ExportError, RecordingNotFound, McapFileError) as error:
-            request.error(pb.ErrorReply.FAILED, self._hide_paths(str(error)))
+            request.error(pb.ErrorReply.FAILED, self._ctx.hide_paths(str(error)))
             return
         except Exception as error:  # a bug: answer, and say so with the traceback
-            message = self._hide_paths(f"internal error: {type(error).__name__}: {error}")
+            message = self._ctx.hide_paths(f"internal error: {type(error).__name__}: {error}")
             log.exception("export of %s failed", what.describe())
             self._ctx.events.error(self.name, "export.internal_error", message)
             request.error(pb.ErrorReply.INTERNAL, message)
             return
         self.n_exports += 1
         request.reply_bytes(data, MEDIA_TYPE)
-
-    def _hide_paths(self, message: str) -> str:
-        """A reply names no absolute path of the host: the data folder becomes ``<data>``."""
-        data = str(self._ctx.config.data_dir.resolve())
-        return message.replace(data, "<data>").replace(str(self._ctx.config.data_dir), "<data>")
 
     def contribute_status(self, status: pb.ServiceStatus) -> None:
         component = status.components.add(name=self.name)

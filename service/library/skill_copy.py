@@ -27,9 +27,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.proto.keys import check_name
+from skillcell.proto.keys import InvalidNameError, check_name, check_skill_name
 from skillcell.service.calibration.component import current_calibration
 from skillcell.service.node.context import bad_request
+from skillcell.service.node.events import cut
 from skillcell.service.storage.provenance import ProvenanceTable, copied_from
 from skillcell.service.storage.records import report_from_message, trajectory_from_messages
 
@@ -103,6 +104,10 @@ class SkillCopier:
         name = self._ctx.keys.skill_of_key(request.key, "copy")
         if name is None or not request.is_concrete:
             raise bad_request("copy needs one concrete key <prefix>/skills/<name>/copy")
+        try:  # the one validator every entry point that names a skill uses
+            check_skill_name(name)
+        except InvalidNameError as error:
+            raise bad_request(cut(str(error), 200)) from error
         message = request.message(pb.SkillCopyRequest)
         provenance = message.provenance
         try:

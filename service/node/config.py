@@ -122,9 +122,10 @@ class RobotSection:
     # start_tolerance_rad of the last state commanded or seen at rest.
     start_confirm_samples: int = 5
     start_tolerance_rad: float = 0.05
-    # Measured minus commanded during a motion, per joint, above this: a jerk-limited stop.
-    # Nominal runs here stay below ~0.03 rad (docs/security.md, "Measured").
-    max_tracking_error_rad: float = 0.25
+    # Measured minus commanded during a motion, any joint, above this: a jerk-limited stop.
+    # `skillcell demo` measured 0.0035 rad at most (one 2 ms cycle of lag); 0.15 rad is ~40x
+    # that, and what 100 ms of lag (the stale-feedback bound) at 1.5 rad/s would add up to.
+    max_tracking_error_rad: float = 0.15
 
 
 @dataclass

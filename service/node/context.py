@@ -243,6 +243,27 @@ class Counters:
             return dict(self._values)
 
 
+class InUse:
+    """Thread-safe set of things a component is using now (a skill version under execution),
+    that another must not delete under it."""
+
+    def __init__(self) -> None:
+        self._held: set[tuple[str, int]] = set()
+        self._lock = threading.Lock()
+
+    def hold(self, item: tuple[str, int]) -> None:
+        with self._lock:
+            self._held.add(item)
+
+    def release(self, item: tuple[str, int]) -> None:
+        with self._lock:
+            self._held.discard(item)
+
+    def __contains__(self, item: object) -> bool:
+        with self._lock:
+            return item in self._held
+
+
 @dataclass
 class ServiceContext:
     """Everything a component needs; shared by all components of one service."""
@@ -260,6 +281,8 @@ class ServiceContext:
     listen_endpoints: list[str] = field(default_factory=list)
     # CPUs the executor keeps free of learning workers while a motion runs.
     cpu_reservation: CpuReservation = field(default_factory=lambda: CpuReservation(0))
+    # Skill versions being executed: the library refuses to delete them.
+    skills_in_use: InUse = field(default_factory=InUse)
     _declared: list[Any] = field(default_factory=list)
 
     def declare_queryable(self, key: str, handler: Handler, *, source: str) -> Any:
@@ -300,7 +323,7 @@ class ServiceContext:
                 self.events.warning(source, "query.bad_encoding", str(exc), key=key)
             except Exception as exc:  # a callback must never raise
                 self.counters.add("queries_failed")
-                message = f"internal error: {type(exc).__name__}: {exc}"
+                message = self.hide_paths(f"internal error: {type(exc).__name__}: {exc}")
                 log.exception("query %s failed", key)
                 self.events.error(source, "query.internal_error", message, key=key)
                 if request is not None:
@@ -310,6 +333,15 @@ class ServiceContext:
                     request.ignore()  # finalize: no-op when already answered
 
         return callback
+
+    def hide_paths(self, text: str) -> str:
+        """``text`` for a reply: the data folder's absolute path shown as ``<data>`` (an error
+        reply names no path of the host)."""
+        data = self.config.data_dir
+        for form in {str(data.resolve()), str(data.absolute()), str(data)}:
+            if len(form) > 1:
+                text = text.replace(form, "<data>")
+        return text
 
     def declare_subscriber(self, key: str, handler: Any) -> Any:
         """A subscriber with ``handler`` (callback or zenoh channel), undeclared with the rest."""

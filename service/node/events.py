@@ -27,10 +27,19 @@ log = logging.getLogger("skillcell")
 def make_event(
     level: int, source: str, kind: str, message: str, details: Mapping[str, object] | None = None
 ) -> pb.Event:
-    event = pb.Event(time=time.time(), level=level, source=source, kind=kind, message=message)
+    """An Event with every text cut to a bounded length (:data:`MAX_TEXT`; a traceback to
+    :data:`MAX_TRACEBACK`): a client's 10 kB name must not be published or logged whole."""
+    event = pb.Event(
+        time=time.time(), level=level, source=source, kind=kind, message=cut(message, MAX_TEXT)
+    )
     for key, value in (details or {}).items():
-        event.details[str(key)] = str(value)
+        limit = MAX_TRACEBACK if key == "traceback" else MAX_TEXT
+        event.details[cut(str(key), 100)] = cut(str(value), limit)
     return event
+
+
+MAX_TEXT = 1000
+MAX_TRACEBACK = 8000
 
 
 class EventPublisher:
@@ -60,7 +69,12 @@ class EventPublisher:
         event = make_event(level, source, kind, message, {**(details or {}), **more})
         suffix = " ".join(f"{k}={v}" for k, v in event.details.items())
         log.log(
-            _LOG_LEVELS.get(level, logging.INFO), "[%s] %s: %s %s", source, kind, message, suffix
+            _LOG_LEVELS.get(level, logging.INFO),
+            "[%s] %s: %s %s",
+            source,
+            kind,
+            event.message,
+            suffix,
         )
         with self._lock:
             if self._closed:
@@ -106,6 +120,12 @@ class EventPublisher:
             if not self._closed:
                 self._closed = True
                 self._publisher.undeclare()
+
+
+def cut(text: str, limit: int = 80) -> str:
+    """``text`` cut to ``limit`` characters for a log line, an Event or an error reply, with
+    its full length said (a 10 kB name must not be logged or published whole)."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 class RateLimiter:

@@ -34,7 +34,7 @@ from skillcell.service.node.context import (
     ServiceContext,
 )
 from skillcell.service.node.events import EventPublisher
-from skillcell.service.node.zenoh_config import endpoints_of, service_config
+from skillcell.service.node.zenoh_config import endpoints_of, exposure_warning, service_config
 from skillcell.service.runtime.scheduling import CpuReservation, realtime_zenoh_threads
 from skillcell.service.storage.store import Store
 from skillcell.service.version import package_version
@@ -138,6 +138,9 @@ class Service:
                     data_dir=str(data_dir),
                     zenoh_scheduler=zenoh_scheduler,
                 )
+                exposed = exposure_warning(conf)
+                if exposed:
+                    events.warning("node", "service.unprotected", exposed)
                 if ready is not None:
                     ready(ctx)
                 while not self.stop_requested.wait(1.0):
@@ -222,6 +225,9 @@ class Service:
         )
         for name, value in ctx.counters.snapshot().items():
             status.counters[name] = value
+        exposed = exposure_warning(conf)
+        if exposed:
+            status.components.add(name="security").details["warning"] = exposed
         for component in self.components:
             contribute = getattr(component, "contribute_status", None)
             if contribute is not None:

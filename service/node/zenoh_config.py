@@ -158,3 +158,30 @@ def loopback_form(endpoint: str) -> str:
         return endpoint
     loopback = "[::1]" if ":" in bare else "127.0.0.1"
     return f"{proto}/{loopback}:{tail}"
+
+
+def exposure_warning(conf: zenoh.Config) -> str:
+    """Why this session is open to anyone on the network (a listener beyond loopback with
+    neither TLS nor access control, as other servers' protected modes warn), or ''."""
+    exposed = []
+    for endpoint in endpoints_of(conf, "listen"):
+        proto, _, rest = endpoint.partition("/")
+        host = rest.split("?", 1)[0].split("#", 1)[0].rpartition(":")[0].strip("[]")
+        try:
+            loopback = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = host == "localhost"
+        if not loopback and proto not in ("tls", "quic", "unixsock-stream"):
+            exposed.append(endpoint)
+    if not exposed:
+        return ""
+    try:
+        acl = json.loads(conf.get_json("access_control/enabled")) is True
+    except (zenoh.ZError, ValueError):
+        acl = False
+    if acl:
+        return ""
+    return (
+        f"listening on {', '.join(exposed)} without TLS or access control: anyone who reaches "
+        "it can publish robot states and setpoints, execute and delete (docs/security.md)"
+    )

@@ -477,6 +477,19 @@ class Store:
         if demo.state == "recording":
             raise ValueError(f"demo {demo_id} is being recorded; stop or discard it first")
         with self.transaction() as con:
+            users = [
+                f"{name} v{version}"
+                for name, version, ids in con.execute(
+                    "SELECT name, version, demo_ids FROM skills ORDER BY name, version"
+                )
+                if demo_id in json.loads(ids)
+            ]
+            if users:  # the skill's preview, export and provenance need its demos
+                shown = ", ".join(users[:5]) + (f" and {len(users) - 5} more" if users[5:] else "")
+                raise ValueError(
+                    f"demo {demo_id} is what skill {shown} was learned from: delete "
+                    "those versions first"
+                )
             con.execute("DELETE FROM demos WHERE id = ?", (demo_id,))
         return demo
 
@@ -486,6 +499,7 @@ class Store:
         Orientations are kept only when every sample has one; the process signal (on/off,
         level) likewise only when every sample has it ("not recorded" otherwise).
         """
+        self.get_demo(demo_id)  # NotFoundError: a missing demo is never an empty one
         samples = self.demo_samples(demo_id)
         data = samples[:, :8]
         orientations = data[:, 4:8]

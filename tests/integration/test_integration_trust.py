@@ -17,6 +17,7 @@ from test_integration_execute import ENDED, execute, running_cell
 
 from harness.spoofer import Spoofer
 from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client.session import ClientError
 from skillcell.service.node.config import load
 
 pytestmark = pytest.mark.integration
@@ -162,7 +163,7 @@ def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
         stopping.message,
         str(cell["details"]()),
     )
-    assert float(ended.details["max_tracking_error_rad"]) > 0.25
+    assert float(ended.details["max_tracking_error_rad"]) > 0.15  # the default bound
     time.sleep(1.5)  # the real driver resumes: its sequence restarts the checks after a silence
     wait_until_trusted(cell)
 
@@ -241,3 +242,50 @@ def test_one_absurd_time_stamp_is_rejected_alone_and_the_demo_exports(cell):
     assert demo.duration == pytest.approx(0.59, abs=1e-6)
     exported = client.get(keys.export, params={"demo": stopped.demo_id})
     assert exported.payload.to_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+def error_code(call) -> str:
+    with pytest.raises(ClientError) as raised:
+        call()
+    return raised.value.code_name
+
+
+def test_hostile_requests_get_clear_errors_never_internal(cell):
+    """The issue's smaller defects, each over the real service."""
+    client = cell["client"]
+    keys = client.keys
+    # A learn option nested 50 000 deep: a bad request, not a RecursionError as INTERNAL.
+    deep = pb.LearnRequest(options={"lbg_position": "[" * 50_000 + "]" * 50_000})
+    assert error_code(lambda: client.learn("paint", deep, timeout_s=30)) == "BAD_REQUEST"
+    # The one name validator for copies too: names every other command refuses.
+    for name in ("..", "record", "a" * 300):
+        key = f"{keys.prefix}/skills/{name}/copy"
+        assert (
+            error_code(lambda key=key: client.query(key, pb.SkillCopyReply, pb.SkillCopyRequest()))
+            == "BAD_REQUEST"
+        ), name
+    # A missing demo is not found, never an empty export.
+    assert error_code(lambda: client.get(keys.export, params={"demo": 987654})) == "NOT_FOUND"
+    # A 10 kB name is cut in the Event it causes.
+    recorder = cell["recorder"]
+    since = recorder.events.mark()
+    long_key = f"{keys.prefix}/skills/{'n' * 10_000}/execute"  # raw: the client checks names
+    refused = client.query(long_key, pb.ExecuteReply, pb.ExecuteRequest(speed_scale=1.0))
+    assert not refused.accepted
+    event = recorder.events.wait_for(("execution.rejected",), since, 5)
+    assert len(event.message) < 1100 and "10" in event.message, len(event.message)
+
+
+def test_the_executing_version_cannot_be_deleted_under_the_motion(cell):
+    client, recorder = cell["client"], cell["recorder"]
+    wait_until_trusted(cell)
+    _, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    try:
+        assert error_code(lambda: client.delete_skill("paint_long", reply.version)) == "BUSY"
+    finally:
+        client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
+    recorder.events.wait_for(ENDED, since_events, 10)
+    assert "paint_long" in {s.name for s in client.skills().skills}
