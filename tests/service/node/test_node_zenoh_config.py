@@ -61,3 +61,17 @@ def test_client_connects_where_its_config_file_says(tmp_path: Path):
     # The command line still wins.
     conf = client_config(ZenohSection(config_file=str(device)), connect=["tcp/127.0.0.1:9"])
     assert json.loads(conf.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9"]
+
+
+def test_a_listener_beyond_loopback_without_tls_or_access_control_is_warned_about():
+    """Issue 25: what serve warns about at start and in status (no socket is opened here)."""
+    from skillcell.service.node.zenoh_config import exposure_warning, service_config
+
+    def warning(*listen: str, **zenoh_options) -> str:
+        return exposure_warning(service_config(ZenohSection(listen=list(listen), **zenoh_options)))
+
+    assert warning("tcp/127.0.0.1:7447") == ""
+    assert warning("tcp/[::1]:7447") == ""
+    assert "tcp/0.0.0.0:7447" in warning("tcp/127.0.0.1:7448", "tcp/0.0.0.0:7447")
+    assert "without TLS or access control" in warning("tcp/192.168.1.20:7447")
+    assert warning("tls/0.0.0.0:7447") == ""

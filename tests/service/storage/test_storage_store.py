@@ -281,3 +281,24 @@ def test_config_command_prints_the_extra_sections_as_toml_and_json(capsys):
     assert tomllib.loads(capsys.readouterr().out)["calibration"] == calibration_section_defaults()
     assert main(["config", "--default", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["calibration"] == calibration_section_defaults()
+
+
+def test_a_demo_a_skill_was_learned_from_cannot_be_deleted(tmp_path):
+    """Issue 25: refused with the versions named, until no version needs it; a missing demo
+    is not found, never an empty one."""
+    store = Store(tmp_path / "db.sqlite")
+    demos = []
+    for _ in range(2):
+        demo = store.create_demo("paint", "pen")
+        store.write_batch(SampleBatch(rows=rows(demo, 5)))
+        store.finish_demo(demo, "complete", 5, 0.04, {})
+        demos.append(demo)
+    store.store_skill("paint", small_skill(), demo_ids=demos, task="painting")
+    store.store_skill("paint", small_skill(), demo_ids=demos[:1], task="painting")
+    with pytest.raises(ValueError, match=r"skill paint v1, paint v2 was learned from"):
+        store.delete_demo(demos[0])
+    store.delete_skill("paint", 1)
+    store.delete_demo(demos[1])  # only version 1 needed it
+    with pytest.raises(NotFoundError):
+        store.load_demonstration(demos[1])
+    assert store.load_demonstration(demos[0]).times.shape == (5,)
