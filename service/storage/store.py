@@ -266,7 +266,10 @@ class Store:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._local = threading.local()
-        self._all: list[sqlite3.Connection] = []
+        # Each thread's connection, by thread: one of a finished thread is closed when the next
+        # is opened (a per-request thread each left 3 open files and its cache behind: +6 fds
+        # a record/learn/execute/export cycle in benchmarks/soak.py).
+        self._all: dict[threading.Thread, sqlite3.Connection] = {}
         self._all_lock = threading.Lock()
         self._migrate()
 
@@ -275,14 +278,20 @@ class Store:
         """This thread's connection."""
         con = getattr(self._local, "con", None)
         if con is None:
-            con = sqlite3.connect(self.path, timeout=10.0, isolation_level=None)
+            # check_same_thread off: only its own thread uses it, but another closes it.
+            con = sqlite3.connect(
+                self.path, timeout=10.0, isolation_level=None, check_same_thread=False
+            )
             con.execute("PRAGMA journal_mode=WAL")
             con.execute("PRAGMA synchronous=NORMAL")
             con.execute("PRAGMA foreign_keys=ON")
             con.execute("PRAGMA busy_timeout=10000")
             self._local.con = con
             with self._all_lock:
-                self._all.append(con)
+                for thread in [t for t in self._all if not t.is_alive()]:
+                    with contextlib.suppress(sqlite3.Error):
+                        self._all.pop(thread).close()
+                self._all[threading.current_thread()] = con
         return con
 
     @contextlib.contextmanager
@@ -306,7 +315,7 @@ class Store:
 
     def close(self) -> None:
         with self._all_lock:
-            for con in self._all:
+            for con in self._all.values():
                 with contextlib.suppress(sqlite3.Error):
                     con.close()
             self._all.clear()

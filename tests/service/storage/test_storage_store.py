@@ -302,3 +302,30 @@ def test_a_demo_a_skill_was_learned_from_cannot_be_deleted(tmp_path):
     with pytest.raises(NotFoundError):
         store.load_demonstration(demos[1])
     assert store.load_demonstration(demos[0]).times.shape == (5,)
+
+
+def test_connections_of_finished_threads_are_closed(tmp_path):
+    """Issue 25's soak: each per-request thread's connection stayed open (3 files each)."""
+    import os
+    import threading
+
+    store = Store(tmp_path / "db.sqlite")
+    store.counts()
+
+    def one_request() -> None:
+        store.counts()
+
+    def open_files() -> int:
+        return len(os.listdir("/proc/self/fd"))
+
+    for _ in range(3):  # warm up: the first threads' connections
+        thread = threading.Thread(target=one_request)
+        thread.start()
+        thread.join()
+    before = open_files()
+    for _ in range(30):
+        thread = threading.Thread(target=one_request)
+        thread.start()
+        thread.join()
+    assert open_files() <= before + 3  # at most the last thread's connection is still open
+    store.close()
