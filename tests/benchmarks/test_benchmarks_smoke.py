@@ -32,6 +32,7 @@ EXPECTED: dict[str, dict[str, object]] = {
     "generalization": {"json": ["robot", "rows"]},
     "generalization_corpus": {"json": ["config", "summary", "sets"]},
     "hmm_vs_hmmlearn": {"json": ["rows"]},
+    "hostile": {"json": ["replies", "missing", "limit_violations", "stored_identical", "goals"]},
     "ik": {"json": ["cold", "peer", "painting", "goals_met"]},
     "ingest": {"text": ["paced ", "unpaced service samples/s", "cpu ", "learn "]},
     "learn_time": {"json": ["demos", "rows", "ready_s", "warmup"]},
@@ -40,6 +41,7 @@ EXPECTED: dict[str, dict[str, object]] = {
     "process_signal": {"json": ["rows", "cycle_ms", "goals", "goals_met"]},
     "recording": {"json": ["messages", "rows", "ratios", "cpu_share_1khz"]},
     "setpoints": {"json": ["rows", "medians", "costs", "goals"]},
+    "soak": {"json": ["summary", "rows"]},
 }
 
 

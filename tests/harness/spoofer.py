@@ -33,8 +33,11 @@ class Spoofer:
         # driver's states to it (a peer would need a listener on the driver to hear them).
         conf.insert_json5("mode", '"client"')
         self._session = zenoh.open(conf)
+        # BLOCK: every forged state reaches the service (so that each can be counted there).
         self._publisher = self._session.declare_publisher(
-            keys.robot_state, encoding=codec.encoding_for(pb.JointState), express=True
+            keys.robot_state,
+            encoding=codec.encoding_for(pb.JointState),
+            congestion_control=zenoh.CongestionControl.BLOCK,
         )
         self.real = pb.JointState()
         self._real_lock = threading.Lock()
