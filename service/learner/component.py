@@ -313,6 +313,8 @@ class Learner:
                 )
             job = LearnJob(skill, request.defer(), demo_ids, config, task)
             self._jobs[skill] = job
+            for demo_id in demo_ids:  # not deleted while they are learned from
+                self._ctx.demos_in_use.hold(demo_id)
         thread = threading.Thread(target=self._run_job, args=(job,), name=f"learn-{skill}")
         thread.daemon = True
         self._threads = [t for t in self._threads if t.is_alive()] + [thread]
@@ -383,6 +385,8 @@ class Learner:
         finally:
             with self._lock:
                 self._jobs.pop(job.skill, None)
+            for demo_id in job.demo_ids:
+                self._ctx.demos_in_use.release(demo_id)
 
     def _announce_exclusions(self, skill: str, reply: pb.LearnReport) -> None:
         if not reply.excluded_demos:

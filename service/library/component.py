@@ -129,6 +129,10 @@ class Library:
             demo = self._store.get_demo(demo_id)
             if skill is not None and demo.skill != skill:
                 raise not_found(f"demo {demo_id} belongs to skill {demo.skill}, not {skill}")
+            if demo_id in self._ctx.demos_in_use:
+                raise ServiceError(
+                    pb.ErrorReply.BUSY, f"demo {demo_id} is being learned from: retry later"
+                )
             deleted = self._store.delete_demo(demo_id)
         except NotFoundError as exc:
             raise not_found(str(exc)) from exc

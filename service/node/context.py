@@ -244,20 +244,24 @@ class Counters:
 
 
 class InUse:
-    """Thread-safe set of things a component is using now (a skill version under execution),
-    that another must not delete under it."""
+    """Thread-safe multiset of things a component is using now (a skill version under
+    execution, a demo being learned from), that another must not delete under it."""
 
     def __init__(self) -> None:
-        self._held: set[tuple[str, int]] = set()
+        self._held: dict[object, int] = {}
         self._lock = threading.Lock()
 
-    def hold(self, item: tuple[str, int]) -> None:
+    def hold(self, item: object) -> None:
         with self._lock:
-            self._held.add(item)
+            self._held[item] = self._held.get(item, 0) + 1
 
-    def release(self, item: tuple[str, int]) -> None:
+    def release(self, item: object) -> None:
         with self._lock:
-            self._held.discard(item)
+            left = self._held.get(item, 0) - 1
+            if left > 0:
+                self._held[item] = left
+            else:
+                self._held.pop(item, None)
 
     def __contains__(self, item: object) -> bool:
         with self._lock:
@@ -283,6 +287,8 @@ class ServiceContext:
     cpu_reservation: CpuReservation = field(default_factory=lambda: CpuReservation(0))
     # Skill versions being executed: the library refuses to delete them.
     skills_in_use: InUse = field(default_factory=InUse)
+    # Demos a learn job is reading: the library refuses to delete them.
+    demos_in_use: InUse = field(default_factory=InUse)
     _declared: list[Any] = field(default_factory=list)
 
     def declare_queryable(self, key: str, handler: Handler, *, source: str) -> Any:
