@@ -106,39 +106,10 @@ def test_a_foreign_state_mid_motion_stops_jerk_limited(cell):
     wait_until_trusted(cell)
 
 
-def test_another_publisher_does_not_keep_the_stale_watchdog_happy(cell):
-    """The driver frozen (SIGSTOP), a session publishing its last state: a stop within the
-    stale-feedback time, not a motion run on to a robot that does not move."""
-    recorder, spoofer, robot = cell["recorder"], cell["spoofer"], cell["robot"]
-    wait_until_trusted(cell)
-    _, since_events = recorder.mark()
-    reply = execute(cell, "paint_long")
-    assert reply.accepted, reply.reason
-    recorder.events.wait_for(("execution.started",), since_events, 10)
-    time.sleep(1.0)
-    frozen = spoofer.latest_real()
-    robot.send_signal(signal.SIGSTOP)
-    try:
-        spoofer.start(lambda real, i: pb.JointState(
-            time=frozen.time + i * 0.002, joint_names=frozen.joint_names, q=frozen.q,
-            qd=[0.0] * len(frozen.q), sequence=frozen.sequence + 1 + i,
-        ), 500.0)  # fmt: skip
-        ended = recorder.events.wait_for(ENDED, since_events, 10)
-        stop_ms = float(ended.details["executed_duration"])
-    finally:
-        spoofer.stop()
-        robot.send_signal(signal.SIGCONT)
-    assert ended.kind == "execution.stopped", ended.message
-    assert stop_ms < reply.planned_duration - 1.0
-    stopping = recorder.events.of_kind("execution.stopping", since_events)[0]
-    assert "not trusted" in stopping.message or "stale" in stopping.message, stopping.message
-    wait_until_trusted(cell)
-
-
-def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
-    """A forger with the driver's own id holding the robot still (what only access control
-    can keep off the keys): the setpoints move on, the measured state does not; above the
-    tracking bound, a jerk-limited stop naming the joint and the error."""
+def run_with_the_driver_frozen(cell, driver_id: str, sequence_ahead: int, time_ahead: float):
+    """Execute ``paint_long``; mid-motion SIGSTOP the driver while a session publishes its last
+    state under ``driver_id``, ahead by ``sequence_ahead`` states and ``time_ahead`` s; returns
+    (the execute reply, the outcome Event, the first stopping Event)."""
     recorder, spoofer, robot = cell["recorder"], cell["spoofer"], cell["robot"]
     wait_until_trusted(cell)
     _, since_events = recorder.mark()
@@ -150,8 +121,9 @@ def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
     robot.send_signal(signal.SIGSTOP)
     try:
         spoofer.start(lambda real, i: pb.JointState(
-            time=frozen.time + 1.0 + i * 0.002, joint_names=frozen.joint_names, q=frozen.q,
-            qd=[0.0] * len(frozen.q), sequence=frozen.sequence + 1000 + i, driver_id="sim",
+            time=frozen.time + time_ahead + i * 0.002, joint_names=frozen.joint_names,
+            q=frozen.q, qd=[0.0] * len(frozen.q), sequence=frozen.sequence + sequence_ahead + i,
+            driver_id=driver_id,
         ), 500.0)  # fmt: skip
         ended = recorder.events.wait_for(ENDED, since_events, reply.planned_duration + 10)
     finally:
@@ -159,13 +131,26 @@ def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
         robot.send_signal(signal.SIGCONT)
     assert ended.kind == "execution.stopped", ended.message
     stopping = recorder.events.of_kind("execution.stopping", since_events)[0]
-    assert "tracking error" in stopping.message and "joint" in stopping.message, (
-        stopping.message,
-        str(cell["details"]()),
-    )
-    assert float(ended.details["max_tracking_error_rad"]) > 0.15  # the default bound
     time.sleep(1.5)  # the real driver resumes: its sequence restarts the checks after a silence
     wait_until_trusted(cell)
+    return reply, ended, stopping
+
+
+def test_another_publisher_does_not_keep_the_stale_watchdog_happy(cell):
+    """The driver frozen (SIGSTOP), a session publishing its last state without an id: a
+    stop, not a motion run on to a robot that does not move."""
+    reply, ended, stopping = run_with_the_driver_frozen(cell, "", 1, 0.0)
+    assert float(ended.details["executed_duration"]) < reply.planned_duration - 1.0
+    assert "not trusted" in stopping.message or "stale" in stopping.message, stopping.message
+
+
+def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
+    """A forger with the driver's own id holding the robot still (what only access control
+    can keep off the keys): the setpoints move on, the measured state does not; above the
+    tracking bound, a jerk-limited stop naming the joint and the error."""
+    _, ended, stopping = run_with_the_driver_frozen(cell, "sim", 1000, 1.0)
+    assert "tracking error" in stopping.message and "joint" in stopping.message, stopping.message
+    assert float(ended.details["max_tracking_error_rad"]) > 0.15  # the default bound
 
 
 def test_bad_states_of_the_driver_are_refused_and_counted(cell):
