@@ -294,17 +294,17 @@ class Executor:
                     f"{active.state})",
                 )
             self.feedback.poll()
-            untrusted = self.monitor.disagreeing()
-            if untrusted:
-                return self._reject(request, f"robot state not trusted: {untrusted}")
             start = self.monitor.fresh()
-            if start is None:
+            if start is None:  # (the driver's states only: without its token there are none)
                 age = self.monitor.age()
                 when = "never received" if age is None else f"last one {age * 1e3:.0f} ms ago"
                 return self._reject(
                     request,
                     f"robot state unknown: no fresh JointState on {ctx.keys.robot_state} ({when})",
                 )
+            untrusted = self.monitor.disagreeing()
+            if untrusted:
+                return self._reject(request, f"robot state not trusted: {untrusted}")
             try:
                 record, learned = ctx.store.load_skill(skill, version)
             except NotFoundError as error:
@@ -440,12 +440,12 @@ class Executor:
             if self._active is not None:
                 return self._reject(request, f"another execution is running (#{self._active.id})")
             self.feedback.poll()
-            untrusted = self.monitor.disagreeing()
-            if untrusted:
-                return self._reject(request, f"robot state not trusted: {untrusted}")
             start = self.monitor.fresh()
             if start is None:
                 return self._reject(request, "robot state unknown: no fresh JointState")
+            untrusted = self.monitor.disagreeing()
+            if untrusted:
+                return self._reject(request, f"robot state not trusted: {untrusted}")
             rate = self._ctx.config.robot.control_rate_hz
             move = plan_joint_move(start.q, np.array(message.q), self.limits, fraction, rate)
             if isinstance(move, PlanError):

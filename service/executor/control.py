@@ -324,14 +324,13 @@ class MotionCycle:
             )
 
     def check_trust(self) -> None:
-        """Another publisher heard on the robot's keys since the motion began, or the
-        driver's token gone: a jerk-limited stop."""
+        """Another publisher heard on the robot's keys since the motion began: a jerk-limited
+        stop."""
         monitor = self.worker.monitor
         foreign_at = monitor.last_foreign_at
         if foreign_at is not None and foreign_at >= self.started_at:
             self.stop(f"robot state not trusted: {monitor.disagreeing() or monitor.last_error}")
-        elif not monitor.driver_alive:
-            self.stop(f"robot driver {self.settings.driver_id!r} lost its liveliness token")
+        # A driver whose token went has its states refused: the stale watchdog stops then.
 
     def stop(self, reason: str) -> None:
         self.run.stop(reason)

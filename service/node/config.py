@@ -449,7 +449,8 @@ _COMMENTS = {
     "zenoh": "Zenoh session. config_file: a full json5 Zenoh config (TLS, access control).",
     "recorder": "Tracker sample validation and batching to disk.",
     "learner": "Learning worker processes.",
-    "robot": "Robot and execution (read by the executor).",
+    "robot": "Robot and execution (read by the executor). driver_id: the only driver whose "
+    "JointStates are followed (docs/security.md, trust nothing on the wire).",
     "limits": "Joint limits applied to setpoints (read by the executor).",
     "preview": "meshcat preview; binds loopback unless host says otherwise.",
     "recording": "MCAP recordings of executions, their retention, remote export size.",
