@@ -75,7 +75,9 @@ def executor_state(client: ServiceClient) -> dict[str, str]:
     return next(dict(c.details) for c in status.components if c.name == "executor")
 
 
-def one_cycle(k: int, config: Path, client: ServiceClient, demos: int, smoke: bool) -> dict:
+def one_cycle(
+    k: int, config: Path, client: ServiceClient, demos: int, skip: frozenset[str] = frozenset()
+) -> dict:
     skill = f"soak{k}"
     began = time.monotonic()
     tracker = cli("sim-tracker", "--task", "painting", "--demos", str(demos), "--skill", skill)
@@ -84,20 +86,12 @@ def one_cycle(k: int, config: Path, client: ServiceClient, demos: int, smoke: bo
     recorded = time.monotonic()
     report = client.learn(skill, pb.LearnRequest(), timeout_s=600)
     learned = time.monotonic()
-    reply = client.query(
-        client.keys.execute(skill), pb.ExecuteReply, pb.ExecuteRequest(skill=skill, speed_scale=1.0)
-    )
-    if not reply.accepted:
-        raise RuntimeError(f"cycle {k}: execution refused: {reply.reason}")
-    deadline = time.monotonic() + reply.planned_duration + 60
-    while executor_state(client)["state"] != "idle":
-        if time.monotonic() > deadline:
-            raise RuntimeError(f"cycle {k}: the execution did not end")
-        time.sleep(0.5)
-    outcome = executor_state(client).get("last_outcome", "")
+    outcome = "skipped finished" if "execute" in skip else execute_skill(k, client, skill)
     executed = time.monotonic()
-    exported = client.get(client.keys.export, params={"skill": skill}, timeout_s=120)
-    data = exported.payload.to_bytes()
+    data = b"\x89MCAP0\r\n"
+    if "export" not in skip:
+        exported = client.get(client.keys.export, params={"skill": skill}, timeout_s=120)
+        data = exported.payload.to_bytes()
     return {
         "cycle": k,
         "record_s": recorded - began,
@@ -112,12 +106,34 @@ def one_cycle(k: int, config: Path, client: ServiceClient, demos: int, smoke: bo
     }
 
 
+def execute_skill(k: int, client: ServiceClient, skill: str) -> str:
+    """Execute ``skill`` at speed 1 until the executor is idle again; its outcome line."""
+    reply = client.query(
+        client.keys.execute(skill), pb.ExecuteReply, pb.ExecuteRequest(skill=skill, speed_scale=1.0)
+    )
+    if not reply.accepted:
+        raise RuntimeError(f"cycle {k}: execution refused: {reply.reason}")
+    deadline = time.monotonic() + reply.planned_duration + 60
+    while executor_state(client)["state"] != "idle":
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"cycle {k}: the execution did not end")
+        time.sleep(0.5)
+    return executor_state(client).get("last_outcome", "")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--warmup", type=int, default=2, help="cycles before the RSS baseline")
     parser.add_argument("--demos", type=int, default=3)
     parser.add_argument("--smoke", action="store_true", help="2 cycles of 3 demos")
+    parser.add_argument(
+        "--skip",
+        action="append",
+        default=[],
+        choices=["execute", "export"],
+        help="leave a step out of each cycle (to find what holds memory)",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     cycles_max = 2 if args.smoke else 10**9
@@ -146,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                 started = time.monotonic()
                 k = 0
                 while k < cycles_max and (time.monotonic() - started) < args.minutes * 60:
-                    row = one_cycle(k, config, client, demos, args.smoke)
+                    row = one_cycle(k, config, client, demos, frozenset(args.skip))
                     children = children_of(service.pid)
                     figures = {"service": proc_figures(service.pid)}
                     figures["children"] = [proc_figures(c) for c in children]
