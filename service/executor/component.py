@@ -18,19 +18,26 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
+import zenoh
 
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.calibration.component import current_calibration
 from skillcell.service.executor.control import control_process_main
-from skillcell.service.executor.feedback import FeedbackMonitor, RobotFeedback, decode_joint_state
+from skillcell.service.executor.feedback import (
+    FeedbackMonitor,
+    RobotFeedback,
+    decode_joint_state,
+    watch_driver,
+)
 from skillcell.service.executor.live_preview import ExecutionPreview, open_preview
 from skillcell.service.executor.pipe import (
     CommandAck,
     ControlSettings,
     ExecutionState,
+    FeedbackCounts,
     MotionAction,
     MotionCommand,
     MotionUpdate,
@@ -51,6 +58,7 @@ from skillcell.service.executor.planning import (
 from skillcell.service.executor.recording import ExecutionRecorder
 from skillcell.service.node.config import Config
 from skillcell.service.node.context import Request, ServiceContext, bad_request
+from skillcell.service.node.events import RateLimiter, cut
 from skillcell.service.node.zenoh_config import loopback_form
 from skillcell.service.storage.store import NotFoundError
 
@@ -59,6 +67,21 @@ log = logging.getLogger("skillcell")
 SOURCE = "executor"
 MOVE_SKILL = "<move>"  # the Execution.skill of a point-to-point move (robot/move)
 MOVE_FRACTION = 0.3  # default share of the limits a move uses
+
+
+def trusting_monitor(
+    config: Config, n_joints: int, joint_names: tuple[str, ...]
+) -> FeedbackMonitor:
+    """The robot-state monitor with the configured driver and plausibility bounds."""
+    robot = config.robot
+    return FeedbackMonitor(
+        robot.stale_feedback_ms / 1e3,
+        n_joints=n_joints,
+        driver_id=robot.driver_id,
+        joint_names=tuple(joint_names),
+        max_jump_rad=robot.max_state_jump_rad,
+        foreign_hold_s=robot.foreign_hold_ms / 1e3,
+    )
 
 
 @dataclass
@@ -110,6 +133,8 @@ class Executor:
         self._last_preview = 0.0
         self._last_progress_event = 0.0
         self._recording: ExecutionRecorder | None = None
+        self._foreign_events = RateLimiter(1.0)
+        self._control_counts: FeedbackCounts | None = None  # the control process's view
         self.executions = 0
 
     # --- life cycle -----------------------------------------------------------------------
@@ -124,11 +149,14 @@ class Executor:
         self.robot = RobotModel.load(config.robot.name)
         self.calibration = CellCalibration.load(config.robot.calibration, config.robot.name)
         self.limits = configured_limits(self.robot, config.limits)
-        self.monitor = FeedbackMonitor(
-            config.robot.stale_feedback_ms / 1e3, n_joints=self.robot.n_joints
-        )
+        self.monitor = trusting_monitor(config, self.robot.n_joints, self.robot.joint_names)
         # Declared through the context, which undeclares it with the queryables.
-        self.feedback = RobotFeedback(ctx, keys.robot_state, self.monitor, decode_joint_state)
+        self.feedback = RobotFeedback(
+            ctx, keys.robot_state, self.monitor, decode_joint_state, on_foreign=self._on_foreign
+        )
+        self._driver_watch = watch_driver(
+            ctx.session, keys.alive_driver(config.robot.driver_id), self.monitor
+        )
         settings = ControlSettings(
             zenoh=config.zenoh,
             connect=tuple(self._service_endpoints(ctx)),
@@ -139,6 +167,12 @@ class Executor:
             limits=self.limits,
             realtime_priority=config.robot.realtime_priority,
             trace_dir=os.environ.get("SKILLCELL_CYCLE_TRACE", ""),
+            driver_id=config.robot.driver_id,
+            foreign_hold_s=config.robot.foreign_hold_ms / 1e3,
+            max_state_jump_rad=config.robot.max_state_jump_rad,
+            start_confirm_samples=config.robot.start_confirm_samples,
+            start_tolerance_rad=config.robot.start_tolerance_rad,
+            max_tracking_error_rad=config.robot.max_tracking_error_rad,
         )
         spawn = multiprocessing.get_context("spawn")
         self._conn, child_conn = spawn.Pipe()
@@ -171,8 +205,29 @@ class Executor:
         """Where the control process connects: the service's own listeners (loopback form)."""
         return [loopback_form(endpoint) for endpoint in ctx.listen_endpoints]
 
+    def _on_foreign(self, driver_id: str) -> None:
+        """A state from another publisher than the driver (Zenoh thread): an ERROR Event, at
+        most one a second, with how many were held back."""
+        allowed, held = self._foreign_events.allow("foreign")
+        if not allowed:
+            return
+        self._ctx.events.error(
+            SOURCE,
+            "robot.foreign_state",
+            f"a JointState on {self._ctx.keys.robot_state} from {cut(driver_id or '<no id>')!r}, "
+            f"not the configured driver {self.monitor.driver_id!r}: ignored, and no motion "
+            "starts or goes on meanwhile",
+            driver_id=cut(driver_id),
+            total=self.monitor.foreign,
+            not_reported_since_last=held,
+        )
+
     def close(self) -> None:
         self._closing = True
+        try:
+            self._driver_watch.undeclare()
+        except zenoh.ZError as error:
+            log.warning("executor: undeclaring the driver watch failed: %s", error)
         with self._lock:
             moving = self._active is not None
         try:
@@ -240,13 +295,16 @@ class Executor:
                 )
             self.feedback.poll()
             start = self.monitor.fresh()
-            if start is None:
+            if start is None:  # (the driver's states only: without its token there are none)
                 age = self.monitor.age()
                 when = "never received" if age is None else f"last one {age * 1e3:.0f} ms ago"
                 return self._reject(
                     request,
                     f"robot state unknown: no fresh JointState on {ctx.keys.robot_state} ({when})",
                 )
+            untrusted = self.monitor.disagreeing()
+            if untrusted:
+                return self._reject(request, f"robot state not trusted: {untrusted}")
             try:
                 record, learned = ctx.store.load_skill(skill, version)
             except NotFoundError as error:
@@ -254,6 +312,7 @@ class Executor:
             execution = Execution(next(self._ids), skill, record.version, speed)
             self._active = execution
             self.executions += 1
+            ctx.skills_in_use.hold((skill, record.version))  # not deleted under the motion
         request.defer()
         threading.Thread(
             target=self._plan_and_start,
@@ -266,6 +325,32 @@ class Executor:
     def _plan_and_start(
         self, request: Request, execution: Execution, record, trajectory, start
     ) -> None:
+        """Planning thread: plan, then (unless refused or cancelled) show, announce, start."""
+        result = self._plan(execution, trajectory, start)
+        if isinstance(result, PlanFailure):
+            self._refuse_plan(request, execution, result)
+            return
+        plan = result
+        execution.planned_duration = plan.duration
+        execution.approach_duration = plan.approach_duration
+        if execution.cancelled:
+            self._finish_without_motion(execution)
+            request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
+            return
+        if self._preview is not None:
+            self._show_execution(record, trajectory, plan, start.q)
+        if self._recording is not None:
+            self._recording.begin(
+                execution.id,
+                execution.skill,
+                execution.version,
+                {"planned_duration": plan.duration, "speed_scale": execution.speed_scale},
+            )
+        self._tell_planned(execution, plan)
+        self._start_motion(request, execution, plan)
+
+    def _plan(self, execution: Execution, trajectory, start):
+        """The motion plan from ``start`` with the current calibration, or a PlanFailure."""
         ctx = self._ctx
         began = time.perf_counter()
         try:
@@ -286,31 +371,20 @@ class Executor:
             log.exception("planning failed")
             result = PlanFailure(f"planning error: {type(error).__name__}: {error}")
         execution.planning_s = time.perf_counter() - began
-        if isinstance(result, PlanFailure):
-            self._finish_without_motion(execution)
-            extra = {}
-            if result.waypoint is not None:
-                extra["failing_waypoint"] = result.waypoint
-                extra["failing_pose"] = result.pose
-            request.reply(self._reject(request, result.reason, **extra))
-            return
-        plan = result
-        execution.planned_duration = plan.duration
-        execution.approach_duration = plan.approach_duration
-        if execution.cancelled:
-            self._finish_without_motion(execution)
-            request.reply(self._reject(request, f"stopped before motion: {execution.cancelled}"))
-            return
-        if self._preview is not None:
-            self._show_execution(record, trajectory, plan, start.q)
-        if self._recording is not None:
-            self._recording.begin(
-                execution.id,
-                execution.skill,
-                execution.version,
-                {"planned_duration": plan.duration, "speed_scale": execution.speed_scale},
-            )
-        ctx.events.info(
+        return result
+
+    def _refuse_plan(self, request: Request, execution: Execution, failure: PlanFailure) -> None:
+        self._finish_without_motion(execution)
+        extra = {}
+        if failure.waypoint is not None:
+            extra["failing_waypoint"] = failure.waypoint
+            extra["failing_pose"] = failure.pose
+        request.reply(self._reject(request, failure.reason, **extra))
+
+    def _tell_planned(self, execution: Execution, plan) -> None:
+        """The ``execution.planned`` Event: durations, planning time, warnings."""
+        robot = self._ctx.config.robot
+        self._ctx.events.info(
             SOURCE,
             "execution.planned",
             f"skill {execution.skill!r} v{execution.version}: {plan.duration:.2f} s planned "
@@ -328,8 +402,11 @@ class Executor:
             process_switches=0
             if plan.stream.process is None
             else len(plan.stream.process.switch_times),
-            process_lead_ms=ctx.config.robot.process_lead_ms,
+            process_lead_ms=robot.process_lead_ms,
         )
+
+    def _start_motion(self, request: Request, execution: Execution, plan) -> None:
+        """Hand the plan to the control process and answer the execute request."""
         try:
             self._send(StartMotion(execution.id, plan.stream))
         except (OSError, EOFError, ValueError) as error:
@@ -366,6 +443,9 @@ class Executor:
             start = self.monitor.fresh()
             if start is None:
                 return self._reject(request, "robot state unknown: no fresh JointState")
+            untrusted = self.monitor.disagreeing()
+            if untrusted:
+                return self._reject(request, f"robot state not trusted: {untrusted}")
             rate = self._ctx.config.robot.control_rate_hz
             move = plan_joint_move(start.q, np.array(message.q), self.limits, fraction, rate)
             if isinstance(move, PlanError):
@@ -407,7 +487,9 @@ class Executor:
         self._record_end(execution)
 
     def _record_end(self, execution: Execution) -> None:
-        """Tell the recorder the outcome (it ignores executions it does not record)."""
+        """The skill version free to delete again; tell the recorder the outcome (it ignores
+        executions it does not record)."""
+        self._ctx.skills_in_use.release((execution.skill, execution.version))
         if self._recording is not None:
             self._recording.end(
                 execution.id,
@@ -534,6 +616,8 @@ class Executor:
             self._on_ack(message)
         elif isinstance(message, MotionUpdate):
             self._on_update(message)
+        elif isinstance(message, FeedbackCounts):
+            self._control_counts = message
 
     def _on_ack(self, ack: CommandAck) -> None:
         with self._lock:
@@ -561,8 +645,19 @@ class Executor:
             active = self._active
         return active if active is not None and active.id == execution_id else None
 
+    # An update's kind → the handler that tells it (Events, CPU reservation); the bookkeeping
+    # every update shares is in _on_update.
+    _UPDATE_HANDLERS: ClassVar[dict[UpdateKind, str]] = {
+        UpdateKind.STARTED: "_told_started",
+        UpdateKind.PROGRESS: "_told_progress",
+        UpdateKind.STOPPING: "_told_stopping",
+        UpdateKind.PAUSED: "_told_paused_or_resumed",
+        UpdateKind.RESUMED: "_told_paused_or_resumed",
+        UpdateKind.ENDED: "_told_ended",
+    }
+
     def _on_update(self, update: MotionUpdate) -> None:
-        ctx = self._ctx
+        """One update of the control process: the execution's state, then its handler."""
         execution = self._execution(update.execution_id)
         if execution is None:
             return
@@ -570,101 +665,120 @@ class Executor:
         execution.state = update.phase
         execution.progress_time = update.time
         execution.stats = dict(update.stats)
-        common = {"execution": execution.id, "skill": execution.skill}
-        missed = int(update.stats.get("missed_cycles", 0))
-        if missed > execution.reported_missed:
-            ctx.events.warning(
-                SOURCE,
-                "execution.missed_cycles",
-                f"control loop missed {missed - execution.reported_missed} cycle(s) "
-                f"(total {missed}, max lateness {update.stats.get('max_lateness_ms', 0):.2f} ms)",
-                **common,
-                missed_cycles=missed,
-            )
-            execution.reported_missed = missed
+        self._tell_missed_cycles(execution, update)
         if update.q:
             self._follow(update.q)
-        if update.kind == UpdateKind.STARTED:
-            ctx.cpu_reservation.hold(execution.id)  # learning moves off the reserved CPUs
-            ctx.events.info(
+        handler = self._UPDATE_HANDLERS.get(update.kind)
+        if handler is not None:
+            getattr(self, handler)(execution, update, previous_phase)
+
+    @staticmethod
+    def _common(execution: Execution) -> dict[str, Any]:
+        """The fields every execution Event carries."""
+        return {"execution": execution.id, "skill": execution.skill}
+
+    def _tell_missed_cycles(self, execution: Execution, update: MotionUpdate) -> None:
+        missed = int(update.stats.get("missed_cycles", 0))
+        if missed <= execution.reported_missed:
+            return
+        self._ctx.events.warning(
+            SOURCE,
+            "execution.missed_cycles",
+            f"control loop missed {missed - execution.reported_missed} cycle(s) "
+            f"(total {missed}, max lateness {update.stats.get('max_lateness_ms', 0):.2f} ms)",
+            **self._common(execution),
+            missed_cycles=missed,
+        )
+        execution.reported_missed = missed
+
+    def _told_started(self, execution: Execution, update: MotionUpdate, _previous) -> None:
+        self._ctx.cpu_reservation.hold(execution.id)  # learning moves off the reserved CPUs
+        self._ctx.events.info(
+            SOURCE,
+            "execution.started",
+            f"execution #{execution.id}: approach then skill {execution.skill!r}",
+            **self._common(execution),
+            planned_duration=f"{execution.planned_duration:.4f}",
+        )
+
+    def _told_progress(self, execution: Execution, update: MotionUpdate, previous) -> None:
+        events, common = self._ctx.events, self._common(execution)
+        if update.phase != previous:
+            events.info(
                 SOURCE,
-                "execution.started",
-                f"execution #{execution.id}: approach then skill {execution.skill!r}",
+                "execution.phase",
+                f"execution #{execution.id}: {update.phase}",
                 **common,
-                planned_duration=f"{execution.planned_duration:.4f}",
+                phase=update.phase,
             )
-        elif update.kind == UpdateKind.PROGRESS:
-            if update.phase != previous_phase:
-                ctx.events.info(
-                    SOURCE,
-                    "execution.phase",
-                    f"execution #{execution.id}: {update.phase}",
-                    **common,
-                    phase=update.phase,
-                )
-            now = time.monotonic()
-            if now - self._last_progress_event >= self.PROGRESS_EVENT_INTERVAL_S:
-                self._last_progress_event = now
-                fraction = (
-                    update.time / execution.planned_duration
-                    if (execution.planned_duration > 0)
-                    else 0.0
-                )
-                ctx.events.info(
-                    SOURCE,
-                    "execution.progress",
-                    f"execution #{execution.id}: {update.phase} {update.time:.1f} s / "
-                    f"{execution.planned_duration:.1f} s",
-                    **common,
-                    phase=update.phase,
-                    time=f"{update.time:.3f}",
-                    fraction=f"{min(fraction, 1.0):.3f}",
-                )
-        elif update.kind == UpdateKind.STOPPING:
-            ctx.events.warning(
-                SOURCE,
-                "execution.stopping",
-                f"execution #{execution.id}: jerk-limited stop: {update.reason}",
-                **common,
-                reason=update.reason,
-            )
-        elif update.kind in (UpdateKind.PAUSED, UpdateKind.RESUMED):
-            ctx.events.info(
-                SOURCE,
-                f"execution.{update.kind}",
-                f"execution #{execution.id} {update.kind}",
-                **common,
-            )
-        elif update.kind == UpdateKind.ENDED:
-            ctx.cpu_reservation.release(execution.id)
-            execution.outcome = update.outcome
-            execution.reason = update.reason
-            execution.details = dict(update.details)
-            execution.ended_at = time.time()
-            details = {
-                **common,
-                "outcome": update.outcome,
-                "planned_duration": f"{execution.planned_duration:.4f}",
-                "executed_duration": f"{update.time:.4f}",
-                **update.details,
-                **{k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in update.stats.items()},
-            }
-            text = f"execution #{execution.id} {update.outcome} after {update.time:.2f} s" + (
-                f": {update.reason}" if update.reason else ""
-            )
-            if update.outcome == Outcome.FINISHED:
-                ctx.events.info(SOURCE, "execution.finished", text, **details)
-            elif update.outcome == Outcome.STOPPED:
-                ctx.events.warning(
-                    SOURCE, "execution.stopped", text, reason=update.reason, **details
-                )
-            else:
-                ctx.events.error(SOURCE, "execution.failed", text, reason=update.reason, **details)
-            with self._lock:
-                if self._active is execution:
-                    self._active = None
-                self._last = execution
-            self._record_end(execution)
+        now = time.monotonic()
+        if now - self._last_progress_event < self.PROGRESS_EVENT_INTERVAL_S:
+            return
+        self._last_progress_event = now
+        planned = execution.planned_duration
+        fraction = update.time / planned if planned > 0 else 0.0
+        events.info(
+            SOURCE,
+            "execution.progress",
+            f"execution #{execution.id}: {update.phase} {update.time:.1f} s / {planned:.1f} s",
+            **common,
+            phase=update.phase,
+            time=f"{update.time:.3f}",
+            fraction=f"{min(fraction, 1.0):.3f}",
+        )
+
+    def _told_stopping(self, execution: Execution, update: MotionUpdate, _previous) -> None:
+        self._ctx.events.warning(
+            SOURCE,
+            "execution.stopping",
+            f"execution #{execution.id}: jerk-limited stop: {update.reason}",
+            **self._common(execution),
+            reason=update.reason,
+        )
+
+    def _told_paused_or_resumed(
+        self, execution: Execution, update: MotionUpdate, _previous
+    ) -> None:
+        self._ctx.events.info(
+            SOURCE,
+            f"execution.{update.kind}",
+            f"execution #{execution.id} {update.kind}",
+            **self._common(execution),
+        )
+
+    def _told_ended(self, execution: Execution, update: MotionUpdate, _previous) -> None:
+        self._ctx.cpu_reservation.release(execution.id)
+        execution.outcome = update.outcome
+        execution.reason = update.reason
+        execution.details = dict(update.details)
+        execution.ended_at = time.time()
+        self._tell_outcome(execution, update)
+        with self._lock:
+            if self._active is execution:
+                self._active = None
+            self._last = execution
+        self._record_end(execution)
+
+    def _tell_outcome(self, execution: Execution, update: MotionUpdate) -> None:
+        """The outcome's Event: finished (info), stopped (warning) or failed (error)."""
+        events = self._ctx.events
+        details = {
+            **self._common(execution),
+            "outcome": update.outcome,
+            "planned_duration": f"{execution.planned_duration:.4f}",
+            "executed_duration": f"{update.time:.4f}",
+            **update.details,
+            **{k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in update.stats.items()},
+        }
+        text = f"execution #{execution.id} {update.outcome} after {update.time:.2f} s" + (
+            f": {update.reason}" if update.reason else ""
+        )
+        if update.outcome == Outcome.FINISHED:
+            events.info(SOURCE, "execution.finished", text, **details)
+        elif update.outcome == Outcome.STOPPED:
+            events.warning(SOURCE, "execution.stopped", text, reason=update.reason, **details)
+        else:
+            events.error(SOURCE, "execution.failed", text, reason=update.reason, **details)
 
     def _follow(self, q: tuple[float, ...]) -> None:
         if self._preview is None:
@@ -692,6 +806,20 @@ class Executor:
         self.feedback.poll()
         age = self.monitor.age()
         details["robot_feedback"] = "never" if age is None else f"{age * 1e3:.0f} ms ago"
+        details["robot_driver"] = self.monitor.driver_id or ""
+        details["robot_state_trust"] = self.monitor.disagreeing() or "ok"
+        # The control process sees every state (the service decodes only the newest when
+        # asked): its counts, and the foreign senders the service itself heard.
+        control = self._control_counts
+        counts = self.monitor.counts() if control is None else control.counts
+        details["robot_state_counts"] = ", ".join(f"{k} {v}" for k, v in counts.items())
+        if control is not None and control.last_error:
+            details["robot_state_last_refused"] = cut(control.last_error, 200)
+        foreign = self.monitor.foreign_ids
+        if foreign:
+            details["robot_state_foreign"] = ", ".join(
+                f"{cut(k, 40)!r}: {v}" for k, v in list(foreign.items())
+            )
         details["executions"] = str(self.executions)
         with self._lock:
             active, last = self._active, self._last

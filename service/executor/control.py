@@ -13,7 +13,8 @@ Real-time rules, and where each piece stands:
   numba warm-up, session, ``gc.freeze``), :class:`ControlWorker` construction, :class:`MotionRun`
   construction (the ruckig stream and the stop planner are built there), the idle wait between
   motions.
-- **Real-time, never blocks** (inside a cycle, see ``ControlWorker.run_motion``): ``cycle``,
+- **Real-time, never blocks** (inside a cycle, see ``ControlWorker.run_motion``):
+  :class:`MotionCycle` (``read`` / ``update`` / ``write``, after its construction),
   :meth:`MotionRun.update`, :meth:`MotionRun.stop` / ``pause`` / ``resume``, the process
   command (:meth:`.process_io.ProcessOutput.update`: ``<prefix>/robot/io``, off first on a stop
   or a pause),
@@ -46,11 +47,13 @@ from skillcell.service.executor.feedback import (
     JointFeedback,
     RobotFeedback,
     decode_joint_state,
+    watch_driver,
 )
 from skillcell.service.executor.pipe import (
     CommandAck,
     ControlSettings,
     ExecutionState,
+    FeedbackCounts,
     MotionAction,
     MotionCommand,
     MotionUpdate,
@@ -244,13 +247,142 @@ class MotionRun:
         }
 
 
+class MotionCycle:
+    """One motion's control cycle, shaped like a ros2_control controller: :meth:`read` the
+    robot state and the commands, :meth:`update` the setpoint stream, :meth:`write` the
+    setpoint; calling the object runs the three (what ``PacedLoop.run`` calls each cycle).
+
+    Construction is set-up (not real-time: it allocates the trace buffer). :meth:`read`,
+    :meth:`update`, :meth:`write` and ``__call__`` are real-time: they never block, and the
+    state they keep between cycles (the last state seen, the last setpoint sent) is rebound,
+    never grown.
+    """
+
+    def __init__(self, worker: ControlWorker, run: MotionRun, process: ProcessOutput) -> None:
+        self.worker = worker
+        self.run = run
+        self.process = process
+        self.settings = worker.settings
+        self.period = run.loop.period_s
+        self.base_time = worker.clock_time  # setpoint time continues across motions
+        self.progress_every = max(
+            1, round(self.settings.progress_interval_s * self.settings.rate_hz)
+        )
+        self.put_trace = None if run.loop.trace is None else np.zeros(run.loop.trace.shape[0])
+        run.put_trace = self.put_trace
+        self.last_seen = worker.monitor.latest()
+        self.previous_q = run.q  # the setpoint sent one cycle earlier
+        self.started_at = time.perf_counter()  # foreign states from now on stop the motion
+        self.tracking_bound = self.settings.max_tracking_error_rad
+
+    def __call__(self, index: int) -> bool:
+        """One cycle (real-time): read, update, write; False once the motion is done."""
+        self.read()
+        self.update(index)
+        self.write(index)
+        return not self.run.done
+
+    def read(self) -> None:
+        """The robot state (tracking error, staleness) and the service's commands."""
+        worker, run, monitor = self.worker, self.run, self.worker.monitor
+        worker.feedback.poll()
+        latest = monitor.latest()
+        if latest is not self.last_seen and latest is not None:
+            self.last_seen = latest
+            self.track(latest.q)
+        if not run.stopping:
+            self.check_trust()
+        now = time.perf_counter()
+        if not run.stopping and monitor.is_stale(now):
+            age = monitor.age(now)
+            reason = (
+                f"robot feedback stale ({age * 1e3:.0f} ms > "
+                f"{self.settings.stale_feedback_s * 1e3:.0f} ms)"
+            )
+            self.stop(reason)
+        conn = worker.conn
+        try:
+            while not worker.service_gone and conn.poll():
+                worker.handle_command(run, conn.recv())
+        except (EOFError, OSError):  # the service died: stop, nobody to obey any more
+            worker.service_gone = True
+            worker.shutdown_requested = True
+
+    def track(self, measured: np.ndarray) -> None:
+        """The tracking error: measured vs the setpoint sent one cycle earlier (the driver's
+        latency); above ``max_tracking_error_rad`` on any joint, a jerk-limited stop."""
+        run = self.run
+        error = np.abs(measured - self.previous_q)
+        joint = int(np.argmax(error))
+        worst = float(error[joint])
+        if worst > run.max_tracking_error:
+            run.max_tracking_error = worst
+        if worst > self.tracking_bound and not run.stopping:
+            self.stop(
+                f"tracking error {worst:.4f} rad on joint {self.settings.joint_names[joint]} "
+                f"above {self.tracking_bound:g} rad"
+            )
+
+    def check_trust(self) -> None:
+        """Another publisher heard on the robot's keys since the motion began: a jerk-limited
+        stop."""
+        monitor = self.worker.monitor
+        foreign_at = monitor.last_foreign_at
+        if foreign_at is not None and foreign_at >= self.started_at:
+            self.stop(f"robot state not trusted: {monitor.disagreeing() or monitor.last_error}")
+        # A driver whose token went has its states refused: the stale watchdog stops then.
+
+    def stop(self, reason: str) -> None:
+        self.run.stop(reason)
+        self.worker.send_update(self.run, UpdateKind.STOPPING, reason=reason)
+
+    def update(self, index: int) -> None:
+        """The next setpoint, and the process command of the same cycle."""
+        worker, run, process = self.worker, self.run, self.process
+        if worker.shutdown_requested and not run.stopping:
+            run.stop("the service is shutting down")
+        run.update()
+        if process.schedule is not None:  # the process first: "off" goes before the stop
+            process.update(
+                in_skill=run.phase == ExecutionState.SKILL,
+                off_reason=run.process_off_reason(),
+                tau=run.reference_time,
+                sigma=run.stream.time_scale,
+                sequence=worker.sequence,
+                time_s=self.base_time + index * self.period,
+            )
+
+    def write(self, index: int) -> None:
+        """Publish the setpoint; a progress update every ``progress_interval_s``."""
+        worker, run = self.worker, self.run
+        message = worker.message
+        message.sequence = worker.sequence
+        message.time = self.base_time + index * self.period
+        message.q[:] = run.q.tolist()
+        message.qd[:] = run.qd.tolist()
+        message.qdd[:] = run.qdd.tolist()
+        put_trace = self.put_trace
+        if put_trace is None:
+            worker.publisher.put(message.SerializeToString())
+        else:  # diagnosis: how long the put (congestion control BLOCK) takes
+            began = time.perf_counter()
+            worker.publisher.put(message.SerializeToString())
+            if index < put_trace.shape[0]:
+                put_trace[index] = time.perf_counter() - began
+        self.previous_q = run.q
+        worker.sequence += 1
+        if index % self.progress_every == 0:
+            worker.send_update(run, UpdateKind.PROGRESS)
+
+
 class ControlWorker:
     """The control process: idle until a StartMotion, then one paced loop per motion.
 
     Not real-time: construction, :meth:`serve` (the idle wait between motions),
-    :meth:`fresh_start_state` and the set-up at the top of :meth:`run_motion`. Real-time: the
-    ``cycle`` inside :meth:`run_motion`, :meth:`handle_command` and :meth:`send_update` /
-    :meth:`send`, which it calls. A send puts a small message into the pipe that the service's
+    :meth:`fresh_start_state`, the set-up at the top of :meth:`run_motion` and
+    :meth:`finish_motion` after the loop. Real-time: the :class:`MotionCycle` that
+    :meth:`run_motion` runs, :meth:`handle_command` and :meth:`send_update` / :meth:`send`,
+    which it calls. A send puts a small message into the pipe that the service's
     reader thread drains all the time; it would block only if that reader stalled with the pipe
     buffer full (64 KiB on Linux: seconds of progress updates).
     """
@@ -273,11 +405,20 @@ class ControlWorker:
             express=True,
         )
         self.monitor = FeedbackMonitor(
-            settings.stale_feedback_s, n_joints=len(settings.joint_names)
+            settings.stale_feedback_s,
+            n_joints=len(settings.joint_names),
+            driver_id=settings.driver_id,
+            joint_names=tuple(settings.joint_names),
+            max_jump_rad=settings.max_state_jump_rad,
+            foreign_hold_s=settings.foreign_hold_s,
         )
         self.feedback = RobotFeedback(
             session, keys.robot_state, self.monitor, decode_joint_state, polled=True
         )
+        self.driver_watch = watch_driver(
+            session, keys.alive_driver(settings.driver_id), self.monitor
+        )
+        self.reference_q: np.ndarray | None = None  # the last setpoint commanded, at rest
         # The tool's process command (spray gun, valve), from the same cycle as the setpoints.
         self.io_publisher = session.declare_publisher(
             keys.robot_io,
@@ -306,6 +447,7 @@ class ControlWorker:
         import zenoh
 
         for what, undeclare in (
+            ("the driver's liveliness subscriber", self.driver_watch.undeclare),
             ("the robot-state subscriber", self.feedback.close),
             ("the setpoint publisher", self.publisher.undeclare),
             ("the process publisher", self.io_publisher.undeclare),
@@ -331,9 +473,20 @@ class ControlWorker:
         self.shutdown_requested = True
         self.signalled_at = time.monotonic()
 
+    COUNTS_INTERVAL_S = 1.0
+
+    def send_counts(self) -> None:
+        """The robot-state counts to the service (not real-time: idle or after a motion)."""
+        monitor = self.monitor
+        self.send(FeedbackCounts(monitor.counts(), dict(monitor.foreign_ids), monitor.last_error))
+        self.counts_sent_at = time.monotonic()
+
     def serve(self) -> None:
         conn = self.conn
+        self.counts_sent_at = 0.0
         while True:
+            if time.monotonic() - self.counts_sent_at > self.COUNTS_INTERVAL_S:
+                self.send_counts()
             if self.shutdown_requested and (
                 time.monotonic() - self.signalled_at > self.SIGNAL_GRACE_S
             ):
@@ -356,18 +509,53 @@ class ControlWorker:
                 accepted = command.action == MotionAction.STOP
                 self.send(CommandAck(command.token, accepted, "" if accepted else "no motion"))
 
-    def fresh_start_state(self) -> JointFeedback | None:
-        """A robot state that arrived after now (the ring holds an old one maybe)."""
+    def fresh_start_state(self) -> tuple[JointFeedback | None, str]:
+        """The state a motion starts from, or None and why (set-up, not real-time).
+
+        A state of the driver that arrived after now and ends a run of
+        ``start_confirm_samples`` consecutive states of it (none refused or lost in between),
+        while nobody else speaks on the robot's keys, within ``start_tolerance_rad`` of the
+        last state commanded or seen at rest.
+        """
+        settings, monitor = self.settings, self.monitor
         self.feedback.poll()
+        reference = monitor.rest_q if monitor.rest_q is not None else self.reference_q
         before = time.perf_counter()
-        deadline = before + self.settings.stale_feedback_s
+        # The driver may run slower than the control loop: 100 Hz at least.
+        deadline = before + settings.stale_feedback_s + settings.start_confirm_samples * 0.01
         while time.perf_counter() < deadline:
             self.feedback.poll()
-            latest = self.monitor.latest()
-            if latest is not None and latest.received_at >= before:
-                return latest
+            untrusted = monitor.disagreeing()
+            if untrusted:
+                return None, f"robot state not trusted: {untrusted}"
+            latest = monitor.latest()
+            if (
+                latest is not None
+                and latest.received_at >= before
+                and monitor.streak >= settings.start_confirm_samples
+            ):
+                return latest, self._start_distance_problem(latest, reference)
             time.sleep(0.0005)
-        return None
+        refused = f"; last refused: {monitor.last_error}" if monitor.last_error else ""
+        return None, (
+            f"robot state not confirmed: {monitor.streak} consecutive state(s) of driver "
+            f"{settings.driver_id!r} within {(deadline - before) * 1e3:.0f} ms, "
+            f"{settings.start_confirm_samples} needed{refused}"
+        )
+
+    def _start_distance_problem(self, start: JointFeedback, reference: np.ndarray | None) -> str:
+        """Why ``start`` is too far from the last state commanded or seen at rest ('' if not)."""
+        if reference is None:
+            return ""
+        difference = np.abs(start.q - reference)
+        joint = int(np.argmax(difference))
+        if difference[joint] <= self.settings.start_tolerance_rad:
+            return ""
+        return (
+            f"robot state {difference[joint]:.3f} rad from the last state commanded or seen at "
+            f"rest on joint {self.settings.joint_names[joint]} (at most "
+            f"{self.settings.start_tolerance_rad:g} rad)"
+        )
 
     def send_update(self, run: MotionRun, kind: str, **extra: Any) -> None:
         self.send(
@@ -394,13 +582,9 @@ class ControlWorker:
     def run_motion(self, command: StartMotion) -> None:
         """One motion: set up (not real-time), then the paced loop until the motion is done."""
         settings = self.settings
-        start = self.fresh_start_state()
-        if start is None:
-            self.send_failed_start(
-                command,
-                "robot state unknown to the control loop: no JointState within "
-                f"{settings.stale_feedback_s * 1e3:.0f} ms",
-            )
+        start, problem = self.fresh_start_state()
+        if start is None or problem:
+            self.send_failed_start(command, problem)
             return
         try:
             run = MotionRun(command.execution_id, command.plan, start, settings)
@@ -408,80 +592,18 @@ class ControlWorker:
             self.send_failed_start(command, str(error))
             return
         self.send_update(run, UpdateKind.STARTED)
-        conn, feedback, monitor, publisher = self.conn, self.feedback, self.monitor, self.publisher
         process = ProcessOutput(command.plan.process, self.io_publisher, settings.rate_hz)
-        stream = run.stream
-        message = self.message
-        period = run.loop.period_s
-        progress_every = max(1, round(settings.progress_interval_s * settings.rate_hz))
-        clock = time.perf_counter
-        base_time = self.clock_time
-
-        put_trace = None if run.loop.trace is None else np.zeros(run.loop.trace.shape[0])
-        run.put_trace = put_trace
-        last_seen = [monitor.latest()]
-        previous_q = [run.q]
-
-        def cycle(index: int) -> bool:
-            # Real-time: read the state, obey commands, one stream update, publish. Never blocks.
-            feedback.poll()
-            latest = monitor.latest()
-            if latest is not last_seen[0] and latest is not None:
-                # Measured vs the setpoint sent one cycle earlier (the driver's latency).
-                last_seen[0] = latest
-                difference = latest.q - previous_q[0]
-                error = max(float(difference.max()), -float(difference.min()))
-                if error > run.max_tracking_error:
-                    run.max_tracking_error = error
-            if not run.stopping and monitor.is_stale(clock()):
-                age = monitor.age(clock())
-                reason = (
-                    f"robot feedback stale ({age * 1e3:.0f} ms > "
-                    f"{settings.stale_feedback_s * 1e3:.0f} ms)"
-                )
-                run.stop(reason)
-                self.send_update(run, UpdateKind.STOPPING, reason=reason)
-            try:
-                while not self.service_gone and conn.poll():
-                    self.handle_command(run, conn.recv())
-            except (EOFError, OSError):  # the service died: stop, nobody to obey any more
-                self.service_gone = True
-                self.shutdown_requested = True
-            if self.shutdown_requested and not run.stopping:
-                run.stop("the service is shutting down")
-            run.update()
-            if process.schedule is not None:  # the process first: "off" goes before the stop
-                process.update(
-                    in_skill=run.phase == ExecutionState.SKILL,
-                    off_reason=run.process_off_reason(),
-                    tau=run.reference_time,
-                    sigma=stream.time_scale,
-                    sequence=self.sequence,
-                    time_s=base_time + index * period,
-                )
-            message.sequence = self.sequence
-            message.time = base_time + index * period
-            message.q[:] = run.q.tolist()
-            message.qd[:] = run.qd.tolist()
-            message.qdd[:] = run.qdd.tolist()
-            if put_trace is None:
-                publisher.put(message.SerializeToString())
-            else:  # diagnosis: how long the put (congestion control BLOCK) takes
-                began = clock()
-                publisher.put(message.SerializeToString())
-                if index < put_trace.shape[0]:
-                    put_trace[index] = clock() - began
-            previous_q[0] = run.q
-            self.sequence += 1
-            if index % progress_every == 0:
-                self.send_update(run, UpdateKind.PROGRESS)
-            return not run.done
-
+        cycle = MotionCycle(self, run, process)
         try:
             run.loop.run(cycle)
         except Exception as error:  # a bug must not leave the robot without an outcome
             log.exception("control loop failed")
             run.fail(f"control loop error: {type(error).__name__}: {error}")
+        self.finish_motion(run, process, cycle.base_time)
+
+    def finish_motion(self, run: MotionRun, process: ProcessOutput, base_time: float) -> None:
+        """After the loop (not real-time): the process off, the clock on, the outcome out."""
+        period = run.loop.period_s
         if process.on:  # whatever ended the motion, the process ends off
             try:
                 process.update(
@@ -495,11 +617,14 @@ class ControlWorker:
             except Exception:  # the outcome must still reach the service
                 log.exception("control process: the final process off was not published")
         self.clock_time = base_time + (run.loop.stats.cycles + 1) * period
+        self.reference_q = run.q
+        self.monitor.rest_q = None  # rest states seen from now on replace the commanded one
         if run.loop.trace is not None:
             self.save_trace(run)
         self.send_update(
             run, UpdateKind.ENDED, outcome=run.outcome, reason=run.reason, details=run.details()
         )
+        self.send_counts()
 
     def save_trace(self, run: MotionRun) -> None:
         """The motion's cycle trace as ``<trace_dir>/cycles-<pid>-<execution>.npy`` (diagnosis;

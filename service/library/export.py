@@ -23,6 +23,7 @@ from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import InvalidNameError, check_skill_name
 from skillcell.service.files.foxglove import CellScene
 from skillcell.service.files.mcap_export import MEDIA_TYPE, ExportError, ExportRequest, export_bytes
+from skillcell.service.files.mcap_writer import McapFileError
 from skillcell.service.files.recordings import RecordingNotFound, find_recording
 from skillcell.service.node.context import ServiceError, bad_request, not_found
 from skillcell.service.storage.store import DEMO_STATES, NotFoundError
@@ -123,11 +124,11 @@ class Exporter:
             error = not_found(str(error))
             request.error(error.code, error.message)
             return
-        except (ExportError, RecordingNotFound) as error:
-            request.error(pb.ErrorReply.FAILED, str(error))
+        except (ExportError, RecordingNotFound, McapFileError) as error:
+            request.error(pb.ErrorReply.FAILED, self._ctx.hide_paths(str(error)))
             return
         except Exception as error:  # a bug: answer, and say so with the traceback
-            message = f"internal error: {type(error).__name__}: {error}"
+            message = self._ctx.hide_paths(f"internal error: {type(error).__name__}: {error}")
             log.exception("export of %s failed", what.describe())
             self._ctx.events.error(self.name, "export.internal_error", message)
             request.error(pb.ErrorReply.INTERNAL, message)

@@ -51,6 +51,10 @@ class RecorderSection:
     # Tracker rate used to detect gaps (occlusions): dt > gap_factor / nominal_rate_hz.
     nominal_rate_hz: float = 100.0
     gap_factor: float = 3.0
+    # A sample more than this after the previous valid one (a clock gone wrong, t = 1e308) is
+    # rejected on its own, and the samples after it are checked against the clock as it was.
+    # A demonstration paused longer than this ends: start a new recording.
+    max_gap_s: float = 60.0
     # Samples with |position| at or above this (metres) are rejected as wrong units.
     max_position_m: float = 100.0
     # Samples reach SQLite at least this often, or every flush_samples samples per open
@@ -106,6 +110,22 @@ class RobotSection:
     # The process signal's switches go out on <prefix>/robot/io this much ahead of their point
     # on the path (a spray gun's opening time, e.g. 40); 0: with the setpoint of that point.
     process_lead_ms: float = 0.0
+    # Trust nothing on the wire (docs/security.md): the executor follows only the JointStates
+    # of this driver (JointState.driver_id, liveliness token <prefix>/alive/driver/<id>); any
+    # other publisher on robot/state is an ERROR Event, and no motion starts or goes on while
+    # one was heard within foreign_hold_ms.
+    driver_id: str = "sim"
+    foreign_hold_ms: float = 1000.0
+    # A state more than this from the previous one (any joint, per state) is refused.
+    max_state_jump_rad: float = 0.2
+    # A motion starts from this many consecutive states of the driver, within
+    # start_tolerance_rad of the last state commanded or seen at rest.
+    start_confirm_samples: int = 5
+    start_tolerance_rad: float = 0.05
+    # Measured minus commanded during a motion, any joint, above this: a jerk-limited stop.
+    # `skillcell demo` measured 0.0035 rad at most (one 2 ms cycle of lag); 0.15 rad is ~40x
+    # that, and what 100 ms of lag (the stale-feedback bound) at 1.5 rad/s would add up to.
+    max_tracking_error_rad: float = 0.15
 
 
 @dataclass
@@ -313,15 +333,18 @@ def validate(config: Config) -> Config:
     """Check values that would otherwise fail late; return ``config``."""
     try:
         check_name("cell", config.service.cell)
-        Keys(config.prefix)
+        Keys(config.prefix).alive_driver(config.robot.driver_id)
     except ValueError as exc:
         raise ConfigError(str(exc)) from exc
+    if not config.robot.driver_id:
+        raise ConfigError('robot.driver_id must name the robot\'s driver (e.g. "sim")')
     if config.zenoh.mode not in ("peer", "client", "router"):
         raise ConfigError(f"zenoh.mode must be peer, client or router, got {config.zenoh.mode!r}")
     positive = {
         "zenoh.connect_timeout_s": config.zenoh.connect_timeout_s,
         "recorder.nominal_rate_hz": config.recorder.nominal_rate_hz,
         "recorder.gap_factor": config.recorder.gap_factor,
+        "recorder.max_gap_s": config.recorder.max_gap_s,
         "recorder.max_position_m": config.recorder.max_position_m,
         "recorder.flush_interval_s": config.recorder.flush_interval_s,
         "recorder.flush_samples": config.recorder.flush_samples,
@@ -330,6 +353,11 @@ def validate(config: Config) -> Config:
         "learner.max_jobs": config.learner.max_jobs,
         "robot.control_rate_hz": config.robot.control_rate_hz,
         "robot.stale_feedback_ms": config.robot.stale_feedback_ms,
+        "robot.foreign_hold_ms": config.robot.foreign_hold_ms,
+        "robot.max_state_jump_rad": config.robot.max_state_jump_rad,
+        "robot.start_confirm_samples": config.robot.start_confirm_samples,
+        "robot.start_tolerance_rad": config.robot.start_tolerance_rad,
+        "robot.max_tracking_error_rad": config.robot.max_tracking_error_rad,
         "limits.max_acceleration": config.limits.max_acceleration,
         "limits.max_jerk": config.limits.max_jerk,
         "recording.max_total_mb": config.recording.max_total_mb,
@@ -460,7 +488,8 @@ _COMMENTS = {
     "zenoh": "Zenoh session. config_file: a full json5 Zenoh config (TLS, access control).",
     "recorder": "Tracker sample validation and batching to disk.",
     "learner": "Learning worker processes.",
-    "robot": "Robot and execution (read by the executor).",
+    "robot": "Robot and execution (read by the executor). driver_id: the only driver whose "
+    "JointStates are followed (docs/security.md, trust nothing on the wire).",
     "limits": "Joint limits applied to setpoints (read by the executor).",
     "preview": "meshcat preview; binds loopback unless host says otherwise.",
     "recording": "MCAP recordings of executions, their retention, remote export size.",

@@ -1,0 +1,276 @@
+"""Trust nothing on the wire (issue 25): real ``serve`` and ``sim-robot`` on loopback, and a
+second Zenoh session (:class:`harness.spoofer.Spoofer`) publishing forged robot states.
+
+Each test failed before the robot-state checks (``FeedbackMonitor`` with the configured
+``[robot] driver_id``) and passes with them. Not verifiable here: a forger that uses the
+driver's own id from another host — only access control closes that (docs/security.md).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+
+import pytest
+from test_integration_execute import ENDED, execute, running_cell
+
+from harness.spoofer import Spoofer
+from skillcell.proto import skillcell_pb2 as pb
+from skillcell.service.client.session import ClientError
+from skillcell.service.node.config import load
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    with running_cell(tmp_path_factory.mktemp("trust")) as opened:
+        config = load(opened["config"])
+        with Spoofer(config.zenoh.listen[0], config.keys) as spoofer:
+            opened["spoofer"] = spoofer
+            yield opened
+        # Whatever was forged, the real driver never saw a setpoint outside its limits.
+        assert not opened["recorder"].events.of_kind("sim_robot.limit_violation")
+
+
+def far_away_bogus(real: pb.JointState, index: int) -> pb.JointState:
+    """The issue's spoofer: 3 rad from the robot, joint names 'bogus', no driver id."""
+    return pb.JointState(
+        time=real.time, joint_names=["bogus"] * len(real.q), q=[v + 3.0 for v in real.q],
+        qd=[0.0] * len(real.q), sequence=real.sequence + 1,
+    )  # fmt: skip
+
+
+def plausible(driver_id: str):
+    """The robot's own state, its names and next sequence, under another id."""
+
+    def forge(real: pb.JointState, index: int) -> pb.JointState:
+        state = pb.JointState()
+        state.CopyFrom(real)
+        state.driver_id = driver_id
+        state.sequence = real.sequence + 1
+        return state
+
+    return forge
+
+
+def wait_until_trusted(cell, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while cell["details"]().get("robot_state_trust", "ok") != "ok":
+        assert time.monotonic() < deadline, cell["details"]()
+        time.sleep(0.2)
+
+
+def test_a_spoofed_state_never_starts_a_motion(cell):
+    recorder, spoofer = cell["recorder"], cell["spoofer"]
+    since_setpoints, since_events = recorder.mark()
+    spoofer.start(far_away_bogus, 2000.0)
+    try:
+        time.sleep(0.5)
+        reply = execute(cell, "paint")
+        details = cell["details"]()
+    finally:
+        spoofer.stop()
+    assert not reply.accepted, "a motion was accepted while a spoofer spoke on robot/state"
+    assert "not trusted" in reply.reason and "'<none>'" in reply.reason, reply.reason
+    assert "another publisher" in details["robot_state_trust"], details
+    assert "'<none>'" in details["robot_state_foreign"]
+    error = recorder.events.wait_for(("robot.foreign_state",), since_events, 2)
+    assert error.level == pb.Event.ERROR
+    # Rate-limited: one a second, not one per forged state (~1000 of them).
+    assert len(recorder.events.of_kind("robot.foreign_state", since_events)) <= 3
+    assert recorder.mark()[0] == since_setpoints, "setpoints went out from a spoofed start"
+    wait_until_trusted(cell)
+
+
+def test_a_foreign_state_mid_motion_stops_jerk_limited(cell):
+    recorder, spoofer = cell["recorder"], cell["spoofer"]
+    wait_until_trusted(cell)
+    _, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    time.sleep(1.0)
+    spoofer.start(plausible("rogue"), 50.0)  # right names, right place, another driver
+    began = time.monotonic()
+    try:
+        ended = recorder.events.wait_for(ENDED, since_events, 10)
+    finally:
+        spoofer.stop()
+    assert ended.kind == "execution.stopped", ended.message
+    assert "not trusted" in ended.details["reason"] and "rogue" in ended.details["reason"]
+    assert time.monotonic() - began < 5.0
+    stopping = recorder.events.of_kind("execution.stopping", since_events)
+    assert stopping and "not trusted" in stopping[0].message
+    wait_until_trusted(cell)
+
+
+def run_with_the_driver_frozen(cell, driver_id: str, sequence_ahead: int, time_ahead: float):
+    """Execute ``paint_long``; mid-motion SIGSTOP the driver while a session publishes its last
+    state under ``driver_id``, ahead by ``sequence_ahead`` states and ``time_ahead`` s; returns
+    (the execute reply, the outcome Event, the first stopping Event)."""
+    recorder, spoofer, robot = cell["recorder"], cell["spoofer"], cell["robot"]
+    wait_until_trusted(cell)
+    _, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    time.sleep(0.5)
+    frozen = spoofer.latest_real()
+    robot.send_signal(signal.SIGSTOP)
+    try:
+        spoofer.start(lambda real, i: pb.JointState(
+            time=frozen.time + time_ahead + i * 0.002, joint_names=frozen.joint_names,
+            q=frozen.q, qd=[0.0] * len(frozen.q), sequence=frozen.sequence + sequence_ahead + i,
+            driver_id=driver_id,
+        ), 500.0)  # fmt: skip
+        ended = recorder.events.wait_for(ENDED, since_events, reply.planned_duration + 10)
+    finally:
+        spoofer.stop()
+        robot.send_signal(signal.SIGCONT)
+    assert ended.kind == "execution.stopped", ended.message
+    stopping = recorder.events.of_kind("execution.stopping", since_events)[0]
+    time.sleep(1.5)  # the real driver resumes: its sequence restarts the checks after a silence
+    wait_until_trusted(cell)
+    return reply, ended, stopping
+
+
+def test_another_publisher_does_not_keep_the_stale_watchdog_happy(cell):
+    """The driver frozen (SIGSTOP), a session publishing its last state without an id: a
+    stop, not a motion run on to a robot that does not move."""
+    reply, ended, stopping = run_with_the_driver_frozen(cell, "", 1, 0.0)
+    assert float(ended.details["executed_duration"]) < reply.planned_duration - 1.0
+    assert "not trusted" in stopping.message or "stale" in stopping.message, stopping.message
+
+
+def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
+    """A forger with the driver's own id holding the robot still (what only access control
+    can keep off the keys): the setpoints move on, the measured state does not; above the
+    tracking bound, a jerk-limited stop naming the joint and the error."""
+    _, ended, stopping = run_with_the_driver_frozen(cell, "sim", 1000, 1.0)
+    assert "tracking error" in stopping.message and "joint" in stopping.message, stopping.message
+    assert float(ended.details["max_tracking_error_rad"]) > 0.15  # the default bound
+
+
+def test_bad_states_of_the_driver_are_refused_and_counted(cell):
+    """NaN, a wrong joint count, wrong names, time going back: each refused by reason, the
+    counts in status."""
+    spoofer = cell["spoofer"]
+    wait_until_trusted(cell)
+    real = spoofer.latest_real()
+    n = len(real.q)
+    big = real.sequence + 10_000_000
+
+    def bad(real_now: pb.JointState, i: int) -> pb.JointState:
+        state = pb.JointState()
+        state.CopyFrom(real_now)
+        state.sequence = big + i
+        kind = i % 4
+        if kind == 0:
+            state.q[0] = math.nan
+        elif kind == 1:
+            del state.q[-1]
+            del state.qd[-1]
+        elif kind == 2:
+            state.joint_names[:] = [f"j{k}" for k in range(n)]
+        else:
+            state.time = -1.0
+        return state
+
+    spoofer.start(bad, 200.0)
+    time.sleep(1.0)
+    spoofer.stop()
+    time.sleep(1.5)  # the control process sends its counts once a second
+    counts = dict(
+        item.rsplit(" ", 1) for item in cell["details"]()["robot_state_counts"].split(", ")
+    )
+    for reason in ("non_finite", "joint_count", "joint_names", "time_backwards"):
+        assert int(counts.get(f"rejected_{reason}", 0)) > 0, str(counts)
+
+
+def test_one_absurd_time_stamp_is_rejected_alone_and_the_demo_exports(cell):
+    """t = 1e308 and t + 1 h in the middle of a recording (and a NaN quality): each rejected
+    with its reason,
+    the valid samples after it kept, the duration sane, and the export answers a file."""
+    client = cell["client"]
+    keys = client.keys
+    started = client.record(pb.RecordRequest.START, tool="wand", skill="absurd_time")
+    assert started.accepted, started.message
+    publisher = client.session.declare_publisher(keys.tracker_pose("wand"))
+    try:
+        time.sleep(0.5)  # the recorder's subscriber reaches this session
+        for i in range(60):
+            sample = pb.TrackerSample(time=100.0 + i * 0.01, tool="wand", sequence=i)
+            if i == 20:
+                sample.time = 1e308  # the issue's: finite, absurd
+            if i == 25:
+                sample.time = 5000.0  # plausible as a number, an hour off the recording's
+            if i == 30:
+                sample.quality = math.nan
+            sample.position.x, sample.position.y, sample.position.z = 0.5 + 0.001 * i, 0.1, 0.3
+            sample.orientation.w = 1.0
+            publisher.put(sample.SerializeToString())
+            time.sleep(0.005)
+        time.sleep(0.5)
+    finally:
+        publisher.undeclare()
+    stopped = client.record(pb.RecordRequest.STOP, tool="wand", skill="absurd_time")
+    demo = stopped.demo
+    reasons = dict(demo.quality.reasons)
+    assert demo.n_samples == 57, (demo.n_samples, reasons)
+    assert reasons == {
+        "time stamp out of range (beyond 1e10 s)": 1,
+        "time stamp more than 60 s after the previous sample": 1,
+        "non-finite quality": 1,
+    }
+    assert demo.duration == pytest.approx(0.59, abs=1e-6)
+    exported = client.get(keys.export, params={"demo": stopped.demo_id})
+    assert exported.payload.to_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+def error_code(call) -> str:
+    with pytest.raises(ClientError) as raised:
+        call()
+    return raised.value.code_name
+
+
+def test_hostile_requests_get_clear_errors_never_internal(cell):
+    """The issue's smaller defects, each over the real service."""
+    client = cell["client"]
+    keys = client.keys
+    # A learn option nested 50 000 deep: a bad request, not a RecursionError as INTERNAL.
+    deep = pb.LearnRequest(options={"lbg_position": "[" * 50_000 + "]" * 50_000})
+    assert error_code(lambda: client.learn("paint", deep, timeout_s=30)) == "BAD_REQUEST"
+    # The one name validator for copies too: names every other command refuses.
+    for name in ("..", "record", "a" * 300):
+        key = f"{keys.prefix}/skills/{name}/copy"
+        assert (
+            error_code(lambda key=key: client.query(key, pb.SkillCopyReply, pb.SkillCopyRequest()))
+            == "BAD_REQUEST"
+        ), name
+    # A missing demo is not found, never an empty export.
+    assert error_code(lambda: client.get(keys.export, params={"demo": 987654})) == "NOT_FOUND"
+    # A 10 kB name is cut in the Event it causes.
+    recorder = cell["recorder"]
+    since = recorder.events.mark()
+    long_key = f"{keys.prefix}/skills/{'n' * 10_000}/execute"  # raw: the client checks names
+    refused = client.query(long_key, pb.ExecuteReply, pb.ExecuteRequest(speed_scale=1.0))
+    assert not refused.accepted
+    event = recorder.events.wait_for(("execution.rejected",), since, 5)
+    assert len(event.message) < 1100 and "10" in event.message, len(event.message)
+
+
+def test_the_executing_version_cannot_be_deleted_under_the_motion(cell):
+    client, recorder = cell["client"], cell["recorder"]
+    wait_until_trusted(cell)
+    _, since_events = recorder.mark()
+    reply = execute(cell, "paint_long")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    try:
+        assert error_code(lambda: client.delete_skill("paint_long", reply.version)) == "BUSY"
+    finally:
+        client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
+    recorder.events.wait_for(ENDED, since_events, 10)
+    assert "paint_long" in {s.name for s in client.skills().skills}
