@@ -108,6 +108,37 @@ def test_json_with_wrong_types_decodes_or_is_refused():
     assert seen["refused"] > seen["decoded"] / 10
 
 
+def canonical_nans(message: Message) -> Message:
+    """A copy of ``message`` with every NaN in a float or double field the canonical NaN."""
+    copy = type(message)()
+    copy.CopyFrom(message)
+    for field, value in copy.ListFields():
+        if field.type in (field.TYPE_DOUBLE, field.TYPE_FLOAT):
+            values = list(value) if field.is_repeated else [value]
+            fixed = [math.nan if math.isnan(v) else v for v in values]
+            if field.is_repeated:
+                value[:] = fixed
+            else:
+                setattr(copy, field.name, fixed[0])
+        elif field.type == field.TYPE_MESSAGE:
+            if field.message_type.GetOptions().map_entry:
+                continue  # map values of message type are not used with floats here
+            for nested in value if field.is_repeated else [value]:
+                nested.CopyFrom(canonical_nans(nested))
+    return copy
+
+
+def test_canonical_nans_keep_everything_but_the_nan_bits():
+    import struct
+
+    odd_nan = struct.unpack("<d", struct.pack("<Q", 0x7FF8000000000001))[0]
+    message = pb.KeyPoints(times=[1.0, odd_nan])
+    fixed = canonical_nans(message)
+    assert fixed.times[0] == 1.0 and math.isnan(fixed.times[1])
+    assert struct.pack("<d", fixed.times[1]) == struct.pack("<d", math.nan)
+    assert struct.pack("<d", message.times[1]) != struct.pack("<d", math.nan)  # untouched
+
+
 def test_every_message_round_trips_through_protobuf_and_json():
     count = [0]
 
@@ -116,10 +147,13 @@ def test_every_message_round_trips_through_protobuf_and_json():
     def prop(data: st.DataObject) -> None:
         message_type = data.draw(st.sampled_from(MESSAGE_TYPES))
         message = data.draw(messages(message_type))
-        expected = message.SerializeToString(deterministic=True)
+        exact = message.SerializeToString(deterministic=True)
+        # JSON has one NaN: a NaN's sign and payload bits come back as the canonical NaN.
+        canonical = canonical_nans(message).SerializeToString(deterministic=True)
         for fmt in codec.WireFormat:
             payload, encoding = codec.encode(message, fmt)
             back = codec.decode(payload, encoding, message_type)
+            expected = canonical if fmt is codec.WireFormat.JSON else exact
             assert back.SerializeToString(deterministic=True) == expected, fmt
         count[0] += 1
 
