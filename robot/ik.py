@@ -275,6 +275,10 @@ def _lm_step(
     arguments come in groups, each a tuple of the fields of :class:`_Placement` (``current``
     TCP frame, ``target``), :class:`_Joints` or :class:`_StepSettings`; ``errors`` (2,)
     receives the position (m) and orientation (rad) error before the step.
+
+    Longer than the ~80 lines we hold functions to, on purpose: it is one compiled kernel, a
+    single pass (error, Jacobian in the TCP frame, damped 6×6 solve, clamp to the limits) whose
+    fixed-size arithmetic is written out so numba keeps every array on the stack.
     """
     rotation, position = current
     target_rotation, target_position = target

@@ -368,6 +368,14 @@ def validate(config: Config) -> Config:
     for label, value in positive.items():
         if not (math.isfinite(value) and value > 0):
             raise ConfigError(f"{label} must be positive, got {value!r}")
+    _validate_ranges(config)
+    _validate_ros2(config.ros2)
+    _validate_foxglove(config.foxglove)
+    return config
+
+
+def _validate_ranges(config: Config) -> None:
+    """The settings with a range or a set of values (fractions, priorities, names)."""
     fractions = {
         "robot.speed_scale": config.robot.speed_scale,
         "limits.velocity_scale": config.limits.velocity_scale,
@@ -407,9 +415,6 @@ def validate(config: Config) -> Config:
         )
     if not 0 < config.preview.port < 65536:
         raise ConfigError(f"preview.port must be a TCP port, got {config.preview.port}")
-    _validate_ros2(config.ros2)
-    _validate_foxglove(config.foxglove)
-    return config
 
 
 def _validate_foxglove(section: FoxgloveSection) -> None:
