@@ -12,7 +12,7 @@ Channels read (docs/recording.md):
 
 Each channel becomes one demonstration (``--topic`` chooses; by default every pose channel but
 a skill's ``/skills/...`` trajectory and key points). Every sample goes through
-:func:`skillcell.service.ingest.recorder.check_batch`, the live recorder's decoding and
+:func:`skillcell.service.ingest.batches.check_batch`, the live recorder's decoding and
 per-sample rules (:mod:`skillcell.service.files.pose_import`, shared with the C3D import): a
 channel with a rejected sample (non-finite, out of order, duplicate stamp, zero quaternion, too
 far) is refused with the message index, time and reason, and nothing of the

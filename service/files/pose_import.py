@@ -2,7 +2,7 @@
 
 A channel (one tool's poses, as serialized ``TrackerSample``) from a file — MCAP
 (:mod:`skillcell.service.files.mcap_import`) or C3D (:mod:`skillcell.service.files.c3d_import`) —
-goes through :func:`skillcell.service.ingest.recorder.check_batch`, the live recorder's decoding
+goes through :func:`skillcell.service.ingest.batches.check_batch`, the live recorder's decoding
 and per-sample rules, and becomes a complete demonstration with the recorder's counts and quality
 (gaps included). Any rejected sample refuses the channel with the message index, time and
 reason; :func:`import_channels` checks every channel before it stores one (all or nothing).
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from skillcell.service.ingest import tracker_batch as tb
-from skillcell.service.ingest.recorder import PendingSamples, Recording, check_batch, record_batch
+from skillcell.service.ingest.batches import OpenDemo, PendingSamples, check_batch, record_batch
 from skillcell.service.node.config import RecorderSection
 from skillcell.service.storage.store import SampleBatch, SampleBlock, Store
 
@@ -42,7 +42,7 @@ class PoseChannel:
 @dataclass(frozen=True)
 class CheckedChannel:
     channel: PoseChannel
-    recording: Recording  # counts and quality, as the recorder keeps them
+    recording: OpenDemo  # counts and quality, as the recorder keeps them
     blocks: list[SampleBlock]
 
 
@@ -52,7 +52,7 @@ def check_channel(channel: PoseChannel, limits: RecorderSection) -> CheckedChann
     if n < 2:
         raise ImportRefused(f"{channel.topic}: {n} sample(s); a demonstration needs at least 2")
     pending = PendingSamples(slots=[0] * n, payloads=list(channel.payloads))
-    recording = Recording(0, channel.skill, channel.tool, limits)
+    recording = OpenDemo(0, channel.skill, channel.tool, limits)
     checked = check_batch(pending, [recording], limits)
     rejected = np.flatnonzero(checked.reasons).tolist()
     if rejected:

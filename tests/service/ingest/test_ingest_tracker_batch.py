@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.ingest import tracker_batch as tb
-from skillcell.service.ingest.recorder import PendingSamples, Recording, check_batch, record_batch
+from skillcell.service.ingest.batches import OpenDemo, PendingSamples, check_batch, record_batch
 from skillcell.service.node.config import RecorderSection
 from skillcell.service.storage.samples import N_COLUMNS
 
@@ -269,8 +269,8 @@ def test_batches_give_the_per_sample_verdicts_rows_and_gaps(stream):
     for tool, payload, encoding in items:
         reference[tool].accept(reference_decode(payload, encoding))
 
-    recordings: list[Recording | None] = [
-        Recording(demo_id=10 + i, skill="s", tool=f"t{i}", limits=LIMITS, slot=i) for i in range(3)
+    recordings: list[OpenDemo | None] = [
+        OpenDemo(demo_id=10 + i, skill="s", tool=f"t{i}", limits=LIMITS, slot=i) for i in range(3)
     ]
     rows: dict[int, list[Any]] = {i: [] for i in range(3)}
     reasons: dict[int, list[str]] = {i: [] for i in range(3)}
@@ -321,7 +321,7 @@ def test_batches_give_the_per_sample_verdicts_rows_and_gaps(stream):
 def test_state_carries_across_batches_duplicates_and_the_gap_boundary():
     """dt == gap threshold (0.03 s) is no gap; a duplicate of the last sample of the previous
     batch is caught; the quaternion is stored normalized, an absent one as NaN."""
-    recording = Recording(demo_id=1, skill="s", tool="pen", limits=LIMITS)
+    recording = OpenDemo(demo_id=1, skill="s", tool="pen", limits=LIMITS)
     kept: list[list[float]] = []
     batches = [
         [pb.TrackerSample(time=0.0, position=pb.Vector3(x=0.1), orientation=pb.Quaternion(w=2.0))],
