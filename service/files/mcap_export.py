@@ -34,8 +34,7 @@ import numpy as np
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.files import mcap_writer as mw
 from skillcell.service.files.foxglove import CellScene
-from skillcell.service.library.component import skill_message
-from skillcell.service.storage.records import demo_message
+from skillcell.service.storage.records import demo_message, skill_message
 from skillcell.service.storage.samples import (
     N_COLUMNS,
     PROCESS_LEVEL,

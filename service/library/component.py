@@ -20,27 +20,13 @@ from skillcell.service.node.context import ServiceError, bad_request, not_found
 from skillcell.service.storage.provenance import ProvenanceTable, copied_from
 from skillcell.service.storage.records import (
     demo_message,
-    report_message,
+    skill_message,
     summary_message,
-    trajectory_messages,
 )
-from skillcell.service.storage.store import DEMO_STATES, NotFoundError, SkillRecord, Store
+from skillcell.service.storage.store import DEMO_STATES, NotFoundError
 
 if TYPE_CHECKING:
     from skillcell.service.node.context import Request, ServiceContext
-
-
-def skill_message(store: Store, record: SkillRecord, with_trajectory: bool) -> pb.Skill:
-    message = pb.Skill(summary=summary_message(record), report=report_message(record))
-    provenance = ProvenanceTable(store, create=False).get(record.name, record.version)
-    if provenance is not None:
-        message.provenance.CopyFrom(provenance)
-        message.summary.copied_from = copied_from(provenance)
-    if with_trajectory:
-        path, keypoints = trajectory_messages(store.get_trajectory(record.name, record.version))
-        message.trajectory.CopyFrom(path)
-        message.keypoints.CopyFrom(keypoints)
-    return message
 
 
 class Library:

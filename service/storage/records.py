@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 from google.protobuf import json_format
 
 from skillcell.proto import skillcell_pb2 as pb
-from skillcell.service.storage.store import DemoRecord, SkillRecord
+from skillcell.service.storage.provenance import ProvenanceTable, copied_from
+from skillcell.service.storage.store import DemoRecord, SkillRecord, Store
 
 if TYPE_CHECKING:
     from skillcell.learning.skill import GeneralizedTrajectory, LearnReport, ProcessProfile
@@ -255,3 +256,18 @@ def _process_from_messages(
         n_demos=np.array([int(s.n_demos) for s in switches]),
         n_signal_demos=int(report.process_demos),
     )
+
+
+def skill_message(store: Store, record: SkillRecord, with_trajectory: bool) -> pb.Skill:
+    """A stored skill version as the wire message: summary, report, provenance where it was
+    copied, and the trajectory with its key points when asked."""
+    message = pb.Skill(summary=summary_message(record), report=report_message(record))
+    provenance = ProvenanceTable(store, create=False).get(record.name, record.version)
+    if provenance is not None:
+        message.provenance.CopyFrom(provenance)
+        message.summary.copied_from = copied_from(provenance)
+    if with_trajectory:
+        path, keypoints = trajectory_messages(store.get_trajectory(record.name, record.version))
+        message.trajectory.CopyFrom(path)
+        message.keypoints.CopyFrom(keypoints)
+    return message

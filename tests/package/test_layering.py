@@ -9,7 +9,9 @@ Every import statement counts, lazy ones and those under ``TYPE_CHECKING`` inclu
 - no real-cell module of ``service`` imports a stand-in (``service.sim``): only the stand-ins
   themselves and the commands that run one (``skillcell sim-robot``, ``sim-tracker``, ``demo``);
 - the file formats (``service.files``) and the store (``service.storage``) import neither Zenoh
-  nor the node: a file is written and read the same way with or without a running service.
+  nor the node nor a component (only each other, the batch checks they share with the recorder,
+  the settings and the version): a file is written and read the same way with or without a
+  running service.
 """
 
 from __future__ import annotations
@@ -29,8 +31,20 @@ STAND_IN_COMMANDS = {
     "skillcell.service.commands.sim_tracker",
     "skillcell.service.commands.showcase",
 }
-NODE = "skillcell.service.node"
 NO_NODE = ("skillcell.service.files", "skillcell.service.storage")
+# All that files/ and storage/ may take from the service: each other, the batch checks the
+# recorder shares with the file imports, the settings (plain dataclasses) and the version.
+FILE_LAYER = (
+    "skillcell.service.files",
+    "skillcell.service.storage",
+    "skillcell.service.ingest.batches",
+    "skillcell.service.ingest.tracker_batch",
+    "skillcell.service.node.config",
+    "skillcell.service.trackers.frames",
+    "skillcell.service.version",
+)
+# Packages whose __init__ is a docstring only (``from skillcell.service.ingest import ...``).
+BARE_PACKAGES = {"skillcell.service.ingest", "skillcell.service.trackers", "skillcell.service.node"}
 
 
 def _in(module: str, package: str) -> bool:
@@ -58,10 +72,11 @@ def violations(graph: dict[str, set[str]], third_party: dict[str, set[str]]) -> 
             stand_in_ok = _in(module, "skillcell.service.sim") or module in STAND_IN_COMMANDS
             if _in(target, "skillcell.service.sim") and not stand_in_ok:
                 forbid(module, target, "no real-cell module imports a stand-in")
-            # The settings (node.config) are plain dataclasses, the rest of the node is Zenoh.
             no_node = any(_in(module, p) for p in NO_NODE)
-            if no_node and _in(target, NODE) and target != "skillcell.service.node.config":
-                forbid(module, target, "files and storage import no node")
+            in_service = _in(target, "skillcell.service") and target != "skillcell.service"
+            in_service = in_service and target not in BARE_PACKAGES
+            if no_node and in_service and not any(_in(target, p) for p in FILE_LAYER):
+                forbid(module, target, "files and storage import no node and no component")
     for module, names in sorted(third_party.items()):
         if any(_in(module, p) for p in NO_NODE) and "zenoh" in names:
             forbid(module, "zenoh", "files and storage import no Zenoh")
@@ -90,6 +105,7 @@ def test_the_design_table_holds() -> None:
         ("skillcell.proto.codec", "skillcell.learning.skill", "proto imports only proto"),
         ("skillcell.service.executor.control", "skillcell.service.sim.robot", "stand-in"),
         ("skillcell.service.files.mcap_writer", "skillcell.service.node.context", "no node"),
+        ("skillcell.service.files.mcap_export", "skillcell.service.library.component", "no node"),
     ],
 )
 def test_a_forbidden_import_fails(importer: str, imported: str, rule: str) -> None:
