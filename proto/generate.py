@@ -4,7 +4,7 @@ Run from the repository root::
 
     python -m skillcell.proto.generate            # writes proto/*_pb2.py and proto/*_pb2.pyi
 
-``grpcio-tools`` (the ``dev`` extra) provides ``protoc``; the generated code imports with the
+``grpcio-tools`` (in the ``test`` extra) provides ``protoc``; the generated code imports with the
 protobuf runtime pinned in pyproject.toml. A test regenerates into a temporary folder and compares
 bytes, so a stale ``*_pb2.py`` fails the suite.
 """
@@ -25,7 +25,7 @@ def proto_files() -> list[Path]:
 
 def generate(out_dir: Path = PROTO_DIR) -> list[Path]:
     """Run protoc on every schema; return the files written to ``out_dir``."""
-    from grpc_tools import protoc  # dev dependency: only needed to regenerate
+    from grpc_tools import protoc  # test extra: only needed to regenerate
 
     out_dir.mkdir(parents=True, exist_ok=True)
     schemas = [path.name for path in proto_files()]

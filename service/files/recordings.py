@@ -40,7 +40,7 @@ def list_recordings(folder: Path) -> list[RecordingInfo]:
 
 
 def find_recording(folder: Path, name: str) -> Path:
-    """A recording by name (``.mcap`` optional) or ``latest``; ExportError when absent."""
+    """A recording by name (``.mcap`` optional) or ``latest``; RecordingNotFound when absent."""
     recordings = list_recordings(folder)
     if name == "latest":
         if not recordings:
