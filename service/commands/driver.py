@@ -35,7 +35,7 @@ from skillcell.service.runtime.scheduling import enter_realtime
 KINDS = ("sim", "physics", "ur")
 
 
-def add_driver_arguments(parser: argparse.ArgumentParser, default_id: str | None) -> None:
+def add_driver_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags every kind shares (``skillcell sim-robot`` has them too)."""
     parser.add_argument("--robot", help="robot name (default: the config's, ur5)")
     parser.add_argument("--rate", type=float, help="state rate in Hz (default: control rate)")
@@ -56,9 +56,9 @@ def add_driver_arguments(parser: argparse.ArgumentParser, default_id: str | None
     )
     parser.add_argument(
         "--driver-id",
-        default=default_id,
         help="the id this driver stamps on its joint states and announces in its liveliness "
-        f"token <prefix>/alive/driver/<id> (default {default_id or 'the kind'})",
+        "token <prefix>/alive/driver/<id> (default: the config's [robot] driver_id, the one "
+        "driver the service's executor follows; sim by default)",
     )
     parser.add_argument(
         "--realtime-priority",
@@ -81,7 +81,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     parser.add_argument("kind", choices=KINDS, help="which robot")
-    add_driver_arguments(parser, None)
+    add_driver_arguments(parser)
     sim = parser.add_argument_group("sim")
     sim.add_argument("--lag-ms", type=float, default=0.0, help="first-order lag (default 0)")
     physics = parser.add_argument_group("physics ([driver.physics] in the config)")
@@ -131,7 +131,8 @@ def prepare(args: argparse.Namespace, kind: str, *, event_source: str) -> Prepar
     # stored by the service since may move the TCP a little; rarely how far it travels).
     calibration = CellCalibration.load(config.robot.calibration or None, model.name)
     tcp = model.with_tcp(calibration.flange_T_tcp.to_se3())
-    driver_id = args.driver_id or kind
+    # The cell's config names the one driver the executor follows: by default, be that one.
+    driver_id = args.driver_id or config.robot.driver_id
     config.keys.alive_driver(driver_id)  # a valid key chunk, or InvalidNameError
     priority = config.robot.realtime_priority
     if args.realtime_priority is not None:

@@ -65,14 +65,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the robot driver kind the job runs on: sim (the kinematic stand-in, default) or "
         "physics (MuJoCo's robot under a joint servo; docs/drivers.md)",
     )
+    parser.add_argument(
+        "--foxglove",
+        type=int,
+        default=0,
+        metavar="PORT",
+        help="stream the whole run to Foxglove on ws://127.0.0.1:PORT ([foxglove] live view, "
+        "read-only; default off)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if not args.speed > 0 or not 0 < args.robot_speed <= 1 or args.preview_seconds < 0:
+    bad_port = not 0 <= args.foxglove < 65536
+    if not args.speed > 0 or not 0 < args.robot_speed <= 1 or args.preview_seconds < 0 or bad_port:
         print(
-            "skillcell demo: --speed > 0, 0 < --robot-speed <= 1, --preview-seconds >= 0",
+            "skillcell demo: --speed > 0, 0 < --robot-speed <= 1, --preview-seconds >= 0, "
+            "--foxglove a TCP port",
             file=sys.stderr,
         )
         return 2
@@ -87,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
         control_rate_hz=args.rate,
         learn_during_execution=args.learn_during_execution,
         driver=args.driver,
+        foxglove_port=args.foxglove,
     )
     say = (lambda text: print(text, file=sys.stderr)) if args.json else print
     try:

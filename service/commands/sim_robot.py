@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=0.0,
         help="first-order lag time constant of the joints (default 0)",
     )
-    add_driver_arguments(parser, "sim")
+    add_driver_arguments(parser)
     parser.set_defaults(handler=run)
 
 

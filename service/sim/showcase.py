@@ -108,6 +108,8 @@ class ShowcaseOptions:
     process_lead_ms: float = 40.0
     # The robot driver kind the job runs on (DRIVERS): the sim stand-in, or MuJoCo's robot.
     driver: str = "sim"
+    # The Foxglove live view on this loopback port (0: off, as in the service's default).
+    foxglove_port: int = 0
 
 
 # The control loop's goals in the demo (issue 15): no missed cycle with the machine otherwise
@@ -194,9 +196,15 @@ def write_config(options: ShowcaseOptions, endpoint: str, preview_port: int) -> 
         f'[service]\ndata_dir = "{data.as_posix()}"\n\n'
         f'[zenoh]\nlisten = ["{endpoint}"]\n\n'
         f'[learner]\ntask = "{options.task}"\n\n'
-        f'[robot]\nname = "{options.robot}"\ncontrol_rate_hz = {options.control_rate_hz!r}\n'
+        f'[robot]\nname = "{options.robot}"\ndriver_id = "{options.driver}"\n'
+        f"control_rate_hz = {options.control_rate_hz!r}\n"
         f"speed_scale = {options.robot_speed!r}\nprocess_lead_ms = {options.process_lead_ms!r}\n\n"
         f"[preview]\nenabled = {'true' if preview else 'false'}\nport = {preview_port}\n"
+        + (
+            f"\n[foxglove]\nenabled = true\nport = {options.foxglove_port}\n"
+            if options.foxglove_port
+            else ""
+        )
     )
     return path
 
@@ -406,6 +414,8 @@ def _start_cell(
                 webbrowser.open(summary.preview_url)
             except webbrowser.Error as error:  # no browser here: the URL is printed
                 say(f"no browser opened: {error}")
+    if options.foxglove_port:
+        say(f"Foxglove live view: ws://127.0.0.1:{options.foxglove_port} (docs/recording.md)")
     name, command = robot_process(options.driver)
     processes.start(
         name,

@@ -142,12 +142,18 @@ class FinishedDemo:
         Two PNG screenshots of the preview URL it printed, 3 s apart during the execution.
     executing_after_screenshots : bool
         The execution had not ended when the second screenshot was taken.
+    foxglove_live : dict
+        What an outside ``@foxglove/ws-protocol`` client connected to the run's Foxglove live
+        view (``--foxglove``) from the service's start to the execution's end saw
+        (tests/foxglove/js/check_live.mjs), or ``{"error": ...}`` when it could not run: only
+        the Foxglove test reads it, so a failure there does not fail the other demo tests.
     """
 
     data: Path
     summary: dict[str, Any]
     screenshots: tuple[bytes, bytes]
     executing_after_screenshots: bool
+    foxglove_live: dict[str, Any]
 
 
 def run_showcase(data: Path, timeout_s: float = 400.0, *extra: str) -> dict[str, Any]:
@@ -168,15 +174,21 @@ def run_watched_demo(data: Path, timeout_s: float = 400.0) -> FinishedDemo:
     way (after a good run nothing is killed: the demo test looks for survivors)."""
     from playwright.sync_api import sync_playwright
 
+    from skillcell.service.node.zenoh_config import free_port
+
     data.parent.mkdir(parents=True, exist_ok=True)
     progress, out = data.parent / "demo.progress", data.parent / "demo.json"
     command = [sys.executable, "-m", "skillcell.service.cli", "demo", *DEMO_OPTIONS]
     command += ["--preview-seconds", str(LIVE_PREVIEW_S), "--data", str(data)]
+    command += ["--foxglove", str(free_port())]
     with progress.open("w") as err, out.open("w") as sink:
         process = subprocess.Popen(command, stdout=sink, stderr=err, text=True)
     run = DemoRun(process, progress, data)
     tree: list[Node] = []
+    viewer: subprocess.Popen | None = None
     try:
+        live = wait_for_line(run, r"Foxglove live view: (ws://\S+)", 120).group(1)
+        viewer, viewer_error = start_foxglove_viewer(live, data.parent)
         url = wait_for_line(run, r"preview \(live\): (\S+)", 120).group(1)
         assert url.startswith("http://127.0.0.1:"), url
         wait_for_line(run, r"executing: ([\d.]+) s planned", 300)
@@ -202,10 +214,50 @@ def run_watched_demo(data: Path, timeout_s: float = 400.0) -> FinishedDemo:
             tree += process_tree(process.pid)
         kill_tree(tree)
         process.wait(timeout=10)
+        if viewer is not None:
+            viewer.kill()
+            viewer.wait(timeout=10)
         raise
     assert process.returncode == 0, run.text()[-3000:]
     summary = json.loads(out.read_text().strip().splitlines()[-1])
-    return FinishedDemo(data, summary, (first, second), executing)
+    seen = finish_foxglove_viewer(viewer, viewer_error)
+    return FinishedDemo(data, summary, (first, second), executing, seen)
+
+
+def start_foxglove_viewer(url: str, folder: Path) -> tuple[subprocess.Popen | None, str]:
+    """The outside Foxglove client on the live view until the execution's end Event (or
+    5 min); (its process, '') or (None, why it could not start)."""
+    import shutil
+
+    from harness.node_checks import JS, ensure_node_modules
+
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        return None, "Node.js and npm are not on PATH (tools/test installs them)"
+    ensure_node_modules()
+    ready = folder / "foxglove.ready"
+    command = ["node", str(JS / "check_live.mjs"), url, "300"]
+    command += [r"^\[execution\.(finished|stopped|failed)\]", str(ready)]
+    # Started as soon as the service says where the view is: it may take a moment to listen.
+    for _ in range(50):
+        viewer = subprocess.Popen(command, cwd=JS, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        time.sleep(0.2)
+        if viewer.poll() is None or viewer.returncode == 0:
+            return viewer, ""
+    return None, viewer.stderr.read().decode()[-2000:] if viewer.stderr else "no viewer"
+
+
+def finish_foxglove_viewer(viewer: subprocess.Popen | None, error: str) -> dict[str, Any]:
+    """The viewer's JSON report once it ended (it ends on the execution's end Event)."""
+    if viewer is None:
+        return {"error": error}
+    try:
+        out, err = viewer.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        viewer.kill()
+        out, err = viewer.communicate()
+    if viewer.returncode != 0 or not out.strip():
+        return {"error": f"exit {viewer.returncode}: {err.decode()[-2000:]}"}
+    return json.loads(out.decode().strip().splitlines()[-1])
 
 
 def _wait_for_scene(page, timeout_s: float = 30.0) -> None:

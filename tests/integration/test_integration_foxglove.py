@@ -206,3 +206,24 @@ def _calibration():
     from skillcell.robot.calibration import CellCalibration
 
     return CellCalibration.default("ur5")
+
+
+def test_a_whole_demo_run_streams_live_to_an_outside_client(finished_demo, robot):
+    """``skillcell demo --foxglove PORT``: the outside client, connected from the service's
+    start to the execution's end, sees the demonstrations recorded, the robot moving and the
+    events of the whole run."""
+    live = finished_demo.foxglove_live
+    assert "error" not in live, live.get("error")
+    assert set(live["advertised"]) >= FOXGLOVE_TOPICS | OWN_TOPICS
+    assert live["services"] == []  # read-only unless the config enables a service
+    topics = live["topics"]
+    for topic in ("/tf", "/joints/state", "/joints/setpoint", "/scene/demos", "/log"):
+        assert topics.get(topic, {}).get("count", 0) > 0, topic
+    demos = [k for k in live["entities"] if k.startswith("/scene/demos:demo/")]
+    assert len(demos) == finished_demo.summary["n_demos"]
+    kinds = [log["message"].split("]")[0][1:] for log in live["logs"]]
+    for kind in ("record.started", "execution.planned", "execution.started"):
+        assert kind in kinds, (kind, kinds[:20])
+    assert kinds[-1] == "execution.finished", kinds[-1]
+    assert_tree(live, fx.CellScene(robot, _calibration()))
+    assert_samples_match_fk(live, robot, minimum=3)
