@@ -787,7 +787,12 @@ class Executor:
         if now - self._last_preview < self.PREVIEW_INTERVAL_S:
             return
         self._last_preview = now
-        self._preview.follow(np.asarray(q))  # reports its own failures
+        # The measured robot: the newest state of the trusted driver, read where the executor
+        # already receives every state (no second subscription decoding each one).
+        self.feedback.poll()
+        latest = self.monitor.latest()
+        measured = None if latest is None else latest.q
+        self._preview.follow(np.asarray(q), measured)  # reports its own failures
 
     # --- status ---------------------------------------------------------------------------
 

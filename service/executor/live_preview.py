@@ -5,9 +5,9 @@ the Event that announces it is then a warning.
 
 :class:`ExecutionPreview` is what the executor draws through: for each execution the workpiece
 of the skill's task, its demonstrations, the learned path with its key points and the planned
-motion, then the live robot: the measured one (the driver's JointStates on
-``<prefix>/robot/state``, read on a Zenoh session of the preview's own, so the executor's
-feedback path is untouched) and the planned one (the setpoints) beside it where they differ.
+motion, then the live robot: the measured one (the driver's newest JointState the executor
+trusts, handed over with each setpoint it draws) and the planned one (the setpoints) beside it
+where they differ.
 Before any state arrives the robot follows the setpoints. The preview is optional, so a failure in
 it never stops an execution; but it is never silent either: each failure goes to the log with
 its traceback and to an ``executor.preview_failed`` error Event carrying the traceback (live
@@ -24,13 +24,9 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
-import zenoh
-from google.protobuf.message import DecodeError
 
-from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.node.config import Config
 from skillcell.service.node.events import EventPublisher, RateLimiter
-from skillcell.service.node.zenoh_config import client_config, loopback_form
 
 if TYPE_CHECKING:
     from skillcell.learning.demonstration import Demonstration
@@ -98,36 +94,7 @@ def open_preview(
         )
         events.warning(source, "executor.preview_started", message, url=preview.url, host=host)
         log.warning(message)
-    return ExecutionPreview(preview, reporter, _measured_states(config, preview, events, source))
-
-
-def _measured_states(
-    config: Config, preview: Preview, events: EventPublisher, source: str
-) -> tuple[zenoh.Session, zenoh.Subscriber] | None:
-    """A session of the preview's own on the service's listener, subscribed to the robot's
-    JointStates (each one only stored: the preview redraws at its own rate); None, told, when
-    it cannot connect (the preview then shows the setpoints only)."""
-    n_joints = preview.robot.n_joints
-
-    def on_state(sample: zenoh.Sample) -> None:
-        try:
-            state = pb.JointState.FromString(sample.payload.to_bytes())
-        except DecodeError:  # a bad state is the driver's to report, not drawn
-            return
-        if len(state.q) == n_joints:
-            preview.follow_measured(np.array(state.q))
-
-    try:
-        endpoints = [loopback_form(endpoint) for endpoint in config.zenoh.listen]
-        session = zenoh.open(client_config(config.zenoh, connect=endpoints, timeout_s=2.0))
-        return session, session.declare_subscriber(config.keys.robot_state, on_state)
-    except (zenoh.ZError, ValueError) as error:
-        events.warning(
-            source,
-            "executor.preview_unavailable",
-            f"preview shows the setpoints only: no session for the robot's states: {error}",
-        )
-        return None
+    return ExecutionPreview(preview, reporter)
 
 
 class _Reporter:
@@ -172,11 +139,9 @@ class ExecutionPreview:
         self,
         preview: Preview,
         reporter: _Reporter,
-        states: tuple[zenoh.Session, zenoh.Subscriber] | None = None,
     ) -> None:
         self.preview = preview
         self._reporter = reporter
-        self._states = states
 
     @property
     def url(self) -> str:
@@ -231,23 +196,17 @@ class ExecutionPreview:
             except Exception as error:  # optional: the execution goes on, the failure is told
                 self._reporter.failed(what, error)
 
-    def follow(self, q: np.ndarray) -> None:
-        """A live setpoint, the planned robot (never blocks; failures of the redraw come from
-        its thread)."""
+    def follow(self, q: np.ndarray, measured: np.ndarray | None = None) -> None:
+        """A live setpoint, the planned robot, and the robot's ``measured`` joints where known
+        (never blocks; failures of the redraw come from its thread)."""
         try:
+            if measured is not None:
+                self.preview.follow_measured(measured)
             self.preview.follow(q)
         except Exception as error:  # optional: reported, the setpoints go on
             self._reporter.failed("following the setpoints", error, limited=True)
 
     def close(self) -> None:
-        if self._states is not None:
-            session, subscriber = self._states
-            self._states = None
-            try:
-                subscriber.undeclare()
-                session.close()
-            except zenoh.ZError as error:  # at shutdown: told, the rest still closes
-                self._reporter.failed("closing the robot-state session", error)
         try:
             self.preview.close()
         except Exception as error:  # at shutdown: told, the rest still closes
