@@ -8,9 +8,10 @@ of ``skillcell driver KIND`` override the file. docs/drivers.md lists every key.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, TypeVar
+
+from skillcell.service.node.config import build_section
 
 
 @dataclass
@@ -62,20 +63,9 @@ S = TypeVar("S")
 def settings_from(extra: dict[str, Any], kind: str, cls: type[S]) -> S:
     """The ``[driver.<kind>]`` table of a config's extra sections over ``cls``'s defaults.
 
-    Raises ValueError for an unknown key or a value of the wrong type.
+    Raises ValueError (ConfigError) for an unknown key or a value of the wrong type.
     """
     table = (extra.get("driver") or {}).get(kind) or {}
     if not isinstance(table, dict):
         raise ValueError(f"[driver.{kind}] must be a table")
-    known = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    values = {}
-    for key, value in table.items():
-        if key not in known:
-            raise ValueError(f"[driver.{kind}] has no key {key!r}; known: {', '.join(known)}")
-        default = getattr(cls(), key)
-        if isinstance(default, bool) != isinstance(value, bool) or not isinstance(
-            value, (type(default), int) if isinstance(default, float) else type(default)
-        ):
-            raise ValueError(f"[driver.{kind}] {key} must be a {type(default).__name__}")
-        values[key] = value
-    return cls(**values)
+    return build_section(f"driver.{kind}", cls, table)

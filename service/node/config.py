@@ -13,11 +13,14 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from skillcell.proto.keys import DEFAULT_CELL, ROOT, Keys, check_name
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+S = TypeVar("S")
 
 
 class ConfigError(ValueError):
@@ -289,11 +292,13 @@ def from_dict(data: dict[str, Any]) -> Config:
             continue
         if not isinstance(values, dict):
             raise ConfigError(f"[{name}] must be a table")
-        setattr(config, name, _build_section(name, section_type, values))
+        setattr(config, name, build_section(name, section_type, values))
     return validate(config)
 
 
-def _build_section(name: str, section_type: type, values: dict[str, Any]) -> Any:
+def build_section(name: str, section_type: type[S], values: dict[str, Any]) -> S:
+    """``values`` (a TOML table) over ``section_type``'s defaults; ConfigError for an unknown
+    key or a value of the wrong type (the drivers' own tables are read the same way)."""
     defaults = section_type()
     known = {f.name: f for f in dataclasses.fields(section_type)}
     kwargs: dict[str, Any] = {}
