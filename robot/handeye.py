@@ -95,9 +95,12 @@ class HandEyeOptions:
     max_rotation_residual_deg : float
         Likewise for the rotation residual (deg).
     translation_scale : float
-        Residual translation divided by this (m) in the refinement (≈ the tracker's noise).
+        Residual translation divided by this (m) in the refinement: the tracker's position
+        noise σ per axis (0.1 mm for the optical trackers the cell is built for; the sim
+        tracker's default).
     rotation_scale : float
-        Residual rotation divided by this (rad).
+        Residual rotation divided by this (rad): the tracker's rotation noise σ per axis
+        (0.05°). With both at the noise σ the refinement is the maximum-likelihood estimate.
     loss : str
         ``scipy.optimize.least_squares`` loss: ``"linear"`` (least squares), ``"soft_l1"``,
         ``"huber"``, ``"cauchy"``.
@@ -123,7 +126,7 @@ class HandEyeOptions:
     max_position_residual_mm: float = 1.0
     max_rotation_residual_deg: float = 0.5
     translation_scale: float = 1e-4
-    rotation_scale: float = 1e-3
+    rotation_scale: float = math.radians(0.05)
     loss: str = "linear"
     leave_one_out: bool = True
     max_left_out: int = 1
@@ -355,7 +358,7 @@ def closed_form(
         # vec(R_Y R_B) = (R_Bᵀ ⊗ I) vec(R_Y)
         rows[9 * i : 9 * i + 9, :9] = np.kron(eye, a.rotation)
         rows[9 * i : 9 * i + 9, 9:] = -np.kron(b.rotation.T, eye)
-    _, _, vt = np.linalg.svd(rows)
+    _, _, vt = np.linalg.svd(rows, full_matrices=False)
     vector = vt[-1]
     rx = vector[:9].reshape(3, 3, order="F")
     ry = vector[9:].reshape(3, 3, order="F")
@@ -392,27 +395,74 @@ def refine(
     base_T_tracker: pin.SE3,
     options: HandEyeOptions | None = None,
 ) -> tuple[pin.SE3, pin.SE3, int]:
-    """Nonlinear least squares on SE(3) from a start (see the module docstring).
+    """Weighted nonlinear least squares over both frames jointly on SE(3), from a start.
+
+    The residual of pose i is ``r_i = W log6(E_i)``, ``E_i = B_i⁻¹ Y⁻¹ A_i X``: at the truth
+    ``E_i`` is the measurement's own error in the marker frame (its translation the tracker's
+    position noise turned by ``R_Biᵀ``, isotropic; its rotation the rotation noise), so with
+    ``W = diag(1/translation_scale ×3, 1/rotation_scale ×3)`` set to the noise σ this is the
+    maximum-likelihood estimate (``log6``'s translation differs from ``E_i``'s by a factor
+    within 1 ± |ω|/2 of 1, ω ≈ 1e-3 rad). The Jacobian is analytic: with ``X = X0 exp6(ξ_X)``,
+    ``Y = Y0 exp6(ξ_Y)``, ``∂r_i/∂ξ_X = W Jlog6(E_i) Jexp6(ξ_X)`` and ``∂r_i/∂ξ_Y =
+    -W Jlog6(E_i) Ad((Y⁻¹ A_i X)⁻¹) Jexp6(ξ_Y)``; iterated until the step, the cost and the
+    gradient change by less than 1e-12 (relative).
+
+    Parameters
+    ----------
+    base_T_flange, tracker_T_marker : sequence of pinocchio.SE3, length n
+        ``A_i`` and ``B_i``.
+    flange_T_marker, base_T_tracker : pinocchio.SE3
+        The start ``X0``, ``Y0`` (the closed form).
+    options : HandEyeOptions, optional
+        The weights (``translation_scale``, ``rotation_scale``) and the loss.
 
     Returns
     -------
     flange_T_marker, base_T_tracker : pinocchio.SE3
     evaluations : int
+        Residual evaluations.
     """
     options = options or HandEyeOptions()
     weights = np.array([1.0 / options.translation_scale] * 3 + [1.0 / options.rotation_scale] * 3)
     x0, y0 = flange_T_marker, base_T_tracker
+    pairs = list(zip(base_T_flange, tracker_T_marker, strict=True))
+
+    def frames(params: np.ndarray) -> tuple[pin.SE3, pin.SE3]:
+        return x0 * pin.exp6(params[:6]), y0 * pin.exp6(params[6:])
 
     def residual(params: np.ndarray) -> np.ndarray:
-        x = x0 * pin.exp6(params[:6])
-        y = y0 * pin.exp6(params[6:])
-        out = np.empty(6 * len(base_T_flange))
-        for i, (a, b) in enumerate(zip(base_T_flange, tracker_T_marker, strict=True)):
-            out[6 * i : 6 * i + 6] = pin.log6((y * b).actInv(a * x)).vector * weights
+        x, y = frames(params)
+        tracker_T_base = y.inverse()
+        out = np.empty(6 * len(pairs))
+        for i, (a, b) in enumerate(pairs):
+            out[6 * i : 6 * i + 6] = pin.log6(b.actInv(tracker_T_base * a * x)).vector * weights
         return out
 
-    fit = least_squares(residual, np.zeros(12), loss=options.loss, x_scale="jac", method="trf")
-    return x0 * pin.exp6(fit.x[:6]), y0 * pin.exp6(fit.x[6:]), int(fit.nfev)
+    def jacobian(params: np.ndarray) -> np.ndarray:
+        x, y = frames(params)
+        tracker_T_base = y.inverse()
+        jx, jy = pin.Jexp6(pin.Motion(params[:6])), pin.Jexp6(pin.Motion(params[6:]))
+        out = np.empty((6 * len(pairs), 12))
+        for i, (a, b) in enumerate(pairs):
+            tracker_T_marker_i = tracker_T_base * a * x  # Y⁻¹ A_i X
+            jlog = pin.Jlog6(b.actInv(tracker_T_marker_i))
+            out[6 * i : 6 * i + 6, :6] = jlog @ jx
+            out[6 * i : 6 * i + 6, 6:] = -jlog @ tracker_T_marker_i.inverse().action @ jy
+        return out * np.tile(weights, len(pairs))[:, None]
+
+    fit = least_squares(
+        residual,
+        np.zeros(12),
+        jac=jacobian,
+        loss=options.loss,
+        x_scale="jac",
+        method="trf",
+        ftol=1e-12,
+        xtol=1e-12,
+        gtol=1e-12,
+    )
+    x, y = frames(fit.x)
+    return x, y, int(fit.nfev)
 
 
 #: The screen's denominators are at least this fraction of the noise scales
