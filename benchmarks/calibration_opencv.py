@@ -23,12 +23,19 @@ the mapping on noise-free data (both OpenCV methods and skillcell must recover t
 1e-6 m / rad; it prints the figures) and stops otherwise.
 
 Figures per scenario and method: error of ``Y = base_T_tracker`` and ``X = flange_T_marker``
-(mm, deg), median and worst over the seeds, and the sets refused (skillcell refuses, OpenCV
-never does) and, for skillcell, the poses left out and whether the one left out was the bad one.
-Goals: skillcell at or below both OpenCV methods in every figure of every scenario, and no set
-refused (every scenario has at most one bad pose).
+(mm, deg), median, RMS and worst over the seeds, and the sets refused (skillcell refuses, OpenCV
+never does); for skillcell, the poses left out, whether the one left out was the bad one, and in
+how many seeds (paired: same poses, same noise) its error is at or below each OpenCV method's.
+Goals: skillcell at or below both OpenCV methods in every median, RMS and worst figure of every
+scenario, and no set refused (every scenario has at most one bad pose).
 
-    python benchmarks/calibration_opencv.py [--json] [--seeds 10] [--smoke]
+Why 100 seeds by default: the worst of 10 is a noisy figure (the errors of two estimators
+within 20 % of each other swap order in about one seed in five), so at 10 seeds a tie of the
+worst ``X`` rotation (0.0575° against Li's 0.0573°) said nothing about the methods; over 100
+seeds and more the comparison is stable. ``--first-seed`` runs another range of seeds, to check
+that a figure does not belong to one range.
+
+    python benchmarks/calibration_opencv.py [--json] [--seeds 100] [--first-seed 0] [--smoke]
 """
 
 from __future__ import annotations
@@ -36,9 +43,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -50,6 +59,10 @@ from skillcell.robot.handeye import HandEyeResult, se3_distance, solve_handeye
 from skillcell.robot.model import RobotModel
 from skillcell.service.commands.sim_tracker import DEFAULT_FLANGE_T_MARKER, TRUTH_OFFSET
 from skillcell.service.sim.marker import MarkerTruth, parse_frame
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the spoiled measurement (tests/harness/handeye_sets.py)
+from harness.handeye_sets import spoil  # noqa: E402
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +98,11 @@ SCENARIOS = (
     Scenario("one-bad-of-15", 15, bad_poses=1),
 )
 FIGURES = ("y_mm", "y_deg", "x_mm", "x_deg")
+STATISTICS: dict[str, Callable[[np.ndarray], float]] = {
+    "median": np.median,
+    "rms": lambda v: np.sqrt(np.mean(v**2)),
+    "worst": np.max,
+}
 
 
 def opencv_solver(method: int) -> Solver:
@@ -123,15 +141,6 @@ SOLVERS: dict[str, Solver] = {
     "opencv-shah": opencv_solver(cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH),
     "opencv-li": opencv_solver(cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI),
 }
-
-
-def spoil(b: pin.SE3, rng: np.random.Generator, mm: float, deg: float) -> pin.SE3:
-    """``b`` moved by ``mm`` and turned by ``deg`` about random directions."""
-    move, turn = rng.normal(size=3), rng.normal(size=3)
-    return pin.SE3(
-        b.rotation @ pin.exp3(turn / np.linalg.norm(turn) * math.radians(deg)),
-        b.translation + move / np.linalg.norm(move) * mm / 1e3,
-    )
 
 
 def errors(estimate: Estimate, truth: MarkerTruth) -> dict[str, float]:
@@ -178,13 +187,13 @@ def convention_check(a_list: list[pin.SE3], truth: MarkerTruth) -> dict[str, flo
 
 
 def run_scenario(
-    robot: RobotModel, prior: pin.SE3, truth: MarkerTruth, scenario: Scenario, seeds: int
+    robot: RobotModel, prior: pin.SE3, truth: MarkerTruth, scenario: Scenario, seeds: range
 ) -> dict[str, object]:
     rows: dict[str, list[dict[str, float]]] = {name: [] for name in SOLVERS}
     refused: dict[str, list[str]] = {name: [] for name in SOLVERS}
     seconds: dict[str, float] = dict.fromkeys(SOLVERS, 0.0)
     left_out, named_bad = 0, 0
-    for seed in range(seeds):
+    for seed in seeds:
         a_list = pose_set(robot, prior, scenario, seed)
         if isinstance(a_list, str):
             raise SystemExit(json.dumps({"error": a_list, "scenario": scenario.name, "seed": seed}))
@@ -211,15 +220,32 @@ def run_scenario(
             **{
                 f"{key}_{stat}": (round(float(fn(v)), 5) if v.size else None)
                 for key, v in values.items()
-                for stat, fn in (("median", np.median), ("worst", np.max))
+                for stat, fn in STATISTICS.items()
             },
             "refused": len(refused[name]),
             "refusals": refused[name],
-            "solve_ms_mean": round(seconds[name] / seeds * 1e3, 2),
+            "solve_ms_mean": round(seconds[name] / len(seeds) * 1e3, 2),
         }
-    methods["skillcell"]["poses_left_out"] = left_out
-    methods["skillcell"]["bad_pose_named"] = f"{named_bad}/{seeds}" if scenario.bad_poses else None
-    return {"scenario": scenario.__dict__, "seeds": seeds, "methods": methods}
+    ours = methods["skillcell"]
+    ours["poses_left_out"] = left_out
+    ours["bad_pose_named"] = f"{named_bad}/{len(seeds)}" if scenario.bad_poses else None
+    if not refused["skillcell"]:
+        # Paired: the same pose set and measurements for every solver in a seed.
+        ours["seeds_at_or_below"] = {
+            peer: {
+                key: sum(
+                    o[key] <= p[key] for o, p in zip(rows["skillcell"], rows[peer], strict=True)
+                )
+                for key in FIGURES
+            }
+            for peer in ("opencv-shah", "opencv-li")
+        }
+    return {
+        "scenario": scenario.__dict__,
+        "seeds": len(seeds),
+        "first_seed": seeds.start,
+        "methods": methods,
+    }
 
 
 def goals(scenarios: list[dict[str, object]]) -> dict[str, object]:
@@ -228,7 +254,7 @@ def goals(scenarios: list[dict[str, object]]) -> dict[str, object]:
     for row in scenarios:
         methods = row["methods"]
         ours = methods["skillcell"]
-        for key in (f"{f}_{s}" for f in FIGURES for s in ("median", "worst")):
+        for key in (f"{f}_{s}" for f in FIGURES for s in STATISTICS):
             for peer in ("opencv-shah", "opencv-li"):
                 if ours[key] is None or ours[key] > methods[peer][key]:
                     behind.append(f"{row['scenario']['name']} {key} vs {peer}")
@@ -246,24 +272,33 @@ def print_table(report: dict[str, object]) -> None:
         "noise-free check (largest error, m or rad): "
         + ", ".join(f"{k} {v:.1e}" for k, v in check.items())
     )
+    first = report["scenarios"][0]
+    print(f"seeds {first['first_seed']}..{first['first_seed'] + first['seeds'] - 1}")
     print(
-        f"{'scenario':16s} {'method':12s} {'Y mm med/worst':>16s} {'Y deg med/worst':>17s} "
-        f"{'X mm med/worst':>16s} {'X deg med/worst':>17s} {'refused':>7s}"
+        f"{'scenario':16s} {'method':12s} {'Y mm med/rms/worst':>22s} {'Y deg med/rms/worst':>22s} "
+        f"{'X mm med/rms/worst':>22s} {'X deg med/rms/worst':>22s} {'refused':>7s}"
     )
     for row in report["scenarios"]:
         for name, m in row["methods"].items():
             cells = []
             for key, digits in (("y_mm", 3), ("y_deg", 4), ("x_mm", 3), ("x_deg", 4)):
-                med, worst = m[f"{key}_median"], m[f"{key}_worst"]
-                cells.append("-" if med is None else f"{med:.{digits}f}/{worst:.{digits}f}")
+                values = [m[f"{key}_{stat}"] for stat in STATISTICS]
+                cells.append("-" if None in values else "/".join(f"{v:.{digits}f}" for v in values))
             extra = ""
             if name == "skillcell":
                 extra = f"  left out {m['poses_left_out']}"
                 if m["bad_pose_named"] is not None:
                     extra += f", bad pose named {m['bad_pose_named']}"
             print(
-                f"{row['scenario']['name']:16s} {name:12s} {cells[0]:>16s} {cells[1]:>17s} "
-                f"{cells[2]:>16s} {cells[3]:>17s} {m['refused']:>7d}{extra}"
+                f"{row['scenario']['name']:16s} {name:12s} {cells[0]:>22s} {cells[1]:>22s} "
+                f"{cells[2]:>22s} {cells[3]:>22s} {m['refused']:>7d}{extra}"
+            )
+        paired = row["methods"]["skillcell"].get("seeds_at_or_below", {})
+        for peer, counts in paired.items():
+            print(
+                f"{'':16s} skillcell at or below {peer} in "
+                + ", ".join(f"{key} {n}/{row['seeds']}" for key, n in counts.items())
+                + " seeds"
             )
     print(f"goals: {report['goals']}")
 
@@ -271,10 +306,13 @@ def print_table(report: dict[str, object]) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--seeds", type=int, default=100, help="pose sets per scenario")
+    parser.add_argument("--first-seed", type=int, default=0, help="the first pose set's seed")
     parser.add_argument("--smoke", action="store_true", help="1 seed per scenario")
     args = parser.parse_args()
-    seeds = 1 if args.smoke else args.seeds
+    if args.seeds < 1 or args.first_seed < 0:
+        parser.error("--seeds must be >= 1 and --first-seed >= 0")
+    seeds = range(args.first_seed, args.first_seed + (1 if args.smoke else args.seeds))
     robot = RobotModel.load("ur5")
     prior = CellCalibration.default("ur5").base_T_tracker.to_se3()
     truth = MarkerTruth(parse_frame(TRUTH_OFFSET) * prior, parse_frame(DEFAULT_FLANGE_T_MARKER))

@@ -25,6 +25,7 @@ TIMEOUT_S = 300.0
 EXPECTED: dict[str, dict[str, object]] = {
     "calibration": {"json": ["base_T_tracker_error", "path", "goals_met"]},
     "calibration_opencv": {"json": ["convention_check_noise_free", "scenarios", "goals"]},
+    "calibration_screen": {"json": ["ordinary", "one_bad_of_15", "goals"]},
     "crash_loop": {"json": ["runs", "by_moment", "integrity_ok", "failures", "wall_s"]},
     "crf_memory": {"json": ["task", "rows"]},
     "crf_vs_crfsuite": {"json": ["rows", "first_call_s", "l2"]},

@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from harness.handeye_sets import X_TRUE, Y_TRUE, flange_poses, measurements, spoil
 from skillcell.robot.calibration import CellCalibration
 from skillcell.robot.calibration_poses import (
     CalibrationPoses,
@@ -26,33 +27,6 @@ from skillcell.robot.handeye import (
     solve_handeye,
 )
 from skillcell.robot.model import RobotModel
-from skillcell.service.sim.marker import MarkerTruth
-
-Y_TRUE = pin.SE3(pin.rpy.rpyToMatrix(0.02, -0.03, 1.6), np.array([0.47, 0.01, -0.24]))
-X_TRUE = pin.SE3(pin.rpy.rpyToMatrix(0.17, -0.09, 0.52), np.array([0.03, -0.02, 0.06]))
-
-
-def flange_poses(n: int, seed: int = 0, tilt_deg: float = 35.0) -> list[pin.SE3]:
-    """Flange poses in front of the robot, tilted about random horizontal axes and twisted."""
-    rng = np.random.default_rng(seed)
-    poses = []
-    for _ in range(n):
-        heading = rng.uniform(0, 2 * math.pi)
-        tilt = pin.exp3(
-            np.array([math.cos(heading), math.sin(heading), 0.0]) * math.radians(tilt_deg)
-        )
-        twist = pin.exp3(np.array([0.0, 0.0, rng.uniform(-1.0, 1.0)]))
-        position = np.array([0.45, 0.0, 0.1]) + rng.uniform(-0.12, 0.12, 3)
-        poses.append(pin.SE3(tilt @ np.diag([1.0, -1.0, -1.0]) @ twist, position))
-    return poses
-
-
-def measurements(
-    a_list: list[pin.SE3], noise_mm: float = 0.0, noise_deg: float = 0.0, seed: int = 1
-) -> list[pin.SE3]:
-    truth = MarkerTruth(Y_TRUE, X_TRUE, noise_mm / 1e3, math.radians(noise_deg))
-    rng = np.random.default_rng(seed) if (noise_mm or noise_deg) else None
-    return [truth.measure(a, rng) for a in a_list]
 
 
 def test_noise_free_data_is_recovered_exactly():
@@ -208,16 +182,6 @@ ORDINARY = [
     for n, tilt in ((12, 35.0), (15, 35.0), (20, 35.0), (15, 12.0))
     for seed in range(5)
 ]
-
-
-def spoil(b: pin.SE3, rng: np.random.Generator, mm: float = 0.0, deg: float = 0.0) -> pin.SE3:
-    """``b`` moved by ``mm`` and turned by ``deg`` in random directions (a half-occluded marker,
-    a reflection)."""
-    move, turn = rng.normal(size=3), rng.normal(size=3)
-    return pin.SE3(
-        b.rotation @ pin.exp3(turn / np.linalg.norm(turn) * math.radians(deg)),
-        b.translation + move / np.linalg.norm(move) * mm / 1e3,
-    )
 
 
 def within_usual_accuracy(result: HandEyeResult) -> bool:
