@@ -7,6 +7,11 @@ directions, ``numgen random``: this kernel has no ``netem``), :meth:`link` (``ip
 down``/``up``). Delay and jitter come from ``tests/harness/delay_relay.py`` run in the driver's
 namespace. Processes started with :meth:`start` run under ``ip netns exec`` (which execs: the PID
 is the command's) and are killed by PID in :meth:`close`, before the namespaces are deleted.
+
+:class:`LoopbackNamespace` is one namespace with nothing but its own loopback, for a program
+that binds every interface (libmotioncapture's NatNet client binds 0.0.0.0 and has no option
+for another address): inside it, 0.0.0.0 is that loopback alone. It reaches the test's Zenoh
+through a Unix socket (``unixsock-stream/<file>``), which a network namespace does not separate.
 """
 
 from __future__ import annotations
@@ -21,11 +26,11 @@ from harness.processes import ProcessGroup
 NFT_TABLE = "skillcell_faults"
 
 
-def available() -> str:
-    """Empty when namespaces and nftables can be used here, else why not."""
+def available(tools: tuple[str, ...] = ("ip", "nft")) -> str:
+    """Empty when namespaces (and ``tools``) can be used here, else why not."""
     if os.geteuid() != 0:
-        return "needs root (ip netns, veth, nftables)"
-    for tool in ("ip", "nft"):
+        return f"needs root (ip netns{', nftables' if 'nft' in tools else ''})"
+    for tool in tools:
         if shutil.which(tool) is None:
             return f"needs {tool} (Debian packages iproute2, nftables)"
     return ""
@@ -130,3 +135,41 @@ class NetLab:
         for ns in reversed(self._made):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=20, check=False)
         self._made.clear()
+
+
+class LoopbackNamespace:
+    """A network namespace ``sc<pid>l<n>`` with only its loopback, up; deleted on close.
+
+    :meth:`argv` prefixes a command with ``ip netns exec`` (which execs: the PID the caller's
+    Popen gets is the command's, to end by PID before :meth:`close`).
+    """
+
+    _count = 0
+
+    def __init__(self) -> None:
+        LoopbackNamespace._count += 1
+        self.name = f"sc{os.getpid()}l{LoopbackNamespace._count}"
+        self._made = False
+
+    def __enter__(self) -> LoopbackNamespace:
+        try:
+            _run("ip", "netns", "add", self.name)
+            self._made = True
+            _run("ip", "-n", self.name, "link", "set", "lo", "up")
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def argv(self, command: list[str]) -> list[str]:
+        return ["ip", "netns", "exec", self.name, *command]
+
+    def close(self) -> None:
+        if self._made:
+            subprocess.run(
+                ["ip", "netns", "del", self.name], capture_output=True, timeout=20, check=False
+            )
+            self._made = False

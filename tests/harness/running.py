@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import zenoh
@@ -45,12 +45,17 @@ class Running:
 
 @contextlib.contextmanager
 def running_service(
-    tmp_path: Path, factories: list | None = None, config: Config | None = None
+    tmp_path: Path,
+    factories: list | None = None,
+    config: Config | None = None,
+    also_listen: Sequence[str] = (),
 ) -> Iterator[Running]:
-    """The service (Recorder, Library, Learner unless ``factories`` says otherwise)."""
+    """The service (Recorder, Library, Learner unless ``factories`` says otherwise), listening on
+    a free loopback TCP port and on ``also_listen`` (e.g. a Unix socket for a process in a
+    network namespace)."""
     config = config or Config()
     config.service.data_dir = str(tmp_path / "data")
-    config.zenoh.listen = [f"tcp/127.0.0.1:{free_port()}"]
+    config.zenoh.listen = [f"tcp/127.0.0.1:{free_port()}", *also_listen]
     config.recorder.stop_grace_s = 0.3
     service = Service(config, factories=factories or [Recorder, Library, Learner])
     ready: list[ServiceContext] = []
@@ -61,7 +66,10 @@ def running_service(
         time.sleep(0.02)
     assert ready, "service did not start"
     try:
-        with zenoh.open(client_config(config.zenoh, timeout_s=5.0)) as session:
+        # The first endpoint only: a client told to connect to two endpoints of one peer fails
+        # with exit_on_failure (zenoh 1.10: the second link to the same peer is refused).
+        first = config.zenoh.listen[:1]
+        with zenoh.open(client_config(config.zenoh, connect=first, timeout_s=5.0)) as session:
             yield Running(service, ready[0], session)
     finally:
         service.request_stop()

@@ -5,11 +5,15 @@
 - A moving body in a real wire format: OptiTrack NatNet 3.0 frames over UDP on 127.0.0.1 from
   tests/harness/natnet_server.py (a process of its own, built from the published packet layout),
   decoded by libmotioncapture's NatNet client inside ``skillcell tracker`` (a process too, driven
-  on its stdin like a person at the keyboard). The server streams Motive's Y-up frame; the config
-  leaves the axes at the OptiTrack default, so the stored demos must come back in Z up. Four
-  demonstrations are recorded and learned; then the body disappears mid-demonstration (its
-  tracking-valid flag cleared for 60 frames) and the demo reports a gap of that length, with no
-  stale or interpolated pose in it.
+  on its stdin like a person at the keyboard). That client binds its data socket to 0.0.0.0
+  (motioncapture 1.1: ``interface_ip`` only picks the multicast interface), so both processes
+  run in a network namespace the fixture makes, with only its own loopback
+  (``harness.netns.LoopbackNamespace``, root; skipped with the reason otherwise), and the
+  tracker reaches the in-process service over a Unix socket. The server streams Motive's Y-up
+  frame; the config leaves the axes at the OptiTrack default, so the stored demos must come
+  back in Z up. Four demonstrations are recorded and learned; then the body disappears
+  mid-demonstration (its tracking-valid flag cleared for 60 frames) and the demo reports a gap
+  of that length, with no stale or interpolated pose in it.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness import netns
 from harness.demo_sets import short_task
 from harness.running import Running, running_service
 from skillcell.learning.orientation import quaternion_multiply
@@ -169,14 +174,24 @@ def _end(process: subprocess.Popen) -> None:
 
 @pytest.fixture(scope="module")
 def natnet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NatNetCell]:
+    """The NatNet server and ``skillcell tracker`` in a network namespace of their own (only its
+    loopback: libmotioncapture's NatNet client binds 0.0.0.0 and has no option for another
+    address), the tracker reaching the in-process service over a Unix socket."""
+    reason = netns.available(tools=("ip",))
+    if reason:
+        pytest.skip(f"the NatNet tests run in a network namespace: {reason}")
     folder = tmp_path_factory.mktemp("natnet")
     config = Config()
     config.recorder.nominal_rate_hz = RATE_HZ
-    with running_service(folder, FACTORIES, config) as cell:
+    socket_endpoint = f"unixsock-stream/{folder / 'zenoh.sock'}"
+    with (
+        netns.LoopbackNamespace() as namespace,
+        running_service(folder, FACTORIES, config, also_listen=[socket_endpoint]) as cell,
+    ):
         started: list[subprocess.Popen] = []
         try:
             server = subprocess.Popen(
-                [sys.executable, str(HARNESS / "natnet_server.py"), "7=wand"],
+                namespace.argv([sys.executable, str(HARNESS / "natnet_server.py"), "7=wand"]),
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
             )  # fmt: skip
             started.append(server)
@@ -189,10 +204,12 @@ def natnet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NatNetCell]:
                 f"rate_hz = {RATE_HZ}\nstatus_interval_s = 0.2\n"
                 f'[tracker.options]\nport_command = "{command_port}"\n'
             )
-            endpoint = cell.ctx.config.zenoh.listen[0]
             bridge = subprocess.Popen(
-                [sys.executable, "-m", "skillcell.service.cli", "tracker", "--config", str(toml),
-                 "--connect", endpoint, "--skill", "wave", "--control", "stdin", "--json"],
+                namespace.argv(
+                    [sys.executable, "-m", "skillcell.service.cli", "tracker", "--config",
+                     str(toml), "--connect", socket_endpoint, "--skill", "wave", "--control",
+                     "stdin", "--json"]
+                ),
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
             )  # fmt: skip
             started.append(bridge)
