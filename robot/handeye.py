@@ -17,11 +17,12 @@ Method:
    singular vector of the stacked (9N × 18) matrix with the smallest singular value, scaled to a
    positive determinant and projected onto SO(3), gives both rotations; the translations then
    solve ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai`` by linear least squares (3N × 6).
-2. **Refinement on SE(3)**: ``X = X0 exp6(ξ_X)``, ``Y = Y0 exp6(ξ_Y)``, with
-   ``scipy.optimize.least_squares`` on the residuals ``log6((Y B_i)⁻¹ A_i X)`` (Pinocchio's
-   ``log6``), the translation part divided by ``translation_scale`` and the rotation part by
-   ``rotation_scale`` so that millimetres and milliradians weigh as the tracker's noise does;
-   an optional robust loss (``soft_l1``, ``huber``, ...) limits the pull of one bad pose.
+2. **Refinement on SE(3)**, both frames jointly: ``X = X0 exp6(ξ_X)``, ``Y = Y0 exp6(ξ_Y)``,
+   with ``scipy.optimize.least_squares`` (analytic Jacobian, iterated to convergence) on the
+   residuals ``log6((Y B_i)⁻¹ A_i X)`` (Pinocchio's ``log6``), the translation part divided by
+   ``translation_scale`` and the rotation part by ``rotation_scale``, the tracker's noise σ
+   (0.1 mm, 0.05°): the maximum-likelihood estimate under that noise (:func:`refine`). An
+   optional robust loss (``soft_l1``, ``huber``, ...) limits the pull of one bad pose.
 3. **Checks**: the residual of every pose (mm, deg) and the worst one; a leave-one-pose-out
    check (solve without pose i, predict ``B_i = Y⁻¹ A_i X``, compare with the measurement); the
    pose set must rotate about at least two distinct axes by a usable angle.
@@ -46,16 +47,16 @@ Method:
    it (a least-squares residual is), and the others' residuals under that same solution are
    clean of it, so the ratio is stable; a MAD z-score over 12 leave-one-out errors was not
    (over 6 seeds, clean sets reached 5.6 while a 5 mm pose among 12 scored 6.4). Measured
-   with 0.1 mm / 0.05° noise (σ per axis, one sample per pose; ``tests/robot``'s pose
-   generator): 400 ordinary sets
-   of 8-20 poses, tilts of 12° and 35°, lost no pose; the highest score was 4.24 (8 poses,
-   12° tilt), 3.77 with 12 poses or more. Among 15 poses (20 sets each, none refused) a pose
-   off by 1.5 mm or more, or 1° or more, was left out in 20 of 20; 0.6° in 19 (2 of them by
-   the threshold rule), 1 mm in 12 (1), 0.4° in 4, 0.5 mm and 0.2° in none: those not left
-   out stay under the residual thresholds and pull the solution by a fraction of their
-   error. ``benchmarks/calibration_opencv.py``: on the UR5's generated poses one pose 5 mm and
-   2° off among 15 was named in 10 of 10 seeds, the rest calibrated to 0.18 mm / 0.045°
-   (worst ``Y``), while OpenCV's Shah and Li solvers, which keep it, were 4.4 and 10.1 mm off.
+   by ``benchmarks/calibration_screen.py`` (0.1 mm / 0.05° noise, σ per axis, one sample per
+   pose, the pose sets of tests/harness/handeye_sets.py): 400 ordinary sets of 8-20 poses,
+   tilts of 12° and 35°, lost no pose and none was refused; the highest score was 4.06 (10
+   poses, 12° tilt), 3.71 with 12 poses or more. Among 15 poses (20 sets each, none refused) a
+   pose off by 1.5 mm, or 1°, was left out in 20 of 20; 0.6° in 19, 1 mm in 12, 0.4° in 5,
+   0.5 mm and 0.2° in none: those not left out stay under the residual thresholds and pull the
+   solution by a fraction of their error. ``benchmarks/calibration_opencv.py``: on the UR5's
+   generated poses one pose 5 mm and 2° off among 15 was named in 100 of 100 seeds, the rest
+   calibrated to 0.30 mm / 0.047° (worst ``Y``), while OpenCV's Shah and Li solvers, which
+   keep it, were up to 5.0 and 17.3 mm off.
 
 Errors are values, as in :mod:`skillcell.robot.plan`: :func:`solve_handeye` returns a
 :class:`HandEyeResult` or a :class:`HandEyeError` with the reason (too few poses, too little
