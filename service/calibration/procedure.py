@@ -263,10 +263,12 @@ def run_calibration(
     *,
     dry_run: bool = False,
     on_pose: Callable[[MeasuredPose, int], None] | None = None,
+    on_remeasure: Callable[[pb.CalibrationReply], None] | None = None,
 ) -> tuple[pb.CalibrationReply, CalibrationPoses]:
     """The whole procedure; CalibrationRunError / ClientError when it cannot go on.
 
-    ``on_pose`` is called after each measured pose (and again for a pose measured once more).
+    ``on_pose`` is called after each measured pose (and again for a pose measured once more);
+    ``on_remeasure`` with the service's ``remeasure`` reply (which pose and why) before it is.
     """
     sensors = Sensors(client, options.marker)
     try:
@@ -294,6 +296,8 @@ def run_calibration(
         if reply.kind == "remeasure" and reply.HasField("pose"):
             # Once: a pose that stands out again is a real outlier, left out by the service.
             index = reply.pose
+            if on_remeasure is not None:
+                on_remeasure(reply)
             measured = move_and_measure(client, sensors, index, poses.q[index], options)
             request.poses[index].CopyFrom(measured.message)
             if on_pose is not None:

@@ -114,9 +114,18 @@ def handle(args: argparse.Namespace) -> int:
                     flush=True,
                 )
 
+            def remeasure(reply: pb.CalibrationReply) -> None:
+                print(f"measuring again: {reply.reason}", file=sys.stderr, flush=True)
+
             try:
                 reply, _ = run_calibration(
-                    client, robot, configured, options, dry_run=args.dry_run, on_pose=progress
+                    client,
+                    robot,
+                    configured,
+                    options,
+                    dry_run=args.dry_run,
+                    on_pose=progress,
+                    on_remeasure=remeasure,
                 )
             except CalibrationRunError as error:
                 print(f"skillcell calibrate: {error}", file=sys.stderr)

@@ -49,6 +49,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     marker.add_argument("--noise-deg", type=float, default=0.05, help="rotation σ per axis")
     marker.add_argument("--latency-ms", type=float, default=20.0, help="measurement to publish")
     marker.add_argument("--rate", type=float, default=100.0, help="tracker rate, Hz")
+    marker.add_argument(
+        "--reflection-at",
+        metavar="Q1,...,Qn",
+        help="a bad measurement (a reflection) while the robot is at these joints (rad, within "
+        "1e-3): the first visit only by default, later visits measure cleanly",
+    )
+    marker.add_argument(
+        "--reflection",
+        metavar="MM,DEG",
+        default="5,2",
+        help="how bad: moved by MM and turned by DEG (default 5,2)",
+    )
+    marker.add_argument(
+        "--reflection-visits",
+        type=int,
+        default=1,
+        metavar="N",
+        help="how many visits are bad (default 1; 0: every visit)",
+    )
     add_client_arguments(parser)
     parser.set_defaults(handler=run_client_command(handle))
 
@@ -133,6 +152,7 @@ def handle_marker(args: argparse.Namespace) -> int:
         math.radians(args.noise_deg),
         args.latency_ms / 1e3,
     )
+    reflection = parse_reflection(args)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
@@ -140,7 +160,31 @@ def handle_marker(args: argparse.Namespace) -> int:
         print(f"sim-tracker: measuring marker {args.marker} on {robot.name}", file=sys.stderr)
         published = run_marker_tracker(
             client.session, client.keys, robot, truth, args.marker, stop, rate_hz=args.rate,
-            seed=args.seed,
+            seed=args.seed, reflection=reflection,
         )  # fmt: skip
     print(json.dumps({"marker": args.marker, "published": published}))
     return 0
+
+
+def parse_reflection(args: argparse.Namespace):
+    """The ``--reflection*`` options as a :class:`~skillcell.service.sim.marker.Reflection`, or
+    None without ``--reflection-at``; ValueError on a bad value."""
+    import numpy as np
+
+    from skillcell.service.sim.marker import Reflection
+
+    if args.reflection_at is None:
+        return None
+    try:
+        q = np.array([float(v) for v in args.reflection_at.split(",")])
+        mm, deg = (float(v) for v in args.reflection.split(","))
+    except ValueError as error:
+        raise ValueError(
+            "--reflection-at takes joint values (rad) and --reflection MM,DEG, "
+            f"got {args.reflection_at!r} and {args.reflection!r}"
+        ) from error
+    if not (np.all(np.isfinite(q)) and math.isfinite(mm) and math.isfinite(deg)):
+        raise ValueError("--reflection-at and --reflection must be finite numbers")
+    if args.reflection_visits < 0:
+        raise ValueError("--reflection-visits must be >= 0")
+    return Reflection(q, mm, deg, args.reflection_visits)
