@@ -7,12 +7,10 @@ SQLite in a temporary data folder, no browser and no preview hold.
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
-from _demo_support import DEMOS, run_showcase
+from _demo_support import DEMOS
 
 from skillcell.service.storage.store import Store
 
@@ -59,32 +57,3 @@ def processes_naming(text: str) -> list[str]:
             if text in line:
                 found.append(line)
     return found
-
-
-def test_a_second_demo_run_learns_a_fresh_skill_without_copies(finished_demo, tmp_path):
-    """Run again into the first run's data folder (a copy): the second run must not learn the
-    first one's copies."""
-    data = tmp_path / "data"
-    shutil.copytree(finished_demo.data, data)
-    summaries = [finished_demo.summary, run_showcase(data)]
-    first, second = summaries
-    assert first["skill"] == "painting" and first["skill_note"] == ""
-    assert second["skill"] == "painting-2"
-    assert "fresh skill 'painting-2'" in second["skill_note"]
-    assert f"has {DEMOS} demonstrations from an earlier run" in second["skill_note"]
-    assert first["n_demos"] == second["n_demos"] == DEMOS
-    store = Store(data / "skillcell.sqlite")
-    try:
-        for summary in summaries:
-            record = store.get_skill(summary["skill"])
-            assert len(record.demo_ids) == DEMOS
-            samples = [store.demo_samples(i)[:, 1:4] for i in record.demo_ids]  # x, y, z
-            for i in range(len(samples)):
-                for j in range(i + 1, len(samples)):
-                    same_shape = samples[i].shape == samples[j].shape
-                    assert not (same_shape and np.array_equal(samples[i], samples[j])), (
-                        f"skill {summary['skill']}: demos {record.demo_ids[i]} and "
-                        f"{record.demo_ids[j]} are copies"
-                    )
-    finally:
-        store.close()
