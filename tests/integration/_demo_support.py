@@ -191,12 +191,14 @@ def run_watched_demo(data: Path, timeout_s: float = 400.0) -> FinishedDemo:
         viewer, viewer_error = start_foxglove_viewer(live, data.parent)
         url = wait_for_line(run, r"preview \(live\): (\S+)", 120).group(1)
         assert url.startswith("http://127.0.0.1:"), url
-        wait_for_line(run, r"executing: ([\d.]+) s planned", 300)
-        tree = process_tree(process.pid)
         with sync_playwright() as p:
+            # The browser starts while the demo records and learns (on a loaded machine its
+            # start took longer than the execution); it opens the preview once that executes.
             browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
             try:
                 page = browser.new_page(viewport={"width": 900, "height": 700})
+                wait_for_line(run, r"executing: ([\d.]+) s planned", 300)
+                tree = process_tree(process.pid)
                 page.goto(url)
                 page.wait_for_selector("canvas", timeout=30_000)
                 _wait_for_scene(page)
