@@ -14,6 +14,11 @@ robot driver, restarted by one test for the next ones): what it started is check
 module's fixtures have been torn down. A process still alive after a short grace period fails
 that test's teardown with its PID and command line and is killed by PID, so one leak does not
 cascade into the next tests.
+
+``tools/test`` runs the suite on two pytest-xdist workers (``--dist loadgroup``; each worker
+tags and checks its own processes): :func:`pytest_collection_modifyitems` keeps each module's
+tests on one worker, so its module fixtures are set up once, and hands the longest groups out
+first.
 """
 
 from __future__ import annotations
@@ -118,7 +123,49 @@ def _fail_on_leaks(procs: frozenset[Proc], where: str) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    os.environ[TAG] = str(os.getpid())
+    os.environ[TAG] = str(os.getpid())  # under xdist: each worker's own
+
+
+# Groups for pytest-xdist's ``--dist loadgroup`` (tools/test: two workers). A group runs on one
+# worker, in collection order: a module's tests share its module fixtures, and the modules of
+# the session's shared demo run (integration/conftest.py) form one group, so it is made once.
+# The benchmarks' smoke runs are independent processes: one group each.
+SHARED_DEMO_FIXTURE = "finished_demo"
+ONE_GROUP_PER_TEST = ("tests/benchmarks/",)
+# The longest groups are handed out first, so that no long one is left for the end while the
+# other worker idles: the shared demo run, then the other real-process cells, the benchmarks,
+# the unit tests.
+_GROUP_RANKS = (("shared-demo",), ("tests/integration/", "tests/reliability/"), ONE_GROUP_PER_TEST)
+
+
+def xdist_groups(items: list[pytest.Item]) -> dict[str, str]:
+    """Each test's xdist group, by node id."""
+    shared = {i.nodeid.split("::")[0] for i in items if SHARED_DEMO_FIXTURE in i.fixturenames}
+    groups = {}
+    for item in items:
+        module = item.nodeid.split("::")[0]
+        if module in shared:
+            groups[item.nodeid] = "shared-demo"
+        elif module.startswith(ONE_GROUP_PER_TEST):
+            groups[item.nodeid] = item.nodeid
+        else:
+            groups[item.nodeid] = module
+    return groups
+
+
+def _rank(group: str) -> int:
+    return next(
+        (r for r, prefixes in enumerate(_GROUP_RANKS) if group.startswith(prefixes)),
+        len(_GROUP_RANKS),
+    )
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    groups = xdist_groups(items)
+    items.sort(key=lambda item: _rank(groups[item.nodeid]))  # stable: modules stay contiguous
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
 
 
 def _uses_wider_fixtures(item: pytest.Item) -> bool:
