@@ -515,7 +515,8 @@ class ControlWorker:
         A state of the driver that arrived after now and ends a run of
         ``start_confirm_samples`` consecutive states of it (none refused or lost in between),
         while nobody else speaks on the robot's keys, within ``start_tolerance_rad`` of the
-        last state commanded or seen at rest.
+        last state commanded or seen at rest. A robot never commanded nor seen at rest (moved
+        by another commander since this process started) does not start.
         """
         settings, monitor = self.settings, self.monitor
         self.feedback.poll()
@@ -523,19 +524,32 @@ class ControlWorker:
         before = time.perf_counter()
         # The driver may run slower than the control loop: 100 Hz at least.
         deadline = before + settings.stale_feedback_s + settings.start_confirm_samples * 0.01
-        while time.perf_counter() < deadline:
+        confirmed = False
+        while True:  # the deadline is checked after a poll: a process descheduled past it
+            # (a loaded 2-core PC) still looks at the states that arrived meanwhile
+            now = time.perf_counter()
             self.feedback.poll()
             untrusted = monitor.disagreeing()
             if untrusted:
                 return None, f"robot state not trusted: {untrusted}"
             latest = monitor.latest()
-            if (
+            confirmed = (
                 latest is not None
                 and latest.received_at >= before
                 and monitor.streak >= settings.start_confirm_samples
-            ):
+            )
+            if reference is None:  # nothing commanded yet: wait to see the robot at rest
+                reference = monitor.rest_q
+            if confirmed and reference is not None:
                 return latest, self._start_distance_problem(latest, reference)
+            if now >= deadline:
+                break
             time.sleep(0.0005)
+        if confirmed:
+            return None, (
+                "robot not seen at rest since the control process started (moving under "
+                f"another commander?): still for {monitor.REST_HOLD_S * 1e3:.0f} ms needed"
+            )
         refused = f"; last refused: {monitor.last_error}" if monitor.last_error else ""
         return None, (
             f"robot state not confirmed: {monitor.streak} consecutive state(s) of driver "

@@ -92,7 +92,13 @@ class FeedbackMonitor:
     """
 
     MAX_FOREIGN_IDS = 8  # distinct foreign ids remembered (a flood of ids must not grow memory)
-    REST_SPEED = 1e-3  # rad/s: a state at rest, for the start reference
+    # At rest, for the start reference: reported speeds below REST_SPEED and the position
+    # within REST_SPEED * REST_HOLD_S of where it stood REST_HOLD_S (driver time) before. The
+    # reported qd alone is not enough: a driver that differences its positions (the sim) reports
+    # qd = 0 in every cycle without a new setpoint, mid-move under another commander's stream,
+    # and one that sends no qd reports zeros.
+    REST_SPEED = 1e-3  # rad/s
+    REST_HOLD_S = 0.1
 
     def __init__(
         self,
@@ -123,6 +129,7 @@ class FeedbackMonitor:
         self.driver_alive = driver_id is None
         self.streak = 0  # consecutive states of the driver, none refused or lost in between
         self.rest_q: np.ndarray | None = None  # the last state confirmed at rest
+        self._still: JointFeedback | None = None  # the first state where the robot stands now
         self._latest: JointFeedback | None = None
         self._lock = threading.Lock()
 
@@ -166,11 +173,20 @@ class FeedbackMonitor:
             self.streak += 1
             self.received += 1
             self._latest = feedback
-            if self.streak >= 2 and float(np.max(np.abs(feedback.qd), initial=0.0)) < (
-                self.REST_SPEED
-            ):
-                self.rest_q = feedback.q
+            self._note_rest(feedback)
         return True
+
+    def _note_rest(self, feedback: JointFeedback) -> None:
+        """(Lock held.) ``rest_q`` := this state once the robot has stood still long enough."""
+        still = self._still
+        if float(np.max(np.abs(feedback.qd), initial=0.0)) >= self.REST_SPEED:
+            self._still = None
+        elif still is None or float(np.max(np.abs(feedback.q - still.q), initial=0.0)) > (
+            self.REST_SPEED * self.REST_HOLD_S
+        ):
+            self._still = feedback
+        elif feedback.stamp - still.stamp >= self.REST_HOLD_S:
+            self.rest_q = feedback.q
 
     def _shape_problem(self, feedback: JointFeedback) -> tuple[str, str]:
         q, qd = feedback.q, feedback.qd

@@ -15,6 +15,7 @@ import time
 import pytest
 from test_integration_execute import ENDED, execute, running_cell
 
+from harness.jog import Jog
 from harness.spoofer import Spoofer
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ClientError
@@ -274,3 +275,45 @@ def test_the_executing_version_cannot_be_deleted_under_the_motion(cell):
         client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
     recorder.events.wait_for(ENDED, since_events, 10)
     assert "paint_long" in {s.name for s in client.skills().skills}
+
+
+def test_a_robot_moved_by_another_commander_does_not_start_a_motion(cell):
+    """No state forged: the genuine driver follows another commander's setpoints (a pendant's
+    jog, :class:`harness.jog.Jog`: wrist 3 by 0.4 rad over 8 s) while the service is idle. A
+    motion asked for meanwhile is planned but never starts: the confirmed start state is beyond
+    ``start_tolerance_rad`` (0.05) of the last state seen at rest, and the Event names the
+    distance and the joint. Once the robot rests at the jog's end, a motion starts from there."""
+    client, recorder = cell["client"], cell["recorder"]
+    wait_until_trusted(cell)
+    endpoint = load(cell["config"]).zenoh.listen[0]
+    with Jog(endpoint, client.keys, joint=5, distance=0.4, duration_s=8.0) as jog:
+        jog.start()
+        while jog.offset_at(time.monotonic() - jog.began_at)[0] < 0.08:  # after 2.4 s
+            time.sleep(0.02)
+        _, since_events = recorder.mark()
+        reply = execute(cell, "paint")
+        assert reply.accepted, reply.reason  # planned from where the robot was then...
+        ended = recorder.events.wait_for(("execution.started", *ENDED), since_events, 10)
+        ended_after = time.monotonic() - jog.began_at
+    # ... and refused at the start, before any setpoint of the service.
+    assert ended.kind == "execution.failed", f"{ended.kind} while the robot was moved elsewhere"
+    # (planning took 2.5 s here at load average 15: the jog leaves it 5.6 s)
+    assert ended_after < jog.duration_s, "the jog ended before the start was checked: lengthen it"
+    reason = ended.details["reason"]
+    assert "rad from the last state commanded or seen at rest on joint wrist_3_joint" in reason
+    distance = float(reason.split("robot state ", 1)[1].split(" rad", 1)[0])
+    assert 0.05 < distance < 0.4, reason
+    assert "execution.started" not in recorder.events.kinds(since_events)
+    # At rest at the jog's end: within the tolerance of the state seen at rest, so it starts.
+    time.sleep(0.3)
+    jogged = jog.measured().q[5]
+    assert jogged == pytest.approx(jog.start_q[5] + 0.4, abs=1e-3)
+    since_setpoints, since_events = recorder.mark()
+    reply = execute(cell, "paint")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    time.sleep(0.2)
+    client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
+    recorder.events.wait_for(ENDED, since_events, 10)
+    first = recorder.setpoints.since(since_setpoints)[0]
+    assert first[2][5] == pytest.approx(jogged, abs=1e-3)  # from where the robot rests now

@@ -103,3 +103,25 @@ def test_bad_feedback_is_counted_and_does_not_replace_good_feedback(bad):
     assert monitor.rejected == 1
     assert monitor.last_error
     assert monitor.latest().q.tolist() == [0.1, 0.2]
+
+
+def test_seen_at_rest_needs_the_position_still_not_only_a_zero_velocity():
+    """A driver that differences its positions (the sim) reports qd = 0 in every cycle without a
+    new setpoint: mid-move under another commander's stream, such states are not "at rest"."""
+    monitor = FeedbackMonitor(stale_after_s=0.1, n_joints=2)
+    period = 0.002
+    for k in range(60):  # 120 ms standing at 0
+        monitor.update(feedback([0.0, 0.0], at=k * period))
+    assert monitor.rest_q.tolist() == [0.0, 0.0]
+    q = 0.0
+    for k in range(60, 1060):  # 2 s moving at 0.15 rad/s, every other state reporting qd = 0
+        q += 0.0006 if k % 2 else 0.0
+        monitor.update(feedback([q, 0.0], at=k * period, qd=[0.0 if k % 2 == 0 else 0.3, 0.0]))
+    assert q == pytest.approx(0.3)
+    assert monitor.rest_q.tolist() == [0.0, 0.0], "a moving robot was taken as at rest"
+    for k in range(1060, 1100):  # 80 ms still: not long enough
+        monitor.update(feedback([q, 0.0], at=k * period))
+    assert monitor.rest_q.tolist() == [0.0, 0.0]
+    for k in range(1100, 1120):  # 120 ms still in all
+        monitor.update(feedback([q, 0.0], at=k * period))
+    assert monitor.rest_q.tolist() == [pytest.approx(0.3), 0.0]
