@@ -97,6 +97,11 @@ class LearnJob:
     stage: str = "starting worker"
     worker: Worker | None = None
 
+    @property
+    def holder(self) -> str:
+        """What holds the job's demos, as a refusal names it."""
+        return f"the running learn of skill {self.skill}"
+
 
 class Worker:
     """The service's handle on one worker process: its queues, a reader thread, its state.
@@ -314,7 +319,7 @@ class Learner:
             job = LearnJob(skill, request.defer(), demo_ids, config, task)
             self._jobs[skill] = job
             for demo_id in demo_ids:  # not deleted while they are learned from
-                self._ctx.demos_in_use.hold(demo_id)
+                self._ctx.demos_in_use.hold(demo_id, job.holder)
         thread = threading.Thread(target=self._run_job, args=(job,), name=f"learn-{skill}")
         thread.daemon = True
         self._threads = [t for t in self._threads if t.is_alive()] + [thread]
@@ -386,7 +391,7 @@ class Learner:
             with self._lock:
                 self._jobs.pop(job.skill, None)
             for demo_id in job.demo_ids:
-                self._ctx.demos_in_use.release(demo_id)
+                self._ctx.demos_in_use.release(demo_id, job.holder)
 
     def _announce_exclusions(self, skill: str, reply: pb.LearnReport) -> None:
         if not reply.excluded_demos:

@@ -116,8 +116,10 @@ class Library:
             if skill is not None and demo.skill != skill:
                 raise not_found(f"demo {demo_id} belongs to skill {demo.skill}, not {skill}")
             if demo_id in self._ctx.demos_in_use:
+                learns = " and ".join(self._ctx.demos_in_use.holders(demo_id)) or "a learn"
                 raise ServiceError(
-                    pb.ErrorReply.BUSY, f"demo {demo_id} is being learned from: retry later"
+                    pb.ErrorReply.BUSY,
+                    f"demo {demo_id} is being learned from by {learns}: retry when it ends",
                 )
             deleted = self._store.delete_demo(demo_id)
         except NotFoundError as exc:

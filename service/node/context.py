@@ -245,23 +245,31 @@ class Counters:
 
 class InUse:
     """Thread-safe multiset of things a component is using now (a skill version under
-    execution, a demo being learned from), that another must not delete under it."""
+    execution, a demo being learned from), that another must not delete under it; each hold
+    names its holder ("the running learn of paint") for the refusal."""
 
     def __init__(self) -> None:
-        self._held: dict[object, int] = {}
+        self._held: dict[object, list[str]] = {}
         self._lock = threading.Lock()
 
-    def hold(self, item: object) -> None:
+    def hold(self, item: object, holder: str = "") -> None:
         with self._lock:
-            self._held[item] = self._held.get(item, 0) + 1
+            self._held.setdefault(item, []).append(holder)
 
-    def release(self, item: object) -> None:
+    def release(self, item: object, holder: str = "") -> None:
         with self._lock:
-            left = self._held.get(item, 0) - 1
-            if left > 0:
-                self._held[item] = left
-            else:
+            holders = self._held.get(item, [])
+            if holder in holders:
+                holders.remove(holder)
+            elif holders:
+                holders.pop()
+            if not holders:
                 self._held.pop(item, None)
+
+    def holders(self, item: object) -> list[str]:
+        """Who holds ``item`` now (empty: nobody, or holders that gave no name)."""
+        with self._lock:
+            return [h for h in self._held.get(item, []) if h]
 
     def __contains__(self, item: object) -> bool:
         with self._lock:

@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -54,15 +55,20 @@ def start(args: list[str], log: Path, capture: bool = False) -> subprocess.Popen
 
 
 @contextlib.contextmanager
-def running_cell(tmp: Path, realtime_priority: int = 0):
-    """``serve`` + ``sim-robot`` on loopback with three stored skills, until the executor has
-    robot feedback; yields the client side (a recorder of setpoints and events)."""
+def running_cell(
+    tmp: Path, realtime_priority: int = 0, prepare: Callable[[Store], None] | None = None
+):
+    """``serve`` + ``sim-robot`` on loopback with three stored skills (and what ``prepare``
+    adds to the store), until the executor has robot feedback; yields the client side (a
+    recorder of setpoints and events)."""
     data = tmp / "data"
     data.mkdir()
     store = Store(data / "skillcell.sqlite")
     store_skill(store, "paint", 250)
     store_skill(store, "paint_long", 900)
     store_skill(store, "far_away", 250, offset=(4.0, 0.0, 0.0))
+    if prepare is not None:
+        prepare(store)
     store.close()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     config_path = tmp / "cell.toml"

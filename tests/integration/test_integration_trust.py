@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 import signal
+import threading
 import time
 
 import pytest
 from test_integration_execute import ENDED, execute, running_cell
 
+from harness.demo_sets import store_short_demos
 from harness.jog import Jog
 from harness.spoofer import Spoofer
 from skillcell.proto import skillcell_pb2 as pb
@@ -26,7 +28,12 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
-    with running_cell(tmp_path_factory.mktemp("trust")) as opened:
+    demo_ids: list[int] = []
+    with running_cell(
+        tmp_path_factory.mktemp("trust"),
+        prepare=lambda store: demo_ids.extend(store_short_demos(store, "wave")),
+    ) as opened:
+        opened["wave_demos"] = demo_ids
         config = load(opened["config"])
         with Spoofer(config.zenoh.listen[0], config.keys) as spoofer:
             opened["spoofer"] = spoofer
@@ -275,6 +282,50 @@ def test_the_executing_version_cannot_be_deleted_under_the_motion(cell):
         client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
     recorder.events.wait_for(ENDED, since_events, 10)
     assert "paint_long" in {s.name for s in client.skills().skills}
+
+
+def test_a_demo_is_kept_while_a_learn_uses_it_and_while_a_skill_needs_it(cell):
+    """Over the real ``serve`` and its learner worker process: deleting a demonstration of the
+    running learn is refused naming that learn; once the learn stored its version, deleting a
+    demo it was learned from is refused naming the skill version (its preview and export need
+    it: the issue's skill whose preview then failed); a demo that does not exist is not
+    found. Every demo is still there, and the skill exports with them."""
+    client, recorder = cell["client"], cell["recorder"]
+    demo_ids = cell["wave_demos"]
+    since = recorder.events.mark()
+    outcome: dict[str, object] = {}
+
+    def learn() -> None:
+        options = {"run_hmm": "false", "crf_max_iter": "20"}
+        try:
+            outcome["report"] = client.learn("wave", pb.LearnRequest(options=options), 300)
+        except ClientError as error:
+            outcome["error"] = error
+
+    learning = threading.Thread(target=learn, name="learn-wave")
+    learning.start()
+    try:
+        recorder.events.wait_for(("learn.started",), since, 30)
+        with pytest.raises(ClientError) as during:
+            client.delete_demo(demo_ids[0])
+        finished = recorder.events.of_kind("learn.finished", since)
+    finally:
+        learning.join(timeout=300)
+    assert not finished, "the learn ended before the delete was tried: make it longer"
+    assert during.value.code_name == "BUSY", during.value
+    assert "the running learn of skill wave" in str(during.value), during.value
+    report = outcome.get("report")
+    assert isinstance(report, pb.LearnReport), outcome
+    assert demo_ids[0] in report.used_demo_ids
+    with pytest.raises(ClientError) as after:
+        client.delete_demo(demo_ids[0])
+    assert after.value.code_name == "BUSY", after.value
+    assert f"skill wave v{report.version}" in str(after.value), after.value
+    assert error_code(lambda: client.delete_demo(987654)) == "NOT_FOUND"
+    listed = {d.id for d in client.query(client.keys.demos_of("wave"), pb.DemoList).demos}
+    assert set(demo_ids) <= listed
+    exported = client.get(client.keys.export, params={"skill": "wave"})
+    assert exported.payload.to_bytes()[:8] == b"\x89MCAP0\r\n"
 
 
 def test_a_robot_moved_by_another_commander_does_not_start_a_motion(cell):

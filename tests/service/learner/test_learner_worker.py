@@ -2,27 +2,18 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
-from harness.demo_sets import short_task
+from harness.demo_sets import store_short_demos
 from harness.running import Running
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ClientError
-from skillcell.service.storage.samples import N_COLUMNS
-from skillcell.service.storage.store import SampleBatch, SampleBlock
 
 OPTIONS = {"run_hmm": "false", "crf_max_iter": "20"}
 
 
 def store_demos(cell: Running, skill: str, n: int = 4) -> None:
-    store = cell.ctx.store
-    for demo in short_task("peening", n_demos=n, seed=3, n_samples=600):
-        demo_id = store.create_demo(skill, "pen")
-        data = np.full((demo.n_steps, N_COLUMNS), np.nan)
-        data[:, 0], data[:, 1:4] = demo.times, demo.positions
-        store.write_batch(SampleBatch(blocks=[SampleBlock(demo_id, 0, data)]))
-        store.finish_demo(demo_id, "complete", demo.n_steps, float(data[-1, 0]), {})
+    store_short_demos(cell.ctx.store, skill, n)
 
 
 def learner_details(cell: Running) -> dict[str, str]:
