@@ -364,11 +364,13 @@ class ExecutionRecorder:
     def _failed(self, what: str, error: Exception) -> None:
         self.last_error = f"{type(error).__name__}: {error}"
         log.exception(what)
-        self._ctx.events.error(SOURCE, "recording.failed", f"{what}: {self.last_error}")
+        self._ctx.events.error(
+            SOURCE, "recording.failed", self._ctx.config.hide_paths(f"{what}: {self.last_error}")
+        )
 
     def contribute_status(self, details: dict[str, str] | Any) -> None:
         """Fill the executor's status details."""
-        details["recording"] = (
+        details["recording"] = self._ctx.config.hide_paths(
             f"{self.folder} ({self.n_recorded} recorded"
             + (f", last {self.last_file}" if self.last_file else "")
             + (f", {self.n_dropped} samples dropped" if self.n_dropped else "")

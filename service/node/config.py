@@ -244,6 +244,26 @@ class Config:
     def data_dir(self) -> Path:
         return Path(self.service.data_dir).expanduser()
 
+    @property
+    def shown_data_dir(self) -> str:
+        """The data folder as any client may see it (``status``, Events): as configured when
+        relative to the service's working directory (``.skillcell``), else ``<data>``, as
+        error replies show it; never the host's absolute path."""
+        configured = self.service.data_dir
+        if not configured or configured.startswith("~") or Path(configured).is_absolute():
+            return "<data>"
+        return configured
+
+    def hide_paths(self, text: str) -> str:
+        """``text`` with the data folder's path, in any form, shown as ``<data>`` (for a reply,
+        an Event or status: nothing a client sees names a path of the host)."""
+        data = self.data_dir
+        # Longest first: a relative form replaced first would leave its parents in the text.
+        for form in sorted({str(data.resolve()), str(data.absolute()), str(data)}, key=len)[::-1]:
+            if len(form) > 1:
+                text = text.replace(form, "<data>")
+        return text
+
     def section(self, name: str) -> dict[str, Any]:
         """A section as a plain dict, known or extra (for components with their own section)."""
         if name in _SECTION_TYPES:

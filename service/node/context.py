@@ -349,13 +349,9 @@ class ServiceContext:
         return callback
 
     def hide_paths(self, text: str) -> str:
-        """``text`` for a reply: the data folder's absolute path shown as ``<data>`` (an error
-        reply names no path of the host)."""
-        data = self.config.data_dir
-        for form in {str(data.resolve()), str(data.absolute()), str(data)}:
-            if len(form) > 1:
-                text = text.replace(form, "<data>")
-        return text
+        """``text`` for a reply, an Event or status, the data folder as ``<data>``
+        (:meth:`~skillcell.service.node.config.Config.hide_paths`)."""
+        return self.config.hide_paths(text)
 
     def declare_subscriber(self, key: str, handler: Any) -> Any:
         """A subscriber with ``handler`` (callback or zenoh channel), undeclared with the rest."""

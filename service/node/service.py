@@ -135,7 +135,7 @@ class Service:
                     "service.started",
                     f"serving {keys.prefix} on {', '.join(endpoints_of(conf, 'listen')) or '-'}",
                     zid=str(session.zid()),
-                    data_dir=str(data_dir),
+                    data_dir=self.config.shown_data_dir,
                     zenoh_scheduler=zenoh_scheduler,
                 )
                 exposed = exposure_warning(conf)
@@ -215,7 +215,7 @@ class Service:
             zid=str(info.zid()),
             started=ctx.started,
             uptime=time.time() - ctx.started,
-            data_dir=str(self.config.data_dir.resolve()),
+            data_dir=self.config.shown_data_dir,
             listen=endpoints_of(conf, "listen"),
             connect=endpoints_of(conf, "connect"),
             peers=[str(z) for z in info.peers_zid()],

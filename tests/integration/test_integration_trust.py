@@ -8,6 +8,7 @@ driver's own id from another host — only access control closes that (docs/secu
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import threading
@@ -19,6 +20,7 @@ from test_integration_execute import ENDED, execute, running_cell
 from harness.demo_sets import store_short_demos
 from harness.jog import Jog
 from harness.spoofer import Spoofer
+from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ClientError
 from skillcell.service.node.config import load
@@ -368,3 +370,24 @@ def test_a_robot_moved_by_another_commander_does_not_start_a_motion(cell):
     recorder.events.wait_for(ENDED, since_events, 10)
     first = recorder.setpoints.since(since_setpoints)[0]
     assert first[2][5] == pytest.approx(jogged, abs=1e-3)  # from where the robot rests now
+
+
+def test_nothing_a_client_sees_names_a_path_of_the_host(cell):
+    """``status`` (read by any client of the cell), an export error and every Event this module
+    saw: the data folder, configured as an absolute path here, is ``<data>``; the host's
+    folders appear nowhere (docs/security.md)."""
+    client, recorder = cell["client"], cell["recorder"]
+    host = str(cell["tmp"].resolve())
+    status = client.status()
+    assert status.data_dir == "<data>"
+    shown = json.dumps(codec.to_json_dict(status))
+    assert host not in shown, shown
+    executor = next(c for c in status.components if c.name == "executor")
+    assert executor.details["recording"].startswith("<data>/recordings ("), executor.details
+    with pytest.raises(ClientError) as missing:
+        client.get(client.keys.export, params={"execution": "no-such-execution"})
+    assert "<data>/recordings" in str(missing.value) and host not in str(missing.value)
+    with recorder.events.lock:
+        seen = [(e.message, dict(e.details)) for e in recorder.events.events]
+    leaked = [event for event in seen if host in json.dumps(event)]
+    assert not leaked, leaked[:3]
