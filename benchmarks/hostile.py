@@ -9,8 +9,16 @@ joint names ``bogus``, no driver id, 2 kHz) while an execution is asked for. It 
 - replies per query: ok, error by code, INTERNAL (goal 0) and missing (no reply; goal 0);
 - executions accepted while the spoofer spoke (goal 0) and the sim-robot's limit violations
   (``sim_robot.limit_violation`` Events; goal 0);
-- the stored demos and skills before and after, byte for byte (goal identical);
-- the executor's robot-state counts (every forged state counted as foreign).
+- the stored demos and skills before and after, byte for byte (goal identical; the one
+  recording the suite opens itself is the only new demo);
+- the executor's robot-state counts (every forged state counted as foreign);
+- every error reply the clients received counted by the service, by code (status counters
+  ``error_replies_<CODE>``);
+- every tracker input counted by the service: the garbage for a tool that records nothing as
+  ``samples_ignored`` (recorder status), and a recording fed with valid samples and one of
+  each kind the recorder must reject (NaN or absurd time stamps, missing, NaN or far
+  positions, bad quaternions, duplicates, clock going back, undecodable payloads, bad process
+  levels and qualities): the demo's rejection counts per reason equal what the suite sent.
 
 Run: ``.venv/bin/python benchmarks/hostile.py [--queries 2000] [--clients 8] [--seed 1]
 [--json]``; ``--smoke``: 200 queries, 4 clients (what tests/reliability/test_reliability_hostile.py
@@ -22,6 +30,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import random
 import sqlite3
 import subprocess
@@ -30,6 +39,7 @@ import tempfile
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
@@ -68,19 +78,140 @@ def store_skills(path: Path) -> None:
     store.close()
 
 
-def stored_digest(path: Path) -> dict[str, str]:
-    """SHA-256 over every row of the demos, samples and skills tables (read-only), per table."""
+def stored_digest(path: Path, demo_ids: set[int] | None = None) -> dict[str, str]:
+    """SHA-256 over every row of the demos, their samples and the skills (read-only), per
+    table; ``demo_ids``: only those demos and their samples (the ones that existed before)."""
     con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
     try:
+        if demo_ids is None:
+            demo_ids = {row[0] for row in con.execute("SELECT id FROM demos")}
         digests = {}
-        for table in ("demos", "samples", "skills"):
+        for table, column in (
+            ("demos", "id"),
+            ("samples", "demo_id"),
+            ("sample_blocks", "demo_id"),
+            ("skills", None),
+            ("trajectories", None),
+        ):
             digest = hashlib.sha256()
-            for row in sorted(map(repr, con.execute(f"SELECT * FROM {table}"))):
+            rows = [
+                row
+                for row in con.execute(f"SELECT * FROM {table}")
+                if column is None or row[_column_index(con, table, column)] in demo_ids
+            ]
+            for row in sorted(map(repr, rows)):
                 digest.update(row.encode())
             digests[table] = digest.hexdigest()[:16]
         return digests
     finally:
         con.close()
+
+
+def _column_index(con: sqlite3.Connection, table: str, column: str) -> int:
+    names = [info[1] for info in con.execute(f"PRAGMA table_info({table})")]
+    return names.index(column)
+
+
+def demo_ids_of(path: Path) -> set[int]:
+    con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        return {row[0] for row in con.execute("SELECT id FROM demos")}
+    finally:
+        con.close()
+
+
+# ------------------------------------------------------------------ tracker input
+
+RECORDED_TOOL = "hostile"  # the suite's own recording (skill "hostile"), discarded at the end
+IGNORED_TOOL = "wand"  # garbage for a tool that records nothing
+
+Spoil = Callable[[pb.TrackerSample, float], None]
+
+
+def _set_time(value: Callable[[float], float]) -> Spoil:
+    return lambda sample, previous: setattr(sample, "time", value(previous))
+
+
+def _zero_quaternion(sample: pb.TrackerSample, previous: float) -> None:
+    sample.orientation.Clear()
+    sample.orientation.SetInParent()  # present, all four zero
+
+
+def _process(level: float) -> Spoil:
+    def spoil(sample: pb.TrackerSample, previous: float) -> None:
+        sample.process_on, sample.process_level = True, level
+
+    return spoil
+
+
+# What the recorder must reject, by the reason it reports in the demo's quality (the texts of
+# docs/recording.md with the default [recorder] limits): how to spoil a valid sample whose
+# time would come after ``previous``, the last valid sample's time.
+REJECTED: dict[str, Spoil] = {
+    "non-finite time stamp": _set_time(lambda t: math.nan),
+    "missing position": lambda sample, previous: sample.ClearField("position"),
+    "non-finite position": lambda sample, previous: setattr(sample.position, "x", math.inf),
+    "position beyond 100 m (wrong units?)": lambda s, previous: setattr(s.position, "y", 500.0),
+    "non-finite orientation": lambda s, previous: setattr(s.orientation, "x", math.nan),
+    "zero quaternion": _zero_quaternion,
+    "duplicate time stamp": _set_time(lambda t: t),
+    "time stamp before the previous sample": _set_time(lambda t: t - 0.005),
+    "non-finite process level": _process(math.nan),
+    "process level outside 0..1": _process(1.5),
+    "time stamp more than 60 s after the previous sample": _set_time(lambda t: t + 120.0),
+    "time stamp out of range (beyond 1e10 s)": _set_time(lambda t: 1e308),
+    "non-finite quality": lambda sample, previous: setattr(sample, "quality", math.nan),
+}
+UNDECODABLE = "undecodable payload"
+
+
+def valid_sample(k: int) -> pb.TrackerSample:
+    sample = pb.TrackerSample(time=100.0 + 0.01 * k, tool=RECORDED_TOOL, sequence=k)
+    sample.position.x, sample.position.y, sample.position.z = 0.5 + 1e-4 * k, 0.1, 0.3
+    sample.orientation.w = 1.0
+    return sample
+
+
+def recorded_stream(rng: random.Random, rounds: int) -> tuple[list[tuple[bytes, str]], Counter]:
+    """Payloads (with their encodings) for the suite's recording, and what the recorder must
+    report: ``valid`` samples and each rejection by reason. Each round sends every kind once,
+    in a seeded order, each after a valid sample (a rejected sample moves no clock)."""
+    protobuf = codec.encoding_for(pb.TrackerSample)
+    stream: list[tuple[bytes, str]] = []
+    expected: Counter = Counter()
+    k = 0
+
+    def valid() -> float:
+        nonlocal k
+        sample = valid_sample(k)
+        # Every fourth valid sample in protobuf's JSON mapping: read through the codec.
+        if k % 4 == 3:
+            stream.append((codec.encode(sample, codec.WireFormat.JSON)[0], codec.JSON))
+        else:
+            stream.append((sample.SerializeToString(), protobuf))
+        expected["valid"] += 1
+        k += 1
+        return sample.time
+
+    previous = valid()
+    for _ in range(rounds):
+        kinds = [*REJECTED, UNDECODABLE, UNDECODABLE]
+        rng.shuffle(kinds)
+        cut = True
+        for kind in kinds:
+            sample = valid_sample(k)
+            sample.time = previous + 0.005
+            if kind in REJECTED:
+                REJECTED[kind](sample, previous)
+                stream.append((sample.SerializeToString(), protobuf))
+            elif cut:  # a sample cut inside its last field
+                stream.append((sample.SerializeToString()[:-3], protobuf))
+                cut = False
+            else:  # text where a TrackerSample is said to be
+                stream.append((b"not a sample " + rng.randbytes(8).hex().encode(), "text/plain"))
+            expected[kind] += 1
+            previous = valid()
+    return stream, expected
 
 
 def hostile_payload(rng: random.Random) -> tuple[bytes, str]:
@@ -164,17 +295,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--queries", type=int, default=2000)
     parser.add_argument("--clients", type=int, default=8)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--smoke", action="store_true", help="200 queries, 4 clients")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=50,
+        help="rounds of every rejected tracker-sample kind in the suite's recording",
+    )
+    parser.add_argument("--smoke", action="store_true", help="200 queries, 4 clients, 5 rounds")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     queries = 200 if args.smoke else args.queries
     clients = 4 if args.smoke else args.clients
+    rounds = 5 if args.smoke else args.rounds
     began = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="hostile-") as tmp:
         data = Path(tmp) / "data"
         data.mkdir()
         db = data / "skillcell.sqlite"
         store_skills(db)
+        before_ids = demo_ids_of(db)
         before = stored_digest(db)
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         config = Path(tmp) / "cell.toml"
@@ -195,11 +334,12 @@ def main(argv: list[str] | None = None) -> int:
                 stderr=subprocess.DEVNULL,
             )
             try:
-                figures = attack(endpoint, keys, queries, clients, args.seed)
+                figures = attack(endpoint, keys, queries, clients, args.seed, rounds)
             finally:
                 stop_process(robot)
                 stop_process(service)
-        after = stored_digest(db)
+        after = stored_digest(db, before_ids)
+        new_demos = sorted(demo_ids_of(db) - before_ids)
     results = figures["replies"]
     summary = {
         **figures,
@@ -209,6 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         "stored_identical": before == after,
         "stored_before": before,
         "stored_after": after,
+        "new_demos": new_demos,
         "wall_s": time.monotonic() - began,
     }
     summary["goals"] = {
@@ -216,14 +357,42 @@ def main(argv: list[str] | None = None) -> int:
         "no_missing": results.get("TIMEOUT", 0) == 0 and figures["missing"] == 0,
         "no_spoofed_execution": figures["accepted_while_spoofed"] == 0,
         "no_limit_violation": figures["limit_violations"] == 0,
-        "stored_identical": summary["stored_identical"],
+        "stored_identical": summary["stored_identical"]
+        and new_demos == [figures["tracker"]["recorded"]["demo_id"]],
         "every_forged_state_counted": figures["foreign_counted"] == figures["forged_states"],
+        "every_tracker_sample_counted": tracker_counted(figures["tracker"]),
+        "every_rejected_sample_counted_by_reason": figures["tracker"]["recorded"]["sent"]
+        == figures["tracker"]["recorded"]["counted"],
+        "every_refusal_counted": figures["refusals"]["received"] == figures["refusals"]["counted"],
     }
     print(json.dumps(summary, indent=None if args.json else 2))
     return 0 if all(summary["goals"].values()) else 1
 
 
-def attack(endpoint: str, keys, queries: int, clients: int, seed: int) -> dict:
+def tracker_counted(tracker: dict) -> bool:
+    """The recorder received every tracker sample sent and ignored exactly the ones for the
+    tool that records nothing."""
+    sent, counted = tracker["sent"], tracker["counted"]
+    return counted["received"] == sent["total"] and counted["ignored"] == sent["ignored"]
+
+
+def recorder_counts(client: ServiceClient) -> dict[str, int]:
+    status = client.status()
+    details = next(dict(c.details) for c in status.components if c.name == "recorder")
+    return {
+        "received": int(details["samples_received"]),
+        "ignored": int(details["samples_ignored"]),
+    }
+
+
+def error_replies(client: ServiceClient) -> dict[str, int]:
+    """The service's count of the error replies it sent, by code (status counters)."""
+    prefix = "error_replies_"
+    counters = client.status().counters
+    return {k[len(prefix) :]: v for k, v in counters.items() if k.startswith(prefix)}
+
+
+def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: int) -> dict:
     conf = client_config(ZenohSection(listen=[endpoint]), timeout_s=60)
     results: Counter = Counter()
     missing = 0
@@ -244,11 +413,34 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int) -> dict:
             if time.monotonic() > deadline:
                 raise RuntimeError("the service did not become ready")
             time.sleep(0.5)
-        tracker = session.declare_publisher(keys.tracker_pose("wand"))
+        # BLOCK: every sample reaches the service (so that each can be counted there).
+        block = zenoh.CongestionControl.BLOCK
+        tracker = session.declare_publisher(
+            keys.tracker_pose(IGNORED_TOOL), congestion_control=block
+        )
+        recorded = session.declare_publisher(
+            keys.tracker_pose(RECORDED_TOOL), congestion_control=block
+        )
+        opened = client.record(pb.RecordRequest.START, tool=RECORDED_TOOL, skill="hostile")
+        if not opened.accepted:
+            raise RuntimeError(f"the suite's recording did not start: {opened.message}")
+        stream, expected = recorded_stream(random.Random(seed), rounds)
+        time.sleep(0.5)  # the recorder's subscriber reaches this session
+        counts_before = recorder_counts(client)
+        refusals_before = error_replies(client)
+        ignored_sent = Counter()
+
+        def feed() -> None:  # the recording, beside the flood of queries
+            for payload, encoding in stream:
+                recorded.put(payload, encoding=encoding)
+                time.sleep(0.0005)
+
         with Spoofer(endpoint, keys) as spoofer:
             spoofer.start(_bogus, 2000.0)
             accepted = 0
             lock = threading.Lock()
+            feeder = threading.Thread(target=feed, name="recorded-stream")
+            feeder.start()
 
             def worker(index: int) -> None:
                 nonlocal accepted
@@ -258,15 +450,17 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int) -> dict:
                     payload, encoding = hostile_payload(rng)
                     ask(session, hostile_key(rng, keys.prefix), payload, encoding, local)
                     tracker.put(rng.randbytes(rng.randrange(0, 300)))
+                    local["tracker garbage"] += 1
                 try:
                     reply = client.query(
                         keys.execute("paint"), pb.ExecuteReply, pb.ExecuteRequest(speed_scale=1.0)
                     )
                     with lock:
                         accepted += int(reply.accepted)
-                except ClientError:
-                    pass
+                except ClientError as error:  # a refusal is counted like the others
+                    local[f"execute {error.silence}" if error.silence else error.code_name] += 1
                 with lock:
+                    ignored_sent["ignored"] += local.pop("tracker garbage", 0)
                     results.update(local)
 
             threads = [threading.Thread(target=worker, args=(i,)) for i in range(clients)]
@@ -275,11 +469,29 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int) -> dict:
             for thread in threads:
                 thread.join(timeout=600)
                 missing += int(thread.is_alive())
+            feeder.join(timeout=600)
             spoofer.stop()
             published = spoofer.published
+        # A command is handled after every sample queued before it: the reply counts them all.
+        discarded = client.record(pb.RecordRequest.DISCARD, tool=RECORDED_TOOL)
+        sent_total = ignored_sent["ignored"] + len(stream)
+        deadline = time.monotonic() + 10  # the ignored ones are drained every 0.5 s
+        while True:
+            counts_after = recorder_counts(client)
+            delta = {k: counts_after[k] - counts_before[k] for k in counts_before}
+            if delta["received"] >= sent_total or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        refusals_after = error_replies(client)
+        refusals = {
+            code: n - refusals_before.get(code, 0)
+            for code, n in refusals_after.items()
+            if n > refusals_before.get(code, 0)
+        }
         time.sleep(1.5)  # the control process reports its counts once a second
         details = next(dict(c.details) for c in client.status().components if c.name == "executor")
         tracker.undeclare()
+        recorded.undeclare()
     counts = dict(
         item.rsplit(" ", 1) for item in details.get("robot_state_counts", "").split(", ") if item
     )
@@ -287,7 +499,24 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int) -> dict:
     # it drains): its per-sender counts, "'<none>': 27869".
     foreign = details.get("robot_state_foreign", "")
     heard = sum(int(item.rsplit(": ", 1)[1]) for item in foreign.split(", ") if ": " in item)
+    counted = Counter(dict(discarded.demo.quality.reasons))
+    counted["valid"] = discarded.demo.n_samples
+    tracker = {
+        "sent": {"total": sent_total, "ignored": ignored_sent["ignored"], "recorded": len(stream)},
+        "counted": delta,
+        "recorded": {
+            "demo_id": discarded.demo_id,
+            "sent": dict(sorted(expected.items())),
+            "counted": dict(sorted(counted.items())),
+        },
+    }
+    codes = set(pb.ErrorReply.Code.keys())
     return {
+        "tracker": tracker,
+        "refusals": {
+            "received": dict(sorted((k, v) for k, v in results.items() if k in codes)),
+            "counted": dict(sorted(refusals.items())),
+        },
         "replies": dict(results),
         "missing": missing,
         "accepted_while_spoofed": accepted,

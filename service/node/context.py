@@ -93,11 +93,15 @@ class Request:
     when it names one (``?encoding=json``), else as protobuf; an error to a request that names
     no encoding at all goes out as JSON, readable as text. ``reply`` and ``error`` send the
     single reply and finalize the query; a handler that answers later (from another thread)
-    calls :meth:`defer` first and keeps the Request.
+    calls :meth:`defer` first and keeps the Request. Each error reply sent is counted in
+    ``counters`` by its code (``error_replies_BAD_REQUEST``...: status shows every refusal).
     """
 
-    def __init__(self, query: zenoh.Query, reply_key: str | None = None) -> None:
+    def __init__(
+        self, query: zenoh.Query, reply_key: str | None = None, counters: Counters | None = None
+    ) -> None:
         self._query = query
+        self._counters = counters
         self.key = str(query.key_expr)
         # Replies go out on the queryable's own key when it is concrete: a fleet-wide query
         # (``skillcell/*/skills``) then gets one reply per cell, each on its cell's key (on the
@@ -201,21 +205,30 @@ class Request:
         for k, v in details.items():
             err.details[k] = str(v)
         payload, encoding = codec.encode(err, self.error_format)
-        self._send(lambda: self._query.reply_err(payload, encoding=encoding))
+        self._send(
+            lambda: self._query.reply_err(payload, encoding=encoding),
+            counted=f"error_replies_{pb.ErrorReply.Code.Name(code)}",
+        )
 
     def ignore(self) -> None:
         """Finalize without a reply (the query is not for this queryable)."""
         self._send(lambda: None)
 
-    def _send(self, action: Callable[[], None]) -> None:
+    def _send(self, action: Callable[[], None], counted: str = "") -> None:
         with self._lock:
             if self.answered:
                 return
             self.answered = True
+            # Counted before it goes: a status query right after the reply sees it.
+            counters = self._counters if counted else None
+            if counters is not None:
+                counters.add(counted)
             try:
                 action()
             except zenoh.ZError as exc:  # the querier went away or the session closes
                 log.debug("reply to %s not sent: %s", self.key, exc)
+                if counters is not None:
+                    counters.add(counted, -1)
             finally:
                 with contextlib.suppress(zenoh.ZError):
                     self._query.drop()
@@ -320,7 +333,7 @@ class ServiceContext:
             key = "?"
             try:
                 key = str(query.key_expr)
-                request = Request(query, reply_key)
+                request = Request(query, reply_key, self.counters)
                 if self.shutting_down.is_set():
                     raise ServiceError(pb.ErrorReply.UNAVAILABLE, "the service is shutting down")
                 result = handler(request)

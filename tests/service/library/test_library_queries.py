@@ -160,6 +160,22 @@ def test_unknown_skills_versions_and_demos_are_not_found(running: Running):
         client.query(running.ctx.keys.demos, pb.DemoList, params={"state": "lost"})
 
 
+def test_status_counts_every_error_reply_by_code(running: Running):
+    client = running.client
+    before = dict(client.status().counters)
+    for _ in range(3):
+        with pytest.raises(ClientError):
+            client.delete_demo(99)  # NOT_FOUND, raised by the handler
+    with pytest.raises(ClientError, match="not recording"):  # NOT_FOUND, deferred: answered
+        client.record(pb.RecordRequest.STOP, tool="pen")  # from the recorder's writer thread
+    with pytest.raises(ClientError):
+        client.query(running.ctx.keys.demos, pb.DemoList, params={"state": "lost"})
+    after = dict(client.status().counters)
+    for code, n in (("NOT_FOUND", 4), ("BAD_REQUEST", 1)):
+        key = f"error_replies_{code}"
+        assert after.get(key, 0) - before.get(key, 0) == n, (code, before, after)
+
+
 def test_learn_refusals_reply_immediately(running: Running):
     client = running.client
     with pytest.raises(ClientError, match="0 complete demo") as err:
