@@ -204,7 +204,9 @@ def recorded_stream(rng: random.Random, rounds: int) -> tuple[list[tuple[bytes, 
             if kind in REJECTED:
                 REJECTED[kind](sample, previous)
                 stream.append((sample.SerializeToString(), protobuf))
-            elif cut:  # a sample cut inside its last field
+            elif cut:  # a sample cut inside its last field, the orientation's w (a double;
+                # with its sequence, the cut could drop a whole varint field and leave a sample)
+                sample.ClearField("sequence")
                 stream.append((sample.SerializeToString()[:-3], protobuf))
                 cut = False
             else:  # text where a TrackerSample is said to be
