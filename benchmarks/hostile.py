@@ -387,6 +387,13 @@ def recorder_counts(client: ServiceClient) -> dict[str, int]:
     }
 
 
+def foreign_heard(details: dict[str, str]) -> int:
+    """Foreign robot states the service counted. It checks every state's sender as it arrives
+    (the control process only what it drains): its per-sender counts, "'<none>': 27869"."""
+    foreign = details.get("robot_state_foreign", "")
+    return sum(int(item.rsplit(": ", 1)[1]) for item in foreign.split(", ") if ": " in item)
+
+
 def error_replies(client: ServiceClient) -> dict[str, int]:
     """The service's count of the error replies it sent, by code (status counters)."""
     prefix = "error_replies_"
@@ -432,10 +439,13 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: i
         refusals_before = error_replies(client)
         ignored_sent = Counter()
 
-        def feed() -> None:  # the recording, beside the flood of queries
+        fed: dict[str, float] = {}
+
+        def feed() -> None:  # the recording, beside the flood of queries (BLOCK paces it)
+            began = time.monotonic()
             for payload, encoding in stream:
                 recorded.put(payload, encoding=encoding)
-                time.sleep(0.0005)
+            fed["feed_s"] = time.monotonic() - began
 
         with Spoofer(endpoint, keys) as spoofer:
             spoofer.start(_bogus, 2000.0)
@@ -465,12 +475,14 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: i
                     ignored_sent["ignored"] += local.pop("tracker garbage", 0)
                     results.update(local)
 
+            flood_began = time.monotonic()
             threads = [threading.Thread(target=worker, args=(i,)) for i in range(clients)]
             for thread in threads:
                 thread.start()
             for thread in threads:
                 thread.join(timeout=600)
                 missing += int(thread.is_alive())
+            flood_s = time.monotonic() - flood_began
             feeder.join(timeout=600)
             spoofer.stop()
             published = spoofer.published
@@ -491,16 +503,24 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: i
             if n > refusals_before.get(code, 0)
         }
         time.sleep(1.5)  # the control process reports its counts once a second
-        details = next(dict(c.details) for c in client.status().components if c.name == "executor")
+        # The service may still be working through forged states queued in the links: wait
+        # until it has counted them all, or its count stopped growing for 3 s.
+        heard, last_growth = -1, time.monotonic()
+        while True:
+            details = next(
+                dict(c.details) for c in client.status().components if c.name == "executor"
+            )
+            now_heard = foreign_heard(details)
+            if now_heard != heard:
+                heard, last_growth = now_heard, time.monotonic()
+            if heard >= published or time.monotonic() - last_growth > 3.0:
+                break
+            time.sleep(0.3)
         tracker.undeclare()
         recorded.undeclare()
     counts = dict(
         item.rsplit(" ", 1) for item in details.get("robot_state_counts", "").split(", ") if item
     )
-    # The service checks every state's sender as it arrives (the control process only what
-    # it drains): its per-sender counts, "'<none>': 27869".
-    foreign = details.get("robot_state_foreign", "")
-    heard = sum(int(item.rsplit(": ", 1)[1]) for item in foreign.split(", ") if ": " in item)
     counted = Counter(dict(discarded.demo.quality.reasons))
     counted["valid"] = discarded.demo.n_samples
     tracker = {
@@ -514,6 +534,8 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: i
     }
     codes = set(pb.ErrorReply.Code.keys())
     return {
+        "flood_s": flood_s,
+        "feed_s": fed.get("feed_s"),
         "tracker": tracker,
         "refusals": {
             "received": dict(sorted((k, v) for k, v in results.items() if k in codes)),
