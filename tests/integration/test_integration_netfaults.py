@@ -169,11 +169,18 @@ def test_delay_jitter_then_loss_between_service_and_driver(
 ) -> None:
     """5 ms ± 2 ms each way: an execution finishes; then 1 % TCP loss each way on top: the next
     execution finishes too; the driver sees no limit violation in either. One start-up of the
-    service, relay and driver for both (the same processes, the loss rule added between)."""
+    service, relay and driver for both (the same processes, the loss rule added between); the
+    service, listening beyond loopback in plain TCP, warns about it at start and in status."""
     config = _cell(lab, tmp_path)
     service, relay, robot = _start(lab, config, ["--delay-ms", "5", "--jitter-ms", "2"])
     try:
         _wait_feedback(lab, config)
+        # Listening on the link's address with neither TLS nor access control (issue 25):
+        # said at start and in status.
+        status = _client(lab, config, "status")
+        security = next(c for c in status["components"] if c["name"] == "security")
+        assert "without TLS or access control" in security["details"]["warning"], security
+        assert " service.unprotected:" in (lab.root / "service.log").read_text()
         delayed = _client(lab, config, "execute", "paint", "--wait", timeout=120)
         lab.loss(1)
         lossy = _client(lab, config, "execute", "paint", "--wait", timeout=120)

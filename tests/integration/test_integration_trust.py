@@ -164,8 +164,8 @@ def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
 
 
 def test_bad_states_of_the_driver_are_refused_and_counted(cell):
-    """NaN, a wrong joint count, wrong names, time going back: each refused by reason, the
-    counts in status."""
+    """NaN, a wrong joint count, wrong names, time going back, a replayed sequence, an
+    implausible jump: each refused by reason, the counts in status."""
     spoofer = cell["spoofer"]
     wait_until_trusted(cell)
     real = spoofer.latest_real()
@@ -176,7 +176,7 @@ def test_bad_states_of_the_driver_are_refused_and_counted(cell):
         state = pb.JointState()
         state.CopyFrom(real_now)
         state.sequence = big + i
-        kind = i % 4
+        kind = i % 6
         if kind == 0:
             state.q[0] = math.nan
         elif kind == 1:
@@ -184,8 +184,13 @@ def test_bad_states_of_the_driver_are_refused_and_counted(cell):
             del state.qd[-1]
         elif kind == 2:
             state.joint_names[:] = [f"j{k}" for k in range(n)]
-        else:
+        elif kind == 3:
             state.time = -1.0
+        elif kind == 4:
+            state.sequence = max(real_now.sequence - 50, 0)  # replayed
+        else:  # 2.5 rad in one state (the check allows 0.2 rad per lost state, 10 at most)
+            state.time = real_now.time + 0.1  # ahead of the newest real state
+            state.q[0] += 2.5
         return state
 
     spoofer.start(bad, 200.0)
@@ -195,7 +200,14 @@ def test_bad_states_of_the_driver_are_refused_and_counted(cell):
     counts = dict(
         item.rsplit(" ", 1) for item in cell["details"]()["robot_state_counts"].split(", ")
     )
-    for reason in ("non_finite", "joint_count", "joint_names", "time_backwards"):
+    for reason in (
+        "non_finite",
+        "joint_count",
+        "joint_names",
+        "time_backwards",
+        "sequence",
+        "jump",
+    ):
         assert int(counts.get(f"rejected_{reason}", 0)) > 0, str(counts)
 
 
@@ -269,6 +281,11 @@ def test_hostile_requests_get_clear_errors_never_internal(cell):
     assert not refused.accepted
     event = recorder.events.wait_for(("execution.rejected",), since, 5)
     assert len(event.message) < 1100 and "10" in event.message, len(event.message)
+    # ... and in the service's log (the issue: logged whole, twice, at WARNING).
+    logged = [
+        line for line in (cell["tmp"] / "service.log").read_text().splitlines() if "nnn" in line
+    ]
+    assert len(logged) == 1 and len(logged[0]) < 2500, [len(line) for line in logged]
 
 
 def test_the_executing_version_cannot_be_deleted_under_the_motion(cell):
