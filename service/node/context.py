@@ -93,11 +93,15 @@ class Request:
     when it names one (``?encoding=json``), else as protobuf; an error to a request that names
     no encoding at all goes out as JSON, readable as text. ``reply`` and ``error`` send the
     single reply and finalize the query; a handler that answers later (from another thread)
-    calls :meth:`defer` first and keeps the Request.
+    calls :meth:`defer` first and keeps the Request. Each error reply sent is counted in
+    ``counters`` by its code (``error_replies_BAD_REQUEST``...: status shows every refusal).
     """
 
-    def __init__(self, query: zenoh.Query, reply_key: str | None = None) -> None:
+    def __init__(
+        self, query: zenoh.Query, reply_key: str | None = None, counters: Counters | None = None
+    ) -> None:
         self._query = query
+        self._counters = counters
         self.key = str(query.key_expr)
         # Replies go out on the queryable's own key when it is concrete: a fleet-wide query
         # (``skillcell/*/skills``) then gets one reply per cell, each on its cell's key (on the
@@ -201,21 +205,30 @@ class Request:
         for k, v in details.items():
             err.details[k] = str(v)
         payload, encoding = codec.encode(err, self.error_format)
-        self._send(lambda: self._query.reply_err(payload, encoding=encoding))
+        self._send(
+            lambda: self._query.reply_err(payload, encoding=encoding),
+            counted=f"error_replies_{pb.ErrorReply.Code.Name(code)}",
+        )
 
     def ignore(self) -> None:
         """Finalize without a reply (the query is not for this queryable)."""
         self._send(lambda: None)
 
-    def _send(self, action: Callable[[], None]) -> None:
+    def _send(self, action: Callable[[], None], counted: str = "") -> None:
         with self._lock:
             if self.answered:
                 return
             self.answered = True
+            # Counted before it goes: a status query right after the reply sees it.
+            counters = self._counters if counted else None
+            if counters is not None:
+                counters.add(counted)
             try:
                 action()
             except zenoh.ZError as exc:  # the querier went away or the session closes
                 log.debug("reply to %s not sent: %s", self.key, exc)
+                if counters is not None:
+                    counters.add(counted, -1)
             finally:
                 with contextlib.suppress(zenoh.ZError):
                     self._query.drop()
@@ -245,23 +258,31 @@ class Counters:
 
 class InUse:
     """Thread-safe multiset of things a component is using now (a skill version under
-    execution, a demo being learned from), that another must not delete under it."""
+    execution, a demo being learned from), that another must not delete under it; each hold
+    names its holder ("the running learn of paint") for the refusal."""
 
     def __init__(self) -> None:
-        self._held: dict[object, int] = {}
+        self._held: dict[object, list[str]] = {}
         self._lock = threading.Lock()
 
-    def hold(self, item: object) -> None:
+    def hold(self, item: object, holder: str = "") -> None:
         with self._lock:
-            self._held[item] = self._held.get(item, 0) + 1
+            self._held.setdefault(item, []).append(holder)
 
-    def release(self, item: object) -> None:
+    def release(self, item: object, holder: str = "") -> None:
         with self._lock:
-            left = self._held.get(item, 0) - 1
-            if left > 0:
-                self._held[item] = left
-            else:
+            holders = self._held.get(item, [])
+            if holder in holders:
+                holders.remove(holder)
+            elif holders:
+                holders.pop()
+            if not holders:
                 self._held.pop(item, None)
+
+    def holders(self, item: object) -> list[str]:
+        """Who holds ``item`` now (empty: nobody, or holders that gave no name)."""
+        with self._lock:
+            return [h for h in self._held.get(item, []) if h]
 
     def __contains__(self, item: object) -> bool:
         with self._lock:
@@ -312,7 +333,7 @@ class ServiceContext:
             key = "?"
             try:
                 key = str(query.key_expr)
-                request = Request(query, reply_key)
+                request = Request(query, reply_key, self.counters)
                 if self.shutting_down.is_set():
                     raise ServiceError(pb.ErrorReply.UNAVAILABLE, "the service is shutting down")
                 result = handler(request)
@@ -341,13 +362,9 @@ class ServiceContext:
         return callback
 
     def hide_paths(self, text: str) -> str:
-        """``text`` for a reply: the data folder's absolute path shown as ``<data>`` (an error
-        reply names no path of the host)."""
-        data = self.config.data_dir
-        for form in {str(data.resolve()), str(data.absolute()), str(data)}:
-            if len(form) > 1:
-                text = text.replace(form, "<data>")
-        return text
+        """``text`` for a reply, an Event or status, the data folder as ``<data>``
+        (:meth:`~skillcell.service.node.config.Config.hide_paths`)."""
+        return self.config.hide_paths(text)
 
     def declare_subscriber(self, key: str, handler: Any) -> Any:
         """A subscriber with ``handler`` (callback or zenoh channel), undeclared with the rest."""

@@ -8,14 +8,19 @@ driver's own id from another host — only access control closes that (docs/secu
 
 from __future__ import annotations
 
+import json
 import math
 import signal
+import threading
 import time
 
 import pytest
 from test_integration_execute import ENDED, execute, running_cell
 
+from harness.demo_sets import store_short_demos
+from harness.jog import Jog
 from harness.spoofer import Spoofer
+from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ClientError
 from skillcell.service.node.config import load
@@ -25,7 +30,12 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture(scope="module")
 def cell(tmp_path_factory):
-    with running_cell(tmp_path_factory.mktemp("trust")) as opened:
+    demo_ids: list[int] = []
+    with running_cell(
+        tmp_path_factory.mktemp("trust"),
+        prepare=lambda store: demo_ids.extend(store_short_demos(store, "wave")),
+    ) as opened:
+        opened["wave_demos"] = demo_ids
         config = load(opened["config"])
         with Spoofer(config.zenoh.listen[0], config.keys) as spoofer:
             opened["spoofer"] = spoofer
@@ -154,8 +164,8 @@ def test_a_tracking_error_stops_the_motion_and_names_the_joint(cell):
 
 
 def test_bad_states_of_the_driver_are_refused_and_counted(cell):
-    """NaN, a wrong joint count, wrong names, time going back: each refused by reason, the
-    counts in status."""
+    """NaN, a wrong joint count, wrong names, time going back, a replayed sequence, an
+    implausible jump: each refused by reason, the counts in status."""
     spoofer = cell["spoofer"]
     wait_until_trusted(cell)
     real = spoofer.latest_real()
@@ -166,7 +176,7 @@ def test_bad_states_of_the_driver_are_refused_and_counted(cell):
         state = pb.JointState()
         state.CopyFrom(real_now)
         state.sequence = big + i
-        kind = i % 4
+        kind = i % 6
         if kind == 0:
             state.q[0] = math.nan
         elif kind == 1:
@@ -174,8 +184,13 @@ def test_bad_states_of_the_driver_are_refused_and_counted(cell):
             del state.qd[-1]
         elif kind == 2:
             state.joint_names[:] = [f"j{k}" for k in range(n)]
-        else:
+        elif kind == 3:
             state.time = -1.0
+        elif kind == 4:
+            state.sequence = max(real_now.sequence - 50, 0)  # replayed
+        else:  # 2.5 rad in one state (the check allows 0.2 rad per lost state, 10 at most)
+            state.time = real_now.time + 0.1  # ahead of the newest real state
+            state.q[0] += 2.5
         return state
 
     spoofer.start(bad, 200.0)
@@ -185,7 +200,14 @@ def test_bad_states_of_the_driver_are_refused_and_counted(cell):
     counts = dict(
         item.rsplit(" ", 1) for item in cell["details"]()["robot_state_counts"].split(", ")
     )
-    for reason in ("non_finite", "joint_count", "joint_names", "time_backwards"):
+    for reason in (
+        "non_finite",
+        "joint_count",
+        "joint_names",
+        "time_backwards",
+        "sequence",
+        "jump",
+    ):
         assert int(counts.get(f"rejected_{reason}", 0)) > 0, str(counts)
 
 
@@ -259,6 +281,11 @@ def test_hostile_requests_get_clear_errors_never_internal(cell):
     assert not refused.accepted
     event = recorder.events.wait_for(("execution.rejected",), since, 5)
     assert len(event.message) < 1100 and "10" in event.message, len(event.message)
+    # ... and in the service's log (the issue: logged whole, twice, at WARNING).
+    logged = [
+        line for line in (cell["tmp"] / "service.log").read_text().splitlines() if "nnn" in line
+    ]
+    assert len(logged) == 1 and len(logged[0]) < 2500, [len(line) for line in logged]
 
 
 def test_the_executing_version_cannot_be_deleted_under_the_motion(cell):
@@ -274,3 +301,110 @@ def test_the_executing_version_cannot_be_deleted_under_the_motion(cell):
         client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
     recorder.events.wait_for(ENDED, since_events, 10)
     assert "paint_long" in {s.name for s in client.skills().skills}
+
+
+def test_a_demo_is_kept_while_a_learn_uses_it_and_while_a_skill_needs_it(cell):
+    """Over the real ``serve`` and its learner worker process: deleting a demonstration of the
+    running learn is refused naming that learn; once the learn stored its version, deleting a
+    demo it was learned from is refused naming the skill version (its preview and export need
+    it: the issue's skill whose preview then failed); a demo that does not exist is not
+    found. Every demo is still there, and the skill exports with them."""
+    client, recorder = cell["client"], cell["recorder"]
+    demo_ids = cell["wave_demos"]
+    since = recorder.events.mark()
+    outcome: dict[str, object] = {}
+
+    def learn() -> None:
+        options = {"run_hmm": "false", "crf_max_iter": "20"}
+        try:
+            outcome["report"] = client.learn("wave", pb.LearnRequest(options=options), 300)
+        except ClientError as error:
+            outcome["error"] = error
+
+    learning = threading.Thread(target=learn, name="learn-wave")
+    learning.start()
+    try:
+        recorder.events.wait_for(("learn.started",), since, 30)
+        with pytest.raises(ClientError) as during:
+            client.delete_demo(demo_ids[0])
+        finished = recorder.events.of_kind("learn.finished", since)
+    finally:
+        learning.join(timeout=300)
+    assert not finished, "the learn ended before the delete was tried: make it longer"
+    assert during.value.code_name == "BUSY", during.value
+    assert "the running learn of skill wave" in str(during.value), during.value
+    report = outcome.get("report")
+    assert isinstance(report, pb.LearnReport), outcome
+    assert demo_ids[0] in report.used_demo_ids
+    with pytest.raises(ClientError) as after:
+        client.delete_demo(demo_ids[0])
+    assert after.value.code_name == "BUSY", after.value
+    assert f"skill wave v{report.version}" in str(after.value), after.value
+    assert error_code(lambda: client.delete_demo(987654)) == "NOT_FOUND"
+    listed = {d.id for d in client.query(client.keys.demos_of("wave"), pb.DemoList).demos}
+    assert set(demo_ids) <= listed
+    exported = client.get(client.keys.export, params={"skill": "wave"})
+    assert exported.payload.to_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+def test_a_robot_moved_by_another_commander_does_not_start_a_motion(cell):
+    """No state forged: the genuine driver follows another commander's setpoints (a pendant's
+    jog, :class:`harness.jog.Jog`: wrist 3 by 0.4 rad over 8 s) while the service is idle. A
+    motion asked for meanwhile is planned but never starts: the confirmed start state is beyond
+    ``start_tolerance_rad`` (0.05) of the last state seen at rest, and the Event names the
+    distance and the joint. Once the robot rests at the jog's end, a motion starts from there."""
+    client, recorder = cell["client"], cell["recorder"]
+    wait_until_trusted(cell)
+    endpoint = load(cell["config"]).zenoh.listen[0]
+    with Jog(endpoint, client.keys, joint=5, distance=0.4, duration_s=8.0) as jog:
+        jog.start()
+        while jog.offset_at(time.monotonic() - jog.began_at)[0] < 0.08:  # after 2.4 s
+            time.sleep(0.02)
+        _, since_events = recorder.mark()
+        reply = execute(cell, "paint")
+        assert reply.accepted, reply.reason  # planned from where the robot was then...
+        ended = recorder.events.wait_for(("execution.started", *ENDED), since_events, 10)
+        ended_after = time.monotonic() - jog.began_at
+    # ... and refused at the start, before any setpoint of the service.
+    assert ended.kind == "execution.failed", f"{ended.kind} while the robot was moved elsewhere"
+    # (planning took 2.5 s here at load average 15: the jog leaves it 5.6 s)
+    assert ended_after < jog.duration_s, "the jog ended before the start was checked: lengthen it"
+    reason = ended.details["reason"]
+    assert "rad from the last state commanded or seen at rest on joint wrist_3_joint" in reason
+    distance = float(reason.split("robot state ", 1)[1].split(" rad", 1)[0])
+    assert 0.05 < distance < 0.4, reason
+    assert "execution.started" not in recorder.events.kinds(since_events)
+    # At rest at the jog's end: within the tolerance of the state seen at rest, so it starts.
+    time.sleep(0.3)
+    jogged = jog.measured().q[5]
+    assert jogged == pytest.approx(jog.start_q[5] + 0.4, abs=1e-3)
+    since_setpoints, since_events = recorder.mark()
+    reply = execute(cell, "paint")
+    assert reply.accepted, reply.reason
+    recorder.events.wait_for(("execution.started",), since_events, 10)
+    time.sleep(0.2)
+    client.query(client.keys.robot_stop, pb.StopReply, pb.StopRequest(reason="test"))
+    recorder.events.wait_for(ENDED, since_events, 10)
+    first = recorder.setpoints.since(since_setpoints)[0]
+    assert first[2][5] == pytest.approx(jogged, abs=1e-3)  # from where the robot rests now
+
+
+def test_nothing_a_client_sees_names_a_path_of_the_host(cell):
+    """``status`` (read by any client of the cell), an export error and every Event this module
+    saw: the data folder, configured as an absolute path here, is ``<data>``; the host's
+    folders appear nowhere (docs/security.md)."""
+    client, recorder = cell["client"], cell["recorder"]
+    host = str(cell["tmp"].resolve())
+    status = client.status()
+    assert status.data_dir == "<data>"
+    shown = json.dumps(codec.to_json_dict(status))
+    assert host not in shown, shown
+    executor = next(c for c in status.components if c.name == "executor")
+    assert executor.details["recording"].startswith("<data>/recordings ("), executor.details
+    with pytest.raises(ClientError) as missing:
+        client.get(client.keys.export, params={"execution": "no-such-execution"})
+    assert "<data>/recordings" in str(missing.value) and host not in str(missing.value)
+    with recorder.events.lock:
+        seen = [(e.message, dict(e.details)) for e in recorder.events.events]
+    leaked = [event for event in seen if host in json.dumps(event)]
+    assert not leaked, leaked[:3]
