@@ -31,6 +31,7 @@ routes every setpoint to the driver and every robot state back, and its access c
 from __future__ import annotations
 
 import logging
+import math
 import multiprocessing.connection
 import signal
 import threading
@@ -247,6 +248,34 @@ class MotionRun:
         }
 
 
+def tracking_error(recent_q: np.ndarray, n_recent: int, measured: np.ndarray) -> tuple[int, float]:
+    """The worst joint and its error between ``measured`` and the nearest recent setpoint.
+
+    Parameters
+    ----------
+    recent_q : array, shape (window, n_joints)
+        A ring of the last setpoints sent (``n_recent % window`` is the next slot).
+    n_recent : int
+        Setpoints written into the ring so far (>= 1); only the first ``n_recent`` rows are
+        valid while it fills.
+    measured : array, shape (n_joints,)
+        The robot's measured joint positions.
+
+    Returns
+    -------
+    joint : int
+        The joint of the largest difference to the nearest setpoint ("nearest": the one whose
+        largest joint difference is smallest, one instant of the command, not a mix).
+    error : float
+        That difference, rad.
+    """
+    sent = recent_q[: min(n_recent, recent_q.shape[0])]
+    differences = np.abs(sent - measured)
+    nearest = differences[int(np.argmin(differences.max(axis=1)))]
+    joint = int(np.argmax(nearest))
+    return joint, float(nearest[joint])
+
+
 class MotionCycle:
     """One motion's control cycle, shaped like a ros2_control controller: :meth:`read` the
     robot state and the commands, :meth:`update` the setpoint stream, :meth:`write` the
@@ -271,7 +300,12 @@ class MotionCycle:
         self.put_trace = None if run.loop.trace is None else np.zeros(run.loop.trace.shape[0])
         run.put_trace = self.put_trace
         self.last_seen = worker.monitor.latest()
-        self.previous_q = run.q  # the setpoint sent one cycle earlier
+        # The setpoints sent within the stale-feedback bound: a state may answer any of them
+        # (a ring, preallocated: the cycle never allocates it again).
+        window = max(2, math.ceil(self.settings.stale_feedback_s * self.settings.rate_hz) + 1)
+        self.recent_q = np.empty((window, run.q.shape[0]))
+        self.recent_q[0] = run.q
+        self.n_recent = 1
         self.started_at = time.perf_counter()  # foreign states from now on stop the motion
         self.tracking_bound = self.settings.max_tracking_error_rad
 
@@ -309,12 +343,13 @@ class MotionCycle:
             worker.shutdown_requested = True
 
     def track(self, measured: np.ndarray) -> None:
-        """The tracking error: measured vs the setpoint sent one cycle earlier (the driver's
-        latency); above ``max_tracking_error_rad`` on any joint, a jerk-limited stop."""
+        """The tracking error: measured vs the nearest of the setpoints sent within the
+        stale-feedback bound (:func:`tracking_error`), so that a round trip (setpoint out,
+        state back) up to that long is taken for latency, not for an error of the robot;
+        above ``max_tracking_error_rad`` on any joint, a jerk-limited stop. A robot that
+        stops following falls behind every recent setpoint within that bound."""
         run = self.run
-        error = np.abs(measured - self.previous_q)
-        joint = int(np.argmax(error))
-        worst = float(error[joint])
+        joint, worst = tracking_error(self.recent_q, self.n_recent, measured)
         if worst > run.max_tracking_error:
             run.max_tracking_error = worst
         if worst > self.tracking_bound and not run.stopping:
@@ -369,7 +404,8 @@ class MotionCycle:
             worker.publisher.put(message.SerializeToString())
             if index < put_trace.shape[0]:
                 put_trace[index] = time.perf_counter() - began
-        self.previous_q = run.q
+        self.recent_q[self.n_recent % self.recent_q.shape[0]] = run.q
+        self.n_recent += 1
         worker.sequence += 1
         if index % self.progress_every == 0:
             worker.send_update(run, UpdateKind.PROGRESS)

@@ -126,8 +126,8 @@ class RobotSection:
     start_confirm_samples: int = 5
     start_tolerance_rad: float = 0.05
     # Measured minus commanded during a motion, any joint, above this: a jerk-limited stop.
-    # `skillcell demo` measured 0.0035 rad at most (one 2 ms cycle of lag); 0.15 rad is ~40x
-    # that, and what 100 ms of lag (the stale-feedback bound) at 1.5 rad/s would add up to.
+    # Commanded: the nearest setpoint sent within stale_feedback_ms (the round trip's latency
+    # is not an error). `skillcell demo` measured 0.0035 rad (idle) to 0.036 rad (load ~10).
     max_tracking_error_rad: float = 0.15
 
 
