@@ -377,21 +377,32 @@ class Learner:
                     used_demo_ids=",".join(map(str, reply.used_demo_ids)),
                     excluded_demo_ids=",".join(str(e.demo_id) for e in reply.excluded_demos),
                 )
+                self._end_job(job)
                 job.request.reply(reply)
                 return
             code = pb.ErrorReply.UNAVAILABLE if outcome == "shutdown" else pb.ErrorReply.FAILED
             events.error(
                 self.name, "learn.failed", f"learning {job.skill} failed: {value}", skill=job.skill
             )
+            self._end_job(job)
             job.request.error(code, f"learning {job.skill} failed: {value}", skill=job.skill)
         except Exception as exc:  # the reply must go out whatever happens
             events.error(self.name, "learn.failed", f"{type(exc).__name__}: {exc}")
+            self._end_job(job)
             job.request.error(pb.ErrorReply.INTERNAL, f"{type(exc).__name__}: {exc}")
         finally:
-            with self._lock:
-                self._jobs.pop(job.skill, None)
-            for demo_id in job.demo_ids:
-                self._ctx.demos_in_use.release(demo_id, job.holder)
+            self._end_job(job)
+
+    def _end_job(self, job: LearnJob) -> None:
+        """The skill free for its next learn and the job's demos for deletion, once: before
+        the reply goes, since a client answered may ask again at once (a learn asked right
+        after a timeout's reply was refused as "already being learned")."""
+        with self._lock:
+            if self._jobs.get(job.skill) is not job:
+                return
+            del self._jobs[job.skill]
+        for demo_id in job.demo_ids:
+            self._ctx.demos_in_use.release(demo_id, job.holder)
 
     def _announce_exclusions(self, skill: str, reply: pb.LearnReport) -> None:
         if not reply.excluded_demos:
