@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from harness.processes import poll_until
 from harness.scheduler_probe import fifo_allowed, thread_policies
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.learning.synthetic import generate
@@ -140,11 +141,22 @@ LIMITS = JointLimits.for_robot(RobotModel.load("ur5"))
 ENDED = ("execution.finished", "execution.stopped", "execution.failed")  # an execution's last
 
 
-def execute(cell, name: str) -> pb.ExecuteReply:
+def execute(cell, name: str, wait_for_state: bool = True) -> pb.ExecuteReply:
+    """Execute ``name`` at speed 1; asked again for up to 3 s while the service refuses with
+    "robot state unknown" (a loaded machine kept the driver's states away for over 100 ms),
+    unless ``wait_for_state`` is False (a test of that refusal)."""
     client = cell["client"]
-    return client.query(
-        client.keys.execute(name), pb.ExecuteReply, pb.ExecuteRequest(skill=name, speed_scale=1.0)
-    )
+    deadline = time.monotonic() + 3.0
+    while True:
+        reply = client.query(
+            client.keys.execute(name),
+            pb.ExecuteReply,
+            pb.ExecuteRequest(skill=name, speed_scale=1.0),
+        )
+        waiting = wait_for_state and "robot state unknown" in reply.reason
+        if reply.accepted or not waiting or time.monotonic() > deadline:
+            return reply
+        time.sleep(0.1)
 
 
 def assert_stream_clean(setpoints) -> None:
@@ -233,13 +245,20 @@ def test_pause_holds_the_stream_at_rest_and_resume_finishes(cell):
     assert pause.accepted, pause.reason
     paused_from, _ = recorder.mark()
     recorder.events.wait_for(("execution.paused",), since_events, 5)
-    time.sleep(2.5)  # decelerate (jerk-limited), then hold
+
+    def a_second_held_at_rest() -> bool:
+        """Decelerated (jerk-limited, ~1 s) and then a whole second of setpoints at rest: the
+        stream goes on while paused (counted in setpoints, not wall time, which a loaded
+        machine stretches)."""
+        last_second = recorder.setpoints.since(paused_from)[-int(rate) :]
+        return len(last_second) == int(rate) and all(
+            np.max(np.abs(s[3])) < 1e-9 and np.max(np.abs(s[4])) < 1e-9 for s in last_second
+        )
+
+    assert poll_until(a_second_held_at_rest, 10.0), "not at rest while paused"
     held = recorder.setpoints.since(paused_from)
-    assert len(held) > 2.0 * rate, "the setpoint stream must go on while paused"
     last_second = held[-int(rate) :]
     q = np.array([s[2] for s in last_second])
-    assert np.max(np.abs([s[3] for s in last_second])) < 1e-9, "not at rest while paused"
-    assert np.max(np.abs([s[4] for s in last_second])) < 1e-9
     assert np.max(np.abs(q - q[0])) < 1e-9, "the paused position drifts"
     resume = client.query(client.keys.robot_resume, pb.StopReply, pb.StopRequest())
     assert resume.accepted, resume.reason
@@ -278,7 +297,7 @@ def test_killing_the_robot_triggers_the_stale_feedback_stop(cell):
     assert_stream_clean(recorder.setpoints.since(since_setpoints))
     # Without a robot there is no state: the next execution is refused before planning.
     time.sleep(0.3)
-    refused = execute(cell, "paint")
+    refused = execute(cell, "paint", wait_for_state=False)
     assert not refused.accepted
     assert "robot state unknown" in refused.reason
 

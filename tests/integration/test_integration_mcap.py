@@ -145,9 +145,11 @@ def test_an_execution_is_recorded_with_every_setpoint_state_and_event(cell):
         assert list(message.qdd) == qdd.tolist() and log_ns == pub_ns
     log_times = np.array([r[0] for r in recorded])
     assert np.all(np.diff(log_times) >= 0) and began <= log_times[0] <= time.time_ns()
-    # The service's clock: the motion's setpoints span its executed duration (500 Hz).
+    # The service's clock: the motion's setpoints span its executed duration (500 Hz) and the
+    # cycles the loop missed (it stays on its grid: a loaded machine left 0.78 s of them).
     executed = float(finished.details["executed_duration"])
-    assert (log_times[-1] - log_times[0]) / 1e9 == pytest.approx(executed, abs=0.5)
+    missed_s = int(finished.details["missed_cycles"]) / 500.0
+    assert (log_times[-1] - log_times[0]) / 1e9 == pytest.approx(executed + missed_s, abs=0.5)
     assert np.all(np.diff([r[2].sequence for r in recorded]) == 1)
     states = topics["/robot/state"]
     assert len(states) > 0.5 * len(recorded) and all(len(s[2].q) == 6 for s in states)
