@@ -199,8 +199,6 @@ class DriverRunner:
         self.process_log = ProcessLog(len(self.names))
         self._limiter = RateLimiter(1.0)
         self._state = pb.JointState(joint_names=self.names, driver_id=options.driver_id)
-        self._received = pb.JointSetpoint()
-        self._command = pb.ProcessCommand()
         self._last: Command | None = None  # the newest command written
         self._last_setpoint_at: float | None = None
         self._holding = False
@@ -245,9 +243,9 @@ class DriverRunner:
         return True
 
     def _take_setpoint(self, sample: zenoh.Sample, now: float, since: float) -> Command | None:
-        report, received = self.report, self._received
-        try:
-            received.ParseFromString(sample.payload.to_bytes())
+        report = self.report
+        try:  # a new message each time: one reused keeps every parse in its upb arena
+            received = pb.JointSetpoint.FromString(sample.payload.to_bytes())
         except DecodeError as error:
             return self._reject(f"undecodable setpoint: {error}")
         if received.joint_names and tuple(received.joint_names) != self.names:
@@ -280,9 +278,8 @@ class DriverRunner:
         return command
 
     def _take_process(self, sample: zenoh.Sample, now: float, since: float) -> DriverFault | None:
-        command = self._command
-        try:
-            command.ParseFromString(sample.payload.to_bytes())
+        try:  # a new message each time (see _take_setpoint)
+            command = pb.ProcessCommand.FromString(sample.payload.to_bytes())
         except DecodeError as error:
             self.report.last_error = f"undecodable process command: {error}"
             return None

@@ -319,7 +319,6 @@ class RobotFeedback:
         self._polled = polled
         self._pending: tuple[zenoh.Sample, float] | None = None
         self._pending_lock = threading.Lock()
-        self._identity = pb.JointState()  # the callback's scratch message (driver_id only)
         if polled:
             self._subscriber = declarer.declare_subscriber(
                 key, zenoh.handlers.RingChannel(self.RING)
@@ -343,15 +342,18 @@ class RobotFeedback:
         now = time.perf_counter()
         driver_id = self.monitor.driver_id
         if driver_id is not None:
+            # A new message per state, never a reused one: parsing into the same protobuf
+            # message keeps every parse's memory in its upb arena until the message is freed
+            # (+457 bytes a state, ~14 MB a minute at 500 Hz: issue 25's soak).
             try:
-                self._identity.ParseFromString(sample.payload.to_bytes())
+                sender = pb.JointState.FromString(sample.payload.to_bytes()).driver_id
             except DecodeError as error:
                 self.monitor.reject(f"undecodable robot state: {error}")
                 return
-            if self._identity.driver_id != driver_id:
-                self.monitor.note_foreign(self._identity.driver_id, now)
+            if sender != driver_id:
+                self.monitor.note_foreign(sender, now)
                 if self._on_foreign is not None:
-                    self._on_foreign(self._identity.driver_id)
+                    self._on_foreign(sender)
                 return
         with self._pending_lock:
             self._pending = (sample, now)

@@ -105,7 +105,6 @@ def run_marker_tracker(
         congestion_control=zenoh.CongestionControl.BLOCK,
     )
     token = session.liveliness().declare_token(keys.alive("sim-marker-tracker"))
-    state = pb.JointState()
     q: np.ndarray | None = None
     pending: deque[tuple[float, bytes]] = deque()
     origin = time.monotonic()
@@ -116,8 +115,8 @@ def run_marker_tracker(
     try:
         while not stop.is_set():
             while (sample := states.handler.try_recv()) is not None:
-                try:
-                    state.ParseFromString(sample.payload.to_bytes())
+                try:  # a new message each time: a reused one keeps every parse (upb arena)
+                    state = pb.JointState.FromString(sample.payload.to_bytes())
                 except DecodeError:
                     continue
                 if len(state.q) == robot.n_joints:
