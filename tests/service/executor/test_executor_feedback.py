@@ -103,3 +103,34 @@ def test_bad_feedback_is_counted_and_does_not_replace_good_feedback(bad):
     assert monitor.rejected == 1
     assert monitor.last_error
     assert monitor.latest().q.tolist() == [0.1, 0.2]
+
+
+def test_the_state_callback_keeps_no_memory_per_state(session):
+    """Issue 25's soak: the callback parsed every state into one scratch message, and upb keeps
+    each parse in the message's arena until the message is freed (+457 bytes a state: the
+    service's RSS grew ~12 MB a minute at the robot's 500 Hz). Counted by malloc itself: the
+    upb arenas are C memory, invisible to tracemalloc."""
+    from harness.native_heap import c_heap_in_use
+
+    monitor = FeedbackMonitor(0.1, n_joints=2, driver_id="driver")
+    RobotFeedback(session, KEY, monitor, decode_joint_state)
+    publisher = session.declare_publisher(KEY)
+    payload = pb.JointState(
+        q=[0.1, 0.2], qd=[0.0, 0.0], joint_names=["a", "b"], driver_id="driver"
+    ).SerializeToString()
+    foreign = pb.JointState(q=[0.1, 0.2], driver_id="other").SerializeToString()
+
+    def send(n: int) -> None:  # then one foreign state: all n were taken once it is counted
+        counted = monitor.foreign
+        for _ in range(n):
+            publisher.put(payload)
+        publisher.put(foreign)
+        wait_until(lambda: monitor.foreign > counted, timeout_s=30.0)
+        assert monitor.foreign == counted + 1
+
+    send(2_000)  # warm-up: Zenoh's and the interpreter's first allocations
+    before = c_heap_in_use()
+    send(20_000)
+    grown = c_heap_in_use() - before
+    # Was 20 000 x ~300 bytes = ~6 MB; now the same messages come and go.
+    assert grown < 1_000_000, f"the C heap grew {grown / 1e6:.1f} MB over 20 000 states"
