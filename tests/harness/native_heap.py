@@ -15,7 +15,7 @@ import pytest
 
 
 class _MallInfo2(ctypes.Structure):
-    _fields_ = [  # noqa: RUF012 (ctypes' own declaration form)
+    _fields_ = [
         (name, ctypes.c_size_t)
         for name in (
             "arena",
