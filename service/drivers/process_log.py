@@ -32,13 +32,32 @@ import numpy as np
 
 from skillcell.proto import skillcell_pb2 as pb
 
+MAX_SETPOINTS = 1 << 18  # ~8.7 min of motion at 500 Hz, 128 bytes each (6 joints): 34 MB
+MAX_COMMANDS = 1 << 14
+
 
 class ProcessLog:
     """Arrivals of setpoints and process commands, in the driver's cycle: each setpoint is
     written into preallocated arrays (grown by doubling), so no Python object per setpoint
-    piles up for the garbage collector to walk while the driver runs."""
+    piles up for the garbage collector to walk while the driver runs.
 
-    def __init__(self, n_joints: int, capacity: int = 1 << 15) -> None:
+    Bounded (issue 25: a driver runs for days): past ``max_setpoints`` setpoints or
+    ``max_commands`` commands the newer ones are not logged, only counted (``n_dropped``); the
+    report then covers the run's start. It was 128 bytes a setpoint for the driver's life
+    (sim-robot's RSS +31 MB over 20 minutes of soak).
+    """
+
+    def __init__(
+        self,
+        n_joints: int,
+        capacity: int = 1 << 15,
+        max_setpoints: int = MAX_SETPOINTS,
+        max_commands: int = MAX_COMMANDS,
+    ) -> None:
+        self.max_setpoints = max_setpoints
+        self.max_commands = max_commands
+        self.n_dropped = 0
+        capacity = min(capacity, max_setpoints)
         self._sequences = np.zeros(capacity, dtype=np.int64)
         self._times = np.zeros(capacity)
         self._since = np.zeros(capacity)
@@ -61,12 +80,18 @@ class ProcessLog:
         at ``now`` exactly), stamped ``sent`` by the executor (its clock); ``measured``: the
         robot's joints read in the same cycle (a driver with dynamics lags its setpoints)."""
         if self.n == self._times.shape[0]:
+            if self.n >= self.max_setpoints:
+                self.n_dropped += 1
+                return
             # Rows < n are all written; the measured joints of a driver that gives none stay NaN.
+            grow = min(self.n, self.max_setpoints - self.n)
             self._sequences, self._times, self._since, self._sent, self._q = (
-                np.concatenate([a, np.zeros_like(a)])
+                np.concatenate([a, np.zeros_like(a[:grow])])
                 for a in (self._sequences, self._times, self._since, self._sent, self._q)
             )
-            self._measured = np.concatenate([self._measured, np.full_like(self._measured, np.nan)])
+            self._measured = np.concatenate(
+                [self._measured, np.full_like(self._measured[:grow], np.nan)]
+            )
         n = self.n
         self._sequences[n] = sequence
         self._times[n] = now
@@ -81,6 +106,9 @@ class ProcessLog:
         self, command: pb.ProcessCommand, now: float, since: float | None = None
     ) -> None:
         """A command polled at ``now`` that arrived after ``since`` (as for setpoints)."""
+        if len(self.commands) >= self.max_commands:
+            self.n_dropped += 1
+            return
         last = int(self._sequences[self.n - 1]) if self.n else -1
         self.commands.append(
             (

@@ -63,6 +63,8 @@ class DriverReport:
     # (service.drivers.process_log).
     process_commands: int = 0
     process_switches: list[dict] = field(default_factory=list)
+    # Setpoints and commands past the log's bound, not logged (the switches cover the start).
+    process_log_dropped: int = 0
     # The measured TCP's distance from the setpoints' TCP path (mm: p50, p99, max), None when
     # the driver measured nothing or no TCP was given.
     tcp_deviation_mm: dict[str, float] | None = None
@@ -395,6 +397,7 @@ class DriverRunner:
             self.options.tcp_positions, self.options.process_response_s, self.origin
         )
         report.tcp_deviation_mm = self.process_log.tcp_deviation_mm(self.options.tcp_positions)
+        report.process_log_dropped = self.process_log.n_dropped
         report.driver = self.driver.figures()
         source = self.options.event_source
         self.events.info(

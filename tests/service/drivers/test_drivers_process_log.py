@@ -54,3 +54,17 @@ def test_the_lead_on_the_executor_clock_and_the_command_beside_its_cycles_setpoi
     assert entry["lead_measured_s"] == pytest.approx(0.05)  # the late setpoint, not the command
     lo, hi = entry["with_setpoint_bounds_s"]
     assert lo <= 0.0 <= hi and hi - lo == pytest.approx(2e-4)  # arrived beside setpoint 10
+
+
+def test_the_log_is_bounded_and_counts_what_it_left_out():
+    """Issue 25: a driver runs for days; the log kept 128 bytes a setpoint for its whole life."""
+    log = ProcessLog(n_joints=2, capacity=4, max_setpoints=10, max_commands=2)
+    for k in range(25):
+        log.take_setpoint(k, 0.002 * k, np.zeros(2))
+    for k in range(3):
+        log.take_command(pb.ProcessCommand(sequence=k, on=k % 2 == 0), 0.002 * k)
+    assert log.n == 10 and log._times.shape[0] == 10  # grown 4 -> 8 -> 10, not past it
+    assert log.n_dropped == 15 + 1
+    entries = log.switches(None)
+    assert [e["sequence"] for e in entries] == [0, 1]  # the first ones, placed as before
+    assert entries[0]["lead_measured_s"] == pytest.approx(0.0)
