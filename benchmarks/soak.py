@@ -8,8 +8,8 @@ exports it as MCAP over Zenoh. After every cycle it reads the service process's 
 
 Goal: RSS growth after warm-up (the first ``--warmup`` cycles) at most 20 MB; no growth of file
 descriptors or threads. Every cycle must end with a finished execution and an MCAP export.
-Run: ``.venv/bin/python benchmarks/soak.py --minutes 10 [--json]``; ``--smoke``: 2 cycles of
-short demonstrations (CI: that the benchmark runs, not its figures).
+Run: ``.venv/bin/python benchmarks/soak.py --minutes 10 [--json]``; ``--smoke``: 1 cycle of
+3 demonstrations (CI: that the benchmark runs, not its figures).
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--warmup", type=int, default=2, help="cycles before the RSS baseline")
     parser.add_argument("--demos", type=int, default=3)
-    parser.add_argument("--smoke", action="store_true", help="2 cycles of 3 demos")
+    parser.add_argument("--smoke", action="store_true", help="1 cycle of 3 demos (CI: that it runs)")
     parser.add_argument(
         "--skip",
         action="append",
@@ -136,8 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    cycles_max = 2 if args.smoke else 10**9
-    warmup = 1 if args.smoke else args.warmup
+    cycles_max = 1 if args.smoke else 10**9  # the smoke run shows it runs; growth needs more
+    warmup = 0 if args.smoke else args.warmup
     demos = 3 if args.smoke else args.demos
     rows, samples = [], []
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
