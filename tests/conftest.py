@@ -17,8 +17,8 @@ cascade into the next tests.
 
 ``tools/test`` runs the suite on two pytest-xdist workers (``--dist loadgroup``; each worker
 tags and checks its own processes): :func:`pytest_collection_modifyitems` keeps each module's
-tests on one worker, so its module fixtures are set up once, and hands the longest groups out
-first.
+tests on one worker, so its module fixtures are set up once, and runs the tests of real-time
+robot cells one at a time, beside the rest.
 """
 
 from __future__ import annotations
@@ -127,43 +127,57 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 # Groups for pytest-xdist's ``--dist loadgroup`` (tools/test: two workers). A group runs on one
-# worker, in collection order: a module's tests share its module fixtures, and the modules of
-# the session's shared demo run (integration/conftest.py) form one group, so it is made once.
-# The benchmarks' smoke runs are independent processes: one group each.
-SHARED_DEMO_FIXTURE = "finished_demo"
-ONE_GROUP_PER_TEST = ("tests/benchmarks/",)
-# The longest groups are handed out first, so that no long one is left for the end while the
-# other worker idles: the shared demo run, then the other real-process cells, the benchmarks,
-# the unit tests.
-_GROUP_RANKS = (("shared-demo",), ("tests/integration/", "tests/reliability/"), ONE_GROUP_PER_TEST)
+# worker, in collection order. A module's tests stay together (its module fixtures are made
+# once). The tests that run a robot cell's real-time loop against a driver (a motion with its
+# stale-feedback and tracking checks, a jerk-limited stop timed by the test) form one group,
+# run one at a time as before: two such cells at once on two cores stalled a control loop by
+# 109 ms and stopped a demo for "tracking error". The unit tests and the cells that move no
+# robot run beside them on the other worker. The shared demo run's modules are in that group
+# (the run is made once).
+REALTIME = "realtime"
+REALTIME_MODULES = (
+    "tests/integration/test_integration_demo.py",
+    "tests/integration/test_integration_demo_physics.py",
+    "tests/integration/test_integration_foxglove.py",
+    "tests/integration/test_integration_preview_live.py",
+    "tests/integration/test_integration_process_signal.py",
+    "tests/integration/test_integration_calibration.py",
+    "tests/integration/test_integration_demo_signals.py",
+    "tests/integration/test_integration_execute.py",
+    "tests/integration/test_integration_fleet.py",
+    "tests/integration/test_integration_mcap.py",
+    "tests/integration/test_integration_netfaults.py",
+    "tests/integration/test_integration_ros2.py",
+    "tests/integration/test_integration_trust.py",
+    "tests/integration/test_integration_security_service.py",
+    "tests/reliability/test_reliability_crash.py",
+    "tests/reliability/test_reliability_hostile.py",
+)
+# Benchmarks whose smoke run executes a motion on a driver; the others: one group each.
+REALTIME_BENCHMARKS = (
+    "crash_loop", "demo_cycles", "driver_physics", "hostile", "path_fidelity", "process_signal",
+    "setpoints", "soak",
+)  # fmt: skip
+BENCHMARKS_MODULE = "tests/benchmarks/test_benchmarks_smoke.py"
 
 
-def xdist_groups(items: list[pytest.Item]) -> dict[str, str]:
-    """Each test's xdist group, by node id."""
-    shared = {i.nodeid.split("::")[0] for i in items if SHARED_DEMO_FIXTURE in i.fixturenames}
-    groups = {}
-    for item in items:
-        module = item.nodeid.split("::")[0]
-        if module in shared:
-            groups[item.nodeid] = "shared-demo"
-        elif module.startswith(ONE_GROUP_PER_TEST):
-            groups[item.nodeid] = item.nodeid
-        else:
-            groups[item.nodeid] = module
-    return groups
-
-
-def _rank(group: str) -> int:
-    return next(
-        (r for r, prefixes in enumerate(_GROUP_RANKS) if group.startswith(prefixes)),
-        len(_GROUP_RANKS),
-    )
+def xdist_group_of(item: pytest.Item) -> str:
+    """The xdist group of ``item``: :data:`REALTIME`, its own node id (a benchmark's smoke
+    run), or its module."""
+    module = item.nodeid.split("::")[0]
+    if module in REALTIME_MODULES:
+        return REALTIME
+    if module == BENCHMARKS_MODULE:
+        realtime = any(f"[{name}]" in item.nodeid for name in REALTIME_BENCHMARKS)
+        return REALTIME if realtime else item.nodeid
+    return module
 
 
 @pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    groups = xdist_groups(items)
-    items.sort(key=lambda item: _rank(groups[item.nodeid]))  # stable: modules stay contiguous
+    # The real-time group first (the longest: ~11 min), so that the rest fills the other worker.
+    groups = {item.nodeid: xdist_group_of(item) for item in items}
+    items.sort(key=lambda item: groups[item.nodeid] != REALTIME)  # stable: modules stay whole
     for item in items:
         item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
 
