@@ -115,6 +115,7 @@ class Executor:
     PROGRESS_EVENT_INTERVAL_S = 1.0
     CONTROL_START_TIMEOUT_S = 30.0
     CLOSE_STOP_TIMEOUT_S = 1.2  # for the jerk-limited stop of a motion, within serve's 2 s
+    READER_DRAIN_TIMEOUT_S = 0.5  # the last updates after the control process exited (ms)
 
     def __init__(self) -> None:
         self._ctx = None
@@ -239,6 +240,10 @@ class Executor:
         if self._process.is_alive():
             self._process.kill()
             self._process.join(timeout=0.5)
+        # The control process is gone: the reader drains its last updates (the execution's
+        # end Event) up to the pipe's EOF before our end is closed; closing first lost the
+        # `execution.stopped` of a motion stopped by SIGTERM (test_integration_demo_signals).
+        self._reader.join(timeout=self.READER_DRAIN_TIMEOUT_S)
         try:
             self._conn.close()
         except OSError as error:
