@@ -126,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--warmup", type=int, default=2, help="cycles before the RSS baseline")
     parser.add_argument("--demos", type=int, default=3)
-    parser.add_argument("--smoke", action="store_true", help="1 cycle of 3 demos (CI: that it runs)")
+    parser.add_argument(
+        "--smoke", action="store_true", help="1 cycle of 3 demos (CI: that it runs)"
+    )
     parser.add_argument(
         "--skip",
         action="append",

@@ -10,7 +10,10 @@ payload is the file, encoding ``application/mcap``; errors are ErrorReply as eve
 The file is built in memory on a thread of its own (a skill with its demos takes about a
 second: not on a Zenoh callback thread) and refused when larger than
 ``[recording] max_export_mb`` (FAILED, with the size): Zenoh carries large payloads in
-fragments, but a reply is held whole in memory on both sides.
+fragments, but a reply is held whole in memory on both sides. At most ``[recording]
+max_parallel_exports`` are built at once; another is refused BUSY: unbounded, a flood of export
+queries (issue 25's hostile suite) ran up to 11 at once and starved the service's robot-state
+subscriber of the interpreter for seconds.
 """
 
 from __future__ import annotations
@@ -88,6 +91,9 @@ class Exporter:
         self._recordings = ctx.config.data_dir / ctx.config.recording.folder
         self._limit = ctx.config.recording.max_export_mb * 1e6
         self.n_exports = 0
+        self.n_refused_busy = 0
+        self._parallel = ctx.config.recording.max_parallel_exports
+        self._slots = threading.BoundedSemaphore(self._parallel)
         ctx.declare_queryable(ctx.keys.export, self._on_export, source=self.name)
 
     def close(self) -> None:
@@ -97,12 +103,29 @@ class Exporter:
         if not request.is_concrete:
             raise bad_request("export needs the concrete key, no wildcards")
         what = request_from_parameters(request)
+        if not self._slots.acquire(blocking=False):
+            self.n_refused_busy += 1
+            raise ServiceError(
+                pb.ErrorReply.BUSY,
+                f"{self._parallel} exports are being built ([recording] max_parallel_exports): "
+                "ask again when one is answered",
+            )
         request.defer()
-        threading.Thread(
-            target=self._answer, args=(request, what), name="exporter", daemon=True
-        ).start()
+        try:
+            threading.Thread(
+                target=self._answer, args=(request, what), name="exporter", daemon=True
+            ).start()
+        except RuntimeError as error:  # no thread to be had: free the slot, answer the query
+            self._slots.release()
+            raise ServiceError(pb.ErrorReply.BUSY, f"no thread for the export: {error}") from error
 
     def _answer(self, request: Request, what: ExportRequest) -> None:
+        try:
+            self._build_and_reply(request, what)
+        finally:
+            self._slots.release()
+
+    def _build_and_reply(self, request: Request, what: ExportRequest) -> None:
         try:
             if what.execution:
                 data = find_recording(self._recordings, what.execution).read_bytes()
@@ -148,3 +171,5 @@ class Exporter:
         component = status.components.add(name=self.name)
         component.details["exports"] = str(self.n_exports)
         component.details["max_export_mb"] = f"{self._limit / 1e6:g}"
+        component.details["max_parallel_exports"] = str(self._parallel)
+        component.details["refused_busy"] = str(self.n_refused_busy)

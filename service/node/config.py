@@ -164,6 +164,9 @@ class RecordingSection:
     linger_s: float = 0.3
     # `skillcell export --remote`: a file larger than this is refused with its size.
     max_export_mb: float = 64.0
+    # Remote exports built at once; more are refused BUSY. Each is CPU and memory (up to
+    # max_export_mb) in the service's process, beside the robot's feedback (docs/recording.md).
+    max_parallel_exports: int = 2
 
 
 @dataclass
@@ -389,6 +392,7 @@ def validate(config: Config) -> Config:
         "recording.max_age_days": config.recording.max_age_days,
         "recording.max_file_mb": config.recording.max_file_mb,
         "recording.max_export_mb": config.recording.max_export_mb,
+        "recording.max_parallel_exports": config.recording.max_parallel_exports,
     }
     for label, value in positive.items():
         if not (math.isfinite(value) and value > 0):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import json
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -39,6 +40,7 @@ pytestmark = pytest.mark.integration
 
 N_SKILL = 250
 MAX_EXPORT_MB = 0.2  # a skill without demos fits, an execution recording does not
+MAX_PARALLEL_EXPORTS = 1
 
 
 def prepare(data: Path) -> None:
@@ -67,7 +69,8 @@ def cell(tmp_path_factory):
     config = write_service_config(
         tmp / "cell.toml", data, endpoint,
         "[robot]\nspeed_scale = 1.0\nrealtime_priority = 0\n"
-        f"[recording]\nmax_export_mb = {MAX_EXPORT_MB}\n",
+        f"[recording]\nmax_export_mb = {MAX_EXPORT_MB}\n"
+        f"max_parallel_exports = {MAX_PARALLEL_EXPORTS}\n",
     )  # fmt: skip
     group = ProcessGroup()
     service = ServiceProcess(group, config, tmp / "service.log", endpoint)
@@ -224,3 +227,57 @@ def test_remote_export_equals_the_local_one_and_large_files_are_refused(cell):
     )  # fmt: skip
     assert result.returncode == 1 and "no demo with id 77" in result.stderr
     assert not (tmp / "x.mcap").exists()
+
+
+def test_exports_beyond_the_parallel_limit_are_refused_busy_and_every_slot_comes_back(cell):
+    """A flood of export queries must not build without bound in the service's process (the
+    hostile suite once had 11 at once, starving its robot-state subscriber): beyond ``[recording]
+    max_parallel_exports`` BUSY, and a slot is free again after every answer, a refusal too."""
+    client = cell["client"]
+
+    def refused_busy() -> int:
+        status = client.status()
+        return int(
+            next(dict(c.details) for c in status.components if c.name == "exporter")["refused_busy"]
+        )
+
+    before = refused_busy()
+    n_clients = 8
+    barrier = threading.Barrier(n_clients)
+    outcomes: list[object] = [None] * n_clients
+
+    def ask(index: int) -> None:
+        barrier.wait(timeout=10)
+        try:
+            sample = client.get(
+                client.keys.export, params={"skill": "paint", "with_demos": "false"}
+            )
+            outcomes[index] = sample.payload.to_bytes()
+        except ClientError as error:
+            outcomes[index] = error
+
+    threads = [threading.Thread(target=ask, args=(i,)) for i in range(n_clients)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    files = [o for o in outcomes if isinstance(o, bytes)]
+    refusals = [o for o in outcomes if isinstance(o, ClientError)]
+    assert len(files) + len(refusals) == n_clients, outcomes
+    assert files and refusals, outcomes
+    for error in refusals:
+        assert error.code == pb.ErrorReply.BUSY, error
+        assert "1 exports are being built ([recording] max_parallel_exports)" in str(error)
+    for data in files:  # whole files: a refusal did not cut an answer short
+        assert read(data)[0]["/skills/paint/trajectory"], "an export without the trajectory"
+    assert refused_busy() - before == len(refusals)
+    # Every slot came back: after an answer, after a refusal for size, after an unknown skill.
+    for params, code in (
+        ({"skill": "paint"}, pb.ErrorReply.FAILED),
+        ({"skill": "nope"}, pb.ErrorReply.NOT_FOUND),
+    ):
+        with pytest.raises(ClientError) as err:
+            client.get(client.keys.export, params=params)
+        assert err.value.code == code
+    sample = client.get(client.keys.export, params={"skill": "paint", "with_demos": "false"})
+    assert read(sample.payload.to_bytes())[0]["/skills/paint/trajectory"]
