@@ -11,7 +11,9 @@ joint names ``bogus``, no driver id, 2 kHz) while an execution is asked for. It 
   (``sim_robot.limit_violation`` Events; goal 0);
 - the stored demos and skills before and after, byte for byte (goal identical; the one
   recording the suite opens itself is the only new demo);
-- the executor's robot-state counts (every forged state counted as foreign);
+- the executor's robot-state counts (every forged state counted as foreign), and how often the
+  spoofer's own Zenoh link closed (goal 0: a closed link loses what it held, so the spoofer's
+  count of its puts is what reached the service only while none closed);
 - every error reply the clients received counted by the service, by code (status counters
   ``error_replies_<CODE>``);
 - every tracker input counted by the service: the garbage for a tool that records nothing as
@@ -362,6 +364,7 @@ def main(argv: list[str] | None = None) -> int:
         "stored_identical": summary["stored_identical"]
         and new_demos == [figures["tracker"]["recorded"]["demo_id"]],
         "every_forged_state_counted": figures["foreign_counted"] == figures["forged_states"],
+        "spoofer_link_never_closed": figures["spoofer_link_closures"] == 0,
         "every_tracker_sample_counted": tracker_counted(figures["tracker"]),
         "every_rejected_sample_counted_by_reason": figures["tracker"]["recorded"]["sent"]
         == figures["tracker"]["recorded"]["counted"],
@@ -486,6 +489,7 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: i
             feeder.join(timeout=600)
             spoofer.stop()
             published = spoofer.published
+            link_closures = spoofer.link_closures
         # A command is handled after every sample queued before it: the reply counts them all.
         discarded = client.record(pb.RecordRequest.DISCARD, tool=RECORDED_TOOL)
         sent_total = ignored_sent["ignored"] + len(stream)
@@ -546,6 +550,7 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: i
         "accepted_while_spoofed": accepted,
         "limit_violations": sum(e.kind == "sim_robot.limit_violation" for e in events),
         "forged_states": published,
+        "spoofer_link_closures": link_closures,
         "foreign_counted": heard,
         "foreign_counted_by_the_control_loop": int(counts.get("foreign", 0)),
         "robot_state_counts": counts,

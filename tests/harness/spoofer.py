@@ -45,6 +45,13 @@ class Spoofer:
         self._subscriber = self._session.declare_subscriber(
             keys.robot_state, self._on_state, allowed_origin=zenoh.Locality.REMOTE
         )
+        # Zenoh closes a link on which a BLOCK put waited beyond wait_before_close (5 s): what its
+        # queue held and what is put until the client reconnects is lost, not delivered. Counted
+        # so that "published" is known to be "delivered" only while no link closed.
+        self.link_closures = 0
+        self._transports = self._session.info.declare_transport_events_listener(
+            self._on_transport
+        )
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.published = 0
@@ -55,6 +62,10 @@ class Spoofer:
         if state.driver_id == "sim":
             with self._real_lock:
                 self.real = state
+
+    def _on_transport(self, event: zenoh.TransportEvent) -> None:
+        if event.kind == zenoh.SampleKind.DELETE:
+            self.link_closures += 1
 
     def latest_real(self, timeout: float = 5.0) -> pb.JointState:
         """A copy of the real driver's latest state (waits for the first one)."""
@@ -98,6 +109,7 @@ class Spoofer:
 
     def __exit__(self, *_exc: object) -> None:
         self.stop()
+        self._transports.undeclare()
         self._subscriber.undeclare()
         self._publisher.undeclare()
         self._session.close()
