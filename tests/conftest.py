@@ -147,6 +147,7 @@ REALTIME_MODULES = (
     "tests/integration/test_integration_fleet.py",
     "tests/integration/test_integration_mcap.py",
     "tests/integration/test_integration_netfaults.py",
+    "tests/integration/test_integration_feedback_path.py",
     "tests/integration/test_integration_ros2.py",
     "tests/integration/test_integration_trust.py",
     "tests/integration/test_integration_security_service.py",

@@ -207,8 +207,8 @@ class Executor:
         return [loopback_form(endpoint) for endpoint in ctx.listen_endpoints]
 
     def _on_foreign(self, driver_id: str) -> None:
-        """A state from another publisher than the driver (Zenoh thread): an ERROR Event, at
-        most one a second, with how many were held back."""
+        """A state from another publisher than the driver (the feedback's thread): an ERROR
+        Event, at most one a second, with how many were held back."""
         allowed, held = self._foreign_events.allow("foreign")
         if not allowed:
             return

@@ -312,9 +312,11 @@ class RobotFeedback:
         Payload decoder (see ``decode_joint_state``).
     polled : bool
         False: a callback subscriber (arrival time exact; every state's sender checked at once).
+        Through a ``ServiceContext`` it is a :class:`~skillcell.service.node.streams.Stream`,
+        which never holds up Zenoh's routing of the same states to the control process.
         True: a small ring channel drained by ``poll()``, for the control loop.
     on_foreign : callable, optional
-        Called with the sender's id of each foreign state (callback mode, Zenoh thread).
+        Called with the sender's id of each foreign state (callback mode, the callback's thread).
 
     Call ``poll()`` before reading the monitor: it decodes what arrived since (in both modes).
     """

@@ -145,7 +145,7 @@ class FoxgloveLive:
             (keys.events, mw.TOPIC_EVENTS),
             (keys.tracker_pose_all, TOPIC_TRACKER),
         ):
-            ctx.declare_subscriber(key, self._callback(topic))
+            ctx.declare_subscriber(key, self._callback(topic), source=self.name)
         self._thread = threading.Thread(
             target=self._run, args=(section,), name="foxglove-live", daemon=True
         )
@@ -174,7 +174,7 @@ class FoxgloveLive:
         component.details["not_drawn"] = str(self.n_not_drawn)
         component.details["services"] = ",".join(section.services) if section else ""
 
-    # --- Zenoh side: nothing but the deque ------------------------------------------------------
+    # --- the streams' threads: nothing but the deque --------------------------------------------
     def _callback(self, topic: str) -> Callable[[Any], None]:
         queue = self._queue
 

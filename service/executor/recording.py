@@ -130,7 +130,7 @@ class ExecutionRecorder:
             (keys.robot_io, mw.TOPIC_PROCESS),
             (keys.events, mw.TOPIC_EVENTS),
         ):
-            self._ctx.declare_subscriber(key, self._callback(topic))
+            self._ctx.declare_subscriber(key, self._callback(topic), source="recording")
         self._thread = threading.Thread(target=self._run, name="execution-recorder", daemon=True)
         self._thread.start()
 
@@ -145,7 +145,7 @@ class ExecutionRecorder:
     def _callback(self, topic: str) -> Callable[[Any], None]:
         samples = self._samples
 
-        def on_sample(sample: Any) -> None:  # Zenoh thread: nothing but the deque
+        def on_sample(sample: Any) -> None:  # the stream's thread: nothing but the deque
             if not self._capturing:
                 return
             if len(samples) >= MAX_QUEUED:

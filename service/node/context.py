@@ -15,7 +15,8 @@ Component protocol::
 
 Declare Zenoh entities through the context (``ctx.declare_queryable``,
 ``ctx.declare_subscriber``, ``ctx.declare_publisher``): the context undeclares them after the
-components are closed. ``ctx.declare_queryable`` wraps the handler so that it never crashes a
+components are closed; a subscriber's callback runs on a thread of its own that never holds up
+Zenoh (:mod:`.streams`). ``ctx.declare_queryable`` wraps the handler so that it never crashes a
 Zenoh callback: see :class:`Request`.
 """
 
@@ -36,7 +37,8 @@ from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.proto.keys import Keys
 from skillcell.service.node.config import Config
-from skillcell.service.node.events import EventPublisher
+from skillcell.service.node.events import EventPublisher, RateLimiter
+from skillcell.service.node.streams import Stream
 from skillcell.service.runtime.scheduling import CpuReservation
 from skillcell.service.storage.store import Store
 
@@ -311,6 +313,7 @@ class ServiceContext:
     # Demos a learn job is reading: the library refuses to delete them.
     demos_in_use: InUse = field(default_factory=InUse)
     _declared: list[Any] = field(default_factory=list)
+    _stream_errors: RateLimiter = field(default_factory=RateLimiter)
 
     def declare_queryable(self, key: str, handler: Handler, *, source: str) -> Any:
         """Declare a queryable whose handler can never crash the callback.
@@ -366,11 +369,52 @@ class ServiceContext:
         (:meth:`~skillcell.service.node.config.Config.hide_paths`)."""
         return self.config.hide_paths(text)
 
-    def declare_subscriber(self, key: str, handler: Any) -> Any:
-        """A subscriber with ``handler`` (callback or zenoh channel), undeclared with the rest."""
-        subscriber = self.session.declare_subscriber(key, handler)
+    def declare_subscriber(
+        self,
+        key: str,
+        handler: Any,
+        *,
+        source: str = "service",
+        channel: Any = None,
+        name: str = "",
+    ) -> Any:
+        """A subscriber, undeclared with the rest.
+
+        ``handler`` a zenoh channel: the subscriber, for the caller to drain. A callable: a
+        :class:`~skillcell.service.node.streams.Stream`, the callable on a thread of its own fed
+        by a ring channel, so that it never holds up Zenoh's receiving thread, which routes the
+        same samples on to the service's clients; an exception of it is logged and published
+        as an ERROR Event (``<source>.internal_error``, at most one a second). ``channel``
+        replaces the ring for a callable (a ``FifoChannel``: back-pressure, nothing dropped);
+        ``name`` names its thread (default ``<source>:<last key chunk>``).
+        """
+        if callable(handler):
+            name = name or f"{source}:{key.rsplit('/', 1)[-1]}"
+            subscriber: Any = Stream(
+                self.session,
+                key,
+                handler,
+                name=name,
+                channel=channel,
+                on_error=self._stream_failed(source),
+            )
+        else:
+            subscriber = self.session.declare_subscriber(key, handler)
         self._declared.append(subscriber)
         return subscriber
+
+    def _stream_failed(self, source: str) -> Callable[[Exception], None]:
+        def report(error: Exception) -> None:
+            allowed, held = self._stream_errors.allow(source)
+            if allowed:
+                self.events.error(
+                    source,
+                    f"{source}.internal_error",
+                    self.hide_paths(f"{type(error).__name__}: {error}"),
+                    not_reported_since_last=held,
+                )
+
+        return report
 
     def declare_publisher(self, key: str, **options: Any) -> Any:
         publisher = self.session.declare_publisher(key, **options)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import importlib
 import logging
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,6 +34,7 @@ from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.node.config import ConfigError, Ros2Section
 from skillcell.service.node.events import RateLimiter
+from skillcell.service.node.streams import Stream
 
 if TYPE_CHECKING:
     from skillcell.service.node.context import ServiceContext
@@ -60,14 +60,6 @@ class RosPublisher:
     next_due: float = 0.0  # monotonic time before which samples are skipped (max_rate_hz)
 
 
-@dataclass
-class _Stream:
-    """A subscriber drained by its own thread."""
-
-    subscriber: Any
-    thread: threading.Thread
-
-
 class Ros2Bridge:
     """Component: the ROS 2 node of the cell over rmw_zenoh (``[ros2]``, docs/ros2.md)."""
 
@@ -78,7 +70,7 @@ class Ros2Bridge:
         self.publishers: dict[str, RosPublisher] = {}
         self.tokens: list[str] = []
         self._zenoh_tokens: list[Any] = []
-        self._streams: list[_Stream] = []
+        self._streams: list[Stream] = []
         self._rate = RateLimiter(1.0)
         self.n_poses = 0
         self.n_poses_rejected = 0
@@ -210,11 +202,9 @@ class Ros2Bridge:
         self._zenoh_tokens = []
         for stream in self._streams:
             try:
-                stream.subscriber.undeclare()  # ends the thread's recv()
+                stream.undeclare()  # ends the thread's recv()
             except zenoh.ZError as exc:
                 log.debug("ros2 subscriber undeclare: %s", exc)
-        for stream in self._streams:
-            stream.thread.join(timeout=0.5)
         self._streams = []
 
     def contribute_status(self, status: pb.ServiceStatus) -> None:
@@ -237,27 +227,11 @@ class Ros2Bridge:
     def _stream(
         self, key: str, channel: Any, handler: Callable[[zenoh.Sample], None], name: str
     ) -> None:
-        subscriber = self._ctx.declare_subscriber(key, channel)
-        thread = threading.Thread(
-            target=self._pump, args=(subscriber, handler), name=name, daemon=True
+        """``handler`` on each sample, on a thread of its own (its failures: ros2.internal_error
+        Events); the context undeclares it too, which is then a no-op."""
+        self._streams.append(
+            self._ctx.declare_subscriber(key, handler, source=self.name, channel=channel, name=name)
         )
-        self._streams.append(_Stream(subscriber, thread))
-        thread.start()
-
-    def _pump(self, subscriber: Any, handler: Callable[[zenoh.Sample], None]) -> None:
-        # recv() on the channel, not on the subscriber: close() undeclares the subscriber from
-        # another thread, which a blocked subscriber.recv() would refuse ("Already borrowed").
-        channel = subscriber.handler
-        while True:
-            try:
-                sample = channel.recv()
-            except zenoh.ZError:  # undeclared: the channel is closed, the bridge closes
-                return
-            try:
-                handler(sample)
-            except Exception as exc:  # a bridge thread must not die on one sample
-                log.exception("ros2 bridge: %s failed", handler.__name__)
-                self._report("ros2.internal_error", f"{type(exc).__name__}: {exc}")
 
     def _report(self, kind: str, message: str, **details: object) -> None:
         allowed, held = self._rate.allow(kind)

@@ -37,7 +37,7 @@ class TrackerMonitor:
         self.n_forgotten = 0
 
     def start(self, ctx: ServiceContext) -> None:
-        ctx.declare_subscriber(ctx.keys.tracker_status_all, self._on_status)
+        ctx.declare_subscriber(ctx.keys.tracker_status_all, self._on_status, source=self.name)
 
     def close(self) -> None:
         pass

@@ -59,7 +59,7 @@ def test_a_state_it_cannot_draw_is_said_and_the_view_goes_on(tmp_path):
         config=config, keys=config.keys, store=store,
         events=SimpleNamespace(warning=lambda *a, **k: warnings.append(a),
                                error=lambda *a, **k: warnings.append(a)),
-        declare_subscriber=lambda key, handler: callbacks.__setitem__(key, handler),
+        declare_subscriber=lambda key, handler, **_: callbacks.__setitem__(key, handler),
     )  # fmt: skip
     live = FoxgloveLive()
     try:

@@ -85,7 +85,7 @@ def fake_context(tmp_path: Path, store: Store | None = None):
         keys=config.keys,
         store=store,
         events=events,
-        declare_subscriber=lambda key, handler: callbacks.__setitem__(key, handler),
+        declare_subscriber=lambda key, handler, **_: callbacks.__setitem__(key, handler),
     )
     return ctx, callbacks, published
 
