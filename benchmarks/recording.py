@@ -75,7 +75,7 @@ def ours(stream: list[tuple[str, bytes]], foxglove: bool) -> tuple[float, int]:
     ctx = SimpleNamespace(
         config=config, keys=config.keys, store=store,
         events=SimpleNamespace(error=lambda *a, **k: None),
-        declare_subscriber=lambda key, handler: callbacks.__setitem__(key, handler),
+        declare_subscriber=lambda key, handler, **_: callbacks.__setitem__(key, handler),
     )  # fmt: skip
     recorder = ExecutionRecorder(ctx, RecordingSection(linger_s=0.0))
     recorder.start()
