@@ -88,7 +88,7 @@ def test_the_driver_states_reach_a_client_while_the_service_interpreter_is_held(
             assert poll_until(lambda: executor_ready(cell.client), 60.0, 0.3), "no feedback"
             listener_log = tmp_path / "listener.log"
             listener = group.start(
-                [sys.executable, "-c", LISTENER, endpoint, cell.keys.robot_state, "8"],
+                [sys.executable, "-c", LISTENER, endpoint, cell.keys.robot_state, "5"],
                 listener_log,
             )
             assert poll_until(lambda: "listening" in listener_log.read_text(), 20.0)
