@@ -8,7 +8,8 @@ joint names ``bogus``, no driver id, 2 kHz) while an execution is asked for. It 
 
 - replies per query: ok, error by code, INTERNAL (goal 0) and missing (no reply; goal 0);
 - executions accepted while the spoofer spoke (goal 0) and the sim-robot's limit violations
-  (``sim_robot.limit_violation`` Events; goal 0);
+  (its own report when it ends, ``sim-robot --json``; goal 0: its Events reach only the
+  service, never another peer such as this suite's sessions);
 - the stored demos and skills before and after, byte for byte (goal identical; the one
   recording the suite opens itself is the only new demo);
 - the executor's robot-state counts (every forged state counted as foreign), and how often the
@@ -333,15 +334,19 @@ def main(argv: list[str] | None = None) -> int:
                 [*cli, "serve", "--config", str(config)], stdout=log, stderr=log
             )
             robot = subprocess.Popen(
-                [*cli, "sim-robot", "--config", str(config)],
-                stdout=subprocess.DEVNULL,
+                [*cli, "sim-robot", "--config", str(config), "--json"],
+                stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
+                text=True,
             )
             try:
                 figures = attack(endpoint, keys, queries, clients, args.seed, rounds)
             finally:
-                stop_process(robot)
+                robot_out = stop_process(robot)
                 stop_process(service)
+            report = json.loads(robot_out.strip().splitlines()[-1])
+            figures["limit_violations"] = report["violations"]
+            figures["robot_setpoints"] = report["setpoints"]
         after = stored_digest(db, before_ids)
         new_demos = sorted(demo_ids_of(db) - before_ids)
     results = figures["replies"]
@@ -548,7 +553,6 @@ def attack(endpoint: str, keys, queries: int, clients: int, seed: int, rounds: i
         "replies": dict(results),
         "missing": missing,
         "accepted_while_spoofed": accepted,
-        "limit_violations": sum(e.kind == "sim_robot.limit_violation" for e in events),
         "forged_states": published,
         "spoofer_link_closures": link_closures,
         "foreign_counted": heard,

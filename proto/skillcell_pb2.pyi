@@ -496,20 +496,22 @@ class ProcessCommand(_message.Message):
     def __init__(self, sequence: _Optional[int] = ..., time: _Optional[float] = ..., on: _Optional[bool] = ..., level: _Optional[float] = ..., lead_time: _Optional[float] = ..., skill_start_sequence: _Optional[int] = ..., reason: _Optional[str] = ...) -> None: ...
 
 class JointState(_message.Message):
-    __slots__ = ("time", "joint_names", "q", "qd", "sequence", "driver_id")
+    __slots__ = ("time", "joint_names", "q", "qd", "sequence", "driver_id", "fault")
     TIME_FIELD_NUMBER: _ClassVar[int]
     JOINT_NAMES_FIELD_NUMBER: _ClassVar[int]
     Q_FIELD_NUMBER: _ClassVar[int]
     QD_FIELD_NUMBER: _ClassVar[int]
     SEQUENCE_FIELD_NUMBER: _ClassVar[int]
     DRIVER_ID_FIELD_NUMBER: _ClassVar[int]
+    FAULT_FIELD_NUMBER: _ClassVar[int]
     time: float
     joint_names: _containers.RepeatedScalarFieldContainer[str]
     q: _containers.RepeatedScalarFieldContainer[float]
     qd: _containers.RepeatedScalarFieldContainer[float]
     sequence: int
     driver_id: str
-    def __init__(self, time: _Optional[float] = ..., joint_names: _Optional[_Iterable[str]] = ..., q: _Optional[_Iterable[float]] = ..., qd: _Optional[_Iterable[float]] = ..., sequence: _Optional[int] = ..., driver_id: _Optional[str] = ...) -> None: ...
+    fault: str
+    def __init__(self, time: _Optional[float] = ..., joint_names: _Optional[_Iterable[str]] = ..., q: _Optional[_Iterable[float]] = ..., qd: _Optional[_Iterable[float]] = ..., sequence: _Optional[int] = ..., driver_id: _Optional[str] = ..., fault: _Optional[str] = ...) -> None: ...
 
 class MoveRequest(_message.Message):
     __slots__ = ("q", "speed_fraction", "robot")

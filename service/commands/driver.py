@@ -82,8 +82,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("kind", choices=KINDS, help="which robot")
     add_driver_arguments(parser)
-    sim = parser.add_argument_group("sim")
-    sim.add_argument("--lag-ms", type=float, default=0.0, help="first-order lag (default 0)")
+    add_sim_arguments(parser.add_argument_group("sim"))
     physics = parser.add_argument_group("physics ([driver.physics] in the config)")
     physics.add_argument(
         "--no-feedforward", action="store_true", help="PD + gravity compensation only"
@@ -151,6 +150,24 @@ def prepare(args: argparse.Namespace, kind: str, *, event_source: str) -> Prepar
     return Prepared(config, model, home, rate, options, priority)
 
 
+def add_sim_arguments(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """The ``sim`` kind's options (``skillcell driver sim`` and ``skillcell sim-robot``)."""
+    parser.add_argument(
+        "--lag-ms",
+        type=float,
+        default=0.0,
+        help="first-order lag time constant of the joints (default 0)",
+    )
+    parser.add_argument(
+        "--protective-stop-after",
+        type=int,
+        default=0,
+        metavar="N",
+        help="protective-stop after N setpoints, as a robot's safety system does (default 0: "
+        "never); the driver's last state names the fault and it leaves",
+    )
+
+
 def build_driver(args: argparse.Namespace, prepared: Prepared) -> RobotDriver:
     """The driver of ``args.kind`` (raises ValueError for a bad setting)."""
     model, period = prepared.model, 1.0 / prepared.rate
@@ -160,7 +177,15 @@ def build_driver(args: argparse.Namespace, prepared: Prepared) -> RobotDriver:
 
         if args.lag_ms < 0:
             raise ValueError("--lag-ms must be >= 0")
-        return SimDriver(model.joint_names, prepared.home, period, lag_s=args.lag_ms / 1e3)
+        if args.protective_stop_after < 0:
+            raise ValueError("--protective-stop-after must be >= 0")
+        return SimDriver(
+            model.joint_names,
+            prepared.home,
+            period,
+            lag_s=args.lag_ms / 1e3,
+            protective_stop_after=args.protective_stop_after,
+        )
     if args.kind == "physics":
         from skillcell.service.drivers.physics import PhysicsDriver
 

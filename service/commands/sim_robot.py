@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from skillcell.service.commands.driver import add_driver_arguments, run_kind
+from skillcell.service.commands.driver import add_driver_arguments, add_sim_arguments, run_kind
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -20,12 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "prints what it saw. The same as 'skillcell driver sim'."
         ),
     )
-    parser.add_argument(
-        "--lag-ms",
-        type=float,
-        default=0.0,
-        help="first-order lag time constant of the joints (default 0)",
-    )
+    add_sim_arguments(parser)
     add_driver_arguments(parser)
     parser.set_defaults(handler=run)
 

@@ -32,7 +32,7 @@ from skillcell.robot.limit_check import QUANTITIES, LimitViolation, SetpointLimi
 from skillcell.robot.limits import JointLimits
 from skillcell.service.drivers.contract import Command, DriverFault, RobotDriver
 from skillcell.service.drivers.process_log import ProcessLog
-from skillcell.service.node.events import EventPublisher, RateLimiter
+from skillcell.service.node.events import EventPublisher, RateLimiter, cut
 from skillcell.service.runtime.paced_loop import PacedLoop
 
 
@@ -349,6 +349,10 @@ class DriverRunner:
             return False
         self.fault = fault
         self.report.fault = fault.code
+        # The last state says why: the executor stops at once and names the robot's fault,
+        # instead of waiting for its feedback to go stale.
+        self._state.fault = cut(f"{fault.code}: {fault.message}", 300)
+        self._publish(self.clock())
         self.events.error(
             source,
             f"{source}.{fault.code}",

@@ -84,6 +84,14 @@ def trusting_monitor(
     )
 
 
+def fault_refusal(fault: str) -> str:
+    """Why no motion starts after the driver's last state named a fault of the robot."""
+    return (
+        f"the robot stopped itself: {fault} (the driver's last state): clear it at the robot, "
+        "then start the driver again"
+    )
+
+
 @dataclass
 class Execution:
     """One execute request, from planning to its outcome."""
@@ -299,6 +307,9 @@ class Executor:
                     f"{active.state})",
                 )
             self.feedback.poll()
+            fault = self.monitor.robot_fault()
+            if fault:
+                return self._reject(request, fault_refusal(fault))
             start = self.monitor.fresh()
             if start is None:  # (the driver's states only: without its token there are none)
                 age = self.monitor.age()
@@ -445,6 +456,9 @@ class Executor:
             if self._active is not None:
                 return self._reject(request, f"another execution is running (#{self._active.id})")
             self.feedback.poll()
+            fault = self.monitor.robot_fault()
+            if fault:
+                return self._reject(request, fault_refusal(fault))
             start = self.monitor.fresh()
             if start is None:
                 return self._reject(request, "robot state unknown: no fresh JointState")
@@ -818,6 +832,7 @@ class Executor:
         details["robot_feedback"] = "never" if age is None else f"{age * 1e3:.0f} ms ago"
         details["robot_driver"] = self.monitor.driver_id or ""
         details["robot_state_trust"] = self.monitor.disagreeing() or "ok"
+        details["robot_fault"] = self.monitor.robot_fault() or "none"
         # The control process sees every state (the service decodes only the newest when
         # asked): its counts, and the foreign senders the service itself heard.
         control = self._control_counts

@@ -323,6 +323,8 @@ class MotionCycle:
         latest = monitor.latest()
         if latest is not self.last_seen and latest is not None:
             self.last_seen = latest
+            if latest.fault and not run.stopping:
+                self.stop(f"the robot stopped itself: {latest.fault}")
             self.track(latest.q)
         if not run.stopping:
             self.check_trust()

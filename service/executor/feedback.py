@@ -50,6 +50,8 @@ class JointFeedback:
         Who measured it (``JointState.driver_id``; empty from a driver that does not say).
     sequence : int
         The driver's count of its states (+1 per state).
+    fault : str
+        Non-empty in a driver's last state when the robot stopped itself ("<code>: <message>").
     """
 
     q: np.ndarray
@@ -59,6 +61,7 @@ class JointFeedback:
     names: tuple[str, ...] = ()
     driver_id: str = ""
     sequence: int = 0
+    fault: str = ""
 
 
 class FeedbackMonitor:
@@ -265,6 +268,12 @@ class FeedbackMonitor:
         with self._lock:
             return self._latest
 
+    def robot_fault(self) -> str:
+        """The fault the driver's latest state names (it stopped the robot and left), empty
+        when none: a driver that comes back sends states without one."""
+        latest = self.latest()
+        return "" if latest is None else latest.fault
+
     def age(self, now: float | None = None) -> float | None:
         """Seconds since the latest good report arrived, or None if none ever did."""
         latest = self.latest()
@@ -364,14 +373,19 @@ class RobotFeedback:
             # message keeps every parse's memory in its upb arena until the message is freed
             # (+457 bytes a state, ~14 MB a minute at 500 Hz: issue 25's soak).
             try:
-                sender = pb.JointState.FromString(sample.payload.to_bytes()).driver_id
+                state = pb.JointState.FromString(sample.payload.to_bytes())
             except DecodeError as error:
                 self.monitor.reject(f"undecodable robot state: {error}")
                 return
-            if sender != driver_id:
-                self.monitor.note_foreign(sender, now)
+            if state.driver_id != driver_id:
+                self.monitor.note_foreign(state.driver_id, now)
                 if self._on_foreign is not None:
-                    self._on_foreign(sender)
+                    self._on_foreign(state.driver_id)
+                return
+            if state.fault:  # the driver's last state: taken now, while its token still lives
+                with self._pending_lock:
+                    self._pending = None  # older than this one
+                self._take(sample, now)
                 return
         with self._pending_lock:
             self._pending = (sample, now)
@@ -416,6 +430,7 @@ def decode_joint_state(payload: bytes, received_at: float) -> JointFeedback:
         names=tuple(message.joint_names),
         driver_id=message.driver_id,
         sequence=message.sequence,
+        fault=message.fault,
     )
 
 

@@ -121,43 +121,41 @@ class Exporter:
 
     def _answer(self, request: Request, what: ExportRequest) -> None:
         try:
-            self._build_and_reply(request, what)
-        finally:
-            self._slots.release()
+            data = self._build(what)
+        except ServiceError as error:
+            self._slots.release()  # before the answer: the client's next export finds it free
+            request.error(error.code, error.message, **error.details)
+            return
+        self._slots.release()
+        self.n_exports += 1
+        request.reply_bytes(data, MEDIA_TYPE)
 
-    def _build_and_reply(self, request: Request, what: ExportRequest) -> None:
+    def _build(self, what: ExportRequest) -> bytes:
+        """The file's bytes; ServiceError for every way it can fail (INTERNAL for a bug)."""
         try:
             if what.execution:
                 data = find_recording(self._recordings, what.execution).read_bytes()
             else:
                 data, _ = export_bytes(self._ctx.store, what, self._foxglove_scene())
-            if len(data) > self._limit:
-                raise ServiceError(
-                    pb.ErrorReply.FAILED,
-                    f"the export of {what.describe()} is {len(data) / 1e6:.1f} MB, above "
-                    f"[recording] max_export_mb = {self._limit / 1e6:g} MB: export less (one "
-                    "demo, a skill without its demos), raise the limit, or run `skillcell "
-                    "export` where the data folder is",
-                    size=len(data),
-                )
-        except ServiceError as error:
-            request.error(error.code, error.message, **error.details)
-            return
         except NotFoundError as error:
-            error = not_found(str(error))
-            request.error(error.code, error.message)
-            return
+            raise not_found(str(error)) from error
         except (ExportError, RecordingNotFound, McapFileError) as error:
-            request.error(pb.ErrorReply.FAILED, self._ctx.hide_paths(str(error)))
-            return
+            raise ServiceError(pb.ErrorReply.FAILED, self._ctx.hide_paths(str(error))) from error
         except Exception as error:  # a bug: answer, and say so with the traceback
             message = self._ctx.hide_paths(f"internal error: {type(error).__name__}: {error}")
             log.exception("export of %s failed", what.describe())
             self._ctx.events.error(self.name, "export.internal_error", message)
-            request.error(pb.ErrorReply.INTERNAL, message)
-            return
-        self.n_exports += 1
-        request.reply_bytes(data, MEDIA_TYPE)
+            raise ServiceError(pb.ErrorReply.INTERNAL, message) from error
+        if len(data) > self._limit:
+            raise ServiceError(
+                pb.ErrorReply.FAILED,
+                f"the export of {what.describe()} is {len(data) / 1e6:.1f} MB, above "
+                f"[recording] max_export_mb = {self._limit / 1e6:g} MB: export less (one "
+                "demo, a skill without its demos), raise the limit, or run `skillcell "
+                "export` where the data folder is",
+                size=len(data),
+            )
+        return data
 
     def _foxglove_scene(self) -> CellScene | None:
         """The Foxglove scene of an export (``[foxglove] record``), the calibration as now."""

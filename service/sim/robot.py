@@ -38,18 +38,32 @@ class SimDriver(RobotDriver):
     lag_s : float
         Time constant of the lag between command and measured position (0: none, the
         measured joints are the command of the cycle before).
+    protective_stop_after : int
+        After this many setpoints the robot protective-stops, as a real one does when its
+        safety system trips: ``read`` reports a stopping fault (0: never). For the tests of
+        what the executor does then.
     """
 
     kind = "sim"
 
     def __init__(
-        self, joint_names: tuple[str, ...], home: np.ndarray, period_s: float, *, lag_s: float = 0.0
+        self,
+        joint_names: tuple[str, ...],
+        home: np.ndarray,
+        period_s: float,
+        *,
+        lag_s: float = 0.0,
+        protective_stop_after: int = 0,
     ) -> None:
         home = np.asarray(home, dtype=float)
         if home.shape != (len(joint_names),):
             raise ValueError(f"home has shape {home.shape}, expected ({len(joint_names)},)")
         if not period_s > 0 or lag_s < 0:
             raise ValueError("period_s must be > 0 and lag_s >= 0")
+        if protective_stop_after < 0:
+            raise ValueError("protective_stop_after must be >= 0")
+        self.protective_stop_after = protective_stop_after
+        self.n_setpoints = 0
         self.joint_names = tuple(joint_names)
         self.period_s = period_s
         self.lag_s = lag_s
@@ -69,7 +83,10 @@ class SimDriver(RobotDriver):
             self.kind,
             self.joint_names,
             f"simulated robot with {len(self.joint_names)}",
-            {"lag_ms": f"{self.lag_s * 1e3:g}"},
+            {
+                "lag_ms": f"{self.lag_s * 1e3:g}",
+                "protective_stop_after": str(self.protective_stop_after),
+            },
         )
 
     @not_realtime
@@ -78,12 +95,20 @@ class SimDriver(RobotDriver):
 
     @realtime
     def read(self, now: float) -> DriverFault | None:
+        after = self.protective_stop_after
+        if after and self.n_setpoints >= after:
+            return DriverFault(
+                "protective_stop",
+                f"the robot is protective-stopped (simulated, after {after} setpoints)",
+                stopped=True,
+            )
         return None  # the joints moved in write(); nothing to measure
 
     @realtime
     def write(self, command: Command | None, now: float) -> DriverFault | None:
         if command is not None:
             self.target = command.q
+            self.n_setpoints += 1
         previous = self.state.q
         q = previous + self._alpha * (self.target - previous)
         self.state = JointMeasurement(q, (q - previous) / self.period_s)

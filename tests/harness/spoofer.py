@@ -49,9 +49,7 @@ class Spoofer:
         # queue held and what is put until the client reconnects is lost, not delivered. Counted
         # so that "published" is known to be "delivered" only while no link closed.
         self.link_closures = 0
-        self._transports = self._session.info.declare_transport_events_listener(
-            self._on_transport
-        )
+        self._transports = self._session.info.declare_transport_events_listener(self._on_transport)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.published = 0

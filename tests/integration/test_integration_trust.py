@@ -15,15 +15,17 @@ import threading
 import time
 
 import pytest
-from test_integration_execute import ENDED, execute, running_cell
+from test_integration_execute import ENDED, execute, running_cell, start
 
 from harness.demo_sets import store_short_demos
 from harness.jog import Jog
+from harness.processes import poll_until
 from harness.spoofer import Spoofer
 from skillcell.proto import codec
 from skillcell.proto import skillcell_pb2 as pb
 from skillcell.service.client.session import ClientError
 from skillcell.service.node.config import load
+from skillcell.service.sim.showcase import stop_process
 
 pytestmark = pytest.mark.integration
 
@@ -40,8 +42,20 @@ def cell(tmp_path_factory):
         with Spoofer(config.zenoh.listen[0], config.keys) as spoofer:
             opened["spoofer"] = spoofer
             yield opened
-        # Whatever was forged, the real driver never saw a setpoint outside its limits.
-        assert not opened["recorder"].events.of_kind("sim_robot.limit_violation")
+        # Whatever was forged, the real driver never saw a setpoint outside its limits: its own
+        # report says so (its Events reach the service, no other peer: docs/security.md).
+        if opened["robot"].poll() is None:
+            assert_no_violation(driver_report(opened["robot"]))
+
+
+def driver_report(robot) -> dict:
+    """``sim-robot --json``'s report, printed when it ends (stopped here if still running)."""
+    out = stop_process(robot) if robot.poll() is None else robot.communicate(timeout=20)[0]
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def assert_no_violation(report: dict) -> None:
+    assert report["kind"] == "sim" and report["violations"] == 0, report["first_violations"]
 
 
 def far_away_bogus(real: pb.JointState, index: int) -> pb.JointState:
@@ -408,3 +422,47 @@ def test_nothing_a_client_sees_names_a_path_of_the_host(cell):
         seen = [(e.message, dict(e.details)) for e in recorder.events.events]
     leaked = [event for event in seen if host in json.dumps(event)]
     assert not leaked, leaked[:3]
+
+
+def test_a_protective_stop_ends_the_motion_at_once_and_names_the_fault(cell, tmp_path):
+    """The robot's safety system stops it mid-motion (``sim-robot --protective-stop-after``,
+    as a UR's protective stop ends ``skillcell driver ur``): the driver's last state names the
+    fault, the control loop stops on it (before its feedback could go stale), the outcome
+    names it, and a new execution is refused naming it. Last in this module: it replaces the
+    cell's driver by one that stops."""
+    recorder = cell["recorder"]
+    assert_no_violation(driver_report(cell["robot"]))  # every test before this one
+    robot = start(
+        ["sim-robot", "--config", str(cell["config"]), "--json", "--protective-stop-after", "400"],
+        tmp_path / "robot.log",
+        capture=True,
+    )
+    try:
+
+        def the_new_driver_is_heard() -> bool:
+            details = cell["details"]()
+            age = details["robot_feedback"]
+            return age.endswith(" ms ago") and float(age.split()[0]) < 50
+
+        assert poll_until(the_new_driver_is_heard, 30.0, 0.2), cell["details"]()
+        assert cell["details"]()["robot_fault"] == "none"
+        wait_until_trusted(cell)
+        _, since_events = recorder.mark()
+        reply = execute(cell, "paint_long")
+        assert reply.accepted, reply.reason
+        ended = recorder.events.wait_for(ENDED, since_events, reply.planned_duration + 10)
+        report = driver_report(robot)  # it left by itself after the stop
+    finally:
+        if robot.poll() is None:
+            stop_process(robot)
+    assert ended.kind == "execution.stopped", ended.message
+    reason = ended.details["reason"]
+    assert reason.startswith("the robot stopped itself: protective_stop: "), reason
+    (stopping, *_) = recorder.events.of_kind("execution.stopping", since_events)
+    assert "protective_stop" in stopping.message and "stale" not in stopping.message
+    assert report["fault"] == "protective_stop" and report["violations"] == 0, report
+    assert report["setpoints"] >= 400, report
+    refused = execute(cell, "paint", wait_for_state=False)
+    assert not refused.accepted
+    assert "the robot stopped itself: protective_stop" in refused.reason, refused.reason
+    assert cell["details"]()["robot_fault"].startswith("protective_stop: ")

@@ -291,9 +291,9 @@ def test_bad_settings_and_an_unreachable_robot_are_faults_not_exceptions():
 
 
 def test_a_protective_stop_mid_stream_over_zenoh_stops_the_driver_and_the_process():
-    """Through the runner on loopback: an error Event names the stop, the driver's states end
-    and its liveliness token goes (the service's executor ends the execution as stopped by the
-    robot), servoJ was paced by the double's waitPeriod, the output is off."""
+    """Through the runner on loopback: the driver's last state names the fault (the executor
+    stops on it and names it), an error Event names the stop, the states end and the liveliness
+    token goes, servoJ was paced by the double's waitPeriod, the output is off."""
     robot = FakeRobot(ROBOT.home)
     limits = JointLimits.for_robot(ROBOT).scaled(0.5)
     rows = ruckig_stream(ROBOT.home, ROBOT.home + 0.2, limits, PERIOD)
@@ -312,6 +312,10 @@ def test_a_protective_stop_mid_stream_over_zenoh_stops_the_driver_and_the_proces
     assert loop.report.fault == "protective_stop"
     assert any(e.kind == "driver.protective_stop" for e in loop.events)
     assert states_after == states_then
+    *before, last = loop.states
+    assert last.fault == "protective_stop: the robot is protective-stopped", last.fault
+    assert not any(state.fault for state in before)
+    assert last.sequence == before[-1].sequence + 1 and last.driver_id == "ur-test"
     assert robot.digital[0] is False
     names = robot.names()
     # One servoJ per cycle with the newest setpoint (a loaded machine batches a few per cycle).

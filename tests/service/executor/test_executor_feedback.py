@@ -5,6 +5,7 @@ counted, good feedback kept)."""
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -156,3 +157,29 @@ def test_the_state_callback_keeps_no_memory_per_state(session):
     grown = c_heap_in_use() - before
     # Was 20 000 x ~300 bytes = ~6 MB; now the same messages come and go.
     assert grown < 1_000_000, f"the C heap grew {grown / 1e6:.1f} MB over 20 000 states"
+
+
+def test_the_robot_fault_of_the_driver_s_last_state_holds_until_a_state_without_one():
+    monitor = FeedbackMonitor(stale_after_s=0.1, n_joints=2, driver_id="sim")
+    monitor.set_driver_alive(True)
+    monitor.update(replace(feedback([0.1, 0.2], at=1.0), driver_id="sim", sequence=1))
+    assert monitor.robot_fault() == ""
+    last = replace(
+        feedback([0.1, 0.2], at=1.002), driver_id="sim", sequence=2, fault="protective_stop: x"
+    )
+    assert monitor.update(last)
+    assert monitor.robot_fault() == "protective_stop: x"
+    # Another publisher's state says nothing about the robot, and changes nothing here.
+    other = replace(feedback([0.1, 0.2], at=1.004), driver_id="rogue", sequence=3, fault="")
+    assert not monitor.update(other)
+    assert monitor.robot_fault() == "protective_stop: x"
+    # The driver restarted (after a silence, its states are taken afresh): no fault any more.
+    restarted = replace(feedback([0.1, 0.2], at=5.0), driver_id="sim", sequence=0)
+    assert monitor.update(restarted)
+    assert monitor.robot_fault() == ""
+
+
+def test_a_joint_state_s_fault_is_decoded():
+    message = pb.JointState(q=[0.1, 0.2], driver_id="ur", sequence=4, fault="emergency_stop: y")
+    decoded = decode_joint_state(message.SerializeToString(), 1.0)
+    assert decoded.fault == "emergency_stop: y" and decoded.sequence == 4

@@ -42,3 +42,16 @@ def test_sim_driver_holds_where_it_is():
 def test_sim_driver_refuses_a_home_of_the_wrong_size():
     with pytest.raises(ValueError, match="home"):
         SimDriver(("a", "b"), np.zeros(3), 0.002)
+
+
+def test_sim_driver_protective_stops_after_the_given_setpoints():
+    driver = SimDriver(("a", "b"), np.zeros(2), 0.002, protective_stop_after=3)
+    for sequence in range(3):
+        assert driver.read(0.0) is None
+        driver.write(command([0.001 * sequence, 0.0], sequence=sequence), 0.0)
+    fault = driver.read(0.0)
+    assert fault is not None and fault.stopped and fault.code == "protective_stop"
+    assert "after 3 setpoints" in fault.message
+    assert SimDriver(("a", "b"), np.zeros(2), 0.002).read(0.0) is None  # default: never
+    with pytest.raises(ValueError, match="protective_stop_after"):
+        SimDriver(("a", "b"), np.zeros(2), 0.002, protective_stop_after=-1)
