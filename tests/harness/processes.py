@@ -184,3 +184,26 @@ def poll_until(predicate: Callable[[], bool], timeout: float, interval: float = 
             return True
         time.sleep(interval)
     return predicate()
+
+
+def execute_when_ready(
+    client: ServiceClient,
+    skill: str,
+    *,
+    while_refused: tuple[str, ...] = ("robot state unknown",),
+    timeout_s: float = 3.0,
+) -> pb.ExecuteReply:
+    """Execute ``skill`` at speed 1, asked again every 0.1 s for up to ``timeout_s`` while the
+    refusal names one of ``while_refused`` (a loaded machine kept the driver's states away for
+    over 100 ms; the previous test's motion still stopping); the last reply otherwise."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        reply = client.query(
+            client.keys.execute(skill),
+            pb.ExecuteReply,
+            pb.ExecuteRequest(skill=skill, speed_scale=1.0),
+        )
+        waiting = any(reason in reply.reason for reason in while_refused)
+        if reply.accepted or not waiting or time.monotonic() > deadline:
+            return reply
+        time.sleep(0.1)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from harness.processes import poll_until
+from harness.processes import execute_when_ready, poll_until
 from harness.scheduler_probe import fifo_allowed, thread_policies
 from skillcell.learning.skill import FeatureSetScore, GeneralizedTrajectory, LearnReport, Skill
 from skillcell.learning.synthetic import generate
@@ -143,20 +143,10 @@ ENDED = ("execution.finished", "execution.stopped", "execution.failed")  # an ex
 
 def execute(cell, name: str, wait_for_state: bool = True) -> pb.ExecuteReply:
     """Execute ``name`` at speed 1; asked again for up to 3 s while the service refuses with
-    "robot state unknown" (a loaded machine kept the driver's states away for over 100 ms),
-    unless ``wait_for_state`` is False (a test of that refusal)."""
-    client = cell["client"]
-    deadline = time.monotonic() + 3.0
-    while True:
-        reply = client.query(
-            client.keys.execute(name),
-            pb.ExecuteReply,
-            pb.ExecuteRequest(skill=name, speed_scale=1.0),
-        )
-        waiting = wait_for_state and "robot state unknown" in reply.reason
-        if reply.accepted or not waiting or time.monotonic() > deadline:
-            return reply
-        time.sleep(0.1)
+    "robot state unknown", unless ``wait_for_state`` is False (a test of that refusal)."""
+    return execute_when_ready(
+        cell["client"], name, while_refused=("robot state unknown",) if wait_for_state else ()
+    )
 
 
 def assert_stream_clean(setpoints) -> None:

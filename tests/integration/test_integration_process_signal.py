@@ -20,6 +20,7 @@ import zenoh
 from harness.processes import (
     ProcessGroup,
     ServiceProcess,
+    execute_when_ready,
     open_client_session,
     poll_until,
     skillcell_argv,
@@ -164,15 +165,12 @@ def cell(tmp_path_factory: pytest.TempPathFactory):
 def execute(client: ServiceClient) -> pb.ExecuteReply:
     """Execute "paint"; asked again while the robot state is not known yet or the previous
     test's execution is still stopping (jerk-limited), for up to 10 s."""
-    deadline = time.monotonic() + 10.0
-    while True:
-        reply = client.query(
-            client.keys.execute("paint"), pb.ExecuteReply, pb.ExecuteRequest(speed_scale=1.0)
-        )
-        waiting = "robot state unknown" in reply.reason or "another execution" in reply.reason
-        if reply.accepted or not waiting or time.monotonic() > deadline:
-            break
-        time.sleep(0.2)
+    reply = execute_when_ready(
+        client,
+        "paint",
+        while_refused=("robot state unknown", "another execution"),
+        timeout_s=10.0,
+    )
     assert reply.accepted, reply.reason
     return reply
 
