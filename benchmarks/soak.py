@@ -4,10 +4,12 @@ Starts ``skillcell serve`` and ``skillcell sim-robot`` on a free loopback port, 
 cycle until ``--minutes`` have passed: ``skillcell sim-tracker`` records 3 painting
 demonstrations of a new skill (20x speed), the service learns it, executes it (speed 1) and
 exports it as MCAP over Zenoh. After every cycle it reads the service process's resident memory
-(VmRSS), open file descriptors and threads from /proc, and those of the control process.
+(VmRSS), open file descriptors and threads from /proc, those of the control process and the
+driver's (``sim-robot``: the runner every driver kind shares, with its setpoint log).
 
-Goal: RSS growth after warm-up (the first ``--warmup`` cycles) at most 20 MB; no growth of file
-descriptors or threads. Every cycle must end with a finished execution and an MCAP export.
+Goal: RSS growth after warm-up (the first ``--warmup`` cycles) at most 20 MB, for the service
+and for the driver; no growth of the service's file descriptors or threads. Every cycle must
+end with a finished execution and an MCAP export.
 Run: ``.venv/bin/python benchmarks/soak.py --minutes 10 [--json]``; ``--smoke``: 1 cycle of
 3 demonstrations (CI: that the benchmark runs, not its figures).
 """
@@ -168,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
                     children = children_of(service.pid)
                     figures = {"service": proc_figures(service.pid)}
                     figures["children"] = [proc_figures(c) for c in children]
+                    # The driver process: its runner (the same for every kind) logs setpoints.
+                    figures["driver"] = proc_figures(robot.pid)
                     row.update(figures)
                     row["elapsed_s"] = time.monotonic() - started
                     rows.append(row)
@@ -194,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         "rss_last_mb": last["rss_mb"],
         "rss_growth_mb": last["rss_mb"] - base["rss_mb"],
         "rss_max_mb": max(r["service"]["rss_mb"] for r in rows),
+        "driver_rss_after_warmup_mb": rows[min(warmup, len(rows) - 1)]["driver"]["rss_mb"],
+        "driver_rss_growth_mb": rows[-1]["driver"]["rss_mb"]
+        - rows[min(warmup, len(rows) - 1)]["driver"]["rss_mb"],
         "threads": [base["threads"], last["threads"]],
         "fds": [base["fds"], last["fds"]],
         "all_finished": all(r["finished"] for r in rows),
@@ -203,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     summary["goals"] = {
         "rss_growth_le_20mb": summary["rss_growth_mb"] <= GOAL_RSS_MB,
+        "driver_rss_growth_le_20mb": summary["driver_rss_growth_mb"] <= GOAL_RSS_MB,
         "no_fd_growth": last["fds"] <= base["fds"],
         "no_thread_growth": last["threads"] <= base["threads"],
     }
