@@ -35,6 +35,7 @@ import pytest
 
 from harness import netns
 from harness.demo_sets import short_task
+from harness.processes import poll_until
 from harness.running import Running, running_service
 from skillcell.learning.orientation import quaternion_multiply
 from skillcell.proto import skillcell_pb2 as pb
@@ -297,6 +298,7 @@ def test_a_body_lost_at_the_end_is_named_and_not_made_a_gap(natnet: NatNetCell):
     (demo,) = short_task("peening", n_demos=1, seed=9, n_samples=200)
     frames = natnet.folder / "lost_at_end.npz"
     motive_frames(demo.positions, demo.orientations, frames, hidden=slice(140, 200))
+    before = lost_counts(natnet)
     reply = natnet.record(frames)
     warning = next(line for line in reversed(natnet.bridge.seen) if '"warning"' in line)
     assert "pen: body not seen for the last" in warning
@@ -305,7 +307,14 @@ def test_a_body_lost_at_the_end_is_named_and_not_made_a_gap(natnet: NatNetCell):
     # The demo ends at the last pose seen: nothing stale after it, and no gap made up.
     assert len(samples) <= 140
     assert _matched(samples[-1:, 1:4], demo.positions[130:140]).max() < 1e-5
-    assert reply["demo"]["quality"].get("max_gap", 0.0) < 0.1
+    # A gap within the visible part is frames the bridge lost and counted (behind on a loaded
+    # machine, libmotioncapture keeps only the newest datagram: once 0.12 s, 22 frames, in CI),
+    # never one made up: the 60 hidden frames are counted as frames without the body.
+    missing = round(reply["demo"]["quality"].get("max_gap", 0.0) * RATE_HZ) - 1
+    assert poll_until(lambda: lost_counts(natnet) - before - 60 >= missing, 5.0), (
+        reply["demo"]["quality"],
+        lost_counts(natnet) - before,
+    )
 
 
 def test_a_system_holding_a_lost_bodys_last_pose_gives_a_gap(natnet: NatNetCell):
