@@ -123,7 +123,7 @@ class Executor:
     PROGRESS_EVENT_INTERVAL_S = 1.0
     CONTROL_START_TIMEOUT_S = 30.0
     CLOSE_STOP_TIMEOUT_S = 1.2  # for the jerk-limited stop of a motion, within serve's 2 s
-    READER_DRAIN_TIMEOUT_S = 0.5  # the last updates after the control process exited (ms)
+    READER_DRAIN_TIMEOUT_S = 0.5  # for the last updates after the control process exited
 
     def __init__(self) -> None:
         self._ctx = None

@@ -120,13 +120,16 @@ class Exporter:
             raise ServiceError(pb.ErrorReply.BUSY, f"no thread for the export: {error}") from error
 
     def _answer(self, request: Request, what: ExportRequest) -> None:
+        failure: ServiceError | None = None
         try:
             data = self._build(what)
         except ServiceError as error:
+            failure = error
+        finally:
             self._slots.release()  # before the answer: the client's next export finds it free
-            request.error(error.code, error.message, **error.details)
+        if failure is not None:
+            request.error(failure.code, failure.message, **failure.details)
             return
-        self._slots.release()
         self.n_exports += 1
         request.reply_bytes(data, MEDIA_TYPE)
 
